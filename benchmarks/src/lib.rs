@@ -1,0 +1,2 @@
+//! Shared helpers of the command-line runners, examples and benches.
+#![warn(missing_docs)]

@@ -1,0 +1,14 @@
+//! Checkers shared by every manifold and factor test in the project.
+//!
+//! - [`assert_manifold_invariants`]: `x ⊞ 0 = x`, `(x ⊞ δ) ⊟ x = δ`, plus/minus Jacobians against
+//!   numeric differentiation (Ceres' manifold test matchers).
+//! - [`check_cost_function_jacobians`] / [`GradientChecker`]: a cost function's Jacobians, mapped to
+//!   the tangent spaces, against numeric differentiation (Ceres' `GradientChecker`).
+
+mod gradient_check;
+mod manifold_check;
+
+pub use gradient_check::{check_cost_function_jacobians, GradientCheckReport, GradientChecker};
+pub use manifold_check::{
+    assert_manifold_invariants, check_manifold_invariants, ManifoldCheckOptions,
+};

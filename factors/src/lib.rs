@@ -1,0 +1,5 @@
+//! # factors — plug-in residuals built only on `factorgraph`'s public API
+//!
+//! Bundle adjustment (BAL), pose graphs, IMU preintegration and visual projection factors
+//! arrive here issue by issue.
+#![warn(missing_docs)]

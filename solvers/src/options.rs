@@ -1,0 +1,185 @@
+//! Solver options: plain data with Ceres' defaults.
+
+use serde::{Deserialize, Serialize};
+
+use crate::SolveError;
+
+/// The trust-region strategy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum TrustRegionStrategy {
+    /// Levenberg-Marquardt: `(JᵀJ + D²/Δ) δ = −Jᵀr`, `D² = diag(JᵀJ)` clamped.
+    #[default]
+    LevenbergMarquardt,
+    /// Powell's dogleg between the Cauchy point and the Gauss-Newton step.
+    Dogleg,
+}
+
+/// Variant of the dogleg strategy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum DoglegKind {
+    /// Powell's traditional dogleg path.
+    #[default]
+    Traditional,
+    /// Minimise the model over the 2-D subspace spanned by the gradient and the Gauss-Newton step.
+    Subspace,
+}
+
+/// How the linear system of each step is solved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum LinearSolverKind {
+    /// QR of the dense Jacobian (most accurate; small problems).
+    DenseQr,
+    /// Dense Cholesky of the normal equations (small problems).
+    DenseNormalCholesky,
+    /// Sparse Cholesky of the normal equations (faer, fill-reducing ordering, symbolic
+    /// factorisation reused across iterations).
+    #[default]
+    SparseNormalCholesky,
+}
+
+impl LinearSolverKind {
+    /// A name as used on command lines (`sparse-cholesky`, `dense-qr`, …).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::DenseQr => "dense-qr",
+            Self::DenseNormalCholesky => "dense-cholesky",
+            Self::SparseNormalCholesky => "sparse-cholesky",
+        }
+    }
+
+    /// Parses [`LinearSolverKind::name`]'s names.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "dense-qr" => Some(Self::DenseQr),
+            "dense-cholesky" | "dense-normal-cholesky" => Some(Self::DenseNormalCholesky),
+            "sparse-cholesky" | "sparse-normal-cholesky" => Some(Self::SparseNormalCholesky),
+            _ => None,
+        }
+    }
+}
+
+/// Options of [`solve`](crate::solve). Defaults are Ceres' except the thread count, which
+/// defaults to all available cores.
+///
+/// ```
+/// let options = solvers::Options { max_iterations: 100, ..Default::default() };
+/// assert!(options.validate().is_ok());
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Options {
+    /// Trust-region strategy.
+    pub trust_region_strategy: TrustRegionStrategy,
+    /// Dogleg variant (with [`TrustRegionStrategy::Dogleg`]).
+    pub dogleg_kind: DoglegKind,
+    /// Linear solver.
+    pub linear_solver: LinearSolverKind,
+    /// Maximum number of iterations.
+    pub max_iterations: usize,
+    /// Maximum wall time of the solve, in seconds.
+    pub max_solver_time_s: f64,
+    /// Stop when `|Δcost| / cost < function_tolerance`.
+    pub function_tolerance: f64,
+    /// Stop when `‖x − Π(x ⊞ −g)‖∞ < gradient_tolerance` (unscaled gradient).
+    pub gradient_tolerance: f64,
+    /// Stop when `‖δ‖ < parameter_tolerance (‖x‖ + parameter_tolerance)`.
+    pub parameter_tolerance: f64,
+    /// Initial trust-region radius.
+    pub initial_trust_region_radius: f64,
+    /// Largest trust-region radius.
+    pub max_trust_region_radius: f64,
+    /// Stop when the radius falls below this.
+    pub min_trust_region_radius: f64,
+    /// A step is accepted when the gain ratio exceeds this.
+    pub min_relative_decrease: f64,
+    /// Lower clamp of the LM diagonal `diag(JᵀJ)`.
+    pub min_lm_diagonal: f64,
+    /// Upper clamp of the LM diagonal.
+    pub max_lm_diagonal: f64,
+    /// Stop after this many consecutive steps that could not be evaluated.
+    pub max_num_consecutive_invalid_steps: usize,
+    /// Scale the Jacobian's columns to unit norm (`1 / (1 + ‖Jⱼ‖)`) before solving.
+    pub jacobi_scaling: bool,
+    /// Threads for evaluation and linear algebra; `0` means all available cores.
+    pub num_threads: usize,
+    /// Print a per-iteration line (Ceres' `minimizer_progress_to_stdout`).
+    pub progress_to_stdout: bool,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            trust_region_strategy: TrustRegionStrategy::LevenbergMarquardt,
+            dogleg_kind: DoglegKind::Traditional,
+            linear_solver: LinearSolverKind::SparseNormalCholesky,
+            max_iterations: 50,
+            max_solver_time_s: 1e9,
+            function_tolerance: 1e-6,
+            gradient_tolerance: 1e-10,
+            parameter_tolerance: 1e-8,
+            initial_trust_region_radius: 1e4,
+            max_trust_region_radius: 1e16,
+            min_trust_region_radius: 1e-32,
+            min_relative_decrease: 1e-3,
+            min_lm_diagonal: 1e-6,
+            max_lm_diagonal: 1e32,
+            max_num_consecutive_invalid_steps: 5,
+            jacobi_scaling: true,
+            num_threads: 0,
+            progress_to_stdout: false,
+        }
+    }
+}
+
+impl Options {
+    /// Checks that every option is in range (Ceres' `Solver::Options::IsValid`).
+    pub fn validate(&self) -> Result<(), SolveError> {
+        let positive = [
+            ("max_solver_time_s", self.max_solver_time_s),
+            ("initial_trust_region_radius", self.initial_trust_region_radius),
+            ("max_trust_region_radius", self.max_trust_region_radius),
+            ("min_trust_region_radius", self.min_trust_region_radius),
+            ("min_lm_diagonal", self.min_lm_diagonal),
+            ("max_lm_diagonal", self.max_lm_diagonal),
+        ];
+        for (name, value) in positive {
+            if !(value > 0.0) {
+                return Err(SolveError::InvalidOption(format!("{name} must be positive, got {value}")));
+            }
+        }
+        let non_negative = [
+            ("function_tolerance", self.function_tolerance),
+            ("gradient_tolerance", self.gradient_tolerance),
+            ("parameter_tolerance", self.parameter_tolerance),
+            ("min_relative_decrease", self.min_relative_decrease),
+        ];
+        for (name, value) in non_negative {
+            if !(value >= 0.0) {
+                return Err(SolveError::InvalidOption(format!("{name} must be non-negative, got {value}")));
+            }
+        }
+        if self.initial_trust_region_radius > self.max_trust_region_radius {
+            return Err(SolveError::InvalidOption(
+                "initial_trust_region_radius exceeds max_trust_region_radius".into(),
+            ));
+        }
+        if self.min_trust_region_radius > self.initial_trust_region_radius {
+            return Err(SolveError::InvalidOption(
+                "min_trust_region_radius exceeds initial_trust_region_radius".into(),
+            ));
+        }
+        if self.min_lm_diagonal > self.max_lm_diagonal {
+            return Err(SolveError::InvalidOption("min_lm_diagonal exceeds max_lm_diagonal".into()));
+        }
+        Ok(())
+    }
+
+    /// The thread count actually used (resolving `0` to the number of cores).
+    pub fn resolved_threads(&self) -> usize {
+        if self.num_threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            self.num_threads
+        }
+    }
+}

@@ -1,0 +1,4 @@
+//! # vins — a VINS-Mono-style visual-inertial estimator
+//!
+//! Built on `factorgraph`, `solvers` and `factors`.
+#![warn(missing_docs)]
