@@ -10,7 +10,7 @@ mod autodiff;
 mod numeric_diff;
 
 pub use autodiff::AutoDiffCostFunction;
-pub use numeric_diff::{NumericDiffCostFunction, NumericDiffMethod};
+pub use numeric_diff::{DynResidualFn, NumericDiffCostFunction, NumericDiffMethod};
 
 use crate::Scalar;
 

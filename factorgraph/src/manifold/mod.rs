@@ -24,7 +24,7 @@ mod subset;
 
 pub use euclidean::Euclidean;
 pub use product::ProductManifold;
-pub use quaternion::{QuaternionManifold, QuaternionOrder, Perturbation};
+pub use quaternion::{Perturbation, QuaternionManifold, QuaternionOrder};
 pub use se2::{Se2Manifold, Se2Retraction};
 pub use se3::{Se3Manifold, Se3Retraction};
 pub use sphere::SphereManifold;
