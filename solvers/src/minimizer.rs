@@ -90,7 +90,7 @@ impl Minimizer<'_, '_> {
                 Stop(
                     Termination::Convergence,
                     format!(
-                        "Gradient tolerance reached. Gradient max norm: {gradient_max_norm:e} <= {:e}",
+                        "Gradient tolerance reached. Gradient max norm: {gradient_max_norm:.3e} <= {:.3e}",
                         self.options.gradient_tolerance
                     ),
                 ),
@@ -176,7 +176,7 @@ impl Minimizer<'_, '_> {
                         Stop(
                             Termination::Convergence,
                             format!(
-                                "Parameter tolerance reached. Relative step norm: {:e} <= {:e}",
+                                "Parameter tolerance reached. Relative step norm: {:.3e} <= {:.3e}",
                                 iteration.step_norm / (x_norm + self.options.parameter_tolerance),
                                 self.options.parameter_tolerance
                             ),
@@ -270,7 +270,7 @@ impl Minimizer<'_, '_> {
                         Stop(
                             Termination::Convergence,
                             format!(
-                                "Gradient tolerance reached. Gradient max norm: {gradient_max_norm:e} <= {:e}",
+                                "Gradient tolerance reached. Gradient max norm: {gradient_max_norm:.3e} <= {:.3e}",
                                 self.options.gradient_tolerance
                             ),
                         ),
@@ -283,7 +283,7 @@ impl Minimizer<'_, '_> {
                         Stop(
                             Termination::Convergence,
                             format!(
-                                "Function tolerance reached. |cost_change|/cost: {relative_change:e} <= {:e}",
+                                "Function tolerance reached. |cost_change|/cost: {relative_change:.3e} <= {:.3e}",
                                 self.options.function_tolerance
                             ),
                         ),
@@ -352,7 +352,7 @@ impl Minimizer<'_, '_> {
             Stop(
                 Termination::Convergence,
                 format!(
-                    "Minimum trust region radius reached. Trust region radius: {radius:e} <= {:e}",
+                    "Minimum trust region radius reached. Trust region radius: {radius:.3e} <= {:.3e}",
                     self.options.min_trust_region_radius
                 ),
             )
