@@ -47,7 +47,7 @@ mod sparse;
 pub mod testing;
 
 pub use cost::{
-    AutoDiffCostFunction, CostFunction, CostFunctor, Jacobians, NumericDiffCostFunction,
+    AutoDiffCostFunction, CostFunction, CostFunctor, DynResidualFn, Jacobians, NumericDiffCostFunction,
     NumericDiffMethod,
 };
 pub use error::ProblemError;

@@ -30,6 +30,7 @@ mod error;
 mod linear;
 mod minimizer;
 mod options;
+mod ordering;
 mod strategy;
 mod summary;
 
@@ -40,7 +41,9 @@ use factorgraph::Problem;
 
 pub use callback::{CallbackAction, IterationCallback};
 pub use error::SolveError;
-pub use options::{DoglegKind, LinearSolverKind, Options, TrustRegionStrategy};
+pub use options::{
+    DoglegKind, FillReducingOrdering, LinearSolverKind, Options, Preconditioner, TrustRegionStrategy,
+};
 pub use summary::{IterationSummary, PhaseTimes, Summary, Termination};
 
 /// Minimises `problem` from its current values and writes the result back.
@@ -66,7 +69,19 @@ pub fn solve_with_callbacks(
         .build()
         .map_err(|e| SolveError::ThreadPool(e.to_string()))?;
     pool.install(|| {
-        let program = Program::new(problem, &ProgramOptions::default())?;
+        let mut program = Program::new(problem, &ProgramOptions::default())?;
+        let mut num_e_blocks = 0;
+        if options.linear_solver.is_schur() {
+            let (order, num_e) = ordering::schur_ordering(&program, options.linear_solver_ordering.as_deref())?;
+            num_e_blocks = num_e;
+            program = Program::new(
+                problem,
+                &ProgramOptions {
+                    parameter_order: Some(order),
+                    sort_residuals_by_first_column: true,
+                },
+            )?;
+        }
         let mut summary = Summary {
             num_parameter_blocks: problem.num_parameter_blocks(),
             num_parameters: problem.num_parameters(),
@@ -80,8 +95,8 @@ pub fn solve_with_callbacks(
             is_constrained: program.has_bounds(),
             ..Default::default()
         };
-        let linear_solver = linear::create(options, num_threads);
-        summary.ordering = linear_solver.ordering().to_string();
+        let linear_solver = linear::create(options, num_threads, num_e_blocks);
+        summary.num_eliminated_blocks = num_e_blocks;
         let mut minimizer = minimizer::Minimizer {
             program: &program,
             options,
@@ -112,6 +127,7 @@ pub fn solve_with_callbacks(
         } else {
             minimizer.run(&mut x, &mut summary)?;
         }
+        summary.ordering = minimizer.linear_solver.ordering().to_string();
         summary.times.minimizer_s = minimizer_start.elapsed().as_secs_f64();
         let post = Instant::now();
         problem.set_state(&x)?;

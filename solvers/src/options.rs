@@ -35,6 +35,12 @@ pub enum LinearSolverKind {
     /// factorisation reused across iterations).
     #[default]
     SparseNormalCholesky,
+    /// Schur complement onto the non-eliminated blocks, reduced system dense Cholesky.
+    DenseSchur,
+    /// Schur complement, reduced system block-sparse Cholesky (symbolic analysis reused).
+    SparseSchur,
+    /// Conjugate gradients on the implicit Schur complement (never formed), preconditioned.
+    IterativeSchur,
 }
 
 impl LinearSolverKind {
@@ -44,6 +50,9 @@ impl LinearSolverKind {
             Self::DenseQr => "dense-qr",
             Self::DenseNormalCholesky => "dense-cholesky",
             Self::SparseNormalCholesky => "sparse-cholesky",
+            Self::DenseSchur => "dense-schur",
+            Self::SparseSchur => "sparse-schur",
+            Self::IterativeSchur => "iterative-schur",
         }
     }
 
@@ -53,9 +62,49 @@ impl LinearSolverKind {
             "dense-qr" => Some(Self::DenseQr),
             "dense-cholesky" | "dense-normal-cholesky" => Some(Self::DenseNormalCholesky),
             "sparse-cholesky" | "sparse-normal-cholesky" => Some(Self::SparseNormalCholesky),
+            "dense-schur" => Some(Self::DenseSchur),
+            "sparse-schur" => Some(Self::SparseSchur),
+            "iterative-schur" => Some(Self::IterativeSchur),
             _ => None,
         }
     }
+
+    /// Every solver, in the order of [`LinearSolverKind::name`]'s documentation.
+    pub const ALL: [LinearSolverKind; 6] = [
+        Self::DenseQr,
+        Self::DenseNormalCholesky,
+        Self::SparseNormalCholesky,
+        Self::DenseSchur,
+        Self::SparseSchur,
+        Self::IterativeSchur,
+    ];
+
+    /// Whether the solver eliminates a set of blocks by Schur complement.
+    pub fn is_schur(&self) -> bool {
+        matches!(self, Self::DenseSchur | Self::SparseSchur | Self::IterativeSchur)
+    }
+}
+
+/// Fill-reducing ordering of the sparse Cholesky factorisations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum FillReducingOrdering {
+    /// AMD for most problems, nested dissection for very large block graphs.
+    #[default]
+    Automatic,
+    /// Approximate minimum degree (faer).
+    Amd,
+    /// Nested dissection by recursive level-structure bisection.
+    NestedDissection,
+}
+
+/// Preconditioner of [`LinearSolverKind::IterativeSchur`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Preconditioner {
+    /// Block diagonal of `H_ff + D²`.
+    Jacobi,
+    /// Block diagonal of the Schur complement.
+    #[default]
+    SchurJacobi,
 }
 
 /// Options of [`solve`](crate::solve). Defaults are Ceres' except the thread count, which
@@ -100,6 +149,21 @@ pub struct Options {
     pub max_num_consecutive_invalid_steps: usize,
     /// Scale the Jacobian's columns to unit norm (`1 / (1 + ‖Jⱼ‖)`) before solving.
     pub jacobi_scaling: bool,
+    /// Fill-reducing ordering for sparse Cholesky and sparse Schur.
+    pub fill_reducing_ordering: FillReducingOrdering,
+    /// Elimination groups for the Schur solvers, in elimination order (Ceres'
+    /// `linear_solver_ordering`): the first group is eliminated; it must be an independent set
+    /// (no residual touches two of its blocks). `None`: a maximal independent set is chosen
+    /// automatically (all points in bundle adjustment).
+    pub linear_solver_ordering: Option<Vec<Vec<factorgraph::ParameterBlockId>>>,
+    /// Preconditioner of the iterative Schur solver.
+    pub preconditioner: Preconditioner,
+    /// Largest number of conjugate-gradient iterations per step.
+    pub max_linear_solver_iterations: usize,
+    /// Smallest number of conjugate-gradient iterations per step.
+    pub min_linear_solver_iterations: usize,
+    /// Forcing sequence of the inexact step: CG stops when the model decrease stalls below `eta`.
+    pub eta: f64,
     /// Threads for evaluation and linear algebra; `0` means all available cores.
     pub num_threads: usize,
     /// Print a per-iteration line (Ceres' `minimizer_progress_to_stdout`).
@@ -125,6 +189,12 @@ impl Default for Options {
             max_lm_diagonal: 1e32,
             max_num_consecutive_invalid_steps: 5,
             jacobi_scaling: true,
+            fill_reducing_ordering: FillReducingOrdering::Automatic,
+            linear_solver_ordering: None,
+            preconditioner: Preconditioner::SchurJacobi,
+            max_linear_solver_iterations: 500,
+            min_linear_solver_iterations: 0,
+            eta: 0.1,
             num_threads: 0,
             progress_to_stdout: false,
         }
@@ -166,6 +236,14 @@ impl Options {
         if self.min_trust_region_radius > self.initial_trust_region_radius {
             return Err(SolveError::InvalidOption(
                 "min_trust_region_radius exceeds initial_trust_region_radius".into(),
+            ));
+        }
+        if !(self.eta > 0.0) {
+            return Err(SolveError::InvalidOption(format!("eta must be positive, got {}", self.eta)));
+        }
+        if self.min_linear_solver_iterations > self.max_linear_solver_iterations {
+            return Err(SolveError::InvalidOption(
+                "min_linear_solver_iterations exceeds max_linear_solver_iterations".into(),
             ));
         }
         if self.min_lm_diagonal > self.max_lm_diagonal {

@@ -187,6 +187,8 @@ pub struct Summary {
     pub trust_region_strategy: TrustRegionStrategy,
     /// Threads used.
     pub num_threads: usize,
+    /// Blocks eliminated by the Schur solvers.
+    pub num_eliminated_blocks: usize,
     /// Fill-reducing ordering used by the linear solver (e.g. `AMD`), if any.
     pub ordering: String,
     /// Whether some block has bounds.
@@ -222,6 +224,14 @@ impl Summary {
         let _ = writeln!(s, "Minimizer                     TRUST_REGION");
         let _ = writeln!(s, "Trust region strategy         {:?}", self.trust_region_strategy);
         let _ = writeln!(s, "Linear solver                 {}", self.linear_solver.name());
+        if self.linear_solver.is_schur() {
+            let _ = writeln!(
+                s,
+                "Schur structure               {} eliminated, {} reduced blocks",
+                self.num_eliminated_blocks,
+                self.num_variable_parameter_blocks - self.num_eliminated_blocks
+            );
+        }
         if !self.ordering.is_empty() {
             let _ = writeln!(s, "Fill-reducing ordering        {}", self.ordering);
         }

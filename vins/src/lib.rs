@@ -2,3 +2,4 @@
 //!
 //! Built on `factorgraph`, `solvers` and `factors`.
 #![warn(missing_docs)]
+pub mod geometry;

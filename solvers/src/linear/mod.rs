@@ -1,9 +1,13 @@
 //! Linear solvers for the trust-region subproblem
 //! `min ‖J x − b‖² + ‖D x‖²  ⇔  (JᵀJ + D²) x = Jᵀ b`.
 
+mod block_csc;
+mod cholesky;
 mod dense_cholesky;
 mod dense_qr;
+mod nested_dissection;
 mod normal_equations;
+mod schur;
 mod sparse_cholesky;
 
 use factorgraph::program::BlockSparseMatrix;
@@ -48,13 +52,29 @@ pub(crate) trait LinearSolver: Send {
     }
 }
 
-/// The solver `options` select.
-pub(crate) fn create(options: &Options, num_threads: usize) -> Box<dyn LinearSolver> {
+/// The solver `options` select; Schur solvers eliminate the first `num_e_blocks` column blocks.
+pub(crate) fn create(options: &Options, num_threads: usize, num_e_blocks: usize) -> Box<dyn LinearSolver> {
+    use schur::{IterativeSchurSolver, ReducedSolver, SchurSolver};
     match options.linear_solver {
         LinearSolverKind::DenseQr => Box::new(DenseQrSolver::default()),
         LinearSolverKind::DenseNormalCholesky => Box::new(DenseNormalCholeskySolver::default()),
-        LinearSolverKind::SparseNormalCholesky => {
-            Box::new(SparseNormalCholeskySolver::new(num_threads))
-        }
+        LinearSolverKind::SparseNormalCholesky => Box::new(SparseNormalCholeskySolver::new(
+            num_threads,
+            options.fill_reducing_ordering,
+        )),
+        LinearSolverKind::DenseSchur => Box::new(SchurSolver::new(ReducedSolver::Dense, num_e_blocks, num_threads)),
+        LinearSolverKind::SparseSchur => Box::new(SchurSolver::new(
+            ReducedSolver::Sparse(options.fill_reducing_ordering),
+            num_e_blocks,
+            num_threads,
+        )),
+        LinearSolverKind::IterativeSchur => Box::new(IterativeSchurSolver::new(
+            num_e_blocks,
+            num_threads,
+            options.preconditioner,
+            options.max_linear_solver_iterations,
+            options.min_linear_solver_iterations,
+            options.eta,
+        )),
     }
 }

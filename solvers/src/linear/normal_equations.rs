@@ -4,6 +4,8 @@
 use std::sync::Arc;
 
 use factorgraph::program::{BlockSparseMatrix, BlockStructure};
+
+use super::block_csc::SymmetricBlockPattern;
 use rayon::prelude::*;
 
 /// One product `Bᵀ A` (cells of the same row block) that adds to block `(I, J)` of `H`, `I ≥ J`.
@@ -26,10 +28,8 @@ struct Contribution {
 #[derive(Debug, Clone)]
 pub(crate) struct NormalEquations {
     structure: Arc<BlockStructure>,
-    /// CSC column pointers (length n + 1).
-    pub col_ptr: Vec<usize>,
-    /// CSC row indices.
-    pub row_idx: Vec<usize>,
+    /// Pattern of `H` over the Jacobian's column blocks.
+    pub pattern: SymmetricBlockPattern,
     /// CSC values.
     pub values: Vec<f64>,
     /// Per column block J: its contributions.
@@ -41,7 +41,6 @@ impl NormalEquations {
     pub fn new(structure: &Arc<BlockStructure>) -> Self {
         let s = &**structure;
         let nb = s.cols.len();
-        // Column block J -> sorted off-diagonal row blocks I > J.
         let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); nb];
         for row in &s.rows {
             for a in &row.cells {
@@ -52,40 +51,8 @@ impl NormalEquations {
                 }
             }
         }
-        for n in &mut neighbours {
-            n.sort_unstable();
-            n.dedup();
-        }
-        // Prefix (rows past the diagonal part) of each neighbour within its column block.
-        let mut prefix: Vec<Vec<usize>> = Vec::with_capacity(nb);
-        for n in &neighbours {
-            let mut acc = 0;
-            prefix.push(
-                n.iter()
-                    .map(|&i| {
-                        let p = acc;
-                        acc += s.cols[i].size;
-                        p
-                    })
-                    .collect(),
-            );
-        }
-        let n = s.num_cols();
-        let mut col_ptr = Vec::with_capacity(n + 1);
-        let mut row_idx = Vec::new();
-        col_ptr.push(0);
-        for (jb, col) in s.cols.iter().enumerate() {
-            for jj in 0..col.size {
-                for i in jj..col.size {
-                    row_idx.push(col.position + i);
-                }
-                for &ib in &neighbours[jb] {
-                    let c = s.cols[ib];
-                    row_idx.extend(c.position..c.position + c.size);
-                }
-                col_ptr.push(row_idx.len());
-            }
-        }
+        let sizes: Vec<usize> = s.cols.iter().map(|c| c.size).collect();
+        let pattern = SymmetricBlockPattern::new(&sizes, neighbours);
         let mut contributions: Vec<Vec<Contribution>> = vec![Vec::new(); nb];
         for row in &s.rows {
             for a in &row.cells {
@@ -93,12 +60,7 @@ impl NormalEquations {
                     if b.col < a.col {
                         continue;
                     }
-                    let off_diagonal_prefix = if b.col == a.col {
-                        None
-                    } else {
-                        let k = neighbours[a.col].partition_point(|&x| x < b.col);
-                        Some(prefix[a.col][k])
-                    };
+                    let off_diagonal_prefix = pattern.locate(b.col, a.col).and_then(|l| l.prefix);
                     contributions[a.col].push(Contribution {
                         rows: row.block.size,
                         a_offset: a.offset,
@@ -109,25 +71,19 @@ impl NormalEquations {
                 }
             }
         }
-        let nnz = row_idx.len();
+        let nnz = pattern.nnz();
         Self {
             structure: Arc::clone(structure),
-            col_ptr,
-            row_idx,
+            pattern,
             values: vec![0.0; nnz],
             contributions,
         }
     }
 
-    /// Dimension of `H`.
-    pub fn dim(&self) -> usize {
-        self.col_ptr.len() - 1
-    }
-
     /// Refills `values` with `JᵀJ + diag(d²)`, in parallel over column blocks.
     pub fn compute(&mut self, jacobian: &BlockSparseMatrix, d: &[f64]) {
         let s = &*self.structure;
-        let col_ptr = &self.col_ptr;
+        let col_ptr = &self.pattern.col_ptr;
         // Split values by column block.
         let mut slices: Vec<&mut [f64]> = Vec::with_capacity(s.cols.len());
         let mut rest: &mut [f64] = &mut self.values;

@@ -1,0 +1,173 @@
+//! A symmetric block-sparse matrix stored as the lower triangle in compressed-column form (the
+//! input faer's sparse Cholesky takes), with the block pattern fixed once.
+
+/// Where block `(I, J)`, `I ≥ J`, lives in the column-compressed lower triangle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct BlockLocation {
+    /// Column block.
+    pub j: usize,
+    /// Row block.
+    pub i: usize,
+    /// `None` on the diagonal; else rows of earlier off-diagonal blocks in these columns.
+    pub prefix: Option<usize>,
+}
+
+/// Pattern of a symmetric block matrix: column blocks and, per column block `J`, the sorted
+/// row blocks `I > J` that are non-zero.
+#[derive(Debug, Clone)]
+pub(crate) struct SymmetricBlockPattern {
+    /// Block sizes.
+    pub sizes: Vec<usize>,
+    /// Scalar position of each block.
+    pub positions: Vec<usize>,
+    /// Per column block: sorted off-diagonal row blocks.
+    pub neighbours: Vec<Vec<usize>>,
+    prefixes: Vec<Vec<usize>>,
+    /// CSC column pointers.
+    pub col_ptr: Vec<usize>,
+    /// CSC row indices.
+    pub row_idx: Vec<usize>,
+}
+
+impl SymmetricBlockPattern {
+    /// `neighbours[J]`: row blocks `I > J` (any order, duplicates allowed).
+    pub fn new(sizes: &[usize], mut neighbours: Vec<Vec<usize>>) -> Self {
+        for n in &mut neighbours {
+            n.sort_unstable();
+            n.dedup();
+        }
+        let mut positions = Vec::with_capacity(sizes.len());
+        let mut p = 0;
+        for &s in sizes {
+            positions.push(p);
+            p += s;
+        }
+        let prefixes: Vec<Vec<usize>> = neighbours
+            .iter()
+            .map(|n| {
+                let mut acc = 0;
+                n.iter()
+                    .map(|&i| {
+                        let v = acc;
+                        acc += sizes[i];
+                        v
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut col_ptr = Vec::with_capacity(p + 1);
+        let mut row_idx = Vec::new();
+        col_ptr.push(0);
+        for (jb, &size) in sizes.iter().enumerate() {
+            for jj in 0..size {
+                row_idx.extend(positions[jb] + jj..positions[jb] + size);
+                for &ib in &neighbours[jb] {
+                    row_idx.extend(positions[ib]..positions[ib] + sizes[ib]);
+                }
+                col_ptr.push(row_idx.len());
+            }
+        }
+        Self {
+            sizes: sizes.to_vec(),
+            positions,
+            neighbours,
+            prefixes,
+            col_ptr,
+            row_idx,
+        }
+    }
+
+    /// Scalar dimension.
+    pub fn dim(&self) -> usize {
+        self.col_ptr.len() - 1
+    }
+
+    /// Number of stored values.
+    pub fn nnz(&self) -> usize {
+        self.row_idx.len()
+    }
+
+    /// Location of block `(i, j)` (either order); `None` if it is not in the pattern.
+    pub fn locate(&self, a: usize, b: usize) -> Option<BlockLocation> {
+        let (i, j) = if a >= b { (a, b) } else { (b, a) };
+        if i == j {
+            return Some(BlockLocation { j, i, prefix: None });
+        }
+        let n = &self.neighbours[j];
+        let k = n.binary_search(&i).ok()?;
+        Some(BlockLocation {
+            j,
+            i,
+            prefix: Some(self.prefixes[j][k]),
+        })
+    }
+
+    /// Index of scalar entry `(ii, jj)` of block `loc` (`ii ≥ jj` on the diagonal).
+    #[inline]
+    pub fn index(&self, loc: BlockLocation, ii: usize, jj: usize) -> usize {
+        let sj = self.sizes[loc.j];
+        let col = self.col_ptr[self.positions[loc.j] + jj];
+        match loc.prefix {
+            None => col + ii - jj,
+            Some(p) => col + (sj - jj) + p + ii,
+        }
+    }
+
+    /// `values[block (I, J)] += scale · B`, `B` row-major `size_I × size_J`, where `loc.i = I`.
+    /// On the diagonal only the lower triangle is added.
+    #[inline]
+    pub fn add_block(&self, values: &mut [f64], loc: BlockLocation, block: &[f64], scale: f64) {
+        let si = self.sizes[loc.i];
+        let sj = self.sizes[loc.j];
+        for jj in 0..sj {
+            let col = self.col_ptr[self.positions[loc.j] + jj];
+            match loc.prefix {
+                None => {
+                    for ii in jj..si {
+                        values[col + ii - jj] += scale * block[ii * sj + jj];
+                    }
+                }
+                Some(p) => {
+                    let start = col + (sj - jj) + p;
+                    for ii in 0..si {
+                        values[start + ii] += scale * block[ii * sj + jj];
+                    }
+                }
+            }
+        }
+    }
+
+    /// Index of the diagonal entry of scalar column `c`.
+    #[inline]
+    pub fn diagonal_index(&self, c: usize) -> usize {
+        self.col_ptr[c]
+    }
+
+    /// `y = A x` for the symmetric matrix whose lower triangle is `values`.
+    pub fn symmetric_multiply(&self, values: &[f64], x: &[f64], y: &mut [f64]) {
+        y.fill(0.0);
+        for c in 0..self.dim() {
+            for k in self.col_ptr[c]..self.col_ptr[c + 1] {
+                let r = self.row_idx[k];
+                y[r] += values[k] * x[c];
+                if r != c {
+                    y[c] += values[k] * x[r];
+                }
+            }
+        }
+    }
+
+    /// The full symmetric matrix, dense row-major.
+    pub fn to_dense(&self, values: &[f64]) -> Vec<f64> {
+        let n = self.dim();
+        let mut dense = vec![0.0; n * n];
+        for c in 0..n {
+            for k in self.col_ptr[c]..self.col_ptr[c + 1] {
+                let r = self.row_idx[k];
+                dense[r * n + c] = values[k];
+                dense[c * n + r] = values[k];
+            }
+        }
+        dense
+    }
+}

@@ -1,0 +1,166 @@
+//! Cholesky factorisations shared by the direct solvers: faer's sparse `LLᵀ` with the symbolic
+//! analysis done once per pattern, and a dense `LLᵀ` for small systems.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::perm::PermRef;
+use faer::prelude::*;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering,
+};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, Mat, MatMut, Par, Side};
+
+use super::block_csc::SymmetricBlockPattern;
+use super::nested_dissection::nested_dissection;
+use super::LinearSolverError;
+use crate::options::FillReducingOrdering;
+
+/// Graphs with more blocks than this use nested dissection under
+/// [`FillReducingOrdering::Automatic`].
+const AUTOMATIC_ND_THRESHOLD: usize = 20_000;
+
+/// A sparse `LLᵀ` of a fixed pattern; numeric factorisations reuse the symbolic one.
+pub(crate) struct SparseCholesky {
+    symbolic: SymbolicCholesky<usize>,
+    l_values: Vec<f64>,
+    buffer: MemBuffer,
+    par: Par,
+    ordering_name: &'static str,
+}
+
+impl SparseCholesky {
+    /// Symbolic analysis of `pattern` with the requested fill-reducing ordering.
+    pub fn new(
+        pattern: &SymmetricBlockPattern,
+        ordering: FillReducingOrdering,
+        par: Par,
+    ) -> Result<Self, LinearSolverError> {
+        let n = pattern.dim();
+        let symbolic_h =
+            SymbolicSparseColMatRef::new_checked(n, n, &pattern.col_ptr, None, &pattern.row_idx);
+        let use_nd = match ordering {
+            FillReducingOrdering::Amd => false,
+            FillReducingOrdering::NestedDissection => true,
+            FillReducingOrdering::Automatic => pattern.sizes.len() > AUTOMATIC_ND_THRESHOLD,
+        };
+        let (symbolic, ordering_name) = if use_nd {
+            let block_perm = nested_dissection(&block_adjacency(pattern));
+            let mut forward = Vec::with_capacity(n);
+            for &b in &block_perm {
+                let p = pattern.positions[b];
+                forward.extend(p..p + pattern.sizes[b]);
+            }
+            let mut inverse = vec![0usize; n];
+            for (new, &old) in forward.iter().enumerate() {
+                inverse[old] = new;
+            }
+            let perm = PermRef::new_checked(&forward, &inverse, n);
+            (
+                factorize_symbolic_cholesky(
+                    symbolic_h,
+                    Side::Lower,
+                    SymmetricOrdering::Custom(perm),
+                    CholeskySymbolicParams::default(),
+                ),
+                "nested dissection",
+            )
+        } else {
+            (
+                factorize_symbolic_cholesky(
+                    symbolic_h,
+                    Side::Lower,
+                    SymmetricOrdering::Amd,
+                    CholeskySymbolicParams::default(),
+                ),
+                "AMD",
+            )
+        };
+        let symbolic = symbolic
+            .map_err(|e| LinearSolverError::Fatal(format!("symbolic Cholesky failed: {e:?}")))?;
+        let req = symbolic
+            .factorize_numeric_llt_scratch::<f64>(par, Default::default())
+            .or(symbolic.solve_in_place_scratch::<f64>(1, par));
+        let buffer = MemBuffer::try_new(req).map_err(|e| {
+            LinearSolverError::Fatal(format!("cannot allocate the Cholesky workspace: {e:?}"))
+        })?;
+        Ok(Self {
+            l_values: vec![0.0; symbolic.len_val()],
+            symbolic,
+            buffer,
+            par,
+            ordering_name,
+        })
+    }
+
+    /// Name of the ordering used.
+    pub fn ordering_name(&self) -> &'static str {
+        self.ordering_name
+    }
+
+    /// Non-zeros of the factor.
+    pub fn factor_nnz(&self) -> usize {
+        self.l_values.len()
+    }
+
+    /// Factorises the matrix with lower triangle `values` and solves `A x = rhs` in place.
+    pub fn factorize_and_solve(
+        &mut self,
+        pattern: &SymmetricBlockPattern,
+        values: &[f64],
+        rhs: &mut [f64],
+    ) -> Result<(), LinearSolverError> {
+        let n = pattern.dim();
+        let h = SparseColMatRef::new(
+            SymbolicSparseColMatRef::new_checked(n, n, &pattern.col_ptr, None, &pattern.row_idx),
+            values,
+        );
+        let llt = self
+            .symbolic
+            .factorize_numeric_llt(
+                &mut self.l_values,
+                h,
+                Side::Lower,
+                LltRegularization::default(),
+                self.par,
+                MemStack::new(&mut self.buffer),
+                Default::default(),
+            )
+            .map_err(|e| LinearSolverError::Failure(format!("sparse Cholesky failed: {e:?}")))?;
+        let x = MatMut::from_column_major_slice_mut(rhs, n, 1);
+        llt.solve_in_place_with_conj(Conj::No, x, self.par, MemStack::new(&mut self.buffer));
+        finite(rhs, "sparse Cholesky")
+    }
+}
+
+/// Adjacency lists of the block graph of `pattern`.
+fn block_adjacency(pattern: &SymmetricBlockPattern) -> Vec<Vec<usize>> {
+    let mut adj: Vec<Vec<usize>> = vec![Vec::new(); pattern.sizes.len()];
+    for (j, n) in pattern.neighbours.iter().enumerate() {
+        for &i in n {
+            adj[i].push(j);
+            adj[j].push(i);
+        }
+    }
+    adj
+}
+
+/// Solves `A x = rhs` in place for the dense symmetric `n × n` row-major `a`.
+pub(crate) fn dense_solve(a: &[f64], n: usize, rhs: &mut [f64], par: Par) -> Result<(), LinearSolverError> {
+    let h = Mat::<f64>::from_fn(n, n, |i, j| a[i * n + j]);
+    let llt = h
+        .llt(Side::Lower)
+        .map_err(|e| LinearSolverError::Failure(format!("dense Cholesky failed: {e:?}")))?;
+    let _ = par;
+    let x = MatMut::from_column_major_slice_mut(rhs, n, 1);
+    llt.solve_in_place(x);
+    finite(rhs, "dense Cholesky")
+}
+
+fn finite(x: &[f64], what: &str) -> Result<(), LinearSolverError> {
+    if x.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(LinearSolverError::Failure(format!("{what} produced a non-finite solution")))
+    }
+}

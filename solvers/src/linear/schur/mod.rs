@@ -1,0 +1,136 @@
+//! Schur-complement solvers for problems with an independent set of eliminated blocks
+//! (points in bundle adjustment): the reduced camera system
+//! `S x_f = r`, `S = H_ff − H_fe H_ee⁻¹ H_ef`, solved densely, sparsely or by conjugate gradients
+//! without forming `S`, followed by back-substitution for the eliminated blocks.
+
+mod eliminator;
+mod iterative;
+mod small;
+mod structure;
+
+use std::sync::Arc;
+
+use faer::Par;
+use factorgraph::program::{BlockSparseMatrix, BlockStructure};
+
+use eliminator::{SchurEliminator, SchurTarget};
+pub(crate) use iterative::IterativeSchurSolver;
+use structure::SchurStructure;
+
+use super::cholesky::{dense_solve, SparseCholesky};
+use super::{LinearSolver, LinearSolverError, LinearSolverSummary};
+use crate::options::FillReducingOrdering;
+
+/// How the reduced system is factorised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum ReducedSolver {
+    Dense,
+    Sparse(FillReducingOrdering),
+}
+
+/// `DenseSchur` and `SparseSchur`.
+pub(crate) struct SchurSolver {
+    reduced: ReducedSolver,
+    num_e_blocks: usize,
+    num_threads: usize,
+    par: Par,
+    state: Option<State>,
+    ordering_name: &'static str,
+}
+
+struct State {
+    jacobian_structure: Arc<BlockStructure>,
+    eliminator: SchurEliminator,
+    s_values: Vec<f64>,
+    rhs: Vec<f64>,
+    dense: Vec<f64>,
+    cholesky: Option<SparseCholesky>,
+}
+
+impl SchurSolver {
+    pub fn new(reduced: ReducedSolver, num_e_blocks: usize, num_threads: usize) -> Self {
+        Self {
+            reduced,
+            num_e_blocks,
+            num_threads,
+            par: if num_threads > 1 { Par::rayon(num_threads) } else { Par::Seq },
+            state: None,
+            ordering_name: "",
+        }
+    }
+
+    fn prepare(&mut self, jacobian: &BlockSparseMatrix) -> Result<(), LinearSolverError> {
+        if let Some(s) = &self.state {
+            if Arc::ptr_eq(&s.jacobian_structure, &jacobian.structure) {
+                return Ok(());
+            }
+        }
+        let structure = Arc::new(SchurStructure::new(&jacobian.structure, self.num_e_blocks)?);
+        let cholesky = match self.reduced {
+            ReducedSolver::Sparse(ordering) => {
+                let c = SparseCholesky::new(&structure.pattern, ordering, self.par)?;
+                self.ordering_name = c.ordering_name();
+                Some(c)
+            }
+            ReducedSolver::Dense => None,
+        };
+        let nnz = structure.pattern.nnz();
+        let nf = structure.pattern.dim();
+        self.state = Some(State {
+            jacobian_structure: Arc::clone(&jacobian.structure),
+            eliminator: SchurEliminator::new(Arc::clone(&structure), self.num_threads),
+            s_values: vec![0.0; nnz],
+            rhs: vec![0.0; nf],
+            dense: Vec::new(),
+            cholesky,
+        });
+        Ok(())
+    }
+}
+
+impl LinearSolver for SchurSolver {
+    fn solve(
+        &mut self,
+        jacobian: &BlockSparseMatrix,
+        b: &[f64],
+        d: &[f64],
+        x: &mut [f64],
+    ) -> Result<LinearSolverSummary, LinearSolverError> {
+        self.prepare(jacobian)?;
+        let par = self.par;
+        let Some(state) = self.state.as_mut() else {
+            return Err(LinearSolverError::Fatal("Schur solver not initialised".into()));
+        };
+        let structure = Arc::clone(&state.eliminator.structure);
+        let pattern = &structure.pattern;
+        state.eliminator.eliminate(
+            jacobian,
+            b,
+            d,
+            SchurTarget::Full(pattern),
+            &mut state.s_values,
+            &mut state.rhs,
+        )?;
+        match &mut state.cholesky {
+            Some(c) => c.factorize_and_solve(pattern, &state.s_values, &mut state.rhs)?,
+            None => {
+                state.dense = pattern.to_dense(&state.s_values);
+                dense_solve(&state.dense, pattern.dim(), &mut state.rhs, par)?;
+            }
+        }
+        x[structure.e_end..].copy_from_slice(&state.rhs);
+        state.eliminator.back_substitute(jacobian, x);
+        if x.iter().all(|v| v.is_finite()) {
+            Ok(LinearSolverSummary { iterations: 1 })
+        } else {
+            Err(LinearSolverError::Failure("Schur solve produced a non-finite step".into()))
+        }
+    }
+
+    fn ordering(&self) -> &str {
+        match self.reduced {
+            ReducedSolver::Dense => "",
+            ReducedSolver::Sparse(_) => self.ordering_name,
+        }
+    }
+}

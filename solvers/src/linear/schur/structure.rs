@@ -1,0 +1,212 @@
+//! Layout of the Schur complement: chunks of rows per eliminated block, the f-blocks each chunk
+//! touches, and the block pattern of the reduced system.
+
+use std::ops::Range;
+
+use factorgraph::program::BlockStructure;
+
+use crate::linear::block_csc::SymmetricBlockPattern;
+use crate::linear::LinearSolverError;
+
+/// The rows of one eliminated block (an "e-block", e.g. a point) and the f-blocks they touch.
+#[derive(Debug, Clone)]
+pub(crate) struct Chunk {
+    /// Column block of the e-block.
+    pub e_block: usize,
+    /// Its row blocks (contiguous).
+    pub rows: Range<usize>,
+    /// Range into [`SchurStructure::chunk_f`]: the sorted f-blocks (in S numbering) it touches.
+    pub f: Range<usize>,
+}
+
+/// The structure of `S = H_ff − H_fe H_ee⁻¹ H_ef` for a Jacobian whose first `num_e_blocks`
+/// column blocks are eliminated and whose rows are sorted by their e-block.
+#[derive(Debug, Clone)]
+pub(crate) struct SchurStructure {
+    /// Number of eliminated column blocks (columns `0..num_e_blocks`).
+    pub num_e_blocks: usize,
+    /// Scalar column where the f part starts.
+    pub e_end: usize,
+    /// One chunk per e-block, in column order.
+    pub chunks: Vec<Chunk>,
+    /// Flat per-chunk f-block lists.
+    pub chunk_f: Vec<usize>,
+    /// Row blocks without an e-block (they only add `FᵀF`).
+    pub extra_rows: Range<usize>,
+    /// Pattern of S over the f-blocks.
+    pub pattern: SymmetricBlockPattern,
+    /// Offsets of each chunk's `e × e` block in the per-chunk storage.
+    pub e_offsets: Vec<usize>,
+    /// Largest e-block size, f-block size, chunk f-count.
+    pub max_e: usize,
+    /// Largest f-block size.
+    pub max_f: usize,
+    /// Largest Σ f sizes of a chunk.
+    pub max_chunk_f_width: usize,
+}
+
+impl SchurStructure {
+    /// Builds the chunks; fails if a row has two e-blocks or the rows are not grouped.
+    pub fn new(j: &BlockStructure, num_e_blocks: usize) -> Result<Self, LinearSolverError> {
+        let e_end = j.cols.get(num_e_blocks).map_or(j.num_cols(), |c| c.position);
+        let f_sizes: Vec<usize> = j.cols[num_e_blocks..].iter().map(|c| c.size).collect();
+        let nf = f_sizes.len();
+        let mut chunks: Vec<Chunk> = Vec::new();
+        let mut chunk_f: Vec<usize> = Vec::new();
+        let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); nf];
+        let mut row = 0;
+        let num_rows = j.rows.len();
+        // Chunks.
+        while row < num_rows {
+            let e_cells: Vec<usize> = j.rows[row]
+                .cells
+                .iter()
+                .filter(|c| c.col < num_e_blocks)
+                .map(|c| c.col)
+                .collect();
+            let e = match e_cells.as_slice() {
+                [] => break,
+                [e] => *e,
+                _ => {
+                    return Err(LinearSolverError::Fatal(format!(
+                        "residual row block {row} touches {} eliminated blocks; the elimination set must be independent",
+                        e_cells.len()
+                    )))
+                }
+            };
+            if chunks.last().is_some_and(|c| c.e_block >= e) {
+                return Err(LinearSolverError::Fatal(
+                    "rows are not grouped by eliminated block (internal ordering error)".into(),
+                ));
+            }
+            let start = row;
+            let f_start = chunk_f.len();
+            while row < num_rows {
+                let r = &j.rows[row];
+                let mut this_e = None;
+                for c in &r.cells {
+                    if c.col < num_e_blocks {
+                        if this_e.is_some() {
+                            return Err(LinearSolverError::Fatal(format!(
+                                "residual row block {row} touches more than one eliminated block"
+                            )));
+                        }
+                        this_e = Some(c.col);
+                    }
+                }
+                if this_e != Some(e) {
+                    break;
+                }
+                for c in &r.cells {
+                    if c.col >= num_e_blocks {
+                        chunk_f.push(c.col - num_e_blocks);
+                    }
+                }
+                row += 1;
+            }
+            chunk_f[f_start..].sort_unstable();
+            let mut end = f_start;
+            for k in f_start..chunk_f.len() {
+                if k == f_start || chunk_f[k] != chunk_f[end - 1] {
+                    chunk_f[end] = chunk_f[k];
+                    end += 1;
+                }
+            }
+            chunk_f.truncate(end);
+            let fs = &chunk_f[f_start..end];
+            for (a, &fa) in fs.iter().enumerate() {
+                for &fb in &fs[..a] {
+                    neighbours[fb].push(fa);
+                }
+            }
+            chunks.push(Chunk {
+                e_block: e,
+                rows: start..row,
+                f: f_start..end,
+            });
+        }
+        let extra_start = row;
+        for (k, r) in j.rows[extra_start..].iter().enumerate() {
+            let mut fs: Vec<usize> = Vec::with_capacity(r.cells.len());
+            for c in &r.cells {
+                if c.col < num_e_blocks {
+                    return Err(LinearSolverError::Fatal(format!(
+                        "residual row block {} is not grouped with its eliminated block",
+                        extra_start + k
+                    )));
+                }
+                fs.push(c.col - num_e_blocks);
+            }
+            fs.sort_unstable();
+            for (a, &fa) in fs.iter().enumerate() {
+                for &fb in &fs[..a] {
+                    if fb != fa {
+                        neighbours[fb].push(fa);
+                    }
+                }
+            }
+        }
+        if chunks.len() != num_e_blocks {
+            return Err(LinearSolverError::Fatal(format!(
+                "{} of {} eliminated blocks have residuals grouped with them",
+                chunks.len(),
+                num_e_blocks
+            )));
+        }
+        let pattern = SymmetricBlockPattern::new(&f_sizes, neighbours);
+        let mut e_offsets = Vec::with_capacity(chunks.len() + 1);
+        let mut acc = 0;
+        let mut max_e = 0;
+        let mut max_chunk_f_width = 0;
+        for c in &chunks {
+            e_offsets.push(acc);
+            let e = j.cols[c.e_block].size;
+            max_e = max_e.max(e);
+            acc += e * e;
+            let width: usize = chunk_f[c.f.clone()].iter().map(|&f| f_sizes[f]).sum();
+            max_chunk_f_width = max_chunk_f_width.max(width);
+        }
+        e_offsets.push(acc);
+        Ok(Self {
+            num_e_blocks,
+            e_end,
+            chunks,
+            chunk_f,
+            extra_rows: extra_start..num_rows,
+            max_f: f_sizes.iter().copied().max().unwrap_or(0),
+            pattern,
+            e_offsets,
+            max_e,
+            max_chunk_f_width,
+        })
+    }
+
+    /// Splits the chunks into `groups` contiguous ranges of similar work.
+    pub fn partition(&self, groups: usize) -> Vec<Range<usize>> {
+        let weights: Vec<usize> = self
+            .chunks
+            .iter()
+            .map(|c| {
+                let nf = c.f.len();
+                c.rows.len() + nf * nf
+            })
+            .collect();
+        let total: usize = weights.iter().sum();
+        let groups = groups.max(1);
+        let mut out = Vec::with_capacity(groups);
+        let mut start = 0;
+        let mut acc = 0;
+        for (k, w) in weights.iter().enumerate() {
+            acc += w;
+            if acc * groups >= total * (out.len() + 1) && out.len() + 1 < groups {
+                out.push(start..k + 1);
+                start = k + 1;
+            }
+        }
+        out.push(start..self.chunks.len());
+        while out.len() < groups {
+            out.push(self.chunks.len()..self.chunks.len());
+        }
+        out
+    }
+}

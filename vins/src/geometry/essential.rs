@@ -1,0 +1,611 @@
+//! Essential matrix: normalised 8-point estimate, projection onto the essential manifold,
+//! decomposition into the four `(R, t)` candidates and selection by cheirality.
+//!
+//! # Conventions
+//!
+//! Observations `x1_i`, `x2_i` are bearings in cameras 1 and 2 — unit vectors or
+//! normalised homogeneous image coordinates `K⁻¹(u, v, 1)` (only the direction matters).
+//! The relative pose is `T_21 = (R, t)`: `X_2 = R X_1 + t`, and
+//!
+//! ```text
+//! E = [t]ₓ R,      x2ᵀ E x1 = 0.
+//! ```
+//!
+//! `t` is recovered up to scale (`|t| = 1`) and `E` up to scale and sign (returned with unit
+//! Frobenius norm).
+//!
+//! # Degeneracies
+//!
+//! The linear 8-point system has a null space of dimension ≥ 3 for a pure rotation (zero
+//! baseline: every `[t]ₓ R` fits) and for a planar scene; [`essential_8point`] reports both
+//! as [`GeometryError::Degenerate`]. With noise the null space is no longer exact; then
+//! [`recover_pose`] reports [`GeometryError::InsufficientParallax`] when the
+//! rotation-compensated parallax `∠(x1, Rᵀ x2)` of the correspondences is too small.
+
+use super::error::{GeometryError, Result};
+use super::linalg::{right_singular, svd3};
+use super::pose::{is_finite3, skew, Pose};
+use super::triangulation::{depth_along_ray, triangulate_dlt};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
+
+/// Relative singular-value threshold for the rank tests of the linear solvers.
+pub(crate) const RANK_TOL: f64 = 1e-10;
+
+/// Checks two parallel observation slices (`n ≥ needed`, finite, non-zero).
+pub(crate) fn check_pairs(x1: &[Vector3<f64>], x2: &[Vector3<f64>], needed: usize) -> Result<()> {
+    if x1.len() != x2.len() {
+        return Err(GeometryError::LengthMismatch {
+            left: x1.len(),
+            right: x2.len(),
+        });
+    }
+    if x1.len() < needed {
+        return Err(GeometryError::NotEnoughData {
+            needed,
+            got: x1.len(),
+        });
+    }
+    if !x1.iter().chain(x2).all(|v| is_finite3(v) && v.norm() > 0.0) {
+        return Err(GeometryError::InvalidInput(
+            "non-finite or zero observation",
+        ));
+    }
+    Ok(())
+}
+
+/// Builds the `n×9` epipolar constraint matrix: row `i` is `vec(x2_i x1_iᵀ)` (row-major), so
+/// that `A vec(E) = (x2_iᵀ E x1_i)_i`. Observations are scaled to unit norm.
+pub(crate) fn epipolar_matrix(x1: &[Vector3<f64>], x2: &[Vector3<f64>]) -> DMatrix<f64> {
+    let mut a = DMatrix::zeros(x1.len(), 9);
+    for (i, (p, q)) in x1.iter().zip(x2).enumerate() {
+        let (p, q) = (p.normalize(), q.normalize());
+        for r in 0..3 {
+            for c in 0..3 {
+                a[(i, 3 * r + c)] = q[r] * p[c];
+            }
+        }
+    }
+    a
+}
+
+/// Reshapes a row-major 9-vector into a 3×3 matrix.
+pub(crate) fn mat_from_row_major(v: &[f64]) -> Matrix3<f64> {
+    Matrix3::new(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8])
+}
+
+/// Hartley normalisation of 2-D points: the similarity `T` (3×3, acting on `(x, y, 1)`)
+/// moving the centroid to the origin and scaling the mean distance to `√2`.
+/// Errors: all points coincident.
+pub(crate) fn hartley_normalization(p: &[Vector2<f64>]) -> Result<Matrix3<f64>> {
+    let n = p.len().max(1) as f64;
+    let c: Vector2<f64> = p.iter().sum::<Vector2<f64>>() / n;
+    let mean_dist = p.iter().map(|q| (q - c).norm()).sum::<f64>() / n;
+    if !(mean_dist.is_finite() && mean_dist > 1e-300) {
+        return Err(GeometryError::Degenerate("coincident image points"));
+    }
+    let s = std::f64::consts::SQRT_2 / mean_dist;
+    Ok(Matrix3::new(
+        s,
+        0.0,
+        -s * c.x,
+        0.0,
+        s,
+        -s * c.y,
+        0.0,
+        0.0,
+        1.0,
+    ))
+}
+
+/// Essential matrix of a relative pose `T_21`: `E = [t]ₓ R`.
+pub fn essential_from_pose(t_21: &Pose) -> Matrix3<f64> {
+    skew(&t_21.translation) * t_21.rotation
+}
+
+/// Closest essential matrix in Frobenius norm: with `M = U diag(σ₁, σ₂, σ₃) Vᵀ`, returns
+/// `U diag(1, 1, 0) Vᵀ / √2` (rank 2, two equal singular values, unit Frobenius norm).
+pub fn project_to_essential(m: &Matrix3<f64>) -> Result<Matrix3<f64>> {
+    let (u, s, v) = svd3(m)?;
+    if s[1] <= 0.0 {
+        return Err(GeometryError::Degenerate("matrix of rank < 2"));
+    }
+    let d = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0));
+    Ok(u * d * v.transpose() / std::f64::consts::SQRT_2)
+}
+
+/// Normalised 8-point algorithm for `n ≥ 8` correspondences: when every observation has
+/// `z > 0` the points are moved to the normalised image plane and Hartley-normalised
+/// (`y = T x`, centroid 0, mean distance √2), otherwise unit bearings are used (`T = I`);
+/// the least-squares null vector `Ê` of the constraint matrix is de-normalised,
+/// `E = T₂ᵀ Ê T₁`, and projected with [`project_to_essential`]. Returns `E` with unit
+/// Frobenius norm.
+///
+/// Errors: fewer than 8 pairs, invalid input, and [`GeometryError::Degenerate`] when the
+/// null space is more than one-dimensional (pure rotation, planar scene, repeated points).
+pub fn essential_8point(x1: &[Vector3<f64>], x2: &[Vector3<f64>]) -> Result<Matrix3<f64>> {
+    check_pairs(x1, x2, 8)?;
+    let in_front = x1.iter().chain(x2).all(|v| v.z > 1e-12 * v.norm());
+    let (t1, t2) = if in_front {
+        let p1: Vec<_> = x1
+            .iter()
+            .map(|v| Vector2::new(v.x / v.z, v.y / v.z))
+            .collect();
+        let p2: Vec<_> = x2
+            .iter()
+            .map(|v| Vector2::new(v.x / v.z, v.y / v.z))
+            .collect();
+        (hartley_normalization(&p1)?, hartley_normalization(&p2)?)
+    } else {
+        (Matrix3::identity(), Matrix3::identity())
+    };
+    let y1: Vec<_> = x1.iter().map(|v| t1 * to_image_plane(v)).collect();
+    let y2: Vec<_> = x2.iter().map(|v| t2 * to_image_plane(v)).collect();
+    let a = epipolar_matrix(&y1, &y2);
+    let (v, s) = right_singular(&a)?;
+    if s[7] <= RANK_TOL * s[0] {
+        return Err(GeometryError::Degenerate(
+            "8-point null space has dimension > 1 (pure rotation, planar scene or repeated points)",
+        ));
+    }
+    let col: Vec<f64> = v.column(8).iter().copied().collect();
+    let e = t2.transpose() * mat_from_row_major(&col) * t1;
+    project_to_essential(&e)
+}
+
+/// The four relative poses `T_21` compatible with `E` (`|t| = 1`):
+/// `E = U diag(1,1,0) Vᵀ` (with `det U = det V = +1`), `W = [[0,−1,0],[1,0,0],[0,0,1]]`,
+/// `R ∈ {U W Vᵀ, U Wᵀ Vᵀ}`, `t = ±u₃`. Order: `(R₁, +t), (R₁, −t), (R₂, +t), (R₂, −t)`.
+pub fn decompose_essential(e: &Matrix3<f64>) -> Result<[Pose; 4]> {
+    let (mut u, s, mut v) = svd3(e)?;
+    if s[0] <= 0.0 || s[1] <= 1e-6 * s[0] {
+        return Err(GeometryError::Degenerate("essential matrix of rank < 2"));
+    }
+    if u.determinant() < 0.0 {
+        u = -u;
+    }
+    if v.determinant() < 0.0 {
+        v = -v;
+    }
+    let w = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+    let r1 = u * w * v.transpose();
+    let r2 = u * w.transpose() * v.transpose();
+    let t: Vector3<f64> = u.column(2).into_owned();
+    Ok([
+        Pose::new(r1, t),
+        Pose::new(r1, -t),
+        Pose::new(r2, t),
+        Pose::new(r2, -t),
+    ])
+}
+
+/// Options of [`recover_pose`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CheiralityOptions {
+    /// Minimum median rotation-compensated parallax `∠(x1, Rᵀx2)` in degrees (default 0.5°).
+    /// Below it the baseline is unobservable (pure rotation) and
+    /// [`GeometryError::InsufficientParallax`] is returned.
+    pub min_median_parallax_deg: f64,
+    /// Points farther than `max_depth · |t|` (with `|t| = 1`) are not counted as in front
+    /// (default 1000): they carry no information about the sign of `t`.
+    pub max_depth: f64,
+}
+
+impl Default for CheiralityOptions {
+    fn default() -> Self {
+        Self {
+            min_median_parallax_deg: 0.5,
+            max_depth: 1000.0,
+        }
+    }
+}
+
+/// Relative pose selected by cheirality.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RelativePose {
+    /// `T_21` with `|t| = 1`.
+    pub pose: Pose,
+    /// Number of correspondences triangulated in front of both cameras.
+    pub num_in_front: usize,
+    /// Per-correspondence flag: triangulated with positive depth in both views.
+    pub in_front: Vec<bool>,
+    /// Triangulated points in camera-1 coordinates (`None` if triangulation failed).
+    pub points: Vec<Option<Vector3<f64>>>,
+    /// Median rotation-compensated parallax `∠(x1, Rᵀ x2)`, degrees.
+    pub median_parallax_deg: f64,
+}
+
+/// Counts the correspondences in front of both cameras for one candidate `T_21`.
+fn cheirality(
+    cand: &Pose,
+    x1: &[Vector3<f64>],
+    x2: &[Vector3<f64>],
+    max_depth: f64,
+) -> (usize, Vec<bool>, Vec<Option<Vector3<f64>>>) {
+    let poses = [Pose::identity(), *cand];
+    let mut flags = Vec::with_capacity(x1.len());
+    let mut points = Vec::with_capacity(x1.len());
+    for (p, q) in x1.iter().zip(x2) {
+        match triangulate_dlt(&poses, &[*p, *q]) {
+            Ok(x) => {
+                let d1 = depth_along_ray(&poses[0], p, &x);
+                let d2 = depth_along_ray(&poses[1], q, &x);
+                flags.push(d1 > 0.0 && d2 > 0.0 && d1 < max_depth && d2 < max_depth);
+                points.push(Some(x));
+            }
+            Err(_) => {
+                flags.push(false);
+                points.push(None);
+            }
+        }
+    }
+    (flags.iter().filter(|f| **f).count(), flags, points)
+}
+
+/// Decomposes `E` ([`decompose_essential`]) and selects the candidate with the most
+/// correspondences triangulated in front of both cameras.
+///
+/// Errors: [`GeometryError::InsufficientParallax`] (pure rotation / too small baseline, see
+/// [`CheiralityOptions`]), [`GeometryError::NoSolution`] if no candidate puts any point in
+/// front, plus input errors.
+pub fn recover_pose(
+    e: &Matrix3<f64>,
+    x1: &[Vector3<f64>],
+    x2: &[Vector3<f64>],
+    options: &CheiralityOptions,
+) -> Result<RelativePose> {
+    check_pairs(x1, x2, 1)?;
+    let candidates = decompose_essential(e)?;
+    type Candidate = (Pose, usize, Vec<bool>, Vec<Option<Vector3<f64>>>);
+    let mut best: Option<Candidate> = None;
+    for cand in candidates.iter() {
+        let (count, flags, points) = cheirality(cand, x1, x2, options.max_depth);
+        if best.as_ref().is_none_or(|b| count > b.1) {
+            best = Some((*cand, count, flags, points));
+        }
+    }
+    let (pose, num_in_front, in_front, points) = best.ok_or(GeometryError::NoSolution)?;
+    let mut parallax: Vec<f64> = x1
+        .iter()
+        .zip(x2)
+        .map(|(p, q)| {
+            let a = p.normalize();
+            let b = pose.rotation.transpose() * q.normalize();
+            a.cross(&b).norm().atan2(a.dot(&b)).to_degrees()
+        })
+        .collect();
+    parallax.sort_by(f64::total_cmp);
+    let median = parallax[parallax.len() / 2];
+    if median < options.min_median_parallax_deg {
+        return Err(GeometryError::InsufficientParallax {
+            parallax_deg: median,
+            min_parallax_deg: options.min_median_parallax_deg,
+        });
+    }
+    if num_in_front == 0 {
+        return Err(GeometryError::NoSolution);
+    }
+    Ok(RelativePose {
+        pose,
+        num_in_front,
+        in_front,
+        points,
+        median_parallax_deg: median,
+    })
+}
+
+/// Scales a bearing to the normalised image plane (`z = 1`) when `z > 0`; otherwise returns
+/// the unit vector.
+pub(crate) fn to_image_plane(v: &Vector3<f64>) -> Vector3<f64> {
+    if v.z > 1e-12 * v.norm() {
+        v / v.z
+    } else {
+        v.normalize()
+    }
+}
+
+/// Sampson distance of a correspondence to the epipolar geometry of `E` (first-order
+/// geometric error on the normalised image plane):
+/// `(x2ᵀ E x1)² / ((E x1)₀² + (E x1)₁² + (Eᵀ x2)₀² + (Eᵀ x2)₁²)`, returned as its square
+/// root (same units as the normalised image coordinates, e.g. 1 px ≈ 1/f).
+pub fn sampson_distance(e: &Matrix3<f64>, x1: &Vector3<f64>, x2: &Vector3<f64>) -> f64 {
+    let (p, q) = (to_image_plane(x1), to_image_plane(x2));
+    let ep = e * p;
+    let etq = e.transpose() * q;
+    let num = q.dot(&ep);
+    let den = ep.x * ep.x + ep.y * ep.y + etq.x * etq.x + etq.y * etq.y;
+    if den <= 0.0 {
+        return if num == 0.0 { 0.0 } else { f64::INFINITY };
+    }
+    num.abs() / den.sqrt()
+}
+
+/// Signed Sampson residual `x2ᵀ E x1 / sqrt((E x1)₀² + (E x1)₁² + (Eᵀ x2)₀² + (Eᵀ x2)₁²)`.
+fn signed_sampson(e: &Matrix3<f64>, x1: &Vector3<f64>, x2: &Vector3<f64>) -> f64 {
+    let ep = e * x1;
+    let etq = e.transpose() * x2;
+    let den = ep.x * ep.x + ep.y * ep.y + etq.x * etq.x + etq.y * etq.y;
+    if den <= 0.0 {
+        return 0.0;
+    }
+    x2.dot(&ep) / den.sqrt()
+}
+
+/// Relative pose after the 5-parameter update `δ = (φ, a, b)`:
+/// `R ← R Exp(φ)`, `t ← normalize(t + a b₁ + b b₂)` with `b₁, b₂ ⊥ t`.
+fn perturb_relative(pose: &Pose, d: &[f64; 5]) -> Pose {
+    let t = pose.translation.normalize();
+    let helper = if t.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let b1 = t.cross(&helper).normalize();
+    let b2 = t.cross(&b1);
+    let r = pose.rotation * super::pose::so3_exp(&Vector3::new(d[0], d[1], d[2]));
+    Pose::new(r, (t + d[3] * b1 + d[4] * b2).normalize())
+}
+
+/// Levenberg–Marquardt refinement of a relative pose `T_21` (`|t| = 1`) minimising the sum
+/// of squared Sampson distances `Σ sampson(E(R, t), x1_i, x2_i)²` over the 5 degrees of
+/// freedom (rotation: right perturbation `R Exp(φ)`; translation direction: 2-D tangent
+/// update), with a central-difference Jacobian. At most `max_iterations` iterations.
+///
+/// Errors: fewer than 5 pairs, invalid input, zero translation.
+pub fn refine_relative_pose(
+    initial: &Pose,
+    x1: &[Vector3<f64>],
+    x2: &[Vector3<f64>],
+    max_iterations: usize,
+) -> Result<Pose> {
+    check_pairs(x1, x2, 5)?;
+    if !(initial.translation.norm() > 0.0 && is_finite3(&initial.translation)) {
+        return Err(GeometryError::InvalidInput(
+            "relative pose needs a non-zero translation",
+        ));
+    }
+    let p1: Vec<_> = x1.iter().map(to_image_plane).collect();
+    let p2: Vec<_> = x2.iter().map(to_image_plane).collect();
+    let residuals = |pose: &Pose| -> DVector<f64> {
+        let e = essential_from_pose(pose);
+        DVector::from_iterator(
+            p1.len(),
+            p1.iter().zip(&p2).map(|(a, b)| signed_sampson(&e, a, b)),
+        )
+    };
+    let mut pose = Pose::new(initial.rotation, initial.translation.normalize());
+    let mut r = residuals(&pose);
+    let mut cost = r.norm_squared();
+    let mut mu = 1e-4;
+    for _ in 0..max_iterations {
+        let h = 1e-7;
+        let mut jac = DMatrix::zeros(r.len(), 5);
+        for k in 0..5 {
+            let mut d = [0.0; 5];
+            d[k] = h;
+            let rp = residuals(&perturb_relative(&pose, &d));
+            d[k] = -h;
+            let rm = residuals(&perturb_relative(&pose, &d));
+            jac.set_column(k, &((rp - rm) / (2.0 * h)));
+        }
+        let jtj = jac.transpose() * &jac;
+        let jtr = jac.transpose() * &r;
+        let mut improved = false;
+        while mu < 1e10 {
+            let mut damped = jtj.clone();
+            for k in 0..5 {
+                damped[(k, k)] += mu * jtj[(k, k)].max(1e-12);
+            }
+            let Some(chol) = damped.cholesky() else {
+                mu *= 10.0;
+                continue;
+            };
+            let delta = -chol.solve(&jtr);
+            let d = [delta[0], delta[1], delta[2], delta[3], delta[4]];
+            let cand = perturb_relative(&pose, &d);
+            let rc = residuals(&cand);
+            let c = rc.norm_squared();
+            if c < cost {
+                let small = delta.norm() < 1e-12 || (cost - c) <= 1e-14 * cost;
+                pose = cand;
+                r = rc;
+                cost = c;
+                mu = (mu / 10.0).max(1e-12);
+                improved = !small;
+                break;
+            }
+            mu *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    Ok(pose)
+}
+
+/// Distance between two essential (or fundamental) matrices up to scale and sign:
+/// `min(|A/|A| − B/|B||, |A/|A| + B/|B||)` (Frobenius norms).
+pub fn matrix_distance_up_to_scale(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+    let (na, nb) = (a.norm(), b.norm());
+    if na == 0.0 || nb == 0.0 {
+        return f64::INFINITY;
+    }
+    let (a, b) = (a / na, b / nb);
+    (a - b).norm().min((a + b).norm())
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+pub(crate) mod tests {
+    use super::super::pose::rotation_angle;
+    use super::super::test_util::{observe, random_rotation, rng, scene_points};
+    use super::*;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Two-view scene: `T_21` and correspondences with noise `sigma` (normalised units).
+    pub(crate) fn two_view(
+        r: &mut ChaCha8Rng,
+        n: usize,
+        sigma: f64,
+        baseline: f64,
+    ) -> (Pose, Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+        let rot = random_rotation(r, 0.3);
+        let c2 = super::super::test_util::uniform3(
+            r,
+            Vector3::new(-1.0, -1.0, -0.5),
+            Vector3::new(1.0, 1.0, 0.5),
+        )
+        .normalize()
+            * baseline;
+        let t21 = Pose::new(rot, -(rot * c2));
+        let pts = scene_points(r, n);
+        let x1 = pts
+            .iter()
+            .map(|p| observe(r, &Pose::identity(), p, sigma))
+            .collect();
+        let x2 = pts.iter().map(|p| observe(r, &t21, p, sigma)).collect();
+        (t21, x1, x2)
+    }
+
+    pub(crate) fn pose_errors(est: &Pose, truth: &Pose) -> (f64, f64) {
+        let rot = rotation_angle(&(est.rotation.transpose() * truth.rotation));
+        let t = est.translation.normalize() - truth.translation.normalize();
+        (rot, t.norm())
+    }
+
+    #[test]
+    fn eight_point_recovers_truth_noise_free() {
+        let mut r = rng(41);
+        for _ in 0..10 {
+            let (t21, x1, x2) = two_view(&mut r, 20, 0.0, 1.0);
+            let e = essential_8point(&x1, &x2).unwrap();
+            let dist = matrix_distance_up_to_scale(&e, &essential_from_pose(&t21));
+            println!("MEASURE 8pt E dist {dist:e}");
+            assert!(dist < 1e-9, "{dist}");
+            let svals = e.singular_values();
+            assert!(
+                (svals.max()
+                    - svals
+                        .iter()
+                        .copied()
+                        .filter(|s| *s > 1e-6)
+                        .fold(f64::INFINITY, f64::min))
+                .abs()
+                    < 1e-12
+            );
+            let rel = recover_pose(&e, &x1, &x2, &CheiralityOptions::default()).unwrap();
+            assert_eq!(rel.num_in_front, 20);
+            let (er, et) = pose_errors(&rel.pose, &t21);
+            assert!(er < 1e-9 && et < 1e-9, "{er} {et}");
+            // The triangulated points in camera 1 reproject onto x1.
+            let p = rel.points[0].unwrap();
+            assert!((p / p.z - x1[0]).norm() < 1e-9);
+            for (a, b) in x1.iter().zip(&x2) {
+                assert!(sampson_distance(&e, a, b) < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn eight_point_error_grows_with_noise() {
+        let mut errs = Vec::new();
+        for sigma in [0.002, 0.004] {
+            let mut r = rng(42);
+            let mut acc = 0.0;
+            for _ in 0..100 {
+                let (t21, x1, x2) = two_view(&mut r, 100, sigma, 1.0);
+                let e = essential_8point(&x1, &x2).unwrap();
+                let rel = recover_pose(&e, &x1, &x2, &CheiralityOptions::default()).unwrap();
+                acc += pose_errors(&rel.pose, &t21).0;
+            }
+            errs.push(acc / 100.0);
+        }
+        println!("MEASURE 8pt E rot err sigma 0.002/0.004: {errs:?}");
+        let ratio = errs[1] / errs[0];
+        // Mean rotation error ≈ 0.7° at σ = 1 px (f = 500), 100 points, ~35° field of view.
+        assert!(errs[0] > 1e-3 && errs[0] < 0.02, "{errs:?}");
+        assert!(ratio > 1.5 && ratio < 2.6, "{errs:?} ratio {ratio}");
+    }
+
+    #[test]
+    fn relative_pose_lm_improves_on_eight_point() {
+        let (mut e8, mut elm) = (0.0, 0.0);
+        let mut r = rng(45);
+        for _ in 0..30 {
+            let (t21, x1, x2) = two_view(&mut r, 100, 0.002, 1.0);
+            let e = essential_8point(&x1, &x2).unwrap();
+            let rel = recover_pose(&e, &x1, &x2, &CheiralityOptions::default()).unwrap();
+            let refined = refine_relative_pose(&rel.pose, &x1, &x2, 30).unwrap();
+            e8 += pose_errors(&rel.pose, &t21).0;
+            elm += pose_errors(&refined, &t21).0;
+        }
+        println!(
+            "MEASURE 8pt vs LM mean rot err: {} {}",
+            e8 / 30.0,
+            elm / 30.0
+        );
+        assert!(elm < 0.8 * e8, "{e8} {elm}");
+        // Noise-free: stays at the truth.
+        let (t21, x1, x2) = two_view(&mut r, 20, 0.0, 1.0);
+        let refined = refine_relative_pose(&t21, &x1, &x2, 10).unwrap();
+        let (er, et) = pose_errors(&refined, &t21);
+        assert!(er < 1e-9 && et < 1e-9, "{er} {et}");
+    }
+
+    #[test]
+    fn decomposition_gives_four_candidates_one_in_front() {
+        let mut r = rng(43);
+        let (t21, x1, x2) = two_view(&mut r, 30, 0.0, 1.0);
+        let cands = decompose_essential(&essential_from_pose(&t21)).unwrap();
+        let counts: Vec<usize> = cands
+            .iter()
+            .map(|c| cheirality(c, &x1, &x2, 1000.0).0)
+            .collect();
+        assert_eq!(counts.iter().filter(|c| **c == 30).count(), 1, "{counts:?}");
+        for c in cands.iter() {
+            assert!((c.rotation.determinant() - 1.0).abs() < 1e-12);
+            assert!((c.translation.norm() - 1.0).abs() < 1e-12);
+            assert!(
+                matrix_distance_up_to_scale(&essential_from_pose(c), &essential_from_pose(&t21))
+                    < 1e-12
+            );
+        }
+    }
+
+    #[test]
+    fn pure_rotation_and_planar_scenes_are_reported() {
+        let mut r = rng(44);
+        // Zero baseline, noise-free: the 8-point null space is 3-dimensional.
+        let (_, x1, x2) = two_view(&mut r, 30, 0.0, 0.0);
+        assert!(matches!(
+            essential_8point(&x1, &x2),
+            Err(GeometryError::Degenerate(_))
+        ));
+        // Tiny baseline with noise: E is garbage but recover_pose reports low parallax.
+        let (_, x1, x2) = two_view(&mut r, 50, 0.002, 1e-4);
+        let e = essential_8point(&x1, &x2).unwrap();
+        assert!(matches!(
+            recover_pose(&e, &x1, &x2, &CheiralityOptions::default()),
+            Err(GeometryError::InsufficientParallax { .. })
+        ));
+        // Planar scene: the linear 8-point system is rank deficient too.
+        let rot = random_rotation(&mut r, 0.2);
+        let t21 = Pose::new(rot, Vector3::new(0.5, 0.1, 0.05));
+        let plane: Vec<_> = scene_points(&mut r, 20)
+            .iter()
+            .map(|p| Vector3::new(p.x, p.y, 5.0 + 0.2 * p.x))
+            .collect();
+        let y1: Vec<_> = plane.iter().map(|p| p / p.z).collect();
+        let y2: Vec<_> = plane
+            .iter()
+            .map(|p| observe(&mut r, &t21, p, 0.0))
+            .collect();
+        assert!(matches!(
+            essential_8point(&y1, &y2),
+            Err(GeometryError::Degenerate(_))
+        ));
+        assert!(matches!(
+            essential_8point(&y1[..7], &y2[..7]),
+            Err(GeometryError::NotEnoughData { needed: 8, got: 7 })
+        ));
+    }
+}

@@ -1,0 +1,234 @@
+//! Fundamental matrix: normalised 8-point algorithm (Hartley 1997) and its RANSAC estimator.
+//!
+//! For pixel correspondences `p1 ↔ p2` (homogeneous `p̃ = (u, v, 1)`),
+//! `p̃2ᵀ F p̃1 = 0`; with intrinsics `K1, K2` and the relative pose `T_21`,
+//! `F = K2⁻ᵀ [t]ₓ R K1⁻¹`.
+//!
+//! Algorithm: Hartley-normalise each image (`q = T p̃`, centroid 0, mean distance √2), solve
+//! the `n×9` linear system in least squares (SVD null vector), project the result to rank 2
+//! by zeroing its smallest singular value, de-normalise `F = T2ᵀ F̂ T1`, and scale to unit
+//! Frobenius norm. Planar scenes (and pure rotations) give a null space of dimension ≥ 3 and
+//! are reported as [`GeometryError::Degenerate`].
+
+use super::error::{GeometryError, Result};
+use super::essential::{epipolar_matrix, hartley_normalization, mat_from_row_major, RANK_TOL};
+use super::linalg::{right_singular, svd3};
+use super::ransac::RansacModel;
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+/// Closest rank-2 matrix (Frobenius): `U diag(σ₁, σ₂, 0) Vᵀ`.
+pub fn enforce_rank2(m: &Matrix3<f64>) -> Result<Matrix3<f64>> {
+    let (u, s, v) = svd3(m)?;
+    Ok(u * Matrix3::from_diagonal(&Vector3::new(s[0], s[1], 0.0)) * v.transpose())
+}
+
+/// Normalised 8-point fundamental matrix from `n ≥ 8` pixel correspondences
+/// (`p̃2ᵀ F p̃1 = 0`), unit Frobenius norm, rank 2.
+///
+/// Errors: fewer than 8 pairs, length mismatch, non-finite input, and
+/// [`GeometryError::Degenerate`] for coincident points or a null space of dimension > 1
+/// (planar scene, pure rotation, repeated points).
+pub fn fundamental_8point(p1: &[Vector2<f64>], p2: &[Vector2<f64>]) -> Result<Matrix3<f64>> {
+    if p1.len() != p2.len() {
+        return Err(GeometryError::LengthMismatch {
+            left: p1.len(),
+            right: p2.len(),
+        });
+    }
+    if p1.len() < 8 {
+        return Err(GeometryError::NotEnoughData {
+            needed: 8,
+            got: p1.len(),
+        });
+    }
+    if !p1
+        .iter()
+        .chain(p2)
+        .all(|p| p.x.is_finite() && p.y.is_finite())
+    {
+        return Err(GeometryError::InvalidInput("non-finite pixel coordinate"));
+    }
+    let t1 = hartley_normalization(p1)?;
+    let t2 = hartley_normalization(p2)?;
+    let q1: Vec<Vector3<f64>> = p1
+        .iter()
+        .map(|p| t1 * Vector3::new(p.x, p.y, 1.0))
+        .collect();
+    let q2: Vec<Vector3<f64>> = p2
+        .iter()
+        .map(|p| t2 * Vector3::new(p.x, p.y, 1.0))
+        .collect();
+    let a = epipolar_matrix(&q1, &q2);
+    let (v, s) = right_singular(&a)?;
+    if s[7] <= RANK_TOL * s[0] {
+        return Err(GeometryError::Degenerate(
+            "8-point null space has dimension > 1 (planar scene, pure rotation or repeated points)",
+        ));
+    }
+    let col: Vec<f64> = v.column(8).iter().copied().collect();
+    let f_hat = enforce_rank2(&mat_from_row_major(&col))?;
+    let f = t2.transpose() * f_hat * t1;
+    let n = f.norm();
+    if !(n.is_finite() && n > 0.0) {
+        return Err(GeometryError::Numerical("zero fundamental matrix"));
+    }
+    Ok(f / n)
+}
+
+/// Sampson distance (pixels) of a pixel correspondence to `F`:
+/// `|p̃2ᵀ F p̃1| / sqrt((F p̃1)₀² + (F p̃1)₁² + (Fᵀ p̃2)₀² + (Fᵀ p̃2)₁²)`.
+pub fn sampson_distance_fundamental(f: &Matrix3<f64>, p1: &Vector2<f64>, p2: &Vector2<f64>) -> f64 {
+    let (a, b) = (Vector3::new(p1.x, p1.y, 1.0), Vector3::new(p2.x, p2.y, 1.0));
+    let fa = f * a;
+    let ftb = f.transpose() * b;
+    let num = b.dot(&fa);
+    let den = fa.x * fa.x + fa.y * fa.y + ftb.x * ftb.x + ftb.y * ftb.y;
+    if den <= 0.0 {
+        return if num == 0.0 { 0.0 } else { f64::INFINITY };
+    }
+    num.abs() / den.sqrt()
+}
+
+/// RANSAC estimator for `F` with the 8-point solver as minimal solver.
+///
+/// Datum: a pixel correspondence `(p1, p2)`; model: `F`; residual:
+/// [`sampson_distance_fundamental`] in pixels; refit: 8-point on all inliers.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FundamentalEstimator;
+
+impl RansacModel for FundamentalEstimator {
+    type Model = Matrix3<f64>;
+    type Datum = (Vector2<f64>, Vector2<f64>);
+
+    fn sample_size(&self) -> usize {
+        8
+    }
+
+    fn fit(&self, sample: &[Self::Datum]) -> Vec<Self::Model> {
+        let p1: Vec<_> = sample.iter().map(|d| d.0).collect();
+        let p2: Vec<_> = sample.iter().map(|d| d.1).collect();
+        fundamental_8point(&p1, &p2).into_iter().collect()
+    }
+
+    fn residual(&self, model: &Self::Model, datum: &Self::Datum) -> f64 {
+        sampson_distance_fundamental(model, &datum.0, &datum.1)
+    }
+
+    fn refit(&self, inliers: &[Self::Datum], _model: &Self::Model) -> Option<Self::Model> {
+        let p1: Vec<_> = inliers.iter().map(|d| d.0).collect();
+        let p2: Vec<_> = inliers.iter().map(|d| d.1).collect();
+        fundamental_8point(&p1, &p2).ok()
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+pub(crate) mod tests {
+    use super::super::essential::{essential_from_pose, matrix_distance_up_to_scale};
+    use super::super::pose::Pose;
+    use super::super::test_util::{gauss, random_rotation, rng, scene_points, uniform3};
+    use super::*;
+    use rand_chacha::ChaCha8Rng;
+
+    pub(crate) fn k() -> Matrix3<f64> {
+        Matrix3::new(500.0, 0.0, 320.0, 0.0, 520.0, 240.0, 0.0, 0.0, 1.0)
+    }
+
+    pub(crate) fn pixel(k: &Matrix3<f64>, pose: &Pose, p: &Vector3<f64>) -> Vector2<f64> {
+        let x = k * pose.transform_point(p);
+        Vector2::new(x.x / x.z, x.y / x.z)
+    }
+
+    type Scene = (Matrix3<f64>, Pose, Vec<Vector2<f64>>, Vec<Vector2<f64>>);
+
+    /// Two-view pixel scene: returns `(F_true, T_21, p1, p2)` with pixel noise σ.
+    pub(crate) fn pixel_scene(r: &mut ChaCha8Rng, pts: &[Vector3<f64>], sigma: f64) -> Scene {
+        let rot = random_rotation(r, 0.3);
+        let c2 = uniform3(
+            r,
+            Vector3::new(-1.0, -1.0, -0.5),
+            Vector3::new(1.0, 1.0, 0.5),
+        )
+        .normalize();
+        let t21 = Pose::new(rot, -(rot * c2));
+        let kinv = k().try_inverse().unwrap();
+        let f = kinv.transpose() * essential_from_pose(&t21) * kinv;
+        let noise = |r: &mut ChaCha8Rng| Vector2::new(sigma * gauss(r), sigma * gauss(r));
+        let p1 = pts
+            .iter()
+            .map(|p| pixel(&k(), &Pose::identity(), p) + noise(r))
+            .collect();
+        let p2 = pts
+            .iter()
+            .map(|p| pixel(&k(), &t21, p) + noise(r))
+            .collect();
+        (f, t21, p1, p2)
+    }
+
+    #[test]
+    fn fundamental_recovers_truth_noise_free() {
+        let mut r = rng(61);
+        for _ in 0..10 {
+            let pts = scene_points(&mut r, 30);
+            let (f_true, _, p1, p2) = pixel_scene(&mut r, &pts, 0.0);
+            let f = fundamental_8point(&p1, &p2).unwrap();
+            let d = matrix_distance_up_to_scale(&f, &f_true);
+            println!("MEASURE F dist {d:e}");
+            assert!(d < 1e-9, "{d}");
+            assert!(f.determinant().abs() < 1e-12);
+            for (a, b) in p1.iter().zip(&p2) {
+                assert!(sampson_distance_fundamental(&f, a, b) < 1e-8);
+            }
+        }
+    }
+
+    #[test]
+    fn fundamental_error_grows_with_noise() {
+        let mut errs = Vec::new();
+        for sigma in [0.5, 1.0] {
+            let mut r = rng(62);
+            let mut acc = 0.0;
+            for _ in 0..100 {
+                let pts = scene_points(&mut r, 100);
+                let (_, t21, p1, p2) = pixel_scene(&mut r, &pts, sigma);
+                let f = fundamental_8point(&p1, &p2).unwrap();
+                // RMS epipolar (Sampson) error of fresh noise-free correspondences.
+                let test_pts = scene_points(&mut r, 50);
+                let mut e = 0.0;
+                for p in &test_pts {
+                    let (a, b) = (pixel(&k(), &Pose::identity(), p), pixel(&k(), &t21, p));
+                    e += sampson_distance_fundamental(&f, &a, &b).powi(2);
+                }
+                acc += (e / test_pts.len() as f64).sqrt();
+            }
+            errs.push(acc / 100.0);
+        }
+        println!("MEASURE F epipolar rms px sigma 0.5/1.0: {errs:?}");
+        let ratio = errs[1] / errs[0];
+        assert!(errs[0] > 0.01 && errs[0] < 2.0, "{errs:?}");
+        assert!(ratio > 1.6 && ratio < 2.5, "{errs:?} {ratio}");
+    }
+
+    #[test]
+    fn fundamental_reports_planar_scene_and_too_few_points() {
+        let mut r = rng(63);
+        let plane: Vec<_> = scene_points(&mut r, 20)
+            .iter()
+            .map(|p| Vector3::new(p.x, p.y, 6.0 - 0.3 * p.y))
+            .collect();
+        let (_, _, p1, p2) = pixel_scene(&mut r, &plane, 0.0);
+        assert!(matches!(
+            fundamental_8point(&p1, &p2),
+            Err(GeometryError::Degenerate(_))
+        ));
+        assert!(matches!(
+            fundamental_8point(&p1[..7], &p2[..7]),
+            Err(GeometryError::NotEnoughData { needed: 8, got: 7 })
+        ));
+        let same = vec![Vector2::new(1.0, 2.0); 10];
+        assert!(matches!(
+            fundamental_8point(&same, &same),
+            Err(GeometryError::Degenerate(_))
+        ));
+    }
+}

@@ -1,0 +1,75 @@
+//! Multiple-view geometry toolkit: minimal and linear solvers, alignment, robust estimation.
+//!
+//! # Frame conventions (used throughout)
+//!
+//! * A [`Pose`] `T_ab = (R_ab, t_ab)` maps frame-`b` coordinates into frame `a`:
+//!   `X_a = R_ab X_b + t_ab`.
+//! * Camera poses (PnP, triangulation) are `T_cw`: `X_c = R_cw X_w + t_cw`.
+//! * Relative poses (essential matrix) are `T_21`: `X_2 = R_21 X_1 + t_21`, and
+//!   `E = [t_21]ₓ R_21` with `x2ᵀ E x1 = 0`.
+//! * Observations are bearings `f` in the camera frame: unit vectors or normalised
+//!   homogeneous image coordinates `K⁻¹ (u, v, 1)ᵀ`. Reprojection errors are measured on the
+//!   normalised image plane (`1 px ≈ 1/f`), the fundamental matrix works in pixels.
+//!
+//! # Modules
+//!
+//! | module | content |
+//! |---|---|
+//! | [`kabsch`](mod@kabsch) | Kabsch / Umeyama 3-D point-set alignment (rotation, translation, scale) |
+//! | [`kdtree`] | static 3-D k-d tree (nearest neighbour) |
+//! | [`icp`] | point-to-point ICP |
+//! | [`localization2d`] | 2-D localisation from landmarks: range+bearing, trilateration, resection |
+//! | [`essential`] | normalised 8-point `E`, decomposition, cheirality, Sampson distance |
+//! | [`five_point`] | five-point `E` (action matrix, ≤ 10 solutions), RANSAC estimator |
+//! | [`fundamental`] | normalised 8-point `F`, RANSAC estimator |
+//! | [`triangulation`] | DLT triangulation, parallax / depth checks, Gauss–Newton refinement |
+//! | [`p3p`](mod@p3p) | Lambda Twist P3P (≤ 4 solutions), PnP RANSAC estimator |
+//! | [`epnp`](mod@epnp) | EPnP (n ≥ 4, non-planar) |
+//! | [`pose_refinement`] | LM refinement of `T_cw` on SE(3) (right perturbation) |
+//! | [`ransac`](mod@ransac) | generic adaptive RANSAC ([`RansacModel`]) |
+//! | [`pose`], [`polynomial`], [`error`] | shared types, SO(3) helpers, root finders, errors |
+//!
+//! No function panics on bad input: failures and degenerate configurations are reported as
+//! [`GeometryError`].
+
+pub mod epnp;
+pub mod error;
+pub mod essential;
+pub mod five_point;
+pub mod fundamental;
+pub mod icp;
+pub mod kabsch;
+pub mod kdtree;
+mod linalg;
+pub mod localization2d;
+pub mod p3p;
+pub mod polynomial;
+pub mod pose;
+pub mod pose_refinement;
+pub mod ransac;
+#[cfg(test)]
+mod test_util;
+pub mod triangulation;
+
+pub use epnp::{epnp, epnp_refined};
+pub use error::{GeometryError, Result};
+pub use essential::{
+    decompose_essential, essential_8point, essential_from_pose, recover_pose, sampson_distance,
+    CheiralityOptions, RelativePose,
+};
+pub use five_point::{essential_five_point, EssentialEstimator};
+pub use fundamental::{fundamental_8point, sampson_distance_fundamental, FundamentalEstimator};
+pub use icp::{icp_point_to_point, IcpOptions, IcpResult};
+pub use kabsch::{kabsch, umeyama, Similarity3};
+pub use kdtree::KdTree3;
+pub use localization2d::{
+    localize_from_relative_positions, localize_range_bearing, resection_bearings, trilaterate,
+    Pose2, RangeBearing,
+};
+pub use p3p::{p3p, PnPEstimator};
+pub use pose::Pose;
+pub use pose_refinement::{refine_pose, reprojection_error, PoseRefinement, RefineOptions};
+pub use ransac::{ransac, required_iterations, RansacModel, RansacOptions, RansacResult};
+pub use triangulation::{
+    refine_point, triangulate, triangulate_dlt, TriangulatedPoint, TriangulationOptions,
+};

@@ -1,0 +1,497 @@
+//! Generic RANSAC (Fischler & Bolles 1981) with adaptive iteration count, deterministic
+//! seeding and a final refit on the inliers.
+//!
+//! # Algorithm
+//!
+//! With `n` data, sample size `s`, inlier threshold `τ` and confidence `p`:
+//!
+//! 1. iteration `k = 1, 2, …`: draw `s` distinct data uniformly (ChaCha8 seeded with
+//!    [`RansacOptions::seed`]), fit all candidate models ([`RansacModel::fit`]) and count
+//!    the inliers `residual ≤ τ` of each. A candidate replaces the best model when it has
+//!    more inliers (ties: smaller sum of inlier residuals).
+//! 2. Each time the best inlier count grows, the inlier ratio `w = inliers / n` and the
+//!    required number of iterations are updated:
+//!    `N(w) = ⌈log(1 − p) / log(1 − wˢ)⌉` (clamped to `[1, max_iterations]`), see
+//!    [`required_iterations`].
+//! 3. The loop stops after iteration `k` as soon as `k ≥ max(N(w_best), min_iterations)` or
+//!    `k = max_iterations`. Hence the reported count is exactly
+//!    `max(N(w_final), last_improvement, min_iterations)` clamped to `max_iterations`, where
+//!    `last_improvement` is the iteration that found the final best hypothesis.
+//! 4. Refit ([`RansacModel::refit`], optional): the model is re-estimated from all inliers
+//!    and kept if it has at least as many inliers; repeated while the inlier set grows
+//!    (at most 5 rounds).
+
+use super::error::{GeometryError, Result};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// A model that RANSAC can estimate from minimal samples.
+pub trait RansacModel {
+    /// The estimated model (e.g. an essential matrix or a pose).
+    type Model: Clone;
+    /// One datum (e.g. a correspondence).
+    type Datum: Clone;
+
+    /// Minimal number of data needed by [`RansacModel::fit`] (`s`).
+    fn sample_size(&self) -> usize;
+
+    /// Fits models to a sample of exactly [`RansacModel::sample_size`] data; minimal solvers
+    /// may return several candidates (or none for a degenerate sample).
+    fn fit(&self, sample: &[Self::Datum]) -> Vec<Self::Model>;
+
+    /// Non-negative residual of one datum under a model (compared with the threshold).
+    fn residual(&self, model: &Self::Model, datum: &Self::Datum) -> f64;
+
+    /// Optional non-minimal re-estimation from all inliers, starting from `model`.
+    /// The default keeps the model (`None`).
+    fn refit(&self, _inliers: &[Self::Datum], _model: &Self::Model) -> Option<Self::Model> {
+        None
+    }
+}
+
+/// Options of [`ransac`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RansacOptions {
+    /// Inlier threshold on [`RansacModel::residual`] (inclusive).
+    pub threshold: f64,
+    /// Probability `p` of drawing at least one all-inlier sample (default 0.99).
+    pub confidence: f64,
+    /// Hard cap on the number of iterations (default 10 000).
+    pub max_iterations: usize,
+    /// Minimum number of iterations (default 0).
+    pub min_iterations: usize,
+    /// Seed of the ChaCha8 generator (default 0): equal seeds give equal results.
+    pub seed: u64,
+    /// Re-estimate the model from its inliers at the end (default `true`).
+    pub refit: bool,
+}
+
+impl Default for RansacOptions {
+    fn default() -> Self {
+        Self {
+            threshold: 1.0,
+            confidence: 0.99,
+            max_iterations: 10_000,
+            min_iterations: 0,
+            seed: 0,
+            refit: true,
+        }
+    }
+}
+
+/// Result of [`ransac`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct RansacResult<M> {
+    /// Best model (after the optional refit).
+    pub model: M,
+    /// Inlier flag per datum for `model`.
+    pub inliers: Vec<bool>,
+    /// Number of inliers of `model`.
+    pub num_inliers: usize,
+    /// Number of sampling iterations performed.
+    pub iterations: usize,
+    /// Iteration at which the best sampled hypothesis was found.
+    pub last_improvement: usize,
+    /// Inlier ratio `w` of the best sampled hypothesis (before the refit), the value used
+    /// in the last update of the iteration bound.
+    pub sample_inlier_ratio: f64,
+    /// `N(w)` for `w = sample_inlier_ratio` (see [`required_iterations`]).
+    pub required_iterations: usize,
+}
+
+/// Adaptive iteration bound `N = ⌈log(1 − p) / log(1 − wˢ)⌉`, clamped to
+/// `[1, max_iterations]` (`w ≤ 0` or `wˢ` below machine precision give `max_iterations`,
+/// `w ≥ 1` gives 1).
+pub fn required_iterations(
+    confidence: f64,
+    inlier_ratio: f64,
+    sample_size: usize,
+    max_iterations: usize,
+) -> usize {
+    let max_it = max_iterations.max(1);
+    if inlier_ratio.is_nan() || inlier_ratio <= 0.0 {
+        return max_it;
+    }
+    if inlier_ratio >= 1.0 || confidence <= 0.0 {
+        return 1;
+    }
+    let p = confidence.min(1.0 - 1e-16);
+    let ws = inlier_ratio.powi(sample_size as i32);
+    let denom = (-ws).ln_1p();
+    if denom.is_nan() || denom >= 0.0 {
+        return max_it;
+    }
+    let n = ((1.0 - p).ln() / denom).ceil();
+    if !n.is_finite() || n >= max_it as f64 {
+        max_it
+    } else {
+        (n as usize).max(1)
+    }
+}
+
+/// Inlier flags, count and inlier residual sum of a model.
+fn score<E: RansacModel>(
+    est: &E,
+    model: &E::Model,
+    data: &[E::Datum],
+    threshold: f64,
+) -> (Vec<bool>, usize, f64) {
+    let mut flags = Vec::with_capacity(data.len());
+    let mut count = 0;
+    let mut sum = 0.0;
+    for d in data {
+        let r = est.residual(model, d);
+        let inl = r <= threshold;
+        if inl {
+            count += 1;
+            sum += r;
+        }
+        flags.push(inl);
+    }
+    (flags, count, sum)
+}
+
+/// Runs RANSAC (see the module docs).
+///
+/// Errors: fewer data than the sample size ([`GeometryError::NotEnoughData`]), an invalid
+/// threshold / confidence / sample size ([`GeometryError::InvalidInput`]), and
+/// [`GeometryError::NoSolution`] if no sample produced any model.
+pub fn ransac<E: RansacModel>(
+    estimator: &E,
+    data: &[E::Datum],
+    options: &RansacOptions,
+) -> Result<RansacResult<E::Model>> {
+    let s = estimator.sample_size();
+    let n = data.len();
+    if s == 0 {
+        return Err(GeometryError::InvalidInput("sample size must be positive"));
+    }
+    if n < s {
+        return Err(GeometryError::NotEnoughData { needed: s, got: n });
+    }
+    let valid = options.threshold >= 0.0 && options.confidence > 0.0 && options.confidence < 1.0;
+    if !valid {
+        return Err(GeometryError::InvalidInput(
+            "threshold must be >= 0 and confidence in (0, 1)",
+        ));
+    }
+    let max_it = options.max_iterations.max(1);
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
+    let mut best: Option<(E::Model, Vec<bool>, usize, f64)> = None;
+    let mut required = max_it;
+    let mut last_improvement = 0;
+    let mut iterations = 0;
+    let mut sample: Vec<E::Datum> = Vec::with_capacity(s);
+    while iterations < max_it && iterations < required.max(options.min_iterations) {
+        iterations += 1;
+        sample.clear();
+        for i in rand::seq::index::sample(&mut rng, n, s).iter() {
+            sample.push(data[i].clone());
+        }
+        for model in estimator.fit(&sample) {
+            let (flags, count, sum) = score(estimator, &model, data, options.threshold);
+            let better = match &best {
+                None => true,
+                Some((_, _, c, rs)) => count > *c || (count == *c && sum < *rs),
+            };
+            if better {
+                let grew = best.as_ref().is_none_or(|b| count > b.2);
+                best = Some((model, flags, count, sum));
+                last_improvement = iterations;
+                if grew {
+                    required =
+                        required_iterations(options.confidence, count as f64 / n as f64, s, max_it);
+                }
+            }
+        }
+    }
+    let (mut model, mut flags, mut count, best_sum) = best.ok_or(GeometryError::NoSolution)?;
+    let _ = best_sum;
+    let sample_inlier_ratio = count as f64 / n as f64;
+    if options.refit {
+        for _ in 0..5 {
+            if count < s {
+                break;
+            }
+            let inl: Vec<E::Datum> = data
+                .iter()
+                .zip(&flags)
+                .filter(|(_, f)| **f)
+                .map(|(d, _)| d.clone())
+                .collect();
+            let Some(refined) = estimator.refit(&inl, &model) else {
+                break;
+            };
+            let (rflags, rcount, _) = score(estimator, &refined, data, options.threshold);
+            if rcount < count {
+                break;
+            }
+            let unchanged = rflags == flags;
+            model = refined;
+            flags = rflags;
+            count = rcount;
+            if unchanged {
+                break;
+            }
+        }
+    }
+    Ok(RansacResult {
+        model,
+        inliers: flags,
+        num_inliers: count,
+        iterations,
+        last_improvement,
+        sample_inlier_ratio,
+        required_iterations: required_iterations(
+            options.confidence,
+            sample_inlier_ratio,
+            s,
+            max_it,
+        ),
+    })
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::super::essential::{recover_pose, CheiralityOptions};
+    use super::super::five_point::EssentialEstimator;
+    use super::super::fundamental::tests::{k, pixel};
+    use super::super::fundamental::{sampson_distance_fundamental, FundamentalEstimator};
+    use super::super::p3p::PnPEstimator;
+    use super::super::pose::{rotation_angle, Pose};
+    use super::super::test_util::{
+        gauss, observe, random_camera, random_rotation, rng, scene_points,
+    };
+    use super::*;
+    use nalgebra::{Vector2, Vector3};
+    use rand::Rng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// 2-D line `a x + b y + c = 0` (`a² + b² = 1`) for testing the generic machinery.
+    struct LineEstimator;
+    impl RansacModel for LineEstimator {
+        type Model = (f64, f64, f64);
+        type Datum = Vector2<f64>;
+        fn sample_size(&self) -> usize {
+            2
+        }
+        fn fit(&self, s: &[Vector2<f64>]) -> Vec<(f64, f64, f64)> {
+            let d = s[1] - s[0];
+            if d.norm() == 0.0 {
+                return vec![];
+            }
+            let nrm = Vector2::new(-d.y, d.x).normalize();
+            vec![(nrm.x, nrm.y, -nrm.dot(&s[0]))]
+        }
+        fn residual(&self, m: &(f64, f64, f64), p: &Vector2<f64>) -> f64 {
+            (m.0 * p.x + m.1 * p.y + m.2).abs()
+        }
+    }
+
+    /// Checks the documented iteration-count rule.
+    fn check_iterations<M>(res: &RansacResult<M>, opts: &RansacOptions, s: usize) {
+        println!(
+            "MEASURE ransac iterations {} last_improvement {} w {} inliers {}",
+            res.iterations, res.last_improvement, res.sample_inlier_ratio, res.num_inliers
+        );
+        let n_w = required_iterations(
+            opts.confidence,
+            res.sample_inlier_ratio,
+            s,
+            opts.max_iterations,
+        );
+        assert_eq!(res.required_iterations, n_w);
+        assert_eq!(
+            res.iterations,
+            n_w.max(res.last_improvement).min(opts.max_iterations),
+            "{} {n_w} {}",
+            res.iterations,
+            res.last_improvement
+        );
+        assert!(
+            res.iterations * 5 < opts.max_iterations,
+            "{}",
+            res.iterations
+        );
+    }
+
+    fn recall_and_false(res_inliers: &[bool], truth: &[bool]) -> (f64, usize) {
+        let true_total = truth.iter().filter(|t| **t).count();
+        let found = res_inliers
+            .iter()
+            .zip(truth)
+            .filter(|(a, b)| **a && **b)
+            .count();
+        let false_pos = res_inliers
+            .iter()
+            .zip(truth)
+            .filter(|(a, b)| **a && !**b)
+            .count();
+        (found as f64 / true_total as f64, false_pos)
+    }
+
+    #[test]
+    fn required_iterations_formula() {
+        // w = 0.5, s = 5, p = 0.99: log(0.01)/log(1 − 1/32) = 145.07 → 146
+        assert_eq!(required_iterations(0.99, 0.5, 5, 10_000), 146);
+        assert_eq!(required_iterations(0.99, 0.5, 2, 10_000), 17); // 16.008 → 17
+        assert_eq!(required_iterations(0.99, 1.0, 5, 10_000), 1);
+        assert_eq!(required_iterations(0.99, 0.0, 5, 10_000), 10_000);
+        assert_eq!(required_iterations(0.99, 0.01, 8, 500), 500);
+    }
+
+    #[test]
+    fn ransac_line_with_half_outliers() {
+        let mut r = rng(101);
+        let mut data = Vec::new();
+        let mut truth = Vec::new();
+        for i in 0..200 {
+            if i % 2 == 0 {
+                let x: f64 = r.random_range(-10.0..10.0);
+                data.push(Vector2::new(x, 0.5 * x + 1.0 + 0.01 * gauss(&mut r)));
+                truth.push(true);
+            } else {
+                data.push(Vector2::new(
+                    r.random_range(-10.0..10.0),
+                    r.random_range(-10.0..10.0),
+                ));
+                truth.push(false);
+            }
+        }
+        let opts = RansacOptions {
+            threshold: 0.05,
+            seed: 7,
+            ..Default::default()
+        };
+        let res = ransac(&LineEstimator, &data, &opts).unwrap();
+        let (recall, false_pos) = recall_and_false(&res.inliers, &truth);
+        println!("MEASURE line recall {recall} false {false_pos}");
+        assert!(recall >= 0.95 && false_pos <= 3, "{recall} {false_pos}");
+        let slope = -res.model.0 / res.model.1;
+        assert!((slope - 0.5).abs() < 0.01, "{slope}");
+        check_iterations(&res, &opts, 2);
+        // Deterministic for a fixed seed.
+        assert_eq!(ransac(&LineEstimator, &data, &opts).unwrap(), res);
+        assert!(matches!(
+            ransac(&LineEstimator, &data[..1], &opts),
+            Err(GeometryError::NotEnoughData { .. })
+        ));
+    }
+
+    #[test]
+    fn ransac_essential_five_point_half_outliers() {
+        let mut r = rng(102);
+        let rot = random_rotation(&mut r, 0.3);
+        let t21 = Pose::new(rot, -(rot * Vector3::new(0.8, -0.3, 0.2)));
+        let pts = scene_points(&mut r, 100);
+        let sigma = 0.001; // 0.5 px at f = 500
+        let mut data = Vec::new();
+        let mut truth = Vec::new();
+        for p in &pts {
+            data.push((
+                observe(&mut r, &Pose::identity(), p, sigma),
+                observe(&mut r, &t21, p, sigma),
+            ));
+            truth.push(true);
+            let q = scene_points(&mut r, 2);
+            data.push((
+                observe(&mut r, &Pose::identity(), &q[0], 0.0),
+                observe(&mut r, &t21, &q[1], 0.0),
+            ));
+            truth.push(false);
+        }
+        let opts = RansacOptions {
+            threshold: 0.004,
+            seed: 1,
+            ..Default::default()
+        };
+        let res = ransac(&EssentialEstimator, &data, &opts).unwrap();
+        let (recall, false_pos) = recall_and_false(&res.inliers, &truth);
+        println!("MEASURE E recall {recall} false {false_pos}");
+        assert!(recall >= 0.95 && false_pos <= 5, "{recall} {false_pos}");
+        check_iterations(&res, &opts, 5);
+        let (x1, x2): (Vec<_>, Vec<_>) = data
+            .iter()
+            .zip(&res.inliers)
+            .filter(|(_, f)| **f)
+            .map(|(d, _)| *d)
+            .unzip();
+        let rel = recover_pose(&res.model, &x1, &x2, &CheiralityOptions::default()).unwrap();
+        let rot_err = rotation_angle(&(rel.pose.rotation.transpose() * t21.rotation));
+        let t_err = (rel.pose.translation - t21.translation.normalize()).norm();
+        println!("MEASURE E ransac rot {rot_err} t {t_err}");
+        assert!(rot_err < 0.01 && t_err < 0.05, "{rot_err} {t_err}");
+    }
+
+    #[test]
+    fn ransac_fundamental_eight_point_half_outliers() {
+        let mut r = rng(103);
+        let rot = random_rotation(&mut r, 0.3);
+        let t21 = Pose::new(rot, -(rot * Vector3::new(-0.7, 0.4, 0.3)));
+        let kk = k();
+        let mut data = Vec::new();
+        let mut truth = Vec::new();
+        for p in scene_points(&mut r, 150) {
+            let noise = |r: &mut ChaCha8Rng| Vector2::new(0.5 * gauss(r), 0.5 * gauss(r));
+            data.push((
+                pixel(&kk, &Pose::identity(), &p) + noise(&mut r),
+                pixel(&kk, &t21, &p) + noise(&mut r),
+            ));
+            truth.push(true);
+            let u = Vector2::new(r.random_range(0.0..640.0), r.random_range(0.0..480.0));
+            let v = Vector2::new(r.random_range(0.0..640.0), r.random_range(0.0..480.0));
+            data.push((u, v));
+            truth.push(false);
+        }
+        let opts = RansacOptions {
+            threshold: 2.0,
+            seed: 3,
+            max_iterations: 20_000,
+            ..Default::default()
+        };
+        let res = ransac(&FundamentalEstimator, &data, &opts).unwrap();
+        let (recall, false_pos) = recall_and_false(&res.inliers, &truth);
+        println!("MEASURE F recall {recall} false {false_pos}");
+        assert!(recall >= 0.95 && false_pos <= 6, "{recall} {false_pos}");
+        check_iterations(&res, &opts, 8);
+        // Noise-free test correspondences have sub-pixel epipolar error under the estimate.
+        for p in scene_points(&mut r, 20) {
+            let d = sampson_distance_fundamental(
+                &res.model,
+                &pixel(&kk, &Pose::identity(), &p),
+                &pixel(&kk, &t21, &p),
+            );
+            assert!(d < 1.0, "{d}");
+        }
+    }
+
+    #[test]
+    fn ransac_pnp_p3p_half_outliers() {
+        let mut r = rng(104);
+        let cam = random_camera(&mut r);
+        let mut data = Vec::new();
+        let mut truth = Vec::new();
+        for p in scene_points(&mut r, 100) {
+            data.push((p, observe(&mut r, &cam, &p, 0.001)));
+            truth.push(true);
+            let wrong = scene_points(&mut r, 1)[0];
+            data.push((p, observe(&mut r, &cam, &wrong, 0.0)));
+            truth.push(false);
+        }
+        let opts = RansacOptions {
+            threshold: 0.004,
+            seed: 9,
+            ..Default::default()
+        };
+        let res = ransac(&PnPEstimator::default(), &data, &opts).unwrap();
+        let (recall, false_pos) = recall_and_false(&res.inliers, &truth);
+        println!("MEASURE PnP recall {recall} false {false_pos}");
+        assert!(recall >= 0.95 && false_pos <= 5, "{recall} {false_pos}");
+        check_iterations(&res, &opts, 3);
+        let rot_err = rotation_angle(&(res.model.rotation.transpose() * cam.rotation));
+        let t_err = (res.model.translation - cam.translation).norm();
+        println!("MEASURE PnP ransac rot {rot_err} t {t_err}");
+        assert!(rot_err < 2e-3 && t_err < 0.02, "{rot_err} {t_err}");
+    }
+}

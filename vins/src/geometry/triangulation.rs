@@ -1,0 +1,374 @@
+//! Triangulation of a 3-D point from two or more calibrated views.
+//!
+//! # Conventions
+//!
+//! Each view `i` has a pose `T_cw,i = (R_i, t_i)` mapping world points into the camera
+//! (`X_c = R_i X_w + t_i`) and an observation `f_i` — either a unit bearing or the
+//! normalised homogeneous image coordinate `(x, y, 1) = K⁻¹ (u, v, 1)`; only the direction
+//! matters, except for the reprojection refinement which works on the normalised image
+//! plane and needs `f_i.z > 0`.
+//!
+//! # Methods
+//!
+//! * Linear DLT ([`triangulate_dlt`]): `f_i × (R_i X + t_i) = 0` gives
+//!   `[f_i]ₓ [R_i | t_i] X̃ = 0` (3 rows, rank 2, per view); `X̃` is the right singular vector
+//!   of the stacked `3n×4` matrix for the smallest singular value, `X = X̃_{0..3} / X̃_3`.
+//! * Parallax ([`parallax_deg`]): the largest angle between two viewing rays expressed in
+//!   the world, `∠(R_iᵀ f_i, R_jᵀ f_j)` (rotation-compensated, independent of `X`).
+//! * Depth: `d_i = (R_i X + t_i) · f_i / |f_i|` (distance along the ray; must be > 0).
+//! * Gauss–Newton refinement ([`refine_point`]) of `Σ |π(R_i X + t_i) − π(f_i)|²` over the
+//!   3 coordinates of `X`, with `π(p) = (p_x/p_z, p_y/p_z)` and Jacobian
+//!   `∂π/∂p · R_i`, `∂π/∂p = [[1/z, 0, −x/z²], [0, 1/z, −y/z²]]`.
+
+use super::error::{GeometryError, Result};
+use super::linalg::right_singular;
+use super::pose::{is_finite3, skew, Pose};
+use nalgebra::{DMatrix, Matrix2x3, Matrix3, Vector2, Vector3};
+
+/// Options of [`triangulate`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TriangulationOptions {
+    /// Minimum parallax angle in degrees (default 1°); below it the depth is unobservable
+    /// and [`GeometryError::InsufficientParallax`] is returned.
+    pub min_parallax_deg: f64,
+    /// Require positive depth in every view (default `true`).
+    pub check_depth: bool,
+    /// Refine the DLT point by Gauss–Newton on the reprojection error (default `false`).
+    pub refine: bool,
+    /// Maximum number of Gauss–Newton iterations (default 10).
+    pub max_iterations: usize,
+}
+
+impl Default for TriangulationOptions {
+    fn default() -> Self {
+        Self {
+            min_parallax_deg: 1.0,
+            check_depth: true,
+            refine: false,
+            max_iterations: 10,
+        }
+    }
+}
+
+/// A triangulated point with its quality measures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TriangulatedPoint {
+    /// Point in the world frame.
+    pub point: Vector3<f64>,
+    /// Largest parallax angle between two rays, degrees.
+    pub parallax_deg: f64,
+    /// Depth along each ray (same order as the views).
+    pub depths: Vec<f64>,
+}
+
+fn check_views(poses: &[Pose], observations: &[Vector3<f64>]) -> Result<()> {
+    if poses.len() != observations.len() {
+        return Err(GeometryError::LengthMismatch {
+            left: poses.len(),
+            right: observations.len(),
+        });
+    }
+    if poses.len() < 2 {
+        return Err(GeometryError::NotEnoughData {
+            needed: 2,
+            got: poses.len(),
+        });
+    }
+    if !observations.iter().all(|f| is_finite3(f) && f.norm() > 0.0)
+        || !poses
+            .iter()
+            .all(|p| is_finite3(&p.translation) && p.rotation.iter().all(|x| x.is_finite()))
+    {
+        return Err(GeometryError::InvalidInput(
+            "non-finite pose or zero/non-finite observation",
+        ));
+    }
+    Ok(())
+}
+
+/// Linear (DLT) triangulation, see the module docs. Errors: fewer than 2 views, invalid
+/// input, or a point at infinity ([`GeometryError::Degenerate`]).
+pub fn triangulate_dlt(poses: &[Pose], observations: &[Vector3<f64>]) -> Result<Vector3<f64>> {
+    check_views(poses, observations)?;
+    let mut a = DMatrix::zeros(3 * poses.len(), 4);
+    for (i, (pose, f)) in poses.iter().zip(observations).enumerate() {
+        let s = skew(&f.normalize());
+        let sr = s * pose.rotation;
+        let st = s * pose.translation;
+        for r in 0..3 {
+            for c in 0..3 {
+                a[(3 * i + r, c)] = sr[(r, c)];
+            }
+            a[(3 * i + r, 3)] = st[r];
+        }
+    }
+    let (v, _s) = right_singular(&a)?;
+    let xh = v.column(3);
+    let xyz = Vector3::new(xh[0], xh[1], xh[2]);
+    if xh[3].abs() <= 1e-12 * xyz.norm() {
+        return Err(GeometryError::Degenerate("point at infinity"));
+    }
+    Ok(xyz / xh[3])
+}
+
+/// Largest angle (degrees) between two viewing rays expressed in the world frame,
+/// `max_{i<j} ∠(R_iᵀ f_i, R_jᵀ f_j)`.
+pub fn parallax_deg(poses: &[Pose], observations: &[Vector3<f64>]) -> f64 {
+    let rays: Vec<Vector3<f64>> = poses
+        .iter()
+        .zip(observations)
+        .map(|(p, f)| p.rotation.transpose() * f.normalize())
+        .collect();
+    let mut best: f64 = 0.0;
+    for i in 0..rays.len() {
+        for j in i + 1..rays.len() {
+            let ang = rays[i].cross(&rays[j]).norm().atan2(rays[i].dot(&rays[j]));
+            best = best.max(ang);
+        }
+    }
+    best.to_degrees()
+}
+
+/// Depth of `point` along the ray `f` of the camera `pose`: `(R X + t) · f / |f|`.
+pub fn depth_along_ray(pose: &Pose, observation: &Vector3<f64>, point: &Vector3<f64>) -> f64 {
+    pose.transform_point(point).dot(&observation.normalize())
+}
+
+/// DLT triangulation with parallax and cheirality checks and optional Gauss–Newton
+/// refinement. Errors: [`GeometryError::InsufficientParallax`] if the parallax is below
+/// `options.min_parallax_deg`, [`GeometryError::NegativeDepth`] if `check_depth` and the
+/// point is behind a camera, plus the errors of [`triangulate_dlt`] / [`refine_point`].
+pub fn triangulate(
+    poses: &[Pose],
+    observations: &[Vector3<f64>],
+    options: &TriangulationOptions,
+) -> Result<TriangulatedPoint> {
+    check_views(poses, observations)?;
+    let parallax = parallax_deg(poses, observations);
+    if parallax < options.min_parallax_deg {
+        return Err(GeometryError::InsufficientParallax {
+            parallax_deg: parallax,
+            min_parallax_deg: options.min_parallax_deg,
+        });
+    }
+    let mut point = triangulate_dlt(poses, observations)?;
+    let depths_of = |p: &Vector3<f64>| -> Vec<f64> {
+        poses
+            .iter()
+            .zip(observations)
+            .map(|(pose, f)| depth_along_ray(pose, f, p))
+            .collect()
+    };
+    if options.check_depth && depths_of(&point).iter().any(|d| *d <= 0.0) {
+        return Err(GeometryError::NegativeDepth);
+    }
+    if options.refine {
+        point = refine_point(poses, observations, &point, options.max_iterations)?;
+    }
+    let depths = depths_of(&point);
+    if options.check_depth && depths.iter().any(|d| *d <= 0.0) {
+        return Err(GeometryError::NegativeDepth);
+    }
+    Ok(TriangulatedPoint {
+        point,
+        parallax_deg: parallax,
+        depths,
+    })
+}
+
+/// Sum of squared reprojection errors on the normalised image plane, or `None` if the point
+/// is behind a camera.
+fn reprojection_cost(poses: &[Pose], uv: &[Vector2<f64>], x: &Vector3<f64>) -> Option<f64> {
+    let mut cost = 0.0;
+    for (pose, m) in poses.iter().zip(uv) {
+        let p = pose.transform_point(x);
+        if p.z <= 0.0 {
+            return None;
+        }
+        cost += (Vector2::new(p.x / p.z, p.y / p.z) - m).norm_squared();
+    }
+    Some(cost)
+}
+
+/// Gauss–Newton refinement of a point minimising the normalised-plane reprojection error
+/// (see module docs), at most `max_iterations` steps; a step that increases the cost is
+/// rejected and ends the iteration. Errors: observations with `z ≤ 0`
+/// ([`GeometryError::InvalidInput`]), the initial point behind a camera
+/// ([`GeometryError::NegativeDepth`]) or a singular normal matrix.
+pub fn refine_point(
+    poses: &[Pose],
+    observations: &[Vector3<f64>],
+    initial: &Vector3<f64>,
+    max_iterations: usize,
+) -> Result<Vector3<f64>> {
+    check_views(poses, observations)?;
+    if observations.iter().any(|f| f.z <= 0.0) {
+        return Err(GeometryError::InvalidInput(
+            "reprojection refinement needs observations with z > 0",
+        ));
+    }
+    let uv: Vec<Vector2<f64>> = observations
+        .iter()
+        .map(|f| Vector2::new(f.x / f.z, f.y / f.z))
+        .collect();
+    let mut x = *initial;
+    let mut cost = reprojection_cost(poses, &uv, &x).ok_or(GeometryError::NegativeDepth)?;
+    for _ in 0..max_iterations {
+        let mut h = Matrix3::zeros();
+        let mut g = Vector3::zeros();
+        for (pose, m) in poses.iter().zip(&uv) {
+            let p = pose.transform_point(&x);
+            let iz = 1.0 / p.z;
+            let r = Vector2::new(p.x * iz, p.y * iz) - m;
+            let dpi = Matrix2x3::new(iz, 0.0, -p.x * iz * iz, 0.0, iz, -p.y * iz * iz);
+            let j = dpi * pose.rotation;
+            h += j.transpose() * j;
+            g += j.transpose() * r;
+        }
+        let chol = h.cholesky().ok_or(GeometryError::Numerical(
+            "singular triangulation normal matrix",
+        ))?;
+        let delta = -chol.solve(&g);
+        let candidate = x + delta;
+        match reprojection_cost(poses, &uv, &candidate) {
+            Some(c) if c <= cost => {
+                x = candidate;
+                cost = c;
+            }
+            _ => break,
+        }
+        if delta.norm() <= 1e-14 * (1.0 + x.norm()) {
+            break;
+        }
+    }
+    Ok(x)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::super::test_util::{observe, random_camera, rng, scene_points};
+    use super::*;
+
+    #[test]
+    fn dlt_recovers_point_noise_free_two_and_many_views() {
+        let mut r = rng(31);
+        let mut tested = 0;
+        for n_views in [2usize, 5] {
+            for _ in 0..20 {
+                let x = scene_points(&mut r, 1)[0];
+                let poses: Vec<Pose> = (0..n_views).map(|_| random_camera(&mut r)).collect();
+                let obs: Vec<_> = poses.iter().map(|p| observe(&mut r, p, &x, 0.0)).collect();
+                let t = triangulate(
+                    &poses,
+                    &obs,
+                    &TriangulationOptions {
+                        min_parallax_deg: 0.5,
+                        ..Default::default()
+                    },
+                );
+                let t = match t {
+                    Ok(t) => t,
+                    Err(GeometryError::InsufficientParallax { .. }) => continue,
+                    Err(e) => panic!("{e}"),
+                };
+                assert!(
+                    (t.point - x).norm() < 1e-9 * x.norm(),
+                    "{}",
+                    (t.point - x).norm()
+                );
+                assert!(t.depths.iter().all(|d| *d > 0.0));
+                let refined = refine_point(&poses, &obs, &t.point, 5).unwrap();
+                assert!((refined - x).norm() < 1e-9 * x.norm());
+                tested += 1;
+            }
+        }
+        assert!(tested >= 30, "{tested}");
+    }
+
+    #[test]
+    fn triangulation_error_grows_with_noise_and_gn_helps() {
+        let mut errs = Vec::new();
+        for sigma in [0.002, 0.004] {
+            let mut r = rng(32);
+            let (mut e_dlt, mut e_gn) = (0.0, 0.0);
+            let trials = 300;
+            for _ in 0..trials {
+                let x = scene_points(&mut r, 1)[0];
+                // Wide baseline stereo-like rig: cameras 2 m apart, looking at the scene.
+                let poses = [
+                    Pose::new(Matrix3::identity(), Vector3::new(1.0, 0.0, 0.0)),
+                    Pose::new(Matrix3::identity(), Vector3::new(-1.0, 0.0, 0.0)),
+                    Pose::new(Matrix3::identity(), Vector3::new(0.0, 1.0, 0.0)),
+                ];
+                let obs: Vec<_> = poses
+                    .iter()
+                    .map(|p| observe(&mut r, p, &x, sigma))
+                    .collect();
+                let opts = TriangulationOptions {
+                    refine: false,
+                    ..Default::default()
+                };
+                let dlt = triangulate(&poses, &obs, &opts).unwrap();
+                let gn = triangulate(
+                    &poses,
+                    &obs,
+                    &TriangulationOptions {
+                        refine: true,
+                        ..opts
+                    },
+                )
+                .unwrap();
+                e_dlt += (dlt.point - x).norm();
+                e_gn += (gn.point - x).norm();
+            }
+            errs.push((e_dlt / trials as f64, e_gn / trials as f64));
+        }
+        println!("MEASURE triangulation (dlt, gn) err sigma 0.002/0.004: {errs:?}");
+        let ratio = errs[1].0 / errs[0].0;
+        assert!((ratio - 2.0).abs() < 0.3, "{errs:?}");
+        // σ = 0.002 (1 px at f = 500) at 4–8 m depth with 2 m baseline: centimetre level.
+        assert!(errs[0].0 > 1e-3 && errs[0].0 < 5e-2, "{errs:?}");
+        assert!(
+            errs[0].1 <= errs[0].0 * 1.01 && errs[1].1 <= errs[1].0 * 1.01,
+            "{errs:?}"
+        );
+    }
+
+    #[test]
+    fn triangulation_reports_degenerate_cases() {
+        let x = Vector3::new(0.3, -0.2, 5.0);
+        let mut r = rng(33);
+        // Zero baseline: two cameras at the same centre, different orientation.
+        let p1 = Pose::identity();
+        let rot = super::super::pose::so3_exp(&Vector3::new(0.0, 0.1, 0.0));
+        let p2 = Pose::new(rot, Vector3::zeros());
+        let obs = [observe(&mut r, &p1, &x, 0.0), observe(&mut r, &p2, &x, 0.0)];
+        match triangulate(&[p1, p2], &obs, &TriangulationOptions::default()) {
+            Err(GeometryError::InsufficientParallax { parallax_deg, .. }) => {
+                assert!(parallax_deg < 1e-6)
+            }
+            other => panic!("{other:?}"),
+        }
+        // Rays that intersect behind the cameras.
+        let q1 = Pose::new(Matrix3::identity(), Vector3::new(0.5, 0.0, 0.0));
+        let q2 = Pose::new(Matrix3::identity(), Vector3::new(-0.5, 0.0, 0.0));
+        let behind = Vector3::new(0.0, 0.0, -5.0);
+        let fb = [
+            q1.transform_point(&behind) * -1.0,
+            q2.transform_point(&behind) * -1.0,
+        ];
+        assert_eq!(
+            triangulate(&[q1, q2], &fb, &TriangulationOptions::default()),
+            Err(GeometryError::NegativeDepth)
+        );
+        assert!(matches!(
+            triangulate_dlt(&[p1], &obs[..1]),
+            Err(GeometryError::NotEnoughData { .. })
+        ));
+        assert!(matches!(
+            triangulate_dlt(&[p1, p2], &obs[..1]),
+            Err(GeometryError::LengthMismatch { .. })
+        ));
+    }
+}
