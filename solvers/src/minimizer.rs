@@ -51,6 +51,8 @@ impl Minimizer<'_, '_> {
         let mut jacobian: BlockSparseMatrix = program.jacobian_structure().create_matrix();
         let mut gradient = vec![0.0; n];
         let mut scale = vec![1.0; n];
+        // diag(JᵀJ) of the scaled Jacobian, for the strategy.
+        let mut column_norms = vec![0.0; n];
         let mut step = vec![0.0; n];
         let mut delta = vec![0.0; n];
         let mut model = vec![0.0; m];
@@ -68,7 +70,7 @@ impl Minimizer<'_, '_> {
         summary.final_cost = cost;
         jacobian.transpose_multiply(&residuals, &mut gradient);
         let mut gradient_max_norm = self.projected_gradient_max_norm(x, &gradient, &mut work, &mut delta);
-        self.compute_scale(&jacobian, &mut scale);
+        self.compute_scale(&jacobian, &mut scale, &mut column_norms);
 
         let mut iteration = IterationSummary {
             iteration: 0,
@@ -117,7 +119,7 @@ impl Minimizer<'_, '_> {
             let t = Instant::now();
             let outcome =
                 self.strategy
-                    .compute_step(&jacobian, &residuals, self.linear_solver.as_mut(), &mut step);
+                    .compute_step(&jacobian, &residuals, &column_norms, self.linear_solver.as_mut(), &mut step);
             let solve_time = t.elapsed().as_secs_f64();
             summary.times.linear_solver_s += solve_time;
             summary.num_linear_solves += 1;
@@ -250,7 +252,7 @@ impl Minimizer<'_, '_> {
                 }
                 jacobian_scaled = false;
                 jacobian.transpose_multiply(&residuals, &mut gradient);
-                self.compute_scale(&jacobian, &mut scale);
+                self.compute_scale(&jacobian, &mut scale, &mut column_norms);
                 gradient_max_norm = self.projected_gradient_max_norm(x, &gradient, &mut work, &mut delta);
                 self.strategy.step_accepted(quality);
                 summary.num_successful_steps += 1;
@@ -316,15 +318,16 @@ impl Minimizer<'_, '_> {
         }
     }
 
-    /// Jacobi scaling `1 / (1 + ‖Jⱼ‖)` (or ones).
-    fn compute_scale(&self, jacobian: &BlockSparseMatrix, scale: &mut [f64]) {
+    /// Jacobi scaling `sⱼ = 1 / (1 + ‖Jⱼ‖)` (or ones), and `diag((JS)ᵀ(JS)) = sⱼ² ‖Jⱼ‖²`.
+    fn compute_scale(&self, jacobian: &BlockSparseMatrix, scale: &mut [f64], column_norms: &mut [f64]) {
+        jacobian.squared_column_norms(column_norms);
         if !self.options.jacobi_scaling {
             scale.fill(1.0);
             return;
         }
-        jacobian.squared_column_norms(scale);
-        for s in scale.iter_mut() {
-            *s = 1.0 / (1.0 + s.sqrt());
+        for (s, c) in scale.iter_mut().zip(column_norms.iter_mut()) {
+            *s = 1.0 / (1.0 + c.sqrt());
+            *c *= *s * *s;
         }
     }
 

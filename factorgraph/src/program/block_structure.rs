@@ -2,6 +2,8 @@
 
 use std::sync::Arc;
 
+use rayon::prelude::*;
+
 use crate::SparseMatrix;
 
 /// A column (or row) block: `size` scalars starting at scalar index `position`.
@@ -42,10 +44,15 @@ pub struct BlockStructure {
     pub cols: Vec<Block>,
     /// Row blocks.
     pub rows: Vec<RowBlock>,
+    /// Per column block: `(row block, value offset)` of its cells, in row order.
+    columns: Vec<Vec<(usize, usize)>>,
     num_rows: usize,
     num_cols: usize,
     num_values: usize,
 }
+
+/// Row blocks per parallel task in the matrix-vector products.
+const ROWS_PER_TASK: usize = 512;
 
 impl BlockStructure {
     /// Builds a structure from column block sizes and, per row block, its size and the column
@@ -76,8 +83,15 @@ impl BlockStructure {
             });
             row_position += size;
         }
+        let mut columns: Vec<Vec<(usize, usize)>> = vec![Vec::new(); cols.len()];
+        for (r, row) in row_blocks.iter().enumerate() {
+            for c in &row.cells {
+                columns[c.col].push((r, c.offset));
+            }
+        }
         Self {
             cols,
+            columns,
             rows: row_blocks,
             num_rows: row_position,
             num_cols,
@@ -160,77 +174,135 @@ impl BlockSparseMatrix {
         &self.values[c.offset..c.offset + r.block.size * s.cols[c.col].size]
     }
 
-    /// `y = A x`.
+    /// Splits `y` (one entry per scalar row) into the slices of consecutive row-block groups.
+    fn row_groups<'a>(&self, y: &'a mut [f64]) -> Vec<(std::ops::Range<usize>, &'a mut [f64])> {
+        let s = &*self.structure;
+        let mut out = Vec::with_capacity(s.rows.len() / ROWS_PER_TASK + 1);
+        let mut rest: &mut [f64] = y;
+        let mut start = 0;
+        while start < s.rows.len() {
+            let end = (start + ROWS_PER_TASK).min(s.rows.len());
+            let len: usize = s.rows[start..end].iter().map(|r| r.block.size).sum();
+            let (mine, tail) = std::mem::take(&mut rest).split_at_mut(len);
+            out.push((start..end, mine));
+            rest = tail;
+            start = end;
+        }
+        out
+    }
+
+    /// Splits `y` (one entry per scalar column) into per-column-block slices.
+    fn column_slices<'a>(&self, y: &'a mut [f64]) -> Vec<&'a mut [f64]> {
+        let mut out = Vec::with_capacity(self.structure.cols.len());
+        let mut rest: &mut [f64] = y;
+        for c in &self.structure.cols {
+            let (mine, tail) = std::mem::take(&mut rest).split_at_mut(c.size);
+            out.push(mine);
+            rest = tail;
+        }
+        out
+    }
+
+    /// `y = A x`, in parallel over row blocks.
     pub fn multiply(&self, x: &[f64], y: &mut [f64]) {
         let s = &*self.structure;
-        for row in &s.rows {
-            let out = &mut y[row.block.position..row.block.position + row.block.size];
-            out.fill(0.0);
-            for cell in &row.cells {
-                let col = s.cols[cell.col];
-                let xs = &x[col.position..col.position + col.size];
-                let vals = &self.values[cell.offset..cell.offset + row.block.size * col.size];
-                for (i, o) in out.iter_mut().enumerate() {
-                    let r = &vals[i * col.size..(i + 1) * col.size];
-                    *o += r.iter().zip(xs).map(|(a, b)| a * b).sum::<f64>();
+        let values = &self.values;
+        self.row_groups(y).into_par_iter().for_each(|(rows, out)| {
+            let base = s.rows[rows.start].block.position;
+            for row in &s.rows[rows] {
+                let p = row.block.position - base;
+                let out = &mut out[p..p + row.block.size];
+                out.fill(0.0);
+                for cell in &row.cells {
+                    let col = s.cols[cell.col];
+                    let xs = &x[col.position..col.position + col.size];
+                    let vals = &values[cell.offset..cell.offset + row.block.size * col.size];
+                    for (o, r) in out.iter_mut().zip(vals.chunks_exact(col.size)) {
+                        *o += r.iter().zip(xs).map(|(a, b)| a * b).sum::<f64>();
+                    }
                 }
             }
-        }
+        });
     }
 
-    /// `y = Aᵀ x`.
+    /// `y = Aᵀ x`, in parallel over column blocks (each sums its cells in row order, so the
+    /// result does not depend on the thread count).
     pub fn transpose_multiply(&self, x: &[f64], y: &mut [f64]) {
         let s = &*self.structure;
-        y.fill(0.0);
-        for row in &s.rows {
-            let xs = &x[row.block.position..row.block.position + row.block.size];
-            for cell in &row.cells {
-                let col = s.cols[cell.col];
-                let vals = &self.values[cell.offset..cell.offset + row.block.size * col.size];
-                let out = &mut y[col.position..col.position + col.size];
-                for (i, xi) in xs.iter().enumerate() {
-                    let r = &vals[i * col.size..(i + 1) * col.size];
-                    for (o, a) in out.iter_mut().zip(r) {
-                        *o += a * xi;
+        let values = &self.values;
+        self.column_slices(y)
+            .into_par_iter()
+            .with_min_len(64)
+            .enumerate()
+            .for_each(|(c, out)| {
+                out.fill(0.0);
+                let size = s.cols[c].size;
+                for &(r, offset) in &s.columns[c] {
+                    let row = s.rows[r].block;
+                    let xs = &x[row.position..row.position + row.size];
+                    let vals = &values[offset..offset + row.size * size];
+                    for (xi, rv) in xs.iter().zip(vals.chunks_exact(size)) {
+                        for (o, a) in out.iter_mut().zip(rv) {
+                            *o += a * xi;
+                        }
                     }
                 }
-            }
-        }
+            });
     }
 
-    /// `out[j] = Σᵢ A_ij²` (squared column norms).
+    /// `out[j] = Σᵢ A_ij²` (squared column norms), in parallel over column blocks.
     pub fn squared_column_norms(&self, out: &mut [f64]) {
         let s = &*self.structure;
-        out.fill(0.0);
-        for row in &s.rows {
-            for cell in &row.cells {
-                let col = s.cols[cell.col];
-                let vals = &self.values[cell.offset..cell.offset + row.block.size * col.size];
-                let o = &mut out[col.position..col.position + col.size];
-                for r in vals.chunks_exact(col.size) {
-                    for (oj, a) in o.iter_mut().zip(r) {
-                        *oj += a * a;
+        let values = &self.values;
+        self.column_slices(out)
+            .into_par_iter()
+            .with_min_len(64)
+            .enumerate()
+            .for_each(|(c, o)| {
+                o.fill(0.0);
+                let size = s.cols[c].size;
+                for &(r, offset) in &s.columns[c] {
+                    let rows = s.rows[r].block.size;
+                    for rv in values[offset..offset + rows * size].chunks_exact(size) {
+                        for (oj, a) in o.iter_mut().zip(rv) {
+                            *oj += a * a;
+                        }
                     }
                 }
-            }
-        }
+            });
     }
 
-    /// `A ← A · diag(scale)`.
+    /// `A ← A · diag(scale)`, in parallel over row blocks.
     pub fn scale_columns(&mut self, scale: &[f64]) {
-        let s = &*self.structure;
-        for row in &s.rows {
-            for cell in &row.cells {
-                let col = s.cols[cell.col];
-                let sc = &scale[col.position..col.position + col.size];
-                let vals = &mut self.values[cell.offset..cell.offset + row.block.size * col.size];
-                for r in vals.chunks_exact_mut(col.size) {
-                    for (a, s) in r.iter_mut().zip(sc) {
-                        *a *= s;
+        let s = Arc::clone(&self.structure);
+        let mut groups: Vec<(std::ops::Range<usize>, &mut [f64])> = Vec::new();
+        let mut rest: &mut [f64] = &mut self.values;
+        let mut consumed = 0;
+        let mut start = 0;
+        while start < s.rows.len() {
+            let end = (start + ROWS_PER_TASK).min(s.rows.len());
+            let hi = s.row_values_end(end - 1);
+            let (mine, tail) = std::mem::take(&mut rest).split_at_mut(hi - consumed);
+            groups.push((start..end, mine));
+            rest = tail;
+            start = end;
+            consumed = hi;
+        }
+        groups.into_par_iter().for_each(|(rows, vals)| {
+            let base = s.row_values_start(rows.start);
+            for row in &s.rows[rows] {
+                for cell in &row.cells {
+                    let col = s.cols[cell.col];
+                    let sc = &scale[col.position..col.position + col.size];
+                    let o = cell.offset - base;
+                    for r in vals[o..o + row.block.size * col.size].chunks_exact_mut(col.size) {
+                        for (a, s) in r.iter_mut().zip(sc) {
+                            *a *= s;
+                        }
                     }
                 }
             }
-        }
+        });
     }
 
     /// The matrix in compressed-row form.

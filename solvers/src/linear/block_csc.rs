@@ -23,6 +23,11 @@ pub(crate) struct SymmetricBlockPattern {
     /// Per column block: sorted off-diagonal row blocks.
     pub neighbours: Vec<Vec<usize>>,
     prefixes: Vec<Vec<usize>>,
+    /// Per column block J: offset of its diagonal block, then of each neighbour block, in the
+    /// block-contiguous storage (each block row-major `size_I × size_J`, diagonal blocks square).
+    block_offsets: Vec<Vec<usize>>,
+    /// Length of the block-contiguous storage.
+    pub block_storage_len: usize,
     /// CSC column pointers.
     pub col_ptr: Vec<usize>,
     /// CSC row indices.
@@ -55,6 +60,18 @@ impl SymmetricBlockPattern {
                     .collect()
             })
             .collect();
+        let mut block_offsets = Vec::with_capacity(sizes.len());
+        let mut acc = 0;
+        for (jb, &sj) in sizes.iter().enumerate() {
+            let mut offs = Vec::with_capacity(neighbours[jb].len() + 1);
+            offs.push(acc);
+            acc += sj * sj;
+            for &ib in &neighbours[jb] {
+                offs.push(acc);
+                acc += sizes[ib] * sj;
+            }
+            block_offsets.push(offs);
+        }
         let mut col_ptr = Vec::with_capacity(p + 1);
         let mut row_idx = Vec::new();
         col_ptr.push(0);
@@ -72,6 +89,8 @@ impl SymmetricBlockPattern {
             positions,
             neighbours,
             prefixes,
+            block_offsets,
+            block_storage_len: acc,
             col_ptr,
             row_idx,
         }
@@ -100,6 +119,76 @@ impl SymmetricBlockPattern {
             i,
             prefix: Some(self.prefixes[j][k]),
         })
+    }
+
+    /// Offset in the block-contiguous storage of block `(a, b)` stored with the larger index as
+    /// its row block; `None` if absent.
+    #[inline]
+    pub fn block_offset(&self, a: usize, b: usize) -> Option<usize> {
+        let (i, j) = if a >= b { (a, b) } else { (b, a) };
+        if i == j {
+            return Some(self.block_offsets[j][0]);
+        }
+        let k = self.neighbours[j].binary_search(&i).ok()?;
+        Some(self.block_offsets[j][k + 1])
+    }
+
+    /// Offset of the (square) diagonal block `j` in the block-contiguous storage.
+    #[inline]
+    pub fn diagonal_block_offset(&self, j: usize) -> usize {
+        self.block_offsets[j][0]
+    }
+
+    /// Copies the block-contiguous storage into CSC lower-triangle values.
+    pub fn blocks_to_csc(&self, blocks: &[f64], values: &mut [f64]) {
+        for (jb, &sj) in self.sizes.iter().enumerate() {
+            let offs = &self.block_offsets[jb];
+            for jj in 0..sj {
+                let mut k = self.col_ptr[self.positions[jb] + jj];
+                let diag = &blocks[offs[0]..offs[0] + sj * sj];
+                for ii in jj..sj {
+                    values[k] = diag[ii * sj + jj];
+                    k += 1;
+                }
+                for (n, &ib) in self.neighbours[jb].iter().enumerate() {
+                    let si = self.sizes[ib];
+                    let blk = &blocks[offs[n + 1]..offs[n + 1] + si * sj];
+                    for ii in 0..si {
+                        values[k] = blk[ii * sj + jj];
+                        k += 1;
+                    }
+                }
+            }
+        }
+    }
+
+    /// The full symmetric matrix, dense row-major, from block-contiguous storage (lower blocks).
+    pub fn blocks_to_dense(&self, blocks: &[f64]) -> Vec<f64> {
+        let n = self.dim();
+        let mut dense = vec![0.0; n * n];
+        for (jb, &sj) in self.sizes.iter().enumerate() {
+            let offs = &self.block_offsets[jb];
+            let pj = self.positions[jb];
+            for ii in 0..sj {
+                for jj in 0..=ii {
+                    let v = blocks[offs[0] + ii * sj + jj];
+                    dense[(pj + ii) * n + pj + jj] = v;
+                    dense[(pj + jj) * n + pj + ii] = v;
+                }
+            }
+            for (k, &ib) in self.neighbours[jb].iter().enumerate() {
+                let si = self.sizes[ib];
+                let pi = self.positions[ib];
+                for ii in 0..si {
+                    for jj in 0..sj {
+                        let v = blocks[offs[k + 1] + ii * sj + jj];
+                        dense[(pi + ii) * n + pj + jj] = v;
+                        dense[(pj + jj) * n + pi + ii] = v;
+                    }
+                }
+            }
+        }
+        dense
     }
 
     /// Index of scalar entry `(ii, jj)` of block `loc` (`ii ≥ jj` on the diagonal).

@@ -59,13 +59,12 @@ impl DoglegStrategy {
         &mut self,
         jacobian: &BlockSparseMatrix,
         residuals: &[f64],
+        column_norms: &[f64],
         linear_solver: &mut dyn LinearSolver,
     ) -> StepOutcome {
         let n = jacobian.num_cols();
         self.diagonal.resize(n, 0.0);
-        jacobian.squared_column_norms(&mut self.diagonal);
-        let norms: Vec<f64> = self
-            .diagonal
+        let norms: Vec<f64> = column_norms
             .iter()
             .map(|d| d.clamp(self.min_diagonal, self.max_diagonal))
             .collect();
@@ -107,6 +106,7 @@ impl Strategy for DoglegStrategy {
         &mut self,
         jacobian: &BlockSparseMatrix,
         residuals: &[f64],
+        column_norms: &[f64],
         linear_solver: &mut dyn LinearSolver,
         step: &mut [f64],
     ) -> StepOutcome {
@@ -115,7 +115,7 @@ impl Strategy for DoglegStrategy {
         if !self.reuse {
             self.gradient.resize(n, 0.0);
             jacobian.transpose_multiply(residuals, &mut self.gradient);
-            match self.compute_gauss_newton(jacobian, residuals, linear_solver) {
+            match self.compute_gauss_newton(jacobian, residuals, column_norms, linear_solver) {
                 StepOutcome::Ok {
                     linear_solver_iterations,
                 } => iterations = linear_solver_iterations,

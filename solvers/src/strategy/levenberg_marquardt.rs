@@ -39,15 +39,17 @@ impl Strategy for LevenbergMarquardtStrategy {
         &mut self,
         jacobian: &BlockSparseMatrix,
         residuals: &[f64],
+        column_norms: &[f64],
         linear_solver: &mut dyn LinearSolver,
         step: &mut [f64],
     ) -> StepOutcome {
         let n = jacobian.num_cols();
-        self.diagonal.resize(n, 0.0);
-        jacobian.squared_column_norms(&mut self.diagonal);
-        for d in &mut self.diagonal {
-            *d = (d.clamp(self.min_diagonal, self.max_diagonal) / self.radius).sqrt();
-        }
+        self.diagonal.clear();
+        self.diagonal.extend(
+            column_norms
+                .iter()
+                .map(|d| (d.clamp(self.min_diagonal, self.max_diagonal) / self.radius).sqrt()),
+        );
         self.rhs.clear();
         self.rhs.extend(residuals.iter().map(|r| -r));
         match linear_solver.solve(jacobian, &self.rhs, &self.diagonal, step) {

@@ -26,11 +26,13 @@ pub(crate) enum StepOutcome {
 /// A trust-region strategy (Ceres' `TrustRegionStrategy`).
 pub(crate) trait Strategy: Send {
     /// Computes `step` (in the scaled coordinates of `jacobian`) for the model
-    /// `½‖J step + r‖²` within the current radius.
+    /// `½‖J step + r‖²` within the current radius. `column_norms` holds `diag(JᵀJ)` of the
+    /// (scaled) Jacobian.
     fn compute_step(
         &mut self,
         jacobian: &BlockSparseMatrix,
         residuals: &[f64],
+        column_norms: &[f64],
         linear_solver: &mut dyn LinearSolver,
         step: &mut [f64],
     ) -> StepOutcome;

@@ -21,12 +21,28 @@ use super::structure::SchurStructure;
 use crate::linear::block_csc::SymmetricBlockPattern;
 use crate::linear::LinearSolverError;
 
-/// Where the eliminator writes S.
+/// Where the eliminator writes S: block-contiguous storage, each block row-major with the larger
+/// f index as its row block.
 pub(crate) enum SchurTarget<'a> {
-    /// The full reduced matrix (lower triangle of the pattern).
+    /// Every block of the pattern (the pattern's block storage).
     Full(&'a SymmetricBlockPattern),
-    /// Only its diagonal blocks, each stored square and row-major at `offsets[f]`.
+    /// Only the diagonal blocks, each square at `offsets[f]`.
     Diagonal(&'a [usize]),
+}
+
+impl SchurTarget<'_> {
+    /// Offset of block `(a, b)`, `a ≥ b`, if this target stores it.
+    #[inline(always)]
+    pub(crate) fn offset(&self, a: usize, b: usize) -> Option<usize> {
+        match self {
+            SchurTarget::Full(pattern) => pattern.block_offset(a, b),
+            SchurTarget::Diagonal(offsets) => (a == b).then(|| offsets[a]),
+        }
+    }
+
+    fn is_diagonal(&self) -> bool {
+        matches!(self, SchurTarget::Diagonal(_))
+    }
 }
 
 /// Per-solve numeric state of the elimination.
@@ -132,6 +148,26 @@ impl SchurEliminator {
             .enumerate()
             .map(|(k, (((g, ee), ge), (s, r)))| {
                 let mut scratch = Scratch::new(st);
+                let fixed = match (st.uniform_e, st.uniform_f) {
+                    (Some(3), Some(9)) => run_fixed::<3, 9>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge),
+                    (Some(3), Some(6)) => run_fixed::<3, 6>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge),
+                    (Some(3), Some(7)) => run_fixed::<3, 7>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge),
+                    (Some(1), Some(6)) => run_fixed::<1, 6>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge),
+                    (Some(3), Some(3)) => run_fixed::<3, 3>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge),
+                    (Some(2), Some(3)) => run_fixed::<2, 3>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge),
+                    _ => None,
+                };
+                if let Some(result) = fixed {
+                    if result.is_some() {
+                        return result;
+                    }
+                    if k == last {
+                        for row in st.extra_rows.clone() {
+                            add_row_ff(st, jacobian, b, row, &target, s, r, &mut scratch);
+                        }
+                    }
+                    return None;
+                }
                 let mut ee_pos = 0;
                 let mut ge_pos = 0;
                 for c in g.clone() {
@@ -186,22 +222,13 @@ impl SchurEliminator {
             rhs.iter_mut().zip(r).for_each(|(x, y)| *x += y);
         }
         let e_end = self.structure.e_end;
-        match target {
-            SchurTarget::Full(pattern) => {
-                for c in 0..pattern.dim() {
-                    let dc = d[e_end + c];
-                    s_values[pattern.diagonal_index(c)] += dc * dc;
-                }
-            }
-            SchurTarget::Diagonal(offsets) => {
-                let sizes = &self.structure.pattern.sizes;
-                let positions = &self.structure.pattern.positions;
-                for (f, &size) in sizes.iter().enumerate() {
-                    for i in 0..size {
-                        let dc = d[e_end + positions[f] + i];
-                        s_values[offsets[f] + i * size + i] += dc * dc;
-                    }
-                }
+        let sizes = &self.structure.pattern.sizes;
+        let positions = &self.structure.pattern.positions;
+        for (f, &size) in sizes.iter().enumerate() {
+            let Some(off) = target.offset(f, f) else { continue };
+            for i in 0..size {
+                let dc = d[e_end + positions[f] + i];
+                s_values[off + i * size + i] += dc * dc;
             }
         }
     }
@@ -267,6 +294,43 @@ impl SchurEliminator {
     }
 }
 
+/// Runs the fixed-size kernel over a group of chunks: `Some(None)` on success,
+/// `Some(Some(chunk))` if a chunk's `H_ee` is singular.
+#[allow(clippy::too_many_arguments)]
+fn run_fixed<const E: usize, const F: usize>(
+    st: &SchurStructure,
+    jacobian: &BlockSparseMatrix,
+    b: &[f64],
+    d: &[f64],
+    chunks: Range<usize>,
+    target: &SchurTarget<'_>,
+    s: &mut [f64],
+    rhs: &mut [f64],
+    ee: &mut [f64],
+    ge: &mut [f64],
+) -> Option<Option<usize>> {
+    let mut scratch = super::fixed::FixedScratch::<E, F>::new();
+    for (n, c) in chunks.enumerate() {
+        let ok = super::fixed::eliminate_chunk_fixed::<E, F>(
+            st,
+            jacobian,
+            b,
+            d,
+            c,
+            target,
+            s,
+            rhs,
+            &mut ee[n * E * E..(n + 1) * E * E],
+            &mut ge[n * E..(n + 1) * E],
+            &mut scratch,
+        );
+        if !ok {
+            return Some(Some(c));
+        }
+    }
+    Some(None)
+}
+
 /// Adds `Σ F_aᵀF_b` and `F_aᵀ b` of one row without an e-block.
 #[allow(clippy::too_many_arguments)]
 fn add_row_ff(
@@ -277,7 +341,7 @@ fn add_row_ff(
     target: &SchurTarget<'_>,
     s: &mut [f64],
     rhs: &mut [f64],
-    scratch: &mut Scratch,
+    _scratch: &mut Scratch,
 ) {
     let rb = &jacobian.structure.rows[row];
     let cols = &jacobian.structure.cols;
@@ -293,12 +357,12 @@ fn add_row_ff(
             let fb = cb.col - st.num_e_blocks;
             let sb = cols[cb.col].size;
             let vb = &jacobian.values[cb.offset..cb.offset + m * sb];
-            add_product(target, s, fa, fb, va, vb, m, sa, sb, &mut scratch.block);
+            add_product(target, s, fa, fb, va, vb, m, sa, sb);
         }
     }
 }
 
-/// `S_{fa fb} += Aᵀ B` (A: m×sa, B: m×sb), respecting the storage's triangle.
+/// `S_{fa fb} += Aᵀ B` (A: m×sa, B: m×sb), stored with the larger index as row block.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 fn add_product(
@@ -311,25 +375,10 @@ fn add_product(
     m: usize,
     sa: usize,
     sb: usize,
-    block: &mut [f64],
 ) {
-    match target {
-        SchurTarget::Full(pattern) => {
-            // Store with the larger index as the row block.
-            let (i, j, ai, bj, si, sj) = if fa >= fb { (fa, fb, a, b, sa, sb) } else { (fb, fa, b, a, sb, sa) };
-            let blk = &mut block[..si * sj];
-            blk.fill(0.0);
-            add_at_b(ai, bj, blk, m, si, sj);
-            if let Some(loc) = pattern.locate(i, j) {
-                pattern.add_block(s, loc, blk, 1.0);
-            }
-        }
-        SchurTarget::Diagonal(offsets) => {
-            if fa == fb {
-                let out = &mut s[offsets[fa]..offsets[fa] + sa * sa];
-                add_at_b(a, b, out, m, sa, sa);
-            }
-        }
+    let (i, j, ai, bj, si, sj) = if fa >= fb { (fa, fb, a, b, sa, sb) } else { (fb, fa, b, a, sb, sa) };
+    if let Some(off) = target.offset(i, j) {
+        add_at_b(ai, bj, &mut s[off..off + si * sj], m, si, sj);
     }
 }
 
@@ -394,7 +443,7 @@ fn eliminate_chunk(
                 let fb = cb.col - st.num_e_blocks;
                 let sb = f_sizes[fb];
                 let vb = &jacobian.values[cb.offset..cb.offset + m * sb];
-                add_product(target, s, fa, fb, va, vb, m, sa, sb, &mut scratch.block);
+                add_product(target, s, fa, fb, va, vb, m, sa, sb);
             }
         }
     }
@@ -429,29 +478,18 @@ fn eliminate_chunk(
         let sa = f_sizes[fa];
         let oa = scratch.f_offsets[la];
         let ma = &scratch.m[e * oa..e * oa + e * sa];
-        let range = match target {
-            SchurTarget::Full(_) => 0..=la,
-            SchurTarget::Diagonal(_) => la..=la,
-        };
-        for lb in range {
+        let first = if target.is_diagonal() { la } else { 0 };
+        for lb in first..=la {
             let fb = fs[lb];
             let sb = f_sizes[fb];
             let ob = scratch.f_offsets[lb];
             let wb = &scratch.w[e * ob..e * ob + e * sb];
-            // −M_aᵀ W_b, as rows of fa (fa ≥ fb since fs is sorted and lb ≤ la).
-            let blk = &mut scratch.block[..sa * sb];
-            blk.fill(0.0);
-            add_at_b(ma, wb, blk, e, sa, sb);
-            match target {
-                SchurTarget::Full(pattern) => {
-                    if let Some(loc) = pattern.locate(fa, fb) {
-                        pattern.add_block(s, loc, blk, -1.0);
-                    }
-                }
-                SchurTarget::Diagonal(offsets) => {
-                    let out = &mut s[offsets[fa]..offsets[fa] + sa * sa];
-                    out.iter_mut().zip(blk.iter()).for_each(|(o, v)| *o -= v);
-                }
+            // −M_aᵀ W_b, rows of fa (fa ≥ fb: fs is sorted and lb ≤ la).
+            if let Some(off) = target.offset(fa, fb) {
+                let blk = &mut scratch.block[..sa * sb];
+                blk.fill(0.0);
+                add_at_b(ma, wb, blk, e, sa, sb);
+                s[off..off + sa * sb].iter_mut().zip(blk.iter()).for_each(|(o, v)| *o -= v);
             }
         }
     }

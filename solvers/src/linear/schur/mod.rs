@@ -4,6 +4,7 @@
 //! without forming `S`, followed by back-substitution for the eliminated blocks.
 
 mod eliminator;
+mod fixed;
 mod iterative;
 mod small;
 mod structure;
@@ -41,6 +42,7 @@ pub(crate) struct SchurSolver {
 struct State {
     jacobian_structure: Arc<BlockStructure>,
     eliminator: SchurEliminator,
+    s_blocks: Vec<f64>,
     s_values: Vec<f64>,
     rhs: Vec<f64>,
     dense: Vec<f64>,
@@ -79,6 +81,7 @@ impl SchurSolver {
         self.state = Some(State {
             jacobian_structure: Arc::clone(&jacobian.structure),
             eliminator: SchurEliminator::new(Arc::clone(&structure), self.num_threads),
+            s_blocks: vec![0.0; structure.pattern.block_storage_len],
             s_values: vec![0.0; nnz],
             rhs: vec![0.0; nf],
             dense: Vec::new(),
@@ -108,13 +111,16 @@ impl LinearSolver for SchurSolver {
             b,
             d,
             SchurTarget::Full(pattern),
-            &mut state.s_values,
+            &mut state.s_blocks,
             &mut state.rhs,
         )?;
         match &mut state.cholesky {
-            Some(c) => c.factorize_and_solve(pattern, &state.s_values, &mut state.rhs)?,
+            Some(c) => {
+                pattern.blocks_to_csc(&state.s_blocks, &mut state.s_values);
+                c.factorize_and_solve(pattern, &state.s_values, &mut state.rhs)?
+            }
             None => {
-                state.dense = pattern.to_dense(&state.s_values);
+                state.dense = pattern.blocks_to_dense(&state.s_blocks);
                 dense_solve(&state.dense, pattern.dim(), &mut state.rhs, par)?;
             }
         }

@@ -43,6 +43,10 @@ pub(crate) struct SchurStructure {
     pub max_f: usize,
     /// Largest Σ f sizes of a chunk.
     pub max_chunk_f_width: usize,
+    /// The common size of all e-blocks, if they share one.
+    pub uniform_e: Option<usize>,
+    /// The common size of all f-blocks, if they share one.
+    pub uniform_f: Option<usize>,
 }
 
 impl SchurStructure {
@@ -167,7 +171,15 @@ impl SchurStructure {
             max_chunk_f_width = max_chunk_f_width.max(width);
         }
         e_offsets.push(acc);
+        let uniform = |mut sizes: std::vec::IntoIter<usize>| -> Option<usize> {
+            let first = sizes.next()?;
+            sizes.all(|s| s == first).then_some(first)
+        };
+        let uniform_e = uniform(chunks.iter().map(|c| j.cols[c.e_block].size).collect::<Vec<_>>().into_iter());
+        let uniform_f = uniform(f_sizes.clone().into_iter());
         Ok(Self {
+            uniform_e,
+            uniform_f,
             num_e_blocks,
             e_end,
             chunks,
