@@ -23,10 +23,14 @@
 //! rotation-compensated parallax `∠(x1, Rᵀ x2)` of the correspondences is too small.
 
 use super::error::{GeometryError, Result};
+use super::least_squares::{self, Tolerances};
 use super::linalg::{right_singular, svd3};
 use super::pose::{is_finite3, skew, Pose};
 use super::triangulation::{depth_along_ray, triangulate_dlt};
-use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
+use factorgraph::lie::quaternion_to_rotation_matrix;
+use factorgraph::manifold::{QuaternionManifold, SphereManifold};
+use factorgraph::{AutoDiffCostFunction, CostFunctor, Problem, Scalar};
+use nalgebra::{DMatrix, Matrix3, Vector2, Vector3};
 
 /// Relative singular-value threshold for the rank tests of the linear solvers.
 pub(crate) const RANK_TOL: f64 = 1e-10;
@@ -319,38 +323,76 @@ pub fn sampson_distance(e: &Matrix3<f64>, x1: &Vector3<f64>, x2: &Vector3<f64>) 
     num.abs() / den.sqrt()
 }
 
-/// Signed Sampson residual `x2ᵀ E x1 / sqrt((E x1)₀² + (E x1)₁² + (Eᵀ x2)₀² + (Eᵀ x2)₁²)`.
-fn signed_sampson(e: &Matrix3<f64>, x1: &Vector3<f64>, x2: &Vector3<f64>) -> f64 {
-    let ep = e * x1;
-    let etq = e.transpose() * x2;
-    let den = ep.x * ep.x + ep.y * ep.y + etq.x * etq.x + etq.y * etq.y;
-    if den <= 0.0 {
-        return 0.0;
-    }
-    x2.dot(&ep) / den.sqrt()
-}
-
-/// Relative pose after the 5-parameter update `δ = (φ, a, b)`:
-/// `R ← R Exp(φ)`, `t ← normalize(t + a b₁ + b b₂)` with `b₁, b₂ ⊥ t`.
-fn perturb_relative(pose: &Pose, d: &[f64; 5]) -> Pose {
-    let t = pose.translation.normalize();
-    let helper = if t.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let b1 = t.cross(&helper).normalize();
-    let b2 = t.cross(&b1);
-    let r = pose.rotation * super::pose::so3_exp(&Vector3::new(d[0], d[1], d[2]));
-    Pose::new(r, (t + d[3] * b1 + d[4] * b2).normalize())
-}
-
-/// Levenberg–Marquardt refinement of a relative pose `T_21` (`|t| = 1`) minimising the sum
-/// of squared Sampson distances `Σ sampson(E(R, t), x1_i, x2_i)²` over the 5 degrees of
-/// freedom (rotation: right perturbation `R Exp(φ)`; translation direction: 2-D tangent
-/// update), with a central-difference Jacobian. At most `max_iterations` iterations.
+/// Signed Sampson residual of one correspondence for the relative pose `T_21 = (R, t)`, over
+/// a rotation block `q` (4, stored `[x, y, z, w]`, on
+/// [`QuaternionManifold::vins`](factorgraph::manifold::QuaternionManifold::vins)) and a
+/// translation-direction block `t` (3, on
+/// [`SphereManifold`]`::new(3)`):
 ///
-/// Errors: fewer than 5 pairs, invalid input, zero translation.
+/// ```text
+/// E = [t]ₓ R(q),   r = x2ᵀ E x1 / sqrt((E x1)₀² + (E x1)₁² + (Eᵀ x2)₀² + (Eᵀ x2)₁²)
+/// ```
+///
+/// with `x1`, `x2` on the normalised image plane (`z = 1` when `z > 0`, unit vectors otherwise). `R(q)` is the
+/// homogeneous (degree-2) quaternion formula and `r` is invariant to the scale of `E`, so the
+/// residual does not depend on the norms of `q` and `t`. Written once for `f64` and jets;
+/// use it through [`AutoDiffCostFunction`]`<SampsonCost, 7>`. Not evaluable (returns `false`)
+/// where the denominator vanishes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampsonCost {
+    /// Observation in camera 1 (normalised image plane, or a unit vector if `z ≤ 0`).
+    pub x1: Vector3<f64>,
+    /// Observation in camera 2.
+    pub x2: Vector3<f64>,
+}
+
+impl CostFunctor for SampsonCost {
+    const NUM_RESIDUALS: usize = 1;
+    const PARAMETER_SIZES: &'static [usize] = &[4, 3];
+
+    fn evaluate<T: Scalar>(&self, parameters: &[&[T]], residuals: &mut [T]) -> bool {
+        let (Some(q), Some(t)) = (parameters.first(), parameters.get(1)) else {
+            return false;
+        };
+        if q.len() < 4 || t.len() < 3 || residuals.is_empty() {
+            return false;
+        }
+        let mut r = [T::zero(); 9];
+        quaternion_to_rotation_matrix(&[q[3], q[0], q[1], q[2]], &mut r);
+        // E = [t]ₓ R: row i of E is (t × column j of R)_i, written out.
+        let mut e = [T::zero(); 9];
+        for c in 0..3 {
+            let (r0, r1, r2) = (r[c], r[3 + c], r[6 + c]);
+            e[c] = t[1] * r2 - t[2] * r1;
+            e[3 + c] = t[2] * r0 - t[0] * r2;
+            e[6 + c] = t[0] * r1 - t[1] * r0;
+        }
+        let (p, x) = (&self.x1, &self.x2);
+        let ep = |i: usize| e[3 * i] * p.x + e[3 * i + 1] * p.y + e[3 * i + 2] * p.z;
+        let etx = |j: usize| e[j] * x.x + e[3 + j] * x.y + e[6 + j] * x.z;
+        let (ep0, ep1, ep2) = (ep(0), ep(1), ep(2));
+        let (etx0, etx1) = (etx(0), etx(1));
+        let num = ep0 * x.x + ep1 * x.y + ep2 * x.z;
+        let den = ep0 * ep0 + ep1 * ep1 + etx0 * etx0 + etx1 * etx1;
+        if den.value().is_nan() || den.value() <= 0.0 {
+            return false;
+        }
+        residuals[0] = num / den.sqrt();
+        true
+    }
+}
+
+/// Refinement of a relative pose `T_21` (`|t| = 1`) minimising the sum of squared Sampson
+/// distances `Σ sampson(E(R, t), x1_i, x2_i)²` over its 5 degrees of freedom, with the
+/// project's solver: a `factorgraph::Problem` with a rotation block on
+/// `QuaternionManifold::vins()` (right perturbation `R Exp(φ)`), a translation-direction
+/// block on `SphereManifold::new(3)` and one [`SampsonCost`] (automatic differentiation) per
+/// correspondence, minimised by [`solvers::solve`] (Levenberg–Marquardt, dense QR) in at most
+/// `max_iterations` iterations.
+///
+/// Errors: fewer than 5 pairs, invalid input, zero translation
+/// ([`GeometryError::InvalidInput`]), a Sampson residual that cannot be evaluated at `initial`
+/// or a solver failure ([`GeometryError::Numerical`]).
 pub fn refine_relative_pose(
     initial: &Pose,
     x1: &[Vector3<f64>],
@@ -363,63 +405,54 @@ pub fn refine_relative_pose(
             "relative pose needs a non-zero translation",
         ));
     }
-    let p1: Vec<_> = x1.iter().map(to_image_plane).collect();
-    let p2: Vec<_> = x2.iter().map(to_image_plane).collect();
-    let residuals = |pose: &Pose| -> DVector<f64> {
-        let e = essential_from_pose(pose);
-        DVector::from_iterator(
-            p1.len(),
-            p1.iter().zip(&p2).map(|(a, b)| signed_sampson(&e, a, b)),
-        )
-    };
-    let mut pose = Pose::new(initial.rotation, initial.translation.normalize());
-    let mut r = residuals(&pose);
-    let mut cost = r.norm_squared();
-    let mut mu = 1e-4;
-    for _ in 0..max_iterations {
-        let h = 1e-7;
-        let mut jac = DMatrix::zeros(r.len(), 5);
-        for k in 0..5 {
-            let mut d = [0.0; 5];
-            d[k] = h;
-            let rp = residuals(&perturb_relative(&pose, &d));
-            d[k] = -h;
-            let rm = residuals(&perturb_relative(&pose, &d));
-            jac.set_column(k, &((rp - rm) / (2.0 * h)));
-        }
-        let jtj = jac.transpose() * &jac;
-        let jtr = jac.transpose() * &r;
-        let mut improved = false;
-        while mu < 1e10 {
-            let mut damped = jtj.clone();
-            for k in 0..5 {
-                damped[(k, k)] += mu * jtj[(k, k)].max(1e-12);
-            }
-            let Some(chol) = damped.cholesky() else {
-                mu *= 10.0;
-                continue;
-            };
-            let delta = -chol.solve(&jtr);
-            let d = [delta[0], delta[1], delta[2], delta[3], delta[4]];
-            let cand = perturb_relative(&pose, &d);
-            let rc = residuals(&cand);
-            let c = rc.norm_squared();
-            if c < cost {
-                let small = delta.norm() < 1e-12 || (cost - c) <= 1e-14 * cost;
-                pose = cand;
-                r = rc;
-                cost = c;
-                mu = (mu / 10.0).max(1e-12);
-                improved = !small;
-                break;
-            }
-            mu *= 10.0;
-        }
-        if !improved {
-            break;
-        }
+    if !initial.rotation.iter().all(|v| v.is_finite()) {
+        return Err(GeometryError::InvalidInput("non-finite rotation"));
     }
-    Ok(pose)
+    let mut problem = Problem::new();
+    let rotation = problem
+        .add_parameter_block_on(
+            &least_squares::quaternion_xyzw(&initial.rotation),
+            QuaternionManifold::vins(),
+        )
+        .map_err(|_| GeometryError::Numerical("rotation block"))?;
+    let direction = problem
+        .add_parameter_block_on(
+            initial.translation.normalize().as_slice(),
+            SphereManifold::new(3),
+        )
+        .map_err(|_| GeometryError::Numerical("translation block"))?;
+    for (a, b) in x1.iter().zip(x2) {
+        let cost = SampsonCost {
+            x1: to_image_plane(a),
+            x2: to_image_plane(b),
+        };
+        problem
+            .add_residual_block(
+                AutoDiffCostFunction::<_, 7>::new(cost),
+                None,
+                &[rotation, direction],
+            )
+            .map_err(|_| GeometryError::Numerical("Sampson residual block"))?;
+    }
+    let options = least_squares::dense_options(&Tolerances::tight(max_iterations));
+    let summary = least_squares::solve(&mut problem, &options)?;
+    if !summary.is_solution_usable() {
+        return Err(GeometryError::Numerical("relative pose refinement failed"));
+    }
+    let r = problem
+        .parameter_values(rotation)
+        .ok()
+        .and_then(least_squares::rotation_from_xyzw);
+    let t = match problem.parameter_values(direction) {
+        Ok(&[x, y, z]) => Some(Vector3::new(x, y, z)),
+        _ => None,
+    };
+    match (r, t) {
+        (Some(r), Some(t)) if t.norm() > 0.0 => Ok(Pose::new(r, t.normalize())),
+        _ => Err(GeometryError::Numerical(
+            "refined relative pose not readable",
+        )),
+    }
 }
 
 /// Distance between two essential (or fundamental) matrices up to scale and sign:
@@ -606,6 +639,50 @@ pub(crate) mod tests {
         assert!(matches!(
             essential_8point(&y1[..7], &y2[..7]),
             Err(GeometryError::NotEnoughData { needed: 8, got: 7 })
+        ));
+    }
+
+    #[test]
+    fn sampson_cost_jacobians_match_numeric_on_manifolds() {
+        use factorgraph::testing::check_cost_function_jacobians;
+        use factorgraph::{CostFunction, Manifold};
+        let mut r = rng(46);
+        let rotations = QuaternionManifold::vins();
+        let sphere = SphereManifold::new(3);
+        let manifolds = [
+            Some(&rotations as &dyn Manifold),
+            Some(&sphere as &dyn Manifold),
+        ];
+        for _ in 0..10 {
+            let (t21, x1, x2) = two_view(&mut r, 3, 0.01, 1.0);
+            let q = least_squares::quaternion_xyzw(&t21.rotation);
+            let t = t21.translation.normalize();
+            for (a, b) in x1.iter().zip(&x2) {
+                let functor = SampsonCost {
+                    x1: to_image_plane(a),
+                    x2: to_image_plane(b),
+                };
+                // The residual is the signed Sampson distance of the public helper.
+                let mut res = [0.0];
+                let cost = AutoDiffCostFunction::<_, 7>::new(functor);
+                assert!(cost.evaluate(&[&q, t.as_slice()], &mut res, None));
+                let d = sampson_distance(&essential_from_pose(&t21), a, b);
+                assert!((res[0].abs() - d).abs() < 1e-12 * (1.0 + d), "{res:?} {d}");
+                let report =
+                    check_cost_function_jacobians(&cost, &manifolds, &[&q, t.as_slice()], 1e-7);
+                assert!(report.ok, "{report}");
+            }
+        }
+        // Degenerate: E = 0 (zero translation) gives a zero denominator.
+        let cost = AutoDiffCostFunction::<_, 7>::new(SampsonCost {
+            x1: Vector3::new(0.1, 0.2, 1.0),
+            x2: Vector3::new(0.0, 0.1, 1.0),
+        });
+        assert!(!cost.evaluate(&[&[0.0, 0.0, 0.0, 1.0], &[0.0; 3]], &mut [0.0], None));
+        let (_, x1, x2) = two_view(&mut r, 10, 0.0, 1.0);
+        assert!(matches!(
+            refine_relative_pose(&Pose::identity(), &x1, &x2, 5),
+            Err(GeometryError::InvalidInput(_))
         ));
     }
 }

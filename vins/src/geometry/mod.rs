@@ -22,12 +22,18 @@
 //! | [`essential`] | normalised 8-point `E`, decomposition, cheirality, Sampson distance |
 //! | [`five_point`] | five-point `E` (action matrix, ≤ 10 solutions), RANSAC estimator |
 //! | [`fundamental`] | normalised 8-point `F`, RANSAC estimator |
-//! | [`triangulation`] | DLT triangulation, parallax / depth checks, Gauss–Newton refinement |
+//! | [`triangulation`] | DLT triangulation, parallax / depth checks, reprojection refinement |
 //! | [`p3p`](mod@p3p) | Lambda Twist P3P (≤ 4 solutions), PnP RANSAC estimator |
 //! | [`epnp`](mod@epnp) | EPnP (n ≥ 4, non-planar) |
-//! | [`pose_refinement`] | LM refinement of `T_cw` on SE(3) (right perturbation) |
+//! | [`pose_refinement`] | refinement of `T_cw` on SE(3) (reprojection error, optional Huber loss) |
 //! | [`ransac`](mod@ransac) | generic adaptive RANSAC ([`RansacModel`]) |
 //! | [`pose`], [`polynomial`], [`error`] | shared types, SO(3) helpers, root finders, errors |
+//!
+//! The nonlinear refinements ([`refine_pose`], [`refine_point`],
+//! [`essential::refine_relative_pose`]) state a `factorgraph::Problem` and minimise it with
+//! `solvers::solve` (Levenberg–Marquardt, dense QR); their cost functions
+//! ([`pose_refinement::PoseReprojectionCost`], [`triangulation::PointReprojectionCost`],
+//! [`essential::SampsonCost`]) are gradient-checked in the tests.
 //!
 //! No function panics on bad input: failures and degenerate configurations are reported as
 //! [`GeometryError`].
@@ -40,6 +46,7 @@ pub mod fundamental;
 pub mod icp;
 pub mod kabsch;
 pub mod kdtree;
+mod least_squares;
 mod linalg;
 pub mod localization2d;
 pub mod p3p;

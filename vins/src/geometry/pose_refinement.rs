@@ -1,39 +1,62 @@
-//! Levenberg–Marquardt refinement of a camera pose `T_cw` on SE(3) (right perturbation)
-//! minimising the reprojection error on the normalised image plane.
+//! Refinement of a camera pose `T_cw` minimising the reprojection error on the normalised
+//! image plane, solved with the project's solver (`factorgraph` + `solvers`).
+//!
+//! # Problem
+//!
+//! One parameter block, `T_cw` stored `[t_cw, q_cw]` (`q` an `[x, y, z, w]` unit
+//! quaternion) on [`Se3Manifold::decoupled`] (`t ⊞ δt = t + δt`, `q ⊞ δθ = q ⊗ Exp(δθ)`), and
+//! one residual block per point ([`PoseReprojectionCost`], 2 residuals, analytic Jacobians in
+//! the 6-dimensional tangent space), optionally with a Huber loss:
 //!
 //! ```text
-//! cost(T) = Σ_i |π(R X_i + t) − π(f_i)|²,   π(p) = (p_x/p_z, p_y/p_z)
-//! T ⊞ δ = T · Exp(δ),  δ = (ρ, φ) ∈ ℝ⁶          (see Pose::retract_right)
-//! ∂(R X + t)/∂ρ = R,   ∂(R X + t)/∂φ = −R [X]ₓ   (at δ = 0)
-//! (JᵀJ + μ diag(JᵀJ)) δ = −Jᵀ r                   (Marquardt damping)
+//! cost(T) = ½ Σ_i ρ(|π(R X_i + t) − π(f_i)|²),   π(p) = (p_x/p_z, p_y/p_z)
+//! ∂(R X + t)/∂δt = I,   ∂(R X + t)/∂δθ = −R [X]ₓ              (at δ = 0)
+//! ∂r/∂δ = ∂π/∂p · [I | −R [X]ₓ],   ∂π/∂p = [[1/z, 0, −x/z²], [0, 1/z, −y/z²]]
 //! ```
 //!
-//! A step is accepted when it lowers the cost (then `μ ← μ/10`), otherwise `μ ← 10 μ`.
+//! The problem is minimised by [`solvers::solve`] (Levenberg–Marquardt, dense QR); a step that
+//! puts a point behind the camera cannot be evaluated and is rejected by the solver.
 
 use super::error::{GeometryError, Result};
+use super::least_squares::{self, project_with_jacobian, Tolerances};
 use super::pose::{is_finite3, skew, Pose};
-use nalgebra::{Matrix2x3, Matrix6, SMatrix, Vector2, Vector3, Vector6};
+use factorgraph::loss::HuberLoss;
+use factorgraph::manifold::Se3Manifold;
+use factorgraph::{CostFunction, Jacobians, LossFunction, Problem};
+use nalgebra::{Vector2, Vector3};
+use std::sync::Arc;
 
-/// Options of [`refine_pose`].
+/// Options of [`refine_pose`]; they map onto [`solvers::Options`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RefineOptions {
-    /// Maximum number of LM iterations (default 50).
+    /// Maximum number of solver iterations (default 50).
     pub max_iterations: usize,
-    /// Initial Marquardt damping `μ` (default 1e-4).
+    /// Initial Marquardt damping `μ₀ > 0` (default 1e-4); the solver's initial trust-region
+    /// radius is `1/μ₀`.
     pub initial_damping: f64,
-    /// Converged when the step norm is below this (default 1e-12).
+    /// Converged when `‖δ‖ ≤ step_tolerance (‖x‖ + step_tolerance)` (default 1e-12; the
+    /// solver's `parameter_tolerance`).
     pub step_tolerance: f64,
-    /// Converged when the relative cost decrease is below this (default 1e-14).
+    /// Converged when the relative cost decrease is below this (default 1e-14; the solver's
+    /// `function_tolerance`).
     pub cost_tolerance: f64,
+    /// Converged when the gradient max norm `‖Jᵀr‖∞` is below this (default 1e-16).
+    pub gradient_tolerance: f64,
+    /// Huber scale `a > 0` of a robust loss on each point's residual norm (normalised image
+    /// units, e.g. `2/f` for 2 px), or `None` (default) for plain least squares.
+    pub loss: Option<f64>,
 }
 
 impl Default for RefineOptions {
     fn default() -> Self {
+        let tight = Tolerances::tight(50);
         Self {
-            max_iterations: 50,
-            initial_damping: 1e-4,
-            step_tolerance: 1e-12,
-            cost_tolerance: 1e-14,
+            max_iterations: tight.max_iterations,
+            initial_damping: 1.0 / tight.initial_radius,
+            step_tolerance: tight.parameter,
+            cost_tolerance: tight.function,
+            gradient_tolerance: tight.gradient,
+            loss: None,
         }
     }
 }
@@ -47,9 +70,9 @@ pub struct PoseRefinement {
     pub initial_rms: f64,
     /// RMS reprojection error (normalised image units) of the refined pose.
     pub rms: f64,
-    /// Number of LM iterations performed.
+    /// Number of solver iterations performed.
     pub iterations: usize,
-    /// `true` if a tolerance was met before `max_iterations`.
+    /// `true` if the solver stopped on a tolerance ([`solvers::Termination::Convergence`]).
     pub converged: bool,
 }
 
@@ -67,6 +90,76 @@ pub fn reprojection_error(pose: &Pose, point_w: &Vector3<f64>, observation: &Vec
     d.norm()
 }
 
+/// Reprojection residual of one world point in the camera `T_cw`, for a block `[t_cw, q_cw]`
+/// (`q` stored `[x, y, z, w]`) on [`Se3Manifold::decoupled`]:
+/// `r = π(R X + t) − uv` (2 residuals), Jacobian in the tangent space `[δt, δθ]` (2×6, see the
+/// module docs). Not evaluable (returns `false`) when the point is not in front of the camera.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseReprojectionCost {
+    /// The world point `X`.
+    pub point_w: Vector3<f64>,
+    /// The observation on the normalised image plane.
+    pub uv: Vector2<f64>,
+}
+
+impl CostFunction for PoseReprojectionCost {
+    fn num_residuals(&self) -> usize {
+        2
+    }
+
+    fn parameter_block_sizes(&self) -> &[usize] {
+        &[7]
+    }
+
+    fn tangent_sizes(&self) -> Option<&[usize]> {
+        Some(&[6])
+    }
+
+    fn evaluate(
+        &self,
+        parameters: &[&[f64]],
+        residuals: &mut [f64],
+        jacobians: Option<Jacobians<'_, '_>>,
+    ) -> bool {
+        let Some(pose) = parameters.first().and_then(|x| pose_from_storage(x)) else {
+            return false;
+        };
+        let Some((uv, d_pi)) = project_with_jacobian(&pose.transform_point(&self.point_w)) else {
+            return false;
+        };
+        let r = uv - self.uv;
+        residuals[0] = r.x;
+        residuals[1] = r.y;
+        if let Some(j) = jacobians.and_then(|j| j.get_mut(0)?.as_deref_mut()) {
+            // ∂p/∂δt = I (world-frame translation step), ∂p/∂δθ = −R [X]ₓ.
+            let j_t = d_pi;
+            let j_theta = -(d_pi * pose.rotation * skew(&self.point_w));
+            for row in 0..2 {
+                for c in 0..3 {
+                    j[6 * row + c] = j_t[(row, c)];
+                    j[6 * row + 3 + c] = j_theta[(row, c)];
+                }
+            }
+        }
+        true
+    }
+}
+
+/// `T_cw` as the `Se3Manifold` storage `[t_cw, q_cw (x, y, z, w)]`.
+fn pose_to_storage(pose: &Pose) -> [f64; 7] {
+    let q = least_squares::quaternion_xyzw(&pose.rotation);
+    let t = pose.translation;
+    [t.x, t.y, t.z, q[0], q[1], q[2], q[3]]
+}
+
+/// Reads `[t, q_xyzw]` (quaternion normalised); `None` for a short or degenerate block.
+fn pose_from_storage(x: &[f64]) -> Option<Pose> {
+    let t = Vector3::new(*x.first()?, *x.get(1)?, *x.get(2)?);
+    let rotation = least_squares::rotation_from_xyzw(x.get(3..7)?)?;
+    Some(Pose::new(rotation, t))
+}
+
+/// Sum of squared reprojection errors, `None` if a point is not in front of the camera.
 fn total_cost(pose: &Pose, pw: &[Vector3<f64>], uv: &[Vector2<f64>]) -> Option<f64> {
     let mut c = 0.0;
     for (x, m) in pw.iter().zip(uv) {
@@ -79,12 +172,13 @@ fn total_cost(pose: &Pose, pw: &[Vector3<f64>], uv: &[Vector2<f64>]) -> Option<f
     Some(c)
 }
 
-/// Refines `initial` (`T_cw`) by LM on the reprojection error of `n ≥ 3` world points
-/// `points_w` observed as `observations` (bearings or normalised coordinates with `z > 0`).
+/// Refines `initial` (`T_cw`) on the reprojection error of `n ≥ 3` world points
+/// `points_w` observed as `observations` (bearings or normalised coordinates with `z > 0`),
+/// with [`solvers::solve`] (see the module docs).
 ///
-/// Errors: fewer than 3 points, length mismatch, non-finite input or observations with
-/// `z ≤ 0` ([`GeometryError::InvalidInput`]), a point behind the initial camera
-/// ([`GeometryError::NegativeDepth`]).
+/// Errors: fewer than 3 points, length mismatch, non-finite input, observations with
+/// `z ≤ 0` or an invalid option ([`GeometryError::InvalidInput`]), a point behind the initial
+/// camera ([`GeometryError::NegativeDepth`]).
 pub fn refine_pose(
     points_w: &[Vector3<f64>],
     observations: &[Vector3<f64>],
@@ -110,85 +204,57 @@ pub fn refine_pose(
             "non-finite input or observation with z <= 0",
         ));
     }
+    if !(options.initial_damping > 0.0 && options.initial_damping.is_finite()) {
+        return Err(GeometryError::InvalidInput(
+            "initial damping must be finite and > 0",
+        ));
+    }
+    let loss: Option<Arc<dyn LossFunction>> = match options.loss {
+        None => None,
+        Some(a) => Some(Arc::new(HuberLoss::try_new(a).ok_or(
+            GeometryError::InvalidInput("Huber scale must be finite and > 0"),
+        )?)),
+    };
     let uv: Vec<Vector2<f64>> = observations
         .iter()
         .map(|f| Vector2::new(f.x / f.z, f.y / f.z))
         .collect();
     let n = points_w.len() as f64;
-    let mut pose = *initial;
-    let mut cost = total_cost(&pose, points_w, &uv).ok_or(GeometryError::NegativeDepth)?;
-    let initial_rms = (cost / n).sqrt();
-    let mut mu = options.initial_damping;
-    let mut converged = false;
-    let mut iterations = 0;
-    while iterations < options.max_iterations {
-        iterations += 1;
-        if cost <= 1e-30 {
-            converged = true;
-            break;
-        }
-        let mut h = Matrix6::zeros();
-        let mut g = Vector6::zeros();
-        for (x, m) in points_w.iter().zip(&uv) {
-            let p = pose.transform_point(x);
-            let iz = 1.0 / p.z;
-            let r = Vector2::new(p.x * iz, p.y * iz) - m;
-            let dpi = Matrix2x3::new(iz, 0.0, -p.x * iz * iz, 0.0, iz, -p.y * iz * iz);
-            let jr = dpi * pose.rotation;
-            let jphi = -(jr * skew(x));
-            let mut j = SMatrix::<f64, 2, 6>::zeros();
-            j.fixed_view_mut::<2, 3>(0, 0).copy_from(&jr);
-            j.fixed_view_mut::<2, 3>(0, 3).copy_from(&jphi);
-            h += j.transpose() * j;
-            g += j.transpose() * r;
-        }
-        let mut improved = false;
-        while mu < 1e12 {
-            let mut damped = h;
-            for k in 0..6 {
-                damped[(k, k)] += mu * h[(k, k)].max(1e-12);
-            }
-            let Some(chol) = damped.cholesky() else {
-                mu *= 10.0;
-                continue;
-            };
-            let delta = -chol.solve(&g);
-            let rho = Vector3::new(delta[0], delta[1], delta[2]);
-            let phi = Vector3::new(delta[3], delta[4], delta[5]);
-            let candidate = pose.retract_right(&rho, &phi);
-            match total_cost(&candidate, points_w, &uv) {
-                Some(c) if c < cost => {
-                    let rel = (cost - c) / cost;
-                    pose = candidate;
-                    cost = c;
-                    mu = (mu / 10.0).max(1e-12);
-                    improved = true;
-                    if delta.norm() <= options.step_tolerance || rel <= options.cost_tolerance {
-                        converged = true;
-                    }
-                    break;
-                }
-                _ => {
-                    if delta.norm() <= options.step_tolerance {
-                        // No representable improvement left: at the minimum.
-                        converged = true;
-                        break;
-                    }
-                    mu *= 10.0;
-                }
-            }
-        }
-        if converged || !improved {
-            converged = converged || !improved;
-            break;
-        }
+    let initial_cost = total_cost(initial, points_w, &uv).ok_or(GeometryError::NegativeDepth)?;
+
+    let mut problem = Problem::new();
+    let block = problem
+        .add_parameter_block_on(&pose_to_storage(initial), Se3Manifold::decoupled())
+        .map_err(|_| GeometryError::Numerical("pose block"))?;
+    for (x, m) in points_w.iter().zip(&uv) {
+        let cost = PoseReprojectionCost {
+            point_w: *x,
+            uv: *m,
+        };
+        problem
+            .add_residual_block_arc(Arc::new(cost), loss.clone(), &[block])
+            .map_err(|_| GeometryError::Numerical("reprojection residual block"))?;
     }
+    let tolerances = Tolerances {
+        max_iterations: options.max_iterations,
+        function: options.cost_tolerance,
+        parameter: options.step_tolerance,
+        gradient: options.gradient_tolerance,
+        initial_radius: 1.0 / options.initial_damping,
+    };
+    let summary = least_squares::solve(&mut problem, &least_squares::dense_options(&tolerances))?;
+    let pose = problem
+        .parameter_values(block)
+        .ok()
+        .and_then(pose_from_storage)
+        .ok_or(GeometryError::Numerical("refined pose not readable"))?;
+    let cost = total_cost(&pose, points_w, &uv).ok_or(GeometryError::NegativeDepth)?;
     Ok(PoseRefinement {
         pose,
-        initial_rms,
+        initial_rms: (initial_cost / n).sqrt(),
         rms: (cost / n).sqrt(),
-        iterations,
-        converged,
+        iterations: summary.num_iterations(),
+        converged: least_squares::converged(&summary),
     })
 }
 
@@ -198,6 +264,7 @@ mod tests {
     use super::super::pose::{rotation_angle, so3_exp};
     use super::super::test_util::{observe, random_camera, rng, scene_points};
     use super::*;
+    use rand::Rng;
 
     #[test]
     fn lm_converges_from_perturbed_pose() {
@@ -252,5 +319,96 @@ mod tests {
             refine_pose(&pw3, &f3, &Pose::identity(), &RefineOptions::default()),
             Err(GeometryError::NegativeDepth)
         );
+    }
+
+    #[test]
+    fn reprojection_cost_jacobians_match_numeric_on_se3() {
+        use factorgraph::testing::check_cost_function_jacobians;
+        use factorgraph::Manifold;
+        let mut r = rng(84);
+        let manifold = Se3Manifold::decoupled();
+        for _ in 0..10 {
+            let cam = random_camera(&mut r);
+            let x = scene_points(&mut r, 1)[0];
+            let f = observe(&mut r, &cam, &x, 0.01);
+            let cost = PoseReprojectionCost {
+                point_w: x,
+                uv: Vector2::new(f.x, f.y),
+            };
+            let storage = pose_to_storage(&cam);
+            let report = check_cost_function_jacobians(
+                &cost,
+                &[Some(&manifold as &dyn Manifold)],
+                &[&storage],
+                1e-7,
+            );
+            assert!(report.ok, "{report}");
+        }
+        // Behind the camera: not evaluable.
+        let cost = PoseReprojectionCost {
+            point_w: Vector3::new(0.0, 0.0, -1.0),
+            uv: Vector2::zeros(),
+        };
+        let mut res = [0.0; 2];
+        assert!(!cost.evaluate(&[&pose_to_storage(&Pose::identity())], &mut res, None));
+    }
+
+    #[test]
+    fn huber_loss_resists_outliers() {
+        let mut r = rng(85);
+        let (mut e_l2, mut e_huber) = (0.0, 0.0);
+        for _ in 0..10 {
+            let cam = random_camera(&mut r);
+            let pw = scene_points(&mut r, 60);
+            let mut f: Vec<_> = pw.iter().map(|p| observe(&mut r, &cam, p, 0.002)).collect();
+            // 10 % gross outliers (≈ 25–50 px at f = 500).
+            for fi in f.iter_mut().step_by(10) {
+                fi.x += 0.05 + 0.05 * r.random_range(0.0..1.0);
+            }
+            let init = Pose::new(
+                so3_exp(&Vector3::new(0.02, -0.01, 0.01)) * cam.rotation,
+                cam.translation + Vector3::new(0.05, -0.05, 0.1),
+            );
+            let l2 = refine_pose(&pw, &f, &init, &RefineOptions::default()).unwrap();
+            let huber = refine_pose(
+                &pw,
+                &f,
+                &init,
+                &RefineOptions {
+                    loss: Some(0.004),
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+            assert!(huber.converged);
+            let err = |p: &Pose| {
+                rotation_angle(&(p.rotation.transpose() * cam.rotation))
+                    + (p.translation - cam.translation).norm()
+            };
+            e_l2 += err(&l2.pose);
+            e_huber += err(&huber.pose);
+        }
+        println!("MEASURE pose refinement with 10% outliers (l2, huber) err: {e_l2} {e_huber}");
+        assert!(e_huber < 0.5 * e_l2, "{e_l2} {e_huber}");
+        let pw = scene_points(&mut r, 5);
+        let f: Vec<_> = pw
+            .iter()
+            .map(|p| observe(&mut r, &Pose::identity(), p, 0.0))
+            .collect();
+        for bad in [
+            RefineOptions {
+                loss: Some(-1.0),
+                ..Default::default()
+            },
+            RefineOptions {
+                initial_damping: 0.0,
+                ..Default::default()
+            },
+        ] {
+            assert!(matches!(
+                refine_pose(&pw, &f, &Pose::identity(), &bad),
+                Err(GeometryError::InvalidInput(_))
+            ));
+        }
     }
 }

@@ -16,14 +16,19 @@
 //! * Parallax ([`parallax_deg`]): the largest angle between two viewing rays expressed in
 //!   the world, `∠(R_iᵀ f_i, R_jᵀ f_j)` (rotation-compensated, independent of `X`).
 //! * Depth: `d_i = (R_i X + t_i) · f_i / |f_i|` (distance along the ray; must be > 0).
-//! * Gauss–Newton refinement ([`refine_point`]) of `Σ |π(R_i X + t_i) − π(f_i)|²` over the
-//!   3 coordinates of `X`, with `π(p) = (p_x/p_z, p_y/p_z)` and Jacobian
-//!   `∂π/∂p · R_i`, `∂π/∂p = [[1/z, 0, −x/z²], [0, 1/z, −y/z²]]`.
+//! * Reprojection refinement ([`refine_point`]) of `½ Σ |π(R_i X + t_i) − π(f_i)|²` over the
+//!   3 coordinates of `X` with the project's solver: a `factorgraph::Problem` with one
+//!   Euclidean 3-D block and one [`PointReprojectionCost`] per view (2 residuals,
+//!   `π(p) = (p_x/p_z, p_y/p_z)`, Jacobian `∂π/∂p · R_i`,
+//!   `∂π/∂p = [[1/z, 0, −x/z²], [0, 1/z, −y/z²]]`), minimised by [`solvers::solve`]
+//!   (Levenberg–Marquardt, dense QR).
 
 use super::error::{GeometryError, Result};
+use super::least_squares::{self, project_with_jacobian, Tolerances};
 use super::linalg::right_singular;
 use super::pose::{is_finite3, skew, Pose};
-use nalgebra::{DMatrix, Matrix2x3, Matrix3, Vector2, Vector3};
+use factorgraph::{CostFunction, Jacobians, Problem};
+use nalgebra::{DMatrix, Vector2, Vector3};
 
 /// Options of [`triangulate`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,9 +38,9 @@ pub struct TriangulationOptions {
     pub min_parallax_deg: f64,
     /// Require positive depth in every view (default `true`).
     pub check_depth: bool,
-    /// Refine the DLT point by Gauss–Newton on the reprojection error (default `false`).
+    /// Refine the DLT point on the reprojection error ([`refine_point`], default `false`).
     pub refine: bool,
-    /// Maximum number of Gauss–Newton iterations (default 10).
+    /// Maximum number of solver iterations of the refinement (default 10).
     pub max_iterations: usize,
 }
 
@@ -134,7 +139,7 @@ pub fn depth_along_ray(pose: &Pose, observation: &Vector3<f64>, point: &Vector3<
     pose.transform_point(point).dot(&observation.normalize())
 }
 
-/// DLT triangulation with parallax and cheirality checks and optional Gauss–Newton
+/// DLT triangulation with parallax and cheirality checks and optional reprojection
 /// refinement. Errors: [`GeometryError::InsufficientParallax`] if the parallax is below
 /// `options.min_parallax_deg`, [`GeometryError::NegativeDepth`] if `check_depth` and the
 /// point is behind a camera, plus the errors of [`triangulate_dlt`] / [`refine_point`].
@@ -176,25 +181,61 @@ pub fn triangulate(
     })
 }
 
-/// Sum of squared reprojection errors on the normalised image plane, or `None` if the point
-/// is behind a camera.
-fn reprojection_cost(poses: &[Pose], uv: &[Vector2<f64>], x: &Vector3<f64>) -> Option<f64> {
-    let mut cost = 0.0;
-    for (pose, m) in poses.iter().zip(uv) {
-        let p = pose.transform_point(x);
-        if p.z <= 0.0 {
-            return None;
-        }
-        cost += (Vector2::new(p.x / p.z, p.y / p.z) - m).norm_squared();
-    }
-    Some(cost)
+/// Reprojection residual of a world point `X` (a Euclidean block of size 3) in one camera
+/// `T_cw = (R, t)`: `r = π(R X + t) − uv` (2 residuals) with the Jacobian `∂π/∂p · R` (2×3,
+/// see the module docs). Not evaluable (returns `false`) when the point is not in front of
+/// the camera.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointReprojectionCost {
+    /// The camera pose `T_cw`.
+    pub pose: Pose,
+    /// The observation on the normalised image plane.
+    pub uv: Vector2<f64>,
 }
 
-/// Gauss–Newton refinement of a point minimising the normalised-plane reprojection error
-/// (see module docs), at most `max_iterations` steps; a step that increases the cost is
-/// rejected and ends the iteration. Errors: observations with `z ≤ 0`
-/// ([`GeometryError::InvalidInput`]), the initial point behind a camera
-/// ([`GeometryError::NegativeDepth`]) or a singular normal matrix.
+impl CostFunction for PointReprojectionCost {
+    fn num_residuals(&self) -> usize {
+        2
+    }
+
+    fn parameter_block_sizes(&self) -> &[usize] {
+        &[3]
+    }
+
+    fn evaluate(
+        &self,
+        parameters: &[&[f64]],
+        residuals: &mut [f64],
+        jacobians: Option<Jacobians<'_, '_>>,
+    ) -> bool {
+        let Some(&[x, y, z]) = parameters.first().and_then(|p| p.get(..3)) else {
+            return false;
+        };
+        let p = self.pose.transform_point(&Vector3::new(x, y, z));
+        let Some((uv, d_pi)) = project_with_jacobian(&p) else {
+            return false;
+        };
+        residuals[0] = uv.x - self.uv.x;
+        residuals[1] = uv.y - self.uv.y;
+        if let Some(j) = jacobians.and_then(|j| j.get_mut(0)?.as_deref_mut()) {
+            let jx = d_pi * self.pose.rotation;
+            for row in 0..2 {
+                for c in 0..3 {
+                    j[3 * row + c] = jx[(row, c)];
+                }
+            }
+        }
+        true
+    }
+}
+
+/// Refinement of a point minimising the normalised-plane reprojection error with
+/// [`solvers::solve`] (see module docs), at most `max_iterations` solver iterations; steps
+/// that increase the cost or move the point behind a camera are rejected by the solver.
+///
+/// Errors: observations with `z ≤ 0` ([`GeometryError::InvalidInput`]), the initial point
+/// behind a camera ([`GeometryError::NegativeDepth`]), a non-finite initial point
+/// ([`GeometryError::InvalidInput`]) or a solver failure ([`GeometryError::Numerical`]).
 pub fn refine_point(
     poses: &[Pose],
     observations: &[Vector3<f64>],
@@ -207,41 +248,35 @@ pub fn refine_point(
             "reprojection refinement needs observations with z > 0",
         ));
     }
-    let uv: Vec<Vector2<f64>> = observations
-        .iter()
-        .map(|f| Vector2::new(f.x / f.z, f.y / f.z))
-        .collect();
-    let mut x = *initial;
-    let mut cost = reprojection_cost(poses, &uv, &x).ok_or(GeometryError::NegativeDepth)?;
-    for _ in 0..max_iterations {
-        let mut h = Matrix3::zeros();
-        let mut g = Vector3::zeros();
-        for (pose, m) in poses.iter().zip(&uv) {
-            let p = pose.transform_point(&x);
-            let iz = 1.0 / p.z;
-            let r = Vector2::new(p.x * iz, p.y * iz) - m;
-            let dpi = Matrix2x3::new(iz, 0.0, -p.x * iz * iz, 0.0, iz, -p.y * iz * iz);
-            let j = dpi * pose.rotation;
-            h += j.transpose() * j;
-            g += j.transpose() * r;
-        }
-        let chol = h.cholesky().ok_or(GeometryError::Numerical(
-            "singular triangulation normal matrix",
-        ))?;
-        let delta = -chol.solve(&g);
-        let candidate = x + delta;
-        match reprojection_cost(poses, &uv, &candidate) {
-            Some(c) if c <= cost => {
-                x = candidate;
-                cost = c;
-            }
-            _ => break,
-        }
-        if delta.norm() <= 1e-14 * (1.0 + x.norm()) {
-            break;
-        }
+    if !is_finite3(initial) {
+        return Err(GeometryError::InvalidInput("non-finite initial point"));
     }
-    Ok(x)
+    if poses.iter().any(|p| p.transform_point(initial).z <= 0.0) {
+        return Err(GeometryError::NegativeDepth);
+    }
+    let mut problem = Problem::new();
+    let block = problem.add_parameter_block(initial.as_slice());
+    for (pose, f) in poses.iter().zip(observations) {
+        let cost = PointReprojectionCost {
+            pose: *pose,
+            uv: Vector2::new(f.x / f.z, f.y / f.z),
+        };
+        problem
+            .add_residual_block(cost, None, &[block])
+            .map_err(|_| GeometryError::Numerical("reprojection residual block"))?;
+    }
+    let tolerances = Tolerances {
+        parameter: 1e-14,
+        ..Tolerances::tight(max_iterations)
+    };
+    let summary = least_squares::solve(&mut problem, &least_squares::dense_options(&tolerances))?;
+    if !summary.is_solution_usable() {
+        return Err(GeometryError::Numerical("point refinement failed"));
+    }
+    match problem.parameter_values(block) {
+        Ok(&[x, y, z]) => Ok(Vector3::new(x, y, z)),
+        _ => Err(GeometryError::Numerical("refined point not readable")),
+    }
 }
 
 #[cfg(test)]
@@ -249,6 +284,7 @@ pub fn refine_point(
 mod tests {
     use super::super::test_util::{observe, random_camera, rng, scene_points};
     use super::*;
+    use nalgebra::Matrix3;
 
     #[test]
     fn dlt_recovers_point_noise_free_two_and_many_views() {
@@ -369,6 +405,50 @@ mod tests {
         assert!(matches!(
             triangulate_dlt(&[p1, p2], &obs[..1]),
             Err(GeometryError::LengthMismatch { .. })
+        ));
+    }
+
+    #[test]
+    fn point_reprojection_cost_jacobians_match_numeric() {
+        use factorgraph::manifold::Euclidean;
+        use factorgraph::testing::check_cost_function_jacobians;
+        use factorgraph::Manifold;
+        let mut r = rng(34);
+        let space = Euclidean::new(3);
+        for _ in 0..10 {
+            let pose = random_camera(&mut r);
+            let x = scene_points(&mut r, 1)[0];
+            let f = observe(&mut r, &pose, &x, 0.01);
+            let cost = PointReprojectionCost {
+                pose,
+                uv: Vector2::new(f.x, f.y),
+            };
+            let report = check_cost_function_jacobians(
+                &cost,
+                &[Some(&space as &dyn Manifold)],
+                &[x.as_slice()],
+                1e-7,
+            );
+            assert!(report.ok, "{report}");
+        }
+        let cost = PointReprojectionCost {
+            pose: Pose::identity(),
+            uv: Vector2::zeros(),
+        };
+        assert!(!cost.evaluate(&[&[0.0, 0.0, -1.0]], &mut [0.0; 2], None));
+        // Refinement input errors.
+        let poses = [
+            Pose::identity(),
+            Pose::new(Matrix3::identity(), Vector3::x()),
+        ];
+        let obs = [Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.2, 0.0, 1.0)];
+        assert_eq!(
+            refine_point(&poses, &obs, &Vector3::new(0.0, 0.0, -5.0), 5),
+            Err(GeometryError::NegativeDepth)
+        );
+        assert!(matches!(
+            refine_point(&poses, &obs, &Vector3::new(f64::NAN, 0.0, 5.0), 5),
+            Err(GeometryError::InvalidInput(_))
         ));
     }
 }
