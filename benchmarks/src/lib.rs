@@ -1,4 +1,6 @@
 //! Shared helpers of the command-line runners, examples and benches.
 #![warn(missing_docs)]
 
+pub mod bal_support;
 pub mod demos;
+pub mod pose_graph_support;

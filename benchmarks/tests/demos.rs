@@ -5,7 +5,9 @@
 use benchmarks::demos::{self, curve_fitting, localization_2d, powell, registration_3d};
 use factorgraph::manifold::{QuaternionManifold, Se2Manifold};
 use factorgraph::testing::check_cost_function_jacobians;
-use factorgraph::{AutoDiffCostFunction, CostFunction, Manifold, NumericDiffCostFunction, NumericDiffMethod};
+use factorgraph::{
+    AutoDiffCostFunction, CostFunction, Manifold, NumericDiffCostFunction, NumericDiffMethod,
+};
 
 #[test]
 fn powell_cost_below_1e_20() {
@@ -18,12 +20,21 @@ fn powell_cost_below_1e_20() {
 fn curve_fit_plain_and_robust() {
     let clean = curve_fitting::generate_data(67, 0.0, 7);
     let fit = curve_fitting::fit(&clean, false, &demos::demo_options(false)).unwrap();
-    assert!((fit.m - 0.3).abs() < 0.02 && (fit.c - 0.1).abs() < 0.05, "{fit:?}");
+    assert!(
+        (fit.m - 0.3).abs() < 0.02 && (fit.c - 0.1).abs() < 0.05,
+        "{fit:?}"
+    );
     let dirty = curve_fitting::generate_data(67, 0.3, 7);
     let plain = curve_fitting::fit(&dirty, false, &demos::demo_options(false)).unwrap();
     let robust = curve_fitting::fit(&dirty, true, &demos::demo_options(false)).unwrap();
-    assert!((robust.m - 0.3).abs() < 0.02 && (robust.c - 0.1).abs() < 0.05, "{robust:?}");
-    assert!((plain.m - 0.3).abs() > 0.1, "outliers should pull plain least squares: {plain:?}");
+    assert!(
+        (robust.m - 0.3).abs() < 0.02 && (robust.c - 0.1).abs() < 0.05,
+        "{robust:?}"
+    );
+    assert!(
+        (plain.m - 0.3).abs() > 0.1,
+        "outliers should pull plain least squares: {plain:?}"
+    );
 }
 
 #[test]
@@ -36,7 +47,10 @@ fn localisation_beats_dead_reckoning() {
 #[test]
 fn registration_recovers_the_transform() {
     let result = registration_3d::solve(500, 11, &demos::demo_options(false)).unwrap();
-    assert!(result.rotation_error < 3e-3 && result.translation_error < 3e-3, "{result:?}");
+    assert!(
+        result.rotation_error < 3e-3 && result.translation_error < 3e-3,
+        "{result:?}"
+    );
 }
 
 #[test]
@@ -53,7 +67,11 @@ fn demo_functors_autodiff_matches_numeric_and_analytic() {
     }
     let mut r = [0.0];
     let (mut jm, mut jc) = ([0.0], [0.0]);
-    auto.evaluate(&params, &mut r, Some(&mut [Some(&mut jm[..]), Some(&mut jc[..])]));
+    auto.evaluate(
+        &params,
+        &mut r,
+        Some(&mut [Some(&mut jm[..]), Some(&mut jc[..])]),
+    );
     let e = (0.4f64 * 1.3 - 0.2).exp();
     assert!((jm[0] + 1.3 * e).abs() < 1e-12 && (jc[0] + e).abs() < 1e-12);
 
@@ -75,7 +93,12 @@ fn demo_functors_autodiff_matches_numeric_and_analytic() {
         sigma_rotation: 0.02,
     });
     let pose2 = [1.4, 0.3, 0.95];
-    let report = check_cost_function_jacobians(&odo, &[Some(&se2 as &dyn Manifold), Some(&se2)], &[&pose, &pose2], 1e-6);
+    let report = check_cost_function_jacobians(
+        &odo,
+        &[Some(&se2 as &dyn Manifold), Some(&se2)],
+        &[&pose, &pose2],
+        1e-6,
+    );
     assert!(report.ok, "{report}");
 
     // Point-to-point with the rotation on the quaternion manifold.
@@ -87,6 +110,7 @@ fn demo_functors_autodiff_matches_numeric_and_analytic() {
     let n = (1.0f64 + 0.04 + 0.09 + 0.01).sqrt();
     let quat = [1.0 / n, 0.2 / n, -0.3 / n, 0.1 / n];
     let t = [0.1, 0.2, 0.3];
-    let report = check_cost_function_jacobians(&p2p, &[Some(&q as &dyn Manifold), None], &[&quat, &t], 1e-6);
+    let report =
+        check_cost_function_jacobians(&p2p, &[Some(&q as &dyn Manifold), None], &[&quat, &t], 1e-6);
     assert!(report.ok, "{report}");
 }

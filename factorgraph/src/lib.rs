@@ -47,8 +47,8 @@ mod sparse;
 pub mod testing;
 
 pub use cost::{
-    AutoDiffCostFunction, CostFunction, CostFunctor, DynResidualFn, Jacobians, NumericDiffCostFunction,
-    NumericDiffMethod,
+    AutoDiffCostFunction, CostFunction, CostFunctor, DynResidualFn, Jacobians,
+    NumericDiffCostFunction, NumericDiffMethod,
 };
 pub use error::ProblemError;
 pub use jet::Jet;

@@ -4,8 +4,8 @@
 use factorgraph::loss::{CauchyLoss, HuberLoss};
 use factorgraph::manifold::{QuaternionManifold, Se3Manifold};
 use factorgraph::{
-    AutoDiffCostFunction, CostFunctor, EvaluateOptions, NumericDiffCostFunction, NumericDiffMethod, Problem,
-    ProblemError, Scalar,
+    AutoDiffCostFunction, CostFunctor, EvaluateOptions, NumericDiffCostFunction, NumericDiffMethod,
+    Problem, ProblemError, Scalar,
 };
 
 /// r = [x0·y0 − 1, sin(x1) + y1, x0 + y2²] over blocks x (2), y (3).
@@ -40,7 +40,11 @@ impl CostFunctor for Rotate {
 
 fn cost_at(problem: &Problem) -> f64 {
     problem
-        .evaluate(&EvaluateOptions { jacobian: false, gradient: false, ..Default::default() })
+        .evaluate(&EvaluateOptions {
+            jacobian: false,
+            gradient: false,
+            ..Default::default()
+        })
         .unwrap()
         .cost
 }
@@ -53,16 +57,27 @@ fn gradient_and_jacobian_match_finite_differences_with_losses_and_manifolds() {
     let q = (0.2f64, -0.4f64, 0.1f64);
     let n = (1.0 + q.0 * q.0 + q.1 * q.1 + q.2 * q.2).sqrt();
     let pose = problem
-        .add_parameter_block_on(&[0.1, 0.2, 0.3, q.0 / n, q.1 / n, q.2 / n, 1.0 / n], Se3Manifold::decoupled())
+        .add_parameter_block_on(
+            &[0.1, 0.2, 0.3, q.0 / n, q.1 / n, q.2 / n, 1.0 / n],
+            Se3Manifold::decoupled(),
+        )
         .unwrap();
     problem
-        .add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), Some(Box::new(CauchyLoss::new(0.7))), &[x, y])
+        .add_residual_block(
+            AutoDiffCostFunction::<_, 5>::new(Mixed),
+            Some(Box::new(CauchyLoss::new(0.7))),
+            &[x, y],
+        )
         .unwrap();
     problem
         .add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[x, y])
         .unwrap();
     problem
-        .add_residual_block(AutoDiffCostFunction::<_, 7>::new(Rotate), Some(Box::new(HuberLoss::new(0.3))), &[pose])
+        .add_residual_block(
+            AutoDiffCostFunction::<_, 7>::new(Rotate),
+            Some(Box::new(HuberLoss::new(0.3))),
+            &[pose],
+        )
         .unwrap();
     let eval = problem.evaluate(&EvaluateOptions::default()).unwrap();
     let columns = problem.variable_parameter_blocks();
@@ -117,7 +132,9 @@ fn constant_blocks_have_no_columns_and_count_in_the_cost() {
     let mut problem = Problem::new();
     let x = problem.add_parameter_block(&[0.7, -0.3]);
     let y = problem.add_parameter_block(&[1.2, 0.4, -0.8]);
-    problem.add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[x, y]).unwrap();
+    problem
+        .add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[x, y])
+        .unwrap();
     let full = problem.evaluate(&EvaluateOptions::default()).unwrap();
     problem.set_constant(y).unwrap();
     let reduced = problem.evaluate(&EvaluateOptions::default()).unwrap();
@@ -131,7 +148,14 @@ fn constant_blocks_have_no_columns_and_count_in_the_cost() {
         }
     }
     problem.set_variable(y).unwrap();
-    assert_eq!(problem.evaluate(&EvaluateOptions::default()).unwrap().jacobian.num_cols, 5);
+    assert_eq!(
+        problem
+            .evaluate(&EvaluateOptions::default())
+            .unwrap()
+            .jacobian
+            .num_cols,
+        5
+    );
 }
 
 #[test]
@@ -142,10 +166,16 @@ fn autodiff_and_numeric_diff_give_the_same_evaluation() {
         let y = problem.add_parameter_block(&[1.2, 0.4, -0.8]);
         if numeric {
             problem
-                .add_residual_block(NumericDiffCostFunction::new(Mixed, NumericDiffMethod::Central), None, &[x, y])
+                .add_residual_block(
+                    NumericDiffCostFunction::new(Mixed, NumericDiffMethod::Central),
+                    None,
+                    &[x, y],
+                )
                 .unwrap();
         } else {
-            problem.add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[x, y]).unwrap();
+            problem
+                .add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[x, y])
+                .unwrap();
         }
         problem.evaluate(&EvaluateOptions::default()).unwrap()
     };
@@ -162,13 +192,27 @@ fn removal_keeps_other_ids_valid_and_detects_stale_ids() {
     let a = problem.add_parameter_block(&[1.0, 2.0]);
     let b = problem.add_parameter_block(&[3.0, 4.0, 5.0]);
     let c = problem.add_parameter_block(&[6.0, 7.0]);
-    let r = problem.add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[a, b]).unwrap();
-    problem.add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[c, b]).unwrap();
+    let r = problem
+        .add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[a, b])
+        .unwrap();
+    problem
+        .add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[c, b])
+        .unwrap();
     assert_eq!(problem.num_residual_blocks(), 2);
     problem.remove_parameter_block(a).unwrap();
-    assert_eq!(problem.num_residual_blocks(), 1, "residuals using a are removed with it");
-    assert!(matches!(problem.parameter_values(a), Err(ProblemError::UnknownParameterBlock(_))));
-    assert!(matches!(problem.remove_residual_block(r), Err(ProblemError::UnknownResidualBlock(_))));
+    assert_eq!(
+        problem.num_residual_blocks(),
+        1,
+        "residuals using a are removed with it"
+    );
+    assert!(matches!(
+        problem.parameter_values(a),
+        Err(ProblemError::UnknownParameterBlock(_))
+    ));
+    assert!(matches!(
+        problem.remove_residual_block(r),
+        Err(ProblemError::UnknownResidualBlock(_))
+    ));
     // The freed slot is reused, but the old id stays invalid.
     let d = problem.add_parameter_block(&[8.0, 9.0]);
     assert_eq!(d.index(), a.index());
@@ -185,7 +229,10 @@ fn removal_keeps_other_ids_valid_and_detects_stale_ids() {
             problem.remove_parameter_block(old).unwrap();
         }
     }
-    assert!(problem.state().len() < 5000 * 16 / 4, "removed storage is reclaimed");
+    assert!(
+        problem.state().len() < 5000 * 16 / 4,
+        "removed storage is reclaimed"
+    );
     for (i, id) in window.iter().enumerate() {
         assert_eq!(problem.parameter_values(*id).unwrap()[0], (4990 + i) as f64);
     }
@@ -198,7 +245,10 @@ fn typed_errors_for_bad_input() {
     let x = problem.add_parameter_block(&[1.0, 2.0]);
     assert!(matches!(
         problem.add_parameter_block_on(&[1.0, 0.0, 0.0], QuaternionManifold::ceres()),
-        Err(ProblemError::ManifoldSizeMismatch { manifold: 4, block: 3 })
+        Err(ProblemError::ManifoldSizeMismatch {
+            manifold: 4,
+            block: 3
+        })
     ));
     assert!(matches!(
         problem.add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[x, x]),
@@ -206,14 +256,24 @@ fn typed_errors_for_bad_input() {
     ));
     let y = problem.add_parameter_block(&[1.0, 2.0, 3.0]);
     assert!(problem.set_parameter_values(y, &[1.0]).is_err());
-    assert!(matches!(problem.set_lower_bound(y, 3, 0.0), Err(ProblemError::CoordinateOutOfRange { index: 3, size: 3 })));
-    problem.set_parameter_values(y, &[1.0, f64::INFINITY, 3.0]).unwrap();
-    problem.add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[x, y]).unwrap();
+    assert!(matches!(
+        problem.set_lower_bound(y, 3, 0.0),
+        Err(ProblemError::CoordinateOutOfRange { index: 3, size: 3 })
+    ));
+    problem
+        .set_parameter_values(y, &[1.0, f64::INFINITY, 3.0])
+        .unwrap();
+    problem
+        .add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[x, y])
+        .unwrap();
     assert!(matches!(
         problem.evaluate(&EvaluateOptions::default()),
         Err(ProblemError::NonFiniteValue { index: 1, .. })
     ));
     problem.set_parameter_values(y, &[1.0, 2.0, 3.0]).unwrap();
     problem.set_upper_bound(y, 2, 2.0).unwrap();
-    assert!(matches!(problem.evaluate(&EvaluateOptions::default()), Err(ProblemError::InfeasibleValue { index: 2, .. })));
+    assert!(matches!(
+        problem.evaluate(&EvaluateOptions::default()),
+        Err(ProblemError::InfeasibleValue { index: 2, .. })
+    ));
 }

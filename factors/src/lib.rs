@@ -3,3 +3,7 @@
 //! Bundle adjustment (BAL), pose graphs, IMU preintegration and visual projection factors
 //! arrive here issue by issue.
 #![warn(missing_docs)]
+pub mod bal;
+pub mod imu;
+pub mod pose_graph;
+pub mod vision;

@@ -42,7 +42,8 @@ use factorgraph::Problem;
 pub use callback::{CallbackAction, IterationCallback};
 pub use error::SolveError;
 pub use options::{
-    DoglegKind, FillReducingOrdering, LinearSolverKind, Options, Preconditioner, TrustRegionStrategy,
+    DoglegKind, FillReducingOrdering, LinearSolverKind, Options, Preconditioner,
+    TrustRegionStrategy,
 };
 pub use summary::{IterationSummary, PhaseTimes, Summary, Termination};
 
@@ -72,7 +73,8 @@ pub fn solve_with_callbacks(
         let mut program = Program::new(problem, &ProgramOptions::default())?;
         let mut num_e_blocks = 0;
         if options.linear_solver.is_schur() {
-            let (order, num_e) = ordering::schur_ordering(&program, options.linear_solver_ordering.as_deref())?;
+            let (order, num_e) =
+                ordering::schur_ordering(&program, options.linear_solver_ordering.as_deref())?;
             num_e_blocks = num_e;
             program = Program::new(
                 problem,
@@ -116,9 +118,9 @@ pub fn solve_with_callbacks(
                 .evaluator
                 .evaluate(&program, &x, true, &mut residuals, None)
                 .map_err(|_| {
-                    SolveError::InitialEvaluationFailed(factorgraph::ProblemError::EvaluationFailed(
-                        program.residual_block_id(0),
-                    ))
+                    SolveError::InitialEvaluationFailed(
+                        factorgraph::ProblemError::EvaluationFailed(program.residual_block_id(0)),
+                    )
                 })?;
             summary.initial_cost = cost;
             summary.final_cost = cost;

@@ -24,7 +24,9 @@ pub(crate) struct Minimizer<'a, 'b> {
 
 fn to_problem_error(program: &Program, failure: EvaluationFailure) -> ProblemError {
     match failure {
-        EvaluationFailure::Residual(k) => ProblemError::EvaluationFailed(program.residual_block_id(k)),
+        EvaluationFailure::Residual(k) => {
+            ProblemError::EvaluationFailed(program.residual_block_id(k))
+        }
         EvaluationFailure::Manifold(k) => ProblemError::ManifoldFailed(program.blocks()[k].id),
     }
 }
@@ -69,7 +71,8 @@ impl Minimizer<'_, '_> {
         summary.initial_cost = cost;
         summary.final_cost = cost;
         jacobian.transpose_multiply(&residuals, &mut gradient);
-        let mut gradient_max_norm = self.projected_gradient_max_norm(x, &gradient, &mut work, &mut delta);
+        let mut gradient_max_norm =
+            self.projected_gradient_max_norm(x, &gradient, &mut work, &mut delta);
         self.compute_scale(&jacobian, &mut scale, &mut column_norms);
 
         let mut iteration = IterationSummary {
@@ -117,9 +120,13 @@ impl Minimizer<'_, '_> {
                 ..Default::default()
             };
             let t = Instant::now();
-            let outcome =
-                self.strategy
-                    .compute_step(&jacobian, &residuals, &column_norms, self.linear_solver.as_mut(), &mut step);
+            let outcome = self.strategy.compute_step(
+                &jacobian,
+                &residuals,
+                &column_norms,
+                self.linear_solver.as_mut(),
+                &mut step,
+            );
             let solve_time = t.elapsed().as_secs_f64();
             summary.times.linear_solver_s += solve_time;
             summary.num_linear_solves += 1;
@@ -138,7 +145,10 @@ impl Minimizer<'_, '_> {
                 StepOutcome::Fatal(message) => {
                     return self.finish(
                         summary,
-                        Stop(Termination::Failure, format!("Linear solver fatal error: {message}")),
+                        Stop(
+                            Termination::Failure,
+                            format!("Linear solver fatal error: {message}"),
+                        ),
                     );
                 }
             };
@@ -168,7 +178,8 @@ impl Minimizer<'_, '_> {
             iteration.step_norm = if valid { norm(&delta) } else { 0.0 };
             if valid {
                 let x_norm = program.state_norm(x);
-                let tolerance = self.options.parameter_tolerance * (x_norm + self.options.parameter_tolerance);
+                let tolerance =
+                    self.options.parameter_tolerance * (x_norm + self.options.parameter_tolerance);
                 if iteration.step_norm <= tolerance {
                     iteration.step_is_valid = true;
                     iteration.trust_region_radius = self.strategy.radius();
@@ -189,7 +200,9 @@ impl Minimizer<'_, '_> {
             let mut new_cost = f64::NAN;
             if valid {
                 let t = Instant::now();
-                let result = self.evaluator.evaluate(program, &x_new, true, &mut candidate_residuals, None);
+                let result =
+                    self.evaluator
+                        .evaluate(program, &x_new, true, &mut candidate_residuals, None);
                 summary.times.residual_evaluation_s += t.elapsed().as_secs_f64();
                 summary.num_residual_evaluations += 1;
                 match result {
@@ -204,7 +217,8 @@ impl Minimizer<'_, '_> {
                 summary.num_unsuccessful_steps += 1;
                 self.strategy.step_is_invalid();
                 iteration.trust_region_radius = self.strategy.radius();
-                if let Some(stop) = self.finish_iteration(summary, &mut iteration, iteration_start) {
+                if let Some(stop) = self.finish_iteration(summary, &mut iteration, iteration_start)
+                {
                     return self.finish(summary, stop);
                 }
                 if consecutive_invalid > self.options.max_num_consecutive_invalid_steps {
@@ -233,7 +247,9 @@ impl Minimizer<'_, '_> {
                 std::mem::swap(x, &mut x_new);
                 let previous_cost = cost;
                 let t = Instant::now();
-                let result = self.evaluator.evaluate(program, x, true, &mut residuals, Some(&mut jacobian));
+                let result =
+                    self.evaluator
+                        .evaluate(program, x, true, &mut residuals, Some(&mut jacobian));
                 summary.times.jacobian_evaluation_s += t.elapsed().as_secs_f64();
                 summary.num_jacobian_evaluations += 1;
                 match result {
@@ -245,7 +261,10 @@ impl Minimizer<'_, '_> {
                             summary,
                             Stop(
                                 Termination::Failure,
-                                format!("Jacobian evaluation failed: {}", to_problem_error(program, f)),
+                                format!(
+                                    "Jacobian evaluation failed: {}",
+                                    to_problem_error(program, f)
+                                ),
                             ),
                         );
                     }
@@ -253,7 +272,8 @@ impl Minimizer<'_, '_> {
                 jacobian_scaled = false;
                 jacobian.transpose_multiply(&residuals, &mut gradient);
                 self.compute_scale(&jacobian, &mut scale, &mut column_norms);
-                gradient_max_norm = self.projected_gradient_max_norm(x, &gradient, &mut work, &mut delta);
+                gradient_max_norm =
+                    self.projected_gradient_max_norm(x, &gradient, &mut work, &mut delta);
                 self.strategy.step_accepted(quality);
                 summary.num_successful_steps += 1;
                 summary.final_cost = cost;
@@ -263,7 +283,8 @@ impl Minimizer<'_, '_> {
                 iteration.gradient_max_norm = gradient_max_norm;
                 iteration.gradient_norm = norm(&gradient);
                 iteration.trust_region_radius = self.strategy.radius();
-                if let Some(stop) = self.finish_iteration(summary, &mut iteration, iteration_start) {
+                if let Some(stop) = self.finish_iteration(summary, &mut iteration, iteration_start)
+                {
                     return self.finish(summary, stop);
                 }
                 if gradient_max_norm <= self.options.gradient_tolerance {
@@ -295,7 +316,8 @@ impl Minimizer<'_, '_> {
                 self.strategy.step_rejected(quality);
                 summary.num_unsuccessful_steps += 1;
                 iteration.trust_region_radius = self.strategy.radius();
-                if let Some(stop) = self.finish_iteration(summary, &mut iteration, iteration_start) {
+                if let Some(stop) = self.finish_iteration(summary, &mut iteration, iteration_start)
+                {
                     return self.finish(summary, stop);
                 }
                 if let Some(stop) = self.radius_too_small() {
@@ -306,7 +328,13 @@ impl Minimizer<'_, '_> {
     }
 
     /// `‖x ⊟ Π(x ⊞ −g)‖∞`: the gradient's max norm, honouring bounds.
-    fn projected_gradient_max_norm(&self, x: &[f64], gradient: &[f64], work: &mut [f64], delta: &mut [f64]) -> f64 {
+    fn projected_gradient_max_norm(
+        &self,
+        x: &[f64],
+        gradient: &[f64],
+        work: &mut [f64],
+        delta: &mut [f64],
+    ) -> f64 {
         if !self.program.has_bounds() {
             return max_norm(gradient);
         }
@@ -319,7 +347,12 @@ impl Minimizer<'_, '_> {
     }
 
     /// Jacobi scaling `sⱼ = 1 / (1 + ‖Jⱼ‖)` (or ones), and `diag((JS)ᵀ(JS)) = sⱼ² ‖Jⱼ‖²`.
-    fn compute_scale(&self, jacobian: &BlockSparseMatrix, scale: &mut [f64], column_norms: &mut [f64]) {
+    fn compute_scale(
+        &self,
+        jacobian: &BlockSparseMatrix,
+        scale: &mut [f64],
+        column_norms: &mut [f64],
+    ) {
         jacobian.squared_column_norms(column_norms);
         if !self.options.jacobi_scaling {
             scale.fill(1.0);
@@ -336,7 +369,9 @@ impl Minimizer<'_, '_> {
         if iterations >= self.options.max_iterations {
             return Some(Stop(
                 Termination::NoConvergence,
-                format!("Maximum number of iterations reached. Number of iterations: {iterations}."),
+                format!(
+                    "Maximum number of iterations reached. Number of iterations: {iterations}."
+                ),
             ));
         }
         let elapsed = self.start.elapsed().as_secs_f64();
@@ -362,7 +397,12 @@ impl Minimizer<'_, '_> {
         })
     }
 
-    fn finish_iteration(&mut self, summary: &mut Summary, iteration: &mut IterationSummary, start: Instant) -> Option<Stop> {
+    fn finish_iteration(
+        &mut self,
+        summary: &mut Summary,
+        iteration: &mut IterationSummary,
+        start: Instant,
+    ) -> Option<Stop> {
         iteration.iteration_time_s = start.elapsed().as_secs_f64();
         iteration.cumulative_time_s = self.start.elapsed().as_secs_f64();
         self.record(summary, iteration)
@@ -382,10 +422,16 @@ impl Minimizer<'_, '_> {
             match callback.on_iteration(iteration) {
                 CallbackAction::Continue => {}
                 CallbackAction::Terminate => {
-                    return Some(Stop(Termination::UserSuccess, "User callback asked to terminate.".into()))
+                    return Some(Stop(
+                        Termination::UserSuccess,
+                        "User callback asked to terminate.".into(),
+                    ))
                 }
                 CallbackAction::Abort => {
-                    return Some(Stop(Termination::UserFailure, "User callback aborted the solve.".into()))
+                    return Some(Stop(
+                        Termination::UserFailure,
+                        "User callback aborted the solve.".into(),
+                    ))
                 }
             }
         }

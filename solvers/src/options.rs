@@ -81,14 +81,18 @@ impl LinearSolverKind {
 
     /// Whether the solver eliminates a set of blocks by Schur complement.
     pub fn is_schur(&self) -> bool {
-        matches!(self, Self::DenseSchur | Self::SparseSchur | Self::IterativeSchur)
+        matches!(
+            self,
+            Self::DenseSchur | Self::SparseSchur | Self::IterativeSchur
+        )
     }
 }
 
 /// Fill-reducing ordering of the sparse Cholesky factorisations.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub enum FillReducingOrdering {
-    /// AMD for most problems, nested dissection for very large block graphs.
+    /// AMD for small systems; for larger ones, whichever of AMD and nested dissection gives the
+    /// sparser factor (both symbolic analyses are done once).
     #[default]
     Automatic,
     /// Approximate minimum degree (faer).
@@ -206,7 +210,10 @@ impl Options {
     pub fn validate(&self) -> Result<(), SolveError> {
         let positive = [
             ("max_solver_time_s", self.max_solver_time_s),
-            ("initial_trust_region_radius", self.initial_trust_region_radius),
+            (
+                "initial_trust_region_radius",
+                self.initial_trust_region_radius,
+            ),
             ("max_trust_region_radius", self.max_trust_region_radius),
             ("min_trust_region_radius", self.min_trust_region_radius),
             ("min_lm_diagonal", self.min_lm_diagonal),
@@ -214,7 +221,9 @@ impl Options {
         ];
         for (name, value) in positive {
             if !(value > 0.0) {
-                return Err(SolveError::InvalidOption(format!("{name} must be positive, got {value}")));
+                return Err(SolveError::InvalidOption(format!(
+                    "{name} must be positive, got {value}"
+                )));
             }
         }
         let non_negative = [
@@ -225,7 +234,9 @@ impl Options {
         ];
         for (name, value) in non_negative {
             if !(value >= 0.0) {
-                return Err(SolveError::InvalidOption(format!("{name} must be non-negative, got {value}")));
+                return Err(SolveError::InvalidOption(format!(
+                    "{name} must be non-negative, got {value}"
+                )));
             }
         }
         if self.initial_trust_region_radius > self.max_trust_region_radius {
@@ -239,7 +250,10 @@ impl Options {
             ));
         }
         if !(self.eta > 0.0) {
-            return Err(SolveError::InvalidOption(format!("eta must be positive, got {}", self.eta)));
+            return Err(SolveError::InvalidOption(format!(
+                "eta must be positive, got {}",
+                self.eta
+            )));
         }
         if self.min_linear_solver_iterations > self.max_linear_solver_iterations {
             return Err(SolveError::InvalidOption(
@@ -247,7 +261,9 @@ impl Options {
             ));
         }
         if self.min_lm_diagonal > self.max_lm_diagonal {
-            return Err(SolveError::InvalidOption("min_lm_diagonal exceeds max_lm_diagonal".into()));
+            return Err(SolveError::InvalidOption(
+                "min_lm_diagonal exceeds max_lm_diagonal".into(),
+            ));
         }
         Ok(())
     }

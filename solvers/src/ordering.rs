@@ -26,7 +26,12 @@ pub(crate) fn schur_ordering(
                 }
             }
             for r in program.residuals() {
-                let count = r.parameters.iter().filter_map(|p| p.column).filter(|&c| eliminate[c]).count();
+                let count = r
+                    .parameters
+                    .iter()
+                    .filter_map(|p| p.column)
+                    .filter(|&c| eliminate[c])
+                    .count();
                 if count > 1 {
                     return Err(SolveError::InvalidOption(format!(
                         "the first elimination group is not an independent set: residual block {:?} touches {count} of its blocks",
@@ -54,7 +59,13 @@ pub(crate) fn schur_ordering(
                 nb.dedup();
             }
             let mut order: Vec<usize> = (0..n).collect();
-            order.sort_by_key(|&k| (neighbours[k].len(), std::cmp::Reverse(blocks[k].tangent_size), k));
+            order.sort_by_key(|&k| {
+                (
+                    neighbours[k].len(),
+                    std::cmp::Reverse(blocks[k].tangent_size),
+                    k,
+                )
+            });
             let mut blocked = vec![false; n];
             for k in order {
                 if !blocked[k] {
@@ -67,8 +78,20 @@ pub(crate) fn schur_ordering(
         }
     }
     let mut ordered: Vec<ParameterBlockId> = Vec::with_capacity(n);
-    ordered.extend(blocks.iter().zip(&eliminate).filter(|(_, &e)| e).map(|(b, _)| b.id));
+    ordered.extend(
+        blocks
+            .iter()
+            .zip(&eliminate)
+            .filter(|(_, &e)| e)
+            .map(|(b, _)| b.id),
+    );
     let num_e = ordered.len();
-    ordered.extend(blocks.iter().zip(&eliminate).filter(|(_, &e)| !e).map(|(b, _)| b.id));
+    ordered.extend(
+        blocks
+            .iter()
+            .zip(&eliminate)
+            .filter(|(_, &e)| !e)
+            .map(|(b, _)| b.id),
+    );
     Ok((ordered, num_e))
 }

@@ -217,13 +217,33 @@ impl Summary {
             "{:<30}{:>14}{:>14}",
             "Parameter blocks", self.num_parameter_blocks, self.num_variable_parameter_blocks
         );
-        let _ = writeln!(s, "{:<30}{:>14}{:>14}", "Parameters", self.num_parameters, self.num_effective_parameters);
-        let _ = writeln!(s, "{:<30}{:>14}{:>14}", "Residual blocks", self.num_residual_blocks, self.num_residual_blocks);
-        let _ = writeln!(s, "{:<30}{:>14}{:>14}", "Residuals", self.num_residuals, self.num_residuals);
+        let _ = writeln!(
+            s,
+            "{:<30}{:>14}{:>14}",
+            "Parameters", self.num_parameters, self.num_effective_parameters
+        );
+        let _ = writeln!(
+            s,
+            "{:<30}{:>14}{:>14}",
+            "Residual blocks", self.num_residual_blocks, self.num_residual_blocks
+        );
+        let _ = writeln!(
+            s,
+            "{:<30}{:>14}{:>14}",
+            "Residuals", self.num_residuals, self.num_residuals
+        );
         let _ = writeln!(s);
         let _ = writeln!(s, "Minimizer                     TRUST_REGION");
-        let _ = writeln!(s, "Trust region strategy         {:?}", self.trust_region_strategy);
-        let _ = writeln!(s, "Linear solver                 {}", self.linear_solver.name());
+        let _ = writeln!(
+            s,
+            "Trust region strategy         {:?}",
+            self.trust_region_strategy
+        );
+        let _ = writeln!(
+            s,
+            "Linear solver                 {}",
+            self.linear_solver.name()
+        );
         if self.linear_solver.is_schur() {
             let _ = writeln!(
                 s,
@@ -236,23 +256,55 @@ impl Summary {
             let _ = writeln!(s, "Fill-reducing ordering        {}", self.ordering);
         }
         let _ = writeln!(s, "Threads                       {}", self.num_threads);
-        let _ = writeln!(s, "Bounds constraints            {}", if self.is_constrained { "yes" } else { "no" });
+        let _ = writeln!(
+            s,
+            "Bounds constraints            {}",
+            if self.is_constrained { "yes" } else { "no" }
+        );
         let _ = writeln!(s);
         let _ = writeln!(s, "Cost:");
-        let _ = writeln!(s, "Initial                       {}", Sci(self.initial_cost, 6));
-        let _ = writeln!(s, "Final                         {}", Sci(self.final_cost, 6));
-        let _ = writeln!(s, "Change                        {}", Sci(self.initial_cost - self.final_cost, 6));
+        let _ = writeln!(
+            s,
+            "Initial                       {}",
+            Sci(self.initial_cost, 6)
+        );
+        let _ = writeln!(
+            s,
+            "Final                         {}",
+            Sci(self.final_cost, 6)
+        );
+        let _ = writeln!(
+            s,
+            "Change                        {}",
+            Sci(self.initial_cost - self.final_cost, 6)
+        );
         let _ = writeln!(s);
         let _ = writeln!(s, "Minimizer iterations          {}", self.num_iterations());
-        let _ = writeln!(s, "Successful steps              {}", self.num_successful_steps);
-        let _ = writeln!(s, "Unsuccessful steps            {}", self.num_unsuccessful_steps);
+        let _ = writeln!(
+            s,
+            "Successful steps              {}",
+            self.num_successful_steps
+        );
+        let _ = writeln!(
+            s,
+            "Unsuccessful steps            {}",
+            self.num_unsuccessful_steps
+        );
         if self.num_invalid_steps > 0 {
-            let _ = writeln!(s, "Invalid steps                 {}", self.num_invalid_steps);
+            let _ = writeln!(
+                s,
+                "Invalid steps                 {}",
+                self.num_invalid_steps
+            );
         }
         let _ = writeln!(s);
         let t = &self.times;
         let _ = writeln!(s, "Time (in seconds):");
-        let _ = writeln!(s, "Preprocessor                  {:>10.6}", t.preprocessor_s);
+        let _ = writeln!(
+            s,
+            "Preprocessor                  {:>10.6}",
+            t.preprocessor_s
+        );
         let _ = writeln!(
             s,
             "  Residual only evaluation    {:>10.6} ({})",
@@ -263,12 +315,25 @@ impl Summary {
             "  Jacobian & residual eval.   {:>10.6} ({})",
             t.jacobian_evaluation_s, self.num_jacobian_evaluations
         );
-        let _ = writeln!(s, "  Linear solver               {:>10.6} ({})", t.linear_solver_s, self.num_linear_solves);
+        let _ = writeln!(
+            s,
+            "  Linear solver               {:>10.6} ({})",
+            t.linear_solver_s, self.num_linear_solves
+        );
         let _ = writeln!(s, "Minimizer                     {:>10.6}", t.minimizer_s);
-        let _ = writeln!(s, "Postprocessor                 {:>10.6}", t.postprocessor_s);
+        let _ = writeln!(
+            s,
+            "Postprocessor                 {:>10.6}",
+            t.postprocessor_s
+        );
         let _ = writeln!(s, "Total                         {:>10.6}", t.total_s);
         let _ = writeln!(s);
-        let _ = writeln!(s, "Termination:                  {} ({})", self.termination.name(), self.message);
+        let _ = writeln!(
+            s,
+            "Termination:                  {} ({})",
+            self.termination.name(),
+            self.message
+        );
         s
     }
 }

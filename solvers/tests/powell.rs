@@ -1,4 +1,5 @@
 //! Powell's function: four parameters, four residuals, singular Hessian at the minimum.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 use factorgraph::{AutoDiffCostFunction, CostFunctor, Problem, Scalar};
 use solvers::{LinearSolverKind, Options, TrustRegionStrategy};
 
@@ -19,7 +20,10 @@ impl CostFunctor for Powell {
 
 fn powell(options: &Options) -> (f64, solvers::Summary) {
     let mut problem = Problem::new();
-    let ids: Vec<_> = [3.0, -1.0, 0.0, 1.0].iter().map(|v| problem.add_parameter_block(&[*v])).collect();
+    let ids: Vec<_> = [3.0, -1.0, 0.0, 1.0]
+        .iter()
+        .map(|v| problem.add_parameter_block(&[*v]))
+        .collect();
     problem
         .add_residual_block(AutoDiffCostFunction::<_, 4>::new(Powell), None, &ids)
         .unwrap();
@@ -29,7 +33,10 @@ fn powell(options: &Options) -> (f64, solvers::Summary) {
 
 #[test]
 fn powell_reaches_tiny_cost_with_every_solver() {
-    for strategy in [TrustRegionStrategy::LevenbergMarquardt, TrustRegionStrategy::Dogleg] {
+    for strategy in [
+        TrustRegionStrategy::LevenbergMarquardt,
+        TrustRegionStrategy::Dogleg,
+    ] {
         for linear_solver in [
             LinearSolverKind::DenseQr,
             LinearSolverKind::DenseNormalCholesky,
@@ -45,7 +52,11 @@ fn powell_reaches_tiny_cost_with_every_solver() {
                 ..Default::default()
             };
             let (cost, summary) = powell(&options);
-            assert!(cost < 1e-20, "{strategy:?} {linear_solver:?}: cost {cost}\n{}", summary.full_report());
+            assert!(
+                cost < 1e-20,
+                "{strategy:?} {linear_solver:?}: cost {cost}\n{}",
+                summary.full_report()
+            );
         }
     }
 }

@@ -4,10 +4,14 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use factorgraph::loss::CauchyLoss;
-use factorgraph::{AutoDiffCostFunction, CostFunctor, LossFunction, ParameterBlockId, Problem, Scalar};
+use factorgraph::{
+    AutoDiffCostFunction, CostFunctor, LossFunction, ParameterBlockId, Problem, Scalar,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use solvers::{DoglegKind, LinearSolverKind, Options, Preconditioner, Termination, TrustRegionStrategy};
+use solvers::{
+    DoglegKind, LinearSolverKind, Options, Preconditioner, Termination, TrustRegionStrategy,
+};
 
 /// A toy "projection": camera c = [t(3), s, k] (5), point p (3):
 /// r = s · (p.xy + t.xy) / (1 + 0.1 (p.z + t.z)²) + k·p.x·0.01 − observed.
@@ -57,7 +61,15 @@ fn scene_with(seed: u64, with_constant: bool, with_loss: bool, consistent: bool)
     let mut problem = Problem::new();
     let cameras: Vec<_> = (0..5)
         .map(|_| {
-            let v: Vec<f64> = (0..5).map(|k| if k == 3 { 1.0 + rng.random_range(-0.1..0.1) } else { rng.random_range(-0.5..0.5) }).collect();
+            let v: Vec<f64> = (0..5)
+                .map(|k| {
+                    if k == 3 {
+                        1.0 + rng.random_range(-0.1..0.1)
+                    } else {
+                        rng.random_range(-0.5..0.5)
+                    }
+                })
+                .collect();
             problem.add_parameter_block(&v)
         })
         .collect();
@@ -78,17 +90,33 @@ fn scene_with(seed: u64, with_constant: bool, with_loss: bool, consistent: bool)
                 let pv = problem.parameter_values(p).unwrap().to_vec();
                 let mut r = [0.0; 2];
                 Toy { observed: [0.0; 2] }.evaluate::<f64>(&[&cv, &pv], &mut r);
-                [r[0] + 0.01 * rng.random_range(-1.0..1.0), r[1] + 0.01 * rng.random_range(-1.0..1.0)]
+                [
+                    r[0] + 0.01 * rng.random_range(-1.0..1.0),
+                    r[1] + 0.01 * rng.random_range(-1.0..1.0),
+                ]
             } else {
                 [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)]
             };
-            let loss: Option<Box<dyn LossFunction>> =
-                if with_loss && rng.random::<bool>() { Some(Box::new(CauchyLoss::new(0.5))) } else { None };
-            problem.add_residual_block(AutoDiffCostFunction::<_, 8>::new(Toy { observed }), loss, &[c, p]).unwrap();
+            let loss: Option<Box<dyn LossFunction>> = if with_loss && rng.random::<bool>() {
+                Some(Box::new(CauchyLoss::new(0.5)))
+            } else {
+                None
+            };
+            problem
+                .add_residual_block(
+                    AutoDiffCostFunction::<_, 8>::new(Toy { observed }),
+                    loss,
+                    &[c, p],
+                )
+                .unwrap();
         }
     }
     problem
-        .add_residual_block(AutoDiffCostFunction::<_, 10>::new(CameraLink), None, &[cameras[0], cameras[1]])
+        .add_residual_block(
+            AutoDiffCostFunction::<_, 10>::new(CameraLink),
+            None,
+            &[cameras[0], cameras[1]],
+        )
         .unwrap();
     if consistent {
         for &id in cameras.iter().chain(&points) {
@@ -101,12 +129,20 @@ fn scene_with(seed: u64, with_constant: bool, with_loss: bool, consistent: bool)
         problem.set_constant(cameras[4]).unwrap();
         problem.set_constant(points[3]).unwrap();
     }
-    Scene { problem, cameras, points }
+    Scene {
+        problem,
+        cameras,
+        points,
+    }
 }
 
 fn one_step(seed: u64, with_constant: bool, with_loss: bool, options: &Options) -> Vec<f64> {
     let mut s = scene(seed, with_constant, with_loss);
-    let options = Options { max_iterations: 1, initial_trust_region_radius: 0.5, ..options.clone() };
+    let options = Options {
+        max_iterations: 1,
+        initial_trust_region_radius: 0.5,
+        ..options.clone()
+    };
     let summary = solvers::solve(&mut s.problem, &options).unwrap();
     assert_eq!(summary.iterations.len(), 2, "{}", summary.full_report());
     s.problem.state().to_vec()
@@ -115,12 +151,23 @@ fn one_step(seed: u64, with_constant: bool, with_loss: bool, options: &Options) 
 #[test]
 fn schur_steps_equal_the_dense_step() {
     for seed in 0..4 {
-        for (with_constant, with_loss) in [(false, false), (true, false), (false, true), (true, true)] {
-            let reference = one_step(seed, with_constant, with_loss, &Options {
-                linear_solver: LinearSolverKind::DenseQr,
-                ..Default::default()
-            });
-            for linear_solver in [LinearSolverKind::DenseSchur, LinearSolverKind::SparseSchur, LinearSolverKind::IterativeSchur] {
+        for (with_constant, with_loss) in
+            [(false, false), (true, false), (false, true), (true, true)]
+        {
+            let reference = one_step(
+                seed,
+                with_constant,
+                with_loss,
+                &Options {
+                    linear_solver: LinearSolverKind::DenseQr,
+                    ..Default::default()
+                },
+            );
+            for linear_solver in [
+                LinearSolverKind::DenseSchur,
+                LinearSolverKind::SparseSchur,
+                LinearSolverKind::IterativeSchur,
+            ] {
                 let options = Options {
                     linear_solver,
                     // CG to full accuracy for the comparison.
@@ -129,7 +176,11 @@ fn schur_steps_equal_the_dense_step() {
                     ..Default::default()
                 };
                 let state = one_step(seed, with_constant, with_loss, &options);
-                let tolerance = if linear_solver == LinearSolverKind::IterativeSchur { 1e-7 } else { 1e-9 };
+                let tolerance = if linear_solver == LinearSolverKind::IterativeSchur {
+                    1e-7
+                } else {
+                    1e-9
+                };
                 for (a, b) in state.iter().zip(&reference) {
                     assert!(
                         (a - b).abs() <= tolerance * (1.0 + b.abs()),
@@ -157,7 +208,11 @@ fn user_given_elimination_groups_are_used_and_checked() {
     let s = scene(9, false, false);
     let bad = vec![vec![s.cameras[0], s.cameras[1]]];
     let mut problem = s.problem;
-    let options = Options { linear_solver: LinearSolverKind::SparseSchur, linear_solver_ordering: Some(bad), ..Default::default() };
+    let options = Options {
+        linear_solver: LinearSolverKind::SparseSchur,
+        linear_solver_ordering: Some(bad),
+        ..Default::default()
+    };
     assert!(solvers::solve(&mut problem, &options).is_err());
 }
 
@@ -166,12 +221,17 @@ fn every_strategy_and_linear_solver_reaches_the_same_minimum() {
     let mut costs = Vec::new();
     for linear_solver in LinearSolverKind::ALL {
         for (strategy, dogleg_kind) in [
-            (TrustRegionStrategy::LevenbergMarquardt, DoglegKind::Traditional),
+            (
+                TrustRegionStrategy::LevenbergMarquardt,
+                DoglegKind::Traditional,
+            ),
             (TrustRegionStrategy::Dogleg, DoglegKind::Traditional),
             (TrustRegionStrategy::Dogleg, DoglegKind::Subspace),
         ] {
             for preconditioner in [Preconditioner::Jacobi, Preconditioner::SchurJacobi] {
-                if preconditioner == Preconditioner::Jacobi && linear_solver != LinearSolverKind::IterativeSchur {
+                if preconditioner == Preconditioner::Jacobi
+                    && linear_solver != LinearSolverKind::IterativeSchur
+                {
                     continue;
                 }
                 let mut s = scene_with(5, true, false, true);
@@ -188,12 +248,18 @@ fn every_strategy_and_linear_solver_reaches_the_same_minimum() {
                 let summary = solvers::solve(&mut s.problem, &options).unwrap();
                 assert!(summary.is_solution_usable(), "{}", summary.full_report());
                 assert_ne!(summary.termination, Termination::Failure);
-                costs.push((format!("{linear_solver:?}/{strategy:?}/{dogleg_kind:?}/{preconditioner:?}"), summary.final_cost));
+                costs.push((
+                    format!("{linear_solver:?}/{strategy:?}/{dogleg_kind:?}/{preconditioner:?}"),
+                    summary.final_cost,
+                ));
             }
         }
     }
     let best = costs.iter().map(|c| c.1).fold(f64::INFINITY, f64::min);
     for (name, cost) in &costs {
-        assert!((cost - best) <= 1e-6 * best.max(1e-12), "{name}: {cost} vs best {best}");
+        assert!(
+            (cost - best) <= 1e-6 * best.max(1e-12),
+            "{name}: {cost} vs best {best}"
+        );
     }
 }

@@ -6,14 +6,15 @@ use std::sync::Arc;
 
 use factorgraph::loss::{CauchyLoss, HuberLoss};
 use factorgraph::{
-    AutoDiffCostFunction, CostFunction, CostFunctor, Jacobians, LossFunction, Problem, ProblemError, Scalar,
+    AutoDiffCostFunction, CostFunction, CostFunctor, Jacobians, LossFunction, Problem,
+    ProblemError, Scalar,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use solvers::{
-    CallbackAction, DoglegKind, IterationSummary, LinearSolverKind, Options, SolveError, Termination,
-    TrustRegionStrategy,
+    CallbackAction, DoglegKind, IterationSummary, LinearSolverKind, Options, SolveError,
+    Termination, TrustRegionStrategy,
 };
 
 /// r = y − exp(m x + c).
@@ -47,7 +48,10 @@ impl CostFunctor for Line {
 fn all_solver_options() -> Vec<Options> {
     let mut out = Vec::new();
     for (strategy, dogleg_kind) in [
-        (TrustRegionStrategy::LevenbergMarquardt, DoglegKind::Traditional),
+        (
+            TrustRegionStrategy::LevenbergMarquardt,
+            DoglegKind::Traditional,
+        ),
         (TrustRegionStrategy::Dogleg, DoglegKind::Traditional),
         (TrustRegionStrategy::Dogleg, DoglegKind::Subspace),
     ] {
@@ -83,13 +87,28 @@ fn curve_fit_recovers_known_parameters_with_every_solver() {
         let c = problem.add_parameter_block(&[0.0]);
         for &(x, y) in &data {
             problem
-                .add_residual_block(AutoDiffCostFunction::<_, 2>::new(Exponential { x, y }), None, &[m, c])
+                .add_residual_block(
+                    AutoDiffCostFunction::<_, 2>::new(Exponential { x, y }),
+                    None,
+                    &[m, c],
+                )
                 .unwrap();
         }
         let summary = solvers::solve(&mut problem, &options).unwrap();
-        assert_eq!(summary.termination, Termination::Convergence, "{}", summary.full_report());
-        let (m, c) = (problem.parameter_values(m).unwrap()[0], problem.parameter_values(c).unwrap()[0]);
-        assert!((m - 0.3).abs() < 2e-3 && (c - 0.1).abs() < 5e-3, "{options:?}: m {m} c {c}");
+        assert_eq!(
+            summary.termination,
+            Termination::Convergence,
+            "{}",
+            summary.full_report()
+        );
+        let (m, c) = (
+            problem.parameter_values(m).unwrap()[0],
+            problem.parameter_values(c).unwrap()[0],
+        );
+        assert!(
+            (m - 0.3).abs() < 2e-3 && (c - 0.1).abs() < 5e-3,
+            "{options:?}: m {m} c {c}"
+        );
     }
 }
 
@@ -107,7 +126,11 @@ fn line_fit(loss: Option<fn() -> Box<dyn LossFunction>>) -> (f64, f64) {
             2.0 * x + 1.0 + noise.sample(&mut rng)
         };
         problem
-            .add_residual_block(AutoDiffCostFunction::<_, 2>::new(Line { x, y }), loss.map(|f| f()), &[ab])
+            .add_residual_block(
+                AutoDiffCostFunction::<_, 2>::new(Line { x, y }),
+                loss.map(|f| f()),
+                &[ab],
+            )
             .unwrap();
     }
     solvers::solve(&mut problem, &Options::default()).unwrap();
@@ -118,13 +141,20 @@ fn line_fit(loss: Option<fn() -> Box<dyn LossFunction>>) -> (f64, f64) {
 #[test]
 fn robust_losses_reject_thirty_percent_outliers() {
     let (a, b) = line_fit(None);
-    assert!((b - 1.0).abs() > 3.0, "plain least squares should be pulled off: a {a} b {b}");
+    assert!(
+        (b - 1.0).abs() > 3.0,
+        "plain least squares should be pulled off: a {a} b {b}"
+    );
     for loss in [
-        (|| Box::new(HuberLoss::new(0.1)) as Box<dyn LossFunction>) as fn() -> Box<dyn LossFunction>,
+        (|| Box::new(HuberLoss::new(0.1)) as Box<dyn LossFunction>)
+            as fn() -> Box<dyn LossFunction>,
         || Box::new(CauchyLoss::new(0.1)) as Box<dyn LossFunction>,
     ] {
         let (a, b) = line_fit(Some(loss));
-        assert!((a - 2.0).abs() < 0.05 && (b - 1.0).abs() < 0.3, "robust fit: a {a} b {b}");
+        assert!(
+            (a - 2.0).abs() < 0.05 && (b - 1.0).abs() < 0.3,
+            "robust fit: a {a} b {b}"
+        );
     }
 }
 
@@ -148,7 +178,11 @@ fn rank_deficient_problem_terminates_sensibly() {
             .add_residual_block(AutoDiffCostFunction::<_, 2>::new(SumIsTwo), None, &[x])
             .unwrap();
         let summary = solvers::solve(&mut problem, &options).unwrap();
-        assert!(summary.is_solution_usable(), "{options:?}\n{}", summary.full_report());
+        assert!(
+            summary.is_solution_usable(),
+            "{options:?}\n{}",
+            summary.full_report()
+        );
         let v = problem.parameter_values(x).unwrap();
         assert!((v[0] + v[1] - 2.0).abs() < 1e-6, "{options:?}: {v:?}");
         assert!(v.iter().all(|x| x.is_finite()));
@@ -189,12 +223,26 @@ fn failing_cost_function_rejects_steps_without_aborting() {
     // From x = 5 the Gauss-Newton step (−7.5) overshoots into x < 0.
     let x = problem.add_parameter_block(&[5.0]);
     problem
-        .add_residual_block(Reciprocal { calls_failed: Arc::clone(&failed) }, None, &[x])
+        .add_residual_block(
+            Reciprocal {
+                calls_failed: Arc::clone(&failed),
+            },
+            None,
+            &[x],
+        )
         .unwrap();
     let summary = solvers::solve(&mut problem, &Options::default()).unwrap();
-    assert!(failed.load(Ordering::Relaxed) > 0, "the test should provoke invalid steps");
+    assert!(
+        failed.load(Ordering::Relaxed) > 0,
+        "the test should provoke invalid steps"
+    );
     assert!(summary.num_invalid_steps > 0);
-    assert_eq!(summary.termination, Termination::Convergence, "{}", summary.full_report());
+    assert_eq!(
+        summary.termination,
+        Termination::Convergence,
+        "{}",
+        summary.full_report()
+    );
     assert!((problem.parameter_values(x).unwrap()[0] - 2.0).abs() < 1e-6);
 }
 
@@ -215,14 +263,28 @@ fn nan_initial_values_and_size_mismatches_are_typed_errors() {
     let y = problem.add_parameter_block(&[1.0, 2.0, 3.0]);
     assert!(matches!(
         problem.add_residual_block(AutoDiffCostFunction::<_, 2>::new(SumIsTwo), None, &[y]),
-        Err(ProblemError::WrongBlockSize { index: 0, expected: 2, actual: 3 })
+        Err(ProblemError::WrongBlockSize {
+            index: 0,
+            expected: 2,
+            actual: 3
+        })
     ));
     assert!(matches!(
         problem.add_residual_block(AutoDiffCostFunction::<_, 2>::new(SumIsTwo), None, &[x, y]),
-        Err(ProblemError::WrongNumberOfBlocks { expected: 1, actual: 2 })
+        Err(ProblemError::WrongNumberOfBlocks {
+            expected: 1,
+            actual: 2
+        })
     ));
-    let options = Options { max_iterations: 10, initial_trust_region_radius: -1.0, ..Default::default() };
-    assert!(matches!(options.validate(), Err(SolveError::InvalidOption(_))));
+    let options = Options {
+        max_iterations: 10,
+        initial_trust_region_radius: -1.0,
+        ..Default::default()
+    };
+    assert!(matches!(
+        options.validate(),
+        Err(SolveError::InvalidOption(_))
+    ));
 }
 
 /// Random small problem: r_k = A_k [x_a; x_b] − b_k + 0.1 sin(x_a0) (mildly nonlinear).
@@ -265,11 +327,22 @@ fn random_problem(seed: u64) -> (Problem, Vec<factorgraph::ParameterBlockId>) {
                 *v = rng.random_range(-1.0..1.0);
             }
         }
-        let b = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
-        let loss: Option<Box<dyn LossFunction>> =
-            if rng.random::<bool>() { Some(Box::new(HuberLoss::new(0.5))) } else { None };
+        let b = [
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        ];
+        let loss: Option<Box<dyn LossFunction>> = if rng.random::<bool>() {
+            Some(Box::new(HuberLoss::new(0.5)))
+        } else {
+            None
+        };
         problem
-            .add_residual_block(AutoDiffCostFunction::<_, 5>::new(RandomResidual { a, b }), loss, &[blocks[i], blocks[j]])
+            .add_residual_block(
+                AutoDiffCostFunction::<_, 5>::new(RandomResidual { a, b }),
+                loss,
+                &[blocks[i], blocks[j]],
+            )
             .unwrap();
     }
     problem.set_constant(blocks[5]).unwrap();
@@ -297,7 +370,10 @@ fn sparse_and_dense_linear_solvers_take_the_same_step() {
         }
         for s in &states[1..] {
             for (a, b) in s.iter().zip(&states[0]) {
-                assert!((a - b).abs() <= 1e-9 * (1.0 + b.abs()), "seed {seed}: {a} vs {b}");
+                assert!(
+                    (a - b).abs() <= 1e-9 * (1.0 + b.abs()),
+                    "seed {seed}: {a} vs {b}"
+                );
             }
         }
     }
@@ -307,7 +383,10 @@ fn sparse_and_dense_linear_solvers_take_the_same_step() {
 fn results_are_identical_for_one_and_two_threads() {
     let run = |threads| {
         let (mut problem, _) = random_problem(42);
-        let options = Options { num_threads: threads, ..Default::default() };
+        let options = Options {
+            num_threads: threads,
+            ..Default::default()
+        };
         let summary = solvers::solve(&mut problem, &options).unwrap();
         (problem.state().to_vec(), summary.final_cost)
     };
@@ -331,7 +410,12 @@ fn callback_can_stop_early_and_sees_every_iteration() {
     };
     let summary = solvers::solve_with_callbacks(
         &mut problem,
-        &Options { function_tolerance: 0.0, gradient_tolerance: 0.0, parameter_tolerance: 0.0, ..Default::default() },
+        &Options {
+            function_tolerance: 0.0,
+            gradient_tolerance: 0.0,
+            parameter_tolerance: 0.0,
+            ..Default::default()
+        },
         &mut [&mut callback],
     )
     .unwrap();
@@ -354,12 +438,18 @@ fn bounds_are_respected_and_converge_to_the_active_bound() {
     }
     let mut problem = Problem::new();
     let x = problem.add_parameter_block(&[0.0, 0.0]);
-    problem.add_residual_block(AutoDiffCostFunction::<_, 2>::new(Target), None, &[x]).unwrap();
+    problem
+        .add_residual_block(AutoDiffCostFunction::<_, 2>::new(Target), None, &[x])
+        .unwrap();
     problem.set_upper_bound(x, 0, 1.0).unwrap();
     problem.set_lower_bound(x, 1, -5.0).unwrap();
     let summary = solvers::solve(&mut problem, &Options::default()).unwrap();
     let v = problem.parameter_values(x).unwrap();
-    assert!((v[0] - 1.0).abs() < 1e-9, "{v:?}\n{}", summary.full_report());
+    assert!(
+        (v[0] - 1.0).abs() < 1e-9,
+        "{v:?}\n{}",
+        summary.full_report()
+    );
     assert!((v[1] + 2.0).abs() < 1e-6, "{v:?}");
     assert_eq!(summary.termination, Termination::Convergence);
     assert!((summary.final_cost - 2.0).abs() < 1e-8);
@@ -368,9 +458,24 @@ fn bounds_are_respected_and_converge_to_the_active_bound() {
 #[test]
 fn summary_reports_are_complete() {
     let (mut problem, _) = random_problem(3);
-    let summary = solvers::solve(&mut problem, &Options { num_threads: 2, ..Default::default() }).unwrap();
+    let summary = solvers::solve(
+        &mut problem,
+        &Options {
+            num_threads: 2,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let report = summary.full_report();
-    for needle in ["Parameter blocks", "Residuals", "sparse-cholesky", "Threads                       2", "Initial", "Final", "Termination"] {
+    for needle in [
+        "Parameter blocks",
+        "Residuals",
+        "sparse-cholesky",
+        "Threads                       2",
+        "Initial",
+        "Final",
+        "Termination",
+    ] {
         assert!(report.contains(needle), "missing {needle} in\n{report}");
     }
     assert!(summary.iterations.len() >= 2);

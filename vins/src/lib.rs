@@ -2,4 +2,6 @@
 //!
 //! Built on `factorgraph`, `solvers` and `factors`.
 #![warn(missing_docs)]
+pub mod dataset;
 pub mod geometry;
+pub mod sim;

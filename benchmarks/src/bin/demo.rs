@@ -9,12 +9,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let data = curve_fitting::generate_data(67, 0.3, 7);
     let plain = curve_fitting::fit(&data, false, &demos::demo_options(true))?;
     println!("{}", plain.summary.full_report());
-    println!("m = {:.4}, c = {:.4} (true {}, {})\n", plain.m, plain.c, curve_fitting::TRUE_M, curve_fitting::TRUE_C);
+    println!(
+        "m = {:.4}, c = {:.4} (true {}, {})\n",
+        plain.m,
+        plain.c,
+        curve_fitting::TRUE_M,
+        curve_fitting::TRUE_C
+    );
 
     println!("=== Same data with a Cauchy loss (scale 0.5)");
     let robust = curve_fitting::fit(&data, true, &demos::demo_options(true))?;
     println!("{}", robust.summary.full_report());
-    println!("m = {:.4}, c = {:.4} (true {}, {})\n", robust.m, robust.c, curve_fitting::TRUE_M, curve_fitting::TRUE_C);
+    println!(
+        "m = {:.4}, c = {:.4} (true {}, {})\n",
+        robust.m,
+        robust.c,
+        curve_fitting::TRUE_M,
+        curve_fitting::TRUE_C
+    );
 
     println!("=== Powell's function");
     let (x, summary) = powell::solve(&powell::tight_options(true))?;

@@ -87,7 +87,13 @@ pub fn solve(num_poses: usize, seed: u64, options: &Options) -> Result<Localizat
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let normal = |s: f64| Normal::new(0.0, s).unwrap_or_else(|_| unreachable!());
     let (sig_t, sig_r, sig_range, sig_bearing) = (0.05, 0.02, 0.1, 0.02);
-    let landmarks = [[12.0, 0.0], [0.0, 12.0], [-12.0, 0.0], [0.0, -12.0], [3.0, 3.0]];
+    let landmarks = [
+        [12.0, 0.0],
+        [0.0, 12.0],
+        [-12.0, 0.0],
+        [0.0, -12.0],
+        [3.0, 3.0],
+    ];
     let truth: Vec<[f64; 3]> = (0..num_poses)
         .map(|k| {
             let a = TAU * k as f64 / num_poses as f64;
@@ -140,7 +146,11 @@ pub fn solve(num_poses: usize, seed: u64, options: &Options) -> Result<Localizat
                 sigma_range: sig_range,
                 sigma_bearing: sig_bearing,
             };
-            problem.add_residual_block(AutoDiffCostFunction::<_, 3>::new(measurement), None, &[ids[k]])?;
+            problem.add_residual_block(
+                AutoDiffCostFunction::<_, 3>::new(measurement),
+                None,
+                &[ids[k]],
+            )?;
         }
     }
     let rms = |problem: &Problem| -> Result<f64, SolveError> {

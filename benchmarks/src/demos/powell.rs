@@ -28,7 +28,11 @@ pub fn solve(options: &Options) -> Result<([f64; 4], Summary), SolveError> {
         .iter()
         .map(|v| problem.add_parameter_block(&[*v]))
         .collect();
-    problem.add_residual_block(AutoDiffCostFunction::<_, 4>::new(PowellResidual), None, &ids)?;
+    problem.add_residual_block(
+        AutoDiffCostFunction::<_, 4>::new(PowellResidual),
+        None,
+        &ids,
+    )?;
     let summary = solvers::solve(&mut problem, options)?;
     let mut x = [0.0; 4];
     for (xi, id) in x.iter_mut().zip(&ids) {

@@ -81,7 +81,8 @@ pub fn solve(n: usize, seed: u64, options: &Options) -> Result<Registration, Sol
     }
     let summary = solvers::solve(&mut problem, options)?;
     let qv = problem.parameter_values(q)?;
-    let q_est = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qv[0], qv[1], qv[2], qv[3]));
+    let q_est =
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qv[0], qv[1], qv[2], qv[3]));
     let tv = problem.parameter_values(t)?;
     Ok(Registration {
         rotation_error: q_est.angle_to(&q_true),

@@ -229,7 +229,10 @@ impl Problem {
     }
 
     /// The block's manifold, if any.
-    pub fn manifold(&self, id: ParameterBlockId) -> Result<Option<&Arc<dyn Manifold>>, ProblemError> {
+    pub fn manifold(
+        &self,
+        id: ParameterBlockId,
+    ) -> Result<Option<&Arc<dyn Manifold>>, ProblemError> {
         Ok(self.block(id)?.manifold.as_ref())
     }
 
@@ -316,7 +319,10 @@ impl Problem {
     }
 
     /// Mutable access to the block's values (e.g. to set a new initial guess).
-    pub fn parameter_values_mut(&mut self, id: ParameterBlockId) -> Result<&mut [f64], ProblemError> {
+    pub fn parameter_values_mut(
+        &mut self,
+        id: ParameterBlockId,
+    ) -> Result<&mut [f64], ProblemError> {
         let (offset, size) = {
             let block = self.block(id)?;
             (block.offset, block.size)
@@ -347,7 +353,10 @@ impl Problem {
     }
 
     /// Tangent size of a block (its ambient size without a manifold).
-    pub fn parameter_block_tangent_size(&self, id: ParameterBlockId) -> Result<usize, ProblemError> {
+    pub fn parameter_block_tangent_size(
+        &self,
+        id: ParameterBlockId,
+    ) -> Result<usize, ProblemError> {
         Ok(self.block(id)?.tangent_size())
     }
 
@@ -499,7 +508,10 @@ impl Problem {
     }
 
     /// A view of a residual block.
-    pub fn residual_block(&self, id: ResidualBlockId) -> Result<ResidualBlockRef<'_>, ProblemError> {
+    pub fn residual_block(
+        &self,
+        id: ResidualBlockId,
+    ) -> Result<ResidualBlockRef<'_>, ProblemError> {
         let r = self.residual(id)?;
         Ok(ResidualBlockRef {
             cost: &r.cost,
@@ -616,7 +628,11 @@ impl Problem {
                 &self.values,
                 options.apply_loss,
                 &mut residuals,
-                if want_jacobian { Some(&mut jacobian) } else { None },
+                if want_jacobian {
+                    Some(&mut jacobian)
+                } else {
+                    None
+                },
             )
         };
         let result = if options.num_threads > 0 {
@@ -641,8 +657,16 @@ impl Problem {
         }
         Ok(Evaluation {
             cost,
-            residuals: if options.residuals { residuals } else { Vec::new() },
-            gradient: if options.gradient { gradient } else { Vec::new() },
+            residuals: if options.residuals {
+                residuals
+            } else {
+                Vec::new()
+            },
+            gradient: if options.gradient {
+                gradient
+            } else {
+                Vec::new()
+            },
             jacobian: if options.jacobian {
                 jacobian.to_csr()
             } else {

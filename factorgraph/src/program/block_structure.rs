@@ -125,12 +125,10 @@ impl BlockStructure {
     /// Offset one past the last value of row block `row`.
     pub fn row_values_end(&self, row: usize) -> usize {
         let r = &self.rows[row];
-        r.cells
-            .last()
-            .map_or_else(
-                || self.row_values_start(row),
-                |c| c.offset + r.block.size * self.cols[c.col].size,
-            )
+        r.cells.last().map_or_else(
+            || self.row_values_start(row),
+            |c| c.offset + r.block.size * self.cols[c.col].size,
+        )
     }
 
     /// Offset of the first value of row block `row` (where it would start if it had cells).

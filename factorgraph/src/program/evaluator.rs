@@ -310,10 +310,9 @@ fn evaluate_with_jacobians(
     let np = res.parameters.len();
     let tangent_given = res.cost.tangent_sizes().is_some();
     // Which parameters need the ambient → tangent product, and where their ambient Jacobian goes.
-    let needs_product =
-        |p: &super::ProgramParameter| -> bool {
-            !tangent_given && p.column.is_some_and(|c| blocks[c].manifold.is_some())
-        };
+    let needs_product = |p: &super::ProgramParameter| -> bool {
+        !tangent_given && p.column.is_some_and(|c| blocks[c].manifold.is_some())
+    };
     {
         let mut jac_stack: [Option<&mut [f64]>; STACK_BLOCKS] = Default::default();
         let mut jac_vec: Vec<Option<&mut [f64]>> = Vec::new();

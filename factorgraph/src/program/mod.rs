@@ -12,7 +12,9 @@ use std::sync::Arc;
 pub use block_structure::{Block, BlockSparseMatrix, BlockStructure, Cell, RowBlock};
 pub use evaluator::{EvaluationFailure, Evaluator};
 
-use crate::{CostFunction, LossFunction, Manifold, ParameterBlockId, Problem, ProblemError, ResidualBlockId};
+use crate::{
+    CostFunction, LossFunction, Manifold, ParameterBlockId, Problem, ProblemError, ResidualBlockId,
+};
 
 /// How to order the program's columns and rows.
 #[derive(Debug, Clone, Default)]

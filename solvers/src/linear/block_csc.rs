@@ -133,12 +133,6 @@ impl SymmetricBlockPattern {
         Some(self.block_offsets[j][k + 1])
     }
 
-    /// Offset of the (square) diagonal block `j` in the block-contiguous storage.
-    #[inline]
-    pub fn diagonal_block_offset(&self, j: usize) -> usize {
-        self.block_offsets[j][0]
-    }
-
     /// Copies the block-contiguous storage into CSC lower-triangle values.
     pub fn blocks_to_csc(&self, blocks: &[f64], values: &mut [f64]) {
         for (jb, &sj) in self.sizes.iter().enumerate() {
@@ -186,75 +180,6 @@ impl SymmetricBlockPattern {
                         dense[(pj + jj) * n + pi + ii] = v;
                     }
                 }
-            }
-        }
-        dense
-    }
-
-    /// Index of scalar entry `(ii, jj)` of block `loc` (`ii ≥ jj` on the diagonal).
-    #[inline]
-    pub fn index(&self, loc: BlockLocation, ii: usize, jj: usize) -> usize {
-        let sj = self.sizes[loc.j];
-        let col = self.col_ptr[self.positions[loc.j] + jj];
-        match loc.prefix {
-            None => col + ii - jj,
-            Some(p) => col + (sj - jj) + p + ii,
-        }
-    }
-
-    /// `values[block (I, J)] += scale · B`, `B` row-major `size_I × size_J`, where `loc.i = I`.
-    /// On the diagonal only the lower triangle is added.
-    #[inline]
-    pub fn add_block(&self, values: &mut [f64], loc: BlockLocation, block: &[f64], scale: f64) {
-        let si = self.sizes[loc.i];
-        let sj = self.sizes[loc.j];
-        for jj in 0..sj {
-            let col = self.col_ptr[self.positions[loc.j] + jj];
-            match loc.prefix {
-                None => {
-                    for ii in jj..si {
-                        values[col + ii - jj] += scale * block[ii * sj + jj];
-                    }
-                }
-                Some(p) => {
-                    let start = col + (sj - jj) + p;
-                    for ii in 0..si {
-                        values[start + ii] += scale * block[ii * sj + jj];
-                    }
-                }
-            }
-        }
-    }
-
-    /// Index of the diagonal entry of scalar column `c`.
-    #[inline]
-    pub fn diagonal_index(&self, c: usize) -> usize {
-        self.col_ptr[c]
-    }
-
-    /// `y = A x` for the symmetric matrix whose lower triangle is `values`.
-    pub fn symmetric_multiply(&self, values: &[f64], x: &[f64], y: &mut [f64]) {
-        y.fill(0.0);
-        for c in 0..self.dim() {
-            for k in self.col_ptr[c]..self.col_ptr[c + 1] {
-                let r = self.row_idx[k];
-                y[r] += values[k] * x[c];
-                if r != c {
-                    y[c] += values[k] * x[r];
-                }
-            }
-        }
-    }
-
-    /// The full symmetric matrix, dense row-major.
-    pub fn to_dense(&self, values: &[f64]) -> Vec<f64> {
-        let n = self.dim();
-        let mut dense = vec![0.0; n * n];
-        for c in 0..n {
-            for k in self.col_ptr[c]..self.col_ptr[c + 1] {
-                let r = self.row_idx[k];
-                dense[r * n + c] = values[k];
-                dense[c * n + r] = values[k];
             }
         }
         dense

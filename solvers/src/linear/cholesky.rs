@@ -16,9 +16,9 @@ use super::nested_dissection::nested_dissection;
 use super::LinearSolverError;
 use crate::options::FillReducingOrdering;
 
-/// Graphs with more blocks than this use nested dissection under
-/// [`FillReducingOrdering::Automatic`].
-const AUTOMATIC_ND_THRESHOLD: usize = 20_000;
+/// Under [`FillReducingOrdering::Automatic`], graphs with at least this many blocks are ordered
+/// both by AMD and by nested dissection, and the ordering with the smaller factor is kept.
+const AUTOMATIC_MIN_BLOCKS: usize = 256;
 
 /// A sparse `LLᵀ` of a fixed pattern; numeric factorisations reuse the symbolic one.
 pub(crate) struct SparseCholesky {
@@ -39,12 +39,15 @@ impl SparseCholesky {
         let n = pattern.dim();
         let symbolic_h =
             SymbolicSparseColMatRef::new_checked(n, n, &pattern.col_ptr, None, &pattern.row_idx);
-        let use_nd = match ordering {
-            FillReducingOrdering::Amd => false,
-            FillReducingOrdering::NestedDissection => true,
-            FillReducingOrdering::Automatic => pattern.sizes.len() > AUTOMATIC_ND_THRESHOLD,
+        let amd = || {
+            factorize_symbolic_cholesky(
+                symbolic_h,
+                Side::Lower,
+                SymmetricOrdering::Amd,
+                CholeskySymbolicParams::default(),
+            )
         };
-        let (symbolic, ordering_name) = if use_nd {
+        let nd = || {
             let block_perm = nested_dissection(&block_adjacency(pattern));
             let mut forward = Vec::with_capacity(n);
             for &b in &block_perm {
@@ -56,25 +59,31 @@ impl SparseCholesky {
                 inverse[old] = new;
             }
             let perm = PermRef::new_checked(&forward, &inverse, n);
-            (
-                factorize_symbolic_cholesky(
-                    symbolic_h,
-                    Side::Lower,
-                    SymmetricOrdering::Custom(perm),
-                    CholeskySymbolicParams::default(),
-                ),
-                "nested dissection",
+            factorize_symbolic_cholesky(
+                symbolic_h,
+                Side::Lower,
+                SymmetricOrdering::Custom(perm),
+                CholeskySymbolicParams::default(),
             )
-        } else {
-            (
-                factorize_symbolic_cholesky(
-                    symbolic_h,
-                    Side::Lower,
-                    SymmetricOrdering::Amd,
-                    CholeskySymbolicParams::default(),
-                ),
-                "AMD",
-            )
+        };
+        let (symbolic, ordering_name) = match ordering {
+            FillReducingOrdering::Amd => (amd(), "AMD"),
+            FillReducingOrdering::NestedDissection => (nd(), "nested dissection"),
+            FillReducingOrdering::Automatic if pattern.sizes.len() < AUTOMATIC_MIN_BLOCKS => {
+                (amd(), "AMD")
+            }
+            FillReducingOrdering::Automatic => {
+                // Both symbolic analyses are cheap next to one numeric factorisation: keep the
+                // ordering with the sparser factor.
+                match (amd(), nd()) {
+                    (Ok(a), Ok(b)) if b.len_val() < a.len_val() => {
+                        (Ok(b), "nested dissection (automatic)")
+                    }
+                    (Ok(a), _) => (Ok(a), "AMD (automatic)"),
+                    (Err(_), Ok(b)) => (Ok(b), "nested dissection (automatic)"),
+                    (Err(e), Err(_)) => (Err(e), "AMD"),
+                }
+            }
         };
         let symbolic = symbolic
             .map_err(|e| LinearSolverError::Fatal(format!("symbolic Cholesky failed: {e:?}")))?;
@@ -96,11 +105,6 @@ impl SparseCholesky {
     /// Name of the ordering used.
     pub fn ordering_name(&self) -> &'static str {
         self.ordering_name
-    }
-
-    /// Non-zeros of the factor.
-    pub fn factor_nnz(&self) -> usize {
-        self.l_values.len()
     }
 
     /// Factorises the matrix with lower triangle `values` and solves `A x = rhs` in place.
@@ -146,7 +150,12 @@ fn block_adjacency(pattern: &SymmetricBlockPattern) -> Vec<Vec<usize>> {
 }
 
 /// Solves `A x = rhs` in place for the dense symmetric `n × n` row-major `a`.
-pub(crate) fn dense_solve(a: &[f64], n: usize, rhs: &mut [f64], par: Par) -> Result<(), LinearSolverError> {
+pub(crate) fn dense_solve(
+    a: &[f64],
+    n: usize,
+    rhs: &mut [f64],
+    par: Par,
+) -> Result<(), LinearSolverError> {
     let h = Mat::<f64>::from_fn(n, n, |i, j| a[i * n + j]);
     let llt = h
         .llt(Side::Lower)
@@ -161,6 +170,8 @@ fn finite(x: &[f64], what: &str) -> Result<(), LinearSolverError> {
     if x.iter().all(|v| v.is_finite()) {
         Ok(())
     } else {
-        Err(LinearSolverError::Failure(format!("{what} produced a non-finite solution")))
+        Err(LinearSolverError::Failure(format!(
+            "{what} produced a non-finite solution"
+        )))
     }
 }

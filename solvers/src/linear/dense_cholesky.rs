@@ -1,8 +1,8 @@
 //! Dense Cholesky of the normal equations (small problems).
 
+use factorgraph::program::BlockSparseMatrix;
 use faer::prelude::*;
 use faer::{Mat, Side};
-use factorgraph::program::BlockSparseMatrix;
 
 use super::{LinearSolver, LinearSolverError, LinearSolverSummary};
 
@@ -29,9 +29,9 @@ impl LinearSolver for DenseNormalCholeskySolver {
         let mut g = vec![0.0; n];
         jacobian.transpose_multiply(b, &mut g);
         let mut rhs = Mat::<f64>::from_fn(n, 1, |i, _| g[i]);
-        let llt = h.llt(Side::Lower).map_err(|e| {
-            LinearSolverError::Failure(format!("dense Cholesky failed: {e:?}"))
-        })?;
+        let llt = h
+            .llt(Side::Lower)
+            .map_err(|e| LinearSolverError::Failure(format!("dense Cholesky failed: {e:?}")))?;
         llt.solve_in_place(rhs.as_mut());
         for (j, xj) in x.iter_mut().enumerate() {
             *xj = rhs[(j, 0)];
@@ -39,7 +39,9 @@ impl LinearSolver for DenseNormalCholeskySolver {
         if x.iter().all(|v| v.is_finite()) {
             Ok(LinearSolverSummary { iterations: 1 })
         } else {
-            Err(LinearSolverError::Failure("dense Cholesky produced a non-finite solution".into()))
+            Err(LinearSolverError::Failure(
+                "dense Cholesky produced a non-finite solution".into(),
+            ))
         }
     }
 }

@@ -1,8 +1,8 @@
 //! Dense QR of the augmented Jacobian `[J; D] x ≈ [b; 0]` (most accurate; small problems).
 
+use factorgraph::program::BlockSparseMatrix;
 use faer::prelude::*;
 use faer::Mat;
-use factorgraph::program::BlockSparseMatrix;
 
 use super::{LinearSolver, LinearSolverError, LinearSolverSummary};
 
@@ -39,7 +39,9 @@ impl LinearSolver for DenseQrSolver {
         if x.iter().all(|v| v.is_finite()) {
             Ok(LinearSolverSummary { iterations: 1 })
         } else {
-            Err(LinearSolverError::Failure("dense QR produced a non-finite solution".into()))
+            Err(LinearSolverError::Failure(
+                "dense QR produced a non-finite solution".into(),
+            ))
         }
     }
 }

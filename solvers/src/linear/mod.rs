@@ -53,16 +53,24 @@ pub(crate) trait LinearSolver: Send {
 }
 
 /// The solver `options` select; Schur solvers eliminate the first `num_e_blocks` column blocks.
-pub(crate) fn create(options: &Options, num_threads: usize, num_e_blocks: usize) -> Box<dyn LinearSolver> {
+pub(crate) fn create(
+    options: &Options,
+    num_threads: usize,
+    num_e_blocks: usize,
+) -> Box<dyn LinearSolver> {
     use schur::{IterativeSchurSolver, ReducedSolver, SchurSolver};
     match options.linear_solver {
-        LinearSolverKind::DenseQr => Box::new(DenseQrSolver::default()),
+        LinearSolverKind::DenseQr => Box::new(DenseQrSolver),
         LinearSolverKind::DenseNormalCholesky => Box::new(DenseNormalCholeskySolver::default()),
         LinearSolverKind::SparseNormalCholesky => Box::new(SparseNormalCholeskySolver::new(
             num_threads,
             options.fill_reducing_ordering,
         )),
-        LinearSolverKind::DenseSchur => Box::new(SchurSolver::new(ReducedSolver::Dense, num_e_blocks, num_threads)),
+        LinearSolverKind::DenseSchur => Box::new(SchurSolver::new(
+            ReducedSolver::Dense,
+            num_e_blocks,
+            num_threads,
+        )),
         LinearSolverKind::SparseSchur => Box::new(SchurSolver::new(
             ReducedSolver::Sparse(options.fill_reducing_ordering),
             num_e_blocks,

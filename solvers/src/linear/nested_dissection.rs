@@ -47,7 +47,8 @@ pub(crate) fn nested_dissection(adj: &[Vec<usize>]) -> Vec<usize> {
             for l in &levels {
                 in_component.extend(l.iter().copied());
             }
-            let (a, b): (Vec<usize>, Vec<usize>) = nodes.iter().partition(|v| in_component.contains(v));
+            let (a, b): (Vec<usize>, Vec<usize>) =
+                nodes.iter().partition(|v| in_component.contains(v));
             let (la, lb) = (next_label, next_label + 1);
             next_label += 2;
             for &v in &a {
@@ -83,7 +84,10 @@ pub(crate) fn nested_dissection(adj: &[Vec<usize>]) -> Vec<usize> {
         let mut part_a: Vec<usize> = levels[..mid].iter().flatten().copied().collect();
         let part_b: Vec<usize> = levels[mid + 1..].iter().flatten().copied().collect();
         for &v in &levels[mid] {
-            if adj[v].iter().any(|&u| label[u] == id && level[u] == mid + 1) {
+            if adj[v]
+                .iter()
+                .any(|&u| label[u] == id && level[u] == mid + 1)
+            {
                 separator.push(v);
             } else {
                 part_a.push(v);
@@ -195,7 +199,8 @@ mod tests {
         let adj = grid(40, 40);
         let order = nested_dissection(&adj);
         // The last nodes form a separator: removing them disconnects the grid.
-        let sep: std::collections::HashSet<usize> = order[order.len() - 40..].iter().copied().collect();
+        let sep: std::collections::HashSet<usize> =
+            order[order.len() - 40..].iter().copied().collect();
         let start = (0..adj.len()).find(|v| !sep.contains(v)).unwrap_or(0);
         let mut seen = vec![false; adj.len()];
         let mut queue = vec![start];
@@ -210,6 +215,9 @@ mod tests {
                 }
             }
         }
-        assert!(count < adj.len() - sep.len(), "the top separator must split the grid");
+        assert!(
+            count < adj.len() - sep.len(),
+            "the top separator must split the grid"
+        );
     }
 }

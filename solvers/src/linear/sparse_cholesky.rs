@@ -3,8 +3,8 @@
 
 use std::sync::Arc;
 
-use faer::Par;
 use factorgraph::program::{BlockSparseMatrix, BlockStructure};
+use faer::Par;
 
 use super::cholesky::SparseCholesky;
 use super::{LinearSolver, LinearSolverError, LinearSolverSummary, NormalEquations};
@@ -21,7 +21,11 @@ pub(crate) struct SparseNormalCholeskySolver {
 impl SparseNormalCholeskySolver {
     pub fn new(num_threads: usize, ordering: FillReducingOrdering) -> Self {
         Self {
-            par: if num_threads > 1 { Par::rayon(num_threads) } else { Par::Seq },
+            par: if num_threads > 1 {
+                Par::rayon(num_threads)
+            } else {
+                Par::Seq
+            },
             ordering,
             ordering_name: "",
             state: None,
@@ -45,7 +49,9 @@ impl LinearSolver for SparseNormalCholeskySolver {
             self.state = Some((Arc::clone(&jacobian.structure), normal, cholesky));
         }
         let Some((_, normal, cholesky)) = self.state.as_mut() else {
-            return Err(LinearSolverError::Fatal("sparse Cholesky not initialised".into()));
+            return Err(LinearSolverError::Fatal(
+                "sparse Cholesky not initialised".into(),
+            ));
         };
         normal.compute(jacobian, d);
         jacobian.transpose_multiply(b, x);

@@ -154,7 +154,11 @@ impl Strategy for DoglegStrategy {
                         let b2 = 2.0 * dot(&c, &dvec);
                         let c2 = dot(&c, &c) - self.radius * self.radius;
                         let disc = (b2 * b2 - 4.0 * a2 * c2).max(0.0).sqrt();
-                        let tau = if a2 > 0.0 { (-b2 + disc) / (2.0 * a2) } else { 0.0 };
+                        let tau = if a2 > 0.0 {
+                            (-b2 + disc) / (2.0 * a2)
+                        } else {
+                            0.0
+                        };
                         let tau = tau.clamp(0.0, 1.0);
                         for ((o, ci), di) in step.iter_mut().zip(&c).zip(&dvec) {
                             *o = ci + tau * di;
@@ -174,7 +178,10 @@ impl Strategy for DoglegStrategy {
 
     fn step_accepted(&mut self, quality: f64) {
         if quality > 0.75 {
-            self.radius = self.radius.max(3.0 * self.last_step_norm).min(self.max_radius);
+            self.radius = self
+                .radius
+                .max(3.0 * self.last_step_norm)
+                .min(self.max_radius);
         } else if quality < 0.25 {
             self.radius *= 0.5;
         }
@@ -223,10 +230,16 @@ fn subspace_step(
         jacobian.multiply(&q2, &mut jq2);
     }
     // Reduced model: m(y) = bᵀy + ½ yᵀ B y.
-    let b = [dot(residuals, &jq1), if two_d { dot(residuals, &jq2) } else { 0.0 }];
+    let b = [
+        dot(residuals, &jq1),
+        if two_d { dot(residuals, &jq2) } else { 0.0 },
+    ];
     let bm = [
         [dot(&jq1, &jq1), if two_d { dot(&jq1, &jq2) } else { 0.0 }],
-        [if two_d { dot(&jq1, &jq2) } else { 0.0 }, if two_d { dot(&jq2, &jq2) } else { 1.0 }],
+        [
+            if two_d { dot(&jq1, &jq2) } else { 0.0 },
+            if two_d { dot(&jq2, &jq2) } else { 1.0 },
+        ],
     ];
     let model = |y: [f64; 2]| {
         b[0] * y[0]

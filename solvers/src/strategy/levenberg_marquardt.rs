@@ -43,7 +43,6 @@ impl Strategy for LevenbergMarquardtStrategy {
         linear_solver: &mut dyn LinearSolver,
         step: &mut [f64],
     ) -> StepOutcome {
-        let n = jacobian.num_cols();
         self.diagonal.clear();
         self.diagonal.extend(
             column_norms

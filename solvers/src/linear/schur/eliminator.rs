@@ -127,7 +127,10 @@ impl SchurEliminator {
                 let (a, rest) = std::mem::take(&mut ee_rest).split_at_mut(ee_len);
                 ee_slices.push(a);
                 ee_rest = rest;
-                let ge_len: usize = st.chunks[g.clone()].iter().map(|c| cols[c.e_block].size).sum();
+                let ge_len: usize = st.chunks[g.clone()]
+                    .iter()
+                    .map(|c| cols[c.e_block].size)
+                    .sum();
                 let (a, rest) = std::mem::take(&mut ge_rest).split_at_mut(ge_len);
                 ge_slices.push(a);
                 ge_rest = rest;
@@ -149,12 +152,24 @@ impl SchurEliminator {
             .map(|(k, (((g, ee), ge), (s, r)))| {
                 let mut scratch = Scratch::new(st);
                 let fixed = match (st.uniform_e, st.uniform_f) {
-                    (Some(3), Some(9)) => run_fixed::<3, 9>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge),
-                    (Some(3), Some(6)) => run_fixed::<3, 6>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge),
-                    (Some(3), Some(7)) => run_fixed::<3, 7>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge),
-                    (Some(1), Some(6)) => run_fixed::<1, 6>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge),
-                    (Some(3), Some(3)) => run_fixed::<3, 3>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge),
-                    (Some(2), Some(3)) => run_fixed::<2, 3>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge),
+                    (Some(3), Some(9)) => {
+                        run_fixed::<3, 9>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
+                    }
+                    (Some(3), Some(6)) => {
+                        run_fixed::<3, 6>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
+                    }
+                    (Some(3), Some(7)) => {
+                        run_fixed::<3, 7>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
+                    }
+                    (Some(1), Some(6)) => {
+                        run_fixed::<1, 6>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
+                    }
+                    (Some(3), Some(3)) => {
+                        run_fixed::<3, 3>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
+                    }
+                    (Some(2), Some(3)) => {
+                        run_fixed::<2, 3>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
+                    }
                     _ => None,
                 };
                 if let Some(result) = fixed {
@@ -225,7 +240,9 @@ impl SchurEliminator {
         let sizes = &self.structure.pattern.sizes;
         let positions = &self.structure.pattern.positions;
         for (f, &size) in sizes.iter().enumerate() {
-            let Some(off) = target.offset(f, f) else { continue };
+            let Some(off) = target.offset(f, f) else {
+                continue;
+            };
             for i in 0..size {
                 let dc = d[e_end + positions[f] + i];
                 s_values[off + i * size + i] += dc * dc;
@@ -376,7 +393,11 @@ fn add_product(
     sa: usize,
     sb: usize,
 ) {
-    let (i, j, ai, bj, si, sj) = if fa >= fb { (fa, fb, a, b, sa, sb) } else { (fb, fa, b, a, sb, sa) };
+    let (i, j, ai, bj, si, sj) = if fa >= fb {
+        (fa, fb, a, b, sa, sb)
+    } else {
+        (fb, fa, b, a, sb, sa)
+    };
     if let Some(off) = target.offset(i, j) {
         add_at_b(ai, bj, &mut s[off..off + si * sj], m, si, sj);
     }
@@ -456,7 +477,14 @@ fn eliminate_chunk(
         let sa = f_sizes[fa];
         let off = scratch.f_offsets[la];
         let (m_all, w_all) = (&scratch.m, &mut scratch.w);
-        a_b(ee_inv, &m_all[e * off..e * off + e * sa], &mut w_all[e * off..e * off + e * sa], e, e, sa);
+        a_b(
+            ee_inv,
+            &m_all[e * off..e * off + e * sa],
+            &mut w_all[e * off..e * off + e * sa],
+            e,
+            e,
+            sa,
+        );
         let pa = st.pattern.positions[fa];
         let neg_ge: [f64; 16];
         let mut heap;
@@ -472,7 +500,13 @@ fn eliminate_chunk(
             heap.iter_mut().for_each(|v| *v = -*v);
             &heap
         };
-        add_at_v(&w_all[e * off..e * off + e * sa], g, &mut rhs[pa..pa + sa], e, sa);
+        add_at_v(
+            &w_all[e * off..e * off + e * sa],
+            g,
+            &mut rhs[pa..pa + sa],
+            e,
+            sa,
+        );
     }
     for (la, &fa) in fs.iter().enumerate() {
         let sa = f_sizes[fa];
@@ -489,7 +523,10 @@ fn eliminate_chunk(
                 let blk = &mut scratch.block[..sa * sb];
                 blk.fill(0.0);
                 add_at_b(ma, wb, blk, e, sa, sb);
-                s[off..off + sa * sb].iter_mut().zip(blk.iter()).for_each(|(o, v)| *o -= v);
+                s[off..off + sa * sb]
+                    .iter_mut()
+                    .zip(blk.iter())
+                    .for_each(|(o, v)| *o -= v);
             }
         }
     }

@@ -62,7 +62,10 @@ pub(crate) struct FixedScratch<const E: usize, const F: usize> {
 
 impl<const E: usize, const F: usize> FixedScratch<E, F> {
     pub fn new() -> Self {
-        Self { m: Vec::new(), w: Vec::new() }
+        Self {
+            m: Vec::new(),
+            w: Vec::new(),
+        }
     }
 }
 
@@ -112,7 +115,9 @@ pub(crate) fn eliminate_chunk_fixed<const E: usize, const F: usize>(
         let rb = &jacobian.structure.rows[row_index];
         let m = rb.block.size;
         let br = &b[rb.block.position..rb.block.position + m];
-        let Some(e_cell) = rb.cells.iter().find(|c| c.col < ne) else { continue };
+        let Some(e_cell) = rb.cells.iter().find(|c| c.col < ne) else {
+            continue;
+        };
         let ev = &values[e_cell.offset..e_cell.offset + m * E];
         for r in 0..m {
             let er: &[f64; E] = row(ev, r);
@@ -151,7 +156,9 @@ pub(crate) fn eliminate_chunk_fixed<const E: usize, const F: usize>(
                 }
                 let fb = cb.col - ne;
                 let (ci, cj) = if fa >= fb { (ca, cb) } else { (cb, ca) };
-                let Some(off) = target.offset(fa.max(fb), fa.min(fb)) else { continue };
+                let Some(off) = target.offset(fa.max(fb), fa.min(fb)) else {
+                    continue;
+                };
                 let vi = &values[ci.offset..ci.offset + m * F];
                 let vj = &values[cj.offset..cj.offset + m * F];
                 let blk = &mut s[off..off + F * F];
@@ -169,7 +176,9 @@ pub(crate) fn eliminate_chunk_fixed<const E: usize, const F: usize>(
             }
         }
     }
-    let Some(hinv) = invert_spd_fixed(&h) else { return false };
+    let Some(hinv) = invert_spd_fixed(&h) else {
+        return false;
+    };
     for i in 0..E {
         ee_inv[i * E..i * E + E].copy_from_slice(&hinv[i]);
     }
@@ -198,7 +207,9 @@ pub(crate) fn eliminate_chunk_fixed<const E: usize, const F: usize>(
     for a in 0..nf {
         let first = if target_is_diagonal(target) { a } else { 0 };
         for bb in first..=a {
-            let Some(off) = target.offset(fs[a], fs[bb]) else { continue };
+            let Some(off) = target.offset(fs[a], fs[bb]) else {
+                continue;
+            };
             let ma = &scratch.m[a];
             let wb = &scratch.w[bb];
             let blk = &mut s[off..off + F * F];

@@ -91,10 +91,16 @@ impl LinearSolver for IterativeSchurSolver {
         x: &mut [f64],
     ) -> Result<LinearSolverSummary, LinearSolverError> {
         self.prepare(jacobian)?;
-        let (preconditioner, max_it, min_it, eta) =
-            (self.preconditioner, self.max_iterations, self.min_iterations, self.eta);
+        let (preconditioner, max_it, min_it, eta) = (
+            self.preconditioner,
+            self.max_iterations,
+            self.min_iterations,
+            self.eta,
+        );
         let Some(state) = self.state.as_mut() else {
-            return Err(LinearSolverError::Fatal("iterative Schur not initialised".into()));
+            return Err(LinearSolverError::Fatal(
+                "iterative Schur not initialised".into(),
+            ));
         };
         let structure = Arc::clone(&state.eliminator.structure);
         // H_ee⁻¹, g_e, the reduced right-hand side and the Schur-Jacobi blocks in one pass.
@@ -107,13 +113,27 @@ impl LinearSolver for IterativeSchurSolver {
             &mut state.rhs,
         )?;
         if preconditioner == Preconditioner::Jacobi {
-            jacobi_blocks(&structure, jacobian, d, &state.diag_offsets, &mut state.diag);
+            jacobi_blocks(
+                &structure,
+                jacobian,
+                d,
+                &state.diag_offsets,
+                &mut state.diag,
+            );
         }
         invert_blocks(&structure, &state.diag_offsets, &mut state.diag)?;
         let nf = structure.pattern.dim();
         let rhs = &state.rhs;
         let op = |p: &[f64], out: &mut [f64]| {
-            schur_product(&structure, &state.eliminator, &state.groups, jacobian, d, p, out)
+            schur_product(
+                &structure,
+                &state.eliminator,
+                &state.groups,
+                jacobian,
+                d,
+                p,
+                out,
+            )
         };
         let precondition = |r: &[f64], z: &mut [f64]| {
             for (f, &size) in structure.pattern.sizes.iter().enumerate() {
@@ -131,7 +151,9 @@ impl LinearSolver for IterativeSchurSolver {
         if x.iter().all(|v| v.is_finite()) {
             Ok(LinearSolverSummary { iterations })
         } else {
-            Err(LinearSolverError::Failure("iterative Schur produced a non-finite step".into()))
+            Err(LinearSolverError::Failure(
+                "iterative Schur produced a non-finite step".into(),
+            ))
         }
     }
 }
@@ -172,7 +194,11 @@ fn conjugate_gradients(
             r[k] -= alpha * q[k];
         }
         // Q(x) = ½xᵀAx − bᵀx = −½ xᵀ(b + r).
-        let q1 = -0.5 * x.iter().zip(b.iter().zip(&r)).map(|(xi, (bi, ri))| xi * (bi + ri)).sum::<f64>();
+        let q1 = -0.5
+            * x.iter()
+                .zip(b.iter().zip(&r))
+                .map(|(xi, (bi, ri))| xi * (bi + ri))
+                .sum::<f64>();
         let zeta = i as f64 * (q1 - q0) / q1;
         if i >= min_iterations && zeta < eta {
             return i;
@@ -233,7 +259,13 @@ fn schur_product(
                             ev = vals;
                         } else {
                             let pos = c.position - st.e_end;
-                            add_a_v(vals, &p[pos..pos + c.size], &mut fx[start..start + m], m, c.size);
+                            add_a_v(
+                                vals,
+                                &p[pos..pos + c.size],
+                                &mut fx[start..start + m],
+                                m,
+                                c.size,
+                            );
                         }
                     }
                     add_at_v(ev, &fx[start..start + m], &mut z[..e], m, e);
@@ -320,7 +352,14 @@ fn jacobi_blocks(
             let f = cell.col - st.num_e_blocks;
             let s = cols[cell.col].size;
             let vals = &jacobian.values[cell.offset..cell.offset + m * s];
-            super::small::add_at_b(vals, vals, &mut diag[offsets[f]..offsets[f] + s * s], m, s, s);
+            super::small::add_at_b(
+                vals,
+                vals,
+                &mut diag[offsets[f]..offsets[f] + s * s],
+                m,
+                s,
+                s,
+            );
         }
     }
     for (f, &size) in st.pattern.sizes.iter().enumerate() {
@@ -333,10 +372,18 @@ fn jacobi_blocks(
 }
 
 /// Inverts every diagonal block in place.
-fn invert_blocks(st: &SchurStructure, offsets: &[usize], diag: &mut [f64]) -> Result<(), LinearSolverError> {
+fn invert_blocks(
+    st: &SchurStructure,
+    offsets: &[usize],
+    diag: &mut [f64],
+) -> Result<(), LinearSolverError> {
     let mut work = vec![0.0; st.max_f * st.max_f];
     for (f, &size) in st.pattern.sizes.iter().enumerate() {
-        if !invert_spd(&mut diag[offsets[f]..offsets[f] + size * size], size, &mut work) {
+        if !invert_spd(
+            &mut diag[offsets[f]..offsets[f] + size * size],
+            size,
+            &mut work,
+        ) {
             return Err(LinearSolverError::Failure(format!(
                 "preconditioner block {f} is not positive definite"
             )));

@@ -11,8 +11,8 @@ mod structure;
 
 use std::sync::Arc;
 
-use faer::Par;
 use factorgraph::program::{BlockSparseMatrix, BlockStructure};
+use faer::Par;
 
 use eliminator::{SchurEliminator, SchurTarget};
 pub(crate) use iterative::IterativeSchurSolver;
@@ -55,7 +55,11 @@ impl SchurSolver {
             reduced,
             num_e_blocks,
             num_threads,
-            par: if num_threads > 1 { Par::rayon(num_threads) } else { Par::Seq },
+            par: if num_threads > 1 {
+                Par::rayon(num_threads)
+            } else {
+                Par::Seq
+            },
             state: None,
             ordering_name: "",
         }
@@ -102,7 +106,9 @@ impl LinearSolver for SchurSolver {
         self.prepare(jacobian)?;
         let par = self.par;
         let Some(state) = self.state.as_mut() else {
-            return Err(LinearSolverError::Fatal("Schur solver not initialised".into()));
+            return Err(LinearSolverError::Fatal(
+                "Schur solver not initialised".into(),
+            ));
         };
         let structure = Arc::clone(&state.eliminator.structure);
         let pattern = &structure.pattern;
@@ -129,7 +135,9 @@ impl LinearSolver for SchurSolver {
         if x.iter().all(|v| v.is_finite()) {
             Ok(LinearSolverSummary { iterations: 1 })
         } else {
-            Err(LinearSolverError::Failure("Schur solve produced a non-finite step".into()))
+            Err(LinearSolverError::Failure(
+                "Schur solve produced a non-finite step".into(),
+            ))
         }
     }
 

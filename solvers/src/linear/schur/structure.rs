@@ -52,7 +52,10 @@ pub(crate) struct SchurStructure {
 impl SchurStructure {
     /// Builds the chunks; fails if a row has two e-blocks or the rows are not grouped.
     pub fn new(j: &BlockStructure, num_e_blocks: usize) -> Result<Self, LinearSolverError> {
-        let e_end = j.cols.get(num_e_blocks).map_or(j.num_cols(), |c| c.position);
+        let e_end = j
+            .cols
+            .get(num_e_blocks)
+            .map_or(j.num_cols(), |c| c.position);
         let f_sizes: Vec<usize> = j.cols[num_e_blocks..].iter().map(|c| c.size).collect();
         let nf = f_sizes.len();
         let mut chunks: Vec<Chunk> = Vec::new();
@@ -175,7 +178,13 @@ impl SchurStructure {
             let first = sizes.next()?;
             sizes.all(|s| s == first).then_some(first)
         };
-        let uniform_e = uniform(chunks.iter().map(|c| j.cols[c.e_block].size).collect::<Vec<_>>().into_iter());
+        let uniform_e = uniform(
+            chunks
+                .iter()
+                .map(|c| j.cols[c.e_block].size)
+                .collect::<Vec<_>>()
+                .into_iter(),
+        );
         let uniform_f = uniform(f_sizes.clone().into_iter());
         Ok(Self {
             uniform_e,

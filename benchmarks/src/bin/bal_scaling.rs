@@ -1,0 +1,267 @@
+//! Scaling sweep on synthetic BAL problems: for each camera count, generate a problem
+//! (`points_per_camera × cameras` points), solve it in a fresh process (so that the peak memory
+//! is that size's own), and record the time per iteration and the peak memory. Writes a CSV, a
+//! JSON file and an SVG plot of time per iteration against the number of observations.
+//!
+//! ```text
+//! cargo run --release -p benchmarks --bin bal_scaling -- [--cameras 10,25,50,100,200,500,1000]
+//!     [--points-per-camera 100] [--max-iterations 5] [--linear-solver sparse-schur]
+//!     [--threads 2] [--out-dir target/bal_scaling]
+//! ```
+//!
+//! The default sweep (up to 1000 cameras, ~1 million observations, ~1 GB peak) runs in about
+//! 30 s on two cores with sparse-schur. The large end of the intended range —
+//! 2000 cameras and ~5 million observations — is `--cameras 10,100,500,1000,2000
+//! --points-per-camera 250` (expect minutes per size and several GB of memory with the direct
+//! solvers).
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use benchmarks::bal_support::synthetic::{generate, SyntheticOptions};
+use benchmarks::bal_support::{parse_linear_solver, solve_bal, BalOrdering, BalRunReport};
+use clap::Parser;
+use factors::bal::BalCost;
+use plotters::prelude::*;
+use serde::{Deserialize, Serialize};
+use solvers::Options;
+
+/// Sweep synthetic BAL problem sizes and plot time per iteration against observations.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// Camera counts of the sweep, comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "10,25,50,100,200,500,1000"
+    )]
+    cameras: Vec<usize>,
+    /// Points per camera (the problem has about `points_per_camera × cameras` points and
+    /// roughly eight observations per point).
+    #[arg(long, default_value_t = 100)]
+    points_per_camera: usize,
+    /// Iterations per solve (time per iteration is the mean over them).
+    #[arg(long, default_value_t = 5)]
+    max_iterations: usize,
+    /// Linear solver name.
+    #[arg(long, default_value = "sparse-schur")]
+    linear_solver: String,
+    /// Threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Pixel noise of the synthetic observations.
+    #[arg(long, default_value_t = 0.5)]
+    noise_px: f64,
+    /// RNG seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output directory for `bal_scaling.csv`, `bal_scaling.json` and `bal_scaling.svg`.
+    #[arg(long, default_value = "target/bal_scaling")]
+    out_dir: PathBuf,
+    /// Internal: solve one size in this process and print its JSON row.
+    #[arg(long, hide = true)]
+    single: Option<usize>,
+}
+
+/// One row of the sweep.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Row {
+    cameras: usize,
+    points: usize,
+    observations: usize,
+    iterations: usize,
+    time_per_iteration_s: f64,
+    solve_time_s: f64,
+    generate_time_s: f64,
+    initial_cost: f64,
+    final_cost: f64,
+    peak_memory_mb: Option<f64>,
+    termination: String,
+}
+
+fn run_single(args: &Args, cameras: usize) -> Result<Row, Box<dyn std::error::Error>> {
+    let start = std::time::Instant::now();
+    let synthetic = generate(&SyntheticOptions {
+        num_cameras: cameras,
+        num_points: cameras * args.points_per_camera,
+        seed: args.seed,
+        noise_px: args.noise_px,
+        ..Default::default()
+    })?;
+    let generate_time_s = start.elapsed().as_secs_f64();
+    let options = Options {
+        linear_solver: parse_linear_solver(&args.linear_solver)?,
+        max_iterations: args.max_iterations,
+        num_threads: args.threads,
+        ..Default::default()
+    };
+    let run = solve_bal(
+        "synthetic",
+        &synthetic.problem,
+        &options,
+        None,
+        BalCost::Analytic,
+        BalOrdering::Auto,
+    )?;
+    let r: BalRunReport = run.report;
+    Ok(Row {
+        cameras,
+        points: r.num_points,
+        observations: r.num_observations,
+        iterations: r.iterations,
+        time_per_iteration_s: r.time_per_iteration_s,
+        solve_time_s: r.solve_time_s,
+        generate_time_s,
+        initial_cost: r.initial_cost,
+        final_cost: r.final_cost,
+        peak_memory_mb: r.peak_memory_mb,
+        termination: r.termination,
+    })
+}
+
+fn plot(
+    rows: &[Row],
+    path: &std::path::Path,
+    title: &str,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let xs: Vec<f64> = rows.iter().map(|r| r.observations as f64).collect();
+    let ys: Vec<f64> = rows.iter().map(|r| r.time_per_iteration_s).collect();
+    let (x_min, x_max) = bounds(&xs);
+    let (y_min, y_max) = bounds(&ys);
+    let root = SVGBackend::new(path, (800, 560)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(
+            (x_min / 1.5..x_max * 1.5).log_scale(),
+            (y_min / 1.5..y_max * 1.5).log_scale(),
+        )?;
+    chart
+        .configure_mesh()
+        .x_desc("observations")
+        .y_desc("time per iteration (s)")
+        .draw()?;
+    chart.draw_series(LineSeries::new(
+        xs.iter().copied().zip(ys.iter().copied()),
+        &BLUE,
+    ))?;
+    chart.draw_series(
+        xs.iter()
+            .zip(&ys)
+            .map(|(&x, &y)| Circle::new((x, y), 4, BLUE.filled())),
+    )?;
+    root.present()?;
+    Ok(())
+}
+
+fn bounds(v: &[f64]) -> (f64, f64) {
+    let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = v.iter().copied().fold(0.0, f64::max);
+    if lo.is_finite() && lo > 0.0 && hi > 0.0 {
+        (lo, hi)
+    } else {
+        (1e-6, 1.0)
+    }
+}
+
+fn main() -> std::process::ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    parse_linear_solver(&args.linear_solver)?;
+    if let Some(cameras) = args.single {
+        let row = run_single(&args, cameras)?;
+        println!("{}", serde_json::to_string(&row)?);
+        return Ok(());
+    }
+    std::fs::create_dir_all(&args.out_dir)?;
+    let exe = std::env::current_exe()?;
+    let mut rows = Vec::new();
+    println!("cameras   points  observations  iters  s/iter     solve_s  peak_MB  termination");
+    for &cameras in &args.cameras {
+        let output = Command::new(&exe)
+            .arg("--single")
+            .arg(cameras.to_string())
+            .arg("--points-per-camera")
+            .arg(args.points_per_camera.to_string())
+            .arg("--max-iterations")
+            .arg(args.max_iterations.to_string())
+            .arg("--linear-solver")
+            .arg(&args.linear_solver)
+            .arg("--threads")
+            .arg(args.threads.to_string())
+            .arg("--noise-px")
+            .arg(args.noise_px.to_string())
+            .arg("--seed")
+            .arg(args.seed.to_string())
+            .output()?;
+        if !output.status.success() {
+            return Err(format!(
+                "size {cameras} failed: {}",
+                String::from_utf8_lossy(&output.stderr)
+            )
+            .into());
+        }
+        let stdout = String::from_utf8(output.stdout)?;
+        let line = stdout.lines().last().unwrap_or_default();
+        let row: Row = serde_json::from_str(line)?;
+        println!(
+            "{:7} {:8} {:13} {:6} {:9.4} {:9.3} {:8.1}  {}",
+            row.cameras,
+            row.points,
+            row.observations,
+            row.iterations,
+            row.time_per_iteration_s,
+            row.solve_time_s,
+            row.peak_memory_mb.unwrap_or(f64::NAN),
+            row.termination
+        );
+        rows.push(row);
+    }
+    let mut csv = String::from(
+        "cameras,points,observations,iterations,time_per_iteration_s,solve_time_s,generate_time_s,initial_cost,final_cost,peak_memory_mb,termination\n",
+    );
+    for r in &rows {
+        csv += &format!(
+            "{},{},{},{},{},{},{},{},{},{},{}\n",
+            r.cameras,
+            r.points,
+            r.observations,
+            r.iterations,
+            r.time_per_iteration_s,
+            r.solve_time_s,
+            r.generate_time_s,
+            r.initial_cost,
+            r.final_cost,
+            r.peak_memory_mb.map_or(String::new(), |m| m.to_string()),
+            r.termination
+        );
+    }
+    std::fs::write(args.out_dir.join("bal_scaling.csv"), csv)?;
+    std::fs::write(
+        args.out_dir.join("bal_scaling.json"),
+        serde_json::to_string_pretty(&rows)?,
+    )?;
+    let svg = args.out_dir.join("bal_scaling.svg");
+    plot(
+        &rows,
+        &svg,
+        &format!("BAL scaling ({}, synthetic)", args.linear_solver),
+    )?;
+    println!(
+        "wrote {}/bal_scaling.{{csv,json,svg}}",
+        args.out_dir.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,158 @@
+//! `pose-graph`: optimise a g2o pose graph and report.
+//!
+//! ```text
+//! cargo run --release -p benchmarks --bin pose-graph -- FILE.g2o [--objective g2o|sesync]
+//!     [--init file|odometry|chordal] [--solver lm|dogleg] [--linear-solver sparse-cholesky|…]
+//!     [--loss huber:1] [--out OPTIMISED.g2o] [--plot trajectory.svg] [--json OUT.json]
+//! ```
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use benchmarks::pose_graph_support::{run, trajectory_svg, write_solution, RunConfig};
+use clap::Parser;
+use factorgraph::loss::LossSpec;
+use factors::pose_graph::{Initialisation, Objective};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "pose-graph",
+    about = "Optimise a g2o pose graph (SE(2)/SE(3))."
+)]
+struct Args {
+    /// The g2o file.
+    file: PathBuf,
+    /// `g2o` (full-information edges, g2o's χ²) or `sesync` (isotropic chordal edges).
+    #[arg(long, default_value = "g2o")]
+    objective: String,
+    /// `file`, `odometry` or `chordal`.
+    #[arg(long, default_value = "file")]
+    init: String,
+    /// `lm` or `dogleg`.
+    #[arg(long, default_value = "lm")]
+    solver: String,
+    /// `sparse-cholesky`, `dense-cholesky` or `dense-qr`.
+    #[arg(long, default_value = "sparse-cholesky")]
+    linear_solver: String,
+    /// Fill-reducing ordering of the sparse factorisation: `auto`, `amd` or `nd` (nested dissection).
+    #[arg(long, default_value = "auto")]
+    ordering: String,
+    /// Robust loss on every edge, e.g. `huber:1`, `cauchy:0.5`.
+    #[arg(long)]
+    loss: Option<String>,
+    /// Maximum iterations.
+    #[arg(long, default_value_t = 100)]
+    max_iterations: usize,
+    /// Threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Write the optimised graph here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Write an SVG of the trajectory before and after.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Write the JSON report here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// No per-iteration lines or full report.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn config(args: &Args) -> Result<RunConfig, String> {
+    let objective = match args.objective.as_str() {
+        "g2o" => Objective::G2o,
+        "sesync" => Objective::SeSync,
+        o => return Err(format!("unknown objective {o:?} (expected g2o or sesync)")),
+    };
+    let init: Initialisation = args.init.parse()?;
+    let trust_region_strategy = match args.solver.as_str() {
+        "lm" => solvers::TrustRegionStrategy::LevenbergMarquardt,
+        "dogleg" => solvers::TrustRegionStrategy::Dogleg,
+        s => return Err(format!("unknown solver {s:?} (expected lm or dogleg)")),
+    };
+    let linear_solver = solvers::LinearSolverKind::from_name(&args.linear_solver)
+        .ok_or_else(|| format!("unknown linear solver {:?}", args.linear_solver))?;
+    let loss = args
+        .loss
+        .as_deref()
+        .map(str::parse::<LossSpec>)
+        .transpose()?;
+    let fill_reducing_ordering = match args.ordering.as_str() {
+        "auto" => solvers::FillReducingOrdering::Automatic,
+        "amd" => solvers::FillReducingOrdering::Amd,
+        "nd" => solvers::FillReducingOrdering::NestedDissection,
+        o => return Err(format!("unknown ordering {o:?} (expected auto, amd or nd)")),
+    };
+    Ok(RunConfig {
+        objective,
+        init,
+        solver: solvers::Options {
+            trust_region_strategy,
+            linear_solver,
+            fill_reducing_ordering,
+            max_iterations: args.max_iterations,
+            num_threads: args.threads,
+            progress_to_stdout: !args.quiet,
+            ..Default::default()
+        },
+        loss,
+    })
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let result = config(&args).and_then(|config| {
+        let output = run(&args.file, &config)?;
+        let r = &output.report;
+        if let Some(note) = &r.init_note {
+            println!("note: {note}");
+        }
+        if !args.quiet {
+            println!("{}", output.summary.full_report());
+        }
+        println!(
+            "{}: {} poses, {} edges, {}-D, objective {}, init {} ({:.3} s)",
+            r.file, r.num_poses, r.num_edges, r.dimension, r.objective, r.init, r.init_time_s
+        );
+        println!(
+            "cost {:.6e} -> {:.6e} in {} iterations, {:.3} s, {}; g2o cost (½χ²) {:.6e}; \
+             SE-Sync objective {:.6e} -> {:.6e}",
+            r.initial_cost,
+            r.final_cost,
+            r.iterations,
+            r.solve_time_s,
+            r.termination,
+            r.final_g2o_cost,
+            r.initial_sesync_objective,
+            r.sesync_objective
+        );
+        if let Some(path) = &args.out {
+            write_solution(&output, path)?;
+            println!("wrote {}", path.display());
+        }
+        if let Some(path) = &args.plot {
+            let title = format!("{} — initial ({}) and optimised", r.file, r.init);
+            std::fs::write(
+                path,
+                trajectory_svg(&output.graph, &output.initial, &output.solution, &title),
+            )
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+            println!("wrote {}", path.display());
+        }
+        if let Some(path) = &args.json {
+            let json = serde_json::to_string_pretty(r).map_err(|e| e.to_string())?;
+            std::fs::write(path, json).map_err(|e| format!("{}: {e}", path.display()))?;
+            println!("wrote {}", path.display());
+        }
+        Ok(())
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("pose-graph: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
