@@ -1,7 +1,7 @@
 //! BAL benches: Jacobian evaluation (analytic and autodiff residuals) with the program evaluator
 //! on a real problem, and one full solve of a small real problem.
 //!
-//! The evaluation bench uses `$BAL_BENCH_FILE`, else `/work/shared/data/bal/problem-21-11315-pre.txt`
+//! The evaluation bench uses `$BAL_BENCH_FILE`, else `../shared/data/bal/problem-21-11315-pre.txt`
 //! when present, else the bundled `data/bal/gtsam-dubrovnik-3-7-pre.txt`.
 // `criterion_group!` generates an undocumented public function.
 #![allow(missing_docs)]
@@ -13,7 +13,10 @@ use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use factorgraph::program::{Evaluator, Program, ProgramOptions};
 use factors::bal::{read_bal, BalCost, BalProblem};
 
-const SHARED_PROBLEM: &str = "/work/shared/data/bal/problem-21-11315-pre.txt";
+/// `../shared/data/bal/problem-21-11315-pre.txt` beside the workspace.
+fn shared_problem() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/bal/problem-21-11315-pre.txt")
+}
 
 fn bundled() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/bal/gtsam-dubrovnik-3-7-pre.txt")
@@ -23,7 +26,7 @@ fn evaluation_file() -> PathBuf {
     if let Ok(path) = std::env::var("BAL_BENCH_FILE") {
         return PathBuf::from(path);
     }
-    let shared = PathBuf::from(SHARED_PROBLEM);
+    let shared = shared_problem();
     if shared.exists() {
         shared
     } else {
@@ -102,5 +105,55 @@ fn bench_solve(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_evaluation, bench_solve);
+/// Schur elimination and reduced-system factorisation, separately, on the evaluation problem
+/// (Jacobi-scaled Jacobian at the start, LM diagonal of radius 1e4), 1 and 2 threads.
+fn bench_schur(c: &mut Criterion) {
+    let path = evaluation_file();
+    let bal = load(&path);
+    let name = path
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let (problem, _, _) = bal.build_problem(None).unwrap_or_else(|e| panic!("{e}"));
+    let options = solvers::Options::default();
+    let (program, num_e) =
+        solvers::internals::schur_program(&problem, &options).unwrap_or_else(|e| panic!("{e}"));
+    let mut evaluator = Evaluator::new(&program);
+    let mut residuals = vec![0.0; program.num_residuals()];
+    let mut jacobian = program.jacobian_structure().create_matrix();
+    let state = problem.state().to_vec();
+    evaluator
+        .evaluate(&program, &state, true, &mut residuals, Some(&mut jacobian))
+        .unwrap_or_else(|e| panic!("{e:?}"));
+    let mut norms = vec![0.0; jacobian.num_cols()];
+    jacobian.squared_column_norms(&mut norms);
+    let scale: Vec<f64> = norms.iter().map(|n| 1.0 / (1.0 + n.sqrt())).collect();
+    jacobian.scale_columns(&scale);
+    jacobian.squared_column_norms(&mut norms);
+    let d: Vec<f64> = norms.iter().map(|n| (n.max(1e-6) / 1e4).sqrt()).collect();
+    let b: Vec<f64> = residuals.iter().map(|r| -r).collect();
+    let mut group = c.benchmark_group(format!("bal_schur/{name}"));
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let mut phases = solvers::internals::SchurPhases::new(num_e, threads);
+        pool.install(|| phases.eliminate(&jacobian, &b, &d))
+            .unwrap_or_else(|e| panic!("{e}"));
+        group.bench_function(format!("eliminate/{threads}_threads"), |bench| {
+            bench.iter(|| pool.install(|| phases.eliminate(black_box(&jacobian), &b, &d)))
+        });
+        group.bench_function(format!("eliminate_and_factorize/{threads}_threads"), |bench| {
+            bench.iter(|| {
+                pool.install(|| {
+                    phases.eliminate(black_box(&jacobian), &b, &d)?;
+                    phases.factorize()
+                })
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_evaluation, bench_schur, bench_solve);
 criterion_main!(benches);

@@ -8,20 +8,50 @@ use factors::bal::{read_bal, write_bal, BalCost};
 
 #[test]
 fn synthetic_ba_converges_to_noise_level() {
+    converges_to_noise_level(30, 3000, solvers::LinearSolverKind::SparseSchur);
+}
+
+#[test]
+fn synthetic_ba_converges_to_noise_level_with_every_linear_solver() {
+    for kind in solvers::LinearSolverKind::ALL {
+        // The dense solvers factor the full (or reduced) system densely: keep it small.
+        let (cameras, points) = match kind {
+            solvers::LinearSolverKind::DenseQr | solvers::LinearSolverKind::DenseNormalCholesky => (8, 1000),
+            _ => (12, 800),
+        };
+        converges_to_noise_level(cameras, points, kind);
+    }
+}
+
+fn converges_to_noise_level(num_cameras: usize, num_points: usize, linear_solver: solvers::LinearSolverKind) {
+    converges_to_noise_level_spaced(num_cameras, num_points, linear_solver, SyntheticOptions::default().camera_spacing);
+}
+
+/// `camera_spacing`: closely spaced cameras see each point many times (a well-determined small
+/// problem for the dense solvers).
+fn converges_to_noise_level_spaced(
+    num_cameras: usize,
+    num_points: usize,
+    linear_solver: solvers::LinearSolverKind,
+    camera_spacing: f64,
+) {
     let noise_px = 0.7;
     let synthetic = generate(&SyntheticOptions {
-        num_cameras: 30,
-        num_points: 3000,
+        num_cameras,
+        num_points,
         seed: 11,
         noise_px,
+        camera_spacing,
         ..Default::default()
     })
     .unwrap();
+    println!("{} cameras, {} points, {} observations", synthetic.problem.num_cameras, synthetic.problem.num_points, synthetic.problem.num_observations());
     let start_rms = synthetic.problem.reprojection_rms().unwrap();
     let truth_rms = synthetic.ground_truth.reprojection_rms().unwrap();
     let options = solvers::Options {
-        max_iterations: 50,
+        max_iterations: 100,
         num_threads: 2,
+        linear_solver,
         ..Default::default()
     };
     let run = solve_bal(
@@ -35,7 +65,7 @@ fn synthetic_ba_converges_to_noise_level() {
     .unwrap();
     let final_rms = run.solved.reprojection_rms().unwrap();
     println!(
-        "{}: start RMS {start_rms:.3}, ground truth {truth_rms:.3}, final {final_rms:.3} px",
+        "{linear_solver:?} {}: start RMS {start_rms:.3}, ground truth {truth_rms:.3}, final {final_rms:.3} px",
         run.summary
     );
     assert!(
@@ -58,7 +88,7 @@ fn synthetic_ba_converges_to_noise_level() {
     );
     assert!(
         (final_rms - expected_rms).abs() < 0.05 * expected_rms,
-        "final {final_rms}, expected {expected_rms}"
+        "{linear_solver:?}: final {final_rms}, expected {expected_rms}"
     );
     assert_eq!(
         run.report.num_observations,

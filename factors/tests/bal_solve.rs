@@ -48,7 +48,8 @@ fn dubrovnik_3_7_solves_to_recorded_cost() {
 
 #[test]
 fn problem_21_11315_solves_to_recorded_cost() {
-    let path = Path::new("/work/shared/data/bal/problem-21-11315-pre.txt");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/data/bal/problem-21-11315-pre.txt");
     if !path.exists() {
         println!("skipping: {} is absent", path.display());
         return;

@@ -47,6 +47,51 @@ pub use options::{
 };
 pub use summary::{IterationSummary, PhaseTimes, Summary, Termination};
 
+/// Building blocks exposed for benchmarks and custom minimisers; not a stable API.
+#[doc(hidden)]
+pub mod internals {
+    pub use crate::linear::schur::SchurPhases;
+
+    /// The program a Schur solver works on (eliminated blocks first, rows grouped by them) and
+    /// the number of eliminated blocks.
+    pub fn schur_program(
+        problem: &factorgraph::Problem,
+        options: &crate::Options,
+    ) -> Result<(factorgraph::program::Program, usize), crate::SolveError> {
+        let (order, num_e) =
+            crate::ordering::schur_ordering(problem, options.linear_solver_ordering.as_deref())?;
+        let program = factorgraph::program::Program::new(
+            problem,
+            &factorgraph::program::ProgramOptions {
+                parameter_order: Some(order),
+                sort_residuals_by_first_column: true,
+            },
+        )?;
+        Ok((program, num_e))
+    }
+}
+
+/// A rayon pool with `num_threads` threads, created once per thread count and reused by every
+/// solve (a sliding-window estimator solves many small problems per second).
+fn thread_pool(num_threads: usize) -> Result<std::sync::Arc<rayon::ThreadPool>, SolveError> {
+    use std::collections::HashMap;
+    use std::sync::{Arc, Mutex, OnceLock};
+    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
+    let pools = POOLS.get_or_init(|| Mutex::new(HashMap::new()));
+    let mut pools = pools.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    if let Some(pool) = pools.get(&num_threads) {
+        return Ok(Arc::clone(pool));
+    }
+    let pool = Arc::new(
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(num_threads)
+            .build()
+            .map_err(|e| SolveError::ThreadPool(e.to_string()))?,
+    );
+    pools.insert(num_threads, Arc::clone(&pool));
+    Ok(pool)
+}
+
 /// Minimises `problem` from its current values and writes the result back.
 ///
 /// Returns an error only when the solve cannot start (invalid options or problem, cost not
@@ -65,25 +110,23 @@ pub fn solve_with_callbacks(
     options.validate()?;
     problem.validate()?;
     let num_threads = options.resolved_threads();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(num_threads)
-        .build()
-        .map_err(|e| SolveError::ThreadPool(e.to_string()))?;
+    let pool = thread_pool(num_threads)?;
     pool.install(|| {
-        let mut program = Program::new(problem, &ProgramOptions::default())?;
         let mut num_e_blocks = 0;
-        if options.linear_solver.is_schur() {
+        let program = if options.linear_solver.is_schur() {
             let (order, num_e) =
-                ordering::schur_ordering(&program, options.linear_solver_ordering.as_deref())?;
+                ordering::schur_ordering(problem, options.linear_solver_ordering.as_deref())?;
             num_e_blocks = num_e;
-            program = Program::new(
+            Program::new(
                 problem,
                 &ProgramOptions {
                     parameter_order: Some(order),
                     sort_residuals_by_first_column: true,
                 },
-            )?;
-        }
+            )?
+        } else {
+            Program::new(problem, &ProgramOptions::default())?
+        };
         let mut summary = Summary {
             num_parameter_blocks: problem.num_parameter_blocks(),
             num_parameters: problem.num_parameters(),

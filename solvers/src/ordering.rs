@@ -1,53 +1,60 @@
 //! Elimination orderings for the Schur solvers: a maximal independent set of parameter blocks
 //! (Ceres' `ComputeSchurOrdering`), or the user's groups.
 
-use factorgraph::program::Program;
-use factorgraph::ParameterBlockId;
+use std::collections::HashMap;
+
+use factorgraph::{ParameterBlockId, Problem, ResidualBlockId};
 
 use crate::SolveError;
 
-/// Column-block indices (of `program`) to eliminate first, then the rest: the parameter order
-/// a Schur program needs, and the number of eliminated blocks.
+/// The variable blocks with the eliminated ones first (the parameter order a Schur program
+/// needs) and the number of eliminated blocks.
 pub(crate) fn schur_ordering(
-    program: &Program,
+    problem: &Problem,
     groups: Option<&[Vec<ParameterBlockId>]>,
 ) -> Result<(Vec<ParameterBlockId>, usize), SolveError> {
-    let blocks = program.blocks();
+    let blocks = problem.variable_parameter_blocks();
     let n = blocks.len();
+    let column_of: HashMap<ParameterBlockId, usize> =
+        blocks.iter().enumerate().map(|(k, id)| (*id, k)).collect();
+    // The variable columns of every residual block, flattened.
+    let mut columns: Vec<usize> = Vec::new();
+    let mut ranges: Vec<(ResidualBlockId, std::ops::Range<usize>)> = Vec::new();
+    for rid in problem.residual_block_ids() {
+        let start = columns.len();
+        for b in problem.residual_block(rid)?.blocks {
+            if let Some(&c) = column_of.get(b) {
+                columns.push(c);
+            }
+        }
+        ranges.push((rid, start..columns.len()));
+    }
     let mut eliminate = vec![false; n];
     match groups {
         Some(groups) => {
             let first = groups.first().map(|g| g.as_slice()).unwrap_or(&[]);
-            let index: std::collections::HashMap<ParameterBlockId, usize> =
-                blocks.iter().enumerate().map(|(k, b)| (b.id, k)).collect();
             for id in first {
-                if let Some(&k) = index.get(id) {
+                if let Some(&k) = column_of.get(id) {
                     eliminate[k] = true;
                 }
             }
-            for r in program.residuals() {
-                let count = r
-                    .parameters
-                    .iter()
-                    .filter_map(|p| p.column)
-                    .filter(|&c| eliminate[c])
-                    .count();
+            for (rid, range) in &ranges {
+                let count = columns[range.clone()].iter().filter(|&&c| eliminate[c]).count();
                 if count > 1 {
                     return Err(SolveError::InvalidOption(format!(
-                        "the first elimination group is not an independent set: residual block {:?} touches {count} of its blocks",
-                        r.id
+                        "the first elimination group is not an independent set: residual block {rid:?} touches {count} of its blocks"
                     )));
                 }
             }
         }
         None => {
-            // Greedy maximal independent set, lowest degree first (ties: larger blocks first, then
-            // order), as Ceres does.
+            // Greedy maximal independent set, lowest degree first (ties: larger blocks first,
+            // then order), as Ceres does.
             let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); n];
-            for r in program.residuals() {
-                let cols: Vec<usize> = r.parameters.iter().filter_map(|p| p.column).collect();
-                for &a in &cols {
-                    for &b in &cols {
+            for (_, range) in &ranges {
+                let cols = &columns[range.clone()];
+                for &a in cols {
+                    for &b in cols {
                         if a != b {
                             neighbours[a].push(b);
                         }
@@ -58,14 +65,12 @@ pub(crate) fn schur_ordering(
                 nb.sort_unstable();
                 nb.dedup();
             }
+            let tangent: Vec<usize> = blocks
+                .iter()
+                .map(|b| problem.parameter_block_tangent_size(*b).unwrap_or(0))
+                .collect();
             let mut order: Vec<usize> = (0..n).collect();
-            order.sort_by_key(|&k| {
-                (
-                    neighbours[k].len(),
-                    std::cmp::Reverse(blocks[k].tangent_size),
-                    k,
-                )
-            });
+            order.sort_by_key(|&k| (neighbours[k].len(), std::cmp::Reverse(tangent[k]), k));
             let mut blocked = vec![false; n];
             for k in order {
                 if !blocked[k] {
@@ -78,20 +83,8 @@ pub(crate) fn schur_ordering(
         }
     }
     let mut ordered: Vec<ParameterBlockId> = Vec::with_capacity(n);
-    ordered.extend(
-        blocks
-            .iter()
-            .zip(&eliminate)
-            .filter(|(_, &e)| e)
-            .map(|(b, _)| b.id),
-    );
+    ordered.extend(blocks.iter().zip(&eliminate).filter(|(_, &e)| e).map(|(b, _)| *b));
     let num_e = ordered.len();
-    ordered.extend(
-        blocks
-            .iter()
-            .zip(&eliminate)
-            .filter(|(_, &e)| !e)
-            .map(|(b, _)| b.id),
-    );
+    ordered.extend(blocks.iter().zip(&eliminate).filter(|(_, &e)| !e).map(|(b, _)| *b));
     Ok((ordered, num_e))
 }

@@ -287,10 +287,11 @@ mod tests {
     use super::*;
     use std::path::Path;
 
-    const SHARED: &str = "/work/shared/data/bal";
-
+    /// `../shared/data/bal` beside the workspace.
     fn shared_file(name: &str) -> Option<std::path::PathBuf> {
-        let path = Path::new(SHARED).join(name);
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../shared/data/bal")
+            .join(name);
         if path.exists() {
             Some(path)
         } else {

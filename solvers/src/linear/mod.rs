@@ -7,7 +7,7 @@ mod dense_cholesky;
 mod dense_qr;
 mod nested_dissection;
 mod normal_equations;
-mod schur;
+pub(crate) mod schur;
 mod sparse_cholesky;
 
 use factorgraph::program::BlockSparseMatrix;

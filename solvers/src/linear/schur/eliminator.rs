@@ -263,6 +263,32 @@ impl SchurEliminator {
             slices.push(a);
             rest = r;
         }
+        macro_rules! fixed {
+            ($e:literal, $f:literal) => {{
+                slices.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, out)| {
+                    let epos = cols[st.chunks[k].e_block].position;
+                    super::fixed::back_substitute_chunk_fixed::<$e, $f>(
+                        st,
+                        jacobian,
+                        k,
+                        &self.ee_inv[st.e_offsets[k]..st.e_offsets[k] + $e * $e],
+                        &self.ge[epos..epos + $e],
+                        xf,
+                        out,
+                    )
+                });
+                return;
+            }};
+        }
+        match (st.uniform_e, st.uniform_f) {
+            (Some(3), Some(9)) => fixed!(3, 9),
+            (Some(3), Some(6)) => fixed!(3, 6),
+            (Some(3), Some(7)) => fixed!(3, 7),
+            (Some(1), Some(6)) => fixed!(1, 6),
+            (Some(3), Some(3)) => fixed!(3, 3),
+            (Some(2), Some(3)) => fixed!(2, 3),
+            _ => {}
+        }
         slices
             .par_iter_mut()
             .with_min_len(64)
@@ -280,12 +306,19 @@ impl SchurEliminator {
                     &mut t_heap
                 };
                 t.copy_from_slice(&self.ge[epos..epos + e]);
-                let mut fx = vec![0.0f64; 0];
+                let mut fx_stack = [0.0f64; 16];
+                let mut fx_heap: Vec<f64> = Vec::new();
                 for row in chunk.rows.clone() {
                     let rb = &jacobian.structure.rows[row];
                     let m = rb.block.size;
-                    fx.clear();
-                    fx.resize(m, 0.0);
+                    let fx: &mut [f64] = if m <= 16 {
+                        fx_stack[..m].fill(0.0);
+                        &mut fx_stack[..m]
+                    } else {
+                        fx_heap.clear();
+                        fx_heap.resize(m, 0.0);
+                        &mut fx_heap
+                    };
                     let mut e_vals: &[f64] = &[];
                     for cell in &rb.cells {
                         let col = cols[cell.col];
@@ -294,14 +327,14 @@ impl SchurEliminator {
                             e_vals = vals;
                         } else {
                             let p = col.position - st.e_end;
-                            add_a_v(vals, &xf[p..p + col.size], &mut fx, m, col.size);
+                            add_a_v(vals, &xf[p..p + col.size], fx, m, col.size);
                         }
                     }
                     // t −= Eᵀ (F x_f)
                     for v in fx.iter_mut() {
                         *v = -*v;
                     }
-                    add_at_v(e_vals, &fx, t, m, e);
+                    add_at_v(e_vals, fx, t, m, e);
                 }
                 let hinv = &self.ee_inv[st.e_offsets[k]..st.e_offsets[k] + e * e];
                 for i in 0..e {

@@ -249,3 +249,217 @@ mod tests {
         assert!(invert_spd_fixed(&[[1.0, 2.0], [2.0, 1.0]]).is_none());
     }
 }
+
+/// `x_e = H_ee⁻¹ (g_e − Σ EᵀF x_f)` for chunk `k` with compile-time sizes.
+#[inline]
+pub(crate) fn back_substitute_chunk_fixed<const E: usize, const F: usize>(
+    st: &SchurStructure,
+    jacobian: &BlockSparseMatrix,
+    k: usize,
+    hinv: &[f64],
+    ge: &[f64],
+    xf: &[f64],
+    out: &mut [f64],
+) {
+    let chunk = &st.chunks[k];
+    let values = &jacobian.values;
+    let ne = st.num_e_blocks;
+    let mut t = [0.0; E];
+    t.copy_from_slice(&ge[..E]);
+    for row_index in chunk.rows.clone() {
+        let rb = &jacobian.structure.rows[row_index];
+        let m = rb.block.size;
+        let mut e_off = usize::MAX;
+        for c in &rb.cells {
+            if c.col < ne {
+                e_off = c.offset;
+            }
+        }
+        if e_off == usize::MAX {
+            continue;
+        }
+        let ev = &values[e_off..e_off + m * E];
+        for c in &rb.cells {
+            if c.col < ne {
+                continue;
+            }
+            let pos = st.pattern.positions[c.col - ne];
+            let x: &[f64; F] = row(&xf[pos..pos + F], 0);
+            let fv = &values[c.offset..c.offset + m * F];
+            for r in 0..m {
+                let fr: &[f64; F] = row(fv, r);
+                let mut fx = 0.0;
+                for j in 0..F {
+                    fx += fr[j] * x[j];
+                }
+                let er: &[f64; E] = row(ev, r);
+                for i in 0..E {
+                    t[i] -= er[i] * fx;
+                }
+            }
+        }
+    }
+    for i in 0..E {
+        let mut s = 0.0;
+        for j in 0..E {
+            s += hinv[i * E + j] * t[j];
+        }
+        out[i] = s;
+    }
+}
+
+/// Adds chunk `k`'s part of `S p` to `y` (f part), with compile-time sizes:
+/// `y_f += F_fᵀ (F p − E H_ee⁻¹ Eᵀ F p)` over the chunk's rows. `fp` is scratch.
+#[inline]
+pub(crate) fn schur_product_chunk_fixed<const E: usize, const F: usize>(
+    st: &SchurStructure,
+    jacobian: &BlockSparseMatrix,
+    k: usize,
+    hinv: &[f64],
+    p: &[f64],
+    y: &mut [f64],
+    fp: &mut Vec<f64>,
+) {
+    let chunk = &st.chunks[k];
+    let values = &jacobian.values;
+    let ne = st.num_e_blocks;
+    let rows = &jacobian.structure.rows[chunk.rows.clone()];
+    fp.clear();
+    let mut z = [0.0; E];
+    for rb in rows {
+        let m = rb.block.size;
+        let start = fp.len();
+        fp.resize(start + m, 0.0);
+        let mut e_off = usize::MAX;
+        for c in &rb.cells {
+            if c.col < ne {
+                e_off = c.offset;
+                continue;
+            }
+            let pos = st.pattern.positions[c.col - ne];
+            let x: &[f64; F] = row(&p[pos..pos + F], 0);
+            let fv = &values[c.offset..c.offset + m * F];
+            for r in 0..m {
+                let fr: &[f64; F] = row(fv, r);
+                let mut s = 0.0;
+                for j in 0..F {
+                    s += fr[j] * x[j];
+                }
+                fp[start + r] += s;
+            }
+        }
+        if e_off == usize::MAX {
+            continue;
+        }
+        let ev = &values[e_off..e_off + m * E];
+        for r in 0..m {
+            let er: &[f64; E] = row(ev, r);
+            for i in 0..E {
+                z[i] += er[i] * fp[start + r];
+            }
+        }
+    }
+    let mut w = [0.0; E];
+    for i in 0..E {
+        for j in 0..E {
+            w[i] += hinv[i * E + j] * z[j];
+        }
+    }
+    let mut offset = 0;
+    for rb in rows {
+        let m = rb.block.size;
+        let mut t = [0.0f64; 8];
+        let mut e_off = usize::MAX;
+        for c in &rb.cells {
+            if c.col < ne {
+                e_off = c.offset;
+            }
+        }
+        for r in 0..m.min(8) {
+            t[r] = fp[offset + r];
+        }
+        if e_off != usize::MAX {
+            let ev = &values[e_off..e_off + m * E];
+            for r in 0..m.min(8) {
+                let er: &[f64; E] = row(ev, r);
+                for i in 0..E {
+                    t[r] -= er[i] * w[i];
+                }
+            }
+        }
+        for c in &rb.cells {
+            if c.col < ne {
+                continue;
+            }
+            let pos = st.pattern.positions[c.col - ne];
+            let out = &mut y[pos..pos + F];
+            let fv = &values[c.offset..c.offset + m * F];
+            for r in 0..m.min(8) {
+                let fr: &[f64; F] = row(fv, r);
+                for j in 0..F {
+                    out[j] += fr[j] * t[r];
+                }
+            }
+        }
+        offset += m;
+    }
+}
+
+/// [`schur_product_chunk_fixed`] for chunks whose rows each have one e-cell and one f-cell of
+/// at most 4 scalar rows (the bundle-adjustment layout), using the precomputed row offsets.
+#[inline]
+pub(crate) fn schur_product_chunk_simple<const E: usize, const F: usize>(
+    st: &SchurStructure,
+    values: &[f64],
+    k: usize,
+    hinv: &[f64],
+    p: &[f64],
+    y: &mut [f64],
+    fp: &mut Vec<[f64; 4]>,
+) {
+    let Some(simple) = &st.simple_rows else { return };
+    let rows = &simple[st.chunks[k].rows.clone()];
+    fp.clear();
+    let mut z = [0.0; E];
+    for sr in rows {
+        let x: &[f64; F] = row(&p[sr.f_position..sr.f_position + F], 0);
+        let fv = &values[sr.f_offset..sr.f_offset + sr.m * F];
+        let ev = &values[sr.e_offset..sr.e_offset + sr.m * E];
+        let mut t = [0.0; 4];
+        for r in 0..sr.m {
+            let fr: &[f64; F] = row(fv, r);
+            let mut s = 0.0;
+            for j in 0..F {
+                s += fr[j] * x[j];
+            }
+            t[r] = s;
+            let er: &[f64; E] = row(ev, r);
+            for i in 0..E {
+                z[i] += er[i] * s;
+            }
+        }
+        fp.push(t);
+    }
+    let mut w = [0.0; E];
+    for i in 0..E {
+        for j in 0..E {
+            w[i] += hinv[i * E + j] * z[j];
+        }
+    }
+    for (sr, t) in rows.iter().zip(fp.iter()) {
+        let ev = &values[sr.e_offset..sr.e_offset + sr.m * E];
+        let fv = &values[sr.f_offset..sr.f_offset + sr.m * F];
+        let out = &mut y[sr.f_position..sr.f_position + F];
+        for r in 0..sr.m {
+            let er: &[f64; E] = row(ev, r);
+            let mut tr = t[r];
+            for i in 0..E {
+                tr -= er[i] * w[i];
+            }
+            let fr: &[f64; F] = row(fv, r);
+            for j in 0..F {
+                out[j] += fr[j] * tr;
+            }
+        }
+    }
+}
