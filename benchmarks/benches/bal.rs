@@ -143,14 +143,17 @@ fn bench_schur(c: &mut Criterion) {
         group.bench_function(format!("eliminate/{threads}_threads"), |bench| {
             bench.iter(|| pool.install(|| phases.eliminate(black_box(&jacobian), &b, &d)))
         });
-        group.bench_function(format!("eliminate_and_factorize/{threads}_threads"), |bench| {
-            bench.iter(|| {
-                pool.install(|| {
-                    phases.eliminate(black_box(&jacobian), &b, &d)?;
-                    phases.factorize()
+        group.bench_function(
+            format!("eliminate_and_factorize/{threads}_threads"),
+            |bench| {
+                bench.iter(|| {
+                    pool.install(|| {
+                        phases.eliminate(black_box(&jacobian), &b, &d)?;
+                        phases.factorize()
+                    })
                 })
-            })
-        });
+            },
+        );
     }
     group.finish();
 }

@@ -16,15 +16,26 @@ fn synthetic_ba_converges_to_noise_level_with_every_linear_solver() {
     for kind in solvers::LinearSolverKind::ALL {
         // The dense solvers factor the full (or reduced) system densely: keep it small.
         let (cameras, points) = match kind {
-            solvers::LinearSolverKind::DenseQr | solvers::LinearSolverKind::DenseNormalCholesky => (8, 1000),
+            solvers::LinearSolverKind::DenseQr | solvers::LinearSolverKind::DenseNormalCholesky => {
+                (8, 1000)
+            }
             _ => (12, 800),
         };
         converges_to_noise_level(cameras, points, kind);
     }
 }
 
-fn converges_to_noise_level(num_cameras: usize, num_points: usize, linear_solver: solvers::LinearSolverKind) {
-    converges_to_noise_level_spaced(num_cameras, num_points, linear_solver, SyntheticOptions::default().camera_spacing);
+fn converges_to_noise_level(
+    num_cameras: usize,
+    num_points: usize,
+    linear_solver: solvers::LinearSolverKind,
+) {
+    converges_to_noise_level_spaced(
+        num_cameras,
+        num_points,
+        linear_solver,
+        SyntheticOptions::default().camera_spacing,
+    );
 }
 
 /// `camera_spacing`: closely spaced cameras see each point many times (a well-determined small
@@ -45,7 +56,12 @@ fn converges_to_noise_level_spaced(
         ..Default::default()
     })
     .unwrap();
-    println!("{} cameras, {} points, {} observations", synthetic.problem.num_cameras, synthetic.problem.num_points, synthetic.problem.num_observations());
+    println!(
+        "{} cameras, {} points, {} observations",
+        synthetic.problem.num_cameras,
+        synthetic.problem.num_points,
+        synthetic.problem.num_observations()
+    );
     let start_rms = synthetic.problem.reprojection_rms().unwrap();
     let truth_rms = synthetic.ground_truth.reprojection_rms().unwrap();
     let options = solvers::Options {

@@ -54,7 +54,7 @@ fn problem_21_11315_solves_to_recorded_cost() {
         println!("skipping: {} is absent", path.display());
         return;
     }
-    let (final_cost, recomputed, summary) = solve_file(path, BalCost::Analytic);
+    let (final_cost, recomputed, summary) = solve_file(&path, BalCost::Analytic);
     assert_eq!(summary.termination, solvers::Termination::Convergence);
     assert!(((summary.initial_cost - 4.413239e6) / 4.413239e6).abs() < 1e-6);
     assert!(((recomputed - final_cost) / final_cost).abs() < 1e-9);

@@ -26,8 +26,10 @@
 #![warn(missing_docs)]
 
 mod callback;
+mod covariance;
 mod error;
 mod linear;
+mod marginalize;
 mod minimizer;
 mod options;
 mod ordering;
@@ -40,7 +42,12 @@ use factorgraph::program::{Evaluator, Program, ProgramOptions};
 use factorgraph::Problem;
 
 pub use callback::{CallbackAction, IterationCallback};
+pub use covariance::{Covariance, CovarianceAlgorithm, CovarianceError, CovarianceOptions};
 pub use error::SolveError;
+pub use marginalize::{
+    marginalize, marginalize_in_place, MarginalPrior, MarginalizationError, MarginalizationOptions,
+    MarginalizationStep, Marginalizer, PriorJacobian,
+};
 pub use options::{
     DoglegKind, FillReducingOrdering, LinearSolverKind, Options, Preconditioner,
     TrustRegionStrategy,
@@ -78,7 +85,9 @@ fn thread_pool(num_threads: usize) -> Result<std::sync::Arc<rayon::ThreadPool>, 
     use std::sync::{Arc, Mutex, OnceLock};
     static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
     let pools = POOLS.get_or_init(|| Mutex::new(HashMap::new()));
-    let mut pools = pools.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let mut pools = pools
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
     if let Some(pool) = pools.get(&num_threads) {
         return Ok(Arc::clone(pool));
     }

@@ -39,7 +39,10 @@ pub(crate) fn schur_ordering(
                 }
             }
             for (rid, range) in &ranges {
-                let count = columns[range.clone()].iter().filter(|&&c| eliminate[c]).count();
+                let count = columns[range.clone()]
+                    .iter()
+                    .filter(|&&c| eliminate[c])
+                    .count();
                 if count > 1 {
                     return Err(SolveError::InvalidOption(format!(
                         "the first elimination group is not an independent set: residual block {rid:?} touches {count} of its blocks"
@@ -83,8 +86,20 @@ pub(crate) fn schur_ordering(
         }
     }
     let mut ordered: Vec<ParameterBlockId> = Vec::with_capacity(n);
-    ordered.extend(blocks.iter().zip(&eliminate).filter(|(_, &e)| e).map(|(b, _)| *b));
+    ordered.extend(
+        blocks
+            .iter()
+            .zip(&eliminate)
+            .filter(|(_, &e)| e)
+            .map(|(b, _)| *b),
+    );
     let num_e = ordered.len();
-    ordered.extend(blocks.iter().zip(&eliminate).filter(|(_, &e)| !e).map(|(b, _)| *b));
+    ordered.extend(
+        blocks
+            .iter()
+            .zip(&eliminate)
+            .filter(|(_, &e)| !e)
+            .map(|(b, _)| *b),
+    );
     Ok((ordered, num_e))
 }

@@ -45,7 +45,8 @@ impl CostFunctor for Toy9 {
         let denom = z * z * 0.1 + 1.0;
         r[0] = c[3] * (x[0] + c[0]) / denom + c[4] * x[0] * 0.01 + c[5] * 0.1 + c[6] * x[1] * 0.05
             - self.observed[0];
-        r[1] = c[3] * (x[1] + c[1]) / denom + c[7] * 0.1 + c[8] * x[0] * x[1] * 0.05 - self.observed[1];
+        r[1] = c[3] * (x[1] + c[1]) / denom + c[7] * 0.1 + c[8] * x[0] * x[1] * 0.05
+            - self.observed[1];
         true
     }
 }
@@ -57,7 +58,13 @@ fn scene9(seed: u64, with_constant: bool) -> Problem {
     let cameras: Vec<_> = (0..4)
         .map(|_| {
             let v: Vec<f64> = (0..9)
-                .map(|k| if k == 3 { 1.0 + rng.random_range(-0.1..0.1) } else { rng.random_range(-0.5..0.5) })
+                .map(|k| {
+                    if k == 3 {
+                        1.0 + rng.random_range(-0.1..0.1)
+                    } else {
+                        rng.random_range(-0.5..0.5)
+                    }
+                })
                 .collect();
             problem.add_parameter_block(&v)
         })
@@ -68,7 +75,11 @@ fn scene9(seed: u64, with_constant: bool) -> Problem {
         for j in 0..(2 + k % 3) {
             let observed = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
             problem
-                .add_residual_block(AutoDiffCostFunction::<_, 12>::new(Toy9 { observed }), None, &[cameras[(k + j) % 4], p])
+                .add_residual_block(
+                    AutoDiffCostFunction::<_, 12>::new(Toy9 { observed }),
+                    None,
+                    &[cameras[(k + j) % 4], p],
+                )
                 .unwrap();
         }
     }
@@ -84,12 +95,23 @@ fn fixed_size_schur_kernels_match_the_dense_step() {
         for with_constant in [false, true] {
             let step = |options: &Options| {
                 let mut problem = scene9(seed, with_constant);
-                let options = Options { max_iterations: 1, initial_trust_region_radius: 0.5, ..options.clone() };
+                let options = Options {
+                    max_iterations: 1,
+                    initial_trust_region_radius: 0.5,
+                    ..options.clone()
+                };
                 solvers::solve(&mut problem, &options).unwrap();
                 problem.state().to_vec()
             };
-            let reference = step(&Options { linear_solver: LinearSolverKind::DenseQr, ..Default::default() });
-            for linear_solver in [LinearSolverKind::DenseSchur, LinearSolverKind::SparseSchur, LinearSolverKind::IterativeSchur] {
+            let reference = step(&Options {
+                linear_solver: LinearSolverKind::DenseQr,
+                ..Default::default()
+            });
+            for linear_solver in [
+                LinearSolverKind::DenseSchur,
+                LinearSolverKind::SparseSchur,
+                LinearSolverKind::IterativeSchur,
+            ] {
                 for num_threads in [1, 2] {
                     let state = step(&Options {
                         linear_solver,
@@ -98,9 +120,16 @@ fn fixed_size_schur_kernels_match_the_dense_step() {
                         max_linear_solver_iterations: 1000,
                         ..Default::default()
                     });
-                    let tolerance = if linear_solver == LinearSolverKind::IterativeSchur { 1e-7 } else { 1e-9 };
+                    let tolerance = if linear_solver == LinearSolverKind::IterativeSchur {
+                        1e-7
+                    } else {
+                        1e-9
+                    };
                     for (a, b) in state.iter().zip(&reference) {
-                        assert!((a - b).abs() <= tolerance * (1.0 + b.abs()), "{linear_solver:?} seed {seed}: {a} vs {b}");
+                        assert!(
+                            (a - b).abs() <= tolerance * (1.0 + b.abs()),
+                            "{linear_solver:?} seed {seed}: {a} vs {b}"
+                        );
                     }
                 }
             }

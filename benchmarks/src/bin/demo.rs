@@ -13,7 +13,9 @@ use solvers::{LinearSolverKind, Options};
 
 /// The repository's `data/` folder.
 fn data_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("data")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("data")
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -62,7 +64,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
 
     let bal_path = data_dir().join("bal").join("gtsam-dubrovnik-3-7-pre.txt");
-    println!("=== Bundle adjustment (BAL, real data): {}", bal_path.display());
+    println!(
+        "=== Bundle adjustment (BAL, real data): {}",
+        bal_path.display()
+    );
     let bal = read_bal(&bal_path)?;
     let (mut problem, _, _) = bal.build_problem(None)?;
     let options = Options {
@@ -83,12 +88,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "{} poses, {} edges; SE-Sync objective of this g2o optimum: {:.4} (SE-Sync's own isotropic objective has its global optimum at 52.3482: run the pose-graph binary with --objective sesync --init chordal)",
         output.report.num_poses, output.report.num_edges, output.report.sesync_objective
     );
-    let out_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("target").join("demo");
+    let out_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("target")
+        .join("demo");
     std::fs::create_dir_all(&out_dir)?;
     let svg_path = out_dir.join("intel_trajectory.svg");
     std::fs::write(
         &svg_path,
-        trajectory_svg(&output.graph, &output.initial, &output.solution, "intel.g2o: before / after"),
+        trajectory_svg(
+            &output.graph,
+            &output.initial,
+            &output.solution,
+            "intel.g2o: before / after",
+        ),
     )?;
     println!("trajectory plot written to {}", svg_path.display());
     Ok(())

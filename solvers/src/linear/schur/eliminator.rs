@@ -265,18 +265,22 @@ impl SchurEliminator {
         }
         macro_rules! fixed {
             ($e:literal, $f:literal) => {{
-                slices.par_iter_mut().with_min_len(256).enumerate().for_each(|(k, out)| {
-                    let epos = cols[st.chunks[k].e_block].position;
-                    super::fixed::back_substitute_chunk_fixed::<$e, $f>(
-                        st,
-                        jacobian,
-                        k,
-                        &self.ee_inv[st.e_offsets[k]..st.e_offsets[k] + $e * $e],
-                        &self.ge[epos..epos + $e],
-                        xf,
-                        out,
-                    )
-                });
+                slices
+                    .par_iter_mut()
+                    .with_min_len(256)
+                    .enumerate()
+                    .for_each(|(k, out)| {
+                        let epos = cols[st.chunks[k].e_block].position;
+                        super::fixed::back_substitute_chunk_fixed::<$e, $f>(
+                            st,
+                            jacobian,
+                            k,
+                            &self.ee_inv[st.e_offsets[k]..st.e_offsets[k] + $e * $e],
+                            &self.ge[epos..epos + $e],
+                            xf,
+                            out,
+                        )
+                    });
                 return;
             }};
         }

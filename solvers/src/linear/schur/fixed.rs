@@ -232,24 +232,6 @@ fn target_is_diagonal(target: &SchurTarget<'_>) -> bool {
     matches!(target, SchurTarget::Diagonal(_))
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn fixed_inverse_is_the_inverse() {
-        let h = [[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 2.0]];
-        let inv = invert_spd_fixed(&h).unwrap_or([[0.0; 3]; 3]);
-        for i in 0..3 {
-            for j in 0..3 {
-                let p: f64 = (0..3).map(|k| h[i][k] * inv[k][j]).sum();
-                assert!((p - if i == j { 1.0 } else { 0.0 }).abs() < 1e-14);
-            }
-        }
-        assert!(invert_spd_fixed(&[[1.0, 2.0], [2.0, 1.0]]).is_none());
-    }
-}
-
 /// `x_e = H_ee⁻¹ (g_e − Σ EᵀF x_f)` for chunk `k` with compile-time sizes.
 #[inline]
 pub(crate) fn back_substitute_chunk_fixed<const E: usize, const F: usize>(
@@ -375,9 +357,8 @@ pub(crate) fn schur_product_chunk_fixed<const E: usize, const F: usize>(
                 e_off = c.offset;
             }
         }
-        for r in 0..m.min(8) {
-            t[r] = fp[offset + r];
-        }
+        let n = m.min(8);
+        t[..n].copy_from_slice(&fp[offset..offset + n]);
         if e_off != usize::MAX {
             let ev = &values[e_off..e_off + m * E];
             for r in 0..m.min(8) {
@@ -417,7 +398,9 @@ pub(crate) fn schur_product_chunk_simple<const E: usize, const F: usize>(
     y: &mut [f64],
     fp: &mut Vec<[f64; 4]>,
 ) {
-    let Some(simple) = &st.simple_rows else { return };
+    let Some(simple) = &st.simple_rows else {
+        return;
+    };
     let rows = &simple[st.chunks[k].rows.clone()];
     fp.clear();
     let mut z = [0.0; E];
@@ -461,5 +444,23 @@ pub(crate) fn schur_product_chunk_simple<const E: usize, const F: usize>(
                 out[j] += fr[j] * tr;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fixed_inverse_is_the_inverse() {
+        let h = [[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 2.0]];
+        let inv = invert_spd_fixed(&h).unwrap_or([[0.0; 3]; 3]);
+        for i in 0..3 {
+            for j in 0..3 {
+                let p: f64 = (0..3).map(|k| h[i][k] * inv[k][j]).sum();
+                assert!((p - if i == j { 1.0 } else { 0.0 }).abs() < 1e-14);
+            }
+        }
+        assert!(invert_spd_fixed(&[[1.0, 2.0], [2.0, 1.0]]).is_none());
     }
 }

@@ -239,17 +239,28 @@ fn schur_product(
             let mut fx: Vec<f64> = Vec::new();
             // Fixed-size kernels for uniform block sizes and row blocks of at most 8 rows.
             let small_rows = jacobian.structure.rows.iter().all(|r| r.block.size <= 8);
-            let simple = st.simple_rows.is_some() && jacobian.structure.rows.iter().all(|r| r.block.size <= 4);
+            let simple = st.simple_rows.is_some()
+                && jacobian.structure.rows.iter().all(|r| r.block.size <= 4);
             let mut fp4: Vec<[f64; 4]> = Vec::new();
             macro_rules! fixed {
                 ($e:literal, $f:literal) => {{
                     for k in range.clone() {
                         let hinv = &eliminator.ee_inv[st.e_offsets[k]..st.e_offsets[k] + $e * $e];
                         if simple {
-                            super::fixed::schur_product_chunk_simple::<$e, $f>(st, &jacobian.values, k, hinv, p, &mut y, &mut fp4);
+                            super::fixed::schur_product_chunk_simple::<$e, $f>(
+                                st,
+                                &jacobian.values,
+                                k,
+                                hinv,
+                                p,
+                                &mut y,
+                                &mut fp4,
+                            );
                             continue;
                         }
-                        super::fixed::schur_product_chunk_fixed::<$e, $f>(st, jacobian, k, hinv, p, &mut y, &mut fx);
+                        super::fixed::schur_product_chunk_fixed::<$e, $f>(
+                            st, jacobian, k, hinv, p, &mut y, &mut fx,
+                        );
                     }
                     true
                 }};
@@ -264,7 +275,11 @@ fn schur_product(
                     (Some(2), Some(3)) => fixed!(2, 3),
                     _ => false,
                 };
-            let range = if done { range.end..range.end } else { range.clone() };
+            let range = if done {
+                range.end..range.end
+            } else {
+                range.clone()
+            };
             let mut z = vec![0.0; st.max_e];
             let mut w = vec![0.0; st.max_e];
             let mut t: Vec<f64> = Vec::new();

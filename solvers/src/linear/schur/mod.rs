@@ -161,18 +161,36 @@ impl SchurPhases {
     /// A sparse-Schur solver eliminating the first `num_e_blocks` column blocks.
     pub fn new(num_e_blocks: usize, num_threads: usize) -> Self {
         Self {
-            solver: SchurSolver::new(ReducedSolver::Sparse(FillReducingOrdering::Automatic), num_e_blocks, num_threads),
+            solver: SchurSolver::new(
+                ReducedSolver::Sparse(FillReducingOrdering::Automatic),
+                num_e_blocks,
+                num_threads,
+            ),
         }
     }
 
     /// Forms S and the reduced right-hand side.
-    pub fn eliminate(&mut self, jacobian: &BlockSparseMatrix, b: &[f64], d: &[f64]) -> Result<(), String> {
-        self.solver.prepare(jacobian).map_err(|e| format!("{e:?}"))?;
+    pub fn eliminate(
+        &mut self,
+        jacobian: &BlockSparseMatrix,
+        b: &[f64],
+        d: &[f64],
+    ) -> Result<(), String> {
+        self.solver
+            .prepare(jacobian)
+            .map_err(|e| format!("{e:?}"))?;
         let state = self.solver.state.as_mut().ok_or("not prepared")?;
         let structure = Arc::clone(&state.eliminator.structure);
         state
             .eliminator
-            .eliminate(jacobian, b, d, SchurTarget::Full(&structure.pattern), &mut state.s_blocks, &mut state.rhs)
+            .eliminate(
+                jacobian,
+                b,
+                d,
+                SchurTarget::Full(&structure.pattern),
+                &mut state.s_blocks,
+                &mut state.rhs,
+            )
             .map_err(|e| format!("{e:?}"))
     }
 
@@ -184,6 +202,8 @@ impl SchurPhases {
         let pattern = &structure.pattern;
         pattern.blocks_to_csc(&state.s_blocks, &mut state.s_values);
         let cholesky = state.cholesky.as_mut().ok_or("no factorisation")?;
-        cholesky.factorize_and_solve(pattern, &state.s_values, &mut state.rhs).map_err(|e| format!("{e:?}"))
+        cholesky
+            .factorize_and_solve(pattern, &state.s_values, &mut state.rhs)
+            .map_err(|e| format!("{e:?}"))
     }
 }

@@ -212,7 +212,11 @@ impl SchurStructure {
                     ok = false;
                     break;
                 }
-                let (e, f) = if r.cells[0].col < num_e_blocks { (r.cells[0], r.cells[1]) } else { (r.cells[1], r.cells[0]) };
+                let (e, f) = if r.cells[0].col < num_e_blocks {
+                    (r.cells[0], r.cells[1])
+                } else {
+                    (r.cells[1], r.cells[0])
+                };
                 if f.col < num_e_blocks {
                     ok = false;
                     break;
