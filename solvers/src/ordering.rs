@@ -1,8 +1,6 @@
 //! Elimination orderings for the Schur solvers: a maximal independent set of parameter blocks
 //! (Ceres' `ComputeSchurOrdering`), or the user's groups.
 
-use std::collections::HashMap;
-
 use factorgraph::{ParameterBlockId, Problem, ResidualBlockId};
 
 use crate::SolveError;
@@ -15,15 +13,26 @@ pub(crate) fn schur_ordering(
 ) -> Result<(Vec<ParameterBlockId>, usize), SolveError> {
     let blocks = problem.variable_parameter_blocks();
     let n = blocks.len();
-    let column_of: HashMap<ParameterBlockId, usize> =
-        blocks.iter().enumerate().map(|(k, id)| (*id, k)).collect();
+    // Column of each variable block, indexed by the block's slot (ids are checked by the
+    // problem; a slot holds one live block at a time).
+    let slots = blocks.iter().map(|b| b.index() + 1).max().unwrap_or(0);
+    let mut column_by_slot = vec![usize::MAX; slots];
+    for (k, id) in blocks.iter().enumerate() {
+        column_by_slot[id.index()] = k;
+    }
+    let column_of = |id: &ParameterBlockId| -> Option<usize> {
+        match column_by_slot.get(id.index()) {
+            Some(&c) if c != usize::MAX && blocks[c] == *id => Some(c),
+            _ => None,
+        }
+    };
     // The variable columns of every residual block, flattened.
     let mut columns: Vec<usize> = Vec::new();
     let mut ranges: Vec<(ResidualBlockId, std::ops::Range<usize>)> = Vec::new();
     for rid in problem.residual_block_ids() {
         let start = columns.len();
         for b in problem.residual_block(rid)?.blocks {
-            if let Some(&c) = column_of.get(b) {
+            if let Some(c) = column_of(b) {
                 columns.push(c);
             }
         }
@@ -34,7 +43,7 @@ pub(crate) fn schur_ordering(
         Some(groups) => {
             let first = groups.first().map(|g| g.as_slice()).unwrap_or(&[]);
             for id in first {
-                if let Some(&k) = column_of.get(id) {
+                if let Some(k) = column_of(id) {
                     eliminate[k] = true;
                 }
             }

@@ -16,6 +16,9 @@ use super::nested_dissection::nested_dissection;
 use super::LinearSolverError;
 use crate::options::FillReducingOrdering;
 
+/// Systems smaller than this are factorised on one thread.
+const PARALLEL_MIN_DIMENSION: usize = 2000;
+
 /// Under [`FillReducingOrdering::Automatic`], graphs with at least this many blocks are ordered
 /// both by AMD and by nested dissection, and the ordering with the smaller factor is kept.
 const AUTOMATIC_MIN_BLOCKS: usize = 256;
@@ -37,6 +40,12 @@ impl SparseCholesky {
         par: Par,
     ) -> Result<Self, LinearSolverError> {
         let n = pattern.dim();
+        // Threads only pay off on large factors; small reduced systems factor faster alone.
+        let par = if n < PARALLEL_MIN_DIMENSION {
+            Par::Seq
+        } else {
+            par
+        };
         let symbolic_h =
             SymbolicSparseColMatRef::new_checked(n, n, &pattern.col_ptr, None, &pattern.row_idx);
         let amd = || {
