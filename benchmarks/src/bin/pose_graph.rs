@@ -37,6 +37,10 @@ struct Args {
     /// Fill-reducing ordering of the sparse factorisation: `auto`, `amd` or `nd` (nested dissection).
     #[arg(long, default_value = "auto")]
     ordering: String,
+    /// Pose retraction: `group` (T · Exp(ξ), as GTSAM; fewer iterations on 3-D graphs) or
+    /// `decoupled` (p + δp, q ⊗ Exp(δθ), as VINS-Mono).
+    #[arg(long, default_value = "group")]
+    retraction: String,
     /// Robust loss on every edge, e.g. `huber:1`, `cauchy:0.5`.
     #[arg(long)]
     loss: Option<String>,
@@ -85,7 +89,17 @@ fn config(args: &Args) -> Result<RunConfig, String> {
         "nd" => solvers::FillReducingOrdering::NestedDissection,
         o => return Err(format!("unknown ordering {o:?} (expected auto, amd or nd)")),
     };
+    let group_retraction = match args.retraction.as_str() {
+        "decoupled" => false,
+        "group" => true,
+        r => {
+            return Err(format!(
+                "unknown retraction {r:?} (expected decoupled or group)"
+            ))
+        }
+    };
     Ok(RunConfig {
+        group_retraction,
         objective,
         init,
         solver: solvers::Options {
