@@ -54,6 +54,103 @@ pub struct BlockStructure {
 /// Row blocks per parallel task in the matrix-vector products.
 const ROWS_PER_TASK: usize = 512;
 
+/// Dispatches a cell kernel on the column width: compile-time widths for the common block
+/// sizes (so the inner loops unroll), a generic loop otherwise.
+macro_rules! by_width {
+    ($width:expr, $kernel:ident, $generic:ident, $($arg:expr),*) => {
+        match $width {
+            1 => $kernel::<1>($($arg),*),
+            2 => $kernel::<2>($($arg),*),
+            3 => $kernel::<3>($($arg),*),
+            4 => $kernel::<4>($($arg),*),
+            6 => $kernel::<6>($($arg),*),
+            7 => $kernel::<7>($($arg),*),
+            9 => $kernel::<9>($($arg),*),
+            _ => $generic($($arg),*),
+        }
+    };
+}
+
+/// `out[i] += Σⱼ cell[i][j] x[j]` for a row-major cell of width `W`.
+#[inline(always)]
+fn cell_times_x<const W: usize>(cell: &[f64], x: &[f64], out: &mut [f64]) {
+    let x = &x[..W];
+    for (o, r) in out.iter_mut().zip(cell.chunks_exact(W)) {
+        let mut sum = 0.0;
+        for j in 0..W {
+            sum += r[j] * x[j];
+        }
+        *o += sum;
+    }
+}
+
+fn cell_times_x_generic(cell: &[f64], x: &[f64], out: &mut [f64]) {
+    let w = x.len();
+    for (o, r) in out.iter_mut().zip(cell.chunks_exact(w)) {
+        *o += r.iter().zip(x).map(|(a, b)| a * b).sum::<f64>();
+    }
+}
+
+/// `out[j] += Σᵢ cell[i][j] x[i]` for a row-major cell of width `W`.
+#[inline(always)]
+fn cell_transpose_times_x<const W: usize>(cell: &[f64], x: &[f64], out: &mut [f64]) {
+    let out = &mut out[..W];
+    for (xi, r) in x.iter().zip(cell.chunks_exact(W)) {
+        for j in 0..W {
+            out[j] += r[j] * xi;
+        }
+    }
+}
+
+fn cell_transpose_times_x_generic(cell: &[f64], x: &[f64], out: &mut [f64]) {
+    let w = out.len();
+    for (xi, r) in x.iter().zip(cell.chunks_exact(w)) {
+        for (o, a) in out.iter_mut().zip(r) {
+            *o += a * xi;
+        }
+    }
+}
+
+/// `out[j] += Σᵢ cell[i][j]²`.
+#[inline(always)]
+fn cell_column_norms<const W: usize>(cell: &[f64], out: &mut [f64]) {
+    let out = &mut out[..W];
+    for r in cell.chunks_exact(W) {
+        for j in 0..W {
+            out[j] += r[j] * r[j];
+        }
+    }
+}
+
+fn cell_column_norms_generic(cell: &[f64], out: &mut [f64]) {
+    let w = out.len();
+    for r in cell.chunks_exact(w) {
+        for (o, a) in out.iter_mut().zip(r) {
+            *o += a * a;
+        }
+    }
+}
+
+/// `cell[i][j] *= scale[j]`.
+#[inline(always)]
+fn cell_scale<const W: usize>(cell: &mut [f64], scale: &[f64]) {
+    let scale = &scale[..W];
+    for r in cell.chunks_exact_mut(W) {
+        for j in 0..W {
+            r[j] *= scale[j];
+        }
+    }
+}
+
+fn cell_scale_generic(cell: &mut [f64], scale: &[f64]) {
+    let w = scale.len();
+    for r in cell.chunks_exact_mut(w) {
+        for (a, s) in r.iter_mut().zip(scale) {
+            *a *= s;
+        }
+    }
+}
+
 impl BlockStructure {
     /// Builds a structure from column block sizes and, per row block, its size and the column
     /// blocks of its cells (in the order their values are to be stored).
@@ -215,9 +312,7 @@ impl BlockSparseMatrix {
                     let col = s.cols[cell.col];
                     let xs = &x[col.position..col.position + col.size];
                     let vals = &values[cell.offset..cell.offset + row.block.size * col.size];
-                    for (o, r) in out.iter_mut().zip(vals.chunks_exact(col.size)) {
-                        *o += r.iter().zip(xs).map(|(a, b)| a * b).sum::<f64>();
-                    }
+                    by_width!(col.size, cell_times_x, cell_times_x_generic, vals, xs, out);
                 }
             }
         });
@@ -239,11 +334,14 @@ impl BlockSparseMatrix {
                     let row = s.rows[r].block;
                     let xs = &x[row.position..row.position + row.size];
                     let vals = &values[offset..offset + row.size * size];
-                    for (xi, rv) in xs.iter().zip(vals.chunks_exact(size)) {
-                        for (o, a) in out.iter_mut().zip(rv) {
-                            *o += a * xi;
-                        }
-                    }
+                    by_width!(
+                        size,
+                        cell_transpose_times_x,
+                        cell_transpose_times_x_generic,
+                        vals,
+                        xs,
+                        out
+                    );
                 }
             });
     }
@@ -261,11 +359,8 @@ impl BlockSparseMatrix {
                 let size = s.cols[c].size;
                 for &(r, offset) in &s.columns[c] {
                     let rows = s.rows[r].block.size;
-                    for rv in values[offset..offset + rows * size].chunks_exact(size) {
-                        for (oj, a) in o.iter_mut().zip(rv) {
-                            *oj += a * a;
-                        }
-                    }
+                    let cell = &values[offset..offset + rows * size];
+                    by_width!(size, cell_column_norms, cell_column_norms_generic, cell, o);
                 }
             });
     }
@@ -293,11 +388,8 @@ impl BlockSparseMatrix {
                     let col = s.cols[cell.col];
                     let sc = &scale[col.position..col.position + col.size];
                     let o = cell.offset - base;
-                    for r in vals[o..o + row.block.size * col.size].chunks_exact_mut(col.size) {
-                        for (a, s) in r.iter_mut().zip(sc) {
-                            *a *= s;
-                        }
-                    }
+                    let cell_values = &mut vals[o..o + row.block.size * col.size];
+                    by_width!(col.size, cell_scale, cell_scale_generic, cell_values, sc);
                 }
             }
         });
