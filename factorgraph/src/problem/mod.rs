@@ -106,6 +106,15 @@ impl Problem {
         Self::default()
     }
 
+    /// Reserves room for `parameter_blocks` more blocks holding `values` more numbers and for
+    /// `residual_blocks` more residual blocks (avoids regrowing the storage when the size of a
+    /// large problem is known up front).
+    pub fn reserve(&mut self, parameter_blocks: usize, values: usize, residual_blocks: usize) {
+        self.parameter_blocks.reserve(parameter_blocks);
+        self.values.reserve(values);
+        self.residual_blocks.reserve(residual_blocks);
+    }
+
     // ---------------------------------------------------------------- parameter blocks
 
     /// Adds a parameter block holding a copy of `values`; returns its id.

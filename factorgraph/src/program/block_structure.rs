@@ -180,7 +180,14 @@ impl BlockStructure {
             });
             row_position += size;
         }
-        let mut columns: Vec<Vec<(usize, usize)>> = vec![Vec::new(); cols.len()];
+        let mut counts = vec![0usize; cols.len()];
+        for row in &row_blocks {
+            for c in &row.cells {
+                counts[c.col] += 1;
+            }
+        }
+        let mut columns: Vec<Vec<(usize, usize)>> =
+            counts.iter().map(|&n| Vec::with_capacity(n)).collect();
         for (r, row) in row_blocks.iter().enumerate() {
             for c in &row.cells {
                 columns[c.col].push((r, c.offset));

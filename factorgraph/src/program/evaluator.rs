@@ -80,10 +80,10 @@ impl Evaluator {
                 r.parameters
                     .iter()
                     .filter(|p| {
-                        p.column
+                        p.column()
                             .is_some_and(|c| program.blocks()[c].manifold.is_some())
                     })
-                    .map(|p| p.size * r.num_residuals)
+                    .map(|p| p.size() * r.num_residuals)
                     .sum::<usize>()
             })
             .max()
@@ -233,7 +233,7 @@ fn evaluate_chunk(
         let mut params_stack: [&[f64]; STACK_BLOCKS] = [&[]; STACK_BLOCKS];
         let params: &[&[f64]] = if np <= STACK_BLOCKS {
             for (slot, p) in params_stack.iter_mut().zip(&res.parameters) {
-                *slot = &state[p.state_offset..p.state_offset + p.size];
+                *slot = &state[p.state_offset..p.state_offset + p.size()];
             }
             &params_stack[..np]
         } else {
@@ -241,7 +241,7 @@ fn evaluate_chunk(
             params_vec.extend(
                 res.parameters
                     .iter()
-                    .map(|p| &state[p.state_offset..p.state_offset + p.size]),
+                    .map(|p| &state[p.state_offset..p.state_offset + p.size()]),
             );
             &params_vec
         };
@@ -284,7 +284,7 @@ fn evaluate_chunk(
                 let widths = res
                     .parameters
                     .iter()
-                    .filter_map(|p| p.column.map(|c| blocks[c].tangent_size));
+                    .filter_map(|p| p.column().map(|c| blocks[c].tangent_size));
                 correct_for_loss(sq_norm, rho, r, row, widths);
             }
             _ => cost += 0.5 * sq_norm,
@@ -311,7 +311,7 @@ fn evaluate_with_jacobians(
     let tangent_given = res.cost.tangent_sizes().is_some();
     // Which parameters need the ambient → tangent product, and where their ambient Jacobian goes.
     let needs_product = |p: &super::ProgramParameter| -> bool {
-        !tangent_given && p.column.is_some_and(|c| blocks[c].manifold.is_some())
+        !tangent_given && p.column().is_some_and(|c| blocks[c].manifold.is_some())
     };
     {
         let mut jac_stack: [Option<&mut [f64]>; STACK_BLOCKS] = Default::default();
@@ -325,12 +325,12 @@ fn evaluate_with_jacobians(
         let mut cells: &mut [f64] = &mut *row_vals;
         let mut amb: &mut [f64] = &mut *scratch;
         for (slot, p) in jacs.iter_mut().zip(&res.parameters) {
-            let Some(c) = p.column else { continue };
+            let Some(c) = p.column() else { continue };
             let width = blocks[c].tangent_size;
             let (cell, rest) = std::mem::take(&mut cells).split_at_mut(m * width);
             cells = rest;
             if needs_product(p) {
-                let (a, rest) = std::mem::take(&mut amb).split_at_mut(m * p.size);
+                let (a, rest) = std::mem::take(&mut amb).split_at_mut(m * p.size());
                 amb = rest;
                 *slot = Some(a);
             } else {
@@ -345,15 +345,15 @@ fn evaluate_with_jacobians(
     let mut cell_start = 0;
     let mut amb_start = 0;
     for p in &res.parameters {
-        let Some(c) = p.column else { continue };
+        let Some(c) = p.column() else { continue };
         let width = blocks[c].tangent_size;
         if needs_product(p) {
-            let a = &scratch[amb_start..amb_start + m * p.size];
+            let a = &scratch[amb_start..amb_start + m * p.size()];
             let pj_off = plus_jacobian_offsets[c];
-            let pj = &plus_jacobians[pj_off..pj_off + p.size * width];
+            let pj = &plus_jacobians[pj_off..pj_off + p.size() * width];
             let cell = &mut row_vals[cell_start..cell_start + m * width];
             for i in 0..m {
-                let a_row = &a[i * p.size..(i + 1) * p.size];
+                let a_row = &a[i * p.size()..(i + 1) * p.size()];
                 let out = &mut cell[i * width..(i + 1) * width];
                 out.fill(0.0);
                 for (l, &a_il) in a_row.iter().enumerate() {
@@ -365,7 +365,7 @@ fn evaluate_with_jacobians(
                     }
                 }
             }
-            amb_start += m * p.size;
+            amb_start += m * p.size();
         }
         cell_start += m * width;
     }

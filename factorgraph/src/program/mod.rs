@@ -47,15 +47,29 @@ pub struct ProgramBlock {
     pub bounds: Option<Box<[(f64, f64)]>>,
 }
 
-/// One parameter of a program residual.
+/// One parameter of a program residual (16 bytes: there are two per observation in bundle
+/// adjustment).
 #[derive(Debug, Clone, Copy)]
 pub struct ProgramParameter {
     /// Offset of the block's values in the problem state.
     pub state_offset: usize,
+    size: u32,
+    /// Column block, `u32::MAX` for a constant block.
+    column: u32,
+}
+
+impl ProgramParameter {
     /// Ambient size.
-    pub size: usize,
+    #[inline]
+    pub fn size(&self) -> usize {
+        self.size as usize
+    }
+
     /// Column block, or `None` for a constant block.
-    pub column: Option<usize>,
+    #[inline]
+    pub fn column(&self) -> Option<usize> {
+        (self.column != u32::MAX).then_some(self.column as usize)
+    }
 }
 
 /// A residual block as the program sees it.
@@ -155,38 +169,41 @@ impl Program {
             });
             tangent_offset += tangent_size;
         }
-        let mut residuals: Vec<ProgramResidual> = problem
-            .residual_block_ids()
-            .map(|rid| {
-                let r = &problem.residual_blocks[rid.index()];
-                let parameters = r
-                    .blocks
-                    .iter()
-                    .map(|pid| {
-                        let b = &problem.parameter_blocks[pid.index()];
-                        let col = column_of[pid.index()];
-                        ProgramParameter {
-                            state_offset: b.offset,
-                            size: b.size,
-                            column: (col != usize::MAX).then_some(col),
-                        }
-                    })
-                    .collect();
-                ProgramResidual {
-                    id: rid,
-                    cost: Arc::clone(&r.cost),
-                    loss: r.loss.clone(),
-                    parameters,
-                    num_residuals: r.cost.num_residuals(),
-                    row_offset: 0,
-                }
-            })
-            .collect();
+        // Exact capacity: the residual list is the largest structure of a big problem.
+        let mut residuals: Vec<ProgramResidual> = Vec::with_capacity(problem.num_residual_blocks());
+        residuals.extend(problem.residual_block_ids().map(|rid| {
+            let r = &problem.residual_blocks[rid.index()];
+            let parameters = r
+                .blocks
+                .iter()
+                .map(|pid| {
+                    let b = &problem.parameter_blocks[pid.index()];
+                    let col = column_of[pid.index()];
+                    ProgramParameter {
+                        state_offset: b.offset,
+                        size: b.size as u32,
+                        column: if col == usize::MAX {
+                            u32::MAX
+                        } else {
+                            col as u32
+                        },
+                    }
+                })
+                .collect();
+            ProgramResidual {
+                id: rid,
+                cost: Arc::clone(&r.cost),
+                loss: r.loss.clone(),
+                parameters,
+                num_residuals: r.cost.num_residuals(),
+                row_offset: 0,
+            }
+        }));
         if options.sort_residuals_by_first_column {
             residuals.sort_by_key(|r| {
                 r.parameters
                     .iter()
-                    .filter_map(|p| p.column)
+                    .filter_map(|p| p.column())
                     .min()
                     .unwrap_or(usize::MAX)
             });
@@ -202,7 +219,7 @@ impl Program {
             .map(|r| {
                 (
                     r.num_residuals,
-                    r.parameters.iter().filter_map(|p| p.column).collect(),
+                    r.parameters.iter().filter_map(|p| p.column()).collect(),
                 )
             })
             .collect();

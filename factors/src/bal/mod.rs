@@ -139,6 +139,11 @@ impl BalProblem {
     ) -> Result<BalBlocks, BalBuildError> {
         self.check().map_err(BalBuildError::Inconsistent)?;
         let mut problem = Problem::new();
+        problem.reserve(
+            self.cameras.len() + self.points.len(),
+            9 * self.cameras.len() + 3 * self.points.len(),
+            self.observations.len(),
+        );
         let cameras: Vec<_> = self
             .cameras
             .iter()
