@@ -47,8 +47,8 @@ mod sparse;
 pub mod testing;
 
 pub use cost::{
-    AutoDiffCostFunction, CostFunction, CostFunctor, DynResidualFn, Jacobians,
-    NumericDiffCostFunction, NumericDiffMethod,
+    AnalyticCostFunction, AutoDiffCostFunction, CostFunction, CostFunctor, DynResidualFn,
+    Jacobians, NumericDiffCostFunction, NumericDiffMethod, SizedCostFunction,
 };
 pub use error::ProblemError;
 pub use jet::Jet;

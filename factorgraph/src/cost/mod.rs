@@ -2,15 +2,18 @@
 //!
 //! Three ways to write one:
 //! - implement [`CostFunction`] directly, with analytic Jacobians (optionally given in the
-//!   blocks' tangent spaces, see [`CostFunction::tangent_sizes`]);
+//!   blocks' tangent spaces, see [`CostFunction::tangent_sizes`]), or [`SizedCostFunction`]
+//!   (the same with compile-time sizes) wrapped in [`AnalyticCostFunction`];
 //! - write a [`CostFunctor`] once, generically over [`Scalar`](crate::Scalar), and wrap it in
 //!   [`AutoDiffCostFunction`] (dual numbers) or [`NumericDiffCostFunction`] (finite differences).
 
 mod autodiff;
 mod numeric_diff;
+mod sized;
 
 pub use autodiff::AutoDiffCostFunction;
 pub use numeric_diff::{DynResidualFn, NumericDiffCostFunction, NumericDiffMethod};
+pub use sized::{AnalyticCostFunction, SizedCostFunction};
 
 use crate::Scalar;
 
