@@ -154,7 +154,12 @@ fn cell_scale_generic(cell: &mut [f64], scale: &[f64]) {
 impl BlockStructure {
     /// Builds a structure from column block sizes and, per row block, its size and the column
     /// blocks of its cells (in the order their values are to be stored).
-    pub fn new(col_sizes: &[usize], rows: &[(usize, Vec<usize>)]) -> Self {
+    pub fn new<R, C>(col_sizes: &[usize], rows: R) -> Self
+    where
+        R: IntoIterator<Item = (usize, C)>,
+        C: IntoIterator<Item = usize>,
+    {
+        let rows = rows.into_iter();
         let mut cols = Vec::with_capacity(col_sizes.len());
         let mut position = 0;
         for &size in col_sizes {
@@ -162,18 +167,20 @@ impl BlockStructure {
             position += size;
         }
         let num_cols = position;
-        let mut row_blocks = Vec::with_capacity(rows.len());
+        let mut row_blocks = Vec::with_capacity(rows.size_hint().0);
         let mut row_position = 0;
         let mut offset = 0;
         for (size, cells) in rows {
-            let mut row_cells = Vec::with_capacity(cells.len());
-            for &col in cells {
+            let cells = cells.into_iter();
+            let (lower, upper) = cells.size_hint();
+            let mut row_cells = Vec::with_capacity(upper.unwrap_or(lower));
+            for col in cells {
                 row_cells.push(Cell { col, offset });
                 offset += size * cols[col].size;
             }
             row_blocks.push(RowBlock {
                 block: Block {
-                    size: *size,
+                    size,
                     position: row_position,
                 },
                 cells: row_cells,

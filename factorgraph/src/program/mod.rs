@@ -214,16 +214,13 @@ impl Program {
             row += r.num_residuals;
         }
         let col_sizes: Vec<usize> = blocks.iter().map(|b| b.tangent_size).collect();
-        let rows: Vec<(usize, Vec<usize>)> = residuals
-            .iter()
-            .map(|r| {
-                (
-                    r.num_residuals,
-                    r.parameters.iter().filter_map(|p| p.column()).collect(),
-                )
-            })
-            .collect();
-        let jacobian_structure = Arc::new(BlockStructure::new(&col_sizes, &rows));
+        let rows = residuals.iter().map(|r| {
+            (
+                r.num_residuals,
+                r.parameters.iter().filter_map(|p| p.column()),
+            )
+        });
+        let jacobian_structure = Arc::new(BlockStructure::new(&col_sizes, rows));
         Ok(Self {
             structure_version: problem.structure_version,
             blocks,
