@@ -151,27 +151,13 @@ impl SchurEliminator {
             .enumerate()
             .map(|(k, (((g, ee), ge), (s, r)))| {
                 let mut scratch = Scratch::new(st);
-                let fixed = match (st.uniform_e, st.uniform_f) {
-                    (Some(3), Some(9)) => {
-                        run_fixed::<3, 9>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
-                    }
-                    (Some(3), Some(6)) => {
-                        run_fixed::<3, 6>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
-                    }
-                    (Some(3), Some(7)) => {
-                        run_fixed::<3, 7>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
-                    }
-                    (Some(1), Some(6)) => {
-                        run_fixed::<1, 6>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
-                    }
-                    (Some(3), Some(3)) => {
-                        run_fixed::<3, 3>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
-                    }
-                    (Some(2), Some(3)) => {
-                        run_fixed::<2, 3>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
-                    }
-                    _ => None,
-                };
+                macro_rules! run {
+                    ($e:literal, $f:literal) => {
+                        run_fixed::<$e, $f>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
+                    };
+                }
+                let fixed =
+                    super::fixed::dispatch_fixed_sizes!((st.uniform_e, st.uniform_f), run, None);
                 if let Some(result) = fixed {
                     if result.is_some() {
                         return result;
@@ -284,15 +270,7 @@ impl SchurEliminator {
                 return;
             }};
         }
-        match (st.uniform_e, st.uniform_f) {
-            (Some(3), Some(9)) => fixed!(3, 9),
-            (Some(3), Some(6)) => fixed!(3, 6),
-            (Some(3), Some(7)) => fixed!(3, 7),
-            (Some(1), Some(6)) => fixed!(1, 6),
-            (Some(3), Some(3)) => fixed!(3, 3),
-            (Some(2), Some(3)) => fixed!(2, 3),
-            _ => {}
-        }
+        super::fixed::dispatch_fixed_sizes!((st.uniform_e, st.uniform_f), fixed, ());
         slices
             .par_iter_mut()
             .with_min_len(64)

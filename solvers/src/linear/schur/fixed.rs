@@ -7,6 +7,23 @@ use factorgraph::program::BlockSparseMatrix;
 use super::eliminator::SchurTarget;
 use super::structure::SchurStructure;
 
+/// Expands to `$kernel!(E, F)` for the block sizes with a fixed-size kernel (the one list of
+/// supported sizes), or to `$fallback` for any other, or non-uniform, sizes.
+macro_rules! dispatch_fixed_sizes {
+    ($sizes:expr, $kernel:ident, $fallback:expr) => {
+        match $sizes {
+            (Some(3), Some(9)) => $kernel!(3, 9),
+            (Some(3), Some(6)) => $kernel!(3, 6),
+            (Some(3), Some(7)) => $kernel!(3, 7),
+            (Some(1), Some(6)) => $kernel!(1, 6),
+            (Some(3), Some(3)) => $kernel!(3, 3),
+            (Some(2), Some(3)) => $kernel!(2, 3),
+            _ => $fallback,
+        }
+    };
+}
+pub(crate) use dispatch_fixed_sizes;
+
 /// `H⁻¹` of a symmetric positive definite `E × E` matrix (Cholesky); `None` if not PD.
 #[inline(always)]
 pub(crate) fn invert_spd_fixed<const E: usize>(h: &[[f64; E]; E]) -> Option<[[f64; E]; E]> {

@@ -266,15 +266,7 @@ fn schur_product(
                 }};
             }
             let done = small_rows
-                && match (st.uniform_e, st.uniform_f) {
-                    (Some(3), Some(9)) => fixed!(3, 9),
-                    (Some(3), Some(6)) => fixed!(3, 6),
-                    (Some(3), Some(7)) => fixed!(3, 7),
-                    (Some(1), Some(6)) => fixed!(1, 6),
-                    (Some(3), Some(3)) => fixed!(3, 3),
-                    (Some(2), Some(3)) => fixed!(2, 3),
-                    _ => false,
-                };
+                && super::fixed::dispatch_fixed_sizes!((st.uniform_e, st.uniform_f), fixed, false);
             let range = if done {
                 range.end..range.end
             } else {
