@@ -70,8 +70,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     let bal = read_bal(&bal_path)?;
     let (mut problem, _, _) = bal.build_problem(None)?;
+    // 19 observations of 7 points: more parameters than the data fix, so LM creeps to a zero
+    // residual; Ceres needs the same ~90 iterations.
     let options = Options {
         linear_solver: LinearSolverKind::SparseSchur,
+        max_iterations: 200,
         progress_to_stdout: true,
         ..Default::default()
     };
