@@ -2,23 +2,10 @@
 //! problems without a useful independent set.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use factorgraph::{AutoDiffCostFunction, CostFunctor, Problem, Scalar};
 use solvers::{LinearSolverKind, Options, Termination};
-
-/// Powell's function (one residual block over four 1-D blocks).
-struct Powell;
-impl CostFunctor for Powell {
-    const NUM_RESIDUALS: usize = 4;
-    const PARAMETER_SIZES: &'static [usize] = &[1, 1, 1, 1];
-    fn evaluate<T: Scalar>(&self, p: &[&[T]], r: &mut [T]) -> bool {
-        let (x1, x2, x3, x4) = (p[0][0], p[1][0], p[2][0], p[3][0]);
-        r[0] = x1 + x2 * 10.0;
-        r[1] = (x3 - x4) * 5f64.sqrt();
-        r[2] = (x2 - x3 * 2.0).powi(2);
-        r[3] = (x1 - x4).powi(2) * 10f64.sqrt();
-        true
-    }
-}
 
 #[test]
 fn empty_problem_solves_trivially_with_every_solver() {
@@ -50,14 +37,7 @@ fn empty_problem_solves_trivially_with_every_solver() {
 
 #[test]
 fn all_constant_problem_reports_its_cost() {
-    let mut problem = Problem::new();
-    let ids: Vec<_> = [3.0, -1.0, 0.0, 1.0]
-        .iter()
-        .map(|v| problem.add_parameter_block(&[*v]))
-        .collect();
-    problem
-        .add_residual_block(AutoDiffCostFunction::<_, 4>::new(Powell), None, &ids)
-        .unwrap();
+    let (mut problem, ids) = common::powell_problem();
     for id in &ids {
         problem.set_constant(*id).unwrap();
     }
@@ -74,14 +54,7 @@ fn schur_solvers_handle_a_single_dense_residual() {
         LinearSolverKind::SparseSchur,
         LinearSolverKind::IterativeSchur,
     ] {
-        let mut problem = Problem::new();
-        let ids: Vec<_> = [3.0, -1.0, 0.0, 1.0]
-            .iter()
-            .map(|v| problem.add_parameter_block(&[*v]))
-            .collect();
-        problem
-            .add_residual_block(AutoDiffCostFunction::<_, 4>::new(Powell), None, &ids)
-            .unwrap();
+        let (mut problem, _) = common::powell_problem();
         let options = Options {
             linear_solver,
             max_iterations: 100,
