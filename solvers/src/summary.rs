@@ -82,17 +82,17 @@ impl IterationSummary {
     /// A Ceres-style progress line.
     pub fn log_line(&self) -> String {
         format!(
-            "{:4} {:e} {:>11} {:>11} {:>10} {:>10} {:>10} {:>7} {:>10} {:>10}",
+            "{:4} {} {:>11} {:>11} {:>10} {:>10} {:>10} {:>7} {:>10} {:>10}",
             self.iteration,
             Sci(self.cost, 6),
-            Sci(self.cost_change, 2).to_string(),
-            Sci(self.gradient_max_norm, 2).to_string(),
-            Sci(self.step_norm, 2).to_string(),
-            Sci(self.relative_decrease, 2).to_string(),
-            Sci(self.trust_region_radius, 2).to_string(),
+            Sci(self.cost_change, 2),
+            Sci(self.gradient_max_norm, 2),
+            Sci(self.step_norm, 2),
+            Sci(self.relative_decrease, 2),
+            Sci(self.trust_region_radius, 2),
             self.linear_solver_iterations,
-            Sci(self.iteration_time_s, 2).to_string(),
-            Sci(self.cumulative_time_s, 2).to_string(),
+            Sci(self.iteration_time_s, 2),
+            Sci(self.cumulative_time_s, 2),
         )
     }
 }
@@ -109,16 +109,10 @@ impl fmt::Display for Sci {
                     Some(d) => ('-', d),
                     None => ('+', exp),
                 };
-                write!(f, "{mantissa}e{sign}{digits:0>2}")
+                f.pad(&format!("{mantissa}e{sign}{digits:0>2}"))
             }
-            None => write!(f, "{s}"),
+            None => f.pad(&s),
         }
-    }
-}
-
-impl fmt::LowerExp for Sci {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        fmt::Display::fmt(self, f)
     }
 }
 
