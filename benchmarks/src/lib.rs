@@ -4,3 +4,4 @@
 pub mod bal_support;
 pub mod demos;
 pub mod pose_graph_support;
+pub mod traj_eval_support;

@@ -3,5 +3,6 @@
 //! Built on `factorgraph`, `solvers` and `factors`.
 #![warn(missing_docs)]
 pub mod dataset;
+pub mod eval;
 pub mod geometry;
 pub mod sim;
