@@ -9,6 +9,7 @@
 //! ```
 
 use std::collections::HashMap;
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -67,7 +68,8 @@ struct Args {
     /// RPE over all pairs instead of consecutive ones.
     #[arg(long)]
     all_pairs: bool,
-    /// rpg sub-trajectory lengths (m), comma-separated; default 10,20,30,40,50 % of the path.
+    /// rpg sub-trajectory lengths (m), comma-separated; default 10,20,30,40,50 % of the
+    /// ground truth's path length (truncated to cm, as rpg_trajectory_evaluation).
     #[arg(long, value_delimiter = ',')]
     distances: Vec<f64>,
     /// Labels of the estimates, comma-separated (default: their file or folder names).
@@ -165,9 +167,20 @@ fn safe_file_name(label: &str) -> String {
         .collect()
 }
 
+/// Writes to stdout, ignoring a closed pipe (`traj-eval … | head`).
+fn emit(text: &str) {
+    let _ = std::io::stdout().lock().write_all(text.as_bytes());
+}
+
 fn run(args: &Args) -> Result<(), TrajEvalError> {
-    let options = options(args)?;
+    let mut options = options(args)?;
     let reference = read_trajectory(&args.ground_truth, format_arg(&args.gt_format)?)?;
+    if options.sub_trajectories.distances.is_empty() {
+        // As rpg: the lengths are fractions of the whole ground truth's path, the same for
+        // every estimate (so that a comparison box plot shares its lengths).
+        options.sub_trajectories.distances =
+            options.sub_trajectories.lengths(reference.path_length());
+    }
     let est_format = format_arg(&args.est_format)?;
     let labels = labels(&args.estimates, &args.names)?;
     let mut evaluations: Vec<Evaluation> = Vec::with_capacity(args.estimates.len());
@@ -180,8 +193,8 @@ fn run(args: &Args) -> Result<(), TrajEvalError> {
         .zip(&labels)
         .map(|(e, l)| e.summary(l))
         .collect();
-    println!(
-        "ground truth {} ({} poses, {:.2} m); association max Δt {} s, offset {} s{}; RPE δ = {} {}{}",
+    emit(&format!(
+        "ground truth {} ({} poses, {:.2} m); association max Δt {} s, offset {} s{}; RPE δ = {} {}{}\n\n",
         args.ground_truth.display(),
         reference.len(),
         reference.path_length(),
@@ -191,26 +204,27 @@ fn run(args: &Args) -> Result<(), TrajEvalError> {
         options.rpe.delta,
         options.rpe.unit,
         if options.rpe.all_pairs { ", all pairs" } else { "" },
-    );
-    println!();
-    print!("{}", results_table(&summaries));
-    println!();
-    println!("relative error over sub-trajectories (rpg):");
-    print!("{}", relative_error_table(&summaries));
+    ));
+    emit(&results_table(&summaries));
+    emit("\nrelative error over sub-trajectories (rpg):\n");
+    emit(&relative_error_table(&summaries));
     if let Some(path) = &args.json {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            create_dir(dir)?;
+        }
         let text = serde_json::to_string_pretty(&summaries)?;
         std::fs::write(path, text + "\n").map_err(|source| TrajEvalError::Io {
             path: path.clone(),
             source,
         })?;
-        println!("\nwrote {}", path.display());
+        emit(&format!("\nwrote {}\n", path.display()));
     }
     if let Some(dir) = &args.errors_csv {
         create_dir(dir)?;
         for (e, l) in evaluations.iter().zip(&labels) {
             let path = dir.join(format!("{}_pose_errors.csv", safe_file_name(l)));
             write_pose_errors_csv(&path, e)?;
-            println!("wrote {}", path.display());
+            emit(&format!("wrote {}\n", path.display()));
         }
     }
     if let Some(dir) = &args.plot {
@@ -240,7 +254,7 @@ fn run(args: &Args) -> Result<(), TrajEvalError> {
             "relative translation error per sub-trajectory length",
         )?;
         for p in [top, ate, rpe] {
-            println!("wrote {}", p.display());
+            emit(&format!("wrote {}\n", p.display()));
         }
     }
     Ok(())

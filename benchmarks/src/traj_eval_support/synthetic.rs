@@ -48,7 +48,10 @@ pub fn synthetic_pair(
         Vector3::new(2.0, -1.0, 0.3),
     );
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut noise = || -> f64 { 0.01 * StandardNormal.sample(&mut rng) };
+    let mut noise = || -> f64 {
+        let z: f64 = StandardNormal.sample(&mut rng);
+        0.01 * z
+    };
     let mut stamps = Vec::with_capacity(estimate_poses);
     let mut poses = Vec::with_capacity(estimate_poses);
     for k in 0..estimate_poses.min(reference_poses) {
@@ -57,7 +60,7 @@ pub fn synthetic_pair(
         let truth = reference.poses[i];
         let drift = Vector3::new(0.002 * t, -0.001 * t, 0.0005 * t);
         let n = Vector3::new(noise(), noise(), noise());
-        let p = 1.005 * truth.translation + drift + n;
+        let p = truth.translation * 1.005 + drift + n;
         let q = truth.rotation * exp_so3(&Vector3::new(0.0, 0.0, 0.0002 * t));
         stamps.push(reference.timestamps[i] + 0.001);
         poses.push(frame.compose(&Se3::new(q, p)));
