@@ -10,6 +10,20 @@ use vins::eval::{evaluate, EvaluationOptions};
 fn bench(c: &mut Criterion) {
     let (reference, estimate) = synthetic_pair(30_000, 3_000, 7);
     let options = EvaluationOptions::default();
+    match evaluate(&reference, &estimate, &options) {
+        Ok(r) => eprintln!(
+            "synthetic pair: {} matched of {} estimate poses, ATE {:.4} m, {} RPE pairs, {} sub-trajectory lengths",
+            r.association.matched(),
+            estimate.len(),
+            r.ate.translation.rmse,
+            r.rpe.as_ref().map_or(0, |e| e.pairs.len()),
+            r.sub_trajectories.len()
+        ),
+        Err(e) => {
+            eprintln!("skipping: the synthetic evaluation failed: {e}");
+            return;
+        }
+    }
     let mut group = c.benchmark_group("traj_eval");
     group.sample_size(20);
     group.bench_function("evaluate_30000_vs_3000_with_json", |b| {

@@ -127,11 +127,13 @@ fn mh01_matches_evo_rpe_and_association_options() {
     close("rpe 10 m rmse", r.translation.rmse, 0.201023);
     close("rpe 10 m max", r.translation.max, 0.376497);
     close("rpe 10 m min", r.translation.min, 0.016392);
-    let mut o = EvaluationOptions::default();
-    o.rpe = RpeOptions {
-        delta: 5.0,
-        unit: DeltaUnit::Meters,
-        all_pairs: true,
+    let o = EvaluationOptions {
+        rpe: RpeOptions {
+            delta: 5.0,
+            unit: DeltaUnit::Meters,
+            all_pairs: true,
+            ..Default::default()
+        },
         ..Default::default()
     };
     let r = run(&o).rpe.unwrap_or_else(|| panic!("rpe"));
@@ -147,11 +149,13 @@ fn mh01_matches_evo_rpe_and_association_options() {
     let mut o = EvaluationOptions::default();
     o.alignment.method = AlignmentMethod::FirstPose;
     close("align_origin", run(&o).ate.translation.rmse, 0.367751);
-    let mut o = EvaluationOptions::default();
-    o.association = AssociationOptions {
-        max_time_difference: 0.005,
-        time_offset: 0.02,
-        interpolate: false,
+    let o = EvaluationOptions {
+        association: AssociationOptions {
+            max_time_difference: 0.005,
+            time_offset: 0.02,
+            interpolate: false,
+        },
+        ..Default::default()
     };
     close("t_offset", run(&o).ate.translation.rmse, 0.203639);
     let mut o = EvaluationOptions::default();

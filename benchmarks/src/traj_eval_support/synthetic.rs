@@ -38,11 +38,10 @@ pub fn synthetic_pair(
         timestamps: ref_stamps,
         indexed: false,
     };
-    let step = if estimate_poses > 0 {
-        (reference_poses / estimate_poses).max(1)
-    } else {
-        1
-    };
+    let step = reference_poses
+        .checked_div(estimate_poses)
+        .unwrap_or(1)
+        .max(1);
     let frame = Se3::new(
         UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.8),
         Vector3::new(2.0, -1.0, 0.3),

@@ -219,7 +219,7 @@ mod tests {
         let text = "#time(ns),px,py,pz,qw,qx,qy,qz,vx,vy,vz,bwx,bwy,bwz,bax,bay,baz\n\
                     1403715273262142976,0.8,2.1,0.9,0,1,0,0,0,0,0,0,0,0,0,0,0\n";
         let t = parse(text).unwrap();
-        assert!((t.timestamps[0] - 1403715273.262142976).abs() < 1e-6);
+        assert!((t.timestamps[0] - 1_403_715_273.262_143).abs() < 1e-6);
         let q = t.poses[0].rotation.quaternion();
         assert_eq!((q.w, q.i), (0.0, 1.0));
         let pose = parse("timestamp,x,y,z,qw,qx,qy,qz\n1000000000, 1, 2, 3, 1, 0, 0, 0\n").unwrap();

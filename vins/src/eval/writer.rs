@@ -172,7 +172,7 @@ mod tests {
     fn nanoseconds_are_exact() {
         assert_eq!(seconds_to_nanoseconds(1.5), 1_500_000_000);
         // f64 seconds near 1.4e9 resolve about 0.24 µs.
-        let ns = seconds_to_nanoseconds(1403715273.262142976);
+        let ns = seconds_to_nanoseconds(1_403_715_273.262_143);
         assert!((ns - 1403715273262142976).abs() < 500, "{ns}");
     }
 }
