@@ -185,3 +185,47 @@ fn mh01_matches_evo_rpe_and_association_options() {
         close("rpg gravity median", get(st.gravity_deg).median, grav_med);
     }
 }
+
+/// The same V1_01 ground truth as EuRoC csv (ns, `q_wxyz`) and as TUM text agree, with the
+/// path length OpenVINS' `ov_eval` prints (58.35 m, per the data folder's README); KITTI 00's
+/// poses file reads as an index-stamped trajectory.
+#[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
+fn euroc_csv_tum_and_kitti_files_read_consistently() {
+    use vins::eval::TrajectoryFormat;
+    let dir = "vio/euroc_groundtruth_openvins/ov_data/euroc_mav";
+    let csv = read_trajectory(
+        &factorgraph::testing::shared_data(&format!("{dir}/V1_01_easy.csv")),
+        None,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let txt = read_trajectory(
+        &factorgraph::testing::shared_data(&format!("{dir}/V1_01_easy.txt")),
+        None,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(csv.len(), 2895);
+    let mut o = EvaluationOptions::default();
+    o.alignment.method = AlignmentMethod::None;
+    let result = evaluate(&txt, &csv, &o).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(result.association.matched(), 2895);
+    // The TUM file rounds positions to 1e-6 m and stamps to 1e-5 s.
+    assert!(
+        result.ate.translation.max < 1e-5,
+        "{}",
+        result.ate.translation.max
+    );
+    assert!(
+        (result.path_length_m - 58.35).abs() < 0.01,
+        "{}",
+        result.path_length_m
+    );
+    let kitti_path =
+        factorgraph::testing::shared_data("vio/kitti_odometry_00_excerpt/poses/00.txt");
+    let kitti = read_trajectory(&kitti_path, None).unwrap_or_else(|e| panic!("{e}"));
+    assert!(kitti.indexed);
+    assert_eq!(kitti.len(), 4541);
+    let forced = read_trajectory(&kitti_path, Some(TrajectoryFormat::Kitti))
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(forced, kitti);
+}
