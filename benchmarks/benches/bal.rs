@@ -13,25 +13,19 @@ use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use factorgraph::program::{Evaluator, Program, ProgramOptions};
 use factors::bal::{read_bal, BalCost, BalProblem};
 
-/// `../shared/data/bal/problem-21-11315-pre.txt` beside the workspace.
-fn shared_problem() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/bal/problem-21-11315-pre.txt")
-}
-
-fn bundled() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/bal/gtsam-dubrovnik-3-7-pre.txt")
-}
-
 fn evaluation_file() -> PathBuf {
     if let Ok(path) = std::env::var("BAL_BENCH_FILE") {
         return PathBuf::from(path);
     }
-    let shared = shared_problem();
-    if shared.exists() {
-        shared
+    if factorgraph::testing::shared_data_available() {
+        factorgraph::testing::shared_data("bal/problem-21-11315-pre.txt")
     } else {
         bundled()
     }
+}
+
+fn bundled() -> PathBuf {
+    factorgraph::testing::bundled_data("bal/gtsam-dubrovnik-3-7-pre.txt")
 }
 
 fn load(path: &Path) -> BalProblem {

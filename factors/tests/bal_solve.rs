@@ -32,8 +32,7 @@ fn solve_file(path: &Path, cost: BalCost) -> (f64, f64, solvers::Summary) {
 
 #[test]
 fn dubrovnik_3_7_solves_to_recorded_cost() {
-    let path =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/bal/gtsam-dubrovnik-3-7-pre.txt");
+    let path = factorgraph::testing::bundled_data("bal/gtsam-dubrovnik-3-7-pre.txt");
     for kind in [BalCost::Analytic, BalCost::AutoDiff] {
         let (final_cost, recomputed, summary) = solve_file(&path, kind);
         assert!(summary.is_solution_usable(), "{}", summary.full_report());
@@ -47,13 +46,9 @@ fn dubrovnik_3_7_solves_to_recorded_cost() {
 }
 
 #[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
 fn problem_21_11315_solves_to_recorded_cost() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/data/bal/problem-21-11315-pre.txt");
-    if !path.exists() {
-        println!("skipping: {} is absent", path.display());
-        return;
-    }
+    let path = factorgraph::testing::shared_data("bal/problem-21-11315-pre.txt");
     let (final_cost, recomputed, summary) = solve_file(&path, BalCost::Analytic);
     assert_eq!(summary.termination, solvers::Termination::Convergence);
     assert!(((summary.initial_cost - 4.413239e6) / 4.413239e6).abs() < 1e-6);

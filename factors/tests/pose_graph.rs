@@ -610,23 +610,9 @@ fn pose_graph_small_2d_solves_and_objectives() {
     assert!(f.is_finite() && f > 0.0);
 }
 
-fn shared(name: &str) -> Option<std::path::PathBuf> {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/data/g2o")
-        .join(name);
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("skipping: {} not found", p.display());
-        None
-    }
-}
-
 #[test]
 fn pose_graph_intel_reaches_sesync_optimum() {
-    let Some(path) = shared("intel.g2o") else {
-        return;
-    };
+    let path = factorgraph::testing::bundled_data("g2o/intel.g2o");
     let graph = factors::pose_graph::g2o::read_g2o(&path).unwrap();
     let text = std::fs::read_to_string(&path).unwrap();
     assert_eq!(parse_g2o(&to_g2o_string(&graph), "x").unwrap(), graph);

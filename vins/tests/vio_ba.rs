@@ -13,16 +13,8 @@ use factors::vision::{sqrt_information_from_pixel_sigma, UnitSphereFactor};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
+use factorgraph::testing::{gaussian, gaussian_vector3};
 use vins::sim::{simulate, SimConfig};
-
-fn normal3(rng: &mut ChaCha8Rng, s: f64) -> Vector3<f64> {
-    Vector3::new(
-        StandardNormal.sample(rng),
-        StandardNormal.sample(rng),
-        StandardNormal.sample(rng),
-    ) * s
-}
 
 struct Errors {
     position: f64,
@@ -80,9 +72,9 @@ fn vio_ba_recovers_poses_velocities_and_biases() {
                 };
             }
             ImuState {
-                p_wb: t.p_wb + normal3(&mut rng, 0.05),
-                q_wb: t.q_wb * UnitQuaternion::from_scaled_axis(normal3(&mut rng, 0.02)),
-                v_wb: t.v_wb + normal3(&mut rng, 0.1),
+                p_wb: t.p_wb + gaussian_vector3(&mut rng, 0.05),
+                q_wb: t.q_wb * UnitQuaternion::from_scaled_axis(gaussian_vector3(&mut rng, 0.02)),
+                v_wb: t.v_wb + gaussian_vector3(&mut rng, 0.1),
                 bias_accel: Vector3::zeros(),
                 bias_gyro: Vector3::zeros(),
             }
@@ -164,7 +156,7 @@ fn vio_ba_recovers_poses_velocities_and_biases() {
             .inverse_transform_point(&Point3::from(data.landmarks[*id as usize]))
             .coords
             .z;
-        let noise: f64 = StandardNormal.sample(&mut rng);
+        let noise = gaussian(&mut rng, 1.0);
         let lambda0 = (1.0 / z) * (1.0 + 0.1 * noise);
         let block = problem.add_parameter_block(&[lambda0]);
         depth_blocks.push((block, 1.0 / z));

@@ -290,25 +290,10 @@ fn median_of(values: &mut [f64]) -> f64 {
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
-    use std::path::Path;
-
-    /// `../shared/data/bal` beside the workspace.
-    fn shared_file(name: &str) -> Option<std::path::PathBuf> {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/data/bal")
-            .join(name);
-        if path.exists() {
-            Some(path)
-        } else {
-            println!("skipping: {} is absent", path.display());
-            None
-        }
-    }
+    use factorgraph::testing::{bundled_data, shared_data};
 
     fn bundled(name: &str) -> std::path::PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../data/bal")
-            .join(name)
+        bundled_data(&format!("bal/{name}"))
     }
 
     fn assert_cost(bal: &BalProblem, expected: f64) {
@@ -331,10 +316,9 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
     fn initial_cost_problem_21_11315() {
-        let Some(path) = shared_file("problem-21-11315-pre.txt") else {
-            return;
-        };
+        let path = shared_data("bal/problem-21-11315-pre.txt");
         let start = std::time::Instant::now();
         let bal = read_bal(&path).unwrap();
         println!("read {} in {:?}", path.display(), start.elapsed());
@@ -346,10 +330,9 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
     fn initial_cost_dubrovnik_3_7() {
-        let Some(path) = shared_file("gtsam-dubrovnik-3-7-pre.txt") else {
-            return;
-        };
+        let path = shared_data("bal/gtsam-dubrovnik-3-7-pre.txt");
         let bal = read_bal(path).unwrap();
         assert_eq!(
             (bal.num_cameras, bal.num_points, bal.num_observations()),
@@ -359,12 +342,17 @@ mod tests {
     }
 
     #[test]
-    fn bundled_file_matches_shared_copy() {
+    fn bundled_file_has_the_published_cost() {
         let bundled = read_bal(bundled("gtsam-dubrovnik-3-7-pre.txt")).unwrap();
         assert_cost(&bundled, 2.764220e3);
-        if let Some(path) = shared_file("gtsam-dubrovnik-3-7-pre.txt") {
-            assert_eq!(read_bal(path).unwrap(), bundled);
-        }
+    }
+
+    #[test]
+    #[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
+    fn bundled_file_matches_shared_copy() {
+        let bundled = read_bal(bundled("gtsam-dubrovnik-3-7-pre.txt")).unwrap();
+        let path = shared_data("bal/gtsam-dubrovnik-3-7-pre.txt");
+        assert_eq!(read_bal(path).unwrap(), bundled);
     }
 
     #[test]

@@ -426,13 +426,9 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
     fn dataset_reads_recorded_euroc_micro() {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/data/vio/euroc_V1_01_easy_micro");
-        if !root.join("mav0/imu0/data.csv").exists() {
-            eprintln!("skipping: {} not found", root.display());
-            return;
-        }
+        let root = factorgraph::testing::shared_data("vio/euroc_V1_01_easy_micro");
         let seq = read_euroc(&root).unwrap();
         assert_eq!(seq.imu.len(), 29120);
         assert_eq!(seq.ground_truth.len(), 2895);

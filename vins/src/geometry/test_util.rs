@@ -11,16 +11,14 @@ pub fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)
 }
 
-/// Standard normal sample (Box–Muller).
+/// Standard normal sample (the project's one helper, `factorgraph::testing::gaussian`).
 pub fn gauss(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random_range(1e-12..1.0);
-    let u2: f64 = rng.random_range(0.0..1.0);
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    factorgraph::testing::gaussian(rng, 1.0)
 }
 
 /// Isotropic 3-D Gaussian vector with standard deviation `sigma`.
 pub fn gauss3(rng: &mut ChaCha8Rng, sigma: f64) -> Vector3<f64> {
-    sigma * Vector3::new(gauss(rng), gauss(rng), gauss(rng))
+    factorgraph::testing::gaussian_vector3(rng, sigma)
 }
 
 /// Random rotation with angle up to `max_angle` radians.
