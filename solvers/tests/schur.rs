@@ -100,8 +100,11 @@ fn fixed_size_schur_kernels_match_the_dense_step() {
                     initial_trust_region_radius: 0.5,
                     ..options.clone()
                 };
-                solvers::solve(&mut problem, &options).unwrap();
-                problem.state().to_vec()
+                let start = problem.state().to_vec();
+                let summary = solvers::solve(&mut problem, &options).unwrap();
+                let state = problem.state().to_vec();
+                assert_step_taken(&summary, &start, &state);
+                state
             };
             let reference = step(&Options {
                 linear_solver: LinearSolverKind::DenseQr,
@@ -249,9 +252,25 @@ fn one_step(seed: u64, with_constant: bool, with_loss: bool, options: &Options) 
         initial_trust_region_radius: 0.5,
         ..options.clone()
     };
+    let start = s.problem.state().to_vec();
     let summary = solvers::solve(&mut s.problem, &options).unwrap();
     assert_eq!(summary.iterations.len(), 2, "{}", summary.full_report());
-    s.problem.state().to_vec()
+    let state = s.problem.state().to_vec();
+    assert_step_taken(&summary, &start, &state);
+    state
+}
+
+/// The one step was computed, accepted and moved the state (so that agreeing solvers cannot
+/// agree by all rejecting it).
+fn assert_step_taken(summary: &solvers::Summary, start: &[f64], state: &[f64]) {
+    assert_eq!(summary.num_successful_steps, 1, "{}", summary.full_report());
+    assert!(summary.iterations[1].step_is_successful && summary.final_cost < summary.initial_cost);
+    let moved = state
+        .iter()
+        .zip(start)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(moved > 1e-3, "the state moved by only {moved:e}");
 }
 
 #[test]

@@ -365,7 +365,18 @@ fn sparse_and_dense_linear_solvers_take_the_same_step() {
                 initial_trust_region_radius: 1.0,
                 ..Default::default()
             };
-            solvers::solve(&mut problem, &options).unwrap();
+            let start = problem.state().to_vec();
+            let summary = solvers::solve(&mut problem, &options).unwrap();
+            // The step succeeded and moved the state: solvers that all rejected it would agree.
+            assert_eq!(summary.num_successful_steps, 1, "{}", summary.full_report());
+            assert!(summary.final_cost < summary.initial_cost);
+            let moved = problem
+                .state()
+                .iter()
+                .zip(&start)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(moved > 1e-3, "seed {seed}: moved by {moved:e}");
             states.push(problem.state().to_vec());
         }
         for s in &states[1..] {

@@ -291,7 +291,10 @@ mod tests {
             right_jacobian_inverse_so3,
             left_jacobian_inverse_so3,
         ] {
-            assert!((f(&below) - f(&above)).norm() < 1e-3);
+            // Between the two points the functions change by ≈ |∂f/∂θ|·Δθ = (√2/2)·2e-4
+            // (the ½[ω]× term): bound 1.5e-4. `tests/lie_reference.rs` pins each side to a
+            // converged series to 2e-15.
+            assert!((f(&below) - f(&above)).norm() < 1.5e-4);
         }
         let (w0, k0) = exp_coefficients(0.99e-8);
         let (w1, k1) = exp_coefficients(1.01e-8);

@@ -145,8 +145,11 @@ fn numeric_jacobian(
 /// 4. `plus_jacobian = ∂ plus(x, δ)/∂δ` at `δ = 0` (central differences);
 /// 5. `∂ minus(plus(x, δ), x)/∂δ = I` at `δ = 0` (central differences) — together with 3 this
 ///    checks `minus_jacobian` along the manifold without leaving it;
-/// 6. for `num_random_deltas` random small `δ`: `minus(plus(x, δ), x) = δ`,
-///    `plus(x, minus(y, x)) = y` for `y = plus(x, δ)`, and 3 at `y`.
+/// 6. `minus_jacobian = ∂ minus(y, x)/∂y` at `y = x`, by central differences in the ambient
+///    space (Ceres' `HasCorrectMinusJacobianAt`): also the directions that leave the manifold
+///    (e.g. a quaternion's norm), where 3 and 5 say nothing;
+/// 7. for `num_random_deltas` random small `δ`: `minus(plus(x, δ), x) = δ`,
+///    `plus(x, minus(y, x)) = y` for `y = plus(x, δ)`, 3 at `y`, and 6 at `y`.
 ///
 /// Every method must return `true` and finite values. `x` must be a canonical point (e.g. a
 /// unit quaternion, an angle in the manifold's range), since 2 compares raw ambient values.
@@ -225,7 +228,7 @@ pub fn check_manifold_invariants(
     compare("minus(x, x) (expected 0)", &d, &zero, tol)?;
 
     // 3. minus_jacobian · plus_jacobian = I.
-    let (jp, _jm) = jacobians(x)?;
+    let (jp, jm) = jacobians(x)?;
 
     // 4. plus_jacobian against numeric differentiation.
     let numeric = numeric_jacobian(m, n, |delta, out| plus(x, delta, out))?;
@@ -249,7 +252,28 @@ pub fn check_manifold_invariants(
         tol,
     )?;
 
-    // 6. Round trips for random steps.
+    // 6. minus_jacobian against numeric differentiation in the ambient space.
+    let check_minus_jacobian = |x: &[f64], jm: &[f64]| -> Result<(), String> {
+        let mut shifted = vec![0.0; n];
+        let numeric = numeric_jacobian(n, m, |dy, out| {
+            for ((s, a), b) in shifted.iter_mut().zip(x).zip(dy) {
+                *s = a + b;
+            }
+            minus(&shifted, x, out)
+        })?;
+        compare(
+            &format!(
+                "minus_jacobian at x = {x:?} (rows: tangent, columns: ambient; expected: numeric \
+                 ∂ minus(y, x)/∂y at y = x)"
+            ),
+            jm,
+            &numeric,
+            tol,
+        )
+    };
+    check_minus_jacobian(x, &jm)?;
+
+    // 7. Round trips for random steps.
     let mut rng = XorShift::new(options.seed);
     let mut back = vec![0.0; n];
     for _ in 0..options.num_random_deltas {
@@ -271,7 +295,8 @@ pub fn check_manifold_invariants(
             &y,
             tol,
         )?;
-        jacobians(&y)?;
+        let (_, jm_y) = jacobians(&y)?;
+        check_minus_jacobian(&y, &jm_y)?;
     }
     Ok(())
 }
@@ -322,6 +347,55 @@ mod tests {
             j.copy_from_slice(&[0.5, 0.0, 0.0, 1.0]);
             true
         }
+    }
+
+    /// The unit circle in ℝ² (tangent: the angle). `minus(y, x) = atan2(x × y, x · y)` is
+    /// defined for any `y ≠ 0`, so its ambient Jacobian at `y = x` is `(−x₁, x₀)` (no radial
+    /// part). With `radial_error`, the minus-Jacobian gains a radial component `c · x`, which
+    /// `minus_jacobian · plus_jacobian = I` and the along-the-manifold check cannot see.
+    #[derive(Debug)]
+    struct Circle {
+        radial_error: f64,
+    }
+
+    impl Manifold for Circle {
+        fn ambient_size(&self) -> usize {
+            2
+        }
+        fn tangent_size(&self) -> usize {
+            1
+        }
+        fn plus(&self, x: &[f64], delta: &[f64], out: &mut [f64]) -> bool {
+            let (s, c) = delta[0].sin_cos();
+            out[0] = c * x[0] - s * x[1];
+            out[1] = s * x[0] + c * x[1];
+            true
+        }
+        fn plus_jacobian(&self, x: &[f64], j: &mut [f64]) -> bool {
+            j.copy_from_slice(&[-x[1], x[0]]);
+            true
+        }
+        fn minus(&self, y: &[f64], x: &[f64], out: &mut [f64]) -> bool {
+            out[0] = (x[0] * y[1] - x[1] * y[0]).atan2(x[0] * y[0] + x[1] * y[1]);
+            true
+        }
+        fn minus_jacobian(&self, x: &[f64], j: &mut [f64]) -> bool {
+            let c = self.radial_error;
+            j.copy_from_slice(&[-x[1] + c * x[0], x[0] + c * x[1]]);
+            true
+        }
+    }
+
+    #[test]
+    fn testing_manifold_check_checks_minus_jacobian_off_the_manifold() {
+        let options = ManifoldCheckOptions::default();
+        let x = [0.6, 0.8];
+        assert_manifold_invariants(&Circle { radial_error: 0.0 }, &x, &options);
+        let Err(message) = check_manifold_invariants(&Circle { radial_error: 0.3 }, &x, &options)
+        else {
+            panic!("a wrong radial minus-Jacobian passed");
+        };
+        assert!(message.contains("minus_jacobian at"), "{message}");
     }
 
     #[test]

@@ -79,3 +79,161 @@ impl Strategy for LevenbergMarquardtStrategy {
         self.radius
     }
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    //! The LM step against the normal equations written out densely here, and the radius rules.
+    use std::sync::Arc;
+
+    use factorgraph::program::{BlockSparseMatrix, BlockStructure};
+
+    use super::*;
+    use crate::linear::DenseQrSolver;
+
+    fn dense(m: usize, n: usize, values: &[f64]) -> BlockSparseMatrix {
+        let structure = Arc::new(BlockStructure::new(&[n], [(m, [0])]));
+        let mut j = structure.create_matrix();
+        j.values.copy_from_slice(values);
+        j
+    }
+
+    fn column_norms(j: &BlockSparseMatrix) -> Vec<f64> {
+        let mut out = vec![0.0; j.num_cols()];
+        j.squared_column_norms(&mut out);
+        out
+    }
+
+    /// `(JᵀJ + D²) δ + Jᵀr` for `D² = diag(clamp(‖Jⱼ‖², lo, hi)) / Δ`, written out densely.
+    fn normal_equation_residual(
+        j: &BlockSparseMatrix,
+        r: &[f64],
+        step: &[f64],
+        radius: f64,
+        lo: f64,
+        hi: f64,
+    ) -> Vec<f64> {
+        let a = j.to_dense();
+        let (m, n) = (j.num_rows(), j.num_cols());
+        (0..n)
+            .map(|p| {
+                let mut v = 0.0;
+                let mut d = 0.0;
+                for i in 0..m {
+                    v += a[i * n + p] * r[i];
+                    d += a[i * n + p] * a[i * n + p];
+                    for q in 0..n {
+                        v += a[i * n + p] * a[i * n + q] * step[q];
+                    }
+                }
+                v + d.clamp(lo, hi) / radius * step[p]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn step_solves_the_damped_normal_equations() {
+        // The second column is zero: J is rank deficient, the clamped diagonal regularises it.
+        let j = dense(3, 2, &[2.0, 0.0, -1.0, 0.0, 0.5, 0.0]);
+        let r = [1.0, -2.0, 0.5];
+        for radius in [1e-3, 0.1, 1.0, 1e4] {
+            let options = Options {
+                initial_trust_region_radius: radius,
+                min_lm_diagonal: 1e-3,
+                ..Default::default()
+            };
+            let mut lm = LevenbergMarquardtStrategy::new(&options);
+            let mut step = [0.0; 2];
+            let outcome =
+                lm.compute_step(&j, &r, &column_norms(&j), &mut DenseQrSolver, &mut step);
+            assert!(matches!(outcome, StepOutcome::Ok { .. }));
+            let e = normal_equation_residual(&j, &r, &step, radius, 1e-3, 1e32);
+            assert!(e.iter().all(|v| v.abs() < 1e-12), "Δ {radius}: {e:?}");
+            // No gradient along the zero column: no step along it.
+            assert!(step[1].abs() < 1e-15, "{step:?}");
+        }
+    }
+
+    #[test]
+    fn step_tends_to_gauss_newton_and_to_scaled_gradient() {
+        let j = dense(2, 2, &[3.0, 1.0, 1.0, 2.0]);
+        let r = [1.0, -1.0];
+        // Gauss-Newton: J δ = −r, δ = −J⁻¹ r (Cramer, det 5).
+        let gn = [-(2.0 * 1.0 - 1.0 * -1.0) / 5.0, -(-1.0 * 1.0 + 3.0 * -1.0) / 5.0];
+        let step_at = |radius: f64| {
+            let mut lm = LevenbergMarquardtStrategy::new(&Options {
+                initial_trust_region_radius: radius,
+                ..Default::default()
+            });
+            let mut step = [0.0; 2];
+            lm.compute_step(&j, &r, &column_norms(&j), &mut DenseQrSolver, &mut step);
+            step
+        };
+        let big = step_at(1e12);
+        for k in 0..2 {
+            assert!((big[k] - gn[k]).abs() < 1e-10, "{big:?} vs {gn:?}");
+        }
+        // Small Δ: δ → −Δ D⁻² Jᵀr with D² = diag(JᵀJ) = [10, 5].
+        let radius = 1e-8;
+        let small = step_at(radius);
+        let g = [3.0 * 1.0 + 1.0 * -1.0, 1.0 * 1.0 + 2.0 * -1.0];
+        let expected = [-radius * g[0] / 10.0, -radius * g[1] / 5.0];
+        for k in 0..2 {
+            assert!(
+                (small[k] - expected[k]).abs() < 1e-6 * expected[k].abs(),
+                "{small:?} vs {expected:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn diagonal_is_clamped_from_above() {
+        let j = dense(1, 1, &[1e3]);
+        let r = [1.0];
+        let options = Options {
+            initial_trust_region_radius: 1.0,
+            max_lm_diagonal: 10.0,
+            ..Default::default()
+        };
+        let mut lm = LevenbergMarquardtStrategy::new(&options);
+        let mut step = [0.0];
+        lm.compute_step(&j, &r, &column_norms(&j), &mut DenseQrSolver, &mut step);
+        // (1e6 + 10) δ = −1e3.
+        assert!((step[0] + 1e3 / (1e6 + 10.0)).abs() < 1e-15, "{step:?}");
+    }
+
+    #[test]
+    fn radius_follows_the_gain_ratio_and_nielsen_rejections() {
+        let mut lm = LevenbergMarquardtStrategy::new(&Options {
+            initial_trust_region_radius: 1.0,
+            max_trust_region_radius: 100.0,
+            ..Default::default()
+        });
+        // Δ ← Δ / max(⅓, 1 − (2ρ − 1)³).
+        lm.step_accepted(1.0);
+        assert!((lm.radius() - 3.0).abs() < 1e-12);
+        lm.step_accepted(0.5);
+        assert!((lm.radius() - 3.0).abs() < 1e-12);
+        lm.step_accepted(0.25); // 1 − (−½)³ = 9/8
+        assert!((lm.radius() - 3.0 / 1.125).abs() < 1e-12);
+        lm.step_accepted(1e-3); // ≈ 1 − (−1)³ = 2
+        let r = lm.radius();
+        let factor = 1.0 - (2.0 * 1e-3 - 1.0f64).powi(3);
+        assert!((r - 3.0 / 1.125 / factor).abs() < 1e-12);
+        // Rejections: Δ/2, then Δ/4 more (ν doubles), then Δ/8 more.
+        lm.step_rejected(0.0);
+        assert!((lm.radius() - r / 2.0).abs() < 1e-12);
+        lm.step_rejected(0.0);
+        assert!((lm.radius() - r / 8.0).abs() < 1e-12);
+        lm.step_is_invalid();
+        assert!((lm.radius() - r / 64.0).abs() < 1e-12);
+        // An acceptance resets ν to 2.
+        lm.step_accepted(0.5);
+        lm.step_rejected(0.0);
+        assert!((lm.radius() - r / 128.0).abs() < 1e-12);
+        for _ in 0..20 {
+            lm.step_accepted(1.0);
+        }
+        assert_eq!(lm.radius(), 100.0, "capped at max_trust_region_radius");
+    }
+}
