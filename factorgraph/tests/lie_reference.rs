@@ -172,7 +172,11 @@ fn so3_jacobians_match_converged_series_on_both_sides_of_the_switch() {
             ("Jr", right_jacobian_so3(&omega), jr),
             ("Jl", left_jacobian_so3(&omega), jr.transpose()),
             ("Jr⁻¹", right_jacobian_inverse_so3(&omega), jr_inv),
-            ("Jl⁻¹", left_jacobian_inverse_so3(&omega), jr_inv.transpose()),
+            (
+                "Jl⁻¹",
+                left_jacobian_inverse_so3(&omega),
+                jr_inv.transpose(),
+            ),
         ];
         for (name, actual, expected) in cases {
             let error = (actual - expected).abs().max();

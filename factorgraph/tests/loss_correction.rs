@@ -34,7 +34,11 @@ impl CostFunctor for Curved {
 /// The Jacobian as a dense row-major `rows × cols` matrix (the one place that reads the
 /// evaluation's sparse type).
 fn dense_jacobian(e: &Evaluation) -> (usize, usize, Vec<f64>) {
-    (e.jacobian.num_rows, e.jacobian.num_cols, e.jacobian.to_dense())
+    (
+        e.jacobian.num_rows,
+        e.jacobian.num_cols,
+        e.jacobian.to_dense(),
+    )
 }
 
 fn evaluate(x: [f64; 2], loss: Option<Box<dyn LossFunction>>, apply_loss: bool) -> Evaluation {

@@ -201,7 +201,10 @@ fn assert_solved(run: &Run, what: &str) {
         "{what}\n{}",
         run.summary.full_report()
     );
-    assert!(run.summary.final_cost < 0.5 * run.summary.initial_cost, "{what}");
+    assert!(
+        run.summary.final_cost < 0.5 * run.summary.initial_cost,
+        "{what}"
+    );
 }
 
 fn assert_close(a: &[f64], b: &[f64], tolerance: f64, what: &str) {
@@ -287,7 +290,10 @@ fn bundle(seed: u64) -> (Problem, Vec<ParameterBlockId>) {
     let cameras: Vec<_> = truth_cameras
         .iter()
         .map(|c| {
-            let v: Vec<f64> = c.iter().map(|x| x + 0.02 * rng.random_range(-1.0..1.0)).collect();
+            let v: Vec<f64> = c
+                .iter()
+                .map(|x| x + 0.02 * rng.random_range(-1.0..1.0))
+                .collect();
             problem.add_parameter_block(&v)
         })
         .collect();

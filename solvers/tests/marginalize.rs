@@ -649,6 +649,14 @@ fn sliding_window_keeps_error_bounded_and_prior_dimension_fixed() {
         add_edge(&mut batch, batch_ids[*a], batch_ids[*b], m);
     }
     solvers::solve(&mut batch, &options).unwrap();
+    // The decoupled SE(3) tangent's first three coordinates are the world-frame position (what
+    // `translation_error` compares): their covariance is the tangent block's top-left 3 × 3.
+    let translation_block = |c: &Covariance, id: ParameterBlockId| {
+        c.block(id, id)
+            .unwrap()
+            .fixed_view::<3, 3>(0, 0)
+            .into_owned()
+    };
 
     // Sliding window over the same measurements.
     let mut problem = Problem::new();
@@ -658,6 +666,7 @@ fn sliding_window_keeps_error_bounded_and_prior_dimension_fixed() {
     window.push_back((0, first));
     let mut next_measurement = 0;
     let mut max_error: f64 = 0.0;
+    let mut normalized = Vec::new();
     for k in 1..n {
         // Initialise the new pose by odometry from the newest one.
         let (_, newest) = *window.back().unwrap();
@@ -681,11 +690,29 @@ fn sliding_window_keeps_error_bounded_and_prior_dimension_fixed() {
         solvers::solve(&mut problem, &options).unwrap();
         if window.len() > window_size {
             let (index, oldest) = window.pop_front().unwrap();
-            let err = translation_error(
+            let (window_p, batch_p) = (
                 problem.parameter_values(oldest).unwrap(),
                 batch.parameter_values(batch_ids[index]).unwrap(),
             );
+            let err = translation_error(window_p, batch_p);
             max_error = max_error.max(err);
+            // For a linear-Gaussian problem, exact marginalisation makes the window's estimate
+            // E[x | data so far] and the batch's E[x | all data]; their difference e has the
+            // covariance P_w − P_b ≼ P_w (the information the later data adds), so
+            // d² = eᵀ P_w⁻¹ e ≤ eᵀ (P_w − P_b)⁻¹ e, which is χ²(3). (P_w − P_b itself is not
+            // usable here: it is ~1e-5 m², below the change of P between the two linearisation
+            // points on a trajectory that drifts by metres.)
+            let window_covariance =
+                Covariance::compute_blocks(&problem, &[oldest], &CovarianceOptions::default())
+                    .unwrap();
+            let p_w = translation_block(&window_covariance, oldest);
+            let e = Vector3::new(
+                window_p[0] - batch_p[0],
+                window_p[1] - batch_p[1],
+                window_p[2] - batch_p[2],
+            );
+            let d2 = e.dot(&(p_w.try_inverse().unwrap() * e));
+            normalized.push(d2);
             let step =
                 marginalize_in_place(&mut problem, &[oldest], &MarginalizationOptions::default())
                     .unwrap();
@@ -706,6 +733,16 @@ fn sliding_window_keeps_error_bounded_and_prior_dimension_fixed() {
         batch.parameter_values(batch_ids[n - 1]).unwrap(),
         &truth[n - 1].to_vec(),
     );
-    eprintln!("sliding window vs batch: max error {max_error:.2e} m, batch drift {drift:.3} m");
-    assert!(max_error < 0.05, "max error {max_error}");
+    let max_d2 = normalized.iter().fold(0.0f64, |a, &b| a.max(b));
+    let mean_d2 = normalized.iter().sum::<f64>() / normalized.len() as f64;
+    eprintln!(
+        "sliding window vs batch: max error {max_error:.2e} m, batch drift {drift:.3} m, \
+         normalised squared error: max {max_d2:.2} mean {mean_d2:.2} over {} poses",
+        normalized.len()
+    );
+    // Each d² is dominated by a χ²(3) variable for a correct marginalisation; over 190 poses
+    // the largest stays below 28 with probability ≥ 1 − 190·P(χ²₃ > 28) = 1 − 7e-4
+    // (Bonferroni). A prior that lost or double-counted information moves the window by a
+    // sizeable fraction of its own uncertainty and fails this.
+    assert!(max_d2 < 28.0, "max normalised squared error {max_d2}");
 }

@@ -268,9 +268,46 @@ fn gauge_freedom_left_in_gives_a_rank_deficient_prior_that_keeps_the_gauge() {
 
 #[test]
 fn singular_block_to_remove_is_pseudo_inverted() {
-    // Removed m ∈ ℝ² seen only through m₀ + m₁ − n = 0; kept n with an anchor n = 0.
-    // H_mm = [[1, 1], [1, 1]] (singular), H_mm⁺ = ¼ [[1, 1], [1, 1]], H_mn = [−1, −1]ᵀ,
-    // H_nn = 2: H* = 2 − [−1, −1] H_mm⁺ [−1, −1]ᵀ = 2 − 1 = 1 (just the anchor; no NaN).
+    // Removed m ∈ ℝ² seen only through s = m₀ + m₁ (H_mm singular), kept n:
+    // r₁ = s − n, r₂ = ½ s + n − 1. In (m₀, m₁, n): H_mm = 1.25 [[1, 1], [1, 1]],
+    // H_mm⁺ = ⅕ [[1, 1], [1, 1]], H_mn = [−½, −½]ᵀ, H_nn = 2:
+    // H* = 2 − [−½, −½] H_mm⁺ [−½, −½]ᵀ = 2 − 0.2 = 1.8 (the Schur complement in (s, n) too).
+    // At m = (0.3, 0.4), n = 0.2: r = (0.5, −0.45), b_s = 0.275, b_n = −0.95,
+    // b* = b_n − H_ns H_ss⁻¹ b_s = −0.95 + 0.5 · 0.275 / 1.25 = −0.84.
+    let mut problem = Problem::new();
+    let m = scalar_blocks(&mut problem, &[0.3, 0.4]);
+    let n = problem.add_parameter_block(&[0.2]);
+    problem
+        .add_residual_block(
+            Combination::new(&[1.0, 1.0, -1.0], 0.0, 1.0),
+            None,
+            &[m[0], m[1], n],
+        )
+        .unwrap();
+    problem
+        .add_residual_block(
+            Combination::new(&[0.5, 0.5, 1.0], 1.0, 1.0),
+            None,
+            &[m[0], m[1], n],
+        )
+        .unwrap();
+    let prior = marginalize(&problem, &m, &MarginalizationOptions::default()).unwrap();
+    assert_eq!(prior.rank(), 1);
+    assert!(
+        (prior.information()[0] - 1.8).abs() < 1e-12,
+        "{:?}",
+        prior.information()
+    );
+    let g = prior.gradient_at_linearization_point()[0];
+    assert!((g + 0.84).abs() < 1e-12, "{g}");
+    assert!(prior.sqrt_information().iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn marginalizing_a_relative_constraint_alone_gives_an_empty_prior() {
+    // Residuals that only touch m carry no information on n once m is eliminated:
+    // r = m₀ + m₁ − n alone gives H* = 1 − 1 = 0 (the anchor on n is not linearised: it does
+    // not touch a removed block).
     let mut problem = Problem::new();
     let m = scalar_blocks(&mut problem, &[0.3, 0.4]);
     let n = problem.add_parameter_block(&[0.2]);
@@ -285,10 +322,8 @@ fn singular_block_to_remove_is_pseudo_inverted() {
         .add_residual_block(Combination::new(&[1.0], 0.0, 1.0), None, &[n])
         .unwrap();
     let prior = marginalize(&problem, &m, &MarginalizationOptions::default()).unwrap();
-    assert_eq!(prior.rank(), 1);
-    assert!((prior.information()[0] - 1.0).abs() < 1e-12);
-    // b* = b_n − H_nm H_mm⁺ b_m with r₁ = 0.5 (b_m = [0.5, 0.5], b_n = −0.5 + 0.2): b* = 0.2.
-    assert!((prior.gradient_at_linearization_point()[0] - 0.2).abs() < 1e-12);
+    assert_eq!(prior.rank(), 0);
+    assert!(prior.is_empty());
 }
 
 /// The kept block's information, with eigenvalues λ₁ ≫ λ₂, to exercise the thresholds.
@@ -332,7 +367,8 @@ fn eigen2(h: [[f64; 2]; 2]) -> ([f64; 2], [f64; 2]) {
     let big = mean + radius;
     // The smaller one from the determinant (no cancellation).
     let small = (a * c - b * b) / big;
-    let v = [b, big - a];
+    // (A − λ₁I) v = 0 from the second row: v = (λ₁ − c, b) (no cancellation for λ₁ ≫ c).
+    let v = [big - c, b];
     let norm = (v[0] * v[0] + v[1] * v[1]).sqrt();
     ([small, big], [v[0] / norm, v[1] / norm])
 }
@@ -341,14 +377,18 @@ fn eigen2(h: [[f64; 2]; 2]) -> ([f64; 2], [f64; 2]) {
 fn eigenvalue_thresholds_drop_the_weak_direction() {
     let (problem, m, h) = thresholds_problem();
     let ([small, big], v) = eigen2(h);
-    assert!(small > 0.0 && small < 1e-6 * big);
+    // λ₂ ≈ ε² − (ε²/d)²/(1 − 1/d) ≈ 1e-6, λ₁ ≈ ½: λ₂/λ₁ ≈ 2e-6.
+    assert!(small > 0.0 && small < 1e-5 * big);
     // Default thresholds (relative 1e-10): both directions kept, H* reproduced.
     let prior = marginalize(&problem, &[m], &MarginalizationOptions::default()).unwrap();
     assert_eq!(prior.rank(), 2);
     let info = prior.information();
     for r in 0..2 {
         for c in 0..2 {
-            assert!((info[r * 2 + c] - h[r][c]).abs() < 1e-14, "{info:?} vs {h:?}");
+            assert!(
+                (info[r * 2 + c] - h[r][c]).abs() < 1e-14,
+                "{info:?} vs {h:?}"
+            );
         }
     }
     // A relative tolerance above λ₂/λ₁, or an absolute one above λ₂: only λ₁ v vᵀ is left.

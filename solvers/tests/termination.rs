@@ -21,7 +21,12 @@ fn no_tolerances() -> Options {
 }
 
 fn assert_ended(summary: &Summary, termination: Termination, message: &str) {
-    assert_eq!(summary.termination, termination, "{}", summary.full_report());
+    assert_eq!(
+        summary.termination,
+        termination,
+        "{}",
+        summary.full_report()
+    );
     assert!(
         summary.message.contains(message),
         "message {:?} lacks {message:?}",
@@ -119,11 +124,7 @@ fn too_many_consecutive_invalid_steps_is_failure() {
             },
         )
         .unwrap();
-        assert_ended(
-            &summary,
-            Termination::Failure,
-            "consecutive invalid steps",
-        );
+        assert_ended(&summary, Termination::Failure, "consecutive invalid steps");
         assert_eq!(summary.num_invalid_steps, 4, "{strategy:?}");
         assert!(!summary.is_solution_usable());
         assert_eq!(problem.parameter_values(x).unwrap(), &[1.0]);
@@ -190,7 +191,10 @@ fn zero_gradient_at_the_start_is_gradient_convergence() {
     // Start at the least-squares solution of the linear problem, (AᵀA)⁻¹Aᵀb by Cramer's rule:
     // AᵀA = [[35, 49], [49, 69]], Aᵀb = [17, 24].
     let det = 35.0 * 69.0 - 49.0 * 49.0;
-    let x = [(69.0 * 17.0 - 49.0 * 24.0) / det, (35.0 * 24.0 - 49.0 * 17.0) / det];
+    let x = [
+        (69.0 * 17.0 - 49.0 * 24.0) / det,
+        (35.0 * 24.0 - 49.0 * 17.0) / det,
+    ];
     let mut problem = Problem::new();
     let b = problem.add_parameter_block(&x);
     problem

@@ -7,13 +7,13 @@
 use std::collections::HashMap;
 
 use factorgraph::manifold::Se3Manifold;
+use factorgraph::testing::{gaussian, gaussian_vector3};
 use factorgraph::{ParameterBlockId, Problem};
 use factors::imu::{ImuFactor, ImuPreintegration, ImuState};
 use factors::vision::{sqrt_information_from_pixel_sigma, UnitSphereFactor};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use factorgraph::testing::{gaussian, gaussian_vector3};
 use vins::sim::{simulate, SimConfig};
 
 struct Errors {

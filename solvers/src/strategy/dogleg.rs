@@ -341,7 +341,8 @@ mod tests {
             -(h[1][1] * g[0] - h[0][1] * g[1]) / det,
             -(-h[1][0] * g[0] + h[0][0] * g[1]) / det,
         ];
-        let g_hg = g[0] * (h[0][0] * g[0] + h[0][1] * g[1]) + g[1] * (h[1][0] * g[0] + h[1][1] * g[1]);
+        let g_hg =
+            g[0] * (h[0][0] * g[0] + h[0][1] * g[1]) + g[1] * (h[1][0] * g[0] + h[1][1] * g[1]);
         let alpha = (g[0] * g[0] + g[1] * g[1]) / g_hg;
         (g, gn, [-alpha * g[0], -alpha * g[1]])
     }
@@ -376,7 +377,10 @@ mod tests {
             let s = step(&mut strategy(kind, 1e3), &j, &r);
             // The Gauss-Newton system carries μ = 1e-8 of diag(JᵀJ): relative error ~1e-8.
             for k in 0..2 {
-                assert!((s[k] - gn[k]).abs() < 1e-7 * norm2(&gn), "{kind:?}: {s:?} vs {gn:?}");
+                assert!(
+                    (s[k] - gn[k]).abs() < 1e-7 * norm2(&gn),
+                    "{kind:?}: {s:?} vs {gn:?}"
+                );
             }
         }
     }
@@ -401,10 +405,15 @@ mod tests {
         assert!(c_norm < gn_norm);
         let radius = 0.5 * (c_norm + gn_norm);
         let s = step(&mut strategy(DoglegKind::Traditional, radius), &j, &r);
-        assert!((norm2(&s) - radius).abs() < 1e-9 * radius, "‖s‖ {}", norm2(&s));
-        // s = c + τ (gn − c) with one τ ∈ (0, 1) for both components.
+        assert!(
+            (norm2(&s) - radius).abs() < 1e-9 * radius,
+            "‖s‖ {}",
+            norm2(&s)
+        );
+        // s = c + τ (gn − c) with one τ ∈ (0, 1) for both components (to the 1e-8 relative
+        // regularisation μ of the strategy's Gauss-Newton step, amplified by the division).
         let tau: Vec<f64> = (0..2).map(|k| (s[k] - c[k]) / (gn[k] - c[k])).collect();
-        assert!((tau[0] - tau[1]).abs() < 1e-7, "{tau:?}");
+        assert!((tau[0] - tau[1]).abs() < 1e-6, "{tau:?}");
         assert!(tau[0] > 0.0 && tau[0] < 1.0, "{tau:?}");
         // The model decreases monotonically along the dogleg path: between Cauchy and GN.
         assert!(model(&j, &r, &s) < model(&j, &r, &c));
@@ -518,7 +527,10 @@ mod tests {
         s.step_rejected(0.0);
         assert_eq!(s.radius(), 0.5);
         s.compute_step(&j, &r, &norms, &mut solver, &mut out);
-        assert_eq!(solver.solves, solves, "a rejected step must reuse the factorisation");
+        assert_eq!(
+            solver.solves, solves,
+            "a rejected step must reuse the factorisation"
+        );
         s.step_is_invalid();
         assert_eq!(s.radius(), 0.25);
         s.compute_step(&j, &r, &norms, &mut solver, &mut out);

@@ -144,8 +144,7 @@ mod tests {
             };
             let mut lm = LevenbergMarquardtStrategy::new(&options);
             let mut step = [0.0; 2];
-            let outcome =
-                lm.compute_step(&j, &r, &column_norms(&j), &mut DenseQrSolver, &mut step);
+            let outcome = lm.compute_step(&j, &r, &column_norms(&j), &mut DenseQrSolver, &mut step);
             assert!(matches!(outcome, StepOutcome::Ok { .. }));
             let e = normal_equation_residual(&j, &r, &step, radius, 1e-3, 1e32);
             assert!(e.iter().all(|v| v.abs() < 1e-12), "Δ {radius}: {e:?}");
@@ -159,7 +158,10 @@ mod tests {
         let j = dense(2, 2, &[3.0, 1.0, 1.0, 2.0]);
         let r = [1.0, -1.0];
         // Gauss-Newton: J δ = −r, δ = −J⁻¹ r (Cramer, det 5).
-        let gn = [-(2.0 * 1.0 - 1.0 * -1.0) / 5.0, -(-1.0 * 1.0 + 3.0 * -1.0) / 5.0];
+        let gn = [
+            -(2.0 * 1.0 - 1.0 * -1.0) / 5.0,
+            -(-1.0 * 1.0 + 3.0 * -1.0) / 5.0,
+        ];
         let step_at = |radius: f64| {
             let mut lm = LevenbergMarquardtStrategy::new(&Options {
                 initial_trust_region_radius: radius,
