@@ -390,6 +390,8 @@ fn sparse_and_dense_linear_solvers_take_the_same_step() {
     }
 }
 
+/// A smoke test only: 12 residual blocks make one evaluator chunk, so both runs execute the same
+/// serial code. `tests/determinism.rs` tests determinism where the parallelism starts.
 #[test]
 fn results_are_identical_for_one_and_two_threads() {
     let run = |threads| {
