@@ -737,7 +737,7 @@ fn sliding_window_keeps_error_bounded_and_prior_dimension_fixed() {
     let mean_d2 = normalized.iter().sum::<f64>() / normalized.len() as f64;
     eprintln!(
         "sliding window vs batch: max error {max_error:.2e} m, batch drift {drift:.3} m, \
-         normalised squared error: max {max_d2:.2} mean {mean_d2:.2} over {} poses",
+         normalised squared error: max {max_d2:.2e} mean {mean_d2:.2e} over {} poses",
         normalized.len()
     );
     // Each d² is dominated by a χ²(3) variable for a correct marginalisation; over 190 poses
@@ -745,4 +745,10 @@ fn sliding_window_keeps_error_bounded_and_prior_dimension_fixed() {
     // (Bonferroni). A prior that lost or double-counted information moves the window by a
     // sizeable fraction of its own uncertainty and fails this.
     assert!(max_d2 < 28.0, "max normalised squared error {max_d2}");
+    // The bound above is valid but loose here (the window's covariance is dominated by the
+    // drift all window poses share; the sharper eᵀ(P_w − P_b)⁻¹e is not usable: P_w − P_b is
+    // ~1e-5 m² and indefinite for most poses, as P changes more between the two linearisation
+    // points than the later data reduce it). So the recorded regression bound stays as well:
+    // max error 8.5e-3 m, bound 0.05 m = one translation-measurement sigma.
+    assert!(max_error < 0.05, "max error {max_error}");
 }

@@ -503,8 +503,5 @@ fn covariance_pseudo_inverse_when_sparse_cholesky_is_asked_for() {
     let covariance = Covariance::compute(&fixed, &[(b, b), (a, b)], &options).unwrap();
     assert!((covariance.block(b, b).unwrap()[(0, 0)] - 0.25).abs() < 1e-15);
     assert_eq!(covariance.block(a, b).unwrap()[(0, 0)], 0.0);
-    assert!(matches!(
-        Covariance::compute(&fixed, &[(b, b)], &CovarianceOptions::default()),
-        Ok(_)
-    ));
+    assert!(Covariance::compute(&fixed, &[(b, b)], &CovarianceOptions::default()).is_ok());
 }

@@ -29,6 +29,13 @@ impl CostFunctor for Measurement {
     }
 }
 
+/// A kernel's name, constructor and corrected Gauss-Newton weight `w(s)`.
+type LossCase<'a> = (
+    &'static str,
+    fn() -> Box<dyn LossFunction>,
+    &'a dyn Fn(f64) -> f64,
+);
+
 #[test]
 fn covariance_with_a_robust_loss_matches_the_closed_form() {
     // C = 1 / Σᵢ wᵢ Jᵢ², Jᵢ = 1/σ, with the corrected Gauss-Newton weight wᵢ = ρ′(sᵢ) when
@@ -43,8 +50,7 @@ fn covariance_with_a_robust_loss_matches_the_closed_form() {
         let sig = 1.0 / (1.0 + (-(s - a) / b).exp());
         sig + 2.0 * s * sig * (1.0 - sig) / b
     };
-    type Weight<'a> = &'a dyn Fn(f64) -> f64;
-    let cases: [(&str, fn() -> Box<dyn LossFunction>, Weight<'_>); 2] = [
+    let cases: [LossCase<'_>; 2] = [
         ("cauchy", || Box::new(CauchyLoss::new(1.0)), &cauchy_weight),
         (
             "tolerant",

@@ -155,13 +155,12 @@ mod tests {
 
     #[test]
     fn step_tends_to_gauss_newton_and_to_scaled_gradient() {
-        let j = dense(2, 2, &[3.0, 1.0, 1.0, 2.0]);
+        let (a, b, c, d) = (3.0, 1.0, 1.0, 2.0);
+        let j = dense(2, 2, &[a, b, c, d]);
         let r = [1.0, -1.0];
-        // Gauss-Newton: J δ = −r, δ = −J⁻¹ r (Cramer, det 5).
-        let gn = [
-            -(2.0 * 1.0 - 1.0 * -1.0) / 5.0,
-            -(-1.0 * 1.0 + 3.0 * -1.0) / 5.0,
-        ];
+        // Gauss-Newton: J δ = −r, δ = −J⁻¹ r (Cramer).
+        let det = a * d - b * c;
+        let gn = [-(d * r[0] - b * r[1]) / det, -(a * r[1] - c * r[0]) / det];
         let step_at = |radius: f64| {
             let mut lm = LevenbergMarquardtStrategy::new(&Options {
                 initial_trust_region_radius: radius,
@@ -178,7 +177,7 @@ mod tests {
         // Small Δ: δ → −Δ D⁻² Jᵀr with D² = diag(JᵀJ) = [10, 5].
         let radius = 1e-8;
         let small = step_at(radius);
-        let g = [3.0 * 1.0 + 1.0 * -1.0, 1.0 * 1.0 + 2.0 * -1.0];
+        let g = [a * r[0] + c * r[1], b * r[0] + d * r[1]];
         let expected = [-radius * g[0] / 10.0, -radius * g[1] / 5.0];
         for k in 0..2 {
             assert!(
