@@ -8,6 +8,10 @@
 # is ours (½Σ‖r‖² of the whitened residuals, edge convention of factors::pose_graph):
 # Ceres uses the same residual; GTSAM's final poses are re-evaluated with `pose-graph`.
 #
+# Ours and Ceres alternate REPEATS times (default 5) per dataset; times are medians, and the
+# ratio ours/Ceres is the median of the per-round ratios. BASELINE=path/to/pose-graph adds an
+# older build of ours as a third contestant (before/after tables).
+#
 # usage: benchmarks/peers/compare_pose_graph.sh [DATA_DIR] [DATASET ...]
 #   THREADS (default 1) sets the thread count of ours and Ceres.
 set -e
@@ -16,6 +20,7 @@ data=${1:-$root/../shared/data/g2o}
 [ $# -gt 0 ] && shift
 sets=${*:-"intel MIT CSAIL M3500 city10000 kitti_05 parking-garage smallGrid3D sphere2500 torus3D"}
 threads=${THREADS:-1}
+repeats=${REPEATS:-5}
 out=${OUT:-$root/target/pose_graph_compare}
 mkdir -p "$out"
 (cd "$root" && cargo build --release -q -p benchmarks --bin pose-graph)
@@ -25,8 +30,15 @@ for s in $sets; do
   f="$data/$s.g2o"
   [ -f "$f" ] || { echo "skip $s: $f not found"; continue; }
   "$ours" "$f" --quiet --max-iterations 0 --out "$out/$s.start.g2o" > /dev/null
-  "$ours" "$out/$s.start.g2o" --quiet --threads "$threads" --json "$out/$s.ours.json" > /dev/null
-  "$root/target/peers/ceres_pose_graph" "$out/$s.start.g2o" --threads "$threads" > "$out/$s.ceres.json" 2> "$out/$s.ceres.log" || echo '{}' > "$out/$s.ceres.json"
+  r=1
+  while [ "$r" -le "$repeats" ]; do
+    "$ours" "$out/$s.start.g2o" --quiet --threads "$threads" --json "$out/$s.ours.$r.json" > /dev/null
+    "$root/target/peers/ceres_pose_graph" "$out/$s.start.g2o" --threads "$threads" > "$out/$s.ceres.$r.json" 2> "$out/$s.ceres.log" || echo '{}' > "$out/$s.ceres.$r.json"
+    if [ -n "${BASELINE:-}" ]; then
+      "$BASELINE" "$out/$s.start.g2o" --quiet --threads "$threads" --json "$out/$s.baseline.$r.json" > /dev/null
+    fi
+    r=$((r + 1))
+  done
   if python3 "$root/benchmarks/peers/gtsam_pose_graph.py" "$out/$s.start.g2o" --out "$out/$s.gtsam.g2o" > "$out/$s.gtsam.json" 2> "$out/$s.gtsam.log"; then
     "$ours" "$out/$s.gtsam.g2o" --quiet --max-iterations 0 --json "$out/$s.gtsam_eval.json" > /dev/null || echo "{}" > "$out/$s.gtsam_eval.json"
   else
@@ -34,20 +46,36 @@ for s in $sets; do
   fi
   echo "done $s"
 done
-python3 - "$out" $sets <<'PY'
-import json, sys, os
-out, sets = sys.argv[1], sys.argv[2:]
+python3 - "$out" "$repeats" "${BASELINE:-}" $sets <<'PY'
+import json, sys, os, statistics
+out, repeats, baseline, sets = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4:]
 def load(p):
     try:
         return json.load(open(p))
     except Exception:
         return {}
-print("| dataset | ours cost | it | time [s] | Ceres cost | it | time [s] | GTSAM cost | it | time [s] | cost ours/Ceres | ours/GTSAM | time ours/Ceres | ours/GTSAM | SE-Sync F (ours) |")
-print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+def median_run(s, k):
+    """The run with the median solve time, its time replaced by the median; and all times."""
+    runs = [load(os.path.join(out, f"{s}.{k}.{r}.json")) for r in range(1, repeats + 1)]
+    runs = [x for x in runs if x.get("solve_time_s") is not None]
+    if not runs:
+        return {}, []
+    times = [x["solve_time_s"] for x in runs]
+    m = dict(runs[0])
+    m["solve_time_s"] = statistics.median(times)
+    return m, times
+print("| dataset | ours cost | it | time (s) | Ceres cost | it | time (s) | GTSAM cost | it | time (s) | cost ours/Ceres | ours/GTSAM | time ours/Ceres | ours/GTSAM | SE-Sync F (ours) |" + (" baseline (s) | ours/baseline |" if baseline else ""))
+print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if baseline else ""))
 for s in sets:
-    o, c, g, ge = (load(os.path.join(out, f"{s}.{k}.json")) for k in ("ours", "ceres", "gtsam", "gtsam_eval"))
+    (o, ot), (c, ct) = median_run(s, "ours"), median_run(s, "ceres")
+    g, ge = (load(os.path.join(out, f"{s}.{k}.json")) for k in ("gtsam", "gtsam_eval"))
     if not o:
         continue
+    tail = ""
+    if baseline:
+        b, bt = median_run(s, "baseline")
+        if bt:
+            tail = f" {b['solve_time_s']:.3f} | {statistics.median(x / y for x, y in zip(ot, bt)):.3f} |"
     gc = ge.get("initial_cost")
     def r(a, b):
         return f"{a / b:.3f}" if a is not None and b else "–"
@@ -57,5 +85,5 @@ for s in sets:
           f"{v(c.get('final_cost'), '.6g')} | {v(c.get('iterations'), 'd')} | {v(c.get('solve_time_s'), '.3f')} | "
           f"{v(gc, '.6g')} | {v(g.get('iterations'), 'd')} | {v(g.get('solve_time_s'), '.3f')} | "
           f"{r(o['final_cost'], c.get('final_cost'))} | {r(o['final_cost'], gc)} | "
-          f"{r(o['solve_time_s'], c.get('solve_time_s'))} | {r(o['solve_time_s'], g.get('solve_time_s'))} | {o['sesync_objective']:.6g} |")
+          f"{(f'{statistics.median(x / y for x, y in zip(ot, ct)):.3f}' if ct else '–')} | {r(o['solve_time_s'], g.get('solve_time_s'))} | {o['sesync_objective']:.6g} |" + tail)
 PY

@@ -11,4 +11,4 @@ cxx="${CXX:-g++}"
 cflags="$(pkg-config --cflags eigen3 2>/dev/null || echo -I/usr/include/eigen3)"
 libs="-lceres $(pkg-config --libs libglog 2>/dev/null || echo -lglog) -lgflags -lpthread"
 set -x
-"$cxx" -O2 -DNDEBUG -std=c++17 $cflags "$here/bal_ceres.cc" -o "$out_dir/bal_ceres" $libs
+"$cxx" -O3 -march=native -DNDEBUG -std=c++17 $cflags "$here/bal_ceres.cc" -o "$out_dir/bal_ceres" $libs
