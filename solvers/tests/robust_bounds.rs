@@ -327,8 +327,11 @@ fn bounded_solution_satisfies_kkt() {
         let eval = b
             .problem
             .evaluate(&EvaluateOptions {
+                apply_loss: true,
+                residuals: false,
+                gradient: true,
                 jacobian: false,
-                ..Default::default()
+                num_threads: 1,
             })
             .unwrap();
         let mut offset = 0;
