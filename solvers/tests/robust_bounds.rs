@@ -456,3 +456,45 @@ fn amd_and_nested_dissection_selected_explicitly_take_the_same_steps() {
         }
     }
 }
+
+/// r = [u − 1, 10 (v − u)], bound v ≥ 2: the constrained minimum is v = 2, u = 201/101.
+struct Coupled;
+impl CostFunctor for Coupled {
+    const NUM_RESIDUALS: usize = 2;
+    const PARAMETER_SIZES: &'static [usize] = &[2];
+    fn evaluate<T: Scalar>(&self, p: &[&[T]], r: &mut [T]) -> bool {
+        r[0] = p[0][0] - 1.0;
+        r[1] = (p[0][1] - p[0][0]) * 10.0;
+        true
+    }
+}
+
+#[test]
+#[ignore = "known limitation: projected trust-region steps stall at a non-KKT point when an \
+            active bound is coupled to free coordinates (minimal reproduction)"]
+fn coupled_euclidean_bound_reaches_the_constrained_minimum() {
+    for (strategy, dogleg_kind) in STRATEGIES {
+        let mut problem = Problem::new();
+        let x = problem.add_parameter_block(&[3.0, 3.0]);
+        problem
+            .add_residual_block(AutoDiffCostFunction::<_, 2>::new(Coupled), None, &[x])
+            .unwrap();
+        problem.set_lower_bound(x, 1, 2.0).unwrap();
+        let summary = solvers::solve(
+            &mut problem,
+            &Options {
+                trust_region_strategy: strategy,
+                dogleg_kind,
+                max_iterations: 200,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let v = problem.parameter_values(x).unwrap();
+        assert!(
+            (v[0] - 201.0 / 101.0).abs() < 1e-6 && (v[1] - 2.0).abs() < 1e-9,
+            "{strategy:?}/{dogleg_kind:?}: {v:?}\n{}",
+            summary.full_report()
+        );
+    }
+}
