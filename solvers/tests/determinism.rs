@@ -5,7 +5,8 @@
 //!   the thread count) and sums the chunk costs in chunk order; the normal equations are formed
 //!   per column block; sparse Cholesky runs sequentially below dimension 2000. So a
 //!   sparse-Cholesky solve of a problem with more than 128 residual blocks (two chunks or more)
-//!   and fewer than 2000 tangent dimensions is **bit-identical for 1, 2 and 4 threads**.
+//!   and fewer than 2000 tangent dimensions is **bit-identical for 1, 2 and 4 threads**, and so
+//!   is `Problem::evaluate` (cost, residuals, gradient).
 //! - The Schur eliminator splits its chunks into one group per thread and adds the groups' partial
 //!   sums in group order: **bit-identical across repeated runs at one thread count**, equal to
 //!   rounding (not bit-for-bit) across thread counts.
@@ -413,5 +414,31 @@ fn parallel_sparse_cholesky_is_bit_identical_at_one_thread_count() {
             1e-9,
             &format!("{threads} threads vs 1"),
         );
+    }
+}
+
+#[test]
+fn problem_evaluate_is_bit_identical_for_one_two_and_four_threads() {
+    use factorgraph::EvaluateOptions;
+    let g = grid(20, 20, 5);
+    let evaluate = |num_threads| {
+        let e = g
+            .problem
+            .evaluate(&EvaluateOptions {
+                apply_loss: true,
+                residuals: true,
+                gradient: true,
+                jacobian: false,
+                num_threads,
+            })
+            .unwrap();
+        let mut bits = vec![e.cost.to_bits()];
+        bits.extend(e.residuals.iter().chain(&e.gradient).map(|v| v.to_bits()));
+        bits
+    };
+    let one = evaluate(1);
+    assert!(one.len() > 2000);
+    for threads in [2, 4] {
+        assert_eq!(evaluate(threads), one, "{threads} threads differ from 1");
     }
 }
