@@ -25,6 +25,10 @@
 //! | [`triangulation`] | DLT triangulation, parallax / depth checks, reprojection refinement |
 //! | [`p3p`](mod@p3p) | Lambda Twist P3P (≤ 4 solutions), PnP RANSAC estimator |
 //! | [`epnp`](mod@epnp) | EPnP (n ≥ 4, non-planar) |
+//! | [`dls_pnp`](mod@dls_pnp) | globally optimal PnP (DLS: all critical points via a Macaulay matrix, n ≥ 3) |
+//! | [`range_localization`] | 2-D / 3-D localisation from ranges, pose disambiguation from known moves |
+//! | [`relative_position_localization`] | 3-D localisation from relative positions (closed form, Kabsch) |
+//! | [`probabilistic_icp`](mod@probabilistic_icp) | EM registration to a Gaussian mixture (annealing, outliers, robust kernel) |
 //! | [`pose_refinement`] | refinement of `T_cw` on SE(3) (reprojection error, optional Huber loss) |
 //! | [`ransac`](mod@ransac) | generic adaptive RANSAC ([`RansacModel`]) |
 //! | [`pose`], [`polynomial`], [`error`] | shared types, SO(3) helpers, root finders, errors |
@@ -38,6 +42,7 @@
 //! No function panics on bad input: failures and degenerate configurations are reported as
 //! [`GeometryError`].
 
+pub mod dls_pnp;
 pub mod epnp;
 pub mod error;
 pub mod essential;
@@ -49,15 +54,20 @@ pub mod kdtree;
 mod least_squares;
 mod linalg;
 pub mod localization2d;
+mod macaulay;
 pub mod p3p;
 pub mod polynomial;
 pub mod pose;
 pub mod pose_refinement;
+pub mod probabilistic_icp;
+pub mod range_localization;
 pub mod ransac;
+pub mod relative_position_localization;
 #[cfg(test)]
 mod test_util;
 pub mod triangulation;
 
+pub use dls_pnp::{dls_pnp, dls_pnp_refined, DlsMinimum, DlsOptions, DlsRefinement, DlsSolution};
 pub use epnp::{epnp, epnp_refined};
 pub use error::{GeometryError, Result};
 pub use essential::{
@@ -76,7 +86,19 @@ pub use localization2d::{
 pub use p3p::{p3p, PnPEstimator};
 pub use pose::Pose;
 pub use pose_refinement::{refine_pose, reprojection_error, PoseRefinement, RefineOptions};
+pub use probabilistic_icp::{
+    probabilistic_icp, MixtureModel, ProbabilisticIcpOptions, ProbabilisticIcpResult,
+};
+pub use range_localization::{
+    disambiguate_pose_2d, localize_ranges_and_moves_3d, localize_three_ranges_3d,
+    localize_two_ranges_2d, orientation_from_two_moves, refine_position_from_ranges,
+    trilaterate_3d, PoseHypothesis2d, PoseHypothesis3d, RangeCost, RangeFix,
+    RangeLocalizationOptions,
+};
 pub use ransac::{ransac, required_iterations, RansacModel, RansacOptions, RansacResult};
+pub use relative_position_localization::{
+    localize_relative_positions_3d, localize_relative_positions_kabsch,
+};
 pub use triangulation::{
     refine_point, triangulate, triangulate_dlt, TriangulatedPoint, TriangulationOptions,
 };
