@@ -32,10 +32,14 @@
 //!   `J(C)` over SO(3) (`C ← Exp(δ) C`), candidates with points behind the camera are
 //!   dropped, and the lowest `J` is the global minimum; the other local minima are returned
 //!   too ([`DlsSolution::minima`]).
-//! * **The CGR singularity** at 180° (`|s| → ∞`): the problem is also solved in world frames
-//!   rotated by 180° about x, y and z ([`DlsOptions::rotated_frames`]): `C = C′ Q` with
-//!   `M′ = (Q ⊗ I) M (Qᵀ ⊗ I)`. Since `tr(C) + Σ_k tr(C Q_kᵀ) = 0`, one of the four frames
-//!   sees the solution at an angle of at most 120° (`|s| ≤ √3`).
+//! * **The CGR singularity** at 180° (`|s| → ∞`): the problem is solved in a rotated world
+//!   frame, `C = C′ Q`, `M′ = (Q ⊗ I) M (Qᵀ ⊗ I)` ([`DlsOptions::frames`]). By default
+//!   ([`DlsFrames::Adaptive`]) `Q` is the linear estimate of `C` when it is well defined (the
+//!   null vector of `M`, exact for noise-free data and `n ≥ 6`), so the solution sits near `s = 0` where the quartic is
+//!   least distorted, with a second solve around the best solution if it lies beyond 120°;
+//!   otherwise, and with [`DlsFrames::FourFixed`], it solves in the frames rotated by 180° about x, y and z as the DLS
+//!   paper does: since `tr(C) + Σ_k tr(C Q_kᵀ) = 0`, one of the four sees the solution within
+//!   120° (`|s| ≤ √3`).
 //!
 //! [`dls_pnp_refined`] then minimises the reprojection error from every returned minimum on
 //! the project's solver ([`refine_pose`](super::refine_pose)) and keeps the best: the global
@@ -46,6 +50,7 @@
 //! classical PnP ambiguities (n = 3: up to four exact solutions, all returned as minima).
 
 use super::error::{GeometryError, Result};
+use super::linalg::nearest_rotation;
 use super::macaulay::{
     gradient_of_quartic, monomial_index, monomials, CubicSystemTemplate, NUM_QUARTIC,
 };
@@ -58,12 +63,25 @@ use serde::{Deserialize, Serialize};
 type Matrix9 = SMatrix<f64, 9, 9>;
 type Vector9 = SVector<f64, 9>;
 
+/// The world frames [`dls_pnp`] solves in (the CGR parameters are singular at 180°).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum DlsFrames {
+    /// When the linear estimate of `C` is well defined (the null vector of `M` projected onto
+    /// SO(3); `n ≥ 6` points in general position): one frame pre-rotated by it, so that the
+    /// solution sits near `s = 0`, solved a second time around the best solution if that lies
+    /// more than 120° from the frame (one or two solves). Otherwise as
+    /// [`FourFixed`](Self::FourFixed).
+    Adaptive,
+    /// The four frames rotated by 0° and by 180° about x, y, z: one of them sees any rotation
+    /// within 120°. Four solves.
+    FourFixed,
+}
+
 /// Options of [`dls_pnp`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DlsOptions {
-    /// Also solve in the world frames rotated by 180° about x, y, z (default `true`): robust
-    /// near the 180° CGR singularity, four times the work.
-    pub rotated_frames: bool,
+    /// Frames to solve in (default [`DlsFrames::Adaptive`]).
+    pub frames: DlsFrames,
     /// Newton iterations of the polish on SO(3) per candidate (default 8).
     pub polish_iterations: usize,
 }
@@ -71,7 +89,7 @@ pub struct DlsOptions {
 impl Default for DlsOptions {
     fn default() -> Self {
         Self {
-            rotated_frames: true,
+            frames: DlsFrames::Adaptive,
             polish_iterations: 8,
         }
     }
@@ -172,6 +190,29 @@ impl ReducedCost {
         })
     }
 
+    /// The rotation nearest to the null vector of `M` (the unconstrained minimiser of `cᵀ M c`
+    /// at `|c| = √3`, sign chosen for `det > 0`), if that null vector is well defined: the
+    /// smallest eigenvalue of `M` below `1e-2` times the second smallest (a one-dimensional
+    /// near-null space, n ≥ 6 points in general position).
+    fn linear_estimate(&self) -> Option<Matrix3<f64>> {
+        let eig = self.m.symmetric_eigen();
+        let mut order: Vec<usize> = (0..9).collect();
+        order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+        let (l1, l2) = (
+            eig.eigenvalues[order[0]].max(0.0),
+            eig.eigenvalues[order[1]],
+        );
+        if !(l2 > 0.0 && l1 < 1e-2 * l2) {
+            return None;
+        }
+        let v = eig.eigenvectors.column(order[0]);
+        let mut c = Matrix3::from_column_slice(v.as_slice());
+        if c.determinant() < 0.0 {
+            c = -c;
+        }
+        nearest_rotation(&c).ok()
+    }
+
     fn cost(&self, c: &Matrix3<f64>) -> f64 {
         let v = vec9(c);
         (v.transpose() * self.m * v)[(0, 0)].max(0.0)
@@ -181,37 +222,51 @@ impl ReducedCost {
         self.t_of_c * vec9(c) - c * self.centroid
     }
 
-    /// Newton's method on `J(Exp(δ) C)` (exact gradient and Hessian, Levenberg damping when
-    /// the Hessian is not positive definite).
-    fn polish(&self, mut c: Matrix3<f64>, iterations: usize) -> Matrix3<f64> {
+    /// Gradient and Hessian of `δ ↦ J(Exp(δ) C)` at `δ = 0`:
+    /// `g_k = 2 cᵀ M vec(E_k C)`, `H_kl = 2 vec(E_k C)ᵀ M vec(E_l C) + cᵀ M vec((E_k E_l + E_l E_k) C)`
+    /// with `E_k = [e_k]ₓ`.
+    fn derivatives(&self, c: &Matrix3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
         let e = [hat(&Vector3::x()), hat(&Vector3::y()), hat(&Vector3::z())];
+        let mv = self.m * vec9(c);
+        let d: [Vector9; 3] = [vec9(&(e[0] * c)), vec9(&(e[1] * c)), vec9(&(e[2] * c))];
+        let md: [Vector9; 3] = [self.m * d[0], self.m * d[1], self.m * d[2]];
+        let mut g = Vector3::zeros();
+        let mut hess = Matrix3::zeros();
+        for k in 0..3 {
+            g[k] = 2.0 * mv.dot(&d[k]);
+            for l in k..3 {
+                let second = vec9(&((e[k] * e[l] + e[l] * e[k]) * c));
+                let v_kl = 2.0 * d[k].dot(&md[l]) + mv.dot(&second);
+                hess[(k, l)] = v_kl;
+                hess[(l, k)] = v_kl;
+            }
+        }
+        (g, hess)
+    }
+
+    /// `true` when the Hessian of `J` on SO(3) at `C` is positive semi-definite up to rounding
+    /// (a minimum, not a saddle or a maximum).
+    fn is_minimum_candidate(&self, c: &Matrix3<f64>) -> bool {
+        let (_, hess) = self.derivatives(c);
+        let scale = hess.norm().max(self.m.norm() * 1e-12).max(1e-300);
+        (hess + Matrix3::identity() * (1e-6 * scale))
+            .cholesky()
+            .is_some()
+    }
+
+    /// Newton's method on `J(Exp(δ) C)` (exact gradient and Hessian, Levenberg damping when
+    /// the Hessian is not positive definite or the step does not decrease `J`).
+    fn polish(&self, mut c: Matrix3<f64>, iterations: usize) -> Matrix3<f64> {
         let mut cost = self.cost(&c);
         for _ in 0..iterations {
-            let v = vec9(&c);
-            let mv = self.m * v;
-            let d: [Vector9; 3] = [vec9(&(e[0] * c)), vec9(&(e[1] * c)), vec9(&(e[2] * c))];
-            let md: [Vector9; 3] = [self.m * d[0], self.m * d[1], self.m * d[2]];
-            let mut g = Vector3::zeros();
-            let mut hess = Matrix3::zeros();
-            for k in 0..3 {
-                g[k] = 2.0 * mv.dot(&d[k]);
-                for l in k..3 {
-                    let second = vec9(&((e[k] * e[l] + e[l] * e[k]) * c));
-                    let v_kl = 2.0 * d[k].dot(&md[l]) + mv.dot(&second);
-                    hess[(k, l)] = v_kl;
-                    hess[(l, k)] = v_kl;
-                }
-            }
+            let (g, hess) = self.derivatives(&c);
+            let floor = 1e-6 * hess.norm().max(1e-300);
             let mut mu = 0.0;
             let mut accepted = false;
             for _ in 0..8 {
                 let damped = hess + Matrix3::identity() * mu;
                 let Some(chol) = damped.cholesky() else {
-                    mu = if mu == 0.0 {
-                        1e-6 * hess.norm().max(1e-300)
-                    } else {
-                        mu * 10.0
-                    };
+                    mu = if mu == 0.0 { floor } else { mu * 10.0 };
                     continue;
                 };
                 let step = -chol.solve(&g);
@@ -224,11 +279,7 @@ impl ReducedCost {
                     accepted = !small;
                     break;
                 }
-                mu = if mu == 0.0 {
-                    1e-6 * hess.norm().max(1e-300)
-                } else {
-                    mu * 10.0
-                };
+                mu = if mu == 0.0 { floor } else { mu * 10.0 };
             }
             if !accepted {
                 break;
@@ -345,42 +396,76 @@ pub fn dls_pnp(
     let bearings = check_input(points_w, observations)?;
     let reduced = ReducedCost::new(points_w, &bearings)?;
     let template = CubicSystemTemplate::get()?;
-    let mut frames = vec![Matrix3::identity()];
-    if options.rotated_frames {
-        frames.extend([
-            Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0)),
-            Matrix3::from_diagonal(&Vector3::new(-1.0, 1.0, -1.0)),
-            Matrix3::from_diagonal(&Vector3::new(-1.0, -1.0, 1.0)),
-        ]);
-    }
     let mut candidates: Vec<(Matrix3<f64>, f64)> = Vec::new();
     let mut last_error = None;
-    for q in &frames {
-        let k = kron_identity(q);
-        let m_frame = k * reduced.m * k.transpose();
-        let scale = m_frame.amax();
-        if !(scale > 0.0) {
-            // M = 0: every rotation is exact (cannot happen for n ≥ 3 with finite data
-            // unless the points coincide).
-            return Err(GeometryError::Degenerate("coincident world points"));
-        }
-        let g = gradient_of_quartic(&quartic(&(m_frame / scale)));
-        match template.solve(&g) {
-            Ok(roots) => {
-                for s in roots {
-                    let c = cayley_rotation(&s) * q;
-                    candidates.push((c, reduced.cost(&c)));
-                }
+    let mut solve_in =
+        |q: &Matrix3<f64>, candidates: &mut Vec<(Matrix3<f64>, f64)>| -> Result<()> {
+            let k = kron_identity(q);
+            let m_frame = k * reduced.m * k.transpose();
+            let scale = m_frame.amax();
+            if !(scale > 0.0) {
+                // M = 0: every rotation is exact (the world points coincide).
+                return Err(GeometryError::Degenerate("coincident world points"));
             }
-            Err(e) => last_error = Some(e),
+            let g = gradient_of_quartic(&quartic(&(m_frame / scale)));
+            match template.solve(&g) {
+                Ok(roots) => {
+                    for s in roots {
+                        let c = cayley_rotation(&s) * q;
+                        candidates.push((c, reduced.cost(&c)));
+                    }
+                }
+                Err(e) => last_error = Some(e),
+            }
+            Ok(())
+        };
+    let linear = match options.frames {
+        DlsFrames::Adaptive => reduced.linear_estimate(),
+        DlsFrames::FourFixed => None,
+    };
+    match linear {
+        Some(q0) => {
+            solve_in(&q0, &mut candidates)?;
+            let best = candidates
+                .iter()
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|b| b.0);
+            if let Some(best) = best {
+                // Beyond 120° from the frame (|s| > √3): solve again around that solution.
+                let angle = Rotation3::from_matrix_unchecked(best * q0.transpose()).angle();
+                if angle > 120f64.to_radians() {
+                    solve_in(&best, &mut candidates)?;
+                }
+            } else {
+                solve_in(&Matrix3::identity(), &mut candidates)?;
+            }
+        }
+        None => {
+            for d in [
+                [1.0, 1.0, 1.0],
+                [1.0, -1.0, -1.0],
+                [-1.0, 1.0, -1.0],
+                [-1.0, -1.0, 1.0],
+            ] {
+                solve_in(&Matrix3::from_diagonal(&Vector3::from(d)), &mut candidates)?;
+            }
         }
     }
     if candidates.is_empty() {
         return Err(last_error.unwrap_or(GeometryError::NoSolution));
     }
     candidates.sort_by(|a, b| a.1.total_cmp(&b.1));
-    let mut minima: Vec<DlsMinimum> = Vec::new();
+    // The same critical point is found in several frames: keep one copy; saddles and maxima
+    // are not minima.
+    let mut distinct: Vec<Matrix3<f64>> = Vec::with_capacity(candidates.len());
     for (c, _) in candidates {
+        if distinct.iter().any(|d| (d - c).norm() < 1e-6) || !reduced.is_minimum_candidate(&c) {
+            continue;
+        }
+        distinct.push(c);
+    }
+    let mut minima: Vec<DlsMinimum> = Vec::new();
+    for c in distinct {
         let c = reduced.polish(c, options.polish_iterations);
         let cost = reduced.cost(&c);
         let t = reduced.translation(&c);
@@ -569,5 +654,44 @@ pub(crate) mod tests {
         let mut bad = same.clone();
         bad[0].x = f64::NAN;
         assert!(dls_pnp(&pw, &bad, &DlsOptions::default()).is_err());
+    }
+
+    /// The DLS minimum is the global minimum of the object-space cost: no local Newton descent
+    /// from 100 random rotations finds a lower one (n = 3…100, 0–2 px noise).
+    #[test]
+    fn global_minimum_against_random_local_descents() {
+        let mut r = rng(34);
+        for n in [3usize, 4, 5, 7, 10, 30, 100] {
+            for sigma_px in [0.0, 0.5, 1.0, 2.0] {
+                for _ in 0..3 {
+                    let cam = random_camera(&mut r);
+                    let pw = scene_points(&mut r, n);
+                    let obs: Vec<_> = pw
+                        .iter()
+                        .map(|p| observe(&mut r, &cam, p, sigma_px / 500.0))
+                        .collect();
+                    let sol = dls_pnp(&pw, &obs, &DlsOptions::default())
+                        .unwrap_or_else(|e| panic!("n {n} σ {sigma_px}: {e}"));
+                    let b = check_input(&pw, &obs).unwrap();
+                    let red = ReducedCost::new(&pw, &b).unwrap();
+                    let mut best_local = f64::INFINITY;
+                    for _ in 0..100 {
+                        let start = random_rotation(&mut r, std::f64::consts::PI);
+                        let c = red.polish(start, 60);
+                        let t = red.translation(&c);
+                        let in_front = pw.iter().zip(&b).all(|(p, bi)| bi.dot(&(c * p + t)) > 0.0);
+                        if in_front {
+                            best_local = best_local.min(red.cost(&c));
+                        }
+                    }
+                    let scale = pw.iter().map(|p| p.norm_squared()).sum::<f64>();
+                    assert!(
+                        sol.cost <= best_local + 1e-12 * scale,
+                        "n {n} σ {sigma_px}: DLS {} vs local {best_local}",
+                        sol.cost
+                    );
+                }
+            }
+        }
     }
 }

@@ -23,6 +23,11 @@
 //! `R = −U⁻¹ N B` — the Schur complement of the eliminated block onto the 27 basis columns —
 //! and the real eigenvalues of `A_x` (real Schur form) with their eigenvectors (inverse
 //! iteration) give the real solutions, polished by Newton's method on the equations.
+//!
+//! The system is solved in rotated unknowns `u = Lᵀ s` (`L` a fixed generic rotation, the
+//! cubics substituted once per call by a 20×20 matrix) so that distinct solutions have
+//! distinct eigenvalues `u₁` even for structured data (solutions on a grid); a repeated
+//! eigenvalue would mix eigenvectors.
 
 use super::error::{GeometryError, Result};
 use factorgraph::lie::exp_so3;
@@ -444,7 +449,8 @@ impl CubicSystemTemplate {
         Ok(a)
     }
 
-    /// The real solutions of `f_k(s) = 0`, `k = 0, 1, 2` (each polished by Newton's method).
+    /// The real solutions of `f_k(s) = 0`, `k = 0, 1, 2` (each polished by Newton's method and
+    /// kept when `|f_k(s)| ≤ 1e-8 max|coeff| (1 + |s|)³`).
     pub(crate) fn solve(&self, f_s: &[[f64; NUM_CUBIC]; 3]) -> Result<Vec<Vector3<f64>>> {
         let mut f = [[0.0; NUM_CUBIC]; 3];
         for k in 0..3 {
@@ -459,25 +465,20 @@ impl CubicSystemTemplate {
         if !a.iter().all(|v| v.is_finite()) {
             return Err(GeometryError::Numerical("non-finite action matrix"));
         }
-        let schur = nalgebra::Schur::try_new(a.clone(), 1e-14, 10_000).ok_or(
-            GeometryError::Numerical("Schur decomposition did not converge"),
-        )?;
-        let eig = schur.complex_eigenvalues();
-        let scale = eig.iter().fold(1.0_f64, |m, z| m.max(z.norm()));
         let mut out: Vec<Vector3<f64>> = Vec::new();
-        for z in eig.iter() {
-            if z.im.abs() > 1e-6 * scale.max(1.0) {
-                continue;
-            }
-            let Some(v) = eigenvector(&a, z.re) else {
-                continue;
-            };
+        for v in real_eigenvectors(&a)? {
             let [one, ix, iy, iz] = self.unit;
             if v[one].abs() < 1e-12 * v.amax() {
                 continue; // a solution at infinity
             }
             let s = Vector3::new(v[ix], v[iy], v[iz]) / v[one];
-            let s = self.rotation * polish(f, s);
+            let u = polish(f, s);
+            let scale = f.iter().flatten().fold(0.0_f64, |m, c| m.max(c.abs()));
+            let tol = 1e-8 * scale * (1.0 + u.norm()).powi(3);
+            if !(0..3).all(|k| evaluate(&f[k], &u).abs() <= tol) {
+                continue; // the real part of a complex pair that polished to nothing real
+            }
+            let s = self.rotation * u;
             if s.iter().all(|c| c.is_finite())
                 && !out
                     .iter()
@@ -488,6 +489,25 @@ impl CubicSystemTemplate {
         }
         Ok(out)
     }
+}
+
+/// Eigenvalues with `|Im λ| ≤ NEARLY_REAL (1 + |Re λ|)` are treated as real: a real root pair
+/// close to merging can show up as a complex pair with a small imaginary part; keeping its
+/// real part (then polished) costs a few extra candidates and loses no minimum.
+const NEARLY_REAL: f64 = 1e-2;
+
+/// Eigenvectors of the (nearly) real eigenvalues of `a`: eigenvalues from the real Schur form
+/// (nalgebra), each eigenvector by two steps of inverse iteration at the real part.
+fn real_eigenvectors(a: &DMatrix<f64>) -> Result<Vec<DVector<f64>>> {
+    let schur = nalgebra::Schur::try_new(a.clone(), 1e-14, 10_000).ok_or(
+        GeometryError::Numerical("Schur decomposition did not converge"),
+    )?;
+    let eig = schur.complex_eigenvalues();
+    Ok(eig
+        .iter()
+        .filter(|z| z.im.abs() <= NEARLY_REAL * (1.0 + z.re.abs()))
+        .filter_map(|z| eigenvector(a, z.re))
+        .collect())
 }
 
 /// Eigenvector of `a` for the (real) eigenvalue `lambda`, by two steps of inverse iteration.

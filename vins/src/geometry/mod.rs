@@ -67,7 +67,9 @@ pub mod relative_position_localization;
 mod test_util;
 pub mod triangulation;
 
-pub use dls_pnp::{dls_pnp, dls_pnp_refined, DlsMinimum, DlsOptions, DlsRefinement, DlsSolution};
+pub use dls_pnp::{
+    dls_pnp, dls_pnp_refined, DlsFrames, DlsMinimum, DlsOptions, DlsRefinement, DlsSolution,
+};
 pub use epnp::{epnp, epnp_refined};
 pub use error::{GeometryError, Result};
 pub use essential::{

@@ -572,7 +572,8 @@ mod tests {
             let rt = landmarks.map(|l| (l - pose.translation).norm());
             let rt1 = landmarks.map(|l| (l - next.translation).norm());
             let hyps = disambiguate_pose_2d(&landmarks, rt, rt1, &odo, &opts).unwrap();
-            assert!(hyps.len() <= 2 + usize::from(hyps.len() > 2));
+            // The truth and its mirror image; mixed pairs are rejected.
+            assert_eq!(hyps.len(), 2);
             let best = hyps
                 .iter()
                 .map(|h| {
