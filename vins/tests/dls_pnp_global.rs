@@ -70,7 +70,8 @@ fn dls_refined_reaches_the_global_reprojection_minimum() {
         for sigma_px in [0.0, 0.5, 1.0, 2.0] {
             for _ in 0..3 {
                 let (_cam, pw, obs) = scene(&mut rng, n, sigma_px);
-                let ours = dls_pnp_refined(&pw, &obs, &DlsOptions::default(), &refine, 4).unwrap();
+                let ours = dls_pnp_refined(&pw, &obs, &DlsOptions::default(), &refine, 4)
+                    .unwrap_or_else(|e| panic!("n {n} σ {sigma_px}: {e}"));
                 let mean_b: Vector3<f64> = obs
                     .iter()
                     .map(|o| o.normalize())

@@ -382,6 +382,49 @@ fn check_input(
         .collect()
 }
 
+/// Distinct minimum candidates (saddles and maxima of `J` on SO(3) dropped), polished on
+/// SO(3), with every point in front of the camera.
+fn select_minima(
+    reduced: &ReducedCost,
+    points_w: &[Vector3<f64>],
+    bearings: &[Vector3<f64>],
+    candidates: &mut [(Matrix3<f64>, f64)],
+    options: &DlsOptions,
+) -> Vec<DlsMinimum> {
+    candidates.sort_by(|a, b| a.1.total_cmp(&b.1));
+    // The same critical point is found in several frames: keep one copy; saddles and maxima
+    // are not minima.
+    let mut distinct: Vec<Matrix3<f64>> = Vec::with_capacity(candidates.len());
+    for &(c, _) in candidates.iter() {
+        if distinct.iter().any(|d| (d - c).norm() < 1e-6) || !reduced.is_minimum_candidate(&c) {
+            continue;
+        }
+        distinct.push(c);
+    }
+    let mut minima: Vec<DlsMinimum> = Vec::new();
+    for c in distinct {
+        let c = reduced.polish(c, options.polish_iterations);
+        let cost = reduced.cost(&c);
+        let t = reduced.translation(&c);
+        let in_front = points_w
+            .iter()
+            .zip(bearings)
+            .all(|(p, b)| b.dot(&(c * p + t)) > 0.0);
+        if !in_front {
+            continue;
+        }
+        let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(c));
+        if minima.iter().any(|m| m.pose.rotation.angle_to(&q) < 1e-7) {
+            continue;
+        }
+        minima.push(DlsMinimum {
+            pose: Se3::new(q, t),
+            cost,
+        });
+    }
+    minima
+}
+
 /// Globally optimal PnP (DLS, see the module docs): `T_cw` minimising the object-space error
 /// over all rotations, from `n ≥ 3` world points and their observations (unit bearings or
 /// normalised image coordinates `(x, y, 1)`). Errors: fewer than 3 points, mismatched
@@ -420,70 +463,39 @@ pub fn dls_pnp(
             Ok(())
         };
     let linear = match options.frames {
-        DlsFrames::Adaptive => reduced.linear_estimate(),
-        DlsFrames::FourFixed => None,
+        DlsFrames::Adaptive if points_w.len() >= 6 => reduced.linear_estimate(),
+        _ => None,
     };
-    match linear {
-        Some(q0) => {
-            solve_in(&q0, &mut candidates)?;
-            let best = candidates
-                .iter()
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .map(|b| b.0);
-            if let Some(best) = best {
-                // Beyond 120° from the frame (|s| > √3): solve again around that solution.
-                let angle = Rotation3::from_matrix_unchecked(best * q0.transpose()).angle();
-                if angle > 120f64.to_radians() {
-                    solve_in(&best, &mut candidates)?;
-                }
-            } else {
-                solve_in(&Matrix3::identity(), &mut candidates)?;
-            }
-        }
-        None => {
-            for d in [
-                [1.0, 1.0, 1.0],
-                [1.0, -1.0, -1.0],
-                [-1.0, 1.0, -1.0],
-                [-1.0, -1.0, 1.0],
-            ] {
-                solve_in(&Matrix3::from_diagonal(&Vector3::from(d)), &mut candidates)?;
-            }
-        }
-    }
-    if candidates.is_empty() {
-        return Err(last_error.unwrap_or(GeometryError::NoSolution));
-    }
-    candidates.sort_by(|a, b| a.1.total_cmp(&b.1));
-    // The same critical point is found in several frames: keep one copy; saddles and maxima
-    // are not minima.
-    let mut distinct: Vec<Matrix3<f64>> = Vec::with_capacity(candidates.len());
-    for (c, _) in candidates {
-        if distinct.iter().any(|d| (d - c).norm() < 1e-6) || !reduced.is_minimum_candidate(&c) {
-            continue;
-        }
-        distinct.push(c);
-    }
-    let mut minima: Vec<DlsMinimum> = Vec::new();
-    for c in distinct {
-        let c = reduced.polish(c, options.polish_iterations);
-        let cost = reduced.cost(&c);
-        let t = reduced.translation(&c);
-        let in_front = points_w
+    let mut minima = Vec::new();
+    if let Some(q0) = linear {
+        solve_in(&q0, &mut candidates)?;
+        let best = candidates
             .iter()
-            .zip(&bearings)
-            .all(|(p, b)| b.dot(&(c * p + t)) > 0.0);
-        if !in_front {
-            continue;
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|b| b.0);
+        if let Some(best) = best {
+            // Beyond 120° from the frame (|s| > √3): solve again around that solution.
+            let angle = Rotation3::from_matrix_unchecked(best * q0.transpose()).angle();
+            if angle > 120f64.to_radians() {
+                solve_in(&best, &mut candidates)?;
+            }
         }
-        let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(c));
-        if minima.iter().any(|m| m.pose.rotation.angle_to(&q) < 1e-7) {
-            continue;
+        minima = select_minima(&reduced, points_w, &bearings, &mut candidates, options);
+    }
+    if minima.is_empty() {
+        // No linear estimate, or nothing in front of the camera around it: the four frames.
+        for d in [
+            [1.0, 1.0, 1.0],
+            [1.0, -1.0, -1.0],
+            [-1.0, 1.0, -1.0],
+            [-1.0, -1.0, 1.0],
+        ] {
+            solve_in(&Matrix3::from_diagonal(&Vector3::from(d)), &mut candidates)?;
         }
-        minima.push(DlsMinimum {
-            pose: Se3::new(q, t),
-            cost,
-        });
+        if candidates.is_empty() {
+            return Err(last_error.unwrap_or(GeometryError::NoSolution));
+        }
+        minima = select_minima(&reduced, points_w, &bearings, &mut candidates, options);
     }
     minima.sort_by(|a, b| a.cost.total_cmp(&b.cost));
     let best = *minima.first().ok_or(GeometryError::NoSolution)?;
