@@ -9,10 +9,9 @@
 //!
 //! Camera: `f = 500 px`, principal point (320, 240); points `x, y ∈ [−2, 2]`, depth
 //! `z ∈ [4, 8]` in the camera frame, the camera at a uniformly random orientation in the world.
+//! Times are thread CPU time per call (µs), averaged over each (n, σ) group.
 // Example binary: printing and exiting on failure is the interface.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
-
-use std::time::Instant;
 
 use factorgraph::lie::Se3;
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
@@ -22,6 +21,32 @@ use serde_json::{json, Value};
 use vins::geometry::{dls_pnp, dls_pnp_refined, epnp_refined, DlsOptions, RefineOptions};
 
 const FOCAL: f64 = 500.0;
+
+/// CPU time of this thread in microseconds (`/proc/thread-self/schedstat`, first field in ns):
+/// wall-clock timings are meaningless on a shared, overloaded machine.
+fn cpu_micros() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse::<f64>().ok())
+        .map_or(f64::NAN, |ns| ns * 1e-3)
+}
+
+/// Mean CPU time (µs) per call of `f` over the scenes of a group, repeated until at least
+/// 50 ms of CPU time have been spent (the kernel's thread clock is coarse).
+fn batch_micros(
+    scenes: &[(Vec<Vector3<f64>>, Vec<Vector3<f64>>)],
+    mut f: impl FnMut(&[Vector3<f64>], &[Vector3<f64>]),
+) -> f64 {
+    let t0 = cpu_micros();
+    let mut calls = 0usize;
+    while cpu_micros() - t0 < 50_000.0 || calls == 0 {
+        for (pw, obs) in scenes {
+            f(pw, obs);
+            calls += 1;
+        }
+    }
+    (cpu_micros() - t0) / calls as f64
+}
 
 fn gauss(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = rng.random_range(1e-12..1.0);
@@ -87,6 +112,7 @@ fn main() {
     let dls_opts = DlsOptions::default();
     for n in [4usize, 6, 10, 20, 50, 100] {
         for sigma_px in [0.0, 0.5, 1.0, 2.0] {
+            let mut group = Vec::with_capacity(trials);
             for _ in 0..trials {
                 let r_cw = random_rotation(&mut rng);
                 let c_w = Vector3::new(gauss(&mut rng), gauss(&mut rng), gauss(&mut rng));
@@ -108,15 +134,10 @@ fn main() {
                         1.0,
                     ));
                 }
-                let t0 = Instant::now();
                 let dls = dls_pnp(&pw, &obs, &dls_opts).ok().map(|s| s.pose);
-                let t_dls = t0.elapsed().as_secs_f64() * 1e6;
-                let t0 = Instant::now();
                 let dls_ref = dls_pnp_refined(&pw, &obs, &dls_opts, &refine, 4)
                     .ok()
                     .map(|r| r.pose);
-                let t_dls_ref = t0.elapsed().as_secs_f64() * 1e6;
-                let t0 = Instant::now();
                 let epnp = epnp_refined(&pw, &obs, &refine).ok().map(|r| {
                     Se3::new(
                         UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
@@ -125,7 +146,6 @@ fn main() {
                         r.pose.translation,
                     )
                 });
-                let t_epnp = t0.elapsed().as_secs_f64() * 1e6;
                 let q = truth.rotation;
                 scenes.push(json!({
                     "n": n, "sigma_px": sigma_px, "focal": FOCAL, "cx": 320.0, "cy": 240.0,
@@ -134,11 +154,29 @@ fn main() {
                     "truth_q_wxyz": [q.w, q.i, q.j, q.k],
                     "truth_t": [truth.translation.x, truth.translation.y, truth.translation.z],
                     "results": [
-                        result("DLS", dls, t_dls, &truth, &pw, &obs),
-                        result("DLS + LM", dls_ref, t_dls_ref, &truth, &pw, &obs),
-                        result("EPnP + LM (ours)", epnp, t_epnp, &truth, &pw, &obs),
+                        result("DLS", dls, 0.0, &truth, &pw, &obs),
+                        result("DLS + LM", dls_ref, 0.0, &truth, &pw, &obs),
+                        result("EPnP + LM (ours)", epnp, 0.0, &truth, &pw, &obs),
                     ],
                 }));
+                group.push((pw, obs));
+            }
+            let times = [
+                batch_micros(&group, |p, o| {
+                    let _ = dls_pnp(p, o, &dls_opts);
+                }),
+                batch_micros(&group, |p, o| {
+                    let _ = dls_pnp_refined(p, o, &dls_opts, &refine, 4);
+                }),
+                batch_micros(&group, |p, o| {
+                    let _ = epnp_refined(p, o, &refine);
+                }),
+            ];
+            let start = scenes.len() - group.len();
+            for scene in &mut scenes[start..] {
+                for (k, t) in times.iter().enumerate() {
+                    scene["results"][k]["micros"] = json!(t);
+                }
             }
         }
     }
