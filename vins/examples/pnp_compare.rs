@@ -22,6 +22,9 @@ use vins::geometry::{dls_pnp, dls_pnp_refined, epnp_refined, DlsOptions, RefineO
 
 const FOCAL: f64 = 500.0;
 
+/// World points and their normalised observations.
+type Scene = (Vec<Vector3<f64>>, Vec<Vector3<f64>>);
+
 /// CPU time of this thread in microseconds (`/proc/thread-self/schedstat`, first field in ns):
 /// wall-clock timings are meaningless on a shared, overloaded machine.
 fn cpu_micros() -> f64 {
@@ -34,7 +37,7 @@ fn cpu_micros() -> f64 {
 /// Mean CPU time (µs) per call of `f` over the scenes of a group, repeated until at least
 /// 50 ms of CPU time have been spent (the kernel's thread clock is coarse).
 fn batch_micros(
-    scenes: &[(Vec<Vector3<f64>>, Vec<Vector3<f64>>)],
+    scenes: &[Scene],
     mut f: impl FnMut(&[Vector3<f64>], &[Vector3<f64>]),
 ) -> f64 {
     let t0 = cpu_micros();

@@ -262,7 +262,7 @@ impl CubicSystemTemplate {
 
     fn build() -> Result<Self> {
         let mono = monomials();
-        let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_d15);
+        let mut rng = ChaCha8Rng::seed_from_u64(0x05ee_dd15);
         let instances = [random_instance(&mut rng), random_instance(&mut rng)];
         // All products μ f_k, deg μ ≤ 4, in monomial columns.
         let mut products: Vec<(usize, [usize; NUM_CUBIC])> = Vec::new();
