@@ -36,10 +36,7 @@ fn cpu_micros() -> f64 {
 
 /// Mean CPU time (µs) per call of `f` over the scenes of a group, repeated until at least
 /// 50 ms of CPU time have been spent (the kernel's thread clock is coarse).
-fn batch_micros(
-    scenes: &[Scene],
-    mut f: impl FnMut(&[Vector3<f64>], &[Vector3<f64>]),
-) -> f64 {
+fn batch_micros(scenes: &[Scene], mut f: impl FnMut(&[Vector3<f64>], &[Vector3<f64>])) -> f64 {
     let t0 = cpu_micros();
     let mut calls = 0usize;
     while cpu_micros() - t0 < 50_000.0 || calls == 0 {

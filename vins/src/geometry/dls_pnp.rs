@@ -37,12 +37,12 @@
 //!   ([`DlsFrames::Adaptive`]) `Q` is the linear estimate of `C` when it is well defined (the
 //!   null vector of `M`, exact for noise-free data and `n ≥ 6`), so the solution sits near `s = 0` where the quartic is
 //!   least distorted, with a second solve around the best solution if it lies beyond 120°;
-//!   otherwise, and with [`DlsFrames::FourFixed`], it solves in the frames rotated by 180° about x, y and z as the DLS
-//!   paper does: since `tr(C) + Σ_k tr(C Q_kᵀ) = 0`, one of the four sees the solution within
+//!   otherwise, and with [`DlsFrames::FourFixed`], it solves in the frames rotated by 180°
+//!   about x, y and z as the DLS paper does: since `tr(C) + Σ_k tr(C Q_kᵀ) = 0`, one of the four sees the solution within
 //!   120° (`|s| ≤ √3`).
 //!
 //! [`dls_pnp_refined`] then minimises the reprojection error from every returned minimum on
-//! the project's solver ([`refine_pose`](super::refine_pose)) and keeps the best: the global
+//! the project's solver ([`refine_pose`]) and keeps the best: the global
 //! minimum of the reprojection cost (the object-space and reprojection optima differ slightly
 //! under noise).
 //!
