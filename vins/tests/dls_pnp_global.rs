@@ -12,10 +12,9 @@ use vins::geometry::{dls_pnp_refined, epnp_refined, refine_pose, DlsOptions, Pos
 
 const FOCAL: f64 = 500.0;
 
+/// Standard normal sample (the project's test helper).
 fn gauss(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random_range(1e-12..1.0);
-    let u2: f64 = rng.random_range(0.0..1.0);
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    factorgraph::testing::gaussian(rng, 1.0)
 }
 
 fn random_rotation(rng: &mut ChaCha8Rng) -> Matrix3<f64> {

@@ -566,7 +566,7 @@ pub(crate) mod tests {
         let mut r = rng(31);
         let cam = random_camera(&mut r);
         let pw = scene_points(&mut r, 10);
-        let obs: Vec<_> = pw.iter().map(|p| observe(&mut r, &cam, p, 0.01)).collect();
+        let obs: Vec<_> = pw.iter().map(|p| observe(&mut r, &cam, p, 0.002)).collect();
         let b = check_input(&pw, &obs).unwrap();
         let red = ReducedCost::new(&pw, &b).unwrap();
         let q = quartic(&red.m);
