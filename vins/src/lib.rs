@@ -2,6 +2,8 @@
 //!
 //! Built on `factorgraph`, `solvers` and `factors`.
 #![warn(missing_docs)]
+pub mod calibration;
+pub mod camera;
 pub mod dataset;
 pub mod geometry;
 pub mod sim;

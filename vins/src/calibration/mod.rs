@@ -1,0 +1,1 @@
+//! Camera calibration (placeholder during development).
