@@ -22,6 +22,8 @@
 //! | [`essential`] | normalised 8-point `E`, decomposition, cheirality, Sampson distance |
 //! | [`five_point`] | five-point `E` (action matrix, ≤ 10 solutions), RANSAC estimator |
 //! | [`fundamental`] | normalised 8-point `F`, RANSAC estimator |
+//! | [`homography`] | normalised DLT `H`, RANSAC estimator, refinement, decomposition |
+//! | [`planar_pnp`] | pose from a planar target (homography start + refinement) |
 //! | [`triangulation`] | DLT triangulation, parallax / depth checks, reprojection refinement |
 //! | [`p3p`](mod@p3p) | Lambda Twist P3P (≤ 4 solutions), PnP RANSAC estimator |
 //! | [`epnp`](mod@epnp) | EPnP (n ≥ 4, non-planar) |
@@ -43,6 +45,7 @@ pub mod error;
 pub mod essential;
 pub mod five_point;
 pub mod fundamental;
+pub mod homography;
 pub mod icp;
 pub mod kabsch;
 pub mod kdtree;
@@ -50,6 +53,7 @@ mod least_squares;
 mod linalg;
 pub mod localization2d;
 pub mod p3p;
+pub mod planar_pnp;
 pub mod polynomial;
 pub mod pose;
 pub mod pose_refinement;
@@ -66,6 +70,10 @@ pub use essential::{
 };
 pub use five_point::{essential_five_point, EssentialEstimator};
 pub use fundamental::{fundamental_8point, sampson_distance_fundamental, FundamentalEstimator};
+pub use homography::{
+    decompose_homography, homography_dlt, homography_transfer_error, refine_homography,
+    select_homography_decomposition, HomographyDecomposition, HomographyEstimator,
+};
 pub use icp::{icp_point_to_point, IcpOptions, IcpResult};
 pub use kabsch::{kabsch, umeyama, Similarity3};
 pub use kdtree::KdTree3;
@@ -74,6 +82,7 @@ pub use localization2d::{
     Pose2, RangeBearing,
 };
 pub use p3p::{p3p, PnPEstimator};
+pub use planar_pnp::{planar_pnp, PlanarPnP, PlanarPnPOptions};
 pub use pose::Pose;
 pub use pose_refinement::{refine_pose, reprojection_error, PoseRefinement, RefineOptions};
 pub use ransac::{ransac, required_iterations, RansacModel, RansacOptions, RansacResult};
