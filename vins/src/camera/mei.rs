@@ -133,10 +133,11 @@ impl ProjectionModel for Mei {
         })
     }
 
-    /// `ξ = 0` (the unified model reduces to a pinhole), no distortion.
+    /// `ξ = 1` and `γ = 2f` (CamOdoCal's start: near the axis `x/(z + ρ) ≈ x/(2z)`, so the
+    /// image scale matches the pinhole's), no distortion.
     fn from_pinhole(fx: f64, fy: f64, cx: f64, cy: f64, image_size: (u32, u32)) -> Self {
         Self {
-            intrinsics: [fx, fy, cx, cy, 0.0, 0.0, 0.0, 0.0, 0.0],
+            intrinsics: [2.0 * fx, 2.0 * fy, cx, cy, 1.0, 0.0, 0.0, 0.0, 0.0],
             image_size,
         }
     }

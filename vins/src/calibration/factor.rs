@@ -1,0 +1,94 @@
+//! The reprojection factor of calibration: a board corner observed in one view, with the
+//! camera's intrinsics estimated.
+//!
+//! ```text
+//! r = π(R(ω) X_b + t; θ) − uv          (2 residuals, pixels)
+//! ```
+//!
+//! Blocks: the intrinsics `θ` ([`ProjectionModel::NUM_INTRINSICS`], Euclidean) and the view
+//! pose `T_cb = [ω, t]` (board in camera: rotation vector `ω`, translation `t`, as OpenCV's
+//! `rvec`/`tvec`; 6, Euclidean). Jacobians are forward-mode jets of the model's one generic
+//! projection ([`ProjectionModel::project_generic`]), gradient-checked in the tests.
+
+use crate::camera::{KannalaBrandt, Mei, PinholeRadtan, ProjectionModel};
+use factorgraph::lie::angle_axis_rotate_point;
+use factorgraph::{AutoDiffCostFunction, CostFunction, CostFunctor, Scalar};
+use nalgebra::{Vector2, Vector3};
+use std::marker::PhantomData;
+use std::sync::Arc;
+
+/// Reprojection residual of a board corner (see the module docs).
+#[derive(Debug, Clone, Copy)]
+pub struct ReprojectionFactor<M> {
+    /// The corner in the board frame.
+    pub point_b: Vector3<f64>,
+    /// The detected pixel.
+    pub uv: Vector2<f64>,
+    model: PhantomData<fn() -> M>,
+}
+
+impl<M> ReprojectionFactor<M> {
+    /// A factor for corner `point_b` seen at `uv`.
+    pub fn new(point_b: Vector3<f64>, uv: Vector2<f64>) -> Self {
+        Self {
+            point_b,
+            uv,
+            model: PhantomData,
+        }
+    }
+}
+
+impl<M: ProjectionModel> CostFunctor for ReprojectionFactor<M> {
+    const NUM_RESIDUALS: usize = 2;
+    const PARAMETER_SIZES: &'static [usize] = &[M::NUM_INTRINSICS, 6];
+
+    fn evaluate<T: Scalar>(&self, p: &[&[T]], r: &mut [T]) -> bool {
+        let x = [
+            T::from_f64(self.point_b.x),
+            T::from_f64(self.point_b.y),
+            T::from_f64(self.point_b.z),
+        ];
+        let mut pc = [T::zero(); 3];
+        angle_axis_rotate_point(&p[1][0..3], &x, &mut pc);
+        for (c, t) in pc.iter_mut().zip(&p[1][3..6]) {
+            *c += *t;
+        }
+        let Some([u, v]) = M::project_generic(p[0], &pc) else {
+            return false;
+        };
+        r[0] = u - self.uv.x;
+        r[1] = v - self.uv.y;
+        true
+    }
+}
+
+/// A camera model that can be calibrated: it names the jet size of its reprojection factor.
+pub trait CalibrationModel: ProjectionModel + 'static {
+    /// The reprojection cost of one corner, differentiated with jets of size
+    /// `NUM_INTRINSICS + 6`.
+    fn reprojection_cost(point_b: Vector3<f64>, uv: Vector2<f64>) -> Arc<dyn CostFunction>;
+}
+
+impl CalibrationModel for PinholeRadtan {
+    fn reprojection_cost(point_b: Vector3<f64>, uv: Vector2<f64>) -> Arc<dyn CostFunction> {
+        Arc::new(AutoDiffCostFunction::<_, 15>::new(ReprojectionFactor::<
+            Self,
+        >::new(point_b, uv)))
+    }
+}
+
+impl CalibrationModel for KannalaBrandt {
+    fn reprojection_cost(point_b: Vector3<f64>, uv: Vector2<f64>) -> Arc<dyn CostFunction> {
+        Arc::new(AutoDiffCostFunction::<_, 14>::new(ReprojectionFactor::<
+            Self,
+        >::new(point_b, uv)))
+    }
+}
+
+impl CalibrationModel for Mei {
+    fn reprojection_cost(point_b: Vector3<f64>, uv: Vector2<f64>) -> Arc<dyn CostFunction> {
+        Arc::new(AutoDiffCostFunction::<_, 15>::new(ReprojectionFactor::<
+            Self,
+        >::new(point_b, uv)))
+    }
+}
