@@ -86,7 +86,10 @@ def main():
     ap.add_argument("--corners", help="read corners from this file instead of detecting")
     ap.add_argument("--repeat", type=int, default=5, help="timed calibration runs (median)")
     ap.add_argument("--json", help="write the results as JSON")
+    ap.add_argument("--threads", type=int, default=0, help="cv2.setNumThreads (0: OpenCV's default)")
     args = ap.parse_args()
+    if args.threads > 0:
+        cv2.setNumThreads(args.threads)
 
     if args.corners:
         size, (cols, rows, square), views = read_corners(args.corners)

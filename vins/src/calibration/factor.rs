@@ -92,3 +92,30 @@ impl CalibrationModel for Mei {
         >::new(point_b, uv)))
     }
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use factorgraph::testing::check_cost_function_jacobians;
+
+    fn check<M: CalibrationModel>(intrinsics: &[f64]) {
+        let pose = [0.2, -0.3, 0.1, -0.05, 0.04, 0.5];
+        for (p, uv) in [
+            (Vector3::new(0.03, 0.06, 0.0), Vector2::new(300.0, 200.0)),
+            (Vector3::new(0.15, 0.0, 0.0), Vector2::new(100.0, 400.0)),
+        ] {
+            let cost = M::reprojection_cost(p, uv);
+            let report =
+                check_cost_function_jacobians(cost.as_ref(), &[None, None], &[intrinsics, &pose], 1e-6);
+            assert!(report.ok, "{report:?}");
+        }
+    }
+
+    #[test]
+    fn jet_jacobians_match_numeric_differentiation() {
+        check::<PinholeRadtan>(&[536.0, 535.0, 342.0, 235.0, -0.26, -0.05, 0.0018, -0.0003, 0.25]);
+        check::<KannalaBrandt>(&[380.0, 379.0, 322.0, 241.0, 0.02, -0.01, 0.004, -0.001]);
+        check::<Mei>(&[300.0, 298.0, 322.0, 241.0, 0.9, -0.05, 0.01, 5e-4, -4e-4]);
+    }
+}

@@ -48,13 +48,14 @@ impl std::str::FromStr for CalibrationModelKind {
 pub struct CalibrationOptions {
     /// Maximum Levenberg–Marquardt iterations (default 100).
     pub max_iterations: usize,
-    /// Relative cost decrease that ends the solve (default 1e-15).
+    /// Relative cost decrease that ends the solve (default 1e-12).
     pub function_tolerance: f64,
-    /// Relative step size that ends the solve (default 1e-14).
+    /// Relative step size that ends the solve (default 1e-10).
     pub parameter_tolerance: f64,
-    /// Max-norm of the gradient that ends the solve (default 1e-12).
+    /// Max-norm of the gradient that ends the solve (default 1e-10).
     pub gradient_tolerance: f64,
-    /// Linear solver (default dense Schur: the view poses are eliminated, the intrinsics stay).
+    /// Linear solver (default dense normal Cholesky: `9 + 6·views` unknowns, measured
+    /// fastest on 13 views; dense Schur and sparse Cholesky also work).
     pub linear_solver: LinearSolverKind,
     /// Minimum corners for a view to be used (default 6).
     pub min_corners_per_view: usize,
@@ -66,10 +67,10 @@ impl Default for CalibrationOptions {
     fn default() -> Self {
         Self {
             max_iterations: 100,
-            function_tolerance: 1e-15,
-            parameter_tolerance: 1e-14,
-            gradient_tolerance: 1e-12,
-            linear_solver: LinearSolverKind::DenseSchur,
+            function_tolerance: 1e-12,
+            parameter_tolerance: 1e-10,
+            gradient_tolerance: 1e-10,
+            linear_solver: LinearSolverKind::DenseNormalCholesky,
             min_corners_per_view: 6,
             covariance: true,
         }

@@ -310,15 +310,18 @@ pub(crate) fn to_image_plane(v: &Vector3<f64>) -> Vector3<f64> {
 /// Sampson distance of a correspondence to the epipolar geometry of `E` (first-order
 /// geometric error on the normalised image plane):
 /// `(x2ᵀ E x1)² / ((E x1)₀² + (E x1)₁² + (Eᵀ x2)₀² + (Eᵀ x2)₁²)`, returned as its square
-/// root (same units as the normalised image coordinates, e.g. 1 px ≈ 1/f).
+/// root (same units as the normalised image coordinates, e.g. 1 px ≈ 1/f). `+∞` when the
+/// denominator vanishes (a zero matrix, or a point at both epipoles).
 pub fn sampson_distance(e: &Matrix3<f64>, x1: &Vector3<f64>, x2: &Vector3<f64>) -> f64 {
     let (p, q) = (to_image_plane(x1), to_image_plane(x2));
     let ep = e * p;
     let etq = e.transpose() * q;
     let num = q.dot(&ep);
     let den = ep.x * ep.x + ep.y * ep.y + etq.x * etq.x + etq.y * etq.y;
-    if den <= 0.0 {
-        return if num == 0.0 { 0.0 } else { f64::INFINITY };
+    // A zero (or rank-deficient at this point) matrix gives no first-order distance: report
+    // the correspondence as infinitely far rather than as a perfect fit.
+    if !(den > 0.0) {
+        return f64::INFINITY;
     }
     num.abs() / den.sqrt()
 }

@@ -96,6 +96,13 @@ pub fn p3p(points_w: &[Vector3<f64>], bearings: &[Vector3<f64>]) -> Result<Vec<P
         bearings[1].normalize(),
         bearings[2].normalize(),
     ];
+    // Coincident bearings cannot see distinct world points: any "solution" would be an
+    // artefact of round-off (at ~1e8 m).
+    for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+        if y[i].cross(&y[j]).norm() <= 1e-10 {
+            return Err(GeometryError::Degenerate("coincident bearings"));
+        }
+    }
     let x = points_w;
     let (d12, d13, d23) = (x[0] - x[1], x[0] - x[2], x[1] - x[2]);
     let (a12, a13, a23) = (d12.norm_squared(), d13.norm_squared(), d23.norm_squared());

@@ -92,9 +92,24 @@ fn check_views(poses: &[Pose], observations: &[Vector3<f64>]) -> Result<()> {
 }
 
 /// Linear (DLT) triangulation, see the module docs. Errors: fewer than 2 views, invalid
-/// input, or a point at infinity ([`GeometryError::Degenerate`]).
+/// input, coincident camera centres (zero baseline: every point on the ray fits) or a point
+/// at infinity ([`GeometryError::Degenerate`]).
 pub fn triangulate_dlt(poses: &[Pose], observations: &[Vector3<f64>]) -> Result<Vector3<f64>> {
     check_views(poses, observations)?;
+    let centres: Vec<Vector3<f64>> = poses
+        .iter()
+        .map(|p| -(p.rotation.transpose() * p.translation))
+        .collect();
+    let scale = centres.iter().map(|c| c.norm()).fold(1.0, f64::max);
+    let baseline = centres
+        .iter()
+        .map(|c| (c - centres[0]).norm())
+        .fold(0.0, f64::max);
+    if baseline <= 1e-12 * scale {
+        return Err(GeometryError::Degenerate(
+            "coincident camera centres (zero baseline)",
+        ));
+    }
     let mut a = DMatrix::zeros(3 * poses.len(), 4);
     for (i, (pose, f)) in poses.iter().zip(observations).enumerate() {
         let s = skew(&f.normalize());
@@ -140,7 +155,7 @@ pub fn depth_along_ray(pose: &Pose, observation: &Vector3<f64>, point: &Vector3<
 }
 
 /// DLT triangulation with parallax and cheirality checks and optional reprojection
-/// refinement. Errors: [`GeometryError::InsufficientParallax`] if the parallax is below
+/// refinement (skipped, with `check_depth: false`, for a point behind a camera). Errors: [`GeometryError::InsufficientParallax`] if the parallax is below
 /// `options.min_parallax_deg`, [`GeometryError::NegativeDepth`] if `check_depth` and the
 /// point is behind a camera, plus the errors of [`triangulate_dlt`] / [`refine_point`].
 pub fn triangulate(
@@ -167,7 +182,10 @@ pub fn triangulate(
     if options.check_depth && depths_of(&point).iter().any(|d| *d <= 0.0) {
         return Err(GeometryError::NegativeDepth);
     }
-    if options.refine {
+    // The reprojection error is not defined for a point behind a camera: without the depth
+    // check such a DLT point is returned unrefined instead of failing.
+    let in_front = depths_of(&point).iter().all(|d| *d > 0.0);
+    if options.refine && in_front {
         point = refine_point(poses, observations, &point, options.max_iterations)?;
     }
     let depths = depths_of(&point);
