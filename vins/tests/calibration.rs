@@ -1,6 +1,8 @@
 //! Calibration against OpenCV on its own chessboard samples, and synthetic recovery of known
 //! intrinsics for every camera model.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
+// The OpenCV numbers are pinned as printed (`%.17g`).
+#![allow(clippy::excessive_precision)]
 
 use factorgraph::lie::{exp_so3, Se3};
 use nalgebra::{Vector2, Vector3};
@@ -28,15 +30,23 @@ const OPENCV_INTRINSICS: [f64; 9] = [
     0.2521798275985902,
 ];
 const OPENCV_STD: [f64; 9] = [
-    0.926403, 0.970284, 0.96988, 1.06878, 0.0116195, 0.0906739, 0.000234902, 0.000297382,
+    0.926403,
+    0.970284,
+    0.96988,
+    1.06878,
+    0.0116195,
+    0.0906739,
+    0.000234902,
+    0.000297382,
     0.197152,
 ];
 
 #[test]
 fn matches_opencv_calibrate_camera_on_its_chessboard_samples() {
-    let corners =
-        CornerFile::read(factorgraph::testing::bundled_data("calib/opencv_left_corners.txt"))
-            .unwrap();
+    let corners = CornerFile::read(factorgraph::testing::bundled_data(
+        "calib/opencv_left_corners.txt",
+    ))
+    .unwrap();
     assert_eq!(corners.views.len(), 13);
     let res = calibrate_kind(
         CalibrationModelKind::PinholeRadtan,
@@ -51,17 +61,35 @@ fn matches_opencv_calibrate_camera_on_its_chessboard_samples() {
     );
     for i in 0..4 {
         let rel = ((res.intrinsics[i] - OPENCV_INTRINSICS[i]) / OPENCV_INTRINSICS[i]).abs();
-        assert!(rel < 1e-5, "{}: {} vs {}", res.intrinsic_names[i], res.intrinsics[i], OPENCV_INTRINSICS[i]);
+        assert!(
+            rel < 1e-5,
+            "{}: {} vs {}",
+            res.intrinsic_names[i],
+            res.intrinsics[i],
+            OPENCV_INTRINSICS[i]
+        );
     }
     for i in 4..9 {
         // Distortion: same minimum to within its own uncertainty's 1e-3.
         let d = (res.intrinsics[i] - OPENCV_INTRINSICS[i]).abs();
-        assert!(d < 1e-3 * OPENCV_STD[i], "{}: {} vs {}", res.intrinsic_names[i], res.intrinsics[i], OPENCV_INTRINSICS[i]);
+        assert!(
+            d < 1e-3 * OPENCV_STD[i],
+            "{}: {} vs {}",
+            res.intrinsic_names[i],
+            res.intrinsics[i],
+            OPENCV_INTRINSICS[i]
+        );
     }
     for i in 0..9 {
         // OpenCV prints 6 significant digits.
         let rel = ((res.std_devs[i] - OPENCV_STD[i]) / OPENCV_STD[i]).abs();
-        assert!(rel < 1e-4, "std {}: {} vs {}", res.intrinsic_names[i], res.std_devs[i], OPENCV_STD[i]);
+        assert!(
+            rel < 1e-4,
+            "std {}: {} vs {}",
+            res.intrinsic_names[i],
+            res.std_devs[i],
+            OPENCV_STD[i]
+        );
     }
 }
 
@@ -129,7 +157,11 @@ fn check_recovery(kind: CalibrationModelKind, truth: &dyn CameraModel, seed: u64
     let n = res.intrinsics.len() + 6 * corners.views.len();
     let dof = (m - n) as f64;
     let chi2 = res.residual_variance * dof / (sigma * sigma);
-    assert!((chi2 - dof).abs() < 5.0 * (2.0 * dof).sqrt(), "{}: χ² {chi2} dof {dof}", res.model);
+    assert!(
+        (chi2 - dof).abs() < 5.0 * (2.0 * dof).sqrt(),
+        "{}: χ² {chi2} dof {dof}",
+        res.model
+    );
     // Every intrinsic within 4.5 of its standard deviations (9 parameters: P(any > 4.5σ) ≈ 6e-5).
     for (i, name) in res.intrinsic_names.iter().enumerate() {
         let z = (res.intrinsics[i] - truth.intrinsics()[i]) / res.std_devs[i];
@@ -188,4 +220,3 @@ fn synthetic_mei_recovers_known_intrinsics() {
     .unwrap();
     check_recovery(CalibrationModelKind::Mei, &truth, 23, 1.2);
 }
-

@@ -91,7 +91,9 @@ fn report(res: &CalibrationResult, file: &Path, solve_time_s: f64, repeat: usize
         res.total_time_s
     );
     if !quiet {
-        println!("view  corners  rms_px     rotation_vector (rad)            translation (board units)");
+        println!(
+            "view  corners  rms_px     rotation_vector (rad)            translation (board units)"
+        );
         for v in &res.views {
             let w = factorgraph::lie::log_so3(&v.camera_from_board.rotation);
             let t = v.camera_from_board.translation;
@@ -162,7 +164,12 @@ fn residual_svg(res: &CalibrationResult, path: &Path) -> Result<(), Box<dyn std:
     root.fill(&WHITE)?;
     let (left, right) = root.split_horizontally(550);
     let n = res.views.len();
-    let max_rms = res.views.iter().map(|v| v.rms_px).fold(0.0, f64::max).max(1e-9);
+    let max_rms = res
+        .views
+        .iter()
+        .map(|v| v.rms_px)
+        .fold(0.0, f64::max)
+        .max(1e-9);
     let mut bars = ChartBuilder::on(&left)
         .caption(
             format!("per-view RMS ({}; total {:.4} px)", res.model, res.rms_px),
@@ -235,7 +242,10 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let solve_time_s = median(&mut times);
     report(&res, &file, solve_time_s, repeat, args.quiet);
     if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_string_pretty(&json_report(&res, solve_time_s))?)?;
+        std::fs::write(
+            path,
+            serde_json::to_string_pretty(&json_report(&res, solve_time_s))?,
+        )?;
     }
     if let Some(path) = &args.plot {
         residual_svg(&res, path)?;

@@ -42,7 +42,7 @@ struct ViewData {
 /// 1. per view (at least [`CalibrationOptions::min_corners_per_view`] corners) the DLT
 ///    homography board → pixels; Zhang's closed form gives `fx, fy, cx, cy`
 ///    ([`zhang_intrinsics`]);
-/// 2. per view, [`planar_pnp`] on `K⁻¹`-normalised corners gives `T_cb`;
+/// 2. per view, [`planar_pnp()`] on `K⁻¹`-normalised corners gives `T_cb`;
 /// 3. all intrinsics of `M` (started by [`ProjectionModel::from_pinhole`](crate::camera::ProjectionModel::from_pinhole))
 ///    and all poses are refined jointly on `½ Σ ‖π(T_cb X; θ) − uv‖²` with
 ///    [`solvers::solve`];
@@ -96,7 +96,7 @@ pub fn calibrate<M: CalibrationModel>(
     // 3. Joint refinement.
     let camera0 = M::from_pinhole(k.0, k.1, k.2, k.3, corners.image_size);
     let mut problem = Problem::new();
-    let intrinsics = problem.add_parameter_block(camera0.intrinsics_slice());
+    let intrinsics = problem.add_parameter_block(camera0.intrinsics());
     let mut pose_blocks: Vec<ParameterBlockId> = Vec::with_capacity(views.len());
     for (v, pose) in views.iter().zip(&poses) {
         let w = log_so3(&pose.rotation);
@@ -140,12 +140,15 @@ pub fn calibrate<M: CalibrationModel>(
         let x = problem
             .parameter_values(*block)
             .map_err(|e| CalibrationError::Solver(e.to_string()))?;
-        let pose = Se3::new(exp_so3(&Vector3::new(x[0], x[1], x[2])), Vector3::new(x[3], x[4], x[5]));
+        let pose = Se3::new(
+            exp_so3(&Vector3::new(x[0], x[1], x[2])),
+            Vector3::new(x[3], x[4], x[5]),
+        );
         let mut residuals = Vec::with_capacity(v.points.len());
         let mut sum = 0.0;
         for ((id, p), uv) in v.ids.iter().zip(&v.points).zip(&v.pixels) {
             let q = pose.act(p);
-            let r = match M::project_generic(camera.intrinsics_slice(), &[q.x, q.y, q.z]) {
+            let r = match M::project_generic(camera.intrinsics(), &[q.x, q.y, q.z]) {
                 Some([u, w]) => Vector2::new(u - uv.x, w - uv.y),
                 None => Vector2::new(f64::INFINITY, f64::INFINITY),
             };
@@ -193,8 +196,8 @@ pub fn calibrate<M: CalibrationModel>(
         Vec::new()
     };
     Ok(CalibrationResult {
-        model: camera.model_name_static(),
-        intrinsic_names: camera.intrinsic_names_static().to_vec(),
+        model: camera.model_name(),
+        intrinsic_names: camera.intrinsic_names().to_vec(),
         intrinsics: theta,
         std_devs,
         views: view_results,
@@ -207,23 +210,4 @@ pub fn calibrate<M: CalibrationModel>(
         solve_time_s,
         total_time_s: start_all.elapsed().as_secs_f64(),
     })
-}
-
-/// Small adapters so that the generic code can call the object-safe [`CameraModel`](crate::camera::CameraModel) methods.
-trait ModelAccess {
-    fn intrinsics_slice(&self) -> &[f64];
-    fn model_name_static(&self) -> &'static str;
-    fn intrinsic_names_static(&self) -> &'static [&'static str];
-}
-
-impl<M: CalibrationModel> ModelAccess for M {
-    fn intrinsics_slice(&self) -> &[f64] {
-        crate::camera::CameraModel::intrinsics(self)
-    }
-    fn model_name_static(&self) -> &'static str {
-        crate::camera::CameraModel::model_name(self)
-    }
-    fn intrinsic_names_static(&self) -> &'static [&'static str] {
-        crate::camera::CameraModel::intrinsic_names(self)
-    }
 }

@@ -107,11 +107,16 @@ impl CornerFile {
                 s.parse::<f64>()
                     .ok()
                     .filter(|v| v.is_finite())
-                    .ok_or_else(|| err(line, format!("{what}: expected a finite number, got `{s}`")))
+                    .ok_or_else(|| {
+                        err(line, format!("{what}: expected a finite number, got `{s}`"))
+                    })
             };
             let int = |s: &str, what: &str| -> Result<usize, CalibrationError> {
                 s.parse::<usize>().map_err(|_| {
-                    err(line, format!("{what}: expected a non-negative integer, got `{s}`"))
+                    err(
+                        line,
+                        format!("{what}: expected a non-negative integer, got `{s}`"),
+                    )
                 })
             };
             match tok[0] {
@@ -140,7 +145,10 @@ impl CornerFile {
                     let rows = int(tok[2], "ROWS")?;
                     let square = num(tok[3], "SQUARE")?;
                     if cols < 2 || rows < 2 || !(square > 0.0) {
-                        return Err(err(line, "board needs COLS, ROWS ≥ 2 and SQUARE > 0".into()));
+                        return Err(err(
+                            line,
+                            "board needs COLS, ROWS ≥ 2 and SQUARE > 0".into(),
+                        ));
                     }
                     board = Some(Board { cols, rows, square });
                 }

@@ -71,25 +71,25 @@ pub trait CalibrationModel: ProjectionModel + 'static {
 
 impl CalibrationModel for PinholeRadtan {
     fn reprojection_cost(point_b: Vector3<f64>, uv: Vector2<f64>) -> Arc<dyn CostFunction> {
-        Arc::new(AutoDiffCostFunction::<_, 15>::new(ReprojectionFactor::<
-            Self,
-        >::new(point_b, uv)))
+        Arc::new(AutoDiffCostFunction::<_, 15>::new(
+            ReprojectionFactor::<Self>::new(point_b, uv),
+        ))
     }
 }
 
 impl CalibrationModel for KannalaBrandt {
     fn reprojection_cost(point_b: Vector3<f64>, uv: Vector2<f64>) -> Arc<dyn CostFunction> {
-        Arc::new(AutoDiffCostFunction::<_, 14>::new(ReprojectionFactor::<
-            Self,
-        >::new(point_b, uv)))
+        Arc::new(AutoDiffCostFunction::<_, 14>::new(
+            ReprojectionFactor::<Self>::new(point_b, uv),
+        ))
     }
 }
 
 impl CalibrationModel for Mei {
     fn reprojection_cost(point_b: Vector3<f64>, uv: Vector2<f64>) -> Arc<dyn CostFunction> {
-        Arc::new(AutoDiffCostFunction::<_, 15>::new(ReprojectionFactor::<
-            Self,
-        >::new(point_b, uv)))
+        Arc::new(AutoDiffCostFunction::<_, 15>::new(
+            ReprojectionFactor::<Self>::new(point_b, uv),
+        ))
     }
 }
 
@@ -106,15 +106,21 @@ mod tests {
             (Vector3::new(0.15, 0.0, 0.0), Vector2::new(100.0, 400.0)),
         ] {
             let cost = M::reprojection_cost(p, uv);
-            let report =
-                check_cost_function_jacobians(cost.as_ref(), &[None, None], &[intrinsics, &pose], 1e-6);
+            let report = check_cost_function_jacobians(
+                cost.as_ref(),
+                &[None, None],
+                &[intrinsics, &pose],
+                1e-6,
+            );
             assert!(report.ok, "{report:?}");
         }
     }
 
     #[test]
     fn jet_jacobians_match_numeric_differentiation() {
-        check::<PinholeRadtan>(&[536.0, 535.0, 342.0, 235.0, -0.26, -0.05, 0.0018, -0.0003, 0.25]);
+        check::<PinholeRadtan>(&[
+            536.0, 535.0, 342.0, 235.0, -0.26, -0.05, 0.0018, -0.0003, 0.25,
+        ]);
         check::<KannalaBrandt>(&[380.0, 379.0, 322.0, 241.0, 0.02, -0.01, 0.004, -0.001]);
         check::<Mei>(&[300.0, 298.0, 322.0, 241.0, 0.9, -0.05, 0.01, 5e-4, -4e-4]);
     }

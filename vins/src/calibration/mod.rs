@@ -4,7 +4,7 @@
 //!
 //! 1. **Closed-form start** ([`zhang`]): the DLT homography of every view (board plane → pixels),
 //!    Zhang's linear solution for `fx, fy, cx, cy` (zero skew), then the pose `T_cb` of every
-//!    view by planar PnP ([`planar_pnp`](crate::geometry::planar_pnp)).
+//!    view by planar PnP ([`planar_pnp`](crate::geometry::planar_pnp())).
 //! 2. **Joint refinement**: one intrinsics block (any model of [`crate::camera`], distortion
 //!    started at zero) and one `[ω, t]` block per view; one [`ReprojectionFactor`] per corner,
 //!    `r = π(R(ω) X_b + t; θ) − uv` (pixels), differentiated with jets; minimised by

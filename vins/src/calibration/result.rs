@@ -3,7 +3,6 @@
 use factorgraph::lie::Se3;
 use nalgebra::Vector2;
 
-
 /// One view of the calibration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ViewResult {
@@ -48,4 +47,3 @@ pub struct CalibrationResult {
     /// Wall time of everything: initialisation, refinement, covariance (s).
     pub total_time_s: f64,
 }
-

@@ -66,8 +66,8 @@ pub(crate) fn project_f64<C: ProjectionModel>(
     if !(p_c.x.is_finite() && p_c.y.is_finite() && p_c.z.is_finite()) {
         return Err(outside);
     }
-    let [u, v] = C::project_generic(camera.intrinsics(), &[p_c.x, p_c.y, p_c.z])
-        .ok_or(outside.clone())?;
+    let [u, v] =
+        C::project_generic(camera.intrinsics(), &[p_c.x, p_c.y, p_c.z]).ok_or(outside.clone())?;
     if !(u.is_finite() && v.is_finite()) {
         return Err(outside);
     }

@@ -81,13 +81,8 @@ impl CameraModel for Mei {
         let [g1, g2, u0, v0, xi, k1, k2, p1, p2] = self.intrinsics;
         let xd = (uv.x - u0) / g1;
         let yd = (uv.y - v0) / g2;
-        let (x, y) = undistort_radtan(
-            NAME,
-            &[k1, k2, p1, p2, 0.0],
-            xd,
-            yd,
-            g1.abs().max(g2.abs()),
-        )?;
+        let (x, y) =
+            undistort_radtan(NAME, &[k1, k2, p1, p2, 0.0], xd, yd, g1.abs().max(g2.abs()))?;
         let r2 = x * x + y * y;
         let disc = 1.0 + (1.0 - xi * xi) * r2;
         if !(disc >= 0.0) {

@@ -20,7 +20,7 @@
 //! | [`KannalaBrandt`] | `KANNALA_BRANDT` | `mu mv u0 v0 k2 k3 k4 k5` (equidistant fisheye) |
 //! | [`Mei`] | `MEI` | `gamma1 gamma2 u0 v0 xi k1 k2 p1 p2` (unified projection + radtan) |
 //!
-//! Every projection is written once, generic over [`Scalar`](factorgraph::Scalar)
+//! Every projection is written once, generic over [`Scalar`]
 //! ([`ProjectionModel::project_generic`]), so that the same code gives `f64` pixels, the
 //! Jacobians of [`CameraModel::project_with_jacobians`] (forward-mode jets) and the residuals of
 //! the calibration factors.

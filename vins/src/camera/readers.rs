@@ -47,7 +47,10 @@ pub fn parse_camera_yaml(text: &str, file: &str) -> Result<Camera, CameraError> 
     let model = model_node.as_str().map_err(e)?;
     let size = (
         doc.require("image_width").map_err(e)?.as_u32().map_err(e)?,
-        doc.require("image_height").map_err(e)?.as_u32().map_err(e)?,
+        doc.require("image_height")
+            .map_err(e)?
+            .as_u32()
+            .map_err(e)?,
     );
     let values = |section: &str, keys: &[&str]| -> Result<Vec<f64>, CameraError> {
         let node = doc.require(section).map_err(e)?;
@@ -84,8 +87,16 @@ pub fn parse_camera_yaml(text: &str, file: &str) -> Result<Camera, CameraError> 
             let d = values("distortion_parameters", &["k1", "k2", "p1", "p2"])?;
             let p = values("projection_parameters", &["gamma1", "gamma2", "u0", "v0"])?;
             Camera::Mei(
-                Mei::new(xi[0], [d[0], d[1], d[2], d[3]], p[0], p[1], p[2], p[3], size)
-                    .map_err(invalid)?,
+                Mei::new(
+                    xi[0],
+                    [d[0], d[1], d[2], d[3]],
+                    p[0],
+                    p[1],
+                    p[2],
+                    p[3],
+                    size,
+                )
+                .map_err(invalid)?,
             )
         }
         other => {
@@ -142,7 +153,11 @@ pub fn read_euroc_sensor_yaml(path: impl AsRef<Path>) -> Result<EurocCameraSenso
     let doc = yaml::parse(&text).map_err(e)?;
     let model = doc.require("camera_model").map_err(e)?;
     if model.as_str().map_err(e)? != "pinhole" {
-        return Err(at(&file, model.line, "only camera_model: pinhole is supported"));
+        return Err(at(
+            &file,
+            model.line,
+            "only camera_model: pinhole is supported",
+        ));
     }
     let intr_node = doc.require("intrinsics").map_err(e)?;
     let intr = intr_node.as_f64_vec().map_err(e)?;
@@ -215,7 +230,11 @@ fn camera_from_kalibr_like(
         if v.len() == n {
             Ok(())
         } else {
-            Err(at(file, l, format!("{what} needs {n} values, got {}", v.len())))
+            Err(at(
+                file,
+                l,
+                format!("{what} needs {n} values, got {}", v.len()),
+            ))
         }
     };
     let invalid = |err: CameraError| at(file, line, err.to_string());

@@ -108,7 +108,11 @@ fn lift_project_round_trip_over_the_whole_image() {
             }
         }
         assert_eq!(lifted, total);
-        assert!(worst < 1e-10, "{}: worst round trip {worst:e} px", cam.model_name());
+        assert!(
+            worst < 1e-10,
+            "{}: worst round trip {worst:e} px",
+            cam.model_name()
+        );
     }
 }
 
@@ -256,9 +260,10 @@ fn reads_vins_mono_configs_and_euroc_sensor_yaml() {
     assert_eq!(sensor.camera, Camera::PinholeRadtan(euroc_cam0()));
     assert_eq!(sensor.rate_hz, 20.0);
     let t = sensor.body_from_sensor;
-    assert!((t.translation - Vector3::new(-0.0216401454975, -0.064676986768, 0.00981073058949))
-        .norm()
-        < 1e-15);
+    assert!(
+        (t.translation - Vector3::new(-0.0216401454975, -0.064676986768, 0.00981073058949)).norm()
+            < 1e-15
+    );
     let r = t.rotation.to_rotation_matrix();
     assert!((r[(0, 1)] - -0.999880929698).abs() < 1e-9);
 }

@@ -105,9 +105,12 @@ impl YamlNode {
     /// The scalar as a non-negative integer.
     pub fn as_u32(&self) -> Result<u32, YamlError> {
         let s = self.as_str()?;
-        s.trim()
-            .parse::<u32>()
-            .or_else(|_| err(self.line, format!("expected a non-negative integer, got `{s}`")))
+        s.trim().parse::<u32>().or_else(|_| {
+            err(
+                self.line,
+                format!("expected a non-negative integer, got `{s}`"),
+            )
+        })
     }
 
     /// A sequence of numbers (flow `[…]` or block).
@@ -539,13 +542,27 @@ mod tests {
     fn opencv_header_tags_and_multiline_flow() {
         let text = "%YAML:1.0\n# c\nmodel_type: PINHOLE  # trailing\nname: \"a # b\"\nm: !!opencv-matrix\n   rows: 2\n   cols: 2\n   dt: d\n   data: [1, 2,\n      3, 4e-1]\nnested:\n  a: 1\n  b: [x, 'y']\n";
         let doc = parse(text).unwrap();
-        assert_eq!(doc.require("model_type").unwrap().as_str().unwrap(), "PINHOLE");
+        assert_eq!(
+            doc.require("model_type").unwrap().as_str().unwrap(),
+            "PINHOLE"
+        );
         assert_eq!(doc.require("name").unwrap().as_str().unwrap(), "a # b");
         let m = doc.require("m").unwrap();
         assert_eq!(m.tag.as_deref(), Some("!!opencv-matrix"));
-        assert_eq!(m.as_opencv_matrix().unwrap(), (2, 2, vec![1.0, 2.0, 3.0, 0.4]));
+        assert_eq!(
+            m.as_opencv_matrix().unwrap(),
+            (2, 2, vec![1.0, 2.0, 3.0, 0.4])
+        );
         assert_eq!(m.line, 6);
-        assert_eq!(doc.require("nested").unwrap().require("a").unwrap().as_f64().unwrap(), 1.0);
+        assert_eq!(
+            doc.require("nested")
+                .unwrap()
+                .require("a")
+                .unwrap()
+                .as_f64()
+                .unwrap(),
+            1.0
+        );
     }
 
     #[test]
@@ -557,7 +574,10 @@ mod tests {
             cam.require("T_cam_imu").unwrap().as_f64_rows().unwrap(),
             (2, vec![1.0, 0.0, 0.0, 1.0])
         );
-        assert_eq!(cam.require("intrinsics").unwrap().as_f64_vec().unwrap(), vec![1.0, 2.0]);
+        assert_eq!(
+            cam.require("intrinsics").unwrap().as_f64_vec().unwrap(),
+            vec![1.0, 2.0]
+        );
         let YamlValue::Sequence(items) = &cam.require("list").unwrap().value else {
             panic!("not a sequence");
         };
@@ -575,6 +595,9 @@ mod tests {
         assert_eq!(doc.require("y").unwrap().as_f64().unwrap_err().line, 2);
         assert_eq!(doc.require("z").unwrap_err().line, 1);
         let m = parse("m:\n  rows: 2\n  cols: 2\n  data: [1]\n").unwrap();
-        assert_eq!(m.require("m").unwrap().as_opencv_matrix().unwrap_err().line, 4);
+        assert_eq!(
+            m.require("m").unwrap().as_opencv_matrix().unwrap_err().line,
+            4
+        );
     }
 }

@@ -15,7 +15,7 @@
 //!
 //! * [`homography_dlt`]: Hartley's normalised DLT (each point set translated to its centroid
 //!   and scaled to mean distance √2, `A h = 0` solved by SVD, `H = T2⁻¹ Ĥ T1`).
-//! * [`HomographyEstimator`]: 4-point samples in [`ransac`](super::ransac), residual the
+//! * [`HomographyEstimator`]: 4-point samples in [`ransac`](super::ransac()), residual the
 //!   transfer error `|π(H x1) − x2|`, refit = DLT on the inliers refined with a Huber loss.
 //! * [`refine_homography`]: minimises `½ Σ ρ(|π(H x1) − x2|²)` over `H` on the unit sphere of
 //!   ℝ⁹ ([`SphereManifold`], so no entry is fixed to 1) with [`solvers::solve`].
@@ -42,7 +42,17 @@ fn normalization(points: &[Vector2<f64>]) -> Result<Matrix3<f64>> {
         return Err(GeometryError::Degenerate("all points coincide"));
     }
     let s = std::f64::consts::SQRT_2 / mean;
-    Ok(Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0))
+    Ok(Matrix3::new(
+        s,
+        0.0,
+        -s * c.x,
+        0.0,
+        s,
+        -s * c.y,
+        0.0,
+        0.0,
+        1.0,
+    ))
 }
 
 fn check_pairs(x1: &[Vector2<f64>], x2: &[Vector2<f64>], needed: usize) -> Result<()> {
@@ -58,7 +68,11 @@ fn check_pairs(x1: &[Vector2<f64>], x2: &[Vector2<f64>], needed: usize) -> Resul
             got: x1.len(),
         });
     }
-    if !x1.iter().chain(x2).all(|p| p.x.is_finite() && p.y.is_finite()) {
+    if !x1
+        .iter()
+        .chain(x2)
+        .all(|p| p.x.is_finite() && p.y.is_finite())
+    {
         return Err(GeometryError::InvalidInput("non-finite point"));
     }
     Ok(())
@@ -325,7 +339,9 @@ pub fn decompose_homography(h: &Matrix3<f64>) -> Result<Vec<HomographyDecomposit
         let n = v * np;
         // The reconstruction must match ±H/d2 (fixes the overall sign).
         let rec = r + t * n.transpose();
-        if (rec - target).norm() > 1e-6 * target.norm() && (rec + target).norm() > 1e-6 * target.norm() {
+        if (rec - target).norm() > 1e-6 * target.norm()
+            && (rec + target).norm() > 1e-6 * target.norm()
+        {
             return;
         }
         let (t, n) = if n.z < 0.0 { (-t, -n) } else { (t, n) };
@@ -404,10 +420,17 @@ mod tests {
     use rand_distr::{Distribution, Normal};
 
     /// A plane `nᵀ X1 = d` seen by two cameras; returns (H, R, t, n, d, x1, x2).
-    fn scene(
-        rng: &mut ChaCha8Rng,
-        n_points: usize,
-    ) -> (Matrix3<f64>, Se3, Vector3<f64>, f64, Vec<Vector2<f64>>, Vec<Vector2<f64>>) {
+    /// (H, T_21, n, d, x1, x2).
+    type Scene = (
+        Matrix3<f64>,
+        Se3,
+        Vector3<f64>,
+        f64,
+        Vec<Vector2<f64>>,
+        Vec<Vector2<f64>>,
+    );
+
+    fn scene(rng: &mut ChaCha8Rng, n_points: usize) -> Scene {
         let axis = Vector3::new(
             rng.random_range(-1.0..1.0),
             rng.random_range(-1.0..1.0),
@@ -430,7 +453,11 @@ mod tests {
         let mut x1 = Vec::new();
         let mut x2 = Vec::new();
         while x1.len() < n_points {
-            let ray = Vector3::new(rng.random_range(-0.5..0.5), rng.random_range(-0.4..0.4), 1.0);
+            let ray = Vector3::new(
+                rng.random_range(-0.5..0.5),
+                rng.random_range(-0.4..0.4),
+                1.0,
+            );
             let x_1 = ray * (d / n.dot(&ray));
             let x_2 = pose.act(&x_1);
             if x_2.z <= 0.1 {
@@ -453,7 +480,9 @@ mod tests {
             let min = homography_dlt(&x1[..4], &x2[..4]).unwrap();
             assert!((min - h).norm() < 1e-9);
         }
-        let line: Vec<_> = (0..6).map(|i| Vector2::new(i as f64, 2.0 * i as f64)).collect();
+        let line: Vec<_> = (0..6)
+            .map(|i| Vector2::new(i as f64, 2.0 * i as f64))
+            .collect();
         assert!(matches!(
             homography_dlt(&line, &line),
             Err(GeometryError::Degenerate(_))
@@ -555,7 +584,9 @@ mod tests {
             });
             assert!(ok);
         }
-        let rot = Matrix3::from(factorgraph::lie::exp_so3(&Vector3::new(0.1, 0.2, 0.0)).to_rotation_matrix());
+        let rot = Matrix3::from(
+            factorgraph::lie::exp_so3(&Vector3::new(0.1, 0.2, 0.0)).to_rotation_matrix(),
+        );
         assert!(matches!(
             decompose_homography(&rot),
             Err(GeometryError::Degenerate(_))

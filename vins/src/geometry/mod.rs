@@ -23,7 +23,7 @@
 //! | [`five_point`] | five-point `E` (action matrix, ≤ 10 solutions), RANSAC estimator |
 //! | [`fundamental`] | normalised 8-point `F`, RANSAC estimator |
 //! | [`homography`] | normalised DLT `H`, RANSAC estimator, refinement, decomposition |
-//! | [`planar_pnp`] | pose from a planar target (homography start + refinement) |
+//! | [`planar_pnp`](mod@planar_pnp) | pose from a planar target (homography start + refinement) |
 //! | [`triangulation`] | DLT triangulation, parallax / depth checks, reprojection refinement |
 //! | [`p3p`](mod@p3p) | Lambda Twist P3P (≤ 4 solutions), PnP RANSAC estimator |
 //! | [`epnp`](mod@epnp) | EPnP (n ≥ 4, non-planar) |

@@ -104,10 +104,7 @@ fn rms(pose: &Se3, points: &[Vector3<f64>], uv: &[Vector2<f64>]) -> f64 {
 
 /// The pose `T_cp` of a camera seeing plane points `(X_p, Y_p, 0)` at normalised coordinates
 /// `uv`, from the DLT homography (see the module docs); no refinement.
-pub fn pose_from_plane_homography(
-    plane_xy: &[Vector2<f64>],
-    uv: &[Vector2<f64>],
-) -> Result<Se3> {
+pub fn pose_from_plane_homography(plane_xy: &[Vector2<f64>], uv: &[Vector2<f64>]) -> Result<Se3> {
     let h = homography_dlt(plane_xy, uv)?;
     pose_from_homography(&h)
 }
@@ -285,7 +282,11 @@ mod tests {
         for r in 0..6 {
             for c in 0..9 {
                 let jitter = rng.random_range(-0.001..0.001);
-                pts.push(t_wb.act(&Vector3::new(c as f64 * 0.05 + jitter, r as f64 * 0.05, 0.0)));
+                pts.push(t_wb.act(&Vector3::new(
+                    c as f64 * 0.05 + jitter,
+                    r as f64 * 0.05,
+                    0.0,
+                )));
             }
         }
         pts
@@ -302,7 +303,10 @@ mod tests {
                 rng.random_range(-0.6..0.6),
                 rng.random_range(-3.0..3.0),
             ));
-            let t_cw = Se3::new(rot, Vector3::new(0.0, 0.0, rng.random_range(0.4..1.5)) - rot * centre);
+            let t_cw = Se3::new(
+                rot,
+                Vector3::new(0.0, 0.0, rng.random_range(0.4..1.5)) - rot * centre,
+            );
             let uv: Vec<_> = pts
                 .iter()
                 .map(|p| {
@@ -327,7 +331,10 @@ mod tests {
             let n = pts.len() as f64;
             let dof = 2.0 * n - 6.0;
             let chi2 = est.rms * est.rms * n / (sigma * sigma);
-            assert!((chi2 - dof).abs() < 5.0 * (2.0 * dof).sqrt(), "{chi2} vs {dof}");
+            assert!(
+                (chi2 - dof).abs() < 5.0 * (2.0 * dof).sqrt(),
+                "{chi2} vs {dof}"
+            );
         }
     }
 
