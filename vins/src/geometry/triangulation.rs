@@ -155,7 +155,8 @@ pub fn depth_along_ray(pose: &Pose, observation: &Vector3<f64>, point: &Vector3<
 }
 
 /// DLT triangulation with parallax and cheirality checks and optional reprojection
-/// refinement (skipped, with `check_depth: false`, for a point behind a camera). Errors: [`GeometryError::InsufficientParallax`] if the parallax is below
+/// refinement (skipped, with `check_depth: false`, for a point behind a camera). Errors:
+/// [`GeometryError::InsufficientParallax`] if the parallax is below
 /// `options.min_parallax_deg`, [`GeometryError::NegativeDepth`] if `check_depth` and the
 /// point is behind a camera, plus the errors of [`triangulate_dlt`] / [`refine_point`].
 pub fn triangulate(
