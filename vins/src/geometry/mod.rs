@@ -23,6 +23,7 @@
 //! | [`five_point`] | five-point `E` (action matrix, ≤ 10 solutions), RANSAC estimator |
 //! | [`fundamental`] | normalised 8-point `F`, RANSAC estimator |
 //! | [`homography`] | normalised DLT `H`, RANSAC estimator, refinement, decomposition |
+//! | [`model_selection`] | homography-vs-essential choice for initialisation (ORB-SLAM's score) |
 //! | [`planar_pnp`](mod@planar_pnp) | pose from a planar target (homography start + refinement) |
 //! | [`triangulation`] | DLT triangulation, parallax / depth checks, reprojection refinement |
 //! | [`p3p`](mod@p3p) | Lambda Twist P3P (≤ 4 solutions), PnP RANSAC estimator |
@@ -52,6 +53,7 @@ pub mod kdtree;
 mod least_squares;
 mod linalg;
 pub mod localization2d;
+pub mod model_selection;
 pub mod p3p;
 pub mod planar_pnp;
 pub mod polynomial;
@@ -81,6 +83,7 @@ pub use localization2d::{
     localize_from_relative_positions, localize_range_bearing, resection_bearings, trilaterate,
     Pose2, RangeBearing,
 };
+pub use model_selection::{select_two_view_model, ModelSelection, TwoViewModel};
 pub use p3p::{p3p, PnPEstimator};
 pub use planar_pnp::{planar_pnp, PlanarPnP, PlanarPnPOptions};
 pub use pose::Pose;
