@@ -25,6 +25,7 @@
 //! | [`homography`] | normalised DLT `H`, RANSAC estimator, refinement, decomposition |
 //! | [`model_selection`] | homography-vs-essential choice for initialisation (ORB-SLAM's score) |
 //! | [`planar_pnp`](mod@planar_pnp) | pose from a planar target (homography start + refinement) |
+//! | [`batch_triangulation`] | triangulation of many tracks against a pose list |
 //! | [`triangulation`] | DLT triangulation, parallax / depth checks, reprojection refinement |
 //! | [`p3p`](mod@p3p) | Lambda Twist P3P (≤ 4 solutions), PnP RANSAC estimator |
 //! | [`epnp`](mod@epnp) | EPnP (n ≥ 4, non-planar) |
@@ -41,6 +42,7 @@
 //! No function panics on bad input: failures and degenerate configurations are reported as
 //! [`GeometryError`].
 
+pub mod batch_triangulation;
 pub mod epnp;
 pub mod error;
 pub mod essential;
@@ -64,6 +66,7 @@ pub mod ransac;
 mod test_util;
 pub mod triangulation;
 
+pub use batch_triangulation::{triangulate_tracks, TrackObservation};
 pub use epnp::{epnp, epnp_refined};
 pub use error::{GeometryError, Result};
 pub use essential::{
