@@ -82,6 +82,9 @@ fn report(res: &CalibrationResult, file: &Path, solve_time_s: f64, repeat: usize
         "rms_px {:.12}  (closed-form start {:.6})  sigma^2 {:.6e} px^2",
         res.rms_px, res.initial_rms_px, res.residual_variance
     );
+    if let Some(note) = &res.covariance_note {
+        println!("standard deviations unavailable: {note}");
+    }
     for (i, name) in res.intrinsic_names.iter().enumerate() {
         let std = res.std_devs.get(i).copied().unwrap_or(f64::NAN);
         println!("{name:>8} {:>22.14}  std {std:.6e}", res.intrinsics[i]);
@@ -118,7 +121,12 @@ fn json_report(res: &CalibrationResult, solve_time_s: f64) -> serde_json::Value 
         .intrinsic_names
         .iter()
         .zip(&res.std_devs)
-        .map(|(n, s)| (n.to_string(), json!(s)))
+        .map(|(n, s)| {
+            (
+                n.to_string(),
+                if s.is_finite() { json!(s) } else { json!(null) },
+            )
+        })
         .collect();
     let views: Vec<serde_json::Value> = res
         .views
@@ -147,6 +155,7 @@ fn json_report(res: &CalibrationResult, solve_time_s: f64) -> serde_json::Value 
         "intrinsics": res.intrinsics,
         "distortion": k[4..].to_vec(),
         "std_devs": std_devs,
+        "covariance_note": res.covariance_note,
         "residual_variance_px2": res.residual_variance,
         "initial_rms_px": res.initial_rms_px,
         "num_observations": res.num_observations,

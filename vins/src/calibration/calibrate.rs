@@ -171,27 +171,36 @@ pub fn calibrate<M: CalibrationModel>(
         f64::NAN
     };
     // 4. Standard deviations.
+    let mut covariance_note = None;
     let std_devs = if options.covariance {
         if m <= n {
             return Err(CalibrationError::NotEnoughData(format!(
                 "{m} residuals for {n} parameters"
             )));
         }
-        let cov = Covariance::compute(
+        match Covariance::compute(
             &problem,
             &[(intrinsics, intrinsics)],
             &CovarianceOptions {
                 algorithm: CovarianceAlgorithm::DenseSvd,
                 ..CovarianceOptions::default()
             },
-        )
-        .map_err(|e| CalibrationError::Covariance(e.to_string()))?;
-        let c = cov
-            .block(intrinsics, intrinsics)
-            .ok_or_else(|| CalibrationError::Covariance("intrinsics block missing".into()))?;
-        (0..M::NUM_INTRINSICS)
-            .map(|i| (c[(i, i)] * residual_variance).sqrt())
-            .collect()
+        ) {
+            Ok(cov) => {
+                let c = cov.block(intrinsics, intrinsics).ok_or_else(|| {
+                    CalibrationError::Covariance("intrinsics block missing".into())
+                })?;
+                (0..M::NUM_INTRINSICS)
+                    .map(|i| (c[(i, i)] * residual_variance).sqrt())
+                    .collect()
+            }
+            // Unobservable intrinsics (e.g. MEI's ξ on a narrow field of view): the estimate
+            // stands, its uncertainty is unbounded.
+            Err(e) => {
+                covariance_note = Some(e.to_string());
+                vec![f64::INFINITY; M::NUM_INTRINSICS]
+            }
+        }
     } else {
         Vec::new()
     };
@@ -204,6 +213,7 @@ pub fn calibrate<M: CalibrationModel>(
         rms_px: (total / num_obs as f64).sqrt(),
         initial_rms_px: (2.0 * initial_cost / num_obs as f64).sqrt(),
         residual_variance,
+        covariance_note,
         num_observations: num_obs,
         iterations: summary.num_iterations(),
         termination: summary.message.clone(),

@@ -25,7 +25,8 @@ pub struct CalibrationResult {
     pub intrinsic_names: Vec<&'static str>,
     /// Estimated intrinsics.
     pub intrinsics: Vec<f64>,
-    /// Standard deviations `√(σ̂² C_ii)` of the intrinsics (empty if not computed), with
+    /// Standard deviations `√(σ̂² C_ii)` of the intrinsics (empty if not requested, `+∞` if
+    /// the covariance is rank deficient), with
     /// `C = (JᵀJ)⁻¹` over all parameters and `σ̂² = Σr²/(m − n)`.
     pub std_devs: Vec<f64>,
     /// Per-view results.
@@ -36,6 +37,9 @@ pub struct CalibrationResult {
     pub initial_rms_px: f64,
     /// Residual variance `σ̂² = Σr²/(m − n)` (px²), `m` residuals, `n` parameters.
     pub residual_variance: f64,
+    /// Why the covariance could not be computed (then every standard deviation is `+∞`),
+    /// e.g. a rank-deficient Jacobian when an intrinsic is not observable from the views.
+    pub covariance_note: Option<String>,
     /// Number of corners used.
     pub num_observations: usize,
     /// Levenberg–Marquardt iterations.
