@@ -22,6 +22,10 @@
 //! | [`essential`] | normalised 8-point `E`, decomposition, cheirality, Sampson distance |
 //! | [`five_point`] | five-point `E` (action matrix, ≤ 10 solutions), RANSAC estimator |
 //! | [`fundamental`] | normalised 8-point `F`, RANSAC estimator |
+//! | [`homography`] | normalised DLT `H`, RANSAC estimator, refinement, decomposition |
+//! | [`model_selection`] | homography-vs-essential choice for initialisation (ORB-SLAM's score) |
+//! | [`planar_pnp`](mod@planar_pnp) | pose from a planar target (homography start + refinement) |
+//! | [`batch_triangulation`] | triangulation of many tracks against a pose list |
 //! | [`triangulation`] | DLT triangulation, parallax / depth checks, reprojection refinement |
 //! | [`p3p`](mod@p3p) | Lambda Twist P3P (≤ 4 solutions), PnP RANSAC estimator |
 //! | [`epnp`](mod@epnp) | EPnP (n ≥ 4, non-planar) |
@@ -42,12 +46,14 @@
 //! No function panics on bad input: failures and degenerate configurations are reported as
 //! [`GeometryError`].
 
+pub mod batch_triangulation;
 pub mod dls_pnp;
 pub mod epnp;
 pub mod error;
 pub mod essential;
 pub mod five_point;
 pub mod fundamental;
+pub mod homography;
 pub mod icp;
 pub mod kabsch;
 pub mod kdtree;
@@ -55,7 +61,9 @@ mod least_squares;
 mod linalg;
 pub mod localization2d;
 mod macaulay;
+pub mod model_selection;
 pub mod p3p;
+pub mod planar_pnp;
 pub mod polynomial;
 pub mod pose;
 pub mod pose_refinement;
@@ -67,6 +75,7 @@ pub mod relative_position_localization;
 mod test_util;
 pub mod triangulation;
 
+pub use batch_triangulation::{triangulate_tracks, TrackObservation};
 pub use dls_pnp::{
     dls_pnp, dls_pnp_refined, DlsFrames, DlsMinimum, DlsOptions, DlsRefinement, DlsSolution,
 };
@@ -78,6 +87,10 @@ pub use essential::{
 };
 pub use five_point::{essential_five_point, EssentialEstimator};
 pub use fundamental::{fundamental_8point, sampson_distance_fundamental, FundamentalEstimator};
+pub use homography::{
+    decompose_homography, homography_dlt, homography_transfer_error, refine_homography,
+    select_homography_decomposition, HomographyDecomposition, HomographyEstimator,
+};
 pub use icp::{icp_point_to_point, IcpOptions, IcpResult};
 pub use kabsch::{kabsch, umeyama, Similarity3};
 pub use kdtree::KdTree3;
@@ -85,7 +98,9 @@ pub use localization2d::{
     localize_from_relative_positions, localize_range_bearing, resection_bearings, trilaterate,
     Pose2, RangeBearing,
 };
+pub use model_selection::{select_two_view_model, ModelSelection, TwoViewModel};
 pub use p3p::{p3p, PnPEstimator};
+pub use planar_pnp::{planar_pnp, PlanarPnP, PlanarPnPOptions};
 pub use pose::Pose;
 pub use pose_refinement::{refine_pose, reprojection_error, PoseRefinement, RefineOptions};
 pub use probabilistic_icp::{
