@@ -1,14 +1,15 @@
 //! IMU factor: residual at consistent states, Jacobians against the gradient checker, gravity
-//! as a parameter block, state propagation.
+//! as a parameter block, re-linearisation through the shared handle, state propagation.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use factorgraph::manifold::{Euclidean, Se3Manifold};
-use factorgraph::testing::GradientChecker;
+use factorgraph::testing::{check_cost_function_jacobians, GradientChecker};
 use factorgraph::{CostFunction, Manifold};
 use factors::imu::{
-    propagate_state, ImuFactor, ImuGravityFactor, ImuNoise, ImuPreintegration, ImuPropagator,
-    ImuSample, ImuState, DEFAULT_GRAVITY,
+    propagate_state, ImuBias, ImuError, ImuFactor, ImuGravityFactor, ImuNoise, ImuPreintegration,
+    ImuPropagator, ImuSample, ImuState, PreintegrationParams, RelinearizationThresholds,
+    SharedPreintegration, Timestamp, DEFAULT_GRAVITY,
 };
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -29,13 +30,17 @@ fn samples(rng: &mut ChaCha8Rng, n: usize) -> Vec<ImuSample> {
     (0..=n)
         .map(|k| {
             let t = 0.005 * k as f64;
-            ImuSample::new(
-                t,
-                a0 + Vector3::new((3.0 * t).sin(), (2.0 * t).cos(), 0.5 * t) + v3(rng, 0.05),
-                w0 + Vector3::new(0.5 * t, -(4.0 * t).sin(), 0.2) + v3(rng, 0.02),
-            )
+            ImuSample {
+                time: Timestamp::from_nanos(5_000_000 * k as i64),
+                accel: a0 + Vector3::new((3.0 * t).sin(), (2.0 * t).cos(), 0.5 * t) + v3(rng, 0.05),
+                gyro: w0 + Vector3::new(0.5 * t, -(4.0 * t).sin(), 0.2) + v3(rng, 0.02),
+            }
         })
         .collect()
+}
+
+fn noise(scale: f64) -> PreintegrationParams {
+    PreintegrationParams::with_noise(ImuNoise::euroc().scaled(scale))
 }
 
 /// A preintegration, a start state and an end state close to its prediction.
@@ -44,9 +49,11 @@ fn setup(seed: u64, noise_scale: f64) -> (ImuPreintegration, ImuState, ImuState)
     let s = samples(&mut rng, 20);
     let lin_ba = v3(&mut rng, 0.1);
     let lin_bg = v3(&mut rng, 0.01);
-    let pre =
-        ImuPreintegration::from_samples(&s, lin_ba, lin_bg, ImuNoise::euroc().scaled(noise_scale))
-            .unwrap();
+    let lin = ImuBias {
+        accel: lin_ba,
+        gyro: lin_bg,
+    };
+    let pre = ImuPreintegration::from_samples(&s, lin, noise(noise_scale)).unwrap();
     let state_i = ImuState {
         p_wb: v3(&mut rng, 3.0),
         q_wb: UnitQuaternion::from_scaled_axis(v3(&mut rng, 2.5)),
@@ -54,7 +61,7 @@ fn setup(seed: u64, noise_scale: f64) -> (ImuPreintegration, ImuState, ImuState)
         bias_accel: lin_ba + v3(&mut rng, 0.02),
         bias_gyro: lin_bg + v3(&mut rng, 0.003),
     };
-    let mut state_j = pre.predict(&state_i, &DEFAULT_GRAVITY);
+    let mut state_j = pre.predict(&state_i);
     state_j.p_wb += v3(&mut rng, 0.01);
     state_j.q_wb *= UnitQuaternion::from_scaled_axis(v3(&mut rng, 0.01));
     state_j.v_wb += v3(&mut rng, 0.01);
@@ -65,12 +72,15 @@ fn setup(seed: u64, noise_scale: f64) -> (ImuPreintegration, ImuState, ImuState)
 
 #[test]
 fn imu_factor_residual_is_zero_at_prediction() {
+    // Smoke test: the prediction and the residual go through the same corrected deltas. The
+    // independent checks are `imu_factor_residual_vanishes_at_world_frame_propagation` below
+    // and `imu_residual_at_the_true_states_is_the_discretisation_error` (analytic truth).
     for seed in 0..5 {
         let (pre, state_i, _) = setup(seed, 1.0);
-        let state_j = pre.predict(&state_i, &DEFAULT_GRAVITY);
-        let r = pre.residual(&state_i, &state_j, &DEFAULT_GRAVITY);
+        let state_j = pre.predict(&state_i);
+        let r = pre.residual(&state_i, &state_j);
         assert!(r.norm() < 1e-12, "{r}");
-        let factor = ImuFactor::new(&pre, DEFAULT_GRAVITY).unwrap();
+        let factor = ImuFactor::new(&pre).unwrap();
         let (pi, si, pj, sj) = (
             state_i.pose_block(),
             state_i.speed_bias_block(),
@@ -102,7 +112,7 @@ fn imu_factor_jacobians_gradient_check() {
         // Larger noise keeps the whitened residual O(1..100), where central differences are
         // accurate to ~1e-8 relative.
         let (pre, state_i, state_j) = setup(100 + seed, 30.0);
-        let factor = ImuFactor::new(&pre, DEFAULT_GRAVITY).unwrap();
+        let factor = ImuFactor::new(&pre).unwrap();
         assert_eq!(factor.tangent_sizes(), Some(&[6, 9, 6, 9][..]));
         let (pi, si, pj, sj) = (
             state_i.pose_block(),
@@ -110,9 +120,8 @@ fn imu_factor_jacobians_gradient_check() {
             state_j.pose_block(),
             state_j.speed_bias_block(),
         );
-        let report = GradientChecker::new(&factor, &manifolds)
-            .with_relative_precision(1e-6)
-            .check(&[&pi, &si, &pj, &sj]);
+        let report =
+            check_cost_function_jacobians(&factor, &manifolds, &[&pi, &si, &pj, &sj], 1e-6);
         assert!(report.ok, "seed {seed}: {report}");
     }
 }
@@ -127,7 +136,7 @@ fn imu_gravity_factor_jacobians_and_consistency() {
     for seed in 0..5 {
         let (pre, state_i, state_j) = setup(200 + seed, 30.0);
         let with_g = ImuGravityFactor::new(&pre).unwrap();
-        let constant = ImuFactor::new(&pre, DEFAULT_GRAVITY).unwrap();
+        let constant = ImuFactor::new(&pre).unwrap();
         let (pi, si, pj, sj) = (
             state_i.pose_block(),
             state_i.speed_bias_block(),
@@ -152,7 +161,7 @@ fn imu_gravity_factor_jacobians_and_consistency() {
 #[test]
 fn imu_factor_rejects_bad_blocks() {
     let (pre, state_i, state_j) = setup(7, 1.0);
-    let factor = ImuFactor::new(&pre, DEFAULT_GRAVITY).unwrap();
+    let factor = ImuFactor::new(&pre).unwrap();
     let (si, pj, sj) = (
         state_i.speed_bias_block(),
         state_j.pose_block(),
@@ -169,44 +178,173 @@ fn imu_factor_rejects_bad_blocks() {
         accel_random_walk: 0.0,
         gyro_random_walk: 0.0,
     };
-    let pre0 =
-        ImuPreintegration::from_samples(&s, Vector3::zeros(), Vector3::zeros(), zero).unwrap();
-    assert!(ImuFactor::new(&pre0, DEFAULT_GRAVITY).is_err());
-    assert!(
-        ImuPreintegration::from_samples(&s[..1], Vector3::zeros(), Vector3::zeros(), zero).is_err()
+    let zero = PreintegrationParams::with_noise(zero);
+    let pre0 = ImuPreintegration::from_samples(&s, ImuBias::zero(), zero).unwrap();
+    assert_eq!(
+        ImuFactor::new(&pre0).err(),
+        Some(ImuError::NotPositiveDefinite)
+    );
+    assert_eq!(
+        ImuPreintegration::from_samples(&s[..1], ImuBias::zero(), zero).err(),
+        Some(ImuError::TooFewSamples { count: 1 })
     );
     let mut back = s.clone();
-    back[3].t = back[2].t;
-    assert!(
-        ImuPreintegration::from_samples(&back, Vector3::zeros(), Vector3::zeros(), zero).is_err()
+    back[3].time = back[2].time;
+    assert_eq!(
+        ImuPreintegration::from_samples(&back, ImuBias::zero(), zero).err(),
+        Some(ImuError::NonIncreasingTime { index: 3 })
+    );
+    let bad = PreintegrationParams::with_noise(ImuNoise {
+        accel_noise_density: -1.0,
+        ..ImuNoise::euroc()
+    });
+    assert_eq!(
+        ImuPreintegration::from_samples(&s, ImuBias::zero(), bad).err(),
+        Some(ImuError::InvalidNoise)
     );
 }
 
 #[test]
-fn imu_propagation_matches_preintegration_prediction() {
+fn imu_factor_residual_vanishes_at_world_frame_propagation() {
+    // A second formulation: ImuPropagator integrates in the world frame, the preintegration in
+    // the body frame of `i`. At the linearisation bias the two agree to rounding; at another bias
+    // the difference is the second-order error of the bias correction, which
+    // `SharedPreintegration::update_bias` removes.
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let s = samples(&mut rng, 40);
-    let state0 = ImuState {
-        p_wb: Vector3::new(1.0, 2.0, 3.0),
-        q_wb: UnitQuaternion::from_scaled_axis(Vector3::new(0.3, -1.0, 0.5)),
-        v_wb: Vector3::new(0.5, 0.0, -0.2),
-        bias_accel: Vector3::new(0.02, -0.01, 0.03),
-        bias_gyro: Vector3::new(0.001, 0.002, -0.003),
+    let b_lin = ImuBias {
+        accel: Vector3::new(0.02, -0.01, 0.03),
+        gyro: Vector3::new(0.001, 0.002, -0.003),
     };
-    let mut prop = ImuPropagator::new(state0, s[0], DEFAULT_GRAVITY);
-    let mut manual = state0;
-    for k in 1..s.len() {
-        prop.push(&s[k]);
-        manual = propagate_state(&manual, &s[k - 1], &s[k], &DEFAULT_GRAVITY);
+    let b_i = ImuBias {
+        accel: b_lin.accel + Vector3::new(0.05, 0.02, -0.04),
+        gyro: b_lin.gyro + Vector3::new(-0.004, 0.006, 0.002),
+    };
+    let params = PreintegrationParams::default();
+    let pre = ImuPreintegration::from_samples(&s, b_lin, params).unwrap();
+    let shared = SharedPreintegration::new(pre.clone()).unwrap();
+    let factor = ImuFactor::from_shared(shared.clone());
+    // Whitened with the EuRoC noise, a consistent residual is ~√15 ≈ 3.9; the second-order
+    // error of the correction over this bias offset is far below that.
+    for (b, tolerance) in [(b_lin, 1e-9), (b_i, 0.1)] {
+        let state0 = ImuState {
+            p_wb: Vector3::new(1.0, 2.0, 3.0),
+            q_wb: UnitQuaternion::from_scaled_axis(Vector3::new(0.3, -1.0, 0.5)),
+            v_wb: Vector3::new(0.5, 0.0, -0.2),
+            bias_accel: b.accel,
+            bias_gyro: b.gyro,
+        };
+        let mut prop = ImuPropagator::new(state0, s[0], params);
+        for x in &s[1..] {
+            prop.push(x);
+        }
+        let state_j = *prop.state();
+        let (pi, si, pj, sj) = (
+            state0.pose_block(),
+            state0.speed_bias_block(),
+            state_j.pose_block(),
+            state_j.speed_bias_block(),
+        );
+        let eval = |f: &ImuFactor| {
+            let mut r = [0.0; 15];
+            assert!(f.evaluate(&[&pi, &si, &pj, &sj], &mut r, None));
+            r.iter().map(|v| v * v).sum::<f64>().sqrt()
+        };
+        let before = eval(&factor);
+        println!(
+            "bias offset {:.3}: whitened residual {before:.2e}",
+            b.minus(&b_lin).accel.norm()
+        );
+        assert!(before < tolerance, "{before:e}");
+        // Re-linearise through the handle: the same factor object now reads the new deltas.
+        // (The offset is below VINS-Mono's default thresholds; force the re-propagation.)
+        let always = RelinearizationThresholds {
+            accel: 0.0,
+            gyro: 0.0,
+        };
+        assert!(!shared
+            .update_bias(&b, &RelinearizationThresholds::default())
+            .unwrap());
+        let moved = shared.update_bias(&b, &always).unwrap();
+        assert_eq!(moved, b != b_lin);
+        let after = eval(&factor);
+        assert!(after < 1e-9, "after re-propagation {after:e}");
+        if moved {
+            assert!(after < 1e-3 * before);
+            assert_eq!(shared.linearization_bias(), b);
+        }
+        // Back to the linearisation point for the next round.
+        shared.update_bias(&b_lin, &always).unwrap();
     }
-    let pre =
-        ImuPreintegration::from_samples(&s, state0.bias_accel, state0.bias_gyro, ImuNoise::euroc())
-            .unwrap();
-    let predicted = pre.predict(&state0, &DEFAULT_GRAVITY);
-    let out = prop.state();
-    assert!((out.p_wb - predicted.p_wb).norm() < 1e-10);
-    assert!((out.v_wb - predicted.v_wb).norm() < 1e-10);
-    assert!(out.q_wb.angle_to(&predicted.q_wb) < 1e-10);
-    assert_eq!(*out, manual);
-    assert!((prop.time() - 0.2).abs() < 1e-12);
+    // Smoke test of the one-step function the propagator calls.
+    let state0 = ImuState::default();
+    let mut prop = ImuPropagator::new(state0, s[0], params);
+    let once = *prop.push(&s[1]);
+    assert_eq!(once, propagate_state(&state0, &s[0], &s[1], &params));
+    // Samples not after the last are ignored.
+    assert_eq!(*prop.push(&s[0]), once);
+}
+
+#[test]
+fn imu_shared_preintegration_changes_the_residual_in_a_problem() {
+    // The factor stays in the problem; update_bias changes what it evaluates.
+    use factorgraph::manifold::Se3Manifold;
+    use factorgraph::{EvaluateOptions, Problem};
+    let (pre, state_i, state_j) = setup(11, 1.0);
+    let shared = SharedPreintegration::new(pre.clone()).unwrap();
+    let mut problem = Problem::new();
+    let pi = problem
+        .add_parameter_block_on(&state_i.pose_block(), Se3Manifold::decoupled())
+        .unwrap();
+    let bi = problem.add_parameter_block(&state_i.speed_bias_block());
+    let pj = problem
+        .add_parameter_block_on(&state_j.pose_block(), Se3Manifold::decoupled())
+        .unwrap();
+    let bj = problem.add_parameter_block(&state_j.speed_bias_block());
+    problem
+        .add_residual_block(
+            ImuFactor::from_shared(shared.clone()),
+            None,
+            &[pi, bi, pj, bj],
+        )
+        .unwrap();
+    let cost = |p: &Problem| p.evaluate(&EvaluateOptions::default()).unwrap().cost;
+    let before = cost(&problem);
+    // Below the thresholds nothing changes.
+    assert!(!shared
+        .update_bias(
+            &pre.linearization_bias(),
+            &RelinearizationThresholds::default()
+        )
+        .unwrap());
+    assert_eq!(cost(&problem), before);
+    // Re-linearise at frame i's biases: the cost is now that of a fresh factor at that bias.
+    assert!(shared
+        .update_bias(
+            &state_i.bias(),
+            &RelinearizationThresholds {
+                accel: 0.0,
+                gyro: 0.0
+            }
+        )
+        .unwrap());
+    let after = cost(&problem);
+    let mut fresh = pre.clone();
+    fresh.repropagate(state_i.bias());
+    let f = ImuFactor::new(&fresh).unwrap();
+    let mut r = [0.0; 15];
+    assert!(f.evaluate(
+        &[
+            &state_i.pose_block(),
+            &state_i.speed_bias_block(),
+            &state_j.pose_block(),
+            &state_j.speed_bias_block()
+        ],
+        &mut r,
+        None
+    ));
+    let expected = 0.5 * r.iter().map(|v| v * v).sum::<f64>();
+    println!("cost before {before:.6e}, after {after:.6e}, fresh factor {expected:.6e}");
+    assert_ne!(after, before);
+    assert!((after - expected).abs() <= 1e-12 * expected);
 }

@@ -8,7 +8,10 @@ use std::collections::HashMap;
 
 use factorgraph::manifold::Se3Manifold;
 use factorgraph::{ParameterBlockId, Problem};
-use factors::imu::{ImuFactor, ImuPreintegration, ImuState};
+use factors::imu::{
+    ImuBias, ImuFactor, ImuPreintegration, ImuState, PreintegrationParams,
+    RelinearizationThresholds, SharedPreintegration,
+};
 use factors::vision::{sqrt_information_from_pixel_sigma, UnitSphereFactor};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
@@ -112,31 +115,26 @@ fn vio_ba_recovers_poses_velocities_and_biases() {
         .unwrap();
     problem.set_constant(extrinsic).unwrap();
 
-    // IMU factors, linearised at the initial (zero) biases.
+    // IMU factors, linearised at the initial (zero) biases, read through shared handles.
+    let params = PreintegrationParams {
+        gravity: config.gravity,
+        ..PreintegrationParams::with_noise(config.imu_noise)
+    };
     let mut preintegrations = Vec::new();
     for w in keyframes.windows(2) {
         let (a, b) = (frame_imu(w[0]), frame_imu(w[1]));
-        preintegrations.push(
-            ImuPreintegration::from_samples(
-                &seq.imu[a..=b],
-                Vector3::zeros(),
-                Vector3::zeros(),
-                config.imu_noise,
-            )
-            .unwrap(),
-        );
+        let pre =
+            ImuPreintegration::from_samples(&seq.imu[a..=b], ImuBias::zero(), params).unwrap();
+        preintegrations.push(SharedPreintegration::new(pre).unwrap());
     }
-    let mut imu_blocks = Vec::new();
-    for (k, pre) in preintegrations.iter().enumerate() {
-        imu_blocks.push(
-            problem
-                .add_residual_block(
-                    ImuFactor::new(pre, config.gravity).unwrap(),
-                    None,
-                    &[poses[k], speed_biases[k], poses[k + 1], speed_biases[k + 1]],
-                )
-                .unwrap(),
-        );
+    for (k, shared) in preintegrations.iter().enumerate() {
+        problem
+            .add_residual_block(
+                ImuFactor::from_shared(shared.clone()),
+                None,
+                &[poses[k], speed_biases[k], poses[k + 1], speed_biases[k + 1]],
+            )
+            .unwrap();
     }
 
     // Features seen in ≥ 3 keyframes, anchored at the first, inverse depth from the truth ±10 %.
@@ -199,20 +197,17 @@ fn vio_ba_recovers_poses_velocities_and_biases() {
         ..Default::default()
     };
     let summary = solvers::solve(&mut problem, &options).unwrap();
-    // Re-linearise the IMU factors at the estimated biases (they moved past the threshold) and
-    // solve again.
+    // Re-linearise the IMU factors at the estimated biases (they moved past the threshold) in
+    // place, and solve again.
     let estimated = read_states(&problem);
-    for (k, pre) in preintegrations.iter_mut().enumerate() {
-        let x = &estimated[k];
-        assert!(pre.update_linearization(x.bias_accel, x.bias_gyro, 1e-3, 1e-4));
-        problem.remove_residual_block(imu_blocks[k]).unwrap();
-        problem
-            .add_residual_block(
-                ImuFactor::new(pre, config.gravity).unwrap(),
-                None,
-                &[poses[k], speed_biases[k], poses[k + 1], speed_biases[k + 1]],
-            )
-            .unwrap();
+    let thresholds = RelinearizationThresholds {
+        accel: 1e-3,
+        gyro: 1e-4,
+    };
+    for (k, shared) in preintegrations.iter().enumerate() {
+        assert!(shared
+            .update_bias(&estimated[k].bias(), &thresholds)
+            .unwrap());
     }
     let summary2 = solvers::solve(&mut problem, &options).unwrap();
     let after = errors(&read_states(&problem), &truth);

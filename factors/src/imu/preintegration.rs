@@ -1,255 +1,149 @@
 //! Midpoint IMU preintegration with error-state covariance and bias Jacobians (VINS-Mono's
-//! `IntegrationBase`).
+//! `IntegrationBase`, GTSAM's `PreintegratedImuMeasurements`).
 
-use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
-use factorgraph::lie::{exp_so3, hat, right_jacobian_so3};
+use factorgraph::lie::{exp_so3, hat, log_so3, right_jacobian_inverse_so3, right_jacobian_so3};
 
-use super::{ImuError, ImuNoise, ImuState};
+use super::params::{BodyMeasurement, SensorMounting};
+use super::uncertainty::{Matrix15, StepTransition, Uncertainty};
+use super::{
+    samples_between, BiasJacobians, ImuBias, ImuError, ImuSample, ImuState, PreintegratedDelta,
+    PreintegrationParams, Timestamp, Vector15,
+};
 
-/// 15×15 matrices of the error state `[δα, δθ, δβ, δb_a, δb_g]`.
-pub type Matrix15 = SMatrix<f64, 15, 15>;
-/// 15-vectors of the error state / IMU residual.
-pub type Vector15 = SVector<f64, 15>;
-
-/// Offset of the position block `α` in the 15-dimensional error state and residual.
-pub const O_P: usize = 0;
-/// Offset of the rotation block `γ` (a rotation vector, right perturbation).
-pub const O_R: usize = 3;
-/// Offset of the velocity block `β`.
-pub const O_V: usize = 6;
-/// Offset of the accelerometer-bias block.
-pub const O_BA: usize = 9;
-/// Offset of the gyroscope-bias block.
-pub const O_BG: usize = 12;
-
-/// One IMU measurement in the body (IMU) frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ImuSample {
-    /// Time [s] (any origin; only differences are used).
-    pub t: f64,
-    /// Specific force `a_m = R_wbᵀ(a_w − g_w) + b_a + n_a` [m/s²].
-    pub accel: Vector3<f64>,
-    /// Angular rate `ω_m = ω_b + b_g + n_g` [rad/s].
-    pub gyro: Vector3<f64>,
+/// When to re-propagate instead of correcting to first order: a bias change larger than these
+/// norms. The defaults are VINS-Mono's (`IMUFactor::Evaluate`): 0.10 m/s² and 0.01 rad/s.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct RelinearizationThresholds {
+    /// Threshold on ‖δb_a‖ (m/s²).
+    pub accel: f64,
+    /// Threshold on ‖δb_g‖ (rad/s).
+    pub gyro: f64,
 }
 
-impl ImuSample {
-    /// A sample at time `t` [s].
-    pub fn new(t: f64, accel: Vector3<f64>, gyro: Vector3<f64>) -> Self {
-        Self { t, accel, gyro }
-    }
-
-    /// Linear interpolation between `a` and `b` at time `t` (`a.t ≤ t ≤ b.t`).
-    pub fn interpolate(a: &ImuSample, b: &ImuSample, t: f64) -> ImuSample {
-        let span = b.t - a.t;
-        let s = if span > 0.0 { (t - a.t) / span } else { 0.0 };
-        ImuSample {
-            t,
-            accel: a.accel + (b.accel - a.accel) * s,
-            gyro: a.gyro + (b.gyro - a.gyro) * s,
+impl Default for RelinearizationThresholds {
+    fn default() -> Self {
+        Self {
+            accel: 0.10,
+            gyro: 0.01,
         }
     }
 }
 
-/// The samples covering `[t_start, t_end]` of a time-sorted stream, with the end points linearly
-/// interpolated (as VINS-Mono does at image times): the first returned sample is at `t_start`,
-/// the last at `t_end`, and every sample strictly inside the interval is kept.
-///
-/// Fails if the stream does not cover the interval or `t_end ≤ t_start`.
-pub fn samples_between(
-    samples: &[ImuSample],
-    t_start: f64,
-    t_end: f64,
-) -> Result<Vec<ImuSample>, ImuError> {
-    let not_covered = ImuError::IntervalNotCovered {
-        start: t_start,
-        end: t_end,
-    };
-    if t_end.partial_cmp(&t_start) != Some(std::cmp::Ordering::Greater) || samples.len() < 2 {
-        return Err(not_covered);
-    }
-    let first = samples.first().map_or(f64::INFINITY, |s| s.t);
-    let last = samples.last().map_or(f64::NEG_INFINITY, |s| s.t);
-    if t_start < first || t_end > last {
-        return Err(not_covered);
-    }
-    // Index of the last sample at or before t_start.
-    let i0 = samples
-        .partition_point(|s| s.t <= t_start)
-        .saturating_sub(1);
-    let mut out = Vec::new();
-    let start = if samples[i0].t == t_start || i0 + 1 >= samples.len() {
-        samples[i0]
-    } else {
-        ImuSample::interpolate(&samples[i0], &samples[i0 + 1], t_start)
-    };
-    out.push(ImuSample {
-        t: t_start,
-        ..start
-    });
-    let mut k = i0 + 1;
-    while k < samples.len() && samples[k].t < t_end {
-        if samples[k].t > t_start {
-            out.push(samples[k]);
-        }
-        k += 1;
-    }
-    let end = if k < samples.len() && samples[k].t == t_end {
-        samples[k]
-    } else if k < samples.len() && k > 0 {
-        ImuSample::interpolate(&samples[k - 1], &samples[k], t_end)
-    } else {
-        return Err(not_covered);
-    };
-    out.push(end);
-    Ok(out)
-}
-
-/// Bias-corrected preintegrated deltas (all in the body frame `b_i` of the first sample).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PreintegratedDeltas {
-    /// Position delta `α`.
-    pub alpha: Vector3<f64>,
-    /// Velocity delta `β`.
-    pub beta: Vector3<f64>,
-    /// Rotation delta `γ = q_bi_bj`.
-    pub gamma: UnitQuaternion<f64>,
-}
-
-/// The fixed-size part of a preintegration that a factor needs (no samples).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct DeltaSnapshot {
-    pub alpha: Vector3<f64>,
-    pub beta: Vector3<f64>,
-    pub gamma: UnitQuaternion<f64>,
-    pub sum_dt: f64,
-    pub linearized_bias_accel: Vector3<f64>,
-    pub linearized_bias_gyro: Vector3<f64>,
-    pub jacobian: Matrix15,
-}
-
-impl DeltaSnapshot {
-    /// First-order bias correction; also returns `φ = J_γ,bg·δb_g` (the rotation correction).
-    pub fn corrected(
-        &self,
-        bias_accel: &Vector3<f64>,
-        bias_gyro: &Vector3<f64>,
-    ) -> (PreintegratedDeltas, Vector3<f64>) {
-        let dba = bias_accel - self.linearized_bias_accel;
-        let dbg = bias_gyro - self.linearized_bias_gyro;
-        let j = &self.jacobian;
-        let j_pa: Matrix3<f64> = j.fixed_view::<3, 3>(O_P, O_BA).into_owned();
-        let j_pg: Matrix3<f64> = j.fixed_view::<3, 3>(O_P, O_BG).into_owned();
-        let j_va: Matrix3<f64> = j.fixed_view::<3, 3>(O_V, O_BA).into_owned();
-        let j_vg: Matrix3<f64> = j.fixed_view::<3, 3>(O_V, O_BG).into_owned();
-        let j_qg: Matrix3<f64> = j.fixed_view::<3, 3>(O_R, O_BG).into_owned();
-        let phi = j_qg * dbg;
-        (
-            PreintegratedDeltas {
-                alpha: self.alpha + j_pa * dba + j_pg * dbg,
-                beta: self.beta + j_va * dba + j_vg * dbg,
-                gamma: self.gamma * exp_so3(&phi),
-            },
-            phi,
-        )
+impl RelinearizationThresholds {
+    /// `true` when `bias` is farther from `linearization` than the thresholds.
+    pub fn exceeded(&self, bias: &ImuBias, linearization: &ImuBias) -> bool {
+        let d = bias.minus(linearization);
+        d.accel.norm() > self.accel || d.gyro.norm() > self.gyro
     }
 }
 
 /// IMU preintegration between two frames `i` and `j` with the midpoint method (VINS-Mono's
 /// `IntegrationBase`), biases held constant at their linearisation values over the interval.
 ///
-/// **Deltas** in the first body frame `b_i` (for samples `k → k+1`, `Δt = t_{k+1} − t_k`,
-/// `ω = ½(ω_k + ω_{k+1}) − b_g`):
+/// **Deltas** in the first body frame `b_i` (for samples `k → k+1`, `Δt = t_{k+1} − t_k`, the
+/// bias-free body-frame measurements `ω_k`, `a_k` of [`PreintegrationParams`],
+/// `ω = ½(ω_k + ω_{k+1})`):
 ///
 /// ```text
 /// γ_{k+1} = γ_k ⊗ Exp(ω Δt)
-/// ā       = ½(γ_k (a_k − b_a) + γ_{k+1} (a_{k+1} − b_a))
+/// ā       = ½(γ_k a_k + γ_{k+1} a_{k+1})
 /// α_{k+1} = α_k + β_k Δt + ½ ā Δt²
 /// β_{k+1} = β_k + ā Δt
 /// ```
 ///
 /// so that, with gravity `g_w` and `T = Σ Δt`,
 /// `α = R_wbiᵀ(p_j − p_i − v_i T − ½ g_w T²)`, `β = R_wbiᵀ(v_j − v_i − g_w T)`, `γ = q_wbi⁻¹ ⊗ q_wbj`.
+/// Time steps come from integer nanoseconds ([`Timestamp`]), so EuRoC's absolute timestamps are
+/// used as they are.
 ///
 /// **Error state** `[δα, δθ, δβ, δb_a, δb_g]` (rotation error a right perturbation
 /// `γ ⊗ Exp(δθ)`), propagated as `P ← F P Fᵀ + G Q Gᵀ` and `J ← F J` (`J = ∂x/∂b` w.r.t. the
 /// initial biases; `J(0) = I`). `F` and `G` are VINS-Mono's midpoint matrices with the
 /// first-order rotation terms replaced by their exact values (`Exp(ω Δt)ᵀ` for `I − [ω]×Δt`,
 /// `J_r(ω Δt) Δt` for `I Δt`), so that `J` is the exact derivative of the discrete
-/// propagation. `Q` is documented on [`ImuNoise`].
+/// propagation; the products exploit that `F` is the identity plus a few 3×3 blocks (see the
+/// `uncertainty` module). `Q` is documented on [`ImuNoise`](super::ImuNoise).
 ///
-/// **Bias correction** for `δb_a = b_a − b̄_a`, `δb_g = b_g − b̄_g`:
+/// **The covariance of `[δα, δθ, δβ]` includes the bias random walk** inside the interval: the
+/// bias noise enters `P`'s bias blocks at each step and reaches the motion blocks through `F`'s
+/// bias columns (VINS-Mono's choice, and the one a 15-dimensional residual with bias rows
+/// needs). GTSAM's `PreintegratedImuMeasurements` keeps a 9×9 motion covariance without it and
+/// models the bias drift by a separate between-bias factor; `CombinedImuFactor` matches this.
+///
+/// **Bias correction** for `δb = b − b̄` ([`PreintegratedDelta::bias_corrected`]):
 /// `α ≈ α + J_α,ba δb_a + J_α,bg δb_g`, `β ≈ β + J_β,ba δb_a + J_β,bg δb_g`,
-/// `γ ≈ γ ⊗ Exp(J_γ,bg δb_g)` ([`corrected`](Self::corrected)); past a threshold
+/// `γ ≈ Exp(Log γ + J_r⁻¹(Log γ) J_γ,bg δb_g)` (the exponential map in the tangent coordinates
+/// of `γ`, as GTSAM's tangent preintegration); past a threshold
 /// [`update_linearization`](Self::update_linearization) re-propagates from the stored samples.
 ///
 /// ```
-/// use factors::imu::{ImuNoise, ImuPreintegration, ImuSample};
+/// use factors::imu::{ImuBias, ImuPreintegration, ImuSample, PreintegrationParams, Timestamp};
 /// use nalgebra::Vector3;
 /// let samples: Vec<ImuSample> = (0..=20)
-///     .map(|k| ImuSample::new(0.005 * k as f64, Vector3::new(0.0, 0.0, 9.81), Vector3::zeros()))
+///     .map(|k| ImuSample {
+///         time: Timestamp::from_nanos(1_403_715_273_262_142_976 + 5_000_000 * k),
+///         accel: Vector3::new(0.0, 0.0, 9.81),
+///         gyro: Vector3::zeros(),
+///     })
 ///     .collect();
 /// let pre = ImuPreintegration::from_samples(
-///     &samples, Vector3::zeros(), Vector3::zeros(), ImuNoise::euroc()).unwrap();
+///     &samples, ImuBias::zero(), PreintegrationParams::default()).unwrap();
 /// // At rest: α = −½ g T² in the body frame, i.e. +½·9.81·0.1² upwards.
 /// assert!((pre.delta_position().z - 0.5 * 9.81 * 0.01).abs() < 1e-12);
 /// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImuPreintegration {
-    noise: ImuNoise,
-    linearized_bias_accel: Vector3<f64>,
-    linearized_bias_gyro: Vector3<f64>,
+    params: PreintegrationParams,
+    mounting: SensorMounting,
+    linearization_bias: ImuBias,
     samples: Vec<ImuSample>,
+    /// The last sample in the body frame with the linearisation biases removed.
+    last: BodyMeasurement,
     sum_dt: f64,
     delta_p: Vector3<f64>,
     delta_v: Vector3<f64>,
     delta_q: UnitQuaternion<f64>,
-    jacobian: Matrix15,
-    covariance: Matrix15,
+    uncertainty: Uncertainty,
 }
 
 impl ImuPreintegration {
-    /// Starts a preintegration at `first` with linearisation biases `bias_accel`, `bias_gyro`.
+    /// Starts a preintegration at `first` with linearisation biases `bias`.
     pub fn new(
         first: ImuSample,
-        bias_accel: Vector3<f64>,
-        bias_gyro: Vector3<f64>,
-        noise: ImuNoise,
+        bias: ImuBias,
+        params: PreintegrationParams,
     ) -> Result<Self, ImuError> {
-        if !noise.is_valid() {
-            return Err(ImuError::InvalidNoise);
-        }
+        params.validate()?;
+        let mounting = params.mounting();
         Ok(Self {
-            noise,
-            linearized_bias_accel: bias_accel,
-            linearized_bias_gyro: bias_gyro,
+            params,
+            mounting,
+            linearization_bias: bias,
             samples: vec![first],
+            last: mounting.correct(&first, &bias),
             sum_dt: 0.0,
             delta_p: Vector3::zeros(),
             delta_v: Vector3::zeros(),
             delta_q: UnitQuaternion::identity(),
-            jacobian: Matrix15::identity(),
-            covariance: Matrix15::zeros(),
+            uncertainty: Uncertainty::default(),
         })
     }
 
     /// Preintegrates all `samples` (at least two, strictly increasing times).
     pub fn from_samples(
         samples: &[ImuSample],
-        bias_accel: Vector3<f64>,
-        bias_gyro: Vector3<f64>,
-        noise: ImuNoise,
+        bias: ImuBias,
+        params: PreintegrationParams,
     ) -> Result<Self, ImuError> {
-        let Some(first) = samples.first() else {
-            return Err(ImuError::TooFewSamples { count: 0 });
-        };
-        if samples.len() < 2 {
+        let (Some(first), true) = (samples.first(), samples.len() >= 2) else {
             return Err(ImuError::TooFewSamples {
                 count: samples.len(),
             });
-        }
-        let mut pre = Self::new(*first, bias_accel, bias_gyro, noise)?;
+        };
+        let mut pre = Self::new(*first, bias, params)?;
         pre.samples.reserve(samples.len() - 1);
         for s in &samples[1..] {
             pre.push(*s)?;
@@ -257,218 +151,194 @@ impl ImuPreintegration {
         Ok(pre)
     }
 
-    /// Preintegrates the stream `samples` over `[t_start, t_end]` (end points interpolated, see
+    /// Preintegrates the stream `samples` over `[start, end]` (end points interpolated, see
     /// [`samples_between`]).
     pub fn between(
         samples: &[ImuSample],
-        t_start: f64,
-        t_end: f64,
-        bias_accel: Vector3<f64>,
-        bias_gyro: Vector3<f64>,
-        noise: ImuNoise,
+        start: Timestamp,
+        end: Timestamp,
+        bias: ImuBias,
+        params: PreintegrationParams,
     ) -> Result<Self, ImuError> {
-        let window = samples_between(samples, t_start, t_end)?;
-        Self::from_samples(&window, bias_accel, bias_gyro, noise)
+        let window = samples_between(samples, start, end)?;
+        Self::from_samples(&window, bias, params)
     }
 
-    /// Appends a sample and propagates deltas, covariance and bias Jacobian by one midpoint
-    /// step. The time must be strictly after the previous sample's.
+    /// Appends a sample and propagates deltas (and, unless disabled in the parameters,
+    /// covariance and bias Jacobians) by one midpoint step. The time must be strictly after
+    /// the previous sample's.
     pub fn push(&mut self, sample: ImuSample) -> Result<(), ImuError> {
-        let prev = self.samples.last().copied().unwrap_or(sample);
-        let dt = sample.t - prev.t;
-        if !(dt.is_finite() && dt > 0.0) {
+        let prev_time = self.samples.last().map_or(sample.time, |s| s.time);
+        if sample.time <= prev_time {
             return Err(ImuError::NonIncreasingTime {
                 index: self.samples.len(),
             });
         }
-        self.step(&prev, &sample, dt);
+        let dt = sample.time.seconds_since(prev_time);
+        let next = self.mounting.correct(&sample, &self.linearization_bias);
+        self.step(&next, dt);
+        self.last = next;
         self.samples.push(sample);
         Ok(())
     }
 
-    /// One midpoint step from `s0` to `s1`.
-    fn step(&mut self, s0: &ImuSample, s1: &ImuSample, dt: f64) {
-        let ba = self.linearized_bias_accel;
-        let bg = self.linearized_bias_gyro;
-        let w = 0.5 * (s0.gyro + s1.gyro) - bg;
-        let theta = w * dt;
+    /// One midpoint step from `self.last` to `m1`.
+    #[inline]
+    fn step(&mut self, m1: &BodyMeasurement, dt: f64) {
+        let m0 = &self.last;
+        let theta = 0.5 * (m0.omega + m1.omega) * dt;
         let dq_step = exp_so3(&theta);
         let q0 = self.delta_q;
-        let q1 = q0 * dq_step;
-        let a0b = s0.accel - ba;
-        let a1b = s1.accel - ba;
+        let q1 = UnitQuaternion::new_normalize(q0.into_inner() * dq_step.into_inner());
         let r0 = q0.to_rotation_matrix().into_inner();
         let r1 = q1.to_rotation_matrix().into_inner();
-        let a_mid = 0.5 * (r0 * a0b + r1 * a1b);
+        let r0_a0 = r0 * m0.accel;
+        let r1_a1 = r1 * m1.accel;
+        let a_mid = 0.5 * (r0_a0 + r1_a1);
 
-        // ---- transition F and noise Jacobian G (VINS-Mono, exact rotation terms) ----
-        let rs_t = dq_step.to_rotation_matrix().into_inner().transpose();
-        let jr_dt = right_jacobian_so3(&theta) * dt;
-        let r0_a0 = r0 * hat(&a0b);
-        let r1_a1 = r1 * hat(&a1b);
-        let i3 = Matrix3::identity();
-        let dt2 = dt * dt;
-        // Derivatives of ā.
-        let da_dtheta = -0.5 * (r0_a0 + r1_a1 * rs_t);
-        let da_dba = -0.5 * (r0 + r1);
-        let da_dbg = 0.5 * r1_a1 * jr_dt;
-
-        let mut f = Matrix15::identity();
-        f.fixed_view_mut::<3, 3>(O_P, O_R)
-            .copy_from(&(0.5 * dt2 * da_dtheta));
-        f.fixed_view_mut::<3, 3>(O_P, O_V).copy_from(&(i3 * dt));
-        f.fixed_view_mut::<3, 3>(O_P, O_BA)
-            .copy_from(&(0.5 * dt2 * da_dba));
-        f.fixed_view_mut::<3, 3>(O_P, O_BG)
-            .copy_from(&(0.5 * dt2 * da_dbg));
-        f.fixed_view_mut::<3, 3>(O_R, O_R).copy_from(&rs_t);
-        f.fixed_view_mut::<3, 3>(O_R, O_BG).copy_from(&(-jr_dt));
-        f.fixed_view_mut::<3, 3>(O_V, O_R)
-            .copy_from(&(dt * da_dtheta));
-        f.fixed_view_mut::<3, 3>(O_V, O_BA)
-            .copy_from(&(dt * da_dba));
-        f.fixed_view_mut::<3, 3>(O_V, O_BG)
-            .copy_from(&(dt * da_dbg));
-
-        // Noise [n_a0, n_g0, n_a1, n_g1, n_ba, n_bg].
-        let mut g = SMatrix::<f64, 15, 18>::zeros();
-        let dtheta_dng = 0.5 * jr_dt; // for each of n_g0, n_g1
-        let da_dng = -0.5 * r1_a1 * dtheta_dng;
-        g.fixed_view_mut::<3, 3>(O_P, 0)
-            .copy_from(&(0.25 * dt2 * r0));
-        g.fixed_view_mut::<3, 3>(O_P, 3)
-            .copy_from(&(0.5 * dt2 * da_dng));
-        g.fixed_view_mut::<3, 3>(O_P, 6)
-            .copy_from(&(0.25 * dt2 * r1));
-        g.fixed_view_mut::<3, 3>(O_P, 9)
-            .copy_from(&(0.5 * dt2 * da_dng));
-        g.fixed_view_mut::<3, 3>(O_R, 3).copy_from(&dtheta_dng);
-        g.fixed_view_mut::<3, 3>(O_R, 9).copy_from(&dtheta_dng);
-        g.fixed_view_mut::<3, 3>(O_V, 0).copy_from(&(0.5 * dt * r0));
-        g.fixed_view_mut::<3, 3>(O_V, 3).copy_from(&(dt * da_dng));
-        g.fixed_view_mut::<3, 3>(O_V, 6).copy_from(&(0.5 * dt * r1));
-        g.fixed_view_mut::<3, 3>(O_V, 9).copy_from(&(dt * da_dng));
-        g.fixed_view_mut::<3, 3>(O_BA, 12).copy_from(&(i3 * dt));
-        g.fixed_view_mut::<3, 3>(O_BG, 15).copy_from(&(i3 * dt));
-
-        let n = &self.noise;
-        let var_a = 2.0 * n.accel_noise_density.powi(2) / dt;
-        let var_g = 2.0 * n.gyro_noise_density.powi(2) / dt;
-        let var_ba = n.accel_random_walk.powi(2) / dt;
-        let var_bg = n.gyro_random_walk.powi(2) / dt;
-        let mut gq = g;
-        for (block, var) in [var_a, var_g, var_a, var_g, var_ba, var_bg]
-            .into_iter()
-            .enumerate()
-        {
-            for c in 3 * block..3 * block + 3 {
-                for r in 0..15 {
-                    gq[(r, c)] *= var;
-                }
-            }
+        if self.params.propagate_uncertainty {
+            let f = self.transition(m0, m1, &r0, &r1, &dq_step, &theta, dt);
+            self.uncertainty.propagate(&f);
         }
-        let cov = f * self.covariance * f.transpose() + gq * g.transpose();
-        self.covariance = 0.5 * (cov + cov.transpose());
-        self.jacobian = f * self.jacobian;
 
-        // ---- deltas ----
+        let dt2 = dt * dt;
         self.delta_p += self.delta_v * dt + 0.5 * a_mid * dt2;
         self.delta_v += a_mid * dt;
-        self.delta_q = UnitQuaternion::new_normalize(q1.into_inner());
+        self.delta_q = q1;
         self.sum_dt += dt;
     }
 
+    /// The blocks of `F` and `Q` for one step (the `uncertainty` module).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn transition(
+        &self,
+        m0: &BodyMeasurement,
+        m1: &BodyMeasurement,
+        r0: &Matrix3<f64>,
+        r1: &Matrix3<f64>,
+        dq_step: &UnitQuaternion<f64>,
+        theta: &Vector3<f64>,
+        dt: f64,
+    ) -> StepTransition {
+        let a = dq_step.to_rotation_matrix().into_inner().transpose();
+        let jr = right_jacobian_so3(theta);
+        let b = -dt * jr;
+        let r1_hat_a1 = r1 * hat(&m1.accel);
+        // ∂ā/∂δθ = −½(R₀[a₀]× + R₁[a₁]× Exp(ωΔt)ᵀ).
+        let da_dtheta = -0.5 * (r0 * hat(&m0.accel) + r1_hat_a1 * a);
+        let da_dba = -0.5 * (r0 + r1);
+        // Rotation path of the gyro noise / bias into ā, per unit of ω (each endpoint gives ½).
+        let rot = (0.5 * dt) * (r1_hat_a1 * jr);
+        // Centripetal (lever-arm) path: with ω_k = ω_m − b_g − n_g,k and C_k = ∂a_k/∂ω_k,
+        // ∂ā/∂n_g,k = −½ R_k C_k.
+        let (lever0, lever1) = match (m0.d_accel_d_omega, m1.d_accel_d_omega) {
+            (Some(c0), Some(c1)) => (Some(-0.5 * (r0 * c0)), Some(-0.5 * (r1 * c1))),
+            _ => (None, None),
+        };
+        let mut da_dbg = rot;
+        let (d0, d1) = (0.5 * rot, 0.5 * rot);
+        let (d0, d1) = match (lever0, lever1) {
+            (Some(l0), Some(l1)) => {
+                da_dbg += l0 + l1;
+                (d0 + l0, d1 + l1)
+            }
+            _ => (d0, d1),
+        };
+        let n = &self.params.noise;
+        let var_a = 2.0 * n.accel_noise_density * n.accel_noise_density / dt;
+        let var_g = 2.0 * n.gyro_noise_density * n.gyro_noise_density / dt;
+        let dt2 = dt * dt;
+        // n_θ = ½B(n_g0 + n_g1); n_u = −½Δt(R₀ n_a0 + R₁ n_a1) + Δt(D₀ n_g0 + D₁ n_g1).
+        let e = 0.5 * b;
+        let q_tt = (2.0 * var_g) * (e * e.transpose());
+        let q_tu = (var_g * dt) * (e * (d0 + d1).transpose());
+        let q_uu = Matrix3::identity() * (0.5 * var_a * dt2)
+            + (var_g * dt2) * (d0 * d0.transpose() + d1 * d1.transpose());
+        StepTransition {
+            dt,
+            a,
+            b,
+            u_theta: dt * da_dtheta,
+            u_ba: dt * da_dba,
+            u_bg: dt * da_dbg,
+            q_tt,
+            q_tu,
+            q_uu,
+            var_ba: n.accel_random_walk * n.accel_random_walk * dt,
+            var_bg: n.gyro_random_walk * n.gyro_random_walk * dt,
+        }
+    }
+
     /// Re-propagates from the stored samples with new linearisation biases.
-    pub fn repropagate(&mut self, bias_accel: Vector3<f64>, bias_gyro: Vector3<f64>) {
-        self.linearized_bias_accel = bias_accel;
-        self.linearized_bias_gyro = bias_gyro;
+    pub fn repropagate(&mut self, bias: ImuBias) {
+        self.linearization_bias = bias;
         self.sum_dt = 0.0;
         self.delta_p = Vector3::zeros();
         self.delta_v = Vector3::zeros();
         self.delta_q = UnitQuaternion::identity();
-        self.jacobian = Matrix15::identity();
-        self.covariance = Matrix15::zeros();
+        self.uncertainty = Uncertainty::default();
+        let Some(first) = self.samples.first() else {
+            return;
+        };
+        self.last = self.mounting.correct(first, &bias);
         for k in 1..self.samples.len() {
-            let (s0, s1) = (self.samples[k - 1], self.samples[k]);
-            self.step(&s0, &s1, s1.t - s0.t);
+            let (t0, s1) = (self.samples[k - 1].time, self.samples[k]);
+            let next = self.mounting.correct(&s1, &bias);
+            self.step(&next, s1.time.seconds_since(t0));
+            self.last = next;
         }
     }
 
-    /// Re-propagates (and returns `true`) when the biases moved from the linearisation point by
-    /// more than `accel_threshold` (‖δb_a‖) or `gyro_threshold` (‖δb_g‖); otherwise keeps the
-    /// first-order correction and returns `false`.
+    /// Re-propagates (and returns `true`) when `bias` moved from the linearisation point by more
+    /// than the thresholds; otherwise keeps the first-order correction and returns `false`.
     pub fn update_linearization(
         &mut self,
-        bias_accel: Vector3<f64>,
-        bias_gyro: Vector3<f64>,
-        accel_threshold: f64,
-        gyro_threshold: f64,
+        bias: &ImuBias,
+        thresholds: &RelinearizationThresholds,
     ) -> bool {
-        let moved = (bias_accel - self.linearized_bias_accel).norm() > accel_threshold
-            || (bias_gyro - self.linearized_bias_gyro).norm() > gyro_threshold;
+        let moved = thresholds.exceeded(bias, &self.linearization_bias);
         if moved {
-            self.repropagate(bias_accel, bias_gyro);
+            self.repropagate(*bias);
         }
         moved
     }
 
-    pub(crate) fn snapshot(&self) -> DeltaSnapshot {
-        DeltaSnapshot {
+    /// The preintegrated measurement: deltas, bias Jacobians, covariance (biases in the sensor
+    /// frame) and gravity — everything a factor needs, without the samples.
+    pub fn delta(&self) -> PreintegratedDelta {
+        let u = &self.uncertainty;
+        let to_sensor = |m| self.mounting.to_sensor_bias(m);
+        let gamma_gyro = to_sensor(u.j_tg);
+        PreintegratedDelta {
+            sum_dt: self.sum_dt,
             alpha: self.delta_p,
             beta: self.delta_v,
             gamma: self.delta_q,
-            sum_dt: self.sum_dt,
-            linearized_bias_accel: self.linearized_bias_accel,
-            linearized_bias_gyro: self.linearized_bias_gyro,
-            jacobian: self.jacobian,
+            linearization_bias: self.linearization_bias,
+            jacobians: BiasJacobians {
+                alpha_accel: to_sensor(u.j_pa),
+                alpha_gyro: to_sensor(u.j_pg),
+                beta_accel: to_sensor(u.j_va),
+                beta_gyro: to_sensor(u.j_vg),
+                gamma_gyro,
+                gamma_tangent_gyro: right_jacobian_inverse_so3(&log_so3(&self.delta_q))
+                    * gamma_gyro,
+            },
+            covariance: u.covariance(to_sensor),
+            gravity: self.params.gravity,
         }
     }
 
-    /// The deltas corrected to first order for biases `bias_accel`, `bias_gyro`.
-    pub fn corrected(
-        &self,
-        bias_accel: &Vector3<f64>,
-        bias_gyro: &Vector3<f64>,
-    ) -> PreintegratedDeltas {
-        self.snapshot().corrected(bias_accel, bias_gyro).0
-    }
-
-    /// Predicts the state at `t_j` from the state at `t_i` (biases carried over; the deltas are
-    /// corrected for the state's biases):
-    /// `p_j = p_i + v_i T + ½ g T² + R_i α`, `v_j = v_i + g T + R_i β`, `q_j = q_i ⊗ γ`.
-    pub fn predict(&self, state_i: &ImuState, gravity: &Vector3<f64>) -> ImuState {
-        let d = self.corrected(&state_i.bias_accel, &state_i.bias_gyro);
-        let t = self.sum_dt;
-        ImuState {
-            p_wb: state_i.p_wb + state_i.v_wb * t + 0.5 * gravity * t * t + state_i.q_wb * d.alpha,
-            q_wb: state_i.q_wb * d.gamma,
-            v_wb: state_i.v_wb + gravity * t + state_i.q_wb * d.beta,
-            bias_accel: state_i.bias_accel,
-            bias_gyro: state_i.bias_gyro,
-        }
+    /// Predicts the state at `t_j` from the state at `t_i` (see [`PreintegratedDelta::predict`]).
+    pub fn predict(&self, state_i: &ImuState) -> ImuState {
+        self.delta().predict(state_i, &self.params.gravity)
     }
 
     /// The unwhitened 15-dimensional residual between two states (see
     /// [`ImuFactor`](super::ImuFactor)).
-    pub fn residual(
-        &self,
-        state_i: &ImuState,
-        state_j: &ImuState,
-        gravity: &Vector3<f64>,
-    ) -> Vector15 {
-        super::factor::raw_residual(&self.snapshot(), state_i, state_j, gravity)
-    }
-
-    /// `S` with `SᵀS = P⁻¹` (lower triangular, the inverse of the Cholesky factor of `P`), the
-    /// whitening of the IMU residual.
-    pub fn sqrt_information(&self) -> Result<Matrix15, ImuError> {
-        let chol = self
-            .covariance
-            .cholesky()
-            .ok_or(ImuError::NotPositiveDefinite)?;
-        let l = chol.l();
-        l.solve_lower_triangular(&Matrix15::identity())
-            .ok_or(ImuError::NotPositiveDefinite)
+    pub fn residual(&self, state_i: &ImuState, state_j: &ImuState) -> Vector15 {
+        self.delta().error(state_i, state_j, &self.params.gravity)
     }
 
     /// Position delta `α` at the linearisation biases.
@@ -486,30 +356,21 @@ impl ImuPreintegration {
         self.delta_q
     }
 
-    /// The integrated time `T = t_last − t_first` [s].
+    /// The integrated time `T = t_last − t_first` (s).
     pub fn sum_dt(&self) -> f64 {
         self.sum_dt
     }
 
-    /// Covariance `P` of the error state `[δα, δθ, δβ, δb_a, δb_g]`.
-    pub fn covariance(&self) -> &Matrix15 {
-        &self.covariance
+    /// Covariance `P` of the error state `[δα, δθ, δβ, δb_a, δb_g]` (zero when the parameters
+    /// disable uncertainty propagation).
+    pub fn covariance(&self) -> Matrix15 {
+        self.uncertainty
+            .covariance(|m| self.mounting.to_sensor_bias(m))
     }
 
-    /// `J = ∂[α, γ, β, b_a, b_g]/∂[b_a, b_g]` at the end of the interval, as a 15×15 error-state
-    /// transition (columns 9..15 are the bias Jacobians).
-    pub fn jacobian(&self) -> &Matrix15 {
-        &self.jacobian
-    }
-
-    /// Linearisation accelerometer bias `b̄_a`.
-    pub fn linearized_bias_accel(&self) -> Vector3<f64> {
-        self.linearized_bias_accel
-    }
-
-    /// Linearisation gyroscope bias `b̄_g`.
-    pub fn linearized_bias_gyro(&self) -> Vector3<f64> {
-        self.linearized_bias_gyro
+    /// The linearisation biases `b̄`.
+    pub fn linearization_bias(&self) -> ImuBias {
+        self.linearization_bias
     }
 
     /// The stored samples (first to last).
@@ -517,8 +378,8 @@ impl ImuPreintegration {
         &self.samples
     }
 
-    /// The noise densities.
-    pub fn noise(&self) -> &ImuNoise {
-        &self.noise
+    /// The parameters.
+    pub fn params(&self) -> &PreintegrationParams {
+        &self.params
     }
 }

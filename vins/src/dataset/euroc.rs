@@ -16,7 +16,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use factors::imu::{ImuNoise, ImuSample, ImuState};
+use factors::imu::{ImuNoise, ImuSample, ImuState, Timestamp};
 use factors::vision::PinholeCamera;
 use nalgebra::{
     Isometry3, Matrix3, Quaternion, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3,
@@ -205,11 +205,11 @@ pub fn read_euroc(root: &Path) -> Result<Sequence, DatasetError> {
         .iter()
         .map(|r| {
             let v = &r.values;
-            ImuSample::new(
-                sec(r.t_ns),
-                Vector3::new(v[3], v[4], v[5]),
-                Vector3::new(v[0], v[1], v[2]),
-            )
+            ImuSample {
+                time: Timestamp::from_nanos(r.t_ns - origin),
+                accel: Vector3::new(v[3], v[4], v[5]),
+                gyro: Vector3::new(v[0], v[1], v[2]),
+            }
         })
         .collect();
     let ground_truth = gt_rows
@@ -280,7 +280,7 @@ pub fn write_euroc(root: &Path, sequence: &Sequence) -> Result<(), DatasetError>
         let _ = writeln!(
             s,
             "{},{:e},{:e},{:e},{:e},{:e},{:e}",
-            ns(m.t),
+            sequence.time_origin_ns + m.time.as_nanos(),
             m.gyro.x,
             m.gyro.y,
             m.gyro.z,
@@ -400,8 +400,8 @@ pub fn write_euroc(root: &Path, sequence: &Sequence) -> Result<(), DatasetError>
 /// The nominal rate of an IMU stream [Hz] (0 for fewer than two samples).
 fn imu_rate(imu: &[ImuSample]) -> f64 {
     match (imu.first(), imu.last()) {
-        (Some(a), Some(b)) if imu.len() > 1 && b.t > a.t => {
-            ((imu.len() - 1) as f64 / (b.t - a.t)).round()
+        (Some(a), Some(b)) if imu.len() > 1 && b.time > a.time => {
+            ((imu.len() - 1) as f64 / b.time.seconds_since(a.time)).round()
         }
         _ => 0.0,
     }
@@ -459,6 +459,6 @@ mod tests {
             (g0.bias_gyro.z - 0.0770299).abs() < 1e-12
                 && (g0.bias_accel.x + 0.0180115).abs() < 1e-12
         );
-        assert!((seq.imu[1].t - 0.004999936).abs() < 1e-9);
+        assert_eq!(seq.imu[1].time.as_nanos(), 4_999_936);
     }
 }

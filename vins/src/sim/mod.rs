@@ -16,7 +16,7 @@ pub use trajectory::{FigureEight, TrajectoryPoint};
 
 use std::collections::HashMap;
 
-use factors::imu::{ImuNoise, ImuSample, ImuState, DEFAULT_GRAVITY};
+use factors::imu::{ImuNoise, ImuSample, ImuState, Timestamp, DEFAULT_GRAVITY};
 use factors::vision::PinholeCamera;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
@@ -182,7 +182,11 @@ pub fn simulate(config: &SimConfig) -> SimData {
         let x = config.trajectory.at(t);
         let accel = x.q_wb.inverse() * (x.a_w - config.gravity) + ba + normal3(&mut rng) * sa;
         let gyro = x.omega_b + bg + normal3(&mut rng) * sg;
-        imu.push(ImuSample::new(t, accel, gyro));
+        imu.push(ImuSample {
+            time: Timestamp::from_seconds(t),
+            accel,
+            gyro,
+        });
         ground_truth.push(GroundTruthState {
             t,
             state: ImuState {

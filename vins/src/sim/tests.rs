@@ -2,7 +2,7 @@ use super::*;
 use crate::dataset::{read_euroc, write_euroc};
 use factorgraph::lie::log_so3;
 use factorgraph::CostFunction;
-use factors::imu::{ImuFactor, ImuPreintegration};
+use factors::imu::{ImuFactor, ImuPreintegration, PreintegrationParams};
 
 #[test]
 fn sim_trajectory_derivatives_are_consistent() {
@@ -41,9 +41,8 @@ fn sim_noise_free_imu_preintegrates_to_ground_truth() {
         let (xi, xj) = (&gi.state, &gj.state);
         let pre = ImuPreintegration::from_samples(
             &seq.imu[k..=k + 20],
-            xi.bias_accel,
-            xi.bias_gyro,
-            ImuNoise::euroc(),
+            xi.bias(),
+            PreintegrationParams::default(),
         )
         .unwrap();
         let t = pre.sum_dt();
@@ -70,14 +69,12 @@ fn sim_noisy_imu_is_consistent_with_the_factor_covariance() {
     let mut chi2 = Vec::new();
     for k in (0..seq.ground_truth.len() - 20).step_by(20) {
         let (xi, xj) = (&seq.ground_truth[k].state, &seq.ground_truth[k + 20].state);
-        let pre = ImuPreintegration::from_samples(
-            &seq.imu[k..=k + 20],
-            xi.bias_accel,
-            xi.bias_gyro,
-            config.imu_noise,
-        )
-        .unwrap();
-        let factor = ImuFactor::new(&pre, config.gravity).unwrap();
+        let params = PreintegrationParams {
+            gravity: config.gravity,
+            ..PreintegrationParams::with_noise(config.imu_noise)
+        };
+        let pre = ImuPreintegration::from_samples(&seq.imu[k..=k + 20], xi.bias(), params).unwrap();
+        let factor = ImuFactor::new(&pre).unwrap();
         let mut r = [0.0; 15];
         assert!(factor.evaluate(
             &[
@@ -147,7 +144,7 @@ fn sim_euroc_round_trip() {
     assert_eq!(back.time_origin_ns, seq.time_origin_ns);
     assert_eq!(back.imu.len(), seq.imu.len());
     for (a, b) in back.imu.iter().zip(&seq.imu) {
-        assert!((a.t - b.t).abs() < 1e-9);
+        assert_eq!(a.time, b.time);
         assert_eq!((a.accel, a.gyro), (b.accel, b.gyro));
     }
     assert_eq!(back.ground_truth.len(), seq.ground_truth.len());
@@ -161,7 +158,7 @@ fn sim_euroc_round_trip() {
     assert_eq!(back.frame_times.len(), seq.frame_times.len());
     assert_eq!(back.frames.len(), seq.frames.len());
     for (a, b) in back.frames.iter().zip(&seq.frames) {
-        assert!((a.t - b.t).abs() < 1e-9);
+        assert_eq!(a.time, b.time);
         assert_eq!(a.observations.len(), b.observations.len());
         for (oa, ob) in a.observations.iter().zip(&b.observations) {
             assert_eq!(oa.feature_id, ob.feature_id);
