@@ -13,7 +13,7 @@
 
 use std::path::Path;
 
-use factorgraph::lie::{exp_so3, log_so3};
+use factorgraph::lie::exp_so3;
 use factorgraph::testing::shared_data;
 use factorgraph::CostFunction;
 use factors::imu::{
@@ -331,7 +331,6 @@ fn imu_euroc_rotation_bias_correction() {
         ratios.push(right / tangent);
         e_tangent.push(tangent);
         e_right.push(right);
-        let _ = log_so3(&d.gamma);
     }
     println!(
         "{} windows: median error tangent {:.2e} rad, right-multiplied {:.2e} rad; median ratio {:.1}",

@@ -770,3 +770,59 @@ fn imu_propagator_tracks_the_analytic_trajectory_to_second_order() {
         assert!((3.5..4.5).contains(r), "second order: {ratios:?}");
     }
 }
+
+/// CPU time (user + system) of this process from `/proc/self/stat`, in seconds (Linux; clock
+/// ticks of 10 ms, so run for seconds). Unlike wall time it does not count the time the process
+/// waits for a core on a shared machine.
+fn process_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let after = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = after.split_whitespace().collect();
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
+}
+
+#[test]
+#[ignore = "timing: run alone with --ignored --nocapture"]
+fn imu_push_cpu_time_per_sample() {
+    // 1-s windows (200 samples) of the analytic trajectory, preintegrated `passes` times each,
+    // for the block propagation, the deltas-only mode and the dense 15×15/15×18 formulation.
+    let tr = Trajectory;
+    let windows: Vec<Vec<ImuSample>> = (0..20).map(|k| samples(&tr, 0.3 * k as f64, 200)).collect();
+    let b = bias([0.05, -0.03, 0.02], [0.004, 0.002, -0.003]);
+    let passes = 500;
+    let per_sample = |f: &dyn Fn(&[ImuSample]) -> f64| {
+        let start = process_cpu_seconds().unwrap();
+        let mut sink = 0.0;
+        for _ in 0..passes {
+            for w in &windows {
+                sink += f(w);
+            }
+        }
+        let cpu = process_cpu_seconds().unwrap() - start;
+        assert!(sink.is_finite());
+        1e6 * cpu / (passes * windows.len() * 200) as f64
+    };
+    let full = per_sample(&|w| {
+        ImuPreintegration::from_samples(w, b, params())
+            .unwrap()
+            .delta_position()
+            .x
+    });
+    let fast_params = PreintegrationParams {
+        propagate_uncertainty: false,
+        ..params()
+    };
+    let fast = per_sample(&|w| {
+        ImuPreintegration::from_samples(w, b, fast_params)
+            .unwrap()
+            .delta_position()
+            .x
+    });
+    let dense = per_sample(&|w| dense_reference(w, &b, &params()).0[(0, 0)]);
+    println!(
+        "CPU time per sample: with covariance and bias Jacobians {full:.3} µs, deltas only {fast:.3} µs, \
+         dense F P Fᵀ + G Q Gᵀ reference (covariance and Jacobian only) {dense:.3} µs"
+    );
+}

@@ -3,10 +3,10 @@
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
-use factorgraph::lie::{exp_so3, hat, log_so3, right_jacobian_inverse_so3, right_jacobian_so3};
+use factorgraph::lie::{exp_so3, log_so3, right_jacobian_inverse_so3, right_jacobian_so3};
 
 use super::params::{BodyMeasurement, SensorMounting};
-use super::uncertainty::{Matrix15, StepTransition, Uncertainty};
+use super::uncertainty::{hat_mul, sym_sum_abt, Matrix15, StepTransition, Uncertainty};
 use super::{
     samples_between, BiasJacobians, ImuBias, ImuError, ImuSample, ImuState, PreintegratedDelta,
     PreintegrationParams, Timestamp, Vector15,
@@ -106,6 +106,8 @@ pub struct ImuPreintegration {
     delta_p: Vector3<f64>,
     delta_v: Vector3<f64>,
     delta_q: UnitQuaternion<f64>,
+    /// The rotation matrix of `delta_q`.
+    delta_r: Matrix3<f64>,
     uncertainty: Uncertainty,
 }
 
@@ -128,6 +130,7 @@ impl ImuPreintegration {
             delta_p: Vector3::zeros(),
             delta_v: Vector3::zeros(),
             delta_q: UnitQuaternion::identity(),
+            delta_r: Matrix3::identity(),
             uncertainty: Uncertainty::default(),
         })
     }
@@ -190,14 +193,14 @@ impl ImuPreintegration {
         let dq_step = exp_so3(&theta);
         let q0 = self.delta_q;
         let q1 = UnitQuaternion::new_normalize(q0.into_inner() * dq_step.into_inner());
-        let r0 = q0.to_rotation_matrix().into_inner();
+        let r0 = self.delta_r;
         let r1 = q1.to_rotation_matrix().into_inner();
         let r0_a0 = r0 * m0.accel;
         let r1_a1 = r1 * m1.accel;
         let a_mid = 0.5 * (r0_a0 + r1_a1);
 
         if self.params.propagate_uncertainty {
-            let f = self.transition(m0, m1, &r0, &r1, &dq_step, &theta, dt);
+            let f = self.transition(m0, m1, &r0, &r1, &r1_a1, &a_mid, &theta, dt);
             self.uncertainty.propagate(&f);
         }
 
@@ -205,10 +208,12 @@ impl ImuPreintegration {
         self.delta_p += self.delta_v * dt + 0.5 * a_mid * dt2;
         self.delta_v += a_mid * dt;
         self.delta_q = q1;
+        self.delta_r = r1;
         self.sum_dt += dt;
     }
 
-    /// The blocks of `F` and `Q` for one step (the `uncertainty` module).
+    /// The blocks of `F` and `Q` for one step (the `uncertainty` module), with the rotation
+    /// error on the left.
     #[allow(clippy::too_many_arguments)]
     #[inline]
     fn transition(
@@ -217,49 +222,50 @@ impl ImuPreintegration {
         m1: &BodyMeasurement,
         r0: &Matrix3<f64>,
         r1: &Matrix3<f64>,
-        dq_step: &UnitQuaternion<f64>,
+        r1_a1: &Vector3<f64>,
+        a_mid: &Vector3<f64>,
         theta: &Vector3<f64>,
         dt: f64,
     ) -> StepTransition {
-        let a = dq_step.to_rotation_matrix().into_inner().transpose();
-        let jr = right_jacobian_so3(theta);
-        let b = -dt * jr;
-        let r1_hat_a1 = r1 * hat(&m1.accel);
-        // ∂ā/∂δθ = −½(R₀[a₀]× + R₁[a₁]× Exp(ωΔt)ᵀ).
-        let da_dtheta = -0.5 * (r0 * hat(&m0.accel) + r1_hat_a1 * a);
+        // R₁ J_r(ωΔt): the step's rotation increment mapped to the left error.
+        let m = r1 * right_jacobian_so3(theta);
+        let b = -dt * m;
+        // ∂ā/∂b_g along the rotation, ½Δt [R₁a₁]× R₁ J_r (each endpoint's noise gives half).
+        let rot = (0.5 * dt) * hat_mul(r1_a1, &m);
         let da_dba = -0.5 * (r0 + r1);
-        // Rotation path of the gyro noise / bias into ā, per unit of ω (each endpoint gives ½).
-        let rot = (0.5 * dt) * (r1_hat_a1 * jr);
-        // Centripetal (lever-arm) path: with ω_k = ω_m − b_g − n_g,k and C_k = ∂a_k/∂ω_k,
-        // ∂ā/∂n_g,k = −½ R_k C_k.
-        let (lever0, lever1) = match (m0.d_accel_d_omega, m1.d_accel_d_omega) {
-            (Some(c0), Some(c1)) => (Some(-0.5 * (r0 * c0)), Some(-0.5 * (r1 * c1))),
-            _ => (None, None),
-        };
-        let mut da_dbg = rot;
-        let (d0, d1) = (0.5 * rot, 0.5 * rot);
-        let (d0, d1) = match (lever0, lever1) {
-            (Some(l0), Some(l1)) => {
-                da_dbg += l0 + l1;
-                (d0 + l0, d1 + l1)
-            }
-            _ => (d0, d1),
-        };
         let n = &self.params.noise;
         let var_a = 2.0 * n.accel_noise_density * n.accel_noise_density / dt;
         let var_g = 2.0 * n.gyro_noise_density * n.gyro_noise_density / dt;
         let dt2 = dt * dt;
-        // n_θ = ½B(n_g0 + n_g1); n_u = −½Δt(R₀ n_a0 + R₁ n_a1) + Δt(D₀ n_g0 + D₁ n_g1).
+        // n_φ = ½B(n_g0 + n_g1); n_u = −½Δt(R₀ n_a0 + R₁ n_a1) + Δt(D₀ n_g0 + D₁ n_g1).
         let e = 0.5 * b;
-        let q_tt = (2.0 * var_g) * (e * e.transpose());
-        let q_tu = (var_g * dt) * (e * (d0 + d1).transpose());
-        let q_uu = Matrix3::identity() * (0.5 * var_a * dt2)
-            + (var_g * dt2) * (d0 * d0.transpose() + d1 * d1.transpose());
+        let q_tt = sym_sum_abt([(&e, &e)]) * (2.0 * var_g);
+        let accel_noise = Matrix3::identity() * (0.5 * var_a * dt2);
+        let (da_dbg, q_tu, q_uu) = match (m0.d_accel_d_omega, m1.d_accel_d_omega) {
+            // Centripetal (lever-arm) path: with ω_k = ω_m − b_g − n_g,k and C_k = ∂a_k/∂ω_k,
+            // ∂ā/∂n_g,k gains −½ R_k C_k.
+            (Some(c0), Some(c1)) => {
+                let (l0, l1) = (-0.5 * (r0 * c0), -0.5 * (r1 * c1));
+                let (d0, d1) = (0.5 * rot + l0, 0.5 * rot + l1);
+                (
+                    rot + l0 + l1,
+                    (var_g * dt) * (e * (d0 + d1).transpose()),
+                    accel_noise + sym_sum_abt([(&d0, &d0), (&d1, &d1)]) * (var_g * dt2),
+                )
+            }
+            _ => {
+                let d = 0.5 * rot;
+                (
+                    rot,
+                    (var_g * dt) * (e * rot.transpose()),
+                    accel_noise + sym_sum_abt([(&d, &d)]) * (2.0 * var_g * dt2),
+                )
+            }
+        };
         StepTransition {
             dt,
-            a,
             b,
-            u_theta: dt * da_dtheta,
+            u_phi: -dt * a_mid,
             u_ba: dt * da_dba,
             u_bg: dt * da_dbg,
             q_tt,
@@ -277,6 +283,7 @@ impl ImuPreintegration {
         self.delta_p = Vector3::zeros();
         self.delta_v = Vector3::zeros();
         self.delta_q = UnitQuaternion::identity();
+        self.delta_r = Matrix3::identity();
         self.uncertainty = Uncertainty::default();
         let Some(first) = self.samples.first() else {
             return;
@@ -309,7 +316,7 @@ impl ImuPreintegration {
     pub fn delta(&self) -> PreintegratedDelta {
         let u = &self.uncertainty;
         let to_sensor = |m| self.mounting.to_sensor_bias(m);
-        let gamma_gyro = to_sensor(u.j_tg);
+        let gamma_gyro = to_sensor(u.right_gamma_gyro(&self.delta_r));
         PreintegratedDelta {
             sum_dt: self.sum_dt,
             alpha: self.delta_p,
@@ -325,7 +332,7 @@ impl ImuPreintegration {
                 gamma_tangent_gyro: right_jacobian_inverse_so3(&log_so3(&self.delta_q))
                     * gamma_gyro,
             },
-            covariance: u.covariance(to_sensor),
+            covariance: u.covariance(&self.delta_r, to_sensor),
             gravity: self.params.gravity,
         }
     }
@@ -365,7 +372,7 @@ impl ImuPreintegration {
     /// disable uncertainty propagation).
     pub fn covariance(&self) -> Matrix15 {
         self.uncertainty
-            .covariance(|m| self.mounting.to_sensor_bias(m))
+            .covariance(&self.delta_r, |m| self.mounting.to_sensor_bias(m))
     }
 
     /// The linearisation biases `b̄`.

@@ -1,22 +1,25 @@
 //! Covariance and bias Jacobians of the preintegrated error state, propagated block by block.
 //!
-//! The error state is `x = [δα, δθ, δβ, δb_a, δb_g]` (3-vectors). One midpoint step has the
-//! transition (all blocks 3×3; `u` is the velocity increment)
+//! The error state is `x = [δα, δφ, δβ, δb_a, δb_g]` (3-vectors) with the rotation error taken
+//! on the left while propagating, `γ_true = Exp(δφ) γ` (`δφ = γ δθ` for the right error `δθ` of
+//! the public covariance, converted once at the end). One midpoint step then has the transition
+//! (all blocks 3×3; `u` is the velocity increment, `R₁` the rotation after the step)
 //!
 //! ```text
-//! θ' = A θ + B b_g + n_θ                  A = Exp(ωΔt)ᵀ,  B = −J_r(ωΔt) Δt
-//! u  = V_θ θ + V_a b_a + V_g b_g + n_u    V_· = Δt ∂ā/∂·
+//! φ' = φ + B b_g + n_φ                    B = −R₁ J_r(ωΔt) Δt
+//! u  = [w]× φ + V_a b_a + V_g b_g + n_u   w = −ā Δt,  V_· = Δt ∂ā/∂·
 //! β' = β + u,   α' = α + Δt β + ½Δt u,   b' = b + n_b
 //! ```
 //!
-//! which is the identity plus a few 3×3 blocks. Instead of the dense `F P Fᵀ + G Q Gᵀ` with a
+//! which is the identity plus a few 3×3 blocks, one of them skew-symmetric (the right error
+//! would add a rotation `Exp(ωΔt)ᵀ` on the diagonal and a full `V_θ`). Instead of the dense `F P Fᵀ + G Q Gᵀ` with a
 //! 15×15 `F` and a 15×18 `G` (about 10⁴ multiply-adds), the update below forms the
 //! cross-covariances of `θ'` and `u` with the old state and assembles the new blocks from them
 //! (about 30 products of 3×3 matrices). It uses two invariants of isotropic bias noise:
 //! `cov(b_a) = s_a I`, `cov(b_g) = s_g I` and `cov(b_a, b_g) = 0` at every step, so only the
 //! motion blocks, their cross-covariances with the biases and two scalars are stored.
 
-use nalgebra::{Matrix3, SMatrix};
+use nalgebra::{Matrix3, SMatrix, Vector3};
 
 /// 15×15 matrices of the error state `[δα, δθ, δβ, δb_a, δb_g]`.
 pub type Matrix15 = SMatrix<f64, 15, 15>;
@@ -32,19 +35,55 @@ pub const O_BA: usize = 9;
 /// Offset of the gyroscope-bias block.
 pub const O_BG: usize = 12;
 
+/// `Σ aₖ bₖᵀ` for a sum known to be symmetric: the upper triangle, mirrored.
+#[inline(always)]
+pub(crate) fn sym_sum_abt<const N: usize>(
+    terms: [(&Matrix3<f64>, &Matrix3<f64>); N],
+) -> Matrix3<f64> {
+    let mut m = Matrix3::zeros();
+    for i in 0..3 {
+        for j in i..3 {
+            let mut v = 0.0;
+            for (a, b) in &terms {
+                v += a[(i, 0)] * b[(j, 0)] + a[(i, 1)] * b[(j, 1)] + a[(i, 2)] * b[(j, 2)];
+            }
+            m[(i, j)] = v;
+            m[(j, i)] = v;
+        }
+    }
+    m
+}
+
+/// `[w]× X`, column by column (18 products instead of 27).
+#[inline(always)]
+pub(crate) fn hat_mul(w: &Vector3<f64>, x: &Matrix3<f64>) -> Matrix3<f64> {
+    let mut m = Matrix3::zeros();
+    for c in 0..3 {
+        let (a, b, d) = (x[(0, c)], x[(1, c)], x[(2, c)]);
+        m[(0, c)] = w.y * d - w.z * b;
+        m[(1, c)] = w.z * a - w.x * d;
+        m[(2, c)] = w.x * b - w.y * a;
+    }
+    m
+}
+
+/// `X [w]×ᵀ = −X [w]×`, row by row.
+#[inline(always)]
+fn mul_hat_t(x: &Matrix3<f64>, w: &Vector3<f64>) -> Matrix3<f64> {
+    hat_mul(w, &x.transpose()).transpose()
+}
+
 /// The 3×3 blocks of one step's transition and noise (see the module documentation).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct StepTransition {
     pub dt: f64,
-    /// `A = Exp(ωΔt)ᵀ`.
-    pub a: Matrix3<f64>,
-    /// `B = −J_r(ωΔt) Δt`.
+    /// `B = −R₁ J_r(ωΔt) Δt`.
     pub b: Matrix3<f64>,
-    /// `V_θ`, `V_a`, `V_g`.
-    pub u_theta: Matrix3<f64>,
+    /// `w` of `V_φ = [w]×`, and `V_a`, `V_g`.
+    pub u_phi: Vector3<f64>,
     pub u_ba: Matrix3<f64>,
     pub u_bg: Matrix3<f64>,
-    /// Noise covariances `cov(n_θ)`, `cov(n_θ, n_u)`, `cov(n_u)`.
+    /// Noise covariances `cov(n_φ)`, `cov(n_φ, n_u)`, `cov(n_u)`.
     pub q_tt: Matrix3<f64>,
     pub q_tu: Matrix3<f64>,
     pub q_uu: Matrix3<f64>,
@@ -53,8 +92,8 @@ pub(crate) struct StepTransition {
     pub var_bg: f64,
 }
 
-/// The covariance of `x` (upper blocks) and the bias Jacobians `∂[α, θ, β]/∂[b_a, b_g]`, with
-/// respect to body-frame biases.
+/// The covariance of `x` (upper blocks, left rotation error) and the bias Jacobians
+/// `∂[α, φ, β]/∂[b_a, b_g]`, with respect to body-frame biases.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Uncertainty {
     // cov(p, p), cov(p, θ), cov(p, v), cov(θ, θ), cov(θ, v), cov(v, v)
@@ -112,7 +151,7 @@ impl Uncertainty {
     /// One step `P ← F P Fᵀ + G Q Gᵀ`, `J ← F J`, in blocks.
     #[inline]
     pub fn propagate(&mut self, f: &StepTransition) {
-        let (a, b, vt, va, vg) = (&f.a, &f.b, &f.u_theta, &f.u_ba, &f.u_bg);
+        let (b, w, va, vg) = (&f.b, &f.u_phi, &f.u_ba, &f.u_bg);
         let dt = f.dt;
         let half_dt = 0.5 * dt;
         let (pt_t, pa_t, pg_t) = (
@@ -126,22 +165,22 @@ impl Uncertainty {
             self.va.transpose(),
             self.vg.transpose(),
         );
-        // cov(θ'ₗ, y) with θ'ₗ = Aθ + B b_g, for y = p, θ, v, b_a, b_g.
-        let ct_p = a * pt_t + b * pg_t;
-        let ct_t = a * self.tt + b * tg_t;
-        let ct_v = a * self.tv + b * vg_t;
-        let ct_a = a * self.ta;
-        let ct_g = a * self.tg + b * self.s_g;
-        // cov(uₗ, y) with uₗ = V_θ θ + V_a b_a + V_g b_g.
-        let cu_p = vt * pt_t + va * pa_t + vg * pg_t;
-        let cu_t = vt * self.tt + va * ta_t + vg * tg_t;
-        let cu_v = vt * self.tv + va * va_t + vg * vg_t;
-        let cu_a = vt * self.ta + va * self.s_a;
-        let cu_g = vt * self.tg + vg * self.s_g;
-        // Second moments of θ' and u (with their noise).
-        let c_tt = ct_t * a.transpose() + ct_g * b.transpose() + f.q_tt;
-        let c_tu = ct_t * vt.transpose() + ct_a * va.transpose() + ct_g * vg.transpose() + f.q_tu;
-        let c_uu = cu_t * vt.transpose() + cu_a * va.transpose() + cu_g * vg.transpose() + f.q_uu;
+        // cov(φ'ₗ, y) with φ'ₗ = φ + B b_g, for y = p, φ, v, b_a, b_g.
+        let ct_p = pt_t + b * pg_t;
+        let ct_t = self.tt + b * tg_t;
+        let ct_v = self.tv + b * vg_t;
+        let ct_a = self.ta;
+        let ct_g = self.tg + b * self.s_g;
+        // cov(uₗ, y) with uₗ = [w]× φ + V_a b_a + V_g b_g.
+        let cu_p = hat_mul(w, &pt_t) + va * pa_t + vg * pg_t;
+        let cu_t = hat_mul(w, &self.tt) + va * ta_t + vg * tg_t;
+        let cu_v = hat_mul(w, &self.tv) + va * va_t + vg * vg_t;
+        let cu_a = hat_mul(w, &self.ta) + va * self.s_a;
+        let cu_g = hat_mul(w, &self.tg) + vg * self.s_g;
+        // Second moments of φ' and u (with their noise).
+        let c_tt = ct_t + ct_g * b.transpose() + f.q_tt;
+        let c_tu = mul_hat_t(&ct_t, w) + ct_a * va.transpose() + ct_g * vg.transpose() + f.q_tu;
+        let c_uu = mul_hat_t(&cu_t, w) + cu_a * va.transpose() + cu_g * vg.transpose() + f.q_uu;
         // w = p + Δt v, so that α' = w + ½Δt u, β' = v + u.
         let cu_w = cu_p + cu_v * dt;
         let ct_w = ct_p + ct_v * dt;
@@ -167,17 +206,28 @@ impl Uncertainty {
         self.s_a += f.var_ba;
         self.s_g += f.var_bg;
 
-        // J ← F J with J(0) = I on the bias rows.
-        let j_ug = vt * self.j_tg + vg;
-        self.j_tg = a * self.j_tg + b;
+        // J ← F J with J(0) = I on the bias rows (∂φ/∂b_a = 0).
+        let j_ug = hat_mul(w, &self.j_tg) + vg;
+        self.j_tg += b;
         self.j_pa += self.j_va * dt + va * half_dt;
         self.j_va += va;
         self.j_pg += self.j_vg * dt + j_ug * half_dt;
         self.j_vg += j_ug;
     }
 
-    /// The 15×15 covariance, with the bias cross-blocks mapped by `to_sensor_bias`.
-    pub fn covariance(&self, to_sensor_bias: impl Fn(Matrix3<f64>) -> Matrix3<f64>) -> Matrix15 {
+    /// `∂θ/∂b_g` of the right rotation error `δθ = Rᵀ δφ` at the end rotation `r`.
+    pub fn right_gamma_gyro(&self, r: &Matrix3<f64>) -> Matrix3<f64> {
+        r.transpose() * self.j_tg
+    }
+
+    /// The 15×15 covariance of the right error `[δα, δθ, δβ, δb_a, δb_g]` at the end rotation
+    /// `r` (`δθ = rᵀ δφ`), with the bias cross-blocks mapped by `to_sensor_bias`.
+    pub fn covariance(
+        &self,
+        r: &Matrix3<f64>,
+        to_sensor_bias: impl Fn(Matrix3<f64>) -> Matrix3<f64>,
+    ) -> Matrix15 {
+        let r_t = r.transpose();
         let mut p = Matrix15::zeros();
         let mut put = |r: usize, c: usize, m: Matrix3<f64>| {
             p.fixed_view_mut::<3, 3>(r, c).copy_from(&m);
@@ -186,16 +236,16 @@ impl Uncertainty {
             }
         };
         put(O_P, O_P, self.pp);
-        put(O_P, O_R, self.pt);
+        put(O_P, O_R, self.pt * r);
         put(O_P, O_V, self.pv);
-        put(O_R, O_R, self.tt);
-        put(O_R, O_V, self.tv);
+        put(O_R, O_R, r_t * self.tt * r);
+        put(O_R, O_V, r_t * self.tv);
         put(O_V, O_V, self.vv);
         put(O_P, O_BA, to_sensor_bias(self.pa));
-        put(O_R, O_BA, to_sensor_bias(self.ta));
+        put(O_R, O_BA, to_sensor_bias(r_t * self.ta));
         put(O_V, O_BA, to_sensor_bias(self.va));
         put(O_P, O_BG, to_sensor_bias(self.pg));
-        put(O_R, O_BG, to_sensor_bias(self.tg));
+        put(O_R, O_BG, to_sensor_bias(r_t * self.tg));
         put(O_V, O_BG, to_sensor_bias(self.vg));
         put(O_BA, O_BA, Matrix3::identity() * self.s_a);
         put(O_BG, O_BG, Matrix3::identity() * self.s_g);
