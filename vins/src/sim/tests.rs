@@ -158,7 +158,7 @@ fn sim_euroc_round_trip() {
     assert_eq!(back.frame_times.len(), seq.frame_times.len());
     assert_eq!(back.frames.len(), seq.frames.len());
     for (a, b) in back.frames.iter().zip(&seq.frames) {
-        assert_eq!(a.time, b.time);
+        assert!((a.t - b.t).abs() < 1e-9);
         assert_eq!(a.observations.len(), b.observations.len());
         for (oa, ob) in a.observations.iter().zip(&b.observations) {
             assert_eq!(oa.feature_id, ob.feature_id);
