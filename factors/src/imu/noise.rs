@@ -36,13 +36,13 @@ use serde::{Deserialize, Serialize};
 /// discretisation reproduces VINS-Mono's covariance exactly.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ImuNoise {
-    /// Accelerometer white-noise density σ_a [m/s²/√Hz].
+    /// Accelerometer white-noise density σ_a (m/s²/√Hz).
     pub accel_noise_density: f64,
-    /// Gyroscope white-noise density σ_g [rad/s/√Hz].
+    /// Gyroscope white-noise density σ_g (rad/s/√Hz).
     pub gyro_noise_density: f64,
-    /// Accelerometer bias random-walk density σ_ba [m/s³/√Hz].
+    /// Accelerometer bias random-walk density σ_ba (m/s³/√Hz).
     pub accel_random_walk: f64,
-    /// Gyroscope bias random-walk density σ_bg [rad/s²/√Hz].
+    /// Gyroscope bias random-walk density σ_bg (rad/s²/√Hz).
     pub gyro_random_walk: f64,
 }
 

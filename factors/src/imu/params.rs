@@ -141,7 +141,7 @@ impl SensorMounting {
 
     /// `∂x/∂b_s = ∂x/∂b_b · R_bs` for a Jacobian or cross-covariance block taken with respect to
     /// body-frame biases.
-    pub fn to_sensor_bias(&self, block: Matrix3<f64>) -> Matrix3<f64> {
+    pub fn sensor_bias_block(&self, block: Matrix3<f64>) -> Matrix3<f64> {
         match &self.rotation {
             Some(r) => block * r,
             None => block,

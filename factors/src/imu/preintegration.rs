@@ -315,7 +315,7 @@ impl ImuPreintegration {
     /// frame) and gravity — everything a factor needs, without the samples.
     pub fn delta(&self) -> PreintegratedDelta {
         let u = &self.uncertainty;
-        let to_sensor = |m| self.mounting.to_sensor_bias(m);
+        let to_sensor = |m| self.mounting.sensor_bias_block(m);
         let gamma_gyro = to_sensor(u.right_gamma_gyro(&self.delta_r));
         PreintegratedDelta {
             sum_dt: self.sum_dt,
@@ -372,7 +372,7 @@ impl ImuPreintegration {
     /// disable uncertainty propagation).
     pub fn covariance(&self) -> Matrix15 {
         self.uncertainty
-            .covariance(&self.delta_r, |m| self.mounting.to_sensor_bias(m))
+            .covariance(&self.delta_r, |m| self.mounting.sensor_bias_block(m))
     }
 
     /// The linearisation biases `b̄`.

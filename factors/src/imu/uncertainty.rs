@@ -221,11 +221,11 @@ impl Uncertainty {
     }
 
     /// The 15×15 covariance of the right error `[δα, δθ, δβ, δb_a, δb_g]` at the end rotation
-    /// `r` (`δθ = rᵀ δφ`), with the bias cross-blocks mapped by `to_sensor_bias`.
+    /// `r` (`δθ = rᵀ δφ`), with the bias cross-blocks mapped by `sensor_bias_block`.
     pub fn covariance(
         &self,
         r: &Matrix3<f64>,
-        to_sensor_bias: impl Fn(Matrix3<f64>) -> Matrix3<f64>,
+        sensor_bias_block: impl Fn(Matrix3<f64>) -> Matrix3<f64>,
     ) -> Matrix15 {
         let r_t = r.transpose();
         let mut p = Matrix15::zeros();
@@ -241,12 +241,12 @@ impl Uncertainty {
         put(O_R, O_R, r_t * self.tt * r);
         put(O_R, O_V, r_t * self.tv);
         put(O_V, O_V, self.vv);
-        put(O_P, O_BA, to_sensor_bias(self.pa));
-        put(O_R, O_BA, to_sensor_bias(r_t * self.ta));
-        put(O_V, O_BA, to_sensor_bias(self.va));
-        put(O_P, O_BG, to_sensor_bias(self.pg));
-        put(O_R, O_BG, to_sensor_bias(r_t * self.tg));
-        put(O_V, O_BG, to_sensor_bias(self.vg));
+        put(O_P, O_BA, sensor_bias_block(self.pa));
+        put(O_R, O_BA, sensor_bias_block(r_t * self.ta));
+        put(O_V, O_BA, sensor_bias_block(self.va));
+        put(O_P, O_BG, sensor_bias_block(self.pg));
+        put(O_R, O_BG, sensor_bias_block(r_t * self.tg));
+        put(O_V, O_BG, sensor_bias_block(self.vg));
         put(O_BA, O_BA, Matrix3::identity() * self.s_a);
         put(O_BG, O_BG, Matrix3::identity() * self.s_g);
         // The stored blocks are exact covariances; symmetrise the diagonal blocks' rounding.
