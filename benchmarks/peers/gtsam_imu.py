@@ -4,8 +4,10 @@
 Drives GTSAM 4.3's `PreintegratedImuMeasurements` (`pip install gtsam`) sample by sample, as a
 new user would, on the real EuRoC V1_01_easy IMU stream, and prints one JSON object:
 
-- `us_per_sample`: median over --repeats runs of the time of `integrateMeasurement` over
-  1-s windows (200 samples), per sample, including Python's call overhead;
+- `us_per_sample` (wall) and `cpu_us_per_sample` (process CPU time, what the Rust side's
+  `imu_push_cpu_time_per_sample` reports): median over --repeats runs of the time of
+  `integrateMeasurement` over 1-s windows (200 samples), per sample, including Python's call
+  overhead;
 - `windows`: for --windows windows of --window-s seconds between ground-truth states (end points
   linearly interpolated, as `ImuPreintegration::between` does), GTSAM's deltas
   (`deltaRij` as a rotation vector, `deltaPij`, `deltaVij`) and their errors against the
@@ -100,17 +102,19 @@ def main():
     bias = gtsam.imuBias.ConstantBias(np.array(gt_bias[13:16]), np.array(gt_bias[10:13]))
     n = 200
     raw = [(int(imu_t[k]), imu[k][3:6].copy(), imu[k][0:3].copy()) for k in range(len(imu_t))]
-    per_sample = []
+    per_sample, cpu_per_sample = [], []
     for _ in range(a.repeats):
-        total, count = 0.0, 0
+        total, cpu, count = 0.0, 0.0, 0
         for s in range(0, len(raw) - n - 1, n):
             pim = gtsam.PreintegratedImuMeasurements(p, bias)
             chunk = raw[s : s + n + 1]
-            t_start = time.perf_counter()
+            t_start, c_start = time.perf_counter(), time.process_time()
             integrate(pim, chunk)
             total += time.perf_counter() - t_start
+            cpu += time.process_time() - c_start
             count += n
         per_sample.append(1e6 * total / count)
+        cpu_per_sample.append(1e6 * cpu / count)
 
     # Accuracy: windows between ground-truth states, at the ground-truth biases.
     gt_dt = statistics.median(b[0] - a_[0] for a_, b in zip(gt_rows, gt_rows[1:])) * 1e-9
@@ -164,6 +168,7 @@ def main():
         "samples": len(raw),
         "us_per_sample": statistics.median(per_sample),
         "us_per_sample_runs": per_sample,
+        "cpu_us_per_sample": statistics.median(cpu_per_sample),
         "window_s": a.window_s,
         "num_windows": len(errs["p"]),
         "rms_error": rms,
