@@ -8,6 +8,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use factorgraph::lie::{exp_so3, hat, log_so3, right_jacobian_so3, Se3};
+use factorgraph::testing::gaussian_vector3;
 use factors::imu::{
     ImuBias, ImuError, ImuFactor, ImuPreintegration, ImuPropagator, ImuSample, ImuState, Matrix15,
     PreintegrationParams, RelinearizationThresholds, Timestamp, Vector15, DEFAULT_GRAVITY, O_BA,
@@ -16,7 +17,6 @@ use factors::imu::{
 use nalgebra::{Matrix3, Quaternion, SMatrix, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 /// 200 Hz.
 const DT_NS: i64 = 5_000_000;
@@ -230,14 +230,6 @@ fn error_state(
     e
 }
 
-fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
-    Vector3::new(
-        StandardNormal.sample(rng),
-        StandardNormal.sample(rng),
-        StandardNormal.sample(rng),
-    )
-}
-
 #[test]
 fn imu_covariance_matches_monte_carlo() {
     // The noise is drawn with the published per-sample standard deviations of the EuRoC
@@ -263,13 +255,13 @@ fn imu_covariance_matches_monte_carlo() {
         let mut noisy = Vec::with_capacity(n + 1);
         for (k, s) in clean_samples.iter().enumerate() {
             if k > 0 {
-                ba += normal3(&mut rng) * walk_accel;
-                bg += normal3(&mut rng) * walk_gyro;
+                ba += gaussian_vector3(&mut rng, walk_accel);
+                bg += gaussian_vector3(&mut rng, walk_gyro);
             }
             noisy.push(ImuSample {
                 time: s.time,
-                accel: s.accel + ba + normal3(&mut rng) * SIGMA_ACCEL_PER_SAMPLE,
-                gyro: s.gyro + bg + normal3(&mut rng) * SIGMA_GYRO_PER_SAMPLE,
+                accel: s.accel + ba + gaussian_vector3(&mut rng, SIGMA_ACCEL_PER_SAMPLE),
+                gyro: s.gyro + bg + gaussian_vector3(&mut rng, SIGMA_GYRO_PER_SAMPLE),
             });
         }
         let pre = ImuPreintegration::from_samples(&noisy, ImuBias::zero(), params()).unwrap();
