@@ -318,15 +318,22 @@ fn imu_shared_preintegration_changes_the_residual_in_a_problem() {
         )
         .unwrap());
     assert_eq!(cost(&problem), before);
-    // Re-linearise at frame i's biases: the cost is now that of a fresh factor at that bias.
+    // Re-linearise at frame i's biases, read from its block as an evaluation callback would:
+    // the cost is now that of a fresh factor at that bias.
+    let always = RelinearizationThresholds {
+        accel: 0.0,
+        gyro: 0.0,
+    };
+    assert_eq!(
+        shared.update_from_speed_bias_block(&[0.0; 8], &always),
+        Err(ImuError::InvalidBlockSize {
+            expected: 9,
+            actual: 8
+        })
+    );
+    let block = problem.parameter_values(bi).unwrap().to_vec();
     assert!(shared
-        .update_bias(
-            &state_i.bias(),
-            &RelinearizationThresholds {
-                accel: 0.0,
-                gyro: 0.0
-            }
-        )
+        .update_from_speed_bias_block(&block, &always)
         .unwrap());
     let after = cost(&problem);
     let mut fresh = pre.clone();

@@ -28,6 +28,14 @@ pub enum ImuError {
     /// and no bias Jacobians, so no factor can be built from it.
     #[error("preintegration was run without covariance and bias Jacobians")]
     UncertaintyNotPropagated,
+    /// A parameter block is shorter than its layout.
+    #[error("parameter block has {actual} values, expected {expected}")]
+    InvalidBlockSize {
+        /// Values the layout needs.
+        expected: usize,
+        /// Values given.
+        actual: usize,
+    },
     /// The sample stream does not cover the requested interval.
     #[error("IMU samples do not cover the interval [{start_ns}, {end_ns}] (ns)")]
     IntervalNotCovered {

@@ -3,7 +3,9 @@
 use std::sync::{Arc, PoisonError, RwLock};
 
 use super::uncertainty::Matrix15;
-use super::{ImuBias, ImuError, ImuPreintegration, PreintegratedDelta, RelinearizationThresholds};
+use super::{
+    storage, ImuBias, ImuError, ImuPreintegration, PreintegratedDelta, RelinearizationThresholds,
+};
 
 /// What a factor reads at each evaluation.
 #[derive(Debug, Clone)]
@@ -62,6 +64,21 @@ impl SharedPreintegration {
         guard.preintegration = fresh;
         guard.linearization = linearization;
         Ok(true)
+    }
+
+    /// [`update_bias`](Self::update_bias) with the biases of a speed-bias block
+    /// `[v_wb, b_a, b_g]` as the solver stores it (what an evaluation callback reads for frame
+    /// `i`).
+    pub fn update_from_speed_bias_block(
+        &self,
+        speed_bias: &[f64],
+        thresholds: &RelinearizationThresholds,
+    ) -> Result<bool, ImuError> {
+        let (_, bias) = storage::read_speed_bias(speed_bias).ok_or(ImuError::InvalidBlockSize {
+            expected: storage::SPEED_BIAS_SIZE,
+            actual: speed_bias.len(),
+        })?;
+        self.update_bias(&bias, thresholds)
     }
 
     /// The current linearisation biases.
