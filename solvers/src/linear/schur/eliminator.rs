@@ -6,17 +6,21 @@
 //! S_ab += Σ F_aᵀF_b − M_aᵀ W_b,         r_a += Σ F_aᵀb − W_aᵀ g_e
 //! ```
 //!
-//! and back-substitution `x_e = H_ee⁻¹ (g_e − Σ EᵀF x_f)`. Chunks are processed in parallel in a
-//! fixed number of contiguous groups (one per thread), each accumulating into its own copy of S
-//! and then summed in group order, so the result is deterministic for a given thread count.
+//! and back-substitution `x_e = H_ee⁻¹ (g_e − Σ EᵀF x_f)`. Both are written once, generic over
+//! the e-block size and the f-size policy ([`super::sizes`]), and instantiated through
+//! [`dispatch_kernel!`]. Chunks are processed in parallel in a fixed number of contiguous groups
+//! (one per thread), each accumulating into its own copy of S and then summed in group order,
+//! so the result is deterministic for a given thread count.
 
+use std::marker::PhantomData;
 use std::ops::Range;
 use std::sync::Arc;
 
 use factorgraph::program::BlockSparseMatrix;
 use rayon::prelude::*;
 
-use super::small::{a_b, add_a_v, add_at_b, add_at_v, invert_spd};
+use super::kernels::{add_a_v, add_at_b, add_at_v, invert_spd, set_a_b};
+use super::sizes::{dispatch_kernel, with_f_dim, with_f_dims, Dim, FSizes, KernelChoice};
 use super::structure::SchurStructure;
 use crate::linear::block_csc::SymmetricBlockPattern;
 use crate::linear::LinearSolverError;
@@ -40,7 +44,9 @@ impl SchurTarget<'_> {
         }
     }
 
-    fn is_diagonal(&self) -> bool {
+    /// Whether only diagonal blocks are stored.
+    #[inline(always)]
+    pub(crate) fn is_diagonal(&self) -> bool {
         matches!(self, SchurTarget::Diagonal(_))
     }
 }
@@ -48,6 +54,8 @@ impl SchurTarget<'_> {
 /// Per-solve numeric state of the elimination.
 pub(crate) struct SchurEliminator {
     pub structure: Arc<SchurStructure>,
+    /// Which kernel instantiations run.
+    pub kernels: KernelChoice,
     groups: Vec<Range<usize>>,
     /// `H_ee⁻¹` of every chunk.
     pub ee_inv: Vec<f64>,
@@ -57,14 +65,21 @@ pub(crate) struct SchurEliminator {
     partial_rhs: Vec<Vec<f64>>,
 }
 
-/// Scratch of one group.
+/// No S block (a pair absent from the target).
+const ABSENT: usize = usize::MAX;
+
+/// Scratch of one group of chunks, sized for the largest chunk.
 struct Scratch {
     h: Vec<f64>,
-    work: Vec<f64>,
+    /// `M_f` of the chunk's f-blocks, block after block (each `e × size_f`, row-major).
     m: Vec<f64>,
+    /// `W_f`, laid out as `m`.
     w: Vec<f64>,
-    block: Vec<f64>,
+    /// Per local f-block: its scalar column in `m`/`w` (times `e`).
     f_offsets: Vec<usize>,
+    /// Per local pair `(a, b)`, `b ≤ a`, at `a·n_f + b`: the offset of S block `(f_a, f_b)`
+    /// (looked up once per chunk, not per row) or [`ABSENT`].
+    pairs: Vec<usize>,
 }
 
 impl Scratch {
@@ -73,19 +88,40 @@ impl Scratch {
         let width = s.max_chunk_f_width.max(1);
         Self {
             h: vec![0.0; e * e],
-            work: vec![0.0; e * e],
             m: vec![0.0; e * width],
             w: vec![0.0; e * width],
-            block: vec![0.0; s.max_f * s.max_f.max(1)],
             f_offsets: Vec::new(),
+            pairs: Vec::new(),
         }
+    }
+
+    /// Lays out the chunk whose f-blocks are `fs` and looks its S blocks up in `target`.
+    fn prepare(&mut self, fs: &[usize], sizes: &[usize], target: &SchurTarget<'_>) -> usize {
+        let nf = fs.len();
+        self.f_offsets.clear();
+        let mut width = 0;
+        for &f in fs {
+            self.f_offsets.push(width);
+            width += sizes[f];
+        }
+        self.pairs.clear();
+        self.pairs.resize(nf * nf, ABSENT);
+        for (a, &fa) in fs.iter().enumerate() {
+            let first = if target.is_diagonal() { a } else { 0 };
+            for (b, &fb) in fs.iter().enumerate().take(a + 1).skip(first) {
+                self.pairs[a * nf + b] = target.offset(fa, fb).unwrap_or(ABSENT);
+            }
+        }
+        width
     }
 }
 
 impl SchurEliminator {
-    pub fn new(structure: Arc<SchurStructure>, num_threads: usize) -> Self {
+    /// An eliminator over `structure` for `num_threads` groups, running `kernels`.
+    pub fn new(structure: Arc<SchurStructure>, num_threads: usize, kernels: KernelChoice) -> Self {
         let groups = structure.partition(num_threads);
         Self {
+            kernels,
             ee_inv: vec![0.0; *structure.e_offsets.last().unwrap_or(&0)],
             ge: vec![0.0; structure.e_end],
             partial_s: vec![Vec::new(); groups.len().saturating_sub(1)],
@@ -142,6 +178,7 @@ impl SchurEliminator {
             outputs.push((p.as_mut_slice(), r.as_mut_slice()));
         }
         let last = self.groups.len() - 1;
+        let kernels = self.kernels;
         let failed = self
             .groups
             .par_iter()
@@ -150,54 +187,23 @@ impl SchurEliminator {
             .zip(outputs.into_par_iter())
             .enumerate()
             .map(|(k, (((g, ee), ge), (s, r)))| {
-                let mut scratch = Scratch::new(st);
+                let group = Group {
+                    st,
+                    jacobian,
+                    b,
+                    target: &target,
+                };
+                let extra = if k == last {
+                    st.extra_rows.clone()
+                } else {
+                    0..0
+                };
                 macro_rules! run {
-                    ($e:literal, $f:literal) => {
-                        run_fixed::<$e, $f>(st, jacobian, b, d, g.clone(), &target, s, r, ee, ge)
+                    ($e:ty, $fp:ty) => {
+                        group.eliminate::<$e, $fp>(d, g.clone(), extra, s, r, ee, ge)
                     };
                 }
-                let fixed =
-                    super::fixed::dispatch_fixed_sizes!((st.uniform_e, st.uniform_f), run, None);
-                if let Some(result) = fixed {
-                    if result.is_some() {
-                        return result;
-                    }
-                    if k == last {
-                        for row in st.extra_rows.clone() {
-                            add_row_ff(st, jacobian, b, row, &target, s, r, &mut scratch);
-                        }
-                    }
-                    return None;
-                }
-                let mut ee_pos = 0;
-                let mut ge_pos = 0;
-                for c in g.clone() {
-                    let e = cols[st.chunks[c].e_block].size;
-                    let ok = eliminate_chunk(
-                        st,
-                        jacobian,
-                        b,
-                        d,
-                        c,
-                        &target,
-                        s,
-                        r,
-                        &mut ee[ee_pos..ee_pos + e * e],
-                        &mut ge[ge_pos..ge_pos + e],
-                        &mut scratch,
-                    );
-                    if !ok {
-                        return Some(c);
-                    }
-                    ee_pos += e * e;
-                    ge_pos += e;
-                }
-                if k == last {
-                    for row in st.extra_rows.clone() {
-                        add_row_ff(st, jacobian, b, row, &target, s, r, &mut scratch);
-                    }
-                }
-                None
+                dispatch_kernel!(kernels, st.uniform_e, st.uniform_f, run)
             })
             .find_first(|f| f.is_some())
             .flatten();
@@ -249,301 +255,317 @@ impl SchurEliminator {
             slices.push(a);
             rest = r;
         }
-        macro_rules! fixed {
-            ($e:literal, $f:literal) => {{
+        macro_rules! run {
+            ($e:ty, $fp:ty) => {
                 slices
                     .par_iter_mut()
                     .with_min_len(256)
                     .enumerate()
-                    .for_each(|(k, out)| {
-                        let epos = cols[st.chunks[k].e_block].position;
-                        super::fixed::back_substitute_chunk_fixed::<$e, $f>(
+                    .for_each_init(Vec::new, |fx, (k, out)| {
+                        back_substitute_chunk::<$e, $fp>(
                             st,
                             jacobian,
                             k,
-                            &self.ee_inv[st.e_offsets[k]..st.e_offsets[k] + $e * $e],
-                            &self.ge[epos..epos + $e],
+                            &self.ee_inv[st.e_offsets[k]..st.e_offsets[k + 1]],
+                            &self.ge,
                             xf,
                             out,
+                            fx,
                         )
-                    });
-                return;
-            }};
+                    })
+            };
         }
-        super::fixed::dispatch_fixed_sizes!((st.uniform_e, st.uniform_f), fixed, ());
-        slices
-            .par_iter_mut()
-            .with_min_len(64)
-            .enumerate()
-            .for_each(|(k, out)| {
-                let chunk = &st.chunks[k];
-                let e = cols[chunk.e_block].size;
-                let epos = cols[chunk.e_block].position;
-                let mut t = [0.0f64; 16];
-                let mut t_heap;
-                let t: &mut [f64] = if e <= 16 {
-                    &mut t[..e]
-                } else {
-                    t_heap = vec![0.0; e];
-                    &mut t_heap
-                };
-                t.copy_from_slice(&self.ge[epos..epos + e]);
-                let mut fx_stack = [0.0f64; 16];
-                let mut fx_heap: Vec<f64> = Vec::new();
-                for row in chunk.rows.clone() {
-                    let rb = &jacobian.structure.rows[row];
-                    let m = rb.block.size;
-                    let fx: &mut [f64] = if m <= 16 {
-                        fx_stack[..m].fill(0.0);
-                        &mut fx_stack[..m]
+        dispatch_kernel!(self.kernels, st.uniform_e, st.uniform_f, run)
+    }
+}
+
+/// The inputs shared by a group's chunks.
+struct Group<'a> {
+    st: &'a SchurStructure,
+    jacobian: &'a BlockSparseMatrix,
+    b: &'a [f64],
+    target: &'a SchurTarget<'a>,
+}
+
+impl Group<'_> {
+    /// Eliminates `chunks` (their `H_ee⁻¹` into `ee`, `g_e` into `ge`, both packed) and adds the
+    /// `extra` rows (those without an e-block); `Some(chunk)` if a chunk's `H_ee` is singular.
+    #[allow(clippy::too_many_arguments)]
+    fn eliminate<E: Dim, FP: FSizes>(
+        &self,
+        d: &[f64],
+        chunks: Range<usize>,
+        extra: Range<usize>,
+        s: &mut [f64],
+        rhs: &mut [f64],
+        ee: &mut [f64],
+        ge: &mut [f64],
+    ) -> Option<usize> {
+        let mut scratch = Scratch::new(self.st);
+        let cols = &self.jacobian.structure.cols;
+        let (mut ee_pos, mut ge_pos) = (0, 0);
+        for c in chunks {
+            let e = E::of(cols[self.st.chunks[c].e_block].size);
+            let n = e.value();
+            let ok = self.eliminate_chunk::<E, FP>(
+                d,
+                c,
+                e,
+                s,
+                rhs,
+                &mut ee[ee_pos..ee_pos + n * n],
+                &mut ge[ge_pos..ge_pos + n],
+                &mut scratch,
+            );
+            if !ok {
+                return Some(c);
+            }
+            ee_pos += n * n;
+            ge_pos += n;
+        }
+        for row in extra {
+            self.add_row_ff(PhantomData::<FP>, row, s, rhs);
+        }
+        None
+    }
+
+    /// Eliminates chunk `k` (the module header's formulas); `false` if `H_ee` is not positive
+    /// definite.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn eliminate_chunk<E: Dim, FP: FSizes>(
+        &self,
+        d: &[f64],
+        k: usize,
+        e: E,
+        s: &mut [f64],
+        rhs: &mut [f64],
+        ee_inv: &mut [f64],
+        ge: &mut [f64],
+        scratch: &mut Scratch,
+    ) -> bool {
+        let st = self.st;
+        let chunk = &st.chunks[k];
+        let jacobian = self.jacobian;
+        let values = &jacobian.values;
+        let ne = st.num_e_blocks;
+        let sizes = &st.pattern.sizes;
+        let positions = &st.pattern.positions;
+        let n = e.value();
+        let epos = jacobian.structure.cols[chunk.e_block].position;
+        let fs = &st.chunk_f[chunk.f.clone()];
+        let nf = fs.len();
+        let width = scratch.prepare(fs, sizes, self.target);
+        let Scratch {
+            h,
+            m: mm,
+            w,
+            f_offsets,
+            pairs,
+        } = scratch;
+        let h = &mut h[..n * n];
+        h.fill(0.0);
+        for i in 0..n {
+            h[i * n + i] = d[epos + i] * d[epos + i];
+        }
+        ge.fill(0.0);
+        mm[..n * width].fill(0.0);
+        let diagonal_only = self.target.is_diagonal();
+        for rb in &jacobian.structure.rows[chunk.rows.clone()] {
+            let m = rb.block.size;
+            let br = &self.b[rb.block.position..rb.block.position + m];
+            let Some(e_cell) = rb.cells.iter().find(|c| c.col < ne) else {
+                continue;
+            };
+            let ev = &values[e_cell.offset..e_cell.offset + m * n];
+            add_at_b(1.0, ev, ev, h, m, e, e);
+            add_at_v(1.0, ev, br, ge, m, e);
+            for (ka, ca) in rb.cells.iter().enumerate() {
+                if ca.col < ne {
+                    continue;
+                }
+                let fa = ca.col - ne;
+                let la = local_index(fs, fa);
+                let sa = sizes[fa];
+                let va = &values[ca.offset..ca.offset + m * sa];
+                let oa = n * f_offsets[la];
+                let pa = positions[fa];
+                with_f_dim!(FP, sa, |a| {
+                    add_at_b(1.0, ev, va, &mut mm[oa..oa + n * sa], m, e, a);
+                    add_at_v(1.0, va, br, &mut rhs[pa..pa + sa], m, a);
+                });
+                for cb in &rb.cells[..=ka] {
+                    if cb.col < ne || (diagonal_only && cb.col != ca.col) {
+                        continue;
+                    }
+                    let fb = cb.col - ne;
+                    let lb = local_index(fs, fb);
+                    // The larger f index is the block's row (fs is sorted: local order agrees).
+                    let (hi, lo, l_hi, l_lo) = if la >= lb {
+                        (ca, cb, la, lb)
                     } else {
-                        fx_heap.clear();
-                        fx_heap.resize(m, 0.0);
-                        &mut fx_heap
+                        (cb, ca, lb, la)
                     };
-                    let mut e_vals: &[f64] = &[];
-                    for cell in &rb.cells {
-                        let col = cols[cell.col];
-                        let vals = &jacobian.values[cell.offset..cell.offset + m * col.size];
-                        if cell.col < st.num_e_blocks {
-                            e_vals = vals;
-                        } else {
-                            let p = col.position - st.e_end;
-                            add_a_v(vals, &xf[p..p + col.size], fx, m, col.size);
-                        }
+                    let off = pairs[l_hi * nf + l_lo];
+                    if off == ABSENT {
+                        continue;
                     }
-                    // t −= Eᵀ (F x_f)
-                    for v in fx.iter_mut() {
-                        *v = -*v;
-                    }
-                    add_at_v(e_vals, fx, t, m, e);
+                    let (s_hi, s_lo) = (sizes[fs[l_hi]], sizes[fs[l_lo]]);
+                    let v_hi = &values[hi.offset..hi.offset + m * s_hi];
+                    let v_lo = &values[lo.offset..lo.offset + m * s_lo];
+                    with_f_dims!(FP, s_hi, s_lo, |a, b| {
+                        add_at_b(1.0, v_hi, v_lo, &mut s[off..off + s_hi * s_lo], m, a, b)
+                    });
                 }
-                let hinv = &self.ee_inv[st.e_offsets[k]..st.e_offsets[k] + e * e];
-                for i in 0..e {
-                    out[i] = (0..e).map(|j| hinv[i * e + j] * t[j]).sum();
-                }
+            }
+        }
+        ee_inv.copy_from_slice(h);
+        if !invert_spd(ee_inv, e) {
+            return false;
+        }
+        // W_a = H⁻¹ M_a; r_a −= W_aᵀ g_e.
+        for (la, &fa) in fs.iter().enumerate() {
+            let sa = sizes[fa];
+            let oa = n * f_offsets[la];
+            let pa = positions[fa];
+            with_f_dim!(FP, sa, |a| {
+                let wa = &mut w[oa..oa + n * sa];
+                set_a_b(ee_inv, &mm[oa..oa + n * sa], wa, e, e, a);
+                add_at_v(-1.0, wa, ge, &mut rhs[pa..pa + sa], n, a);
             });
-    }
-}
-
-/// Runs the fixed-size kernel over a group of chunks: `Some(None)` on success,
-/// `Some(Some(chunk))` if a chunk's `H_ee` is singular.
-#[allow(clippy::too_many_arguments)]
-fn run_fixed<const E: usize, const F: usize>(
-    st: &SchurStructure,
-    jacobian: &BlockSparseMatrix,
-    b: &[f64],
-    d: &[f64],
-    chunks: Range<usize>,
-    target: &SchurTarget<'_>,
-    s: &mut [f64],
-    rhs: &mut [f64],
-    ee: &mut [f64],
-    ge: &mut [f64],
-) -> Option<Option<usize>> {
-    let mut scratch = super::fixed::FixedScratch::<E, F>::new();
-    for (n, c) in chunks.enumerate() {
-        let ok = super::fixed::eliminate_chunk_fixed::<E, F>(
-            st,
-            jacobian,
-            b,
-            d,
-            c,
-            target,
-            s,
-            rhs,
-            &mut ee[n * E * E..(n + 1) * E * E],
-            &mut ge[n * E..(n + 1) * E],
-            &mut scratch,
-        );
-        if !ok {
-            return Some(Some(c));
         }
-    }
-    Some(None)
-}
-
-/// Adds `Σ F_aᵀF_b` and `F_aᵀ b` of one row without an e-block.
-#[allow(clippy::too_many_arguments)]
-fn add_row_ff(
-    st: &SchurStructure,
-    jacobian: &BlockSparseMatrix,
-    b: &[f64],
-    row: usize,
-    target: &SchurTarget<'_>,
-    s: &mut [f64],
-    rhs: &mut [f64],
-    _scratch: &mut Scratch,
-) {
-    let rb = &jacobian.structure.rows[row];
-    let cols = &jacobian.structure.cols;
-    let m = rb.block.size;
-    let br = &b[rb.block.position..rb.block.position + m];
-    for (ka, ca) in rb.cells.iter().enumerate() {
-        let fa = ca.col - st.num_e_blocks;
-        let sa = cols[ca.col].size;
-        let va = &jacobian.values[ca.offset..ca.offset + m * sa];
-        let pa = cols[ca.col].position - st.e_end;
-        add_at_v(va, br, &mut rhs[pa..pa + sa], m, sa);
-        for cb in &rb.cells[..=ka] {
-            let fb = cb.col - st.num_e_blocks;
-            let sb = cols[cb.col].size;
-            let vb = &jacobian.values[cb.offset..cb.offset + m * sb];
-            add_product(target, s, fa, fb, va, vb, m, sa, sb);
+        // S_ab −= M_aᵀ W_b for b ≤ a.
+        for (la, &fa) in fs.iter().enumerate() {
+            let sa = sizes[fa];
+            let ma = &mm[n * f_offsets[la]..n * (f_offsets[la] + sa)];
+            let first = if diagonal_only { la } else { 0 };
+            for lb in first..=la {
+                let off = pairs[la * nf + lb];
+                if off == ABSENT {
+                    continue;
+                }
+                let sb = sizes[fs[lb]];
+                let wb = &w[n * f_offsets[lb]..n * (f_offsets[lb] + sb)];
+                with_f_dims!(FP, sa, sb, |a, b| {
+                    add_at_b(-1.0, ma, wb, &mut s[off..off + sa * sb], n, a, b)
+                });
+            }
         }
+        true
     }
-}
 
-/// `S_{fa fb} += Aᵀ B` (A: m×sa, B: m×sb), stored with the larger index as row block.
-#[allow(clippy::too_many_arguments)]
-#[inline]
-fn add_product(
-    target: &SchurTarget<'_>,
-    s: &mut [f64],
-    fa: usize,
-    fb: usize,
-    a: &[f64],
-    b: &[f64],
-    m: usize,
-    sa: usize,
-    sb: usize,
-) {
-    let (i, j, ai, bj, si, sj) = if fa >= fb {
-        (fa, fb, a, b, sa, sb)
-    } else {
-        (fb, fa, b, a, sb, sa)
-    };
-    if let Some(off) = target.offset(i, j) {
-        add_at_b(ai, bj, &mut s[off..off + si * sj], m, si, sj);
-    }
-}
-
-/// Eliminates one chunk; returns `false` if `H_ee` is not positive definite.
-#[allow(clippy::too_many_arguments)]
-fn eliminate_chunk(
-    st: &SchurStructure,
-    jacobian: &BlockSparseMatrix,
-    b: &[f64],
-    d: &[f64],
-    k: usize,
-    target: &SchurTarget<'_>,
-    s: &mut [f64],
-    rhs: &mut [f64],
-    ee_inv: &mut [f64],
-    ge: &mut [f64],
-    scratch: &mut Scratch,
-) -> bool {
-    let chunk = &st.chunks[k];
-    let cols = &jacobian.structure.cols;
-    let e = cols[chunk.e_block].size;
-    let epos = cols[chunk.e_block].position;
-    let fs = &st.chunk_f[chunk.f.clone()];
-    let f_sizes = &st.pattern.sizes;
-    // Offsets of each local f in the M/W scratch (e × Σ sizes, block by block).
-    scratch.f_offsets.clear();
-    let mut width = 0;
-    for &f in fs {
-        scratch.f_offsets.push(width);
-        width += f_sizes[f];
-    }
-    let h = &mut scratch.h[..e * e];
-    h.fill(0.0);
-    for i in 0..e {
-        h[i * e + i] = d[epos + i] * d[epos + i];
-    }
-    ge.fill(0.0);
-    scratch.m[..e * width].fill(0.0);
-    for row in chunk.rows.clone() {
-        let rb = &jacobian.structure.rows[row];
+    /// Adds `Σ F_aᵀF_b` and `F_aᵀ b` of one row without an e-block.
+    fn add_row_ff<FP: FSizes>(
+        &self,
+        _sizes: PhantomData<FP>,
+        row: usize,
+        s: &mut [f64],
+        rhs: &mut [f64],
+    ) {
+        let st = self.st;
+        let rb = &self.jacobian.structure.rows[row];
+        let values = &self.jacobian.values;
+        let ne = st.num_e_blocks;
+        let sizes = &st.pattern.sizes;
         let m = rb.block.size;
-        let br = &b[rb.block.position..rb.block.position + m];
-        let Some(e_cell) = rb.cells.iter().find(|c| c.col < st.num_e_blocks) else {
+        let br = &self.b[rb.block.position..rb.block.position + m];
+        for (ka, ca) in rb.cells.iter().enumerate() {
+            let fa = ca.col - ne;
+            let sa = sizes[fa];
+            let va = &values[ca.offset..ca.offset + m * sa];
+            let pa = st.pattern.positions[fa];
+            with_f_dim!(FP, sa, |a| add_at_v(
+                1.0,
+                va,
+                br,
+                &mut rhs[pa..pa + sa],
+                m,
+                a
+            ));
+            for cb in &rb.cells[..=ka] {
+                let fb = cb.col - ne;
+                let (hi, lo) = if fa >= fb { (ca, cb) } else { (cb, ca) };
+                let (f_hi, f_lo) = (fa.max(fb), fa.min(fb));
+                let Some(off) = self.target.offset(f_hi, f_lo) else {
+                    continue;
+                };
+                let (s_hi, s_lo) = (sizes[f_hi], sizes[f_lo]);
+                let v_hi = &values[hi.offset..hi.offset + m * s_hi];
+                let v_lo = &values[lo.offset..lo.offset + m * s_lo];
+                with_f_dims!(FP, s_hi, s_lo, |a, b| {
+                    add_at_b(1.0, v_hi, v_lo, &mut s[off..off + s_hi * s_lo], m, a, b)
+                });
+            }
+        }
+    }
+}
+
+/// Position of f-block `f` in a chunk's sorted f-block list.
+#[inline(always)]
+pub(crate) fn local_index(fs: &[usize], f: usize) -> usize {
+    if fs.len() <= 8 {
+        fs.iter().position(|&x| x == f).unwrap_or(0)
+    } else {
+        fs.binary_search(&f).unwrap_or(0)
+    }
+}
+
+/// `x_e = H_ee⁻¹ (g_e − Σ EᵀF x_f)` for chunk `k` (`hinv` its `H_ee⁻¹`, `ge` all of `g_e`);
+/// `fx` is scratch.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn back_substitute_chunk<E: Dim, FP: FSizes>(
+    st: &SchurStructure,
+    jacobian: &BlockSparseMatrix,
+    k: usize,
+    hinv: &[f64],
+    ge: &[f64],
+    xf: &[f64],
+    out: &mut [f64],
+    fx: &mut Vec<f64>,
+) {
+    let chunk = &st.chunks[k];
+    let values = &jacobian.values;
+    let ne = st.num_e_blocks;
+    let col = jacobian.structure.cols[chunk.e_block];
+    let e = E::of(col.size);
+    let n = e.value();
+    let mut t_stack = [0.0; 16];
+    let mut t_heap = Vec::new();
+    let t: &mut [f64] = if n <= 16 {
+        &mut t_stack[..n]
+    } else {
+        t_heap.resize(n, 0.0);
+        &mut t_heap
+    };
+    t.copy_from_slice(&ge[col.position..col.position + n]);
+    for rb in &jacobian.structure.rows[chunk.rows.clone()] {
+        let m = rb.block.size;
+        let Some(e_cell) = rb.cells.iter().find(|c| c.col < ne) else {
             continue;
         };
-        let ev = &jacobian.values[e_cell.offset..e_cell.offset + m * e];
-        add_at_b(ev, ev, h, m, e, e);
-        add_at_v(ev, br, ge, m, e);
-        let f_cells = rb.cells.iter().filter(|c| c.col >= st.num_e_blocks);
-        for (ka, ca) in f_cells.clone().enumerate() {
-            let fa = ca.col - st.num_e_blocks;
-            let sa = f_sizes[fa];
-            let va = &jacobian.values[ca.offset..ca.offset + m * sa];
-            let local = fs.iter().position(|&f| f == fa).unwrap_or(0);
-            let off = scratch.f_offsets[local];
-            // M_a (e × sa) lives at columns off.. of an e × width row-major array: store per block
-            // contiguously instead (e × sa at e*off).
-            add_at_b(ev, va, &mut scratch.m[e * off..e * off + e * sa], m, e, sa);
-            let pa = cols[ca.col].position - st.e_end;
-            add_at_v(va, br, &mut rhs[pa..pa + sa], m, sa);
-            for cb in f_cells.clone().take(ka + 1) {
-                let fb = cb.col - st.num_e_blocks;
-                let sb = f_sizes[fb];
-                let vb = &jacobian.values[cb.offset..cb.offset + m * sb];
-                add_product(target, s, fa, fb, va, vb, m, sa, sb);
+        fx.clear();
+        fx.resize(m, 0.0);
+        for c in &rb.cells {
+            if c.col < ne {
+                continue;
             }
+            let f = c.col - ne;
+            let size = st.pattern.sizes[f];
+            let pos = st.pattern.positions[f];
+            let fv = &values[c.offset..c.offset + m * size];
+            with_f_dim!(FP, size, |a| add_a_v(
+                1.0,
+                fv,
+                &xf[pos..pos + size],
+                fx,
+                m,
+                a
+            ));
         }
+        let ev = &values[e_cell.offset..e_cell.offset + m * n];
+        add_at_v(-1.0, ev, fx, t, m, e);
     }
-    ee_inv.copy_from_slice(h);
-    if !invert_spd(ee_inv, e, &mut scratch.work) {
-        return false;
-    }
-    // W_a = H⁻¹ M_a; rhs_a −= W_aᵀ g_e; S_ab −= M_aᵀ W_b.
-    for (la, &fa) in fs.iter().enumerate() {
-        let sa = f_sizes[fa];
-        let off = scratch.f_offsets[la];
-        let (m_all, w_all) = (&scratch.m, &mut scratch.w);
-        a_b(
-            ee_inv,
-            &m_all[e * off..e * off + e * sa],
-            &mut w_all[e * off..e * off + e * sa],
-            e,
-            e,
-            sa,
-        );
-        let pa = st.pattern.positions[fa];
-        let neg_ge: [f64; 16];
-        let mut heap;
-        let g: &[f64] = if e <= 16 {
-            let mut t = [0.0; 16];
-            for i in 0..e {
-                t[i] = -ge[i];
-            }
-            neg_ge = t;
-            &neg_ge[..e]
-        } else {
-            heap = ge.to_vec();
-            heap.iter_mut().for_each(|v| *v = -*v);
-            &heap
-        };
-        add_at_v(
-            &w_all[e * off..e * off + e * sa],
-            g,
-            &mut rhs[pa..pa + sa],
-            e,
-            sa,
-        );
-    }
-    for (la, &fa) in fs.iter().enumerate() {
-        let sa = f_sizes[fa];
-        let oa = scratch.f_offsets[la];
-        let ma = &scratch.m[e * oa..e * oa + e * sa];
-        let first = if target.is_diagonal() { la } else { 0 };
-        for lb in first..=la {
-            let fb = fs[lb];
-            let sb = f_sizes[fb];
-            let ob = scratch.f_offsets[lb];
-            let wb = &scratch.w[e * ob..e * ob + e * sb];
-            // −M_aᵀ W_b, rows of fa (fa ≥ fb: fs is sorted and lb ≤ la).
-            if let Some(off) = target.offset(fa, fb) {
-                let blk = &mut scratch.block[..sa * sb];
-                blk.fill(0.0);
-                add_at_b(ma, wb, blk, e, sa, sb);
-                s[off..off + sa * sb]
-                    .iter_mut()
-                    .zip(blk.iter())
-                    .for_each(|(o, v)| *o -= v);
-            }
-        }
-    }
-    true
+    out.fill(0.0);
+    add_a_v(1.0, hinv, t, out, n, e);
 }

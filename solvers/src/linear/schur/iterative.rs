@@ -7,10 +7,11 @@
 use std::sync::Arc;
 
 use factorgraph::program::{BlockSparseMatrix, BlockStructure};
-use rayon::prelude::*;
 
 use super::eliminator::{SchurEliminator, SchurTarget};
-use super::small::{add_a_v, add_at_v, invert_spd};
+use super::kernels::{add_a_v, add_at_b, invert_spd};
+use super::product::schur_product;
+use super::sizes::{with_table_dim, KernelChoice};
 use super::structure::SchurStructure;
 use crate::linear::{LinearSolver, LinearSolverError, LinearSolverSummary};
 use crate::options::Preconditioner;
@@ -23,6 +24,7 @@ pub(crate) struct IterativeSchurSolver {
     max_iterations: usize,
     min_iterations: usize,
     eta: f64,
+    kernels: KernelChoice,
     state: Option<State>,
 }
 
@@ -34,6 +36,8 @@ struct State {
     diag: Vec<f64>,
     rhs: Vec<f64>,
     groups: Vec<std::ops::Range<usize>>,
+    /// Per-group partial sums of the product.
+    partials: Vec<Vec<f64>>,
 }
 
 impl IterativeSchurSolver {
@@ -52,8 +56,16 @@ impl IterativeSchurSolver {
             max_iterations,
             min_iterations,
             eta,
+            kernels: KernelChoice::Specialized,
             state: None,
         }
+    }
+
+    /// The same solver running the kernels `kernels` (tests compare the instantiations).
+    #[cfg(test)]
+    pub fn with_kernels(mut self, kernels: KernelChoice) -> Self {
+        self.kernels = kernels;
+        self
     }
 
     fn prepare(&mut self, jacobian: &BlockSparseMatrix) -> Result<(), LinearSolverError> {
@@ -72,11 +84,16 @@ impl IterativeSchurSolver {
         let groups = structure.partition(self.num_threads);
         self.state = Some(State {
             jacobian_structure: Arc::clone(&jacobian.structure),
-            eliminator: SchurEliminator::new(Arc::clone(&structure), self.num_threads),
+            eliminator: SchurEliminator::new(
+                Arc::clone(&structure),
+                self.num_threads,
+                self.kernels,
+            ),
             diag: vec![0.0; acc],
             rhs: vec![0.0; structure.pattern.dim()],
             diag_offsets,
             groups,
+            partials: Vec::new(),
         });
         Ok(())
     }
@@ -123,31 +140,38 @@ impl LinearSolver for IterativeSchurSolver {
         }
         invert_blocks(&structure, &state.diag_offsets, &mut state.diag)?;
         let nf = structure.pattern.dim();
-        let rhs = &state.rhs;
+        let State {
+            eliminator,
+            diag,
+            diag_offsets,
+            rhs,
+            groups,
+            partials,
+            ..
+        } = state;
         let op = |p: &[f64], out: &mut [f64]| {
-            schur_product(
-                &structure,
-                &state.eliminator,
-                &state.groups,
-                jacobian,
-                d,
-                p,
-                out,
-            )
+            schur_product(eliminator, groups, jacobian, d, p, out, partials)
         };
         let precondition = |r: &[f64], z: &mut [f64]| {
             for (f, &size) in structure.pattern.sizes.iter().enumerate() {
                 let pos = structure.pattern.positions[f];
-                let blk = &state.diag[state.diag_offsets[f]..state.diag_offsets[f] + size * size];
-                for i in 0..size {
-                    z[pos + i] = (0..size).map(|j| blk[i * size + j] * r[pos + j]).sum();
-                }
+                let blk = &diag[diag_offsets[f]..diag_offsets[f] + size * size];
+                let zf = &mut z[pos..pos + size];
+                zf.fill(0.0);
+                with_table_dim!(size, |n| add_a_v(
+                    1.0,
+                    blk,
+                    &r[pos..pos + size],
+                    zf,
+                    size,
+                    n
+                ));
             }
         };
         let mut xf = vec![0.0; nf];
         let iterations = conjugate_gradients(op, precondition, rhs, &mut xf, max_it, min_it, eta);
         x[structure.e_end..].copy_from_slice(&xf);
-        state.eliminator.back_substitute(jacobian, x);
+        eliminator.back_substitute(jacobian, x);
         if x.iter().all(|v| v.is_finite()) {
             Ok(LinearSolverSummary { iterations })
         } else {
@@ -160,7 +184,7 @@ impl LinearSolver for IterativeSchurSolver {
 
 /// Preconditioned CG for `A x = b` from `x = 0`; returns the iteration count.
 fn conjugate_gradients(
-    op: impl Fn(&[f64], &mut [f64]),
+    mut op: impl FnMut(&[f64], &mut [f64]),
     precondition: impl Fn(&[f64], &mut [f64]),
     b: &[f64],
     x: &mut [f64],
@@ -218,156 +242,6 @@ fn conjugate_gradients(
     max_iterations
 }
 
-/// `out = S p` without forming S, in parallel groups with a deterministic reduction.
-fn schur_product(
-    st: &SchurStructure,
-    eliminator: &SchurEliminator,
-    groups: &[std::ops::Range<usize>],
-    jacobian: &BlockSparseMatrix,
-    d: &[f64],
-    p: &[f64],
-    out: &mut [f64],
-) {
-    let nf = out.len();
-    let cols = &jacobian.structure.cols;
-    let last = groups.len() - 1;
-    let partials: Vec<Vec<f64>> = groups
-        .par_iter()
-        .enumerate()
-        .map(|(g, range)| {
-            let mut y = vec![0.0; nf];
-            let mut fx: Vec<f64> = Vec::new();
-            // Fixed-size kernels for uniform block sizes and row blocks of at most 8 rows.
-            let small_rows = jacobian.structure.rows.iter().all(|r| r.block.size <= 8);
-            let simple = st.simple_rows.is_some()
-                && jacobian.structure.rows.iter().all(|r| r.block.size <= 4);
-            let mut fp4: Vec<[f64; 4]> = Vec::new();
-            macro_rules! fixed {
-                ($e:literal, $f:literal) => {{
-                    for k in range.clone() {
-                        let hinv = &eliminator.ee_inv[st.e_offsets[k]..st.e_offsets[k] + $e * $e];
-                        if simple {
-                            super::fixed::schur_product_chunk_simple::<$e, $f>(
-                                st,
-                                &jacobian.values,
-                                k,
-                                hinv,
-                                p,
-                                &mut y,
-                                &mut fp4,
-                            );
-                            continue;
-                        }
-                        super::fixed::schur_product_chunk_fixed::<$e, $f>(
-                            st, jacobian, k, hinv, p, &mut y, &mut fx,
-                        );
-                    }
-                    true
-                }};
-            }
-            let done = small_rows
-                && super::fixed::dispatch_fixed_sizes!((st.uniform_e, st.uniform_f), fixed, false);
-            let range = if done {
-                range.end..range.end
-            } else {
-                range.clone()
-            };
-            let mut z = vec![0.0; st.max_e];
-            let mut w = vec![0.0; st.max_e];
-            let mut t: Vec<f64> = Vec::new();
-            for k in range.clone() {
-                let chunk = &st.chunks[k];
-                let e = cols[chunk.e_block].size;
-                z[..e].fill(0.0);
-                fx.clear();
-                // Pass 1: F p per row (stored), z = Σ Eᵀ (F p).
-                for row in chunk.rows.clone() {
-                    let rb = &jacobian.structure.rows[row];
-                    let m = rb.block.size;
-                    let start = fx.len();
-                    fx.resize(start + m, 0.0);
-                    let mut ev: &[f64] = &[];
-                    for cell in &rb.cells {
-                        let c = cols[cell.col];
-                        let vals = &jacobian.values[cell.offset..cell.offset + m * c.size];
-                        if cell.col < st.num_e_blocks {
-                            ev = vals;
-                        } else {
-                            let pos = c.position - st.e_end;
-                            add_a_v(
-                                vals,
-                                &p[pos..pos + c.size],
-                                &mut fx[start..start + m],
-                                m,
-                                c.size,
-                            );
-                        }
-                    }
-                    add_at_v(ev, &fx[start..start + m], &mut z[..e], m, e);
-                }
-                let hinv = &eliminator.ee_inv[st.e_offsets[k]..st.e_offsets[k] + e * e];
-                for i in 0..e {
-                    w[i] = (0..e).map(|j| hinv[i * e + j] * z[j]).sum();
-                }
-                // Pass 2: t = F p − E w; y_f += F_fᵀ t.
-                let mut offset = 0;
-                for row in chunk.rows.clone() {
-                    let rb = &jacobian.structure.rows[row];
-                    let m = rb.block.size;
-                    t.clear();
-                    t.extend_from_slice(&fx[offset..offset + m]);
-                    offset += m;
-                    for cell in &rb.cells {
-                        if cell.col < st.num_e_blocks {
-                            let vals = &jacobian.values[cell.offset..cell.offset + m * e];
-                            for (i, ti) in t.iter_mut().enumerate() {
-                                *ti -= (0..e).map(|j| vals[i * e + j] * w[j]).sum::<f64>();
-                            }
-                        }
-                    }
-                    for cell in &rb.cells {
-                        if cell.col >= st.num_e_blocks {
-                            let c = cols[cell.col];
-                            let vals = &jacobian.values[cell.offset..cell.offset + m * c.size];
-                            let pos = c.position - st.e_end;
-                            add_at_v(vals, &t, &mut y[pos..pos + c.size], m, c.size);
-                        }
-                    }
-                }
-            }
-            if g == last {
-                for row in st.extra_rows.clone() {
-                    let rb = &jacobian.structure.rows[row];
-                    let m = rb.block.size;
-                    t.clear();
-                    t.resize(m, 0.0);
-                    for cell in &rb.cells {
-                        let c = cols[cell.col];
-                        let vals = &jacobian.values[cell.offset..cell.offset + m * c.size];
-                        let pos = c.position - st.e_end;
-                        add_a_v(vals, &p[pos..pos + c.size], &mut t, m, c.size);
-                    }
-                    for cell in &rb.cells {
-                        let c = cols[cell.col];
-                        let vals = &jacobian.values[cell.offset..cell.offset + m * c.size];
-                        let pos = c.position - st.e_end;
-                        add_at_v(vals, &t, &mut y[pos..pos + c.size], m, c.size);
-                    }
-                }
-            }
-            y
-        })
-        .collect();
-    out.fill(0.0);
-    for y in &partials {
-        out.iter_mut().zip(y).for_each(|(o, v)| *o += v);
-    }
-    for (i, o) in out.iter_mut().enumerate() {
-        let di = d[st.e_end + i];
-        *o += di * di * p[i];
-    }
-}
-
 /// Replaces `diag` with the block diagonal of `H_ff + D_f²` (the Jacobi preconditioner).
 fn jacobi_blocks(
     st: &SchurStructure,
@@ -387,14 +261,8 @@ fn jacobi_blocks(
             let f = cell.col - st.num_e_blocks;
             let s = cols[cell.col].size;
             let vals = &jacobian.values[cell.offset..cell.offset + m * s];
-            super::small::add_at_b(
-                vals,
-                vals,
-                &mut diag[offsets[f]..offsets[f] + s * s],
-                m,
-                s,
-                s,
-            );
+            let out = &mut diag[offsets[f]..offsets[f] + s * s];
+            with_table_dim!(s, |n| add_at_b(1.0, vals, vals, out, m, n, n));
         }
     }
     for (f, &size) in st.pattern.sizes.iter().enumerate() {
@@ -412,13 +280,9 @@ fn invert_blocks(
     offsets: &[usize],
     diag: &mut [f64],
 ) -> Result<(), LinearSolverError> {
-    let mut work = vec![0.0; st.max_f * st.max_f];
     for (f, &size) in st.pattern.sizes.iter().enumerate() {
-        if !invert_spd(
-            &mut diag[offsets[f]..offsets[f] + size * size],
-            size,
-            &mut work,
-        ) {
+        let block = &mut diag[offsets[f]..offsets[f] + size * size];
+        if !with_table_dim!(size, |n| invert_spd(block, n)) {
             return Err(LinearSolverError::Failure(format!(
                 "preconditioner block {f} is not positive definite"
             )));

@@ -4,10 +4,13 @@
 //! without forming `S`, followed by back-substitution for the eliminated blocks.
 
 mod eliminator;
-mod fixed;
 mod iterative;
-mod small;
+mod kernels;
+mod product;
+mod sizes;
 mod structure;
+#[cfg(test)]
+mod tests;
 
 use std::sync::Arc;
 
@@ -16,6 +19,7 @@ use faer::Par;
 
 use eliminator::{SchurEliminator, SchurTarget};
 pub(crate) use iterative::IterativeSchurSolver;
+use sizes::KernelChoice;
 use structure::SchurStructure;
 
 use super::cholesky::{dense_solve, SparseCholesky};
@@ -35,6 +39,7 @@ pub(crate) struct SchurSolver {
     num_e_blocks: usize,
     num_threads: usize,
     par: Par,
+    kernels: KernelChoice,
     state: Option<State>,
     ordering_name: &'static str,
 }
@@ -60,9 +65,17 @@ impl SchurSolver {
             } else {
                 Par::Seq
             },
+            kernels: KernelChoice::Specialized,
             state: None,
             ordering_name: "",
         }
+    }
+
+    /// The same solver running the kernels `kernels` (tests compare the instantiations).
+    #[cfg(test)]
+    pub fn with_kernels(mut self, kernels: KernelChoice) -> Self {
+        self.kernels = kernels;
+        self
     }
 
     fn prepare(&mut self, jacobian: &BlockSparseMatrix) -> Result<(), LinearSolverError> {
@@ -84,7 +97,11 @@ impl SchurSolver {
         let nf = structure.pattern.dim();
         self.state = Some(State {
             jacobian_structure: Arc::clone(&jacobian.structure),
-            eliminator: SchurEliminator::new(Arc::clone(&structure), self.num_threads),
+            eliminator: SchurEliminator::new(
+                Arc::clone(&structure),
+                self.num_threads,
+                self.kernels,
+            ),
             s_blocks: vec![0.0; structure.pattern.block_storage_len],
             s_values: vec![0.0; nnz],
             rhs: vec![0.0; nf],
@@ -149,11 +166,15 @@ impl LinearSolver for SchurSolver {
     }
 }
 
+/// Conjugate-gradient iterations of [`SchurPhases::solve_iterative`].
+const ITERATIVE_BENCH_ITERATIONS: usize = 10;
+
 /// The phases of a sparse-Schur solve, separately (for benchmarks): elimination into S, then
-/// factorisation of S and back-substitution.
+/// factorisation of S and back-substitution; and whole direct and iterative Schur solves.
 #[doc(hidden)]
 pub struct SchurPhases {
     solver: SchurSolver,
+    iterative: IterativeSchurSolver,
 }
 
 #[doc(hidden)]
@@ -166,7 +187,46 @@ impl SchurPhases {
                 num_e_blocks,
                 num_threads,
             ),
+            iterative: IterativeSchurSolver::new(
+                num_e_blocks,
+                num_threads,
+                crate::options::Preconditioner::SchurJacobi,
+                ITERATIVE_BENCH_ITERATIONS,
+                ITERATIVE_BENCH_ITERATIONS,
+                0.0,
+            ),
         }
+    }
+
+    /// One whole sparse-Schur solve of `(JᵀJ + D²) x = Jᵀ b` into `x` (elimination,
+    /// factorisation, back-substitution).
+    pub fn solve(
+        &mut self,
+        jacobian: &BlockSparseMatrix,
+        b: &[f64],
+        d: &[f64],
+        x: &mut [f64],
+    ) -> Result<(), String> {
+        self.solver
+            .solve(jacobian, b, d, x)
+            .map(|_| ())
+            .map_err(|e| format!("{e:?}"))
+    }
+
+    /// One whole iterative-Schur solve (Schur-Jacobi preconditioner, exactly
+    /// `ITERATIVE_BENCH_ITERATIONS` = 10 conjugate-gradient iterations, so that the work does
+    /// not depend on rounding).
+    pub fn solve_iterative(
+        &mut self,
+        jacobian: &BlockSparseMatrix,
+        b: &[f64],
+        d: &[f64],
+        x: &mut [f64],
+    ) -> Result<(), String> {
+        self.iterative
+            .solve(jacobian, b, d, x)
+            .map(|_| ())
+            .map_err(|e| format!("{e:?}"))
     }
 
     /// Forms S and the reduced right-hand side.

@@ -39,31 +39,12 @@ pub(crate) struct SchurStructure {
     pub e_offsets: Vec<usize>,
     /// Largest e-block size, f-block size, chunk f-count.
     pub max_e: usize,
-    /// Largest f-block size.
-    pub max_f: usize,
     /// Largest Σ f sizes of a chunk.
     pub max_chunk_f_width: usize,
     /// The common size of all e-blocks, if they share one.
     pub uniform_e: Option<usize>,
     /// The common size of all f-blocks, if they share one.
     pub uniform_f: Option<usize>,
-    /// When every chunk row has exactly one e-cell and one f-cell (bundle adjustment), per chunk
-    /// row: `(rows, e-cell value offset, f-cell value offset, scalar position of the f-block in
-    /// S)` — the fast path of the implicit Schur product.
-    pub simple_rows: Option<Vec<SimpleRow>>,
-}
-
-/// A chunk row with one e-cell and one f-cell.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct SimpleRow {
-    /// Number of scalar rows.
-    pub m: usize,
-    /// Offset of the e-cell's values.
-    pub e_offset: usize,
-    /// Offset of the f-cell's values.
-    pub f_offset: usize,
-    /// Scalar position of the f-block in S.
-    pub f_position: usize,
 }
 
 impl SchurStructure {
@@ -203,35 +184,7 @@ impl SchurStructure {
                 .into_iter(),
         );
         let uniform_f = uniform(f_sizes.clone().into_iter());
-        let simple_rows = {
-            let end = chunks.last().map_or(0, |c| c.rows.end);
-            let mut rows = Vec::with_capacity(end);
-            let mut ok = true;
-            for r in &j.rows[..end] {
-                if r.cells.len() != 2 {
-                    ok = false;
-                    break;
-                }
-                let (e, f) = if r.cells[0].col < num_e_blocks {
-                    (r.cells[0], r.cells[1])
-                } else {
-                    (r.cells[1], r.cells[0])
-                };
-                if f.col < num_e_blocks {
-                    ok = false;
-                    break;
-                }
-                rows.push(SimpleRow {
-                    m: r.block.size,
-                    e_offset: e.offset,
-                    f_offset: f.offset,
-                    f_position: j.cols[f.col].position - e_end,
-                });
-            }
-            ok.then_some(rows)
-        };
         Ok(Self {
-            simple_rows,
             uniform_e,
             uniform_f,
             num_e_blocks,
@@ -239,7 +192,6 @@ impl SchurStructure {
             chunks,
             chunk_f,
             extra_rows: extra_start..num_rows,
-            max_f: f_sizes.iter().copied().max().unwrap_or(0),
             pattern,
             e_offsets,
             max_e,
