@@ -20,7 +20,7 @@ use factorgraph::program::BlockSparseMatrix;
 use rayon::prelude::*;
 
 use super::kernels::{add_a_v, add_at_b, add_at_v, invert_spd, set_a_b};
-use super::sizes::{dispatch_kernel, with_f_dim, with_f_dims, Dim, FSizes, KernelChoice};
+use super::sizes::{dispatch_kernel, f_size, with_f_dim, with_f_dims, Dim, FSizes, KernelChoice};
 use super::structure::SchurStructure;
 use crate::linear::block_csc::SymmetricBlockPattern;
 use crate::linear::LinearSolverError;
@@ -348,7 +348,6 @@ impl Group<'_> {
         let chunk = &st.chunks[k];
         let jacobian = self.jacobian;
         let values = &jacobian.values;
-        let ne = st.num_e_blocks;
         let sizes = &st.pattern.sizes;
         let positions = &st.pattern.positions;
         let n = e.value();
@@ -371,35 +370,28 @@ impl Group<'_> {
         ge.fill(0.0);
         mm[..n * width].fill(0.0);
         let diagonal_only = self.target.is_diagonal();
-        for rb in &jacobian.structure.rows[chunk.rows.clone()] {
-            let m = rb.block.size;
-            let br = &self.b[rb.block.position..rb.block.position + m];
-            let Some(e_cell) = rb.cells.iter().find(|c| c.col < ne) else {
-                continue;
-            };
-            let ev = &values[e_cell.offset..e_cell.offset + m * n];
+        for row in &st.chunk_rows[chunk.rows.clone()] {
+            let m = row.size as usize;
+            let br = &self.b[row.position..row.position + m];
+            let ev = &values[row.e_offset..row.e_offset + m * n];
             add_at_b(1.0, ev, ev, h, m, e, e);
             add_at_v(1.0, ev, br, ge, m, e);
-            for (ka, ca) in rb.cells.iter().enumerate() {
-                if ca.col < ne {
-                    continue;
-                }
-                let fa = ca.col - ne;
-                let la = local_index(fs, fa);
-                let sa = sizes[fa];
+            let cells = &st.chunk_cells[row.cells.0 as usize..row.cells.1 as usize];
+            for (ka, ca) in cells.iter().enumerate() {
+                let la = ca.local as usize;
+                let sa = f_size::<FP>(sizes, fs[la]);
                 let va = &values[ca.offset..ca.offset + m * sa];
                 let oa = n * f_offsets[la];
-                let pa = positions[fa];
+                let pa = ca.position as usize;
                 with_f_dim!(FP, sa, |a| {
                     add_at_b(1.0, ev, va, &mut mm[oa..oa + n * sa], m, e, a);
                     add_at_v(1.0, va, br, &mut rhs[pa..pa + sa], m, a);
                 });
-                for cb in &rb.cells[..=ka] {
-                    if cb.col < ne || (diagonal_only && cb.col != ca.col) {
+                for cb in &cells[..=ka] {
+                    let lb = cb.local as usize;
+                    if diagonal_only && lb != la {
                         continue;
                     }
-                    let fb = cb.col - ne;
-                    let lb = local_index(fs, fb);
                     // The larger f index is the block's row (fs is sorted: local order agrees).
                     let (hi, lo, l_hi, l_lo) = if la >= lb {
                         (ca, cb, la, lb)
@@ -410,7 +402,8 @@ impl Group<'_> {
                     if off == ABSENT {
                         continue;
                     }
-                    let (s_hi, s_lo) = (sizes[fs[l_hi]], sizes[fs[l_lo]]);
+                    let s_hi = f_size::<FP>(sizes, fs[l_hi]);
+                    let s_lo = f_size::<FP>(sizes, fs[l_lo]);
                     let v_hi = &values[hi.offset..hi.offset + m * s_hi];
                     let v_lo = &values[lo.offset..lo.offset + m * s_lo];
                     with_f_dims!(FP, s_hi, s_lo, |a, b| {
@@ -425,7 +418,7 @@ impl Group<'_> {
         }
         // W_a = H⁻¹ M_a; r_a −= W_aᵀ g_e.
         for (la, &fa) in fs.iter().enumerate() {
-            let sa = sizes[fa];
+            let sa = f_size::<FP>(sizes, fa);
             let oa = n * f_offsets[la];
             let pa = positions[fa];
             with_f_dim!(FP, sa, |a| {
@@ -436,7 +429,7 @@ impl Group<'_> {
         }
         // S_ab −= M_aᵀ W_b for b ≤ a.
         for (la, &fa) in fs.iter().enumerate() {
-            let sa = sizes[fa];
+            let sa = f_size::<FP>(sizes, fa);
             let ma = &mm[n * f_offsets[la]..n * (f_offsets[la] + sa)];
             let first = if diagonal_only { la } else { 0 };
             for lb in first..=la {
@@ -444,7 +437,7 @@ impl Group<'_> {
                 if off == ABSENT {
                     continue;
                 }
-                let sb = sizes[fs[lb]];
+                let sb = f_size::<FP>(sizes, fs[lb]);
                 let wb = &w[n * f_offsets[lb]..n * (f_offsets[lb] + sb)];
                 with_f_dims!(FP, sa, sb, |a, b| {
                     add_at_b(-1.0, ma, wb, &mut s[off..off + sa * sb], n, a, b)
@@ -500,16 +493,6 @@ impl Group<'_> {
     }
 }
 
-/// Position of f-block `f` in a chunk's sorted f-block list.
-#[inline(always)]
-pub(crate) fn local_index(fs: &[usize], f: usize) -> usize {
-    if fs.len() <= 8 {
-        fs.iter().position(|&x| x == f).unwrap_or(0)
-    } else {
-        fs.binary_search(&f).unwrap_or(0)
-    }
-}
-
 /// `x_e = H_ee⁻¹ (g_e − Σ EᵀF x_f)` for chunk `k` (`hinv` its `H_ee⁻¹`, `ge` all of `g_e`);
 /// `fx` is scratch.
 #[allow(clippy::too_many_arguments)]
@@ -526,7 +509,6 @@ fn back_substitute_chunk<E: Dim, FP: FSizes>(
 ) {
     let chunk = &st.chunks[k];
     let values = &jacobian.values;
-    let ne = st.num_e_blocks;
     let col = jacobian.structure.cols[chunk.e_block];
     let e = E::of(col.size);
     let n = e.value();
@@ -539,20 +521,14 @@ fn back_substitute_chunk<E: Dim, FP: FSizes>(
         &mut t_heap
     };
     t.copy_from_slice(&ge[col.position..col.position + n]);
-    for rb in &jacobian.structure.rows[chunk.rows.clone()] {
-        let m = rb.block.size;
-        let Some(e_cell) = rb.cells.iter().find(|c| c.col < ne) else {
-            continue;
-        };
+    let fs = &st.chunk_f[chunk.f.clone()];
+    for row in &st.chunk_rows[chunk.rows.clone()] {
+        let m = row.size as usize;
         fx.clear();
         fx.resize(m, 0.0);
-        for c in &rb.cells {
-            if c.col < ne {
-                continue;
-            }
-            let f = c.col - ne;
-            let size = st.pattern.sizes[f];
-            let pos = st.pattern.positions[f];
+        for c in &st.chunk_cells[row.cells.0 as usize..row.cells.1 as usize] {
+            let size = f_size::<FP>(&st.pattern.sizes, fs[c.local as usize]);
+            let pos = c.position as usize;
             let fv = &values[c.offset..c.offset + m * size];
             with_f_dim!(FP, size, |a| add_a_v(
                 1.0,
@@ -563,7 +539,7 @@ fn back_substitute_chunk<E: Dim, FP: FSizes>(
                 a
             ));
         }
-        let ev = &values[e_cell.offset..e_cell.offset + m * n];
+        let ev = &values[row.e_offset..row.e_offset + m * n];
         add_at_v(-1.0, ev, fx, t, m, e);
     }
     out.fill(0.0);

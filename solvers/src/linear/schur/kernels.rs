@@ -5,8 +5,7 @@
 
 use super::sizes::Dim;
 
-/// `out (p×q) += α aᵀ b` for `a` (m×p), `b` (m×q). Each output row is accumulated over `m`
-/// in turn, so for small compile-time `q` it stays in registers.
+/// `out (p×q) += α aᵀ b` for `a` (m×p), `b` (m×q).
 #[inline(always)]
 pub(crate) fn add_at_b<P: Dim, Q: Dim>(
     alpha: f64,
@@ -18,13 +17,15 @@ pub(crate) fn add_at_b<P: Dim, Q: Dim>(
     q: Q,
 ) {
     let (p, q) = (p.value(), q.value());
-    let a = &a[..m * p];
-    let b = &b[..m * q];
-    for (i, row) in out[..p * q].chunks_exact_mut(q).enumerate() {
-        for (ak, bk) in a.chunks_exact(p).zip(b.chunks_exact(q)) {
+    let out = &mut out[..p * q];
+    for k in 0..m {
+        let ak = &a[k * p..k * p + p];
+        let bk = &b[k * q..k * q + q];
+        for i in 0..p {
             let x = alpha * ak[i];
-            for (o, &v) in row.iter_mut().zip(bk) {
-                *o += x * v;
+            let row = &mut out[i * q..i * q + q];
+            for j in 0..q {
+                row[j] += x * bk[j];
             }
         }
     }
@@ -35,10 +36,11 @@ pub(crate) fn add_at_b<P: Dim, Q: Dim>(
 pub(crate) fn add_at_v<P: Dim>(alpha: f64, a: &[f64], v: &[f64], out: &mut [f64], m: usize, p: P) {
     let p = p.value();
     let out = &mut out[..p];
-    for (ak, &vk) in a[..m * p].chunks_exact(p).zip(&v[..m]) {
-        let x = alpha * vk;
-        for (o, &av) in out.iter_mut().zip(ak) {
-            *o += av * x;
+    for k in 0..m {
+        let ak = &a[k * p..k * p + p];
+        let x = alpha * v[k];
+        for i in 0..p {
+            out[i] += ak[i] * x;
         }
     }
 }
@@ -48,12 +50,13 @@ pub(crate) fn add_at_v<P: Dim>(alpha: f64, a: &[f64], v: &[f64], out: &mut [f64]
 pub(crate) fn add_a_v<P: Dim>(alpha: f64, a: &[f64], x: &[f64], out: &mut [f64], m: usize, p: P) {
     let p = p.value();
     let x = &x[..p];
-    for (ak, o) in a[..m * p].chunks_exact(p).zip(&mut out[..m]) {
+    for k in 0..m {
+        let ak = &a[k * p..k * p + p];
         let mut s = 0.0;
-        for (&av, &xv) in ak.iter().zip(x) {
-            s += av * xv;
+        for i in 0..p {
+            s += ak[i] * x[i];
         }
-        *o += alpha * s;
+        out[k] += alpha * s;
     }
 }
 
@@ -68,15 +71,17 @@ pub(crate) fn set_a_b<P: Dim, R: Dim, Q: Dim>(
     q: Q,
 ) {
     let (p, r, q) = (p.value(), r.value(), q.value());
+    let a = &a[..p * r];
     let b = &b[..r * q];
-    for (ai, row) in a[..p * r]
-        .chunks_exact(r)
-        .zip(out[..p * q].chunks_exact_mut(q))
-    {
-        row.fill(0.0);
-        for (&x, bk) in ai.iter().zip(b.chunks_exact(q)) {
-            for (o, &v) in row.iter_mut().zip(bk) {
-                *o += x * v;
+    let out = &mut out[..p * q];
+    out.fill(0.0);
+    for i in 0..p {
+        for k in 0..r {
+            let x = a[i * r + k];
+            let bk = &b[k * q..k * q + q];
+            let row = &mut out[i * q..i * q + q];
+            for j in 0..q {
+                row[j] += x * bk[j];
             }
         }
     }

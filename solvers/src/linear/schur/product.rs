@@ -16,7 +16,7 @@ use rayon::prelude::*;
 
 use super::eliminator::SchurEliminator;
 use super::kernels::{add_a_v, add_at_v};
-use super::sizes::{dispatch_kernel, with_f_dim, Dim, FSizes};
+use super::sizes::{dispatch_kernel, f_size, with_f_dim, Dim, FSizes};
 use super::structure::SchurStructure;
 
 /// `out = S p` without forming S, in parallel `groups` with a deterministic reduction;
@@ -80,11 +80,11 @@ fn product_chunk<E: Dim, FP: FSizes>(
 ) {
     let chunk = &st.chunks[k];
     let values = &jacobian.values;
-    let ne = st.num_e_blocks;
     let e = E::of(jacobian.structure.cols[chunk.e_block].size);
     let n = e.value();
     let hinv = &eliminator.ee_inv[st.e_offsets[k]..st.e_offsets[k + 1]];
-    let rows = &jacobian.structure.rows[chunk.rows.clone()];
+    let rows = &st.chunk_rows[chunk.rows.clone()];
+    let fs = &st.chunk_f[chunk.f.clone()];
     let (mut z_stack, mut w_stack) = ([0.0; 16], [0.0; 16]);
     let (mut z_heap, mut w_heap) = (Vec::new(), Vec::new());
     let (z, w): (&mut [f64], &mut [f64]) = if n <= 16 {
@@ -96,20 +96,14 @@ fn product_chunk<E: Dim, FP: FSizes>(
     };
     // Pass 1: F p per row (kept), z = Σ Eᵀ (F p).
     fp.clear();
-    for rb in rows {
-        let m = rb.block.size;
+    for row in rows {
+        let m = row.size as usize;
         let start = fp.len();
         fp.resize(start + m, 0.0);
         let fp_row = &mut fp[start..start + m];
-        let mut e_offset = None;
-        for c in &rb.cells {
-            if c.col < ne {
-                e_offset = Some(c.offset);
-                continue;
-            }
-            let f = c.col - ne;
-            let size = st.pattern.sizes[f];
-            let pos = st.pattern.positions[f];
+        for c in &st.chunk_cells[row.cells.0 as usize..row.cells.1 as usize] {
+            let size = f_size::<FP>(&st.pattern.sizes, fs[c.local as usize]);
+            let pos = c.position as usize;
             let fv = &values[c.offset..c.offset + m * size];
             with_f_dim!(FP, size, |a| add_a_v(
                 1.0,
@@ -120,31 +114,35 @@ fn product_chunk<E: Dim, FP: FSizes>(
                 a
             ));
         }
-        if let Some(offset) = e_offset {
-            add_at_v(1.0, &values[offset..offset + m * n], fp_row, z, m, e);
-        }
+        add_at_v(
+            1.0,
+            &values[row.e_offset..row.e_offset + m * n],
+            fp_row,
+            z,
+            m,
+            e,
+        );
     }
     w.fill(0.0);
     add_a_v(1.0, hinv, z, w, n, e);
     // Pass 2: t = F p − E w; y_f += F_fᵀ t.
     let mut start = 0;
-    for rb in rows {
-        let m = rb.block.size;
+    for row in rows {
+        let m = row.size as usize;
         let t = &mut fp[start..start + m];
         start += m;
-        for c in &rb.cells {
-            if c.col < ne {
-                add_a_v(-1.0, &values[c.offset..c.offset + m * n], w, t, m, e);
-            }
-        }
+        add_a_v(
+            -1.0,
+            &values[row.e_offset..row.e_offset + m * n],
+            w,
+            t,
+            m,
+            e,
+        );
         let t = &*t;
-        for c in &rb.cells {
-            if c.col < ne {
-                continue;
-            }
-            let f = c.col - ne;
-            let size = st.pattern.sizes[f];
-            let pos = st.pattern.positions[f];
+        for c in &st.chunk_cells[row.cells.0 as usize..row.cells.1 as usize] {
+            let size = f_size::<FP>(&st.pattern.sizes, fs[c.local as usize]);
+            let pos = c.position as usize;
             let fv = &values[c.offset..c.offset + m * size];
             with_f_dim!(FP, size, |a| add_at_v(
                 1.0,

@@ -57,8 +57,19 @@ impl Dim for Dyn {
 pub(crate) trait FSizes: Copy + Send + Sync + 'static {
     /// Look each f-block's size up in the table of compile-time sizes.
     const PER_BLOCK: bool;
+    /// The size every f-block has, if the policy fixes one.
+    const UNIFORM: Option<usize>;
     /// The dimension used when not [`FSizes::PER_BLOCK`].
     type D: Dim;
+}
+
+/// The size of f-block `f` (`sizes[f]`, or the policy's fixed size without a load).
+#[inline(always)]
+pub(crate) fn f_size<FP: FSizes>(sizes: &[usize], f: usize) -> usize {
+    match FP::UNIFORM {
+        Some(n) => n,
+        None => sizes[f],
+    }
 }
 
 /// Every f-block has size `N`.
@@ -67,6 +78,7 @@ pub(crate) struct UniformF<const N: usize>;
 
 impl<const N: usize> FSizes for UniformF<N> {
     const PER_BLOCK: bool = false;
+    const UNIFORM: Option<usize> = Some(N);
     type D = Const<N>;
 }
 
@@ -76,6 +88,7 @@ pub(crate) struct MixedF;
 
 impl FSizes for MixedF {
     const PER_BLOCK: bool = true;
+    const UNIFORM: Option<usize> = None;
     type D = Dyn;
 }
 
@@ -85,6 +98,7 @@ pub(crate) struct DynamicF;
 
 impl FSizes for DynamicF {
     const PER_BLOCK: bool = false;
+    const UNIFORM: Option<usize> = None;
     type D = Dyn;
 }
 

@@ -19,6 +19,31 @@ pub(crate) struct Chunk {
     pub f: Range<usize>,
 }
 
+/// A row block of a chunk, compactly: where its e-cell and right-hand side are, and its f-cells
+/// (the kernels stream these instead of chasing each row's cell list).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ChunkRow {
+    /// Offset of the e-cell's values (`m × e`, row-major).
+    pub e_offset: usize,
+    /// Scalar row of the row block (into `b`).
+    pub position: usize,
+    /// Number of scalar rows `m`.
+    pub size: u32,
+    /// Range into [`SchurStructure::chunk_cells`]: the row's f-cells.
+    pub cells: (u32, u32),
+}
+
+/// An f-cell of a chunk row.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ChunkCell {
+    /// Offset of the cell's values (`m × size_f`, row-major).
+    pub offset: usize,
+    /// Scalar position of the f-block in S (into `x_f`, the reduced right-hand side).
+    pub position: u32,
+    /// Index of the f-block in its chunk's f-block list.
+    pub local: u32,
+}
+
 /// The structure of `S = H_ff − H_fe H_ee⁻¹ H_ef` for a Jacobian whose first `num_e_blocks`
 /// column blocks are eliminated and whose rows are sorted by their e-block.
 #[derive(Debug, Clone)]
@@ -45,6 +70,10 @@ pub(crate) struct SchurStructure {
     pub uniform_e: Option<usize>,
     /// The common size of all f-blocks, if they share one.
     pub uniform_f: Option<usize>,
+    /// Per row block of the chunks (`0..extra_rows.start`), its compact layout.
+    pub chunk_rows: Vec<ChunkRow>,
+    /// The f-cells of the chunk rows, row after row.
+    pub chunk_cells: Vec<ChunkCell>,
 }
 
 impl SchurStructure {
@@ -184,7 +213,48 @@ impl SchurStructure {
                 .into_iter(),
         );
         let uniform_f = uniform(f_sizes.clone().into_iter());
+        let too_large = || {
+            LinearSolverError::Fatal("the reduced system is too large for 32-bit indices".into())
+        };
+        let mut chunk_rows = Vec::with_capacity(extra_start);
+        let mut chunk_cells = Vec::with_capacity(
+            j.rows[..extra_start]
+                .iter()
+                .map(|r| r.cells.len().saturating_sub(1))
+                .sum(),
+        );
+        for c in &chunks {
+            let fs = &chunk_f[c.f.clone()];
+            for r in &j.rows[c.rows.clone()] {
+                let start = u32::try_from(chunk_cells.len()).map_err(|_| too_large())?;
+                let mut e_offset = 0;
+                for cell in &r.cells {
+                    if cell.col < num_e_blocks {
+                        e_offset = cell.offset;
+                        continue;
+                    }
+                    let f = cell.col - num_e_blocks;
+                    let local = fs.binary_search(&f).map_err(|_| {
+                        LinearSolverError::Fatal("chunk f-block list incomplete".into())
+                    })?;
+                    chunk_cells.push(ChunkCell {
+                        offset: cell.offset,
+                        position: u32::try_from(pattern.positions[f]).map_err(|_| too_large())?,
+                        local: u32::try_from(local).map_err(|_| too_large())?,
+                    });
+                }
+                let end = u32::try_from(chunk_cells.len()).map_err(|_| too_large())?;
+                chunk_rows.push(ChunkRow {
+                    e_offset,
+                    position: r.block.position,
+                    size: u32::try_from(r.block.size).map_err(|_| too_large())?,
+                    cells: (start, end),
+                });
+            }
+        }
         Ok(Self {
+            chunk_rows,
+            chunk_cells,
             uniform_e,
             uniform_f,
             num_e_blocks,
