@@ -388,3 +388,210 @@ fn every_strategy_and_linear_solver_reaches_the_same_minimum() {
         );
     }
 }
+
+/// A VINS-window-shaped problem: poses `[p, q_xyzw]` on SE(3) (tangent 6), 9-D speed and
+/// biases, a 1-D time offset and 1-D inverse depths, so the Schur kernels run with e = 1 and
+/// mixed f-block sizes 6, 9 and 1. Residuals: `(pose_i, pose_j, depth, time offset)`
+/// point-transfer terms and `(pose_i, speed_bias_i, pose_j, speed_bias_j)` relative terms.
+mod window {
+    use factorgraph::manifold::Se3Manifold;
+    use factorgraph::{AutoDiffCostFunction, CostFunctor, Problem, Scalar};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn rotate<T: Scalar>(x: &[T], v: [T; 3]) -> [T; 3] {
+        // q = x[3..7] (xyzw); v + 2w (u × v) + 2 u × (u × v).
+        let (u, w) = ([x[3], x[4], x[5]], x[6]);
+        let c = |a: [T; 3], b: [T; 3]| {
+            [
+                a[1] * b[2] - a[2] * b[1],
+                a[2] * b[0] - a[0] * b[2],
+                a[0] * b[1] - a[1] * b[0],
+            ]
+        };
+        let t = c(u, v);
+        let t = [t[0] * 2.0, t[1] * 2.0, t[2] * 2.0];
+        let s = c(u, t);
+        [
+            v[0] + t[0] * w + s[0],
+            v[1] + t[1] * w + s[1],
+            v[2] + t[2] * w + s[2],
+        ]
+    }
+
+    struct Transfer {
+        bearing: [f64; 3],
+        observed: [f64; 2],
+    }
+    impl CostFunctor for Transfer {
+        const NUM_RESIDUALS: usize = 2;
+        const PARAMETER_SIZES: &'static [usize] = &[7, 7, 1, 1];
+        fn evaluate<T: Scalar>(&self, p: &[&[T]], r: &mut [T]) -> bool {
+            let (xi, xj, rho, td) = (p[0], p[1], p[2][0], p[3][0]);
+            let b = self.bearing.map(T::from_f64);
+            let local = [(b[0] + td) / rho, b[1] / rho, b[2] / rho];
+            let w = rotate(xi, local);
+            let d = [
+                w[0] + xi[0] - xj[0],
+                w[1] + xi[1] - xj[1],
+                w[2] + xi[2] - xj[2],
+            ];
+            let inv = [xj[0], xj[1], xj[2], -xj[3], -xj[4], -xj[5], xj[6]];
+            let c = rotate(&inv, d);
+            r[0] = c[0] / c[2] - self.observed[0];
+            r[1] = c[1] / c[2] - self.observed[1];
+            true
+        }
+    }
+
+    struct Relative;
+    impl CostFunctor for Relative {
+        const NUM_RESIDUALS: usize = 12;
+        const PARAMETER_SIZES: &'static [usize] = &[7, 9, 7, 9];
+        fn evaluate<T: Scalar>(&self, p: &[&[T]], r: &mut [T]) -> bool {
+            let (xi, si, xj, sj) = (p[0], p[1], p[2], p[3]);
+            for k in 0..3 {
+                r[k] = xj[k] - xi[k] - si[k] * 0.1;
+                r[3 + k] = (xj[3 + k] - xi[3 + k]) * 2.0;
+                r[6 + k] = sj[k] - si[k];
+                r[9 + k] = (sj[3 + k] - si[3 + k]) + (sj[6 + k] - si[6 + k]) * 0.5;
+            }
+            true
+        }
+    }
+
+    struct Prior {
+        values: Vec<f64>,
+    }
+    impl CostFunctor for Prior {
+        const NUM_RESIDUALS: usize = 16;
+        const PARAMETER_SIZES: &'static [usize] = &[7, 9];
+        fn evaluate<T: Scalar>(&self, p: &[&[T]], r: &mut [T]) -> bool {
+            for k in 0..7 {
+                r[k] = (p[0][k] - self.values[k]) * 10.0;
+            }
+            for k in 0..9 {
+                r[7 + k] = p[1][k] - self.values[7 + k];
+            }
+            true
+        }
+    }
+
+    pub fn problem(seed: u64) -> Problem {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut problem = Problem::new();
+        let frames = 6;
+        let mut poses = Vec::new();
+        let mut speed_biases = Vec::new();
+        for k in 0..frames {
+            let half = 0.02 * k as f64 + rng.random_range(-0.01..0.01);
+            let x = [
+                0.3 * k as f64,
+                rng.random_range(-0.05..0.05),
+                0.0,
+                0.0,
+                half.sin(),
+                0.0,
+                half.cos(),
+            ];
+            poses.push(
+                problem
+                    .add_parameter_block_on(&x, Se3Manifold::decoupled())
+                    .unwrap(),
+            );
+            let s: Vec<f64> = (0..9).map(|_| rng.random_range(-0.1..0.1)).collect();
+            speed_biases.push(problem.add_parameter_block(&s));
+        }
+        let time_offset = problem.add_parameter_block(&[0.002]);
+        let mut values = problem.parameter_values(poses[0]).unwrap().to_vec();
+        values.extend(problem.parameter_values(speed_biases[0]).unwrap());
+        problem
+            .add_residual_block(
+                AutoDiffCostFunction::<_, 16>::new(Prior { values }),
+                None,
+                &[poses[0], speed_biases[0]],
+            )
+            .unwrap();
+        for k in 0..frames - 1 {
+            problem
+                .add_residual_block(
+                    AutoDiffCostFunction::<_, 32>::new(Relative),
+                    None,
+                    &[poses[k], speed_biases[k], poses[k + 1], speed_biases[k + 1]],
+                )
+                .unwrap();
+        }
+        for l in 0..40 {
+            let anchor = l % 3;
+            let depth: f64 = rng.random_range(3.0..8.0);
+            let rho = problem.add_parameter_block(&[1.0 / depth]);
+            let bearing = [
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.3..0.3),
+                1.0,
+            ];
+            for j in anchor + 1..(anchor + 2 + l % 4).min(frames) {
+                let observed = [rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3)];
+                problem
+                    .add_residual_block(
+                        AutoDiffCostFunction::<_, 16>::new(Transfer { bearing, observed }),
+                        None,
+                        &[poses[anchor], poses[j], rho, time_offset],
+                    )
+                    .unwrap();
+            }
+        }
+        problem
+    }
+}
+
+#[test]
+fn mixed_size_schur_kernels_of_a_vins_window_match_dense_qr() {
+    for seed in 0..2 {
+        let step = |options: &Options| {
+            let mut problem = window::problem(seed);
+            let options = Options {
+                max_iterations: 1,
+                initial_trust_region_radius: 1e-2,
+                ..options.clone()
+            };
+            solvers::solve(&mut problem, &options).unwrap();
+            problem.state().to_vec()
+        };
+        let reference = step(&Options {
+            linear_solver: LinearSolverKind::DenseQr,
+            ..Default::default()
+        });
+        let start = window::problem(seed).state().to_vec();
+        assert!(
+            reference.iter().zip(&start).any(|(a, b)| a != b),
+            "seed {seed}: the reference step was not taken"
+        );
+        for linear_solver in [
+            LinearSolverKind::DenseSchur,
+            LinearSolverKind::SparseSchur,
+            LinearSolverKind::IterativeSchur,
+        ] {
+            for num_threads in [1, 2] {
+                let state = step(&Options {
+                    linear_solver,
+                    num_threads,
+                    eta: 1e-14,
+                    max_linear_solver_iterations: 2000,
+                    ..Default::default()
+                });
+                let tolerance = if linear_solver == LinearSolverKind::IterativeSchur {
+                    1e-7
+                } else {
+                    1e-9
+                };
+                for (a, b) in state.iter().zip(&reference) {
+                    assert!(
+                        (a - b).abs() <= tolerance * (1.0 + b.abs()),
+                        "{linear_solver:?} {num_threads} threads seed {seed}: {a} vs {b}"
+                    );
+                }
+            }
+        }
+    }
+}
