@@ -19,6 +19,31 @@ pub(crate) struct Chunk {
     pub f: Range<usize>,
 }
 
+/// A row block of a chunk, compactly: where its e-cell and right-hand side are, and its f-cells
+/// (the kernels stream these instead of chasing each row's cell list).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ChunkRow {
+    /// Offset of the e-cell's values (`m × e`, row-major).
+    pub e_offset: usize,
+    /// Scalar row of the row block (into `b`).
+    pub position: usize,
+    /// Number of scalar rows `m`.
+    pub size: u32,
+    /// Range into [`SchurStructure::chunk_cells`]: the row's f-cells.
+    pub cells: (u32, u32),
+}
+
+/// An f-cell of a chunk row.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ChunkCell {
+    /// Offset of the cell's values (`m × size_f`, row-major).
+    pub offset: usize,
+    /// Scalar position of the f-block in S (into `x_f`, the reduced right-hand side).
+    pub position: u32,
+    /// Index of the f-block in its chunk's f-block list.
+    pub local: u32,
+}
+
 /// The structure of `S = H_ff − H_fe H_ee⁻¹ H_ef` for a Jacobian whose first `num_e_blocks`
 /// column blocks are eliminated and whose rows are sorted by their e-block.
 #[derive(Debug, Clone)]
@@ -39,31 +64,16 @@ pub(crate) struct SchurStructure {
     pub e_offsets: Vec<usize>,
     /// Largest e-block size, f-block size, chunk f-count.
     pub max_e: usize,
-    /// Largest f-block size.
-    pub max_f: usize,
     /// Largest Σ f sizes of a chunk.
     pub max_chunk_f_width: usize,
     /// The common size of all e-blocks, if they share one.
     pub uniform_e: Option<usize>,
     /// The common size of all f-blocks, if they share one.
     pub uniform_f: Option<usize>,
-    /// When every chunk row has exactly one e-cell and one f-cell (bundle adjustment), per chunk
-    /// row: `(rows, e-cell value offset, f-cell value offset, scalar position of the f-block in
-    /// S)` — the fast path of the implicit Schur product.
-    pub simple_rows: Option<Vec<SimpleRow>>,
-}
-
-/// A chunk row with one e-cell and one f-cell.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct SimpleRow {
-    /// Number of scalar rows.
-    pub m: usize,
-    /// Offset of the e-cell's values.
-    pub e_offset: usize,
-    /// Offset of the f-cell's values.
-    pub f_offset: usize,
-    /// Scalar position of the f-block in S.
-    pub f_position: usize,
+    /// Per row block of the chunks (`0..extra_rows.start`), its compact layout.
+    pub chunk_rows: Vec<ChunkRow>,
+    /// The f-cells of the chunk rows, row after row.
+    pub chunk_cells: Vec<ChunkCell>,
 }
 
 impl SchurStructure {
@@ -203,35 +213,48 @@ impl SchurStructure {
                 .into_iter(),
         );
         let uniform_f = uniform(f_sizes.clone().into_iter());
-        let simple_rows = {
-            let end = chunks.last().map_or(0, |c| c.rows.end);
-            let mut rows = Vec::with_capacity(end);
-            let mut ok = true;
-            for r in &j.rows[..end] {
-                if r.cells.len() != 2 {
-                    ok = false;
-                    break;
+        let too_large = || {
+            LinearSolverError::Fatal("the reduced system is too large for 32-bit indices".into())
+        };
+        let mut chunk_rows = Vec::with_capacity(extra_start);
+        let mut chunk_cells = Vec::with_capacity(
+            j.rows[..extra_start]
+                .iter()
+                .map(|r| r.cells.len().saturating_sub(1))
+                .sum(),
+        );
+        for c in &chunks {
+            let fs = &chunk_f[c.f.clone()];
+            for r in &j.rows[c.rows.clone()] {
+                let start = u32::try_from(chunk_cells.len()).map_err(|_| too_large())?;
+                let mut e_offset = 0;
+                for cell in &r.cells {
+                    if cell.col < num_e_blocks {
+                        e_offset = cell.offset;
+                        continue;
+                    }
+                    let f = cell.col - num_e_blocks;
+                    let local = fs.binary_search(&f).map_err(|_| {
+                        LinearSolverError::Fatal("chunk f-block list incomplete".into())
+                    })?;
+                    chunk_cells.push(ChunkCell {
+                        offset: cell.offset,
+                        position: u32::try_from(pattern.positions[f]).map_err(|_| too_large())?,
+                        local: u32::try_from(local).map_err(|_| too_large())?,
+                    });
                 }
-                let (e, f) = if r.cells[0].col < num_e_blocks {
-                    (r.cells[0], r.cells[1])
-                } else {
-                    (r.cells[1], r.cells[0])
-                };
-                if f.col < num_e_blocks {
-                    ok = false;
-                    break;
-                }
-                rows.push(SimpleRow {
-                    m: r.block.size,
-                    e_offset: e.offset,
-                    f_offset: f.offset,
-                    f_position: j.cols[f.col].position - e_end,
+                let end = u32::try_from(chunk_cells.len()).map_err(|_| too_large())?;
+                chunk_rows.push(ChunkRow {
+                    e_offset,
+                    position: r.block.position,
+                    size: u32::try_from(r.block.size).map_err(|_| too_large())?,
+                    cells: (start, end),
                 });
             }
-            ok.then_some(rows)
-        };
+        }
         Ok(Self {
-            simple_rows,
+            chunk_rows,
+            chunk_cells,
             uniform_e,
             uniform_f,
             num_e_blocks,
@@ -239,7 +262,6 @@ impl SchurStructure {
             chunks,
             chunk_f,
             extra_rows: extra_start..num_rows,
-            max_f: f_sizes.iter().copied().max().unwrap_or(0),
             pattern,
             e_offsets,
             max_e,
