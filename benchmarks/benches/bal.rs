@@ -60,7 +60,7 @@ fn bench_evaluation(c: &mut Criterion) {
         let mut evaluator = Evaluator::new(&program);
         let mut residuals = vec![0.0; program.num_residuals()];
         let mut jacobian = program.jacobian_structure().create_matrix();
-        let state = problem.state().to_vec();
+        let state = factorgraph::program::state(&problem).to_vec();
         group.bench_function(format!("jacobian/{label}"), |b| {
             b.iter(|| {
                 let cost = evaluator.evaluate(
@@ -114,13 +114,16 @@ fn bench_schur(c: &mut Criterion) {
         .file_name()
         .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
     let (problem, _, _) = bal.build_problem(None).unwrap_or_else(|e| panic!("{e}"));
-    let options = solvers::Options::default();
+    let options = solvers::Options {
+        linear_solver: solvers::LinearSolverKind::SparseSchur,
+        ..Default::default()
+    };
     let (program, num_e) =
-        solvers::internals::schur_program(&problem, &options).unwrap_or_else(|e| panic!("{e}"));
+        solvers::internals::build_program(&problem, &options).unwrap_or_else(|e| panic!("{e}"));
     let mut evaluator = Evaluator::new(&program);
     let mut residuals = vec![0.0; program.num_residuals()];
     let mut jacobian = program.jacobian_structure().create_matrix();
-    let state = problem.state().to_vec();
+    let state = factorgraph::program::state(&problem).to_vec();
     evaluator
         .evaluate(&program, &state, true, &mut residuals, Some(&mut jacobian))
         .unwrap_or_else(|e| panic!("{e:?}"));

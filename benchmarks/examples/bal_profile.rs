@@ -1,8 +1,10 @@
 //! Solves a BAL file with the given linear solver and thread count and prints the timing
 //! breakdown; a quick profiling harness (the full runner is the `bal` binary).
 //! `cargo run --release -p benchmarks --example bal_profile -- FILE [solver] [threads]`
+use benchmarks::cli::LinearSolverArg;
+use clap::ValueEnum;
 use factors::bal::read_bal;
-use solvers::{LinearSolverKind, Options};
+use solvers::Options;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
@@ -14,7 +16,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let bal = read_bal(path)?;
     let (mut problem, _, _) = bal.build_problem(None)?;
     let options = Options {
-        linear_solver: LinearSolverKind::from_name(solver).ok_or("unknown solver")?,
+        linear_solver: LinearSolverArg::from_str(solver, false)?.into(),
         num_threads: threads,
         ..Default::default()
     };

@@ -2,5 +2,6 @@
 #![warn(missing_docs)]
 
 pub mod bal_support;
+pub mod cli;
 pub mod demos;
 pub mod pose_graph_support;

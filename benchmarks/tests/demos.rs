@@ -38,7 +38,7 @@ fn curve_fit_plain_and_robust() {
 }
 
 #[test]
-fn localisation_beats_dead_reckoning() {
+fn localization_beats_dead_reckoning() {
     let result = localization_2d::solve(60, 3, &demos::demo_options(false)).unwrap();
     assert!(result.initial_rms > 0.5);
     assert!(result.final_rms < 0.1, "{result:?}");

@@ -105,4 +105,8 @@ pub enum ProblemError {
     /// The problem's structure changed after a program was built from it.
     #[error("the problem's structure changed after the program was built; rebuild it")]
     StaleProgram,
+    /// A [`StateSnapshot`](crate::StateSnapshot) taken before parameter blocks were added or
+    /// removed.
+    #[error("the snapshot was taken before parameter blocks were added or removed")]
+    StaleSnapshot,
 }

@@ -8,8 +8,9 @@
 //! minimise   ½ Σᵢ ρᵢ(‖rᵢ(x_i1, …, x_ik)‖²)   subject to  lᵢ ≤ x ≤ uᵢ
 //! ```
 //!
-//! This crate knows nothing about solvers; the `solvers` crate minimises a `Problem`. Solver
-//! implementations use the [`program`] module (ordered views and a parallel evaluator).
+//! This crate knows nothing about solvers; the `solvers` crate minimises a `Problem`. The solver
+//! engine (ordered programs and the parallel evaluator) is internal: it is reachable from the
+//! `solvers` crate through a hidden, unstable module, never through `Problem`'s public API.
 //!
 //! ```
 //! use factorgraph::{AutoDiffCostFunction, CostFunctor, Problem, Scalar};
@@ -41,6 +42,7 @@ pub mod lie;
 pub mod loss;
 pub mod manifold;
 mod problem;
+#[doc(hidden)]
 pub mod program;
 mod scalar;
 mod sparse;
@@ -54,6 +56,12 @@ pub use error::ProblemError;
 pub use jet::Jet;
 pub use loss::LossFunction;
 pub use manifold::Manifold;
-pub use problem::{EvaluateOptions, Evaluation, ParameterBlockId, Problem, ResidualBlockId};
+pub use problem::{
+    EvaluateOptions, Evaluation, EvaluationCallback, EvaluationPoint, ParameterBlockId, Problem,
+    ResidualBlockId, ResidualBlockRef, StateSnapshot,
+};
+pub use program::{BlockSparseMatrix, BlockStructure};
 pub use scalar::Scalar;
-pub use sparse::SparseMatrix;
+pub use sparse::{csr_to_dense, csr_to_faer};
+/// The sparse-matrix crate of [`Evaluation::jacobian`] (re-exported so users need not pin it).
+pub use sprs;

@@ -18,11 +18,11 @@
 //!   Passing invalid parameters to `new` is a logic error: it trips a `debug_assert!` in debug
 //!   builds, and in release builds yields a kernel whose values are unspecified (possibly NaN).
 //!
-//! [`parse_loss`] (and [`LossSpec`]'s [`FromStr`] implementation) build kernels from
-//! command-line specifications such as `huber:1.0` or `tolerant:2,0.5`, going through `try_new`.
+//! [`LossSpec`] names a validated kernel by value (its `Display` is the command-line form
+//! `huber:1.0`, `tolerant:2,0.5`); the runners' parser of that form lives with the command-line
+//! tools (`benchmarks::cli::parse_loss_spec`), not in this modelling crate.
 
 use std::fmt::{self, Debug, Display};
-use std::str::FromStr;
 use std::sync::Arc;
 
 /// A robust kernel: `evaluate(s) = [ρ(s), ρ'(s), ρ''(s)]` for `s = ‖r‖² ≥ 0`.
@@ -492,9 +492,9 @@ impl LossFunction for ComposedLoss {
     }
 }
 
-/// A validated, named kernel choice, as given on a command line (`--loss huber:1.0`).
+/// A validated, named kernel choice by value (e.g. a configuration's `loss: Some(LossSpec::…)`).
 ///
-/// Textual form (case-insensitive names, surrounding whitespace ignored):
+/// Textual form, written by `Display` (the runners parse it back):
 ///
 /// | spec                         | kernel                     |
 /// |------------------------------|----------------------------|
@@ -507,7 +507,7 @@ impl LossFunction for ComposedLoss {
 /// | `tukey:a`                    | [`TukeyLoss`]              |
 ///
 /// [`Display`] writes the canonical form (`trivial`, `huber:a`, `soft_l1:a`, …) with
-/// shortest round-trip float formatting, so `spec.to_string().parse() == Ok(spec)`.
+/// shortest round-trip float formatting, so parsing it back gives the same kernel.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum LossSpec {
     /// `trivial` / `none`.
@@ -572,111 +572,6 @@ impl Display for LossSpec {
             LossSpec::Tukey(l) => write!(f, "tukey:{}", l.a()),
         }
     }
-}
-
-/// The accepted forms, for error messages.
-const SPEC_HELP: &str = "expected one of trivial, none, huber:A, soft_l1:A, cauchy:A, \
-                         arctan:A, tukey:A (A > 0) or tolerant:A,B (A >= 0, B > 0)";
-
-impl FromStr for LossSpec {
-    type Err = String;
-
-    fn from_str(spec: &str) -> Result<Self, String> {
-        let trimmed = spec.trim();
-        let (name, args) = match trimmed.split_once(':') {
-            Some((name, args)) => (name.trim(), Some(args)),
-            None => (trimmed, None),
-        };
-        let name = name.to_ascii_lowercase();
-        let bad = |why: &str| format!("invalid loss spec {spec:?}: {why}; {SPEC_HELP}");
-
-        let params: Vec<f64> = match args {
-            None => Vec::new(),
-            Some(args) => args
-                .split(',')
-                .map(|p| {
-                    let p = p.trim();
-                    match p.parse::<f64>() {
-                        Ok(v) if v.is_finite() => Ok(v),
-                        Ok(_) => Err(bad(&format!("parameter {p:?} is not finite"))),
-                        Err(_) => Err(bad(&format!("parameter {p:?} is not a number"))),
-                    }
-                })
-                .collect::<Result<_, _>>()?,
-        };
-        let arity = |n: usize| -> Result<(), String> {
-            if params.len() == n {
-                Ok(())
-            } else {
-                Err(bad(&format!(
-                    "'{name}' takes {n} parameter(s), got {}",
-                    params.len()
-                )))
-            }
-        };
-        let positive = || bad(&format!("'{name}' needs a finite parameter > 0"));
-
-        match name.as_str() {
-            "trivial" | "none" => {
-                if args.is_some() {
-                    return Err(bad(&format!("'{name}' takes no parameters")));
-                }
-                Ok(LossSpec::Trivial)
-            }
-            "huber" => {
-                arity(1)?;
-                HuberLoss::try_new(params[0])
-                    .map(LossSpec::Huber)
-                    .ok_or_else(positive)
-            }
-            "soft_l1" | "softl1" | "soft_l_one" | "softlone" => {
-                arity(1)?;
-                SoftLOneLoss::try_new(params[0])
-                    .map(LossSpec::SoftLOne)
-                    .ok_or_else(positive)
-            }
-            "cauchy" => {
-                arity(1)?;
-                CauchyLoss::try_new(params[0])
-                    .map(LossSpec::Cauchy)
-                    .ok_or_else(positive)
-            }
-            "arctan" => {
-                arity(1)?;
-                ArctanLoss::try_new(params[0])
-                    .map(LossSpec::Arctan)
-                    .ok_or_else(positive)
-            }
-            "tukey" => {
-                arity(1)?;
-                TukeyLoss::try_new(params[0])
-                    .map(LossSpec::Tukey)
-                    .ok_or_else(positive)
-            }
-            "tolerant" => {
-                arity(2)?;
-                TolerantLoss::try_new(params[0], params[1])
-                    .map(LossSpec::Tolerant)
-                    .ok_or_else(|| bad("'tolerant' needs finite a >= 0 and b > 0"))
-            }
-            "" => Err(bad("empty loss name")),
-            other => Err(bad(&format!("unknown loss '{other}'"))),
-        }
-    }
-}
-
-/// Parses a command-line loss specification (`"huber:1.0"`, `"cauchy:0.5"`, `"soft_l1:1"`,
-/// `"arctan:1"`, `"tolerant:a,b"`, `"tukey:a"`, `"trivial"` / `"none"`; see [`LossSpec`]) into a
-/// kernel. Errors carry a message naming the offending spec and listing the accepted forms.
-///
-/// ```
-/// use factorgraph::loss::parse_loss;
-/// let huber = parse_loss("huber:2").unwrap();
-/// assert_eq!(huber.evaluate(9.0)[0], 2.0 * 2.0 * 3.0 - 4.0);
-/// assert!(parse_loss("huber:-1").is_err());
-/// ```
-pub fn parse_loss(spec: &str) -> Result<Box<dyn LossFunction>, String> {
-    spec.parse::<LossSpec>().map(|s| s.build())
 }
 
 #[cfg(test)]
@@ -976,53 +871,8 @@ mod tests {
     }
 
     #[test]
-    fn parse_accepts_all_forms() {
-        let cases: [(&str, LossSpec); 10] = [
-            ("trivial", LossSpec::Trivial),
-            ("none", LossSpec::Trivial),
-            ("huber:1.0", LossSpec::Huber(HuberLoss::new(1.0))),
-            (" Cauchy : 0.5 ", LossSpec::Cauchy(CauchyLoss::new(0.5))),
-            ("soft_l1:1", LossSpec::SoftLOne(SoftLOneLoss::new(1.0))),
-            ("softlone:2e-1", LossSpec::SoftLOne(SoftLOneLoss::new(0.2))),
-            ("arctan:1", LossSpec::Arctan(ArctanLoss::new(1.0))),
-            (
-                "tolerant:2, 0.5",
-                LossSpec::Tolerant(TolerantLoss::new(2.0, 0.5)),
-            ),
-            (
-                "tolerant:0,1",
-                LossSpec::Tolerant(TolerantLoss::new(0.0, 1.0)),
-            ),
-            ("TUKEY:4.685", LossSpec::Tukey(TukeyLoss::new(4.685))),
-        ];
-        for (text, want) in cases {
-            let got: LossSpec = text.parse().unwrap_or_else(|e| panic!("{text}: {e}"));
-            assert_eq!(got, want, "{text}");
-            // parse_loss builds the same kernel.
-            let built = parse_loss(text).unwrap_or_else(|e| panic!("{text}: {e}"));
-            for &s in &SAMPLES {
-                assert_eq!(built.evaluate(s), want.evaluate(s), "{text} at {s}");
-                assert_eq!(got.build_arc().evaluate(s), want.evaluate(s));
-            }
-        }
-    }
-
-    #[test]
-    fn spec_display_round_trips() {
-        let specs = [
-            LossSpec::Trivial,
-            LossSpec::Huber(HuberLoss::new(1.0)),
-            LossSpec::Huber(HuberLoss::new(0.1 + 0.2)),
-            LossSpec::SoftLOne(SoftLOneLoss::new(1e-7)),
-            LossSpec::Cauchy(CauchyLoss::new(0.5)),
-            LossSpec::Arctan(ArctanLoss::new(123.456)),
-            LossSpec::Tolerant(TolerantLoss::new(2.0, 1.0 / 3.0)),
-            LossSpec::Tukey(TukeyLoss::new(4.685)),
-        ];
-        for spec in specs {
-            let text = spec.to_string();
-            assert_eq!(text.parse::<LossSpec>(), Ok(spec), "{text}");
-        }
+    fn spec_display_is_the_canonical_form() {
+        assert_eq!(LossSpec::Trivial.to_string(), "trivial");
         assert_eq!(
             LossSpec::Huber(HuberLoss::new(1.5)).to_string(),
             "huber:1.5"
@@ -1035,46 +885,13 @@ mod tests {
             LossSpec::SoftLOne(SoftLOneLoss::new(1.0)).to_string(),
             "soft_l1:1"
         );
-    }
-
-    #[test]
-    fn parse_rejects_bad_specs() {
-        let bad = [
-            "",
-            "   ",
-            "huber",
-            "huber:",
-            "huber:abc",
-            "huber:0",
-            "huber:-1",
-            "huber:nan",
-            "huber:inf",
-            "huber:1,2",
-            "cauchy:1:2",
-            "tukey:-0.5",
-            "tolerant:1",
-            "tolerant:-1,1",
-            "tolerant:1,0",
-            "tolerant:1,2,3",
-            "trivial:1",
-            "none:",
-            "geman:1",
-            ":1",
-        ];
-        for text in bad {
-            let err = match parse_loss(text) {
-                Ok(l) => panic!("{text:?} was accepted as {l:?}"),
-                Err(e) => e,
-            };
-            assert!(err.contains("invalid loss spec"), "{text:?}: {err}");
-            assert!(err.contains("huber:A"), "error lists accepted forms: {err}");
+        for &s in &SAMPLES {
+            let spec = LossSpec::Cauchy(CauchyLoss::new(0.5));
+            assert_eq!(
+                spec.build_arc().evaluate(s),
+                CauchyLoss::new(0.5).evaluate(s)
+            );
         }
-        let err = parse_loss("geman:1").err().unwrap_or_default();
-        assert!(err.contains("unknown loss 'geman'"), "{err}");
-        let err = parse_loss("huber:-1").err().unwrap_or_default();
-        assert!(err.contains("> 0"), "{err}");
-        let err = parse_loss("tolerant:1").err().unwrap_or_default();
-        assert!(err.contains("takes 2 parameter(s), got 1"), "{err}");
     }
 
     #[test]

@@ -1,58 +1,50 @@
-//! A plain compressed-row sparse matrix, the exchange format of [`Problem::evaluate`](crate::Problem::evaluate).
+//! The exchange format of [`Problem::evaluate`](crate::Problem::evaluate)'s Jacobian:
+//! [`sprs::CsMat`] (compressed sparse rows), with conversions to faer and to dense.
 
-use serde::{Deserialize, Serialize};
+use faer::sparse::{SparseRowMat, SymbolicSparseRowMat};
+use sprs::CsMat;
 
-/// Compressed sparse row matrix (CSR): row `i`'s entries are
-/// `col_indices[row_offsets[i]..row_offsets[i+1]]` with `values` at the same positions.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct SparseMatrix {
-    /// Number of rows.
-    pub num_rows: usize,
-    /// Number of columns.
-    pub num_cols: usize,
-    /// `num_rows + 1` offsets into `col_indices` / `values`.
-    pub row_offsets: Vec<usize>,
-    /// Column index of each stored entry (ascending within a row).
-    pub col_indices: Vec<usize>,
-    /// Value of each stored entry.
-    pub values: Vec<f64>,
+/// A copy of `matrix` as faer's compressed-row matrix (`O(nnz)`; a CSC input is converted).
+///
+/// ```
+/// use factorgraph::csr_to_faer;
+/// let a = sprs::CsMat::new((2, 2), vec![0, 1, 2], vec![1, 0], vec![3.0, 4.0]);
+/// let f = csr_to_faer(&a);
+/// assert_eq!(f.to_dense()[(0, 1)], 3.0);
+/// ```
+pub fn csr_to_faer(matrix: &CsMat<f64>) -> SparseRowMat<usize, f64> {
+    let csr;
+    let matrix = if matrix.is_csr() {
+        matrix
+    } else {
+        csr = matrix.to_csr();
+        &csr
+    };
+    let (rows, cols) = matrix.shape();
+    let mut row_ptr = Vec::with_capacity(rows + 1);
+    let mut col_idx = Vec::with_capacity(matrix.nnz());
+    let mut values = Vec::with_capacity(matrix.nnz());
+    row_ptr.push(0);
+    for row in matrix.outer_iterator() {
+        for (col, &value) in row.iter() {
+            col_idx.push(col);
+            values.push(value);
+        }
+        row_ptr.push(col_idx.len());
+    }
+    // A `CsMat` keeps its rows sorted and its indices in range: faer's checks hold.
+    SparseRowMat::new(
+        SymbolicSparseRowMat::new_checked(rows, cols, row_ptr, None, col_idx),
+        values,
+    )
 }
 
-impl SparseMatrix {
-    /// Number of stored entries.
-    pub fn nnz(&self) -> usize {
-        self.values.len()
+/// `matrix` as a dense row-major vector (`rows · cols` entries; for small problems and tests).
+pub fn csr_to_dense(matrix: &CsMat<f64>) -> Vec<f64> {
+    let (rows, cols) = matrix.shape();
+    let mut dense = vec![0.0; rows * cols];
+    for (&value, (row, col)) in matrix.iter() {
+        dense[row * cols + col] += value;
     }
-
-    /// The matrix as a dense row-major `num_rows × num_cols` vector (for small problems and tests).
-    pub fn to_dense(&self) -> Vec<f64> {
-        let mut dense = vec![0.0; self.num_rows * self.num_cols];
-        for row in 0..self.num_rows {
-            for k in self.row_offsets[row]..self.row_offsets[row + 1] {
-                dense[row * self.num_cols + self.col_indices[k]] += self.values[k];
-            }
-        }
-        dense
-    }
-
-    /// `y = A x`.
-    pub fn multiply(&self, x: &[f64], y: &mut [f64]) {
-        for row in 0..self.num_rows {
-            let mut sum = 0.0;
-            for k in self.row_offsets[row]..self.row_offsets[row + 1] {
-                sum += self.values[k] * x[self.col_indices[k]];
-            }
-            y[row] = sum;
-        }
-    }
-
-    /// `y = Aᵀ x`.
-    pub fn transpose_multiply(&self, x: &[f64], y: &mut [f64]) {
-        y.fill(0.0);
-        for row in 0..self.num_rows {
-            for k in self.row_offsets[row]..self.row_offsets[row + 1] {
-                y[self.col_indices[k]] += self.values[k] * x[row];
-            }
-        }
-    }
+    dense
 }

@@ -79,10 +79,10 @@ fn gradient_and_jacobian_match_finite_differences_with_losses_and_manifolds() {
             &[pose],
         )
         .unwrap();
-    let eval = problem.evaluate(&EvaluateOptions::default()).unwrap();
+    let eval = problem.evaluate(&EvaluateOptions::with_jacobian()).unwrap();
     let columns = problem.variable_parameter_blocks();
     assert_eq!(columns, vec![x, y, pose]);
-    assert_eq!(eval.jacobian.num_cols, 2 + 3 + 6);
+    assert_eq!(eval.jacobian.cols(), 2 + 3 + 6);
     assert_eq!(eval.gradient.len(), 11);
     // Numeric gradient of the robust cost in the tangent space.
     let manifold = Se3Manifold::decoupled();
@@ -121,7 +121,9 @@ fn gradient_and_jacobian_match_finite_differences_with_losses_and_manifolds() {
     }
     // Gradient = Jᵀ r.
     let mut jtr = vec![0.0; 11];
-    eval.jacobian.transpose_multiply(&eval.residuals, &mut jtr);
+    for (&v, (row, col)) in eval.jacobian.iter() {
+        jtr[col] += v * eval.residuals[row];
+    }
     for (a, b) in jtr.iter().zip(&eval.gradient) {
         assert!((a - b).abs() < 1e-12);
     }
@@ -135,13 +137,13 @@ fn constant_blocks_have_no_columns_and_count_in_the_cost() {
     problem
         .add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[x, y])
         .unwrap();
-    let full = problem.evaluate(&EvaluateOptions::default()).unwrap();
+    let full = problem.evaluate(&EvaluateOptions::with_jacobian()).unwrap();
     problem.set_constant(y).unwrap();
-    let reduced = problem.evaluate(&EvaluateOptions::default()).unwrap();
-    assert_eq!(reduced.jacobian.num_cols, 2);
+    let reduced = problem.evaluate(&EvaluateOptions::with_jacobian()).unwrap();
+    assert_eq!(reduced.jacobian.cols(), 2);
     assert_eq!(full.cost, reduced.cost);
-    let dense_full = full.jacobian.to_dense();
-    let dense_reduced = reduced.jacobian.to_dense();
+    let dense_full = factorgraph::csr_to_dense(&full.jacobian);
+    let dense_reduced = factorgraph::csr_to_dense(&reduced.jacobian);
     for i in 0..3 {
         for j in 0..2 {
             assert_eq!(dense_full[i * 5 + j], dense_reduced[i * 2 + j]);
@@ -150,10 +152,10 @@ fn constant_blocks_have_no_columns_and_count_in_the_cost() {
     problem.set_variable(y).unwrap();
     assert_eq!(
         problem
-            .evaluate(&EvaluateOptions::default())
+            .evaluate(&EvaluateOptions::with_jacobian())
             .unwrap()
             .jacobian
-            .num_cols,
+            .cols(),
         5
     );
 }
@@ -177,11 +179,11 @@ fn autodiff_and_numeric_diff_give_the_same_evaluation() {
                 .add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[x, y])
                 .unwrap();
         }
-        problem.evaluate(&EvaluateOptions::default()).unwrap()
+        problem.evaluate(&EvaluateOptions::with_jacobian()).unwrap()
     };
     let (a, n) = (build(false), build(true));
     assert_eq!(a.cost, n.cost);
-    for (p, q) in a.jacobian.values.iter().zip(&n.jacobian.values) {
+    for (p, q) in a.jacobian.data().iter().zip(n.jacobian.data()) {
         assert!((p - q).abs() < 1e-8, "{p} vs {q}");
     }
 }
@@ -230,7 +232,7 @@ fn removal_keeps_other_ids_valid_and_detects_stale_ids() {
         }
     }
     assert!(
-        problem.state().len() < 5000 * 16 / 4,
+        problem.snapshot().values().len() < 5000 * 16 / 4,
         "removed storage is reclaimed"
     );
     for (i, id) in window.iter().enumerate() {

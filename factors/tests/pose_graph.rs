@@ -8,7 +8,7 @@ use factorgraph::testing::check_cost_function_jacobians;
 use factorgraph::{CostFunction, Manifold, Problem};
 use factors::pose_graph::g2o::{parse_g2o, to_g2o_string, G2oError};
 use factors::pose_graph::{
-    build_problem, chordal_initialisation, g2o_chi2, odometry_initialisation, rotation_from_rpy,
+    build_problem, chordal_initialization, g2o_chi2, odometry_initialization, rotation_from_rpy,
     sesync_objective, values_from_file, BuildOptions, Edge, EuclideanPrior, FourDofEdge,
     IsotropicPose2Edge, IsotropicPose3Edge, IsotropicWeights, Objective, Pose, PoseGraph,
     PosePrior2, PosePrior3, PoseValues, RelativePose2Edge, RelativePose3Edge, Vertex,
@@ -243,7 +243,7 @@ fn solve_graph(graph: &PoseGraph, values: &PoseValues, options: &BuildOptions) -
 }
 
 fn chordal(graph: &PoseGraph) -> PoseValues {
-    chordal_initialisation(graph, &mut |p: &mut Problem| {
+    chordal_initialization(graph, &mut |p: &mut Problem| {
         let options = solvers::Options {
             max_iterations: 5,
             initial_trust_region_radius: 1e15,
@@ -276,7 +276,7 @@ fn max_error_3d(values: &PoseValues, truth: &[Se3]) -> (f64, f64) {
 fn pose_graph_synthetic_3d_converges_and_huber_rejects_wrong_loop() {
     let mut rng = ChaCha8Rng::seed_from_u64(10);
     let (graph, truth) = noisy_loop_graph_3d(&mut rng, 0.02, 0.005);
-    let odo = odometry_initialisation(&graph).unwrap();
+    let odo = odometry_initialization(&graph).unwrap();
     let (et0, _) = max_error_3d(&odo, &truth);
     let solved = solve_graph(&graph, &odo, &BuildOptions::default());
     let (et, er) = max_error_3d(&solved, &truth);
@@ -314,7 +314,7 @@ fn pose_graph_synthetic_3d_converges_and_huber_rejects_wrong_loop() {
         information: info,
     });
     let huber = BuildOptions {
-        loss: Some("huber:1".parse::<LossSpec>().unwrap()),
+        loss: Some(LossSpec::Huber(factorgraph::loss::HuberLoss::new(1.0))),
         ..Default::default()
     };
     let robust = solve_graph(&bad, &solved, &huber);
@@ -412,7 +412,7 @@ fn pose_graph_synthetic_2d_converges_and_huber_rejects_wrong_loop() {
     };
     let solved = solve_graph(
         &graph,
-        &odometry_initialisation(&graph).unwrap(),
+        &odometry_initialization(&graph).unwrap(),
         &BuildOptions::default(),
     );
     assert!(err(&solved) < 0.15, "{}", err(&solved));
@@ -434,7 +434,7 @@ fn pose_graph_synthetic_2d_converges_and_huber_rejects_wrong_loop() {
         &bad,
         &solved,
         &BuildOptions {
-            loss: Some("huber:1".parse().unwrap()),
+            loss: Some(LossSpec::Huber(factorgraph::loss::HuberLoss::new(1.0))),
             ..Default::default()
         },
     );

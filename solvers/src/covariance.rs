@@ -11,6 +11,11 @@
 //! and [`Covariance::block`] returns the `tangent(a) × tangent(b)` block `C_ab`, as Ceres'
 //! `GetCovarianceBlockInTangentSpace` does. Constant blocks have zero covariance.
 //!
+//! Like Ceres, `C` is **unscaled**: it is the covariance of the estimate when the residuals are
+//! whitened (each divided by its noise standard deviation). When the noise scale is unknown,
+//! [`Covariance::scaled_block`] returns `σ̂² C_ab` with the residual variance estimated from the
+//! fit, `σ̂² = 2·cost / (m − n)` (`m` residuals, `n` tangent parameters).
+//!
 //! Two algorithms ([`CovarianceAlgorithm`]):
 //! - **Sparse Cholesky** of `JᵀJ` (faer, AMD ordering); only the columns of `C` that the requested
 //!   blocks need are computed. A matrix that is not numerically positive definite is reported as
@@ -50,6 +55,7 @@
 
 use std::collections::HashMap;
 
+use factorgraph::sprs::CsMat;
 use factorgraph::{EvaluateOptions, ParameterBlockId, Problem, ProblemError};
 use faer::sparse::{SparseColMat, Triplet};
 use faer::{Mat, Side};
@@ -134,6 +140,10 @@ pub struct Covariance {
     blocks: HashMap<(ParameterBlockId, ParameterBlockId), DMatrix<f64>>,
     rank: usize,
     dimension: usize,
+    /// `½ Σ ρ(‖rᵢ‖²)` at the point the covariance was computed.
+    cost: f64,
+    /// Number of scalar residuals `m`.
+    num_residuals: usize,
 }
 
 impl Covariance {
@@ -175,12 +185,12 @@ impl Covariance {
             jacobian: true,
             num_threads: 1,
         })?;
-        let jacobian = evaluation.jacobian;
+        let jacobian = &evaluation.jacobian;
         let use_dense =
             options.algorithm == CovarianceAlgorithm::DenseSvd || options.pseudo_inverse;
         // `column(b)` gives the needed columns of C for block b, `rows × tangent(b)`.
         let (columns, rank) = if use_dense {
-            dense_covariance(&jacobian, dimension, options)?
+            dense_covariance(jacobian, dimension, options)?
         } else {
             let needed: Vec<(usize, usize)> = {
                 let mut v: Vec<(usize, usize)> = pairs
@@ -193,7 +203,7 @@ impl Covariance {
                 v
             };
             (
-                sparse_covariance(&jacobian, dimension, &needed, options)?,
+                sparse_covariance(jacobian, dimension, &needed, options)?,
                 dimension,
             )
         };
@@ -213,6 +223,8 @@ impl Covariance {
             blocks,
             rank,
             dimension,
+            cost: evaluation.cost,
+            num_residuals: problem.num_residuals(),
         })
     }
 
@@ -226,12 +238,31 @@ impl Covariance {
         Self::compute(problem, &pairs, options)
     }
 
-    /// `C_ab` (`tangent(a) × tangent(b)`), if `(a, b)` or `(b, a)` was requested.
+    /// `C_ab` (`tangent(a) × tangent(b)`) of the *unscaled* covariance `(JᵀJ)⁻¹`, if `(a, b)`
+    /// or `(b, a)` was requested. As in Ceres, this is the covariance when the residuals are
+    /// whitened (unit noise); for residuals with an unknown common noise scale use
+    /// [`Covariance::scaled_block`].
     pub fn block(&self, a: ParameterBlockId, b: ParameterBlockId) -> Option<DMatrix<f64>> {
         if let Some(m) = self.blocks.get(&(a, b)) {
             return Some(m.clone());
         }
         self.blocks.get(&(b, a)).map(|m| m.transpose())
+    }
+
+    /// `σ̂² = 2·cost / (m − n)`: the residual variance estimated from the fit (`m` residuals,
+    /// `n` = [`Covariance::dimension`] tangent parameters; the cost includes the robust losses
+    /// when [`CovarianceOptions::apply_loss`] is set). `None` when `m ≤ n`.
+    pub fn residual_variance(&self) -> Option<f64> {
+        (self.num_residuals > self.dimension)
+            .then(|| 2.0 * self.cost / (self.num_residuals - self.dimension) as f64)
+    }
+
+    /// `σ̂² · C_ab`: the covariance block scaled by [`Covariance::residual_variance`] (what
+    /// `scipy.optimize.curve_fit` returns by default), for residuals whose noise scale is not
+    /// known. `None` if the pair was not requested or `m ≤ n`.
+    pub fn scaled_block(&self, a: ParameterBlockId, b: ParameterBlockId) -> Option<DMatrix<f64>> {
+        let variance = self.residual_variance()?;
+        self.block(a, b).map(|m| m * variance)
     }
 
     /// Numerical rank of `J` (equal to [`Covariance::dimension`] unless a pseudo-inverse was
@@ -278,19 +309,17 @@ impl Columns {
 }
 
 fn dense_covariance(
-    jacobian: &factorgraph::SparseMatrix,
+    jacobian: &CsMat<f64>,
     n: usize,
     options: &CovarianceOptions,
 ) -> Result<(Columns, usize), CovarianceError> {
     if n == 0 {
         return Ok((Columns::Dense(Mat::zeros(0, 0)), 0));
     }
-    let rows = jacobian.num_rows;
+    let rows = jacobian.rows();
     let mut j = Mat::<f64>::zeros(rows.max(1), n);
-    for row in 0..rows {
-        for k in jacobian.row_offsets[row]..jacobian.row_offsets[row + 1] {
-            j[(row, jacobian.col_indices[k])] += jacobian.values[k];
-        }
+    for (&value, (row, col)) in jacobian.iter() {
+        j[(row, col)] += value;
     }
     let svd = j
         .thin_svd()
@@ -313,7 +342,7 @@ fn dense_covariance(
 }
 
 fn sparse_covariance(
-    jacobian: &factorgraph::SparseMatrix,
+    jacobian: &CsMat<f64>,
     n: usize,
     needed: &[(usize, usize)],
     options: &CovarianceOptions,
@@ -323,17 +352,11 @@ fn sparse_covariance(
     }
     // Lower triangle of JᵀJ (duplicates are summed).
     let mut triplets = Vec::new();
-    for row in 0..jacobian.num_rows {
-        let range = jacobian.row_offsets[row]..jacobian.row_offsets[row + 1];
-        for p in range.clone() {
-            for q in range.clone() {
-                let (cp, cq) = (jacobian.col_indices[p], jacobian.col_indices[q]);
+    for row in jacobian.outer_iterator() {
+        for (cp, &vp) in row.iter() {
+            for (cq, &vq) in row.iter() {
                 if cp >= cq {
-                    triplets.push(Triplet::new(
-                        cp,
-                        cq,
-                        jacobian.values[p] * jacobian.values[q],
-                    ));
+                    triplets.push(Triplet::new(cp, cq, vp * vq));
                 }
             }
         }

@@ -33,20 +33,24 @@ mod marginalize;
 mod minimizer;
 mod options;
 mod ordering;
+mod preprocess;
 mod strategy;
 mod summary;
 
 use std::time::Instant;
 
-use factorgraph::program::{Evaluator, Program, ProgramOptions};
+use factorgraph::program::{self, Evaluator};
 use factorgraph::Problem;
 
 pub use callback::{CallbackAction, IterationCallback};
 pub use covariance::{Covariance, CovarianceAlgorithm, CovarianceError, CovarianceOptions};
 pub use error::SolveError;
+pub use linear::{
+    CustomLinearSolver, LinearSolver, LinearSolverContext, LinearSolverError, LinearSolverSummary,
+};
 pub use marginalize::{
     marginalize, marginalize_in_place, MarginalPrior, MarginalizationError, MarginalizationOptions,
-    MarginalizationStep, Marginalizer, PriorJacobian,
+    MarginalizationStep, PriorJacobian,
 };
 pub use options::{
     DoglegKind, FillReducingOrdering, LinearSolverKind, Options, Preconditioner,
@@ -58,47 +62,7 @@ pub use summary::{IterationSummary, PhaseTimes, Summary, Termination};
 #[doc(hidden)]
 pub mod internals {
     pub use crate::linear::schur::SchurPhases;
-
-    /// The program a Schur solver works on (eliminated blocks first, rows grouped by them) and
-    /// the number of eliminated blocks.
-    pub fn schur_program(
-        problem: &factorgraph::Problem,
-        options: &crate::Options,
-    ) -> Result<(factorgraph::program::Program, usize), crate::SolveError> {
-        let (order, num_e) =
-            crate::ordering::schur_ordering(problem, options.linear_solver_ordering.as_deref())?;
-        let program = factorgraph::program::Program::new(
-            problem,
-            &factorgraph::program::ProgramOptions {
-                parameter_order: Some(order),
-                sort_residuals_by_first_column: true,
-            },
-        )?;
-        Ok((program, num_e))
-    }
-}
-
-/// A rayon pool with `num_threads` threads, created once per thread count and reused by every
-/// solve (a sliding-window estimator solves many small problems per second).
-fn thread_pool(num_threads: usize) -> Result<std::sync::Arc<rayon::ThreadPool>, SolveError> {
-    use std::collections::HashMap;
-    use std::sync::{Arc, Mutex, OnceLock};
-    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
-    let pools = POOLS.get_or_init(|| Mutex::new(HashMap::new()));
-    let mut pools = pools
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner());
-    if let Some(pool) = pools.get(&num_threads) {
-        return Ok(Arc::clone(pool));
-    }
-    let pool = Arc::new(
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(num_threads)
-            .build()
-            .map_err(|e| SolveError::ThreadPool(e.to_string()))?,
-    );
-    pools.insert(num_threads, Arc::clone(&pool));
-    Ok(pool)
+    pub use crate::preprocess::build_program;
 }
 
 /// Minimises `problem` from its current values and writes the result back.
@@ -119,23 +83,10 @@ pub fn solve_with_callbacks(
     options.validate()?;
     problem.validate()?;
     let num_threads = options.resolved_threads();
-    let pool = thread_pool(num_threads)?;
+    let pool =
+        program::thread_pool(num_threads).map_err(|e| SolveError::ThreadPool(e.to_string()))?;
     pool.install(|| {
-        let mut num_e_blocks = 0;
-        let program = if options.linear_solver.is_schur() {
-            let (order, num_e) =
-                ordering::schur_ordering(problem, options.linear_solver_ordering.as_deref())?;
-            num_e_blocks = num_e;
-            Program::new(
-                problem,
-                &ProgramOptions {
-                    parameter_order: Some(order),
-                    sort_residuals_by_first_column: true,
-                },
-            )?
-        } else {
-            Program::new(problem, &ProgramOptions::default())?
-        };
+        let (program, num_e_blocks) = preprocess::build_program(problem, options)?;
         let mut summary = Summary {
             num_parameter_blocks: problem.num_parameter_blocks(),
             num_parameters: problem.num_parameters(),
@@ -149,7 +100,8 @@ pub fn solve_with_callbacks(
             is_constrained: program.has_bounds(),
             ..Default::default()
         };
-        let linear_solver = linear::create(options, num_threads, num_e_blocks);
+        let group_sizes = preprocess::group_sizes(&program, options);
+        let linear_solver = linear::create(options, num_threads, num_e_blocks, group_sizes)?;
         summary.num_eliminated_blocks = num_e_blocks;
         let mut minimizer = minimizer::Minimizer {
             program: &program,
@@ -162,7 +114,7 @@ pub fn solve_with_callbacks(
         };
         summary.times.preprocessor_s = start.elapsed().as_secs_f64();
         let minimizer_start = Instant::now();
-        let mut x = problem.state().to_vec();
+        let mut x = program::state(problem).to_vec();
         if program.num_tangent() == 0 {
             // Nothing to optimise: report the cost.
             let mut residuals = vec![0.0; program.num_residuals()];
@@ -184,7 +136,7 @@ pub fn solve_with_callbacks(
         summary.ordering = minimizer.linear_solver.ordering().to_string();
         summary.times.minimizer_s = minimizer_start.elapsed().as_secs_f64();
         let post = Instant::now();
-        problem.set_state(&x)?;
+        program::set_state(problem, &x)?;
         summary.times.postprocessor_s = post.elapsed().as_secs_f64();
         summary.times.total_s = start.elapsed().as_secs_f64();
         Ok(summary)

@@ -27,7 +27,7 @@ fn to_problem_error(program: &Program, failure: EvaluationFailure) -> ProblemErr
         EvaluationFailure::Residual(k) => {
             ProblemError::EvaluationFailed(program.residual_block_id(k))
         }
-        EvaluationFailure::Manifold(k) => ProblemError::ManifoldFailed(program.blocks()[k].id),
+        EvaluationFailure::Manifold(k) => ProblemError::ManifoldFailed(program.blocks()[k].id()),
     }
 }
 

@@ -41,10 +41,13 @@ pub enum LinearSolverKind {
     SparseSchur,
     /// Conjugate gradients on the implicit Schur complement (never formed), preconditioned.
     IterativeSchur,
+    /// The user's [`LinearSolver`](crate::LinearSolver), from [`Options::custom_linear_solver`].
+    Custom,
 }
 
 impl LinearSolverKind {
-    /// A name as used on command lines (`sparse-cholesky`, `dense-qr`, …).
+    /// A short name for reports (`sparse-cholesky`, `dense-qr`, …; the runners' command-line
+    /// spelling).
     pub fn name(&self) -> &'static str {
         match self {
             Self::DenseQr => "dense-qr",
@@ -53,23 +56,11 @@ impl LinearSolverKind {
             Self::DenseSchur => "dense-schur",
             Self::SparseSchur => "sparse-schur",
             Self::IterativeSchur => "iterative-schur",
+            Self::Custom => "custom",
         }
     }
 
-    /// Parses [`LinearSolverKind::name`]'s names.
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "dense-qr" => Some(Self::DenseQr),
-            "dense-cholesky" | "dense-normal-cholesky" => Some(Self::DenseNormalCholesky),
-            "sparse-cholesky" | "sparse-normal-cholesky" => Some(Self::SparseNormalCholesky),
-            "dense-schur" => Some(Self::DenseSchur),
-            "sparse-schur" => Some(Self::SparseSchur),
-            "iterative-schur" => Some(Self::IterativeSchur),
-            _ => None,
-        }
-    }
-
-    /// Every solver, in the order of [`LinearSolverKind::name`]'s documentation.
+    /// Every built-in solver ([`LinearSolverKind::Custom`] excluded).
     pub const ALL: [LinearSolverKind; 6] = [
         Self::DenseQr,
         Self::DenseNormalCholesky,
@@ -155,11 +146,16 @@ pub struct Options {
     pub jacobi_scaling: bool,
     /// Fill-reducing ordering for sparse Cholesky and sparse Schur.
     pub fill_reducing_ordering: FillReducingOrdering,
-    /// Elimination groups for the Schur solvers, in elimination order (Ceres'
-    /// `linear_solver_ordering`): the first group is eliminated; it must be an independent set
-    /// (no residual touches two of its blocks). `None`: a maximal independent set is chosen
-    /// automatically (all points in bundle adjustment).
+    /// Elimination groups, in elimination order (Ceres' `linear_solver_ordering`). Schur
+    /// solvers eliminate the first group, which must be an independent set (no residual touches
+    /// two of its blocks); `None` chooses a maximal independent set automatically (all points in
+    /// bundle adjustment). For the other solvers the groups, concatenated, give the Jacobian's
+    /// column order and must name every variable block (`None`: slot order); a custom solver is
+    /// told the group sizes ([`LinearSolverContext`](crate::LinearSolverContext)).
     pub linear_solver_ordering: Option<Vec<Vec<factorgraph::ParameterBlockId>>>,
+    /// The solver of [`LinearSolverKind::Custom`] (not serialised).
+    #[serde(skip)]
+    pub custom_linear_solver: Option<crate::CustomLinearSolver>,
     /// Preconditioner of the iterative Schur solver.
     pub preconditioner: Preconditioner,
     /// Largest number of conjugate-gradient iterations per step.
@@ -195,6 +191,7 @@ impl Default for Options {
             jacobi_scaling: true,
             fill_reducing_ordering: FillReducingOrdering::Automatic,
             linear_solver_ordering: None,
+            custom_linear_solver: None,
             preconditioner: Preconditioner::SchurJacobi,
             max_linear_solver_iterations: 500,
             min_linear_solver_iterations: 0,
@@ -258,6 +255,11 @@ impl Options {
         if self.min_linear_solver_iterations > self.max_linear_solver_iterations {
             return Err(SolveError::InvalidOption(
                 "min_linear_solver_iterations exceeds max_linear_solver_iterations".into(),
+            ));
+        }
+        if self.linear_solver == LinearSolverKind::Custom && self.custom_linear_solver.is_none() {
+            return Err(SolveError::InvalidOption(
+                "linear_solver is Custom but custom_linear_solver is None".into(),
             ));
         }
         if self.min_lm_diagonal > self.max_lm_diagonal {

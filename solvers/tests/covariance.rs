@@ -106,11 +106,13 @@ fn small_ba(rng: &mut ChaCha8Rng) -> (Problem, Vec<ParameterBlockId>, Vec<Parame
 
 /// The dense `JᵀJ` of the problem and each variable block's column range.
 fn dense_information(problem: &Problem) -> (DMatrix<f64>, Vec<(ParameterBlockId, usize, usize)>) {
-    let eval = problem.evaluate(&Default::default()).unwrap();
+    let eval = problem
+        .evaluate(&factorgraph::EvaluateOptions::with_jacobian())
+        .unwrap();
     let j = DMatrix::from_row_slice(
-        eval.jacobian.num_rows,
-        eval.jacobian.num_cols,
-        &eval.jacobian.to_dense(),
+        eval.jacobian.rows(),
+        eval.jacobian.cols(),
+        &factorgraph::csr_to_dense(&eval.jacobian),
     );
     let mut ranges = Vec::new();
     let mut o = 0;
@@ -240,4 +242,48 @@ fn unconstrained_and_unknown_blocks_are_errors() {
         Covariance::compute_blocks(&problem, &[lonely], &CovarianceOptions::default()),
         Err(CovarianceError::Problem(_))
     ));
+}
+
+/// `r = x − y` (unit weight): the least-squares fit of a constant.
+struct Sample(f64);
+impl CostFunctor for Sample {
+    const NUM_RESIDUALS: usize = 1;
+    const PARAMETER_SIZES: &'static [usize] = &[1];
+    fn evaluate<T: Scalar>(&self, p: &[&[T]], r: &mut [T]) -> bool {
+        r[0] = p[0][0] - self.0;
+        true
+    }
+}
+
+#[test]
+fn scaled_covariance_is_the_variance_of_the_mean() {
+    // Fitting a constant to y: C = (JᵀJ)⁻¹ = 1/N unscaled (Ceres), and σ̂² C = s²/N with the
+    // sample variance s² = Σ(y − ȳ)² / (N − 1).
+    let ys = [1.0, 2.5, 0.5, 3.0, 2.0, 1.5];
+    let n = ys.len() as f64;
+    let mut problem = Problem::new();
+    let x = problem.add_parameter_block(&[0.0]);
+    for &y in &ys {
+        problem
+            .add_residual_block(AutoDiffCostFunction::<_, 1>::new(Sample(y)), None, &[x])
+            .unwrap();
+    }
+    solvers::solve(&mut problem, &solvers::Options::default()).unwrap();
+    let mean = ys.iter().sum::<f64>() / n;
+    let s2 = ys.iter().map(|y| (y - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    let covariance =
+        Covariance::compute(&problem, &[(x, x)], &CovarianceOptions::default()).unwrap();
+    assert!((covariance.block(x, x).unwrap()[(0, 0)] - 1.0 / n).abs() < 1e-12);
+    assert!((covariance.residual_variance().unwrap() - s2).abs() < 1e-9);
+    assert!((covariance.scaled_block(x, x).unwrap()[(0, 0)] - s2 / n).abs() < 1e-9);
+
+    // One residual per parameter: no degrees of freedom left, no scaled form.
+    let mut exact = Problem::new();
+    let z = exact.add_parameter_block(&[0.0]);
+    exact
+        .add_residual_block(AutoDiffCostFunction::<_, 1>::new(Sample(1.0)), None, &[z])
+        .unwrap();
+    let covariance = Covariance::compute(&exact, &[(z, z)], &CovarianceOptions::default()).unwrap();
+    assert!(covariance.residual_variance().is_none());
+    assert!(covariance.scaled_block(z, z).is_none());
 }

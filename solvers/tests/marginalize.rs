@@ -544,12 +544,14 @@ fn prior_matches_schur_complement_with_constant_blocks_and_losses() {
     for r in unrelated {
         sub.remove_residual_block(r).unwrap();
     }
-    let eval = sub.evaluate(&Default::default()).unwrap();
+    let eval = sub
+        .evaluate(&factorgraph::EvaluateOptions::with_jacobian())
+        .unwrap();
     let columns = sub.variable_parameter_blocks();
     let j = DMatrix::from_row_slice(
-        eval.jacobian.num_rows,
-        eval.jacobian.num_cols,
-        &eval.jacobian.to_dense(),
+        eval.jacobian.rows(),
+        eval.jacobian.cols(),
+        &factorgraph::csr_to_dense(&eval.jacobian),
     );
     let r = DVector::from_vec(eval.residuals.clone());
     // Column ranges per block.

@@ -101,7 +101,7 @@ fn fixed_size_schur_kernels_match_the_dense_step() {
                     ..options.clone()
                 };
                 solvers::solve(&mut problem, &options).unwrap();
-                problem.state().to_vec()
+                problem.snapshot().values().to_vec()
             };
             let reference = step(&Options {
                 linear_solver: LinearSolverKind::DenseQr,
@@ -251,7 +251,7 @@ fn one_step(seed: u64, with_constant: bool, with_loss: bool, options: &Options) 
     };
     let summary = solvers::solve(&mut s.problem, &options).unwrap();
     assert_eq!(summary.iterations.len(), 2, "{}", summary.full_report());
-    s.problem.state().to_vec()
+    s.problem.snapshot().values().to_vec()
 }
 
 #[test]

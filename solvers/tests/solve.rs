@@ -366,7 +366,7 @@ fn sparse_and_dense_linear_solvers_take_the_same_step() {
                 ..Default::default()
             };
             solvers::solve(&mut problem, &options).unwrap();
-            states.push(problem.state().to_vec());
+            states.push(problem.snapshot().values().to_vec());
         }
         for s in &states[1..] {
             for (a, b) in s.iter().zip(&states[0]) {
@@ -388,7 +388,7 @@ fn results_are_identical_for_one_and_two_threads() {
             ..Default::default()
         };
         let summary = solvers::solve(&mut problem, &options).unwrap();
-        (problem.state().to_vec(), summary.final_cost)
+        (problem.snapshot().values().to_vec(), summary.final_cost)
     };
     let (a, ca) = run(1);
     let (b, cb) = run(2);

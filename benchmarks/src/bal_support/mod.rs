@@ -8,7 +8,7 @@ use std::sync::Arc;
 use factorgraph::LossFunction;
 use factors::bal::{BalBuildError, BalCost, BalProblem};
 use serde::{Deserialize, Serialize};
-use solvers::{IterationSummary, LinearSolverKind, Options, PhaseTimes, SolveError, Summary};
+use solvers::{IterationSummary, Options, PhaseTimes, SolveError, Summary};
 
 /// Peak resident set size of this process (`VmHWM` in `/proc/self/status`), in MB (10⁶ bytes),
 /// or `None` where it is not available.
@@ -18,33 +18,6 @@ pub fn peak_memory_mb() -> Option<f64> {
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024.0 / 1e6)
 }
-
-/// The linear solver for a command-line name (via [`LinearSolverKind::from_name`]), or an error
-/// message listing the names this build accepts.
-pub fn parse_linear_solver(name: &str) -> Result<LinearSolverKind, String> {
-    LinearSolverKind::from_name(name).ok_or_else(|| {
-        let known: Vec<&str> = KNOWN_LINEAR_SOLVER_NAMES
-            .iter()
-            .copied()
-            .filter(|n| LinearSolverKind::from_name(n).is_some())
-            .collect();
-        format!(
-            "unknown or unsupported linear solver {name:?}; this build accepts: {}",
-            known.join(", ")
-        )
-    })
-}
-
-/// Linear-solver names the runners may be given (only those [`LinearSolverKind::from_name`]
-/// accepts in this build are offered).
-pub const KNOWN_LINEAR_SOLVER_NAMES: &[&str] = &[
-    "sparse-schur",
-    "dense-schur",
-    "iterative-schur",
-    "sparse-cholesky",
-    "dense-cholesky",
-    "dense-qr",
-];
 
 /// Errors of [`solve_bal`].
 #[derive(Debug, thiserror::Error)]

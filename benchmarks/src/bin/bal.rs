@@ -9,20 +9,12 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use benchmarks::bal_support::{parse_linear_solver, solve_bal, BalOrdering};
-use clap::{Parser, ValueEnum};
+use benchmarks::bal_support::{solve_bal, BalOrdering};
+use benchmarks::cli::{parse_loss_spec, LinearSolverArg, TrustRegionArg};
+use clap::Parser;
 use factorgraph::loss::LossSpec;
 use factors::bal::{read_bal, BalCost};
-use solvers::{Options, TrustRegionStrategy};
-
-/// Trust-region strategies on the command line.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum TrustRegion {
-    /// Levenberg-Marquardt.
-    Lm,
-    /// Powell's dogleg.
-    Dogleg,
-}
+use solvers::Options;
 
 /// Solve a BAL problem (plain text or .bz2) and print the solver report.
 #[derive(Debug, Parser)]
@@ -30,19 +22,18 @@ enum TrustRegion {
 struct Args {
     /// The BAL file.
     file: PathBuf,
-    /// Linear solver: sparse-schur, dense-schur, iterative-schur, sparse-cholesky,
-    /// dense-cholesky or dense-qr (as supported by this build).
-    #[arg(long, default_value = "sparse-schur")]
-    linear_solver: String,
+    /// Linear solver.
+    #[arg(long, value_enum, default_value = "sparse-schur")]
+    linear_solver: LinearSolverArg,
     /// Trust-region strategy.
     #[arg(long, value_enum, default_value = "lm")]
-    trust_region: TrustRegion,
+    trust_region: TrustRegionArg,
     /// Threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
     /// Robust loss, e.g. `huber:1.0`, `cauchy:0.5` (default: none).
-    #[arg(long)]
-    loss: Option<String>,
+    #[arg(long, value_parser = parse_loss_spec)]
+    loss: Option<LossSpec>,
     /// Maximum number of iterations.
     #[arg(long, default_value_t = 50)]
     max_iterations: usize,
@@ -75,14 +66,8 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
-    let linear_solver = parse_linear_solver(&args.linear_solver)?;
-    let loss = match &args.loss {
-        Some(spec) => {
-            let spec: LossSpec = spec.parse()?;
-            Some((spec.build_arc(), spec.to_string()))
-        }
-        None => None,
-    };
+    let linear_solver = args.linear_solver.into();
+    let loss = args.loss.map(|spec| (spec.build_arc(), spec.to_string()));
     let read_start = Instant::now();
     let mut bal = read_bal(&args.file)?;
     let read_time = read_start.elapsed().as_secs_f64();
@@ -101,10 +86,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     let options = Options {
         linear_solver,
-        trust_region_strategy: match args.trust_region {
-            TrustRegion::Lm => TrustRegionStrategy::LevenbergMarquardt,
-            TrustRegion::Dogleg => TrustRegionStrategy::Dogleg,
-        },
+        trust_region_strategy: args.trust_region.into(),
         num_threads: args.threads,
         max_iterations: args.max_iterations,
         progress_to_stdout: !args.quiet,

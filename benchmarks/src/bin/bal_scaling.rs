@@ -19,8 +19,10 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use benchmarks::bal_support::synthetic::{generate, SyntheticOptions};
-use benchmarks::bal_support::{parse_linear_solver, solve_bal, BalOrdering, BalRunReport};
+use benchmarks::bal_support::{solve_bal, BalOrdering, BalRunReport};
+use benchmarks::cli::LinearSolverArg;
 use clap::Parser;
+use clap::ValueEnum;
 use factors::bal::BalCost;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -44,9 +46,9 @@ struct Args {
     /// Iterations per solve (time per iteration is the mean over them).
     #[arg(long, default_value_t = 5)]
     max_iterations: usize,
-    /// Linear solver name.
-    #[arg(long, default_value = "sparse-schur")]
-    linear_solver: String,
+    /// Linear solver.
+    #[arg(long, value_enum, default_value = "sparse-schur")]
+    linear_solver: LinearSolverArg,
     /// Threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -91,7 +93,7 @@ fn run_single(args: &Args, cameras: usize) -> Result<Row, Box<dyn std::error::Er
     })?;
     let generate_time_s = start.elapsed().as_secs_f64();
     let options = Options {
-        linear_solver: parse_linear_solver(&args.linear_solver)?,
+        linear_solver: args.linear_solver.into(),
         max_iterations: args.max_iterations,
         num_threads: args.threads,
         ..Default::default()
@@ -179,7 +181,6 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
-    parse_linear_solver(&args.linear_solver)?;
     if let Some(cameras) = args.single {
         let row = run_single(&args, cameras)?;
         println!("{}", serde_json::to_string(&row)?);
@@ -198,7 +199,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             .arg("--max-iterations")
             .arg(args.max_iterations.to_string())
             .arg("--linear-solver")
-            .arg(&args.linear_solver)
+            .arg(linear_solver_name(args.linear_solver))
             .arg("--threads")
             .arg(args.threads.to_string())
             .arg("--noise-px")
@@ -257,11 +258,20 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     plot(
         &rows,
         &svg,
-        &format!("BAL scaling ({}, synthetic)", args.linear_solver),
+        &format!(
+            "BAL scaling ({}, synthetic)",
+            linear_solver_name(args.linear_solver)
+        ),
     )?;
     println!(
         "wrote {}/bal_scaling.{{csv,json,svg}}",
         args.out_dir.display()
     );
     Ok(())
+}
+
+/// The command-line name of a linear solver (passed on to the per-size runs).
+fn linear_solver_name(arg: LinearSolverArg) -> String {
+    arg.to_possible_value()
+        .map_or_else(String::new, |v| v.get_name().to_string())
 }

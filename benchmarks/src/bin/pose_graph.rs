@@ -9,10 +9,13 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use benchmarks::cli::{
+    parse_loss_spec, InitializationArg, LinearSolverArg, ObjectiveArg, OrderingArg, RetractionArg,
+    TrustRegionArg,
+};
 use benchmarks::pose_graph_support::{run, trajectory_svg, write_solution, RunConfig};
 use clap::Parser;
 use factorgraph::loss::LossSpec;
-use factors::pose_graph::{Initialisation, Objective};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -23,27 +26,27 @@ struct Args {
     /// The g2o file.
     file: PathBuf,
     /// `g2o` (full-information edges, g2o's χ²) or `sesync` (isotropic chordal edges).
-    #[arg(long, default_value = "g2o")]
-    objective: String,
-    /// `file`, `odometry` or `chordal`.
-    #[arg(long, default_value = "file")]
-    init: String,
-    /// `lm` or `dogleg`.
-    #[arg(long, default_value = "lm")]
-    solver: String,
-    /// `sparse-cholesky`, `dense-cholesky` or `dense-qr`.
-    #[arg(long, default_value = "sparse-cholesky")]
-    linear_solver: String,
-    /// Fill-reducing ordering of the sparse factorisation: `auto`, `amd` or `nd` (nested dissection).
-    #[arg(long, default_value = "auto")]
-    ordering: String,
+    #[arg(long, value_enum, default_value = "g2o")]
+    objective: ObjectiveArg,
+    /// Initial values.
+    #[arg(long, value_enum, default_value = "file")]
+    init: InitializationArg,
+    /// Trust-region strategy.
+    #[arg(long, value_enum, default_value = "lm")]
+    solver: TrustRegionArg,
+    /// Linear solver (`sparse-cholesky`, `dense-cholesky` or `dense-qr` suit pose graphs).
+    #[arg(long, value_enum, default_value = "sparse-cholesky")]
+    linear_solver: LinearSolverArg,
+    /// Fill-reducing ordering of the sparse factorisation (`nd`: nested dissection).
+    #[arg(long, value_enum, default_value = "auto")]
+    ordering: OrderingArg,
     /// Pose retraction: `group` (T · Exp(ξ), as GTSAM; fewer iterations on 3-D graphs) or
     /// `decoupled` (p + δp, q ⊗ Exp(δθ), as VINS-Mono).
-    #[arg(long, default_value = "group")]
-    retraction: String,
+    #[arg(long, value_enum, default_value = "group")]
+    retraction: RetractionArg,
     /// Robust loss on every edge, e.g. `huber:1`, `cauchy:0.5`.
-    #[arg(long)]
-    loss: Option<String>,
+    #[arg(long, value_parser = parse_loss_spec)]
+    loss: Option<LossSpec>,
     /// Maximum iterations.
     #[arg(long, default_value_t = 100)]
     max_iterations: usize,
@@ -65,39 +68,13 @@ struct Args {
 }
 
 fn config(args: &Args) -> Result<RunConfig, String> {
-    let objective = match args.objective.as_str() {
-        "g2o" => Objective::G2o,
-        "sesync" => Objective::SeSync,
-        o => return Err(format!("unknown objective {o:?} (expected g2o or sesync)")),
-    };
-    let init: Initialisation = args.init.parse()?;
-    let trust_region_strategy = match args.solver.as_str() {
-        "lm" => solvers::TrustRegionStrategy::LevenbergMarquardt,
-        "dogleg" => solvers::TrustRegionStrategy::Dogleg,
-        s => return Err(format!("unknown solver {s:?} (expected lm or dogleg)")),
-    };
-    let linear_solver = solvers::LinearSolverKind::from_name(&args.linear_solver)
-        .ok_or_else(|| format!("unknown linear solver {:?}", args.linear_solver))?;
-    let loss = args
-        .loss
-        .as_deref()
-        .map(str::parse::<LossSpec>)
-        .transpose()?;
-    let fill_reducing_ordering = match args.ordering.as_str() {
-        "auto" => solvers::FillReducingOrdering::Automatic,
-        "amd" => solvers::FillReducingOrdering::Amd,
-        "nd" => solvers::FillReducingOrdering::NestedDissection,
-        o => return Err(format!("unknown ordering {o:?} (expected auto, amd or nd)")),
-    };
-    let group_retraction = match args.retraction.as_str() {
-        "decoupled" => false,
-        "group" => true,
-        r => {
-            return Err(format!(
-                "unknown retraction {r:?} (expected decoupled or group)"
-            ))
-        }
-    };
+    let objective = args.objective.into();
+    let init = args.init.into();
+    let trust_region_strategy = args.solver.into();
+    let linear_solver = args.linear_solver.into();
+    let loss = args.loss;
+    let fill_reducing_ordering = args.ordering.into();
+    let group_retraction = args.retraction == RetractionArg::Group;
     Ok(RunConfig {
         group_retraction,
         objective,

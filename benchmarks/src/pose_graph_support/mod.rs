@@ -9,8 +9,8 @@ use factorgraph::loss::LossSpec;
 use factorgraph::Problem;
 use factors::pose_graph::g2o::{read_g2o, write_g2o};
 use factors::pose_graph::{
-    build_problem, chordal_initialisation, g2o_chi2, odometry_initialisation, sesync_objective,
-    values_from_file, BuildOptions, Dimension, Initialisation, Objective, PoseGraph, PoseValues,
+    build_problem, chordal_initialization, g2o_chi2, odometry_initialization, sesync_objective,
+    values_from_file, BuildOptions, Dimension, Initialization, Objective, PoseGraph, PoseValues,
 };
 use serde::Serialize;
 
@@ -22,7 +22,7 @@ pub struct RunConfig {
     /// The edges optimised.
     pub objective: Objective,
     /// The initialisation.
-    pub init: Initialisation,
+    pub init: Initialization,
     /// Solver options (strategy, linear solver, iterations, threads, progress).
     pub solver: solvers::Options,
     /// Robust loss on every edge.
@@ -37,7 +37,7 @@ impl Default for RunConfig {
     fn default() -> Self {
         Self {
             objective: Objective::G2o,
-            init: Initialisation::File,
+            init: Initialization::File,
             solver: solvers::Options {
                 max_iterations: 100,
                 ..Default::default()
@@ -121,14 +121,14 @@ pub fn linear_solve_options(threads: usize) -> solvers::Options {
 
 /// Initial values by `init`; falls back to odometry when the file has no values. Returns the
 /// values, the initialisation used and a note when it differs.
-pub fn initialise(
+pub fn initialize(
     graph: &PoseGraph,
-    init: Initialisation,
+    init: Initialization,
     threads: usize,
-) -> Result<(PoseValues, Initialisation, Option<String>), String> {
+) -> Result<(PoseValues, Initialization, Option<String>), String> {
     let chordal = || {
         let options = linear_solve_options(threads);
-        chordal_initialisation(graph, &mut |p: &mut Problem| {
+        chordal_initialization(graph, &mut |p: &mut Problem| {
             solvers::solve(p, &options)
                 .map(|_| ())
                 .map_err(|e| e.to_string())
@@ -136,11 +136,11 @@ pub fn initialise(
         .map_err(|e| e.to_string())
     };
     match init {
-        Initialisation::File => match values_from_file(graph) {
-            Some(v) => Ok((v, Initialisation::File, None)),
+        Initialization::File => match values_from_file(graph) {
+            Some(v) => Ok((v, Initialization::File, None)),
             None => Ok((
-                odometry_initialisation(graph).map_err(|e| e.to_string())?,
-                Initialisation::Odometry,
+                odometry_initialization(graph).map_err(|e| e.to_string())?,
+                Initialization::Odometry,
                 Some(
                     "the file has no initial values for every vertex: initialised by composing \
                      odometry edges along a spanning tree"
@@ -148,21 +148,21 @@ pub fn initialise(
                 ),
             )),
         },
-        Initialisation::Odometry => Ok((
-            odometry_initialisation(graph).map_err(|e| e.to_string())?,
+        Initialization::Odometry => Ok((
+            odometry_initialization(graph).map_err(|e| e.to_string())?,
             init,
             None,
         )),
-        Initialisation::Chordal => Ok((chordal()?, init, None)),
+        Initialization::Chordal => Ok((chordal()?, init, None)),
     }
 }
 
 /// The name of an initialisation.
-pub fn init_name(init: Initialisation) -> &'static str {
+pub fn init_name(init: Initialization) -> &'static str {
     match init {
-        Initialisation::File => "file",
-        Initialisation::Odometry => "odometry",
-        Initialisation::Chordal => "chordal",
+        Initialization::File => "file",
+        Initialization::Odometry => "odometry",
+        Initialization::Chordal => "chordal",
     }
 }
 
@@ -180,7 +180,7 @@ pub fn run_graph(graph: PoseGraph, file: &str, config: &RunConfig) -> Result<Run
         .ok_or("empty graph")?;
     let t0 = Instant::now();
     let threads = config.solver.resolved_threads();
-    let (initial, init_used, init_note) = initialise(&graph, config.init, threads)?;
+    let (initial, init_used, init_note) = initialize(&graph, config.init, threads)?;
     let init_time_s = t0.elapsed().as_secs_f64();
     let mut options = BuildOptions {
         objective: config.objective,

@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::slots::SlotId;
+
 /// Handle to a parameter block of a [`Problem`](crate::Problem).
 ///
 /// Ids stay valid while other blocks are added or removed (a sliding window keeps its ids);
@@ -32,5 +34,35 @@ impl ResidualBlockId {
     /// The slot index (stable for the block's lifetime; reused after removal).
     pub fn index(&self) -> usize {
         self.index as usize
+    }
+}
+
+impl SlotId for ParameterBlockId {
+    #[inline]
+    fn from_parts(index: u32, generation: u32) -> Self {
+        Self { index, generation }
+    }
+    #[inline]
+    fn slot(self) -> u32 {
+        self.index
+    }
+    #[inline]
+    fn generation(self) -> u32 {
+        self.generation
+    }
+}
+
+impl SlotId for ResidualBlockId {
+    #[inline]
+    fn from_parts(index: u32, generation: u32) -> Self {
+        Self { index, generation }
+    }
+    #[inline]
+    fn slot(self) -> u32 {
+        self.index
+    }
+    #[inline]
+    fn generation(self) -> u32 {
+        self.generation
     }
 }

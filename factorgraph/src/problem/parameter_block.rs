@@ -7,8 +7,6 @@ use crate::Manifold;
 /// A parameter block's bookkeeping; its values live in the problem's contiguous buffer.
 #[derive(Debug, Clone)]
 pub(crate) struct ParameterBlock {
-    pub generation: u32,
-    pub alive: bool,
     /// Offset of the block's values in `Problem::values`.
     pub offset: usize,
     pub size: usize,

@@ -4,8 +4,6 @@ use std::sync::Arc;
 
 use rayon::prelude::*;
 
-use crate::SparseMatrix;
-
 /// A column (or row) block: `size` scalars starting at scalar index `position`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Block {
@@ -410,7 +408,7 @@ impl BlockSparseMatrix {
     }
 
     /// The matrix in compressed-row form.
-    pub fn to_csr(&self) -> SparseMatrix {
+    pub fn to_csr(&self) -> sprs::CsMat<f64> {
         let s = &*self.structure;
         let mut row_offsets = Vec::with_capacity(s.num_rows() + 1);
         let mut col_indices = Vec::with_capacity(self.values.len());
@@ -431,17 +429,24 @@ impl BlockSparseMatrix {
                 row_offsets.push(values.len());
             }
         }
-        SparseMatrix {
-            num_rows: s.num_rows(),
-            num_cols: s.num_cols(),
-            row_offsets,
-            col_indices,
-            values,
+        let shape = (s.num_rows(), s.num_cols());
+        match sprs::CsMat::try_new(shape, row_offsets, col_indices, values) {
+            Ok(matrix) => matrix,
+            // Not reached (rows are built sorted and in range); triplets cannot fail.
+            Err((row_offsets, col_indices, values, _)) => {
+                let mut triplets = sprs::TriMat::new(shape);
+                for row in 0..shape.0 {
+                    for k in row_offsets[row]..row_offsets[row + 1] {
+                        triplets.add_triplet(row, col_indices[k], values[k]);
+                    }
+                }
+                triplets.to_csr()
+            }
         }
     }
 
     /// The matrix as a dense row-major vector (for small problems and tests).
     pub fn to_dense(&self) -> Vec<f64> {
-        self.to_csr().to_dense()
+        crate::sparse::csr_to_dense(&self.to_csr())
     }
 }

@@ -5,9 +5,10 @@ use std::ops::Range;
 
 use rayon::prelude::*;
 
+use super::linearize::{linearize_residual_block, scratch_len, BlockColumn};
 use super::{BlockSparseMatrix, Program};
 
-/// Residual blocks with at most this many parameter blocks use stack buffers.
+/// Residual blocks with at most this many parameter blocks use stack slices.
 const STACK_BLOCKS: usize = 8;
 
 /// Why an evaluation failed.
@@ -36,6 +37,9 @@ pub struct Evaluator {
     /// Per program block: offset into `plus_jacobians`, or `usize::MAX` (no manifold).
     plus_jacobian_offsets: Vec<usize>,
     scratch_len: usize,
+    /// The last point evaluated, kept only when the program has evaluation callbacks (to tell
+    /// them whether a point is new).
+    last_point: Option<Vec<f64>>,
 }
 
 impl Evaluator {
@@ -71,20 +75,17 @@ impl Evaluator {
                 plus_jacobian_offsets.push(usize::MAX);
             }
         }
+        // Only whether a plus-Jacobian exists matters for the scratch size.
+        let no_values: &[f64] = &[];
         let scratch_len = residuals
             .iter()
             .map(|r| {
-                if r.cost.tangent_sizes().is_some() {
-                    return 0;
-                }
-                r.parameters
-                    .iter()
-                    .filter(|p| {
-                        p.column()
-                            .is_some_and(|c| program.blocks()[c].manifold.is_some())
+                scratch_len(r.cost.as_ref(), |j| {
+                    r.parameters[j].column().map(|c| BlockColumn {
+                        tangent_size: program.blocks()[c].tangent_size,
+                        plus_jacobian: program.blocks()[c].manifold.as_ref().map(|_| no_values),
                     })
-                    .map(|p| p.size() * r.num_residuals)
-                    .sum::<usize>()
+                })
             })
             .max()
             .unwrap_or(0);
@@ -93,6 +94,7 @@ impl Evaluator {
             plus_jacobians: vec![0.0; len],
             plus_jacobian_offsets,
             scratch_len,
+            last_point: None,
         }
     }
 
@@ -102,6 +104,9 @@ impl Evaluator {
     ///
     /// With `apply_loss`, residuals and Jacobian are corrected as Ceres does so that the
     /// Gauss-Newton model of the robustified cost is `½‖J̃δ + r̃‖²`.
+    ///
+    /// The problem's [`EvaluationCallback`](crate::EvaluationCallback)s run first, told whether
+    /// `state` differs from the previous call's.
     pub fn evaluate(
         &mut self,
         program: &Program,
@@ -111,6 +116,15 @@ impl Evaluator {
         jacobian: Option<&mut BlockSparseMatrix>,
     ) -> Result<f64, EvaluationFailure> {
         let want_jacobian = jacobian.is_some();
+        if program.has_callbacks() {
+            let new_point = self.last_point.as_deref() != Some(state);
+            program.prepare_for_evaluation(state, want_jacobian, new_point);
+            if new_point {
+                let last = self.last_point.get_or_insert_with(Vec::new);
+                last.clear();
+                last.extend_from_slice(state);
+            }
+        }
         if want_jacobian {
             self.compute_plus_jacobians(program, state)?;
         }
@@ -245,185 +259,29 @@ fn evaluate_chunk(
             );
             &params_vec
         };
-
-        let ok = match jacobian.as_deref_mut() {
-            None => res.cost.evaluate(params, r, None),
-            Some(jac) => {
-                let row_start = structure.row_values_start(k) - chunk.values.start;
-                let row_end = structure.row_values_end(k) - chunk.values.start;
-                let row_vals = &mut jac[row_start..row_end];
-                let ok = evaluate_with_jacobians(
-                    program,
-                    res,
-                    params,
-                    r,
-                    row_vals,
-                    plus_jacobians,
-                    plus_jacobian_offsets,
-                    scratch,
-                );
-                ok && row_vals.iter().all(|v| v.is_finite())
-            }
+        let row = jacobian.as_deref_mut().map(|jac| {
+            let row_start = structure.row_values_start(k) - chunk.values.start;
+            let row_end = structure.row_values_end(k) - chunk.values.start;
+            &mut jac[row_start..row_end]
+        });
+        let column = |j: usize| {
+            res.parameters[j].column().map(|c| BlockColumn {
+                tangent_size: blocks[c].tangent_size,
+                plus_jacobian: match plus_jacobian_offsets[c] {
+                    usize::MAX => None,
+                    offset => Some(
+                        &plus_jacobians[offset..offset + blocks[c].size * blocks[c].tangent_size],
+                    ),
+                },
+            })
         };
-        if !ok || !r.iter().all(|v| v.is_finite()) {
-            return Err(EvaluationFailure::Residual(k));
-        }
-        let sq_norm: f64 = r.iter().map(|v| v * v).sum();
-        match (&res.loss, apply_loss) {
-            (Some(loss), true) => {
-                let rho = loss.evaluate(sq_norm);
-                if !rho.iter().all(|v| v.is_finite()) {
-                    return Err(EvaluationFailure::Residual(k));
-                }
-                cost += 0.5 * rho[0];
-                let row = jacobian.as_deref_mut().map(|jac| {
-                    let row_start = structure.row_values_start(k) - chunk.values.start;
-                    let row_end = structure.row_values_end(k) - chunk.values.start;
-                    &mut jac[row_start..row_end]
-                });
-                let widths = res
-                    .parameters
-                    .iter()
-                    .filter_map(|p| p.column().map(|c| blocks[c].tangent_size));
-                correct_for_loss(sq_norm, rho, r, row, widths);
-            }
-            _ => cost += 0.5 * sq_norm,
-        }
+        let loss = if apply_loss {
+            res.loss.as_deref()
+        } else {
+            None
+        };
+        cost += linearize_residual_block(res.cost.as_ref(), loss, params, column, r, row, scratch)
+            .map_err(|_| EvaluationFailure::Residual(k))?;
     }
     Ok(cost)
-}
-
-/// Calls the cost function with Jacobian buffers and maps ambient Jacobians to tangent space.
-#[allow(clippy::too_many_arguments)]
-fn evaluate_with_jacobians(
-    program: &Program,
-    res: &super::ProgramResidual,
-    params: &[&[f64]],
-    r: &mut [f64],
-    row_vals: &mut [f64],
-    plus_jacobians: &[f64],
-    plus_jacobian_offsets: &[usize],
-    scratch: &mut [f64],
-) -> bool {
-    let blocks = program.blocks();
-    let m = res.num_residuals;
-    let np = res.parameters.len();
-    let tangent_given = res.cost.tangent_sizes().is_some();
-    // Which parameters need the ambient → tangent product, and where their ambient Jacobian goes.
-    let needs_product = |p: &super::ProgramParameter| -> bool {
-        !tangent_given && p.column().is_some_and(|c| blocks[c].manifold.is_some())
-    };
-    {
-        let mut jac_stack: [Option<&mut [f64]>; STACK_BLOCKS] = Default::default();
-        let mut jac_vec: Vec<Option<&mut [f64]>> = Vec::new();
-        let jacs: &mut [Option<&mut [f64]>] = if np <= STACK_BLOCKS {
-            &mut jac_stack[..np]
-        } else {
-            jac_vec.resize_with(np, || None);
-            &mut jac_vec
-        };
-        let mut cells: &mut [f64] = &mut *row_vals;
-        let mut amb: &mut [f64] = &mut *scratch;
-        for (slot, p) in jacs.iter_mut().zip(&res.parameters) {
-            let Some(c) = p.column() else { continue };
-            let width = blocks[c].tangent_size;
-            let (cell, rest) = std::mem::take(&mut cells).split_at_mut(m * width);
-            cells = rest;
-            if needs_product(p) {
-                let (a, rest) = std::mem::take(&mut amb).split_at_mut(m * p.size());
-                amb = rest;
-                *slot = Some(a);
-            } else {
-                *slot = Some(cell);
-            }
-        }
-        if !res.cost.evaluate(params, r, Some(jacs)) {
-            return false;
-        }
-    }
-    // Ambient Jacobians (in scratch, in parameter order) times plus-Jacobians into the cells.
-    let mut cell_start = 0;
-    let mut amb_start = 0;
-    for p in &res.parameters {
-        let Some(c) = p.column() else { continue };
-        let width = blocks[c].tangent_size;
-        if needs_product(p) {
-            let a = &scratch[amb_start..amb_start + m * p.size()];
-            let pj_off = plus_jacobian_offsets[c];
-            let pj = &plus_jacobians[pj_off..pj_off + p.size() * width];
-            let cell = &mut row_vals[cell_start..cell_start + m * width];
-            for i in 0..m {
-                let a_row = &a[i * p.size()..(i + 1) * p.size()];
-                let out = &mut cell[i * width..(i + 1) * width];
-                out.fill(0.0);
-                for (l, &a_il) in a_row.iter().enumerate() {
-                    if a_il != 0.0 {
-                        let pj_row = &pj[l * width..(l + 1) * width];
-                        for (o, v) in out.iter_mut().zip(pj_row) {
-                            *o += a_il * v;
-                        }
-                    }
-                }
-            }
-            amb_start += m * p.size();
-        }
-        cell_start += m * width;
-    }
-    true
-}
-
-/// Ceres' `Corrector`: rescales residual and Jacobian so that the Gauss-Newton model of
-/// `½ρ(‖r‖²)` is `½‖J̃δ + r̃‖²` (Triggs et al., "Bundle adjustment — a modern synthesis", §4.3).
-///
-/// With `s = ‖r‖²`, `α` the smaller root of `½α² − α − (ρ''/ρ')s = 0`:
-/// `r̃ = √ρ' / (1 − α) · r`, `J̃ = √ρ' (I − α r rᵀ/s) J`. When `s = 0` or `ρ'' ≤ 0` the correction
-/// reduces to scaling by `√ρ'` (as in Ceres).
-fn correct_for_loss(
-    sq_norm: f64,
-    rho: [f64; 3],
-    r: &mut [f64],
-    row: Option<&mut [f64]>,
-    widths: impl Iterator<Item = usize>,
-) {
-    let sqrt_rho1 = rho[1].max(0.0).sqrt();
-    let (residual_scaling, alpha_sq_norm) = if sq_norm == 0.0 || rho[2] <= 0.0 || rho[1] <= 0.0 {
-        (sqrt_rho1, 0.0)
-    } else {
-        let d = 1.0 + 2.0 * sq_norm * rho[2] / rho[1];
-        let alpha = 1.0 - d.sqrt();
-        (sqrt_rho1 / (1.0 - alpha), alpha / sq_norm)
-    };
-    if let Some(row) = row {
-        let m = r.len();
-        let mut start = 0;
-        for width in widths {
-            let cell = &mut row[start..start + m * width];
-            if alpha_sq_norm == 0.0 {
-                cell.iter_mut().for_each(|v| *v *= sqrt_rho1);
-            } else {
-                // v = rᵀ J (length width), then J ← √ρ' (J − α/s · r vᵀ).
-                let mut v = [0.0; 16];
-                let mut v_heap = Vec::new();
-                let v: &mut [f64] = if width <= 16 {
-                    &mut v[..width]
-                } else {
-                    v_heap.resize(width, 0.0);
-                    &mut v_heap
-                };
-                for i in 0..m {
-                    for j in 0..width {
-                        v[j] += r[i] * cell[i * width + j];
-                    }
-                }
-                for i in 0..m {
-                    for j in 0..width {
-                        let x = &mut cell[i * width + j];
-                        *x = sqrt_rho1 * (*x - alpha_sq_norm * r[i] * v[j]);
-                    }
-                }
-            }
-            start += m * width;
-        }
-    }
-    r.iter_mut().for_each(|v| *v *= residual_scaling);
 }

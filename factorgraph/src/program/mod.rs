@@ -1,20 +1,71 @@
-//! The solver-facing view of a problem: an ordered, reduced [`Program`] (constant blocks removed,
-//! tangent offsets assigned), the block-sparse Jacobian layout, and a parallel [`Evaluator`].
+//! The solver engine: an ordered, reduced [`Program`] (constant blocks removed, tangent offsets
+//! assigned), the block-sparse Jacobian layout, a parallel [`Evaluator`], raw state access and
+//! the shared thread pools.
 //!
-//! Users state problems with [`Problem`](crate::Problem); solver implementations (the
-//! `solvers` crate, or your own) work through this module.
+//! Users state problems with [`Problem`](crate::Problem) and never need this module; it is
+//! public (and hidden from the documentation) only because the `solvers` crate drives the
+//! engine from outside this crate. Its surface is kept narrow: programs expose accessors, not
+//! fields, and the raw state is reachable only through [`state`] / [`set_state`] here, not on
+//! `Problem`. It is not a stable API. The public Jacobian types ([`BlockSparseMatrix`],
+//! [`BlockStructure`]) are re-exported at the crate root for custom linear solvers.
 
 mod block_structure;
 mod evaluator;
+pub(crate) mod linearize;
 
 use std::sync::Arc;
 
 pub use block_structure::{Block, BlockSparseMatrix, BlockStructure, Cell, RowBlock};
 pub use evaluator::{EvaluationFailure, Evaluator};
 
+use crate::problem::{BlockSlot, EvaluationCallbacks};
 use crate::{
-    CostFunction, LossFunction, Manifold, ParameterBlockId, Problem, ProblemError, ResidualBlockId,
+    CostFunction, EvaluationPoint, LossFunction, Manifold, ParameterBlockId, Problem, ProblemError,
+    ResidualBlockId,
 };
+
+/// The problem's whole parameter state: every block's values at its offset, the vector a
+/// [`Program`]'s offsets index. Solvers iterate on a copy and write it back with [`set_state`].
+pub fn state(problem: &Problem) -> &[f64] {
+    &problem.values
+}
+
+/// Overwrites the whole parameter state (same layout as [`state`]).
+pub fn set_state(problem: &mut Problem, state: &[f64]) -> Result<(), ProblemError> {
+    if state.len() != problem.values.len() {
+        return Err(ProblemError::WrongValueCount {
+            expected: problem.values.len(),
+            actual: state.len(),
+        });
+    }
+    problem.values.copy_from_slice(state);
+    Ok(())
+}
+
+/// A rayon pool with `num_threads` threads, created once per thread count and shared by every
+/// solve and [`Problem::evaluate`] (a sliding-window estimator solves many small problems per
+/// second).
+pub fn thread_pool(
+    num_threads: usize,
+) -> Result<Arc<rayon::ThreadPool>, rayon::ThreadPoolBuildError> {
+    use std::collections::HashMap;
+    use std::sync::{Mutex, OnceLock};
+    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
+    let pools = POOLS.get_or_init(|| Mutex::new(HashMap::new()));
+    let mut pools = pools
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
+    if let Some(pool) = pools.get(&num_threads) {
+        return Ok(Arc::clone(pool));
+    }
+    let pool = Arc::new(
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(num_threads)
+            .build()?,
+    );
+    pools.insert(num_threads, Arc::clone(&pool));
+    Ok(pool)
+}
 
 /// How to order the program's columns and rows.
 #[derive(Debug, Clone, Default)]
@@ -26,36 +77,65 @@ pub struct ProgramOptions {
     /// Sort residual blocks (stably) by the first column block they touch — the row order the
     /// Schur eliminator wants (all rows of one eliminated block together).
     pub sort_residuals_by_first_column: bool,
+    /// Only these residual blocks (in this order), e.g. the ones a marginalisation linearises;
+    /// the columns are then the variable blocks they touch. `None`: every residual block.
+    pub residual_blocks: Option<Vec<ResidualBlockId>>,
 }
 
 /// A variable parameter block as the program sees it.
 #[derive(Debug, Clone)]
 pub struct ProgramBlock {
     /// The block's id in the problem.
-    pub id: ParameterBlockId,
+    pub(crate) id: ParameterBlockId,
     /// Offset of its values in the problem state.
-    pub state_offset: usize,
+    pub(crate) state_offset: usize,
     /// Ambient size.
-    pub size: usize,
+    pub(crate) size: usize,
     /// Tangent size (the column block width).
-    pub tangent_size: usize,
+    pub(crate) tangent_size: usize,
     /// Offset of its tangent coordinates in the step vector.
-    pub tangent_offset: usize,
+    pub(crate) tangent_offset: usize,
     /// Its manifold (`None`: Euclidean).
-    pub manifold: Option<Arc<dyn Manifold>>,
+    pub(crate) manifold: Option<Arc<dyn Manifold>>,
     /// Per-coordinate bounds, if any.
-    pub bounds: Option<Box<[(f64, f64)]>>,
+    pub(crate) bounds: Option<Box<[(f64, f64)]>>,
 }
 
 /// One parameter of a program residual (16 bytes: there are two per observation in bundle
 /// adjustment).
 #[derive(Debug, Clone, Copy)]
-pub struct ProgramParameter {
+pub(crate) struct ProgramParameter {
     /// Offset of the block's values in the problem state.
-    pub state_offset: usize,
+    pub(crate) state_offset: usize,
     size: u32,
     /// Column block, `u32::MAX` for a constant block.
     column: u32,
+}
+
+impl ProgramBlock {
+    /// The block's id in the problem.
+    #[inline]
+    pub fn id(&self) -> ParameterBlockId {
+        self.id
+    }
+
+    /// Ambient size.
+    #[inline]
+    pub fn size(&self) -> usize {
+        self.size
+    }
+
+    /// Tangent size (the column block width).
+    #[inline]
+    pub fn tangent_size(&self) -> usize {
+        self.tangent_size
+    }
+
+    /// Offset of its tangent coordinates in the step vector.
+    #[inline]
+    pub fn tangent_offset(&self) -> usize {
+        self.tangent_offset
+    }
 }
 
 impl ProgramParameter {
@@ -74,19 +154,19 @@ impl ProgramParameter {
 
 /// A residual block as the program sees it.
 #[derive(Clone)]
-pub struct ProgramResidual {
+pub(crate) struct ProgramResidual {
     /// Its id in the problem.
-    pub id: ResidualBlockId,
+    pub(crate) id: ResidualBlockId,
     /// Cost function.
-    pub cost: Arc<dyn CostFunction>,
+    pub(crate) cost: Arc<dyn CostFunction>,
     /// Loss, if any.
-    pub loss: Option<Arc<dyn LossFunction>>,
+    pub(crate) loss: Option<Arc<dyn LossFunction>>,
     /// Its parameters in the cost function's order.
-    pub parameters: Vec<ProgramParameter>,
+    pub(crate) parameters: Vec<ProgramParameter>,
     /// Number of residuals.
-    pub num_residuals: usize,
+    pub(crate) num_residuals: usize,
     /// Offset of its first residual.
-    pub row_offset: usize,
+    pub(crate) row_offset: usize,
 }
 
 /// A reduced, ordered view of a [`Problem`]: the variable blocks as columns (in tangent space),
@@ -104,6 +184,8 @@ pub struct Program {
     state_len: usize,
     jacobian_structure: Arc<BlockStructure>,
     has_bounds: bool,
+    /// The problem's evaluation callbacks and where each block's values live in the state.
+    callbacks: Option<(EvaluationCallbacks, Arc<[BlockSlot]>)>,
 }
 
 impl std::fmt::Debug for Program {
@@ -120,15 +202,43 @@ impl std::fmt::Debug for Program {
 impl Program {
     /// Builds the program of `problem`'s current structure.
     pub fn new(problem: &Problem, options: &ProgramOptions) -> Result<Self, ProblemError> {
-        let variable = problem.variable_parameter_blocks();
+        if let Some(ids) = &options.residual_blocks {
+            for &rid in ids {
+                problem.residual(rid)?;
+            }
+        }
+        // The variable blocks: all of the problem's, or those the chosen residuals touch.
+        let (variable, used): (Vec<ParameterBlockId>, Option<Vec<bool>>) =
+            match &options.residual_blocks {
+                None => (problem.variable_parameter_blocks(), None),
+                Some(_) => {
+                    let mut used = vec![false; problem.parameter_blocks.num_slots()];
+                    let mut variable = Vec::new();
+                    for &rid in options.residual_blocks.iter().flatten() {
+                        for &pid in problem.residual(rid)?.blocks.iter() {
+                            if !used[pid.index()] {
+                                used[pid.index()] = true;
+                                if !problem.block(pid)?.constant {
+                                    variable.push(pid);
+                                }
+                            }
+                        }
+                    }
+                    (variable, Some(used))
+                }
+            };
         let order: Vec<ParameterBlockId> = match &options.parameter_order {
             None => variable,
             Some(order) => {
-                let mut column_of = vec![usize::MAX; problem.parameter_blocks.len()];
+                let mut column_of = vec![usize::MAX; problem.parameter_blocks.num_slots()];
                 let mut filtered = Vec::with_capacity(variable.len());
                 for &id in order {
                     let block = problem.block(id)?;
-                    if block.constant || block.num_residual_blocks == 0 {
+                    let unused = match &used {
+                        Some(used) => !used[id.index()],
+                        None => block.num_residual_blocks == 0,
+                    };
+                    if block.constant || unused {
                         continue;
                     }
                     if column_of[id.index()] != usize::MAX {
@@ -149,7 +259,7 @@ impl Program {
                 filtered
             }
         };
-        let mut column_of = vec![usize::MAX; problem.parameter_blocks.len()];
+        let mut column_of = vec![usize::MAX; problem.parameter_blocks.num_slots()];
         let mut blocks = Vec::with_capacity(order.len());
         let mut tangent_offset = 0;
         let mut has_bounds = false;
@@ -170,35 +280,40 @@ impl Program {
             tangent_offset += tangent_size;
         }
         // Exact capacity: the residual list is the largest structure of a big problem.
-        let mut residuals: Vec<ProgramResidual> = Vec::with_capacity(problem.num_residual_blocks());
-        residuals.extend(problem.residual_block_ids().map(|rid| {
-            let r = &problem.residual_blocks[rid.index()];
-            let parameters = r
-                .blocks
-                .iter()
-                .map(|pid| {
-                    let b = &problem.parameter_blocks[pid.index()];
-                    let col = column_of[pid.index()];
-                    ProgramParameter {
-                        state_offset: b.offset,
-                        size: b.size as u32,
-                        column: if col == usize::MAX {
-                            u32::MAX
-                        } else {
-                            col as u32
-                        },
-                    }
-                })
-                .collect();
-            ProgramResidual {
+        let (num_residual_blocks, residual_ids): (usize, Box<dyn Iterator<Item = _>>) =
+            match &options.residual_blocks {
+                Some(ids) => (ids.len(), Box::new(ids.iter().copied())),
+                None => (
+                    problem.num_residual_blocks(),
+                    Box::new(problem.residual_block_ids()),
+                ),
+            };
+        let mut residuals: Vec<ProgramResidual> = Vec::with_capacity(num_residual_blocks);
+        for rid in residual_ids {
+            let r = problem.residual(rid)?;
+            let mut parameters = Vec::with_capacity(r.blocks.len());
+            for pid in r.blocks.iter() {
+                let b = problem.block(*pid)?;
+                let col = column_of[pid.index()];
+                parameters.push(ProgramParameter {
+                    state_offset: b.offset,
+                    size: b.size as u32,
+                    column: if col == usize::MAX {
+                        u32::MAX
+                    } else {
+                        col as u32
+                    },
+                });
+            }
+            residuals.push(ProgramResidual {
                 id: rid,
                 cost: Arc::clone(&r.cost),
                 loss: r.loss.clone(),
                 parameters,
                 num_residuals: r.cost.num_residuals(),
                 row_offset: 0,
-            }
-        }));
+            });
+        }
         if options.sort_residuals_by_first_column {
             residuals.sort_by_key(|r| {
                 r.parameters
@@ -230,6 +345,9 @@ impl Program {
             state_len: problem.values.len(),
             jacobian_structure,
             has_bounds,
+            callbacks: problem
+                .shared_evaluation_callbacks()
+                .map(|callbacks| (callbacks, problem.block_slots().into())),
         })
     }
 
@@ -248,7 +366,7 @@ impl Program {
     }
 
     /// The residual blocks (rows), in order.
-    pub fn residuals(&self) -> &[ProgramResidual] {
+    pub(crate) fn residuals(&self) -> &[ProgramResidual] {
         &self.residuals
     }
 
@@ -270,6 +388,26 @@ impl Program {
     /// Length of the problem state vector.
     pub fn state_len(&self) -> usize {
         self.state_len
+    }
+
+    /// Runs the problem's evaluation callbacks at `state` (nothing when there are none).
+    pub(crate) fn prepare_for_evaluation(
+        &self,
+        state: &[f64],
+        evaluate_jacobians: bool,
+        new_point: bool,
+    ) {
+        if let Some((callbacks, slots)) = &self.callbacks {
+            let point = EvaluationPoint { state, slots };
+            for callback in callbacks.iter() {
+                callback.prepare_for_evaluation(&point, evaluate_jacobians, new_point);
+            }
+        }
+    }
+
+    /// Whether the problem has evaluation callbacks.
+    pub(crate) fn has_callbacks(&self) -> bool {
+        self.callbacks.is_some()
     }
 
     /// Whether any variable block has bounds.

@@ -3,6 +3,9 @@
 
 use std::fmt;
 
+use crate::program::linearize::{
+    linearize_residual_block, scratch_len, BlockColumn, LinearizationFailure,
+};
 use crate::{CostFunction, Manifold};
 
 /// Default relative step of the numeric reference.
@@ -201,27 +204,6 @@ impl<'a> GradientChecker<'a> {
         }
 
         // ---- analytic Jacobians -----------------------------------------------------------
-        let columns: &[usize] = if given_tangent.is_some() {
-            &tangent
-        } else {
-            sizes
-        };
-        let mut residuals = vec![0.0; m];
-        // NaN sentinels: entries the cost function leaves unwritten are flagged.
-        let mut raw: Vec<Vec<f64>> = columns.iter().map(|&c| vec![f64::NAN; m * c]).collect();
-        let evaluated = {
-            let mut jacobians: Vec<Option<&mut [f64]>> =
-                raw.iter_mut().map(|b| Some(b.as_mut_slice())).collect();
-            self.cost
-                .evaluate(parameters, &mut residuals, Some(&mut jacobians))
-        };
-        if !evaluated {
-            return GradientCheckReport::not_run(
-                "the cost function returned false at the given parameters".to_string(),
-                true,
-            );
-        }
-
         // Plus-Jacobians (ambient × tangent) of the manifold blocks.
         let mut plus_jacobians: Vec<Option<Vec<f64>>> = Vec::with_capacity(nb);
         for k in 0..nb {
@@ -239,15 +221,48 @@ impl<'a> GradientChecker<'a> {
                 None => plus_jacobians.push(None),
             }
         }
-
-        let analytic: Vec<Vec<f64>> = raw
-            .into_iter()
-            .enumerate()
-            .map(|(k, ambient)| match (&plus_jacobians[k], given_tangent) {
-                (Some(p), None) => mat_mul(&ambient, p, m, sizes[k], tangent[k]),
-                _ => ambient,
+        // The solver's own linearisation (without a loss): tangent cells side by side.
+        let column = |k: usize| {
+            Some(BlockColumn {
+                tangent_size: tangent[k],
+                plus_jacobian: plus_jacobians[k].as_deref(),
             })
-            .collect();
+        };
+        let mut residuals = vec![0.0; m];
+        // NaN sentinels: entries the cost function leaves unwritten are flagged.
+        let mut cells = vec![f64::NAN; m * tangent.iter().sum::<usize>()];
+        let mut scratch = vec![f64::NAN; scratch_len(self.cost, column)];
+        match linearize_residual_block(
+            self.cost,
+            None,
+            parameters,
+            column,
+            &mut residuals,
+            Some(&mut cells),
+            &mut scratch,
+        ) {
+            // Non-finite Jacobian entries are reported per entry below.
+            Ok(_) | Err(LinearizationFailure::NonFiniteJacobian) => {}
+            Err(LinearizationFailure::CostFunction) => {
+                return GradientCheckReport::not_run(
+                    "the cost function returned false at the given parameters".to_string(),
+                    true,
+                );
+            }
+            Err(_) => {
+                return GradientCheckReport::not_run(
+                    "the cost function returned non-finite residuals at the given parameters"
+                        .to_string(),
+                    true,
+                );
+            }
+        }
+        let mut analytic: Vec<Vec<f64>> = Vec::with_capacity(nb);
+        let mut start = 0;
+        for &t in &tangent {
+            analytic.push(cells[start..start + m * t].to_vec());
+            start += m * t;
+        }
 
         // ---- numeric Jacobians in the tangent spaces ---------------------------------------
         let mut numeric: Vec<Vec<f64>> = Vec::with_capacity(nb);
@@ -412,20 +427,6 @@ fn manifold_step_scale(x: &[f64], p: &[f64], t: usize, j: usize) -> f64 {
     } else {
         1.0
     }
-}
-
-/// Row-major `(rows × inner) · (inner × cols)`.
-fn mat_mul(a: &[f64], b: &[f64], rows: usize, inner: usize, cols: usize) -> Vec<f64> {
-    let mut out = vec![0.0; rows * cols];
-    for r in 0..rows {
-        for l in 0..inner {
-            let a_rl = a[r * inner + l];
-            for c in 0..cols {
-                out[r * cols + c] += a_rl * b[l * cols + c];
-            }
-        }
-    }
-    out
 }
 
 #[cfg(test)]
@@ -756,9 +757,5 @@ mod tests {
         assert_eq!(manifold_step_scale(&[1e3, 5.0], &q, 2, 0), 1.0);
         // Zero column.
         assert_eq!(manifold_step_scale(&[1e3, 5.0], &q, 2, 1), 1.0);
-        assert_eq!(
-            mat_mul(&[1.0, 2.0, 3.0, 4.0], &[1.0, 1.0], 2, 2, 1),
-            vec![3.0, 7.0]
-        );
     }
 }

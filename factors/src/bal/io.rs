@@ -132,12 +132,12 @@ pub enum BalError {
     },
     /// The problem to write is inconsistent (lengths differ from the counts, indices out of
     /// range).
-    #[error("{path}: cannot write an inconsistent BAL problem: {message}")]
+    #[error("{path}: cannot write an inconsistent BAL problem: {reason}")]
     InconsistentProblem {
         /// The file.
         path: PathBuf,
         /// What is wrong.
-        message: String,
+        reason: super::BalInconsistency,
     },
 }
 
@@ -366,10 +366,10 @@ impl<'a> Tokenizer<'a> {
 /// the same values.
 pub fn write_bal(path: impl AsRef<Path>, problem: &BalProblem) -> Result<(), BalError> {
     let path = path.as_ref();
-    if let Err(message) = problem.check() {
+    if let Err(reason) = problem.check() {
         return Err(BalError::InconsistentProblem {
             path: path.to_path_buf(),
-            message,
+            reason,
         });
     }
     let io = |source| BalError::Io {

@@ -73,12 +73,47 @@ pub enum BalCost {
     AutoDiff,
 }
 
+/// What [`BalProblem::check`] found wrong.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum BalInconsistency {
+    /// The camera count differs from the cameras stored.
+    #[error("num_cameras is {declared} but {stored} cameras are stored")]
+    CameraCount {
+        /// `num_cameras`.
+        declared: usize,
+        /// `cameras.len()`.
+        stored: usize,
+    },
+    /// The point count differs from the points stored.
+    #[error("num_points is {declared} but {stored} points are stored")]
+    PointCount {
+        /// `num_points`.
+        declared: usize,
+        /// `points.len()`.
+        stored: usize,
+    },
+    /// An observation names a camera or point that does not exist.
+    #[error("observation {observation} refers to camera {camera} / point {point} of {num_cameras} / {num_points}")]
+    ObservationOutOfRange {
+        /// Index of the observation.
+        observation: usize,
+        /// Its camera index.
+        camera: usize,
+        /// Its point index.
+        point: usize,
+        /// Cameras in the problem.
+        num_cameras: usize,
+        /// Points in the problem.
+        num_points: usize,
+    },
+}
+
 /// Why a [`Problem`] could not be built from a [`BalProblem`].
 #[derive(Debug, Error)]
 pub enum BalBuildError {
     /// The BAL problem is inconsistent (see [`BalProblem::check`]).
     #[error("inconsistent BAL problem: {0}")]
-    Inconsistent(String),
+    Inconsistent(#[from] BalInconsistency),
     /// The problem rejected a block.
     #[error(transparent)]
     Problem(#[from] ProblemError),
@@ -95,27 +130,28 @@ impl BalProblem {
     }
 
     /// Checks that the counts match the vectors and every index is in range.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), BalInconsistency> {
         if self.cameras.len() != self.num_cameras {
-            return Err(format!(
-                "num_cameras is {} but {} cameras are stored",
-                self.num_cameras,
-                self.cameras.len()
-            ));
+            return Err(BalInconsistency::CameraCount {
+                declared: self.num_cameras,
+                stored: self.cameras.len(),
+            });
         }
         if self.points.len() != self.num_points {
-            return Err(format!(
-                "num_points is {} but {} points are stored",
-                self.num_points,
-                self.points.len()
-            ));
+            return Err(BalInconsistency::PointCount {
+                declared: self.num_points,
+                stored: self.points.len(),
+            });
         }
         for (i, o) in self.observations.iter().enumerate() {
             if o.camera >= self.num_cameras || o.point >= self.num_points {
-                return Err(format!(
-                    "observation {i} refers to camera {} / point {} of {} / {}",
-                    o.camera, o.point, self.num_cameras, self.num_points
-                ));
+                return Err(BalInconsistency::ObservationOutOfRange {
+                    observation: i,
+                    camera: o.camera,
+                    point: o.point,
+                    num_cameras: self.num_cameras,
+                    num_points: self.num_points,
+                });
             }
         }
         Ok(())
@@ -137,7 +173,7 @@ impl BalProblem {
         loss: Option<Arc<dyn LossFunction>>,
         cost: BalCost,
     ) -> Result<BalBlocks, BalBuildError> {
-        self.check().map_err(BalBuildError::Inconsistent)?;
+        self.check()?;
         let mut problem = Problem::new();
         problem.reserve(
             self.cameras.len() + self.points.len(),

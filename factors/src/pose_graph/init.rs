@@ -12,9 +12,9 @@ use super::isotropic::IsotropicWeights;
 use super::linalg::project_to_so3;
 use super::PoseGraphError;
 
-/// How the initial values are obtained (`--init file|odometry|chordal`).
+/// How the initial values are obtained (the pose-graph runner's `--init file|odometry|chordal`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum Initialisation {
+pub enum Initialization {
     /// The file's vertex values.
     #[default]
     File,
@@ -24,19 +24,9 @@ pub enum Initialisation {
     Chordal,
 }
 
-impl std::str::FromStr for Initialisation {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "file" => Ok(Self::File),
-            "odometry" => Ok(Self::Odometry),
-            "chordal" => Ok(Self::Chordal),
-            other => Err(format!(
-                "unknown initialisation {other:?} (expected file, odometry or chordal)"
-            )),
-        }
-    }
-}
+/// Old spelling of [`Initialization`].
+#[deprecated(note = "renamed to `Initialization` (one spelling: -ize)")]
+pub type Initialisation = Initialization;
 
 /// The file's values, if every node of the graph has a vertex.
 pub fn values_from_file(graph: &PoseGraph) -> Option<PoseValues> {
@@ -104,7 +94,7 @@ fn anchors(graph: &PoseGraph, dimension: Dimension) -> Vec<(usize, Pose)> {
 /// Composes edges along a spanning tree rooted at the gauge node: a 0-1 breadth-first search
 /// in which odometry edges (`|i − j| = 1`) cost nothing and other edges one, so the tree uses
 /// as few loop closures as possible. Disconnected components are rooted at the identity.
-pub fn odometry_initialisation(graph: &PoseGraph) -> Result<PoseValues, PoseGraphError> {
+pub fn odometry_initialization(graph: &PoseGraph) -> Result<PoseValues, PoseGraphError> {
     let dimension = graph.dimension()?.ok_or(PoseGraphError::EmptyGraph)?;
     let nodes = graph.node_ids();
     let index = |id: usize| nodes.binary_search(&id).unwrap_or(0);
@@ -115,7 +105,7 @@ pub fn odometry_initialisation(graph: &PoseGraph) -> Result<PoseValues, PoseGrap
     }
     let mut value: Vec<Option<Pose>> = vec![None; nodes.len()];
     let mut dist = vec![usize::MAX; nodes.len()];
-    let mut finalised = vec![false; nodes.len()];
+    let mut finalized = vec![false; nodes.len()];
     let mut parent: Vec<Option<(usize, usize, bool)>> = vec![None; nodes.len()];
     let roots: Vec<(usize, Pose)> = anchors(graph, dimension)
         .into_iter()
@@ -128,23 +118,23 @@ pub fn odometry_initialisation(graph: &PoseGraph) -> Result<PoseValues, PoseGrap
         )
         .collect();
     for (root, root_pose) in roots {
-        if finalised[root] {
+        if finalized[root] {
             continue;
         }
-        // 0-1 BFS for the tree; values in the order nodes are finalised (parents first).
+        // 0-1 BFS for the tree; values in the order nodes are finalized (parents first).
         let mut deque = VecDeque::from([root]);
         dist[root] = 0;
         let mut order = Vec::new();
         while let Some(u) = deque.pop_front() {
-            if finalised[u] {
+            if finalized[u] {
                 continue;
             }
-            finalised[u] = true;
+            finalized[u] = true;
             order.push(u);
             for &(v, k, forward) in &adjacency[u] {
                 let e = &graph.edges[k];
                 let w = usize::from(e.from.abs_diff(e.to) != 1);
-                if !finalised[v] && dist[u] + w < dist[v] {
+                if !finalized[v] && dist[u] + w < dist[v] {
                     dist[v] = dist[u] + w;
                     parent[v] = Some((u, k, forward));
                     if w == 0 {
@@ -257,7 +247,7 @@ fn solve_linear(
 /// `κ`, `τ` are SE-Sync's isotropic weights. `solve` minimises a linear least-squares
 /// [`Problem`] (e.g. `solvers::solve` with a large initial trust region); this crate does not
 /// depend on a solver.
-pub fn chordal_initialisation(
+pub fn chordal_initialization(
     graph: &PoseGraph,
     solve: &mut dyn FnMut(&mut Problem) -> Result<(), String>,
 ) -> Result<PoseValues, PoseGraphError> {

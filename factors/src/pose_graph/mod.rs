@@ -10,11 +10,11 @@
 //! - the cost is `½Σ‖r‖²` of the whitened residuals (half of g2o's χ²).
 //!
 //! ```
-//! use factors::pose_graph::{g2o, build_problem, BuildOptions, odometry_initialisation};
+//! use factors::pose_graph::{g2o, build_problem, BuildOptions, odometry_initialization};
 //! let text = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n\
 //!             EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n";
 //! let graph = g2o::parse_g2o(text, "inline.g2o").unwrap();
-//! let values = odometry_initialisation(&graph).unwrap();
+//! let values = odometry_initialization(&graph).unwrap();
 //! let built = build_problem(&graph, &values, &BuildOptions::default()).unwrap();
 //! assert_eq!(built.problem.num_residual_blocks(), 1);
 //! ```
@@ -34,7 +34,9 @@ pub use graph::{
     build_problem, g2o_chi2, gauge_ids, sesync_objective, BuildOptions, Dimension, Edge, Objective,
     Pose, PoseGraph, PoseGraphProblem, PoseValues, Vertex,
 };
-pub use init::{chordal_initialisation, odometry_initialisation, values_from_file, Initialisation};
+#[allow(deprecated)]
+pub use init::Initialisation;
+pub use init::{chordal_initialization, odometry_initialization, values_from_file, Initialization};
 pub use isotropic::{IsotropicPose2Edge, IsotropicPose3Edge, IsotropicWeights};
 pub use prior::{EuclideanPrior, PosePrior2, PosePrior3};
 

@@ -10,7 +10,11 @@ mod normal_equations;
 pub(crate) mod schur;
 mod sparse_cholesky;
 
-use factorgraph::program::BlockSparseMatrix;
+use std::sync::Arc;
+
+use factorgraph::BlockSparseMatrix;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
 
 pub(crate) use dense_cholesky::DenseNormalCholeskySolver;
 pub(crate) use dense_qr::DenseQrSolver;
@@ -19,25 +23,37 @@ pub(crate) use sparse_cholesky::SparseNormalCholeskySolver;
 
 use crate::options::{LinearSolverKind, Options};
 
-/// Outcome of a linear solve that did not succeed.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) enum LinearSolverError {
+/// Why a linear solve did not succeed.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum LinearSolverError {
     /// The system could not be solved at this regularisation (e.g. not positive definite);
-    /// the strategy should shrink the radius and retry.
+    /// the strategy shrinks the trust region and retries.
+    #[error("linear solver failed: {0}")]
     Failure(String),
     /// An unrecoverable error; the solve terminates.
+    #[error("linear solver failed fatally: {0}")]
     Fatal(String),
 }
 
 /// Statistics of a successful solve.
-#[derive(Debug, Clone, Copy, Default)]
-pub(crate) struct LinearSolverSummary {
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LinearSolverSummary {
+    /// Iterations of an iterative solver (`0` for a direct one).
     pub iterations: usize,
 }
 
-/// Solves `(JᵀJ + D²) x = Jᵀ b`.
-pub(crate) trait LinearSolver: Send {
-    /// `d` is the diagonal `D` (length: columns); `x` receives the solution.
+/// Solves the trust-region subproblem of every step,
+///
+/// ```text
+/// min ‖J x − b‖² + ‖D x‖²   ⇔   (JᵀJ + D²) x = Jᵀ b
+/// ```
+///
+/// with `J` the block-sparse Jacobian (rows: residual blocks; columns: the variable blocks'
+/// tangent spaces, in the program's column order — see [`LinearSolverContext`]) and `D` a
+/// diagonal (`d`, one entry per column; zero for a Gauss-Newton step). Plug one in with
+/// [`LinearSolverKind::Custom`] and [`Options::custom_linear_solver`].
+pub trait LinearSolver: Send {
+    /// Writes the solution into `x` (length: columns).
     fn solve(
         &mut self,
         jacobian: &BlockSparseMatrix,
@@ -46,9 +62,90 @@ pub(crate) trait LinearSolver: Send {
         x: &mut [f64],
     ) -> Result<LinearSolverSummary, LinearSolverError>;
 
-    /// Name of the fill-reducing ordering, if the solver uses one.
+    /// Name of the fill-reducing ordering, if the solver uses one (reported in the summary).
     fn ordering(&self) -> &str {
         ""
+    }
+}
+
+/// What a custom linear solver is created with, once per solve.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LinearSolverContext {
+    /// Threads of the solve (the solver runs inside a rayon pool of this size).
+    pub num_threads: usize,
+    /// With [`Options::linear_solver_ordering`], the number of column blocks of each group in
+    /// column order (the columns follow the groups, first group first); empty otherwise (slot
+    /// order).
+    pub group_sizes: Vec<usize>,
+}
+
+/// Creates a custom linear solver for each solve.
+type LinearSolverFactory = dyn Fn(&LinearSolverContext) -> Box<dyn LinearSolver> + Send + Sync;
+
+/// A user-provided linear solver for [`LinearSolverKind::Custom`]: a name and a factory called
+/// once per solve. Cloning shares the factory; it is not serialised.
+///
+/// ```
+/// use factorgraph::BlockSparseMatrix;
+/// use solvers::{CustomLinearSolver, LinearSolver, LinearSolverError, LinearSolverSummary};
+/// /// Jacobi iterations on the normal equations (an illustration, not a good solver).
+/// struct Jacobi;
+/// impl LinearSolver for Jacobi {
+///     fn solve(&mut self, j: &BlockSparseMatrix, b: &[f64], d: &[f64], x: &mut [f64])
+///         -> Result<LinearSolverSummary, LinearSolverError> {
+///         let mut norms = vec![0.0; x.len()];
+///         j.squared_column_norms(&mut norms);
+///         let mut jtb = vec![0.0; x.len()];
+///         j.transpose_multiply(b, &mut jtb);
+///         for k in 0..x.len() {
+///             x[k] = jtb[k] / (norms[k] + d[k] * d[k]);
+///         }
+///         Ok(LinearSolverSummary { iterations: 1 })
+///     }
+/// }
+/// let custom = CustomLinearSolver::new("jacobi", |_| Box::new(Jacobi));
+/// assert_eq!(custom.name(), "jacobi");
+/// ```
+#[derive(Clone)]
+pub struct CustomLinearSolver {
+    name: String,
+    factory: Arc<LinearSolverFactory>,
+}
+
+impl CustomLinearSolver {
+    /// A custom solver called `name`, built by `factory` at the start of every solve.
+    pub fn new(
+        name: impl Into<String>,
+        factory: impl Fn(&LinearSolverContext) -> Box<dyn LinearSolver> + Send + Sync + 'static,
+    ) -> Self {
+        Self {
+            name: name.into(),
+            factory: Arc::new(factory),
+        }
+    }
+
+    /// Its name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    pub(crate) fn create(&self, context: &LinearSolverContext) -> Box<dyn LinearSolver> {
+        (self.factory)(context)
+    }
+}
+
+impl std::fmt::Debug for CustomLinearSolver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CustomLinearSolver")
+            .field("name", &self.name)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PartialEq for CustomLinearSolver {
+    /// Equal when they share the factory.
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.factory, &other.factory)
     }
 }
 
@@ -57,9 +154,10 @@ pub(crate) fn create(
     options: &Options,
     num_threads: usize,
     num_e_blocks: usize,
-) -> Box<dyn LinearSolver> {
+    group_sizes: Vec<usize>,
+) -> Result<Box<dyn LinearSolver>, crate::SolveError> {
     use schur::{IterativeSchurSolver, ReducedSolver, SchurSolver};
-    match options.linear_solver {
+    Ok(match options.linear_solver {
         LinearSolverKind::DenseQr => Box::new(DenseQrSolver),
         LinearSolverKind::DenseNormalCholesky => Box::new(DenseNormalCholeskySolver::default()),
         LinearSolverKind::SparseNormalCholesky => Box::new(SparseNormalCholeskySolver::new(
@@ -84,5 +182,16 @@ pub(crate) fn create(
             options.min_linear_solver_iterations,
             options.eta,
         )),
-    }
+        LinearSolverKind::Custom => match &options.custom_linear_solver {
+            Some(custom) => custom.create(&LinearSolverContext {
+                num_threads,
+                group_sizes,
+            }),
+            None => {
+                return Err(crate::SolveError::InvalidOption(
+                    "linear_solver is Custom but custom_linear_solver is None".into(),
+                ))
+            }
+        },
+    })
 }

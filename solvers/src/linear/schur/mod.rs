@@ -175,35 +175,33 @@ impl SchurPhases {
         jacobian: &BlockSparseMatrix,
         b: &[f64],
         d: &[f64],
-    ) -> Result<(), String> {
-        self.solver
-            .prepare(jacobian)
-            .map_err(|e| format!("{e:?}"))?;
-        let state = self.solver.state.as_mut().ok_or("not prepared")?;
+    ) -> Result<(), LinearSolverError> {
+        self.solver.prepare(jacobian)?;
+        let not_prepared = || LinearSolverError::Fatal("Schur phases not prepared".into());
+        let state = self.solver.state.as_mut().ok_or_else(not_prepared)?;
         let structure = Arc::clone(&state.eliminator.structure);
-        state
-            .eliminator
-            .eliminate(
-                jacobian,
-                b,
-                d,
-                SchurTarget::Full(&structure.pattern),
-                &mut state.s_blocks,
-                &mut state.rhs,
-            )
-            .map_err(|e| format!("{e:?}"))
+        state.eliminator.eliminate(
+            jacobian,
+            b,
+            d,
+            SchurTarget::Full(&structure.pattern),
+            &mut state.s_blocks,
+            &mut state.rhs,
+        )
     }
 
     /// Factorises the S formed by [`SchurPhases::eliminate`] and solves for the reduced step
     /// (the right-hand side is consumed).
-    pub fn factorize(&mut self) -> Result<(), String> {
-        let state = self.solver.state.as_mut().ok_or("not prepared")?;
+    pub fn factorize(&mut self) -> Result<(), LinearSolverError> {
+        let not_prepared = || LinearSolverError::Fatal("Schur phases not prepared".into());
+        let state = self.solver.state.as_mut().ok_or_else(not_prepared)?;
         let structure = Arc::clone(&state.eliminator.structure);
         let pattern = &structure.pattern;
         pattern.blocks_to_csc(&state.s_blocks, &mut state.s_values);
-        let cholesky = state.cholesky.as_mut().ok_or("no factorisation")?;
-        cholesky
-            .factorize_and_solve(pattern, &state.s_values, &mut state.rhs)
-            .map_err(|e| format!("{e:?}"))
+        let cholesky = state
+            .cholesky
+            .as_mut()
+            .ok_or_else(|| LinearSolverError::Fatal("no factorization".into()))?;
+        cholesky.factorize_and_solve(pattern, &state.s_values, &mut state.rhs)
     }
 }
