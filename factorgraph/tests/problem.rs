@@ -120,7 +120,7 @@ fn gradient_and_jacobian_match_finite_differences_with_losses_and_manifolds() {
         }
     }
     // Gradient = Jᵀ r.
-    let mut jtr = vec![0.0; 11];
+    let mut jtr = [0.0; 11];
     for (&v, (row, col)) in eval.jacobian.iter() {
         jtr[col] += v * eval.residuals[row];
     }

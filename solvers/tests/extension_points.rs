@@ -1,5 +1,6 @@
 //! The extension points a sliding-window estimator needs: evaluation callbacks run before every
 //! evaluation, and user linear solvers with a user ordering.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
 
@@ -91,12 +92,10 @@ impl EvaluationCallback for Repropagate {
     }
 }
 
-fn callback_problem() -> (
-    Problem,
-    ParameterBlockId,
-    ParameterBlockId,
-    Arc<Mutex<Vec<(f64, bool, bool)>>>,
-) {
+/// What the callback saw: (bias, evaluate_jacobians, new_point) per call.
+type Calls = Arc<Mutex<Vec<(f64, bool, bool)>>>;
+
+fn callback_problem() -> (Problem, ParameterBlockId, ParameterBlockId, Calls) {
     let mut problem = Problem::new();
     let removed = problem.add_parameter_block(&[0.0]);
     problem.remove_parameter_block(removed).unwrap();
