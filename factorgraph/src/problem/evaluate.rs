@@ -142,7 +142,7 @@ impl Problem {
             run()
         };
         let cost = result.map_err(|failure| match failure {
-            EvaluationFailure::Residual(k) => {
+            EvaluationFailure::Residual(k) | EvaluationFailure::Jacobian(k) => {
                 ProblemError::EvaluationFailed(program.residual_block_id(k))
             }
             EvaluationFailure::Manifold(k) => {

@@ -5,7 +5,7 @@ use std::ops::Range;
 
 use rayon::prelude::*;
 
-use super::linearize::{linearize_residual_block, scratch_len, BlockColumn};
+use super::linearize::{linearize_residual_block, scratch_len, BlockColumn, LinearizationFailure};
 use super::{BlockSparseMatrix, Program};
 
 /// Residual blocks with at most this many parameter blocks use stack slices.
@@ -14,8 +14,10 @@ const STACK_BLOCKS: usize = 8;
 /// Why an evaluation failed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EvaluationFailure {
-    /// Program residual `k` returned `false` or non-finite values.
+    /// Program residual `k` returned `false` or non-finite residuals (or its loss failed).
     Residual(usize),
+    /// Program residual `k` returned a non-finite Jacobian entry.
+    Jacobian(usize),
     /// The manifold of program block `k` could not compute its plus-Jacobian.
     Manifold(usize),
 }
@@ -281,7 +283,10 @@ fn evaluate_chunk(
             None
         };
         cost += linearize_residual_block(res.cost.as_ref(), loss, params, column, r, row, scratch)
-            .map_err(|_| EvaluationFailure::Residual(k))?;
+            .map_err(|failure| match failure {
+                LinearizationFailure::NonFiniteJacobian => EvaluationFailure::Jacobian(k),
+                _ => EvaluationFailure::Residual(k),
+            })?;
     }
     Ok(cost)
 }

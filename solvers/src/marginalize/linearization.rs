@@ -90,6 +90,8 @@ pub(super) fn linearize(
             EvaluationFailure::Residual(k) => {
                 MarginalizationError::EvaluationFailed(program.residual_block_id(k))
             }
+            // The linearized information would not be finite.
+            EvaluationFailure::Jacobian(_) => MarginalizationError::NonFinite,
             EvaluationFailure::Manifold(k) => {
                 MarginalizationError::ManifoldFailed(program.blocks()[k].id())
             }
