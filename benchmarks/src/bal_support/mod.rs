@@ -1,4 +1,4 @@
-//! Shared code of the BAL runners: solving a [`BalProblem`](factors::bal::BalProblem) with given
+//! Shared code of the BAL runners: solving a [`factors::bal::BalProblem`] with given
 //! options, the JSON run report, peak memory, and the synthetic generator.
 
 pub mod synthetic;

@@ -149,7 +149,7 @@ pub fn marginalize_in_place(
 
 /// Linearises the residual blocks touching `to_remove` at the problem's current values (exactly
 /// as the solver does: the same evaluator, loss correction and plus-Jacobians) and eliminates
-/// the removed blocks; see the [module documentation](self).
+/// the removed blocks; see the formulas above `marginalize` in this crate's marginalization module.
 ///
 /// Constant blocks (removed or kept) are held fixed and get no columns. Duplicated ids in
 /// `to_remove` are ignored.

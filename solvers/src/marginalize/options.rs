@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use super::MarginalizationError;
 
-/// How a [`MarginalPrior`] computes its Jacobians at `x ≠ x₀`.
+/// How a [`MarginalPrior`](super::MarginalPrior) computes its Jacobians at `x ≠ x₀`.
 ///
 /// The residual is `r = r₀ + J · (x ⊟ x₀)`; in the tangent space of block `k` at `x`,
 /// `∂r/∂Δₖ = Jₖ · Dₖ` with `Dₖ = ∂((xₖ ⊞ Δ) ⊟ x₀ₖ)/∂Δ` at `Δ = 0`. `Dₖ = I` at `x = x₀` and for
@@ -21,7 +21,7 @@ pub enum PriorJacobian {
     FirstEstimate,
 }
 
-/// Options of [`marginalize`].
+/// Options of [`marginalize`](super::marginalize).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct MarginalizationOptions {
     /// Eigenvalues `λ ≤ relative_eigenvalue_tolerance · λ_max` are dropped, both when

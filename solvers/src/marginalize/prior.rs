@@ -7,7 +7,7 @@ use faer::MatRef;
 
 use super::PriorJacobian;
 
-/// A linear prior `r(x) = r₀ + J · (x ⊟ x₀)` on the kept blocks, the result of [`marginalize`].
+/// A linear prior `r(x) = r₀ + J · (x ⊟ x₀)` on the kept blocks, the result of [`marginalize`](super::marginalize).
 ///
 /// An ordinary [`CostFunction`] with tangent-space Jacobians: add it with
 /// `problem.add_residual_block(prior.clone(), None, prior.kept_blocks())`. Cloning is cheap
