@@ -35,9 +35,9 @@ impl CostFunctor for Curved {
 /// evaluation's sparse type).
 fn dense_jacobian(e: &Evaluation) -> (usize, usize, Vec<f64>) {
     (
-        e.jacobian.num_rows,
-        e.jacobian.num_cols,
-        e.jacobian.to_dense(),
+        e.jacobian.rows(),
+        e.jacobian.cols(),
+        factorgraph::csr_to_dense(&e.jacobian),
     )
 }
 

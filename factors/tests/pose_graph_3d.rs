@@ -8,7 +8,7 @@ use factorgraph::testing::check_cost_function_jacobians;
 use factorgraph::Problem;
 use factors::pose_graph::g2o::{parse_g2o, read_g2o};
 use factors::pose_graph::{
-    build_problem, chordal_initialisation, sesync_objective, BuildOptions, Objective, PoseGraph,
+    build_problem, chordal_initialization, sesync_objective, BuildOptions, Objective, PoseGraph,
     PoseValues,
 };
 use rand::{Rng, SeedableRng};
@@ -16,7 +16,7 @@ use rand_chacha::ChaCha8Rng;
 
 /// Chordal initialisation with the project's solver; `inspect` sees each linear problem first.
 fn chordal_with(graph: &PoseGraph, inspect: &mut dyn FnMut(&Problem)) -> PoseValues {
-    chordal_initialisation(graph, &mut |p: &mut Problem| {
+    chordal_initialization(graph, &mut |p: &mut Problem| {
         inspect(p);
         let options = solvers::Options {
             max_iterations: 5,

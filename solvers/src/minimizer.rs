@@ -24,10 +24,10 @@ pub(crate) struct Minimizer<'a, 'b> {
 
 fn to_problem_error(program: &Program, failure: EvaluationFailure) -> ProblemError {
     match failure {
-        EvaluationFailure::Residual(k) => {
+        EvaluationFailure::Residual(k) | EvaluationFailure::Jacobian(k) => {
             ProblemError::EvaluationFailed(program.residual_block_id(k))
         }
-        EvaluationFailure::Manifold(k) => ProblemError::ManifoldFailed(program.blocks()[k].id),
+        EvaluationFailure::Manifold(k) => ProblemError::ManifoldFailed(program.blocks()[k].id()),
     }
 }
 

@@ -100,9 +100,9 @@ fn fixed_size_schur_kernels_match_the_dense_step() {
                     initial_trust_region_radius: 0.5,
                     ..options.clone()
                 };
-                let start = problem.state().to_vec();
+                let start = problem.snapshot().values().to_vec();
                 let summary = solvers::solve(&mut problem, &options).unwrap();
-                let state = problem.state().to_vec();
+                let state = problem.snapshot().values().to_vec();
                 assert_step_taken(&summary, &start, &state);
                 state
             };
@@ -252,10 +252,10 @@ fn one_step(seed: u64, with_constant: bool, with_loss: bool, options: &Options) 
         initial_trust_region_radius: 0.5,
         ..options.clone()
     };
-    let start = s.problem.state().to_vec();
+    let start = s.problem.snapshot().values().to_vec();
     let summary = solvers::solve(&mut s.problem, &options).unwrap();
     assert_eq!(summary.iterations.len(), 2, "{}", summary.full_report());
-    let state = s.problem.state().to_vec();
+    let state = s.problem.snapshot().values().to_vec();
     assert_step_taken(&summary, &start, &state);
     state
 }

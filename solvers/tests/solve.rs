@@ -365,19 +365,20 @@ fn sparse_and_dense_linear_solvers_take_the_same_step() {
                 initial_trust_region_radius: 1.0,
                 ..Default::default()
             };
-            let start = problem.state().to_vec();
+            let start = problem.snapshot().values().to_vec();
             let summary = solvers::solve(&mut problem, &options).unwrap();
             // The step succeeded and moved the state: solvers that all rejected it would agree.
             assert_eq!(summary.num_successful_steps, 1, "{}", summary.full_report());
             assert!(summary.final_cost < summary.initial_cost);
             let moved = problem
-                .state()
+                .snapshot()
+                .values()
                 .iter()
                 .zip(&start)
                 .map(|(a, b)| (a - b).abs())
                 .fold(0.0, f64::max);
             assert!(moved > 1e-3, "seed {seed}: moved by {moved:e}");
-            states.push(problem.state().to_vec());
+            states.push(problem.snapshot().values().to_vec());
         }
         for s in &states[1..] {
             for (a, b) in s.iter().zip(&states[0]) {
@@ -401,7 +402,7 @@ fn results_are_identical_for_one_and_two_threads() {
             ..Default::default()
         };
         let summary = solvers::solve(&mut problem, &options).unwrap();
-        (problem.state().to_vec(), summary.final_cost)
+        (problem.snapshot().values().to_vec(), summary.final_cost)
     };
     let (a, ca) = run(1);
     let (b, cb) = run(2);
