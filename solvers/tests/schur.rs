@@ -556,13 +556,13 @@ fn mixed_size_schur_kernels_of_a_vins_window_match_dense_qr() {
                 ..options.clone()
             };
             solvers::solve(&mut problem, &options).unwrap();
-            problem.state().to_vec()
+            problem.snapshot().values().to_vec()
         };
         let reference = step(&Options {
             linear_solver: LinearSolverKind::DenseQr,
             ..Default::default()
         });
-        let start = window::problem(seed).state().to_vec();
+        let start = window::problem(seed).snapshot().values().to_vec();
         assert!(
             reference.iter().zip(&start).any(|(a, b)| a != b),
             "seed {seed}: the reference step was not taken"

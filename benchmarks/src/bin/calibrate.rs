@@ -15,6 +15,7 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use benchmarks::cli::LinearSolverArg;
 use clap::Parser;
 use plotters::prelude::*;
 use serde_json::json;
@@ -36,9 +37,9 @@ struct Args {
     /// Maximum Levenberg–Marquardt iterations.
     #[arg(long, default_value_t = 100)]
     max_iterations: usize,
-    /// Linear solver: `dense-cholesky`, `dense-schur`, `dense-qr`, `sparse-cholesky`, ….
-    #[arg(long, default_value = "dense-cholesky")]
-    linear_solver: String,
+    /// Linear solver of the joint refinement.
+    #[arg(long, value_enum, default_value = "dense-cholesky")]
+    linear_solver: LinearSolverArg,
     /// Run the calibration N times and report the median solve time.
     #[arg(long, default_value_t = 1)]
     repeat: usize,
@@ -235,8 +236,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let corners = CornerFile::read(&file)?;
     let options = CalibrationOptions {
         max_iterations: args.max_iterations,
-        linear_solver: solvers::LinearSolverKind::from_name(&args.linear_solver)
-            .ok_or_else(|| format!("unknown linear solver {:?}", args.linear_solver))?,
+        linear_solver: args.linear_solver.into(),
         ..CalibrationOptions::default()
     };
     let repeat = args.repeat.max(1);
