@@ -102,13 +102,13 @@ fn demo_functors_autodiff_matches_numeric_and_analytic() {
     assert!(report.ok, "{report}");
 
     // Point-to-point with the rotation on the quaternion manifold.
-    let q = QuaternionManifold::ceres();
+    let q = QuaternionManifold::vins();
     let p2p = AutoDiffCostFunction::<_, 7>::new(registration_3d::PointToPoint {
         source: [0.3, -0.7, 0.2],
         target: [1.0, 0.5, -0.4],
     });
     let n = (1.0f64 + 0.04 + 0.09 + 0.01).sqrt();
-    let quat = [1.0 / n, 0.2 / n, -0.3 / n, 0.1 / n];
+    let quat = [0.2 / n, -0.3 / n, 0.1 / n, 1.0 / n];
     let t = [0.1, 0.2, 0.3];
     let report =
         check_cost_function_jacobians(&p2p, &[Some(&q as &dyn Manifold), None], &[&quat, &t], 1e-6);

@@ -102,6 +102,15 @@ pub enum ProblemError {
     /// An ordering that is not a permutation of the variable parameter blocks.
     #[error("invalid ordering: {0}")]
     InvalidOrdering(String),
+    /// A block's values are not a valid value of the requested type (see
+    /// [`BlockValue`](crate::value::BlockValue)).
+    #[error("parameter block {block:?} does not hold a valid value: {source}")]
+    InvalidValue {
+        /// The block.
+        block: crate::ParameterBlockId,
+        /// Why.
+        source: crate::value::ValueError,
+    },
     /// The problem's structure changed after a program was built from it.
     #[error("the problem's structure changed after the program was built; rebuild it")]
     StaleProgram,

@@ -45,6 +45,7 @@ pub mod program;
 mod scalar;
 mod sparse;
 pub mod testing;
+pub mod value;
 
 pub use cost::{
     AnalyticCostFunction, AutoDiffCostFunction, CostFunction, CostFunctor, DynResidualFn,
@@ -55,5 +56,5 @@ pub use jet::Jet;
 pub use loss::LossFunction;
 pub use manifold::Manifold;
 pub use problem::{EvaluateOptions, Evaluation, ParameterBlockId, Problem, ResidualBlockId};
-pub use scalar::Scalar;
+pub use scalar::{F64Ops, Scalar};
 pub use sparse::SparseMatrix;

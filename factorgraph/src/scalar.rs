@@ -11,6 +11,30 @@ use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssi
 ///
 /// Arithmetic with `f64` on the right (`x * 2.0`) is part of the bound so that constants can be
 /// mixed in without conversions. Comparisons (`<`, `>`) go through [`Scalar::value`].
+///
+/// **`f64` on the left** (`2.0 * x`): both `f64` and every `Jet<N>` implement it, but Rust
+/// cannot make a trait bound on `T` imply a bound on `f64` (a `where f64: Mul<Self>` clause on
+/// this trait would not be assumed at use sites), so a generic function states it with one
+/// clause, `where f64: F64Ops<T>` — [`CostFunctor::evaluate`](crate::CostFunctor::evaluate)
+/// declares it, so an implementation may repeat it:
+///
+/// ```
+/// use factorgraph::{CostFunctor, F64Ops, Scalar};
+/// struct Spring { rest: f64 }
+/// impl CostFunctor for Spring {
+///     const NUM_RESIDUALS: usize = 1;
+///     const PARAMETER_SIZES: &'static [usize] = &[1];
+///     fn evaluate<T: Scalar>(&self, p: &[&[T]], r: &mut [T]) -> bool
+///     where
+///         f64: F64Ops<T>,
+///     {
+///         r[0] = 2.0 * p[0][0] - self.rest / (1.0 + p[0][0] * p[0][0]);
+///         true
+///     }
+/// }
+/// ```
+///
+/// Without the clause, write `x * 2.0` or `T::from_f64(2.0) * x`.
 pub trait Scalar:
     Copy
     + Clone
@@ -84,6 +108,19 @@ pub trait Scalar:
     }
     /// Whether the value and all derivative parts are finite.
     fn is_finite(&self) -> bool;
+}
+
+/// Arithmetic with `f64` on the left and `T` on the right (`2.0 * x`, `1.0 - x`, `1.0 / x`),
+/// implemented for every [`Scalar`]: state `where f64: F64Ops<T>` in a generic function to use
+/// it (see [`Scalar`]).
+pub trait F64Ops<T>:
+    Add<T, Output = T> + Sub<T, Output = T> + Mul<T, Output = T> + Div<T, Output = T>
+{
+}
+
+impl<T, L> F64Ops<T> for L where
+    L: Add<T, Output = T> + Sub<T, Output = T> + Mul<T, Output = T> + Div<T, Output = T>
+{
 }
 
 impl Scalar for f64 {
@@ -166,5 +203,28 @@ impl Scalar for f64 {
     #[inline(always)]
     fn is_finite(&self) -> bool {
         f64::is_finite(*self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Jet;
+
+    fn affine<T: Scalar>(x: T) -> T
+    where
+        f64: F64Ops<T>,
+    {
+        2.0 * x + 1.0 - (3.0 / x) * (1.0 - x)
+    }
+
+    #[test]
+    fn scalar_f64_on_the_left() {
+        let f = affine(2.0);
+        assert!((f - 6.5).abs() < 1e-15);
+        let j = affine(Jet::<1>::variable(2.0, 0));
+        assert!((j.a - f).abs() < 1e-15);
+        // d/dx [2x + 1 − 3/x + 3] = 2 + 3/x².
+        assert!((j.v[0] - (2.0 + 3.0 / 4.0)).abs() < 1e-15);
     }
 }

@@ -21,18 +21,18 @@ impl CostFunctor for Mixed {
     }
 }
 
-/// Rotates a fixed point by a [x, y, z, w] quaternion (VINS storage) and compares with a target.
+/// Transforms a fixed point by a pose stored `[p, q_xyzw]` (the `Se3Manifold` layout) and
+/// compares with a target.
 struct Rotate;
 impl CostFunctor for Rotate {
     const NUM_RESIDUALS: usize = 3;
     const PARAMETER_SIZES: &'static [usize] = &[7];
     fn evaluate<T: Scalar>(&self, p: &[&[T]], r: &mut [T]) -> bool {
-        let q = [p[0][6], p[0][3], p[0][4], p[0][5]];
         let v = [T::from_f64(1.0), T::from_f64(2.0), T::from_f64(-0.5)];
         let mut out = [T::zero(); 3];
-        factorgraph::lie::quaternion_rotate_point(&q, &v, &mut out);
+        factorgraph::lie::pose_transform_point(p[0], &v, &mut out);
         for i in 0..3 {
-            r[i] = out[i] + p[0][i] - [0.3, -0.2, 1.0][i];
+            r[i] = out[i] - [0.3, -0.2, 1.0][i];
         }
         true
     }
@@ -244,7 +244,7 @@ fn typed_errors_for_bad_input() {
     let mut problem = Problem::new();
     let x = problem.add_parameter_block(&[1.0, 2.0]);
     assert!(matches!(
-        problem.add_parameter_block_on(&[1.0, 0.0, 0.0], QuaternionManifold::ceres()),
+        problem.add_parameter_block_on(&[1.0, 0.0, 0.0], QuaternionManifold::ceres_wxyz()),
         Err(ProblemError::ManifoldSizeMismatch {
             manifold: 4,
             block: 3

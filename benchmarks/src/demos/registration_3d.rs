@@ -2,8 +2,7 @@
 //! and translation `t_ts` mapping source points into the target frame,
 //! `x_t = R(q_ts) x_s + t_ts`, from noisy correspondences.
 
-use factorgraph::lie::quaternion_rotate_point;
-use factorgraph::manifold::QuaternionManifold;
+use factorgraph::lie::{angle_between, quaternion_rotate_point};
 use factorgraph::{AutoDiffCostFunction, CostFunctor, Problem, Scalar};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -11,7 +10,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use solvers::{Options, SolveError, Summary};
 
-/// `r = x_t − (R(q) x_s + t)`; blocks: `q` `[w, x, y, z]` (4), `t` (3).
+/// `r = x_t − (R(q) x_s + t)`; blocks: `q` `[x, y, z, w]` (4, the layout of a
+/// `UnitQuaternion` block value), `t` (3).
 #[derive(Debug, Clone, Copy)]
 pub struct PointToPoint {
     /// Source point.
@@ -56,8 +56,8 @@ pub fn solve(n: usize, seed: u64, options: &Options) -> Result<Registration, Sol
     let q_true = UnitQuaternion::from_scaled_axis(Vector3::new(0.3, -0.5, 0.8));
     let t_true = Vector3::new(1.0, -2.0, 0.5);
     let mut problem = Problem::new();
-    let q = problem.add_parameter_block_on(&[1.0, 0.0, 0.0, 0.0], QuaternionManifold::ceres())?;
-    let t = problem.add_parameter_block(&[0.0, 0.0, 0.0]);
+    let q = problem.add_value(&UnitQuaternion::identity())?;
+    let t = problem.add_value(&Vector3::zeros())?;
     for _ in 0..n {
         let s = Vector3::new(
             rng.random_range(-1.0..1.0),
@@ -80,13 +80,11 @@ pub fn solve(n: usize, seed: u64, options: &Options) -> Result<Registration, Sol
         )?;
     }
     let summary = solvers::solve(&mut problem, options)?;
-    let qv = problem.parameter_values(q)?;
-    let q_est =
-        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qv[0], qv[1], qv[2], qv[3]));
-    let tv = problem.parameter_values(t)?;
+    let q_est: UnitQuaternion<f64> = problem.value(q)?;
+    let t_est: Vector3<f64> = problem.value(t)?;
     Ok(Registration {
-        rotation_error: q_est.angle_to(&q_true),
-        translation_error: (Vector3::new(tv[0], tv[1], tv[2]) - t_true).norm(),
+        rotation_error: angle_between(&q_est, &q_true),
+        translation_error: (t_est - t_true).norm(),
         summary,
     })
 }

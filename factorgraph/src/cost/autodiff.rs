@@ -12,11 +12,71 @@ const MAX_STACK_RESIDUALS: usize = 32;
 /// Per-block parameter slices live in a stack array of this length when the block count fits.
 const MAX_STACK_BLOCKS: usize = 16;
 
+/// The compile-time error text of a wrong jet size, built in a `const` context (formatting
+/// macros are not available there).
+struct JetSizeMessage {
+    buffer: [u8; 160],
+    len: usize,
+}
+
+impl JetSizeMessage {
+    const fn new(n: usize, expected: usize) -> Self {
+        let mut m = Self {
+            buffer: [0; 160],
+            len: 0,
+        };
+        m = m.push_str("AutoDiffCostFunction: the jet size N = ");
+        m = m.push_number(n);
+        m = m.push_str(" must equal the sum of the functor's PARAMETER_SIZES = ");
+        m = m.push_number(expected);
+        m.push_str(" (write N = F::NUM_PARAMETERS)")
+    }
+
+    const fn push_str(mut self, s: &str) -> Self {
+        let bytes = s.as_bytes();
+        let mut i = 0;
+        while i < bytes.len() && self.len < self.buffer.len() {
+            self.buffer[self.len] = bytes[i];
+            self.len += 1;
+            i += 1;
+        }
+        self
+    }
+
+    const fn push_number(mut self, mut n: usize) -> Self {
+        let mut digits = [0u8; 20];
+        let mut count = 0;
+        loop {
+            digits[count] = b'0' + (n % 10) as u8;
+            count += 1;
+            n /= 10;
+            if n == 0 {
+                break;
+            }
+        }
+        while count > 0 && self.len < self.buffer.len() {
+            count -= 1;
+            self.buffer[self.len] = digits[count];
+            self.len += 1;
+        }
+        self
+    }
+
+    const fn as_bytes(&self) -> &[u8] {
+        self.buffer.split_at(self.len).0
+    }
+}
+
 /// A [`CostFunction`] whose Jacobians are computed exactly (to rounding) by evaluating a
 /// [`CostFunctor`] with dual numbers.
 ///
 /// `N` is the jet size and must equal the total parameter count, the sum of
-/// `F::PARAMETER_SIZES`; this is checked at compile time by [`AutoDiffCostFunction::new`].
+/// `F::PARAMETER_SIZES`, which the functor also provides as
+/// [`CostFunctor::NUM_PARAMETERS`]: write `AutoDiffCostFunction::<F, { F::NUM_PARAMETERS }>`
+/// for a concrete functor type `F` (stable Rust cannot infer `N` from `F` in generic code). A
+/// wrong `N` is a compile error from [`AutoDiffCostFunction::new`] that states both numbers,
+/// e.g. `AutoDiffCostFunction<ExpResidual, 3>: the jet size N = 3 must equal the sum of
+/// PARAMETER_SIZES = 2`, followed by the line of the call.
 /// Jacobians are with respect to the ambient coordinates ([`CostFunction::tangent_sizes`] is
 /// `None`). When no Jacobian is requested the functor is evaluated with `f64` only.
 ///
@@ -39,6 +99,11 @@ const MAX_STACK_BLOCKS: usize = 16;
 /// }
 ///
 /// let cost = AutoDiffCostFunction::<_, 2>::new(ExpResidual { x: 2.0, y: 3.0 });
+/// // The same without summing the sizes by hand:
+/// let same = AutoDiffCostFunction::<ExpResidual, { ExpResidual::NUM_PARAMETERS }>::new(
+///     ExpResidual { x: 2.0, y: 3.0 },
+/// );
+/// assert_eq!(same.parameter_block_sizes(), &[1, 1]);
 /// let (m, c) = (0.3, 0.1);
 /// let mut r = [0.0];
 /// let mut dm = [0.0];
@@ -53,7 +118,7 @@ const MAX_STACK_BLOCKS: usize = 16;
 ///
 /// A jet size that does not match the parameter sizes does not compile:
 ///
-/// ```compile_fail
+/// ```compile_fail,E0080
 /// # use factorgraph::{AutoDiffCostFunction, CostFunctor, Scalar};
 /// # struct ExpResidual { x: f64, y: f64 }
 /// # impl CostFunctor for ExpResidual {
@@ -72,14 +137,26 @@ pub struct AutoDiffCostFunction<F: CostFunctor, const N: usize> {
 }
 
 impl<F: CostFunctor, const N: usize> AutoDiffCostFunction<F, N> {
-    /// Wraps `functor`; fails to compile unless `N` is the sum of `F::PARAMETER_SIZES`.
+    /// Checked when [`new`](Self::new) is instantiated: the jet size equals the parameter
+    /// count, or compilation stops with a message that states both.
+    const JET_SIZE_CHECK: () = {
+        let expected = super::const_sum(F::PARAMETER_SIZES);
+        if expected != N {
+            let message = JetSizeMessage::new(N, expected);
+            match core::str::from_utf8(message.as_bytes()) {
+                Ok(text) => panic!("{}", text),
+                Err(_) => panic!(
+                    "AutoDiffCostFunction: the jet size N must equal the sum of F::PARAMETER_SIZES"
+                ),
+            }
+        }
+    };
+
+    /// Wraps `functor`; fails to compile unless `N` is the sum of `F::PARAMETER_SIZES`
+    /// ([`CostFunctor::NUM_PARAMETERS`]), with an error that names both numbers.
     pub fn new(functor: F) -> Self {
-        const {
-            assert!(
-                super::const_sum(F::PARAMETER_SIZES) == N,
-                "AutoDiffCostFunction: the jet size N must equal the sum of F::PARAMETER_SIZES"
-            )
-        };
+        #[allow(clippy::let_unit_value)]
+        let () = Self::JET_SIZE_CHECK;
         Self { functor }
     }
 
@@ -236,6 +313,16 @@ impl<F: CostFunctor, const N: usize> CostFunction for AutoDiffCostFunction<F, N>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn autodiff_jet_size_message_states_both_numbers() {
+        let m = JetSizeMessage::new(3, 12);
+        assert_eq!(
+            core::str::from_utf8(m.as_bytes()).unwrap(),
+            "AutoDiffCostFunction: the jet size N = 3 must equal the sum of the functor's \
+             PARAMETER_SIZES = 12 (write N = F::NUM_PARAMETERS)"
+        );
+    }
     use crate::Scalar;
 
     fn assert_close(a: &[f64], b: &[f64], tol: f64) {

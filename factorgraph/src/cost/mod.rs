@@ -15,7 +15,7 @@ pub use autodiff::AutoDiffCostFunction;
 pub use numeric_diff::{DynResidualFn, NumericDiffCostFunction, NumericDiffMethod};
 pub use sized::{AnalyticCostFunction, SizedCostFunction};
 
-use crate::Scalar;
+use crate::{F64Ops, Scalar};
 
 /// Jacobian output buffers, one per parameter block; `None` where the caller does not need it
 /// (a constant block, or a block the solver eliminates differently).
@@ -120,8 +120,18 @@ pub trait CostFunctor: Send + Sync {
     const NUM_RESIDUALS: usize;
     /// Ambient size of each parameter block.
     const PARAMETER_SIZES: &'static [usize];
+    /// The total parameter count, the sum of [`PARAMETER_SIZES`](Self::PARAMETER_SIZES): the jet
+    /// size of an [`AutoDiffCostFunction`], which for a concrete functor type can be written
+    /// `AutoDiffCostFunction::<MyFunctor, { MyFunctor::NUM_PARAMETERS }>` instead of summing by
+    /// hand.
+    const NUM_PARAMETERS: usize = const_sum(Self::PARAMETER_SIZES);
     /// Writes the residuals; returns `false` if they cannot be evaluated here.
-    fn evaluate<T: Scalar>(&self, parameters: &[&[T]], residuals: &mut [T]) -> bool;
+    ///
+    /// An implementation may repeat the `where f64: F64Ops<T>` clause to write `2.0 * x` (see
+    /// [`Scalar`]); it is always satisfied.
+    fn evaluate<T: Scalar>(&self, parameters: &[&[T]], residuals: &mut [T]) -> bool
+    where
+        f64: F64Ops<T>;
 }
 
 /// Sum of a slice in a `const` context (used for compile-time size checks).

@@ -83,6 +83,54 @@ pub(crate) fn log_quaternion(w: f64, v: &Vector3<f64>) -> Vector3<f64> {
     v * factor
 }
 
+/// [`exp_so3`] as a rotation matrix: `Exp(ω) = I + sin θ/θ·[ω]× + (1 − cos θ)/θ²·[ω]×²`.
+pub fn exp_so3_matrix(omega: &Vector3<f64>) -> Matrix3<f64> {
+    exp_so3(omega).to_rotation_matrix().into_inner()
+}
+
+/// The logarithm of a rotation **matrix**: the rotation vector `ω`, `|ω| ≤ π`, with
+/// `Exp(ω) = R`.
+///
+/// Robust for slightly non-orthonormal input and for angles near 0 and π:
+/// `θ = atan2(|w|, (tr R − 1)/2)` with `w = vee(R − Rᵀ)/2 = sin θ·a`; near π the axis is read
+/// from `(R + Rᵀ)/2 − cos θ·I = (1 − cos θ)·a aᵀ`.
+pub fn log_so3_matrix(r: &Matrix3<f64>) -> Vector3<f64> {
+    let w = vee(r);
+    let cos = (0.5 * (r.trace() - 1.0)).clamp(-1.0, 1.0);
+    let sin = w.norm();
+    let theta = sin.atan2(cos);
+    if theta < 1e-8 {
+        return w;
+    }
+    if std::f64::consts::PI - theta > 1e-6 {
+        return w * (theta / sin);
+    }
+    let b = 0.5 * (r + r.transpose()) - Matrix3::identity() * cos;
+    let k = b.diagonal().imax();
+    let col = b.column(k).into_owned();
+    let norm = col.norm();
+    if norm <= 0.0 {
+        return w;
+    }
+    let mut axis = col / norm;
+    if axis.dot(&w) < 0.0 {
+        axis = -axis;
+    }
+    axis * theta
+}
+
+/// The rotation angle `θ ∈ [0, π]` of a rotation matrix, `|log_so3_matrix(R)|` (accurate for
+/// small angles, unlike `acos((tr R − 1)/2)`).
+pub fn rotation_angle(r: &Matrix3<f64>) -> f64 {
+    log_so3_matrix(r).norm()
+}
+
+/// The angle `θ ∈ [0, π]` of `a⁻¹ b`, accurate for small angles (nalgebra's `angle_to` takes
+/// an `acos` and loses half the digits near 0).
+pub fn angle_between(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
+    log_so3(&(a.inverse() * b)).norm()
+}
+
 fn first_nonzero_is_negative(v: &Vector3<f64>) -> bool {
     v.iter().find(|c| **c != 0.0).is_some_and(|c| *c < 0.0)
 }
@@ -235,6 +283,23 @@ mod tests {
         let w = log_quaternion(q.w, &q.vector().into_owned());
         assert!((w - Vector3::new(0.1, -0.2, 0.3)).norm() < 1e-14);
         assert_eq!(log_quaternion(0.0, &Vector3::zeros()), Vector3::zeros());
+    }
+
+    #[test]
+    fn lie_log_of_rotation_matrix() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        for &angle in &[0.0, 1e-10, 1e-6, 0.3, 2.0, PI - 1e-4, PI - 1e-9] {
+            for _ in 0..5 {
+                let w = random_unit(&mut rng) * angle;
+                let r = exp_so3_matrix(&w);
+                assert!((log_so3_matrix(&r) - w).norm() < 1e-9, "{w:?}");
+                assert!((rotation_angle(&r) - angle).abs() < 1e-9);
+                let q = exp_so3(&w);
+                assert!((angle_between(&UnitQuaternion::identity(), &q) - angle).abs() < 1e-9);
+            }
+        }
+        // Slightly non-orthonormal input close to the identity must not give NaN.
+        assert!(rotation_angle(&(Matrix3::identity() * (1.0 + 1e-15))).is_finite());
     }
 
     #[test]

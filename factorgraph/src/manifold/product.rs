@@ -161,7 +161,7 @@ mod tests {
             .with(subset)
             .with(Se2Manifold::group())
             .with(Se3Manifold::group())
-            .with(QuaternionManifold::ceres());
+            .with(QuaternionManifold::ceres_wxyz());
         assert_eq!(mixed.ambient_size(), 3 + 3 + 3 + 7 + 4);
         assert_eq!(mixed.tangent_size(), 2 + 2 + 3 + 6 + 3);
         assert_eq!(mixed.parts().len(), 5);

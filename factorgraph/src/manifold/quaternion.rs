@@ -1,9 +1,9 @@
 //! Unit quaternions (rotations) with a rotation-vector tangent space.
 
-use nalgebra::Vector3;
+use nalgebra::{Quaternion, Vector3};
 
 use super::Manifold;
-use crate::lie::{exp_so3, log_quaternion, quaternion_product};
+use crate::lie::{exp_so3, log_quaternion};
 
 /// How the four numbers of a quaternion are stored.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -87,9 +87,10 @@ pub struct QuaternionManifold {
 }
 
 impl Default for QuaternionManifold {
-    /// [`QuaternionManifold::ceres`].
+    /// [`QuaternionManifold::vins`]: `[x, y, z, w]` storage, the order of every quaternion in
+    /// this crate ([`Se3Manifold`](super::Se3Manifold), the [`lie`](crate::lie) helpers).
     fn default() -> Self {
-        Self::ceres()
+        Self::vins()
     }
 }
 
@@ -102,10 +103,21 @@ impl QuaternionManifold {
         }
     }
 
-    /// `[w, x, y, z]` storage, left perturbation (the layout of Ceres' `QuaternionManifold`;
-    /// tangent scale differs, see the type docs).
-    pub const fn ceres() -> Self {
+    /// **`[w, x, y, z]` storage**, left perturbation: the layout of Ceres' `QuaternionManifold`
+    /// (tangent scale differs, see the type docs). This is the only layout in the crate with
+    /// `w` first; the [`lie`](crate::lie) helpers read `[x, y, z, w]`, so a block on this
+    /// manifold must be reordered before it is passed to them.
+    pub const fn ceres_wxyz() -> Self {
         Self::new(QuaternionOrder::Wxyz, Perturbation::Left)
+    }
+
+    /// The former name of [`QuaternionManifold::ceres_wxyz`].
+    #[deprecated(
+        note = "stores [w, x, y, z] unlike the rest of the crate: use `ceres_wxyz()` \
+                         (or `vins()` / `eigen()` for [x, y, z, w])"
+    )]
+    pub const fn ceres() -> Self {
+        Self::ceres_wxyz()
     }
 
     /// `[x, y, z, w]` storage, left perturbation (the layout of Ceres'
@@ -180,15 +192,14 @@ impl Manifold for QuaternionManifold {
         if x.len() < 4 || delta.len() < 3 || x_plus_delta.len() < 4 {
             return false;
         }
-        let q = self.order.read(x);
-        let d = exp_so3(&Vector3::new(delta[0], delta[1], delta[2]));
-        let d = [d.w, d.i, d.j, d.k];
-        let mut r = [0.0; 4];
-        match self.perturbation {
-            Perturbation::Left => quaternion_product(&d, &q, &mut r),
-            Perturbation::Right => quaternion_product(&q, &d, &mut r),
-        }
-        match normalized(r) {
+        let [w, i, j, k] = self.order.read(x);
+        let q = Quaternion::new(w, i, j, k);
+        let d = exp_so3(&Vector3::new(delta[0], delta[1], delta[2])).into_inner();
+        let r = match self.perturbation {
+            Perturbation::Left => d * q,
+            Perturbation::Right => q * d,
+        };
+        match normalized([r.w, r.i, r.j, r.k]) {
             Some(r) => {
                 self.order.write(&r, x_plus_delta);
                 true
@@ -219,13 +230,13 @@ impl Manifold for QuaternionManifold {
         let (Some(qx), Some(qy)) = (self.read_normalized(x), self.read_normalized(y)) else {
             return false;
         };
-        let conj = [qx[0], -qx[1], -qx[2], -qx[3]];
-        let mut r = [0.0; 4];
-        match self.perturbation {
-            Perturbation::Left => quaternion_product(&qy, &conj, &mut r),
-            Perturbation::Right => quaternion_product(&conj, &qy, &mut r),
-        }
-        let d = log_quaternion(r[0], &Vector3::new(r[1], r[2], r[3]));
+        let conj = Quaternion::new(qx[0], -qx[1], -qx[2], -qx[3]);
+        let qy = Quaternion::new(qy[0], qy[1], qy[2], qy[3]);
+        let r = match self.perturbation {
+            Perturbation::Left => qy * conj,
+            Perturbation::Right => conj * qy,
+        };
+        let d = log_quaternion(r.w, &Vector3::new(r.i, r.j, r.k));
         y_minus_x[..3].copy_from_slice(d.as_slice());
         true
     }
@@ -358,8 +369,8 @@ mod tests {
         for (o, v) in out.iter().zip([e.x, e.y, e.z, e.w]) {
             assert!((o - v).abs() < 1e-15);
         }
-        let m = QuaternionManifold::ceres();
-        assert_eq!(m, QuaternionManifold::default());
+        assert_eq!(QuaternionManifold::vins(), QuaternionManifold::default());
+        let m = QuaternionManifold::ceres_wxyz();
         assert!(m.plus(&[c.w, c.x, c.y, c.z], &[0.0, 0.0, 0.3], &mut out));
         for (o, v) in out.iter().zip([e.w, e.x, e.y, e.z]) {
             assert!((o - v).abs() < 1e-15);
@@ -397,7 +408,7 @@ mod tests {
     #[test]
     fn manifold_quaternion_tangent_is_half_of_ceres_angle() {
         // A step of |δ| rotates by |δ| (Ceres' QuaternionManifold would rotate by 2|δ|).
-        let m = QuaternionManifold::ceres();
+        let m = QuaternionManifold::ceres_wxyz();
         let mut out = [0.0; 4];
         assert!(m.plus(&[1.0, 0.0, 0.0, 0.0], &[0.3, 0.0, 0.0], &mut out));
         let q = UnitQuaternion::from_quaternion(Quaternion::new(out[0], out[1], out[2], out[3]));

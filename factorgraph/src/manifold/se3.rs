@@ -1,10 +1,11 @@
 //! Rigid poses in 3-D stored as translation + quaternion.
 
-use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Matrix3, Vector6};
 
 use super::quaternion::QuaternionManifold;
 use super::Manifold;
 use crate::lie::Se3;
+use crate::value::BlockValue;
 
 /// The retraction used by [`Se3Manifold`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -20,6 +21,7 @@ pub enum Se3Retraction {
 }
 
 /// A rigid pose `T_wb` (body to world) stored `[p_x, p_y, p_z, q_x, q_y, q_z, q_w]`
+/// (read and written as an [`Se3`] through [`BlockValue`])
 /// (translation, then an `[x, y, z, w]` unit quaternion: the VINS-Mono / g2o layout), with
 /// tangent `[δp, δθ]` (6; `δθ` a rotation vector in radians, `Exp` the proper exponential map as
 /// in [`QuaternionManifold`]).
@@ -61,31 +63,13 @@ impl Se3Manifold {
     }
 }
 
-/// Reads `[p, q_xyzw]` as an [`Se3`] with a normalised rotation.
+/// Reads `[p, q_xyzw]` (the first 7 values) as an [`Se3`] with a normalised rotation.
 fn read_pose(x: &[f64]) -> Option<Se3> {
-    let q = Quaternion::new(x[6], x[3], x[4], x[5]);
-    let n = q.norm();
-    if !(n > 0.0 && n.is_finite()) {
-        return None;
-    }
-    let t = Vector3::new(x[0], x[1], x[2]);
-    if !t.iter().all(|c| c.is_finite()) {
-        return None;
-    }
-    Some(Se3::new(UnitQuaternion::new_unchecked(q / n), t))
+    x.get(..7).and_then(|x| Se3::read(x).ok())
 }
 
 fn write_pose(t: &Se3, out: &mut [f64]) {
-    let q = t.rotation.quaternion().normalize();
-    out[..3].copy_from_slice(t.translation.as_slice());
-    out[3] = q.i;
-    out[4] = q.j;
-    out[5] = q.k;
-    out[6] = q.w;
-}
-
-fn rotation_matrix(t: &Se3) -> Matrix3<f64> {
-    t.rotation.to_rotation_matrix().into_inner()
+    out[..7].copy_from_slice(&t.to_storage());
 }
 
 const QUAT: QuaternionManifold = QuaternionManifold::vins();
@@ -135,7 +119,7 @@ impl Manifold for Se3Manifold {
         let top = match self.retraction {
             Se3Retraction::Decoupled => Matrix3::identity(),
             Se3Retraction::Group => match read_pose(x) {
-                Some(t) => rotation_matrix(&t),
+                Some(t) => t.rotation_matrix(),
                 None => return false,
             },
         };
@@ -188,7 +172,7 @@ impl Manifold for Se3Manifold {
         let top = match self.retraction {
             Se3Retraction::Decoupled => Matrix3::identity(),
             Se3Retraction::Group => match read_pose(x) {
-                Some(t) => rotation_matrix(&t).transpose(),
+                Some(t) => t.rotation_matrix().transpose(),
                 None => return false,
             },
         };

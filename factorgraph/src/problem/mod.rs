@@ -3,6 +3,7 @@
 mod ids;
 mod parameter_block;
 mod residual_block;
+mod typed;
 
 use std::sync::Arc;
 

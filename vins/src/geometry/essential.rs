@@ -358,7 +358,7 @@ impl CostFunctor for SampsonCost {
             return false;
         }
         let mut r = [T::zero(); 9];
-        quaternion_to_rotation_matrix(&[q[3], q[0], q[1], q[2]], &mut r);
+        quaternion_to_rotation_matrix(q, &mut r);
         // E = [t]ₓ R: row i of E is (t × column j of R)_i, written out.
         let mut e = [T::zero(); 9];
         for c in 0..3 {
