@@ -105,9 +105,15 @@ impl Se2 {
         Se2::new(t.x, t.y, -self.angle)
     }
 
-    /// Transforms a point: `R(θ) p + t`.
-    pub fn act(&self, p: &Vector2<f64>) -> Vector2<f64> {
+    /// Transforms a point: `p_a = R(θ) p_b + t`.
+    pub fn transform_point(&self, p: &Vector2<f64>) -> Vector2<f64> {
         self.rotation_matrix() * p + self.translation
+    }
+
+    /// The inverse transform of a point, `p_b = R(θ)ᵀ (p_a − t)` (for a robot pose `T_wb`: a
+    /// world landmark's position relative to the robot, in its body frame).
+    pub fn inverse_transform_point(&self, p: &Vector2<f64>) -> Vector2<f64> {
+        self.rotation_matrix().transpose() * (p - self.translation)
     }
 
     /// The exponential map `[ρ, φ] ↦ (V(φ) ρ, φ)`.
@@ -189,7 +195,11 @@ mod tests {
         let a = Se2::new(1.0, 2.0, 0.5);
         let b = Se2::new(-0.5, 0.3, 3.0);
         let p = Vector2::new(0.3, -1.0);
-        assert!(((a * b).act(&p) - a.act(&b.act(&p))).norm() < 1e-12);
+        assert!(
+            ((a * b).transform_point(&p) - a.transform_point(&b.transform_point(&p))).norm()
+                < 1e-12
+        );
+        assert!((a.inverse_transform_point(&a.transform_point(&p)) - p).norm() < 1e-12);
         let id = a.compose(&a.inverse());
         assert!(id.angle.abs() < 1e-12 && id.translation.norm() < 1e-12);
         assert!((a * b).angle > -PI && (a * b).angle <= PI);

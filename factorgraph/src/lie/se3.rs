@@ -63,8 +63,8 @@ impl Se3 {
 
     /// `(R, t)` from a rotation **matrix** `R` (orthonormal, determinant +1; the quaternion is
     /// extracted with Shepperd's method and normalised, so rounding in `R` is harmless).
-    pub fn from_matrix_parts(rotation: &Matrix3<f64>, translation: Vector3<f64>) -> Self {
-        let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*rotation));
+    pub fn from_matrix_parts(rotation: Matrix3<f64>, translation: Vector3<f64>) -> Self {
+        let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rotation));
         Self::new(UnitQuaternion::new_normalize(q.into_inner()), translation)
     }
 
@@ -217,7 +217,7 @@ mod tests {
     fn lie_se3_conveniences() {
         let mut rng = ChaCha8Rng::seed_from_u64(23);
         let t = Se3::exp(&random_xi(&mut rng, 1.0));
-        let back = Se3::from_matrix_parts(&t.rotation_matrix(), t.translation);
+        let back = Se3::from_matrix_parts(t.rotation_matrix(), t.translation);
         assert!(t.rotation_angle_to(&back) < 1e-15);
         assert!((back.rotation.norm() - 1.0).abs() < 1e-15);
         assert_eq!(Se3::from_isometry(&t.to_isometry()), t);

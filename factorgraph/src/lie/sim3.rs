@@ -45,7 +45,7 @@ impl Sim3 {
     /// From a rotation **matrix** (orthonormal, determinant +1), a translation and a scale (as
     /// Umeyama's method produces them).
     pub fn from_matrix_parts(
-        rotation: &Matrix3<f64>,
+        rotation: Matrix3<f64>,
         translation: Vector3<f64>,
         scale: f64,
     ) -> Self {
@@ -146,7 +146,7 @@ mod tests {
         let id = a * a.inverse();
         assert!(id.rotation.angle() < 1e-12 && id.translation.norm() < 1e-12);
         assert!((id.scale - 1.0).abs() < 1e-15);
-        let m = Sim3::from_matrix_parts(&a.rotation_matrix(), a.translation, a.scale);
+        let m = Sim3::from_matrix_parts(a.rotation_matrix(), a.translation, a.scale);
         assert!((m.transform_point(&p) - a.transform_point(&p)).norm() < 1e-12);
         assert_eq!(a.rigid().translation, a.translation);
         assert_eq!(Sim3::from_se3(&a.rigid()).scale, 1.0);

@@ -27,8 +27,9 @@ use super::error::{GeometryError, Result};
 use super::kabsch::kabsch;
 use super::linalg::{lstsq, sym_eigen_ascending};
 use super::p3p::p3p;
-use super::pose::{is_finite3, Pose};
+use super::pose::is_finite3;
 use super::pose_refinement::{refine_pose, reprojection_error, PoseRefinement, RefineOptions};
+use factorgraph::lie::Se3;
 use nalgebra::{DMatrix, DVector, Matrix3, SymmetricEigen, Vector3};
 
 /// Control-point pairs used by the distance constraints.
@@ -86,7 +87,7 @@ fn sub_columns(l: &DMatrix<f64>, cols: &[usize]) -> DMatrix<f64> {
 ///
 /// Errors: fewer than 4 points, length mismatch, invalid input, coplanar or collinear world
 /// points ([`GeometryError::Degenerate`]), numerical failure.
-pub fn epnp(points_w: &[Vector3<f64>], observations: &[Vector3<f64>]) -> Result<Pose> {
+pub fn epnp(points_w: &[Vector3<f64>], observations: &[Vector3<f64>]) -> Result<Se3> {
     if points_w.len() != observations.len() {
         return Err(GeometryError::LengthMismatch {
             left: points_w.len(),
@@ -215,7 +216,7 @@ pub fn epnp(points_w: &[Vector3<f64>], observations: &[Vector3<f64>]) -> Result<
             initial_betas.push([b0, b1, b5[3] / b0, 0.0]);
         }
     }
-    let mean_error = |pose: &Pose| -> f64 {
+    let mean_error = |pose: &Se3| -> f64 {
         points_w
             .iter()
             .zip(observations)
@@ -223,8 +224,8 @@ pub fn epnp(points_w: &[Vector3<f64>], observations: &[Vector3<f64>]) -> Result<
             .sum::<f64>()
             / n as f64
     };
-    let mut best: Option<(f64, Pose)> = None;
-    let mut consider = |pose: Pose| {
+    let mut best: Option<(f64, Se3)> = None;
+    let mut consider = |pose: Se3| {
         let err = mean_error(&pose);
         if err.is_finite() && best.as_ref().is_none_or(|b| err < b.0) {
             best = Some((err, pose));
@@ -262,7 +263,7 @@ pub fn epnp(points_w: &[Vector3<f64>], observations: &[Vector3<f64>]) -> Result<
         let Ok(sim) = kabsch(points_w, &pcs) else {
             continue;
         };
-        consider(sim.to_pose());
+        consider(sim.rigid());
     }
     best.map(|b| b.1).ok_or(GeometryError::NoSolution)
 }
@@ -281,12 +282,12 @@ pub fn epnp_refined(
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
-    use super::super::pose::rotation_angle;
     use super::super::test_util::{observe, random_camera, rng, scene_points};
     use super::*;
+    use factorgraph::lie::rotation_angle;
 
-    fn err(a: &Pose, b: &Pose) -> f64 {
-        rotation_angle(&(a.rotation.transpose() * b.rotation))
+    fn err(a: &Se3, b: &Se3) -> f64 {
+        rotation_angle(&(a.rotation_matrix().transpose() * b.rotation_matrix()))
             + (a.translation - b.translation).norm()
     }
 

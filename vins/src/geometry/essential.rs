@@ -25,12 +25,13 @@
 use super::error::{GeometryError, Result};
 use super::least_squares::{self, Tolerances};
 use super::linalg::{right_singular, svd3};
-use super::pose::{is_finite3, skew, Pose};
+use super::pose::is_finite3;
 use super::triangulation::{depth_along_ray, triangulate_dlt};
-use factorgraph::lie::quaternion_to_rotation_matrix;
+use factorgraph::lie::{hat, quaternion_to_rotation_matrix, Se3};
 use factorgraph::manifold::{QuaternionManifold, SphereManifold};
+use factorgraph::value::BlockValue;
 use factorgraph::{AutoDiffCostFunction, CostFunctor, Problem, Scalar};
-use nalgebra::{DMatrix, Matrix3, Vector2, Vector3};
+use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector2, Vector3};
 
 /// Relative singular-value threshold for the rank tests of the linear solvers.
 pub(crate) const RANK_TOL: f64 = 1e-10;
@@ -102,8 +103,8 @@ pub(crate) fn hartley_normalization(p: &[Vector2<f64>]) -> Result<Matrix3<f64>> 
 }
 
 /// Essential matrix of a relative pose `T_21`: `E = [t]ₓ R`.
-pub fn essential_from_pose(t_21: &Pose) -> Matrix3<f64> {
-    skew(&t_21.translation) * t_21.rotation
+pub fn essential_from_pose(t_21: &Se3) -> Matrix3<f64> {
+    hat(&t_21.translation) * t_21.rotation_matrix()
 }
 
 /// Closest essential matrix in Frobenius norm: with `M = U diag(σ₁, σ₂, σ₃) Vᵀ`, returns
@@ -159,7 +160,7 @@ pub fn essential_8point(x1: &[Vector3<f64>], x2: &[Vector3<f64>]) -> Result<Matr
 /// The four relative poses `T_21` compatible with `E` (`|t| = 1`):
 /// `E = U diag(1,1,0) Vᵀ` (with `det U = det V = +1`), `W = [[0,−1,0],[1,0,0],[0,0,1]]`,
 /// `R ∈ {U W Vᵀ, U Wᵀ Vᵀ}`, `t = ±u₃`. Order: `(R₁, +t), (R₁, −t), (R₂, +t), (R₂, −t)`.
-pub fn decompose_essential(e: &Matrix3<f64>) -> Result<[Pose; 4]> {
+pub fn decompose_essential(e: &Matrix3<f64>) -> Result<[Se3; 4]> {
     let (mut u, s, mut v) = svd3(e)?;
     if s[0] <= 0.0 || s[1] <= 1e-6 * s[0] {
         return Err(GeometryError::Degenerate("essential matrix of rank < 2"));
@@ -175,10 +176,10 @@ pub fn decompose_essential(e: &Matrix3<f64>) -> Result<[Pose; 4]> {
     let r2 = u * w.transpose() * v.transpose();
     let t: Vector3<f64> = u.column(2).into_owned();
     Ok([
-        Pose::new(r1, t),
-        Pose::new(r1, -t),
-        Pose::new(r2, t),
-        Pose::new(r2, -t),
+        Se3::from_matrix_parts(r1, t),
+        Se3::from_matrix_parts(r1, -t),
+        Se3::from_matrix_parts(r2, t),
+        Se3::from_matrix_parts(r2, -t),
     ])
 }
 
@@ -207,7 +208,7 @@ impl Default for CheiralityOptions {
 #[derive(Debug, Clone, PartialEq)]
 pub struct RelativePose {
     /// `T_21` with `|t| = 1`.
-    pub pose: Pose,
+    pub pose: Se3,
     /// Number of correspondences triangulated in front of both cameras.
     pub num_in_front: usize,
     /// Per-correspondence flag: triangulated with positive depth in both views.
@@ -220,12 +221,12 @@ pub struct RelativePose {
 
 /// Counts the correspondences in front of both cameras for one candidate `T_21`.
 fn cheirality(
-    cand: &Pose,
+    cand: &Se3,
     x1: &[Vector3<f64>],
     x2: &[Vector3<f64>],
     max_depth: f64,
 ) -> (usize, Vec<bool>, Vec<Option<Vector3<f64>>>) {
-    let poses = [Pose::identity(), *cand];
+    let poses = [Se3::identity(), *cand];
     let mut flags = Vec::with_capacity(x1.len());
     let mut points = Vec::with_capacity(x1.len());
     for (p, q) in x1.iter().zip(x2) {
@@ -259,7 +260,7 @@ pub fn recover_pose(
 ) -> Result<RelativePose> {
     check_pairs(x1, x2, 1)?;
     let candidates = decompose_essential(e)?;
-    type Candidate = (Pose, usize, Vec<bool>, Vec<Option<Vector3<f64>>>);
+    type Candidate = (Se3, usize, Vec<bool>, Vec<Option<Vector3<f64>>>);
     let mut best: Option<Candidate> = None;
     for cand in candidates.iter() {
         let (count, flags, points) = cheirality(cand, x1, x2, options.max_depth);
@@ -273,7 +274,7 @@ pub fn recover_pose(
         .zip(x2)
         .map(|(p, q)| {
             let a = p.normalize();
-            let b = pose.rotation.transpose() * q.normalize();
+            let b = pose.rotation.inverse_transform_vector(&q.normalize());
             a.cross(&b).norm().atan2(a.dot(&b)).to_degrees()
         })
         .collect();
@@ -394,26 +395,23 @@ impl CostFunctor for SampsonCost {
 /// ([`GeometryError::InvalidInput`]), a Sampson residual that cannot be evaluated at `initial`
 /// or a solver failure ([`GeometryError::Numerical`]).
 pub fn refine_relative_pose(
-    initial: &Pose,
+    initial: &Se3,
     x1: &[Vector3<f64>],
     x2: &[Vector3<f64>],
     max_iterations: usize,
-) -> Result<Pose> {
+) -> Result<Se3> {
     check_pairs(x1, x2, 5)?;
     if !(initial.translation.norm() > 0.0 && is_finite3(&initial.translation)) {
         return Err(GeometryError::InvalidInput(
             "relative pose needs a non-zero translation",
         ));
     }
-    if !initial.rotation.iter().all(|v| v.is_finite()) {
+    if !initial.is_finite() {
         return Err(GeometryError::InvalidInput("non-finite rotation"));
     }
     let mut problem = Problem::new();
     let rotation = problem
-        .add_parameter_block_on(
-            &least_squares::quaternion_xyzw(&initial.rotation),
-            QuaternionManifold::vins(),
-        )
+        .add_parameter_block_on(&initial.rotation.to_storage(), QuaternionManifold::vins())
         .map_err(|_| GeometryError::Numerical("rotation block"))?;
     let direction = problem
         .add_parameter_block_on(
@@ -442,13 +440,13 @@ pub fn refine_relative_pose(
     let r = problem
         .parameter_values(rotation)
         .ok()
-        .and_then(least_squares::rotation_from_xyzw);
+        .and_then(|x| UnitQuaternion::read(x).ok());
     let t = match problem.parameter_values(direction) {
         Ok(&[x, y, z]) => Some(Vector3::new(x, y, z)),
         _ => None,
     };
     match (r, t) {
-        (Some(r), Some(t)) if t.norm() > 0.0 => Ok(Pose::new(r, t.normalize())),
+        (Some(r), Some(t)) if t.norm() > 0.0 => Ok(Se3::new(r, t.normalize())),
         _ => Err(GeometryError::Numerical(
             "refined relative pose not readable",
         )),
@@ -469,9 +467,9 @@ pub fn matrix_distance_up_to_scale(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 pub(crate) mod tests {
-    use super::super::pose::rotation_angle;
     use super::super::test_util::{observe, random_rotation, rng, scene_points};
     use super::*;
+    use factorgraph::lie::rotation_angle;
     use rand_chacha::ChaCha8Rng;
 
     /// Two-view scene: `T_21` and correspondences with noise `sigma` (normalised units).
@@ -480,7 +478,7 @@ pub(crate) mod tests {
         n: usize,
         sigma: f64,
         baseline: f64,
-    ) -> (Pose, Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+    ) -> (Se3, Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
         let rot = random_rotation(r, 0.3);
         let c2 = super::super::test_util::uniform3(
             r,
@@ -489,18 +487,18 @@ pub(crate) mod tests {
         )
         .normalize()
             * baseline;
-        let t21 = Pose::new(rot, -(rot * c2));
+        let t21 = Se3::from_matrix_parts(rot, -(rot * c2));
         let pts = scene_points(r, n);
         let x1 = pts
             .iter()
-            .map(|p| observe(r, &Pose::identity(), p, sigma))
+            .map(|p| observe(r, &Se3::identity(), p, sigma))
             .collect();
         let x2 = pts.iter().map(|p| observe(r, &t21, p, sigma)).collect();
         (t21, x1, x2)
     }
 
-    pub(crate) fn pose_errors(est: &Pose, truth: &Pose) -> (f64, f64) {
-        let rot = rotation_angle(&(est.rotation.transpose() * truth.rotation));
+    pub(crate) fn pose_errors(est: &Se3, truth: &Se3) -> (f64, f64) {
+        let rot = rotation_angle(&(est.rotation_matrix().transpose() * truth.rotation_matrix()));
         let t = est.translation.normalize() - truth.translation.normalize();
         (rot, t.norm())
     }
@@ -595,7 +593,7 @@ pub(crate) mod tests {
             .collect();
         assert_eq!(counts.iter().filter(|c| **c == 30).count(), 1, "{counts:?}");
         for c in cands.iter() {
-            assert!((c.rotation.determinant() - 1.0).abs() < 1e-12);
+            assert!((c.rotation_matrix().determinant() - 1.0).abs() < 1e-12);
             assert!((c.translation.norm() - 1.0).abs() < 1e-12);
             assert!(
                 matrix_distance_up_to_scale(&essential_from_pose(c), &essential_from_pose(&t21))
@@ -622,7 +620,7 @@ pub(crate) mod tests {
         ));
         // Planar scene: the linear 8-point system is rank deficient too.
         let rot = random_rotation(&mut r, 0.2);
-        let t21 = Pose::new(rot, Vector3::new(0.5, 0.1, 0.05));
+        let t21 = Se3::from_matrix_parts(rot, Vector3::new(0.5, 0.1, 0.05));
         let plane: Vec<_> = scene_points(&mut r, 20)
             .iter()
             .map(|p| Vector3::new(p.x, p.y, 5.0 + 0.2 * p.x))
@@ -655,7 +653,7 @@ pub(crate) mod tests {
         ];
         for _ in 0..10 {
             let (t21, x1, x2) = two_view(&mut r, 3, 0.01, 1.0);
-            let q = least_squares::quaternion_xyzw(&t21.rotation);
+            let q = t21.rotation.to_storage();
             let t = t21.translation.normalize();
             for (a, b) in x1.iter().zip(&x2) {
                 let functor = SampsonCost {
@@ -681,7 +679,7 @@ pub(crate) mod tests {
         assert!(!cost.evaluate(&[&[0.0, 0.0, 0.0, 1.0], &[0.0; 3]], &mut [0.0], None));
         let (_, x1, x2) = two_view(&mut r, 10, 0.0, 1.0);
         assert!(matches!(
-            refine_relative_pose(&Pose::identity(), &x1, &x2, 5),
+            refine_relative_pose(&Se3::identity(), &x1, &x2, 5),
             Err(GeometryError::InvalidInput(_))
         ));
     }

@@ -402,9 +402,9 @@ impl RansacModel for EssentialEstimator {
 mod tests {
     use super::super::essential::matrix_distance_up_to_scale;
     use super::super::essential::tests::{pose_errors, two_view};
-    use super::super::pose::Pose;
     use super::super::test_util::{observe, random_rotation, rng, scene_points};
     use super::*;
+    use factorgraph::lie::Se3;
 
     #[test]
     fn five_point_true_solution_among_candidates_noise_free() {
@@ -435,7 +435,7 @@ mod tests {
     fn five_point_planar_scene_and_overdetermined() {
         let mut r = rng(52);
         let rot = random_rotation(&mut r, 0.2);
-        let t21 = Pose::new(rot, Vector3::new(0.5, 0.1, 0.05));
+        let t21 = Se3::from_matrix_parts(rot, Vector3::new(0.5, 0.1, 0.05));
         let plane: Vec<_> = scene_points(&mut r, 5)
             .iter()
             .map(|p| Vector3::new(p.x, p.y, 5.0 + 0.2 * p.x))

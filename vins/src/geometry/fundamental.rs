@@ -125,21 +125,21 @@ impl RansacModel for FundamentalEstimator {
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 pub(crate) mod tests {
     use super::super::essential::{essential_from_pose, matrix_distance_up_to_scale};
-    use super::super::pose::Pose;
     use super::super::test_util::{gauss, random_rotation, rng, scene_points, uniform3};
     use super::*;
+    use factorgraph::lie::Se3;
     use rand_chacha::ChaCha8Rng;
 
     pub(crate) fn k() -> Matrix3<f64> {
         Matrix3::new(500.0, 0.0, 320.0, 0.0, 520.0, 240.0, 0.0, 0.0, 1.0)
     }
 
-    pub(crate) fn pixel(k: &Matrix3<f64>, pose: &Pose, p: &Vector3<f64>) -> Vector2<f64> {
+    pub(crate) fn pixel(k: &Matrix3<f64>, pose: &Se3, p: &Vector3<f64>) -> Vector2<f64> {
         let x = k * pose.transform_point(p);
         Vector2::new(x.x / x.z, x.y / x.z)
     }
 
-    type Scene = (Matrix3<f64>, Pose, Vec<Vector2<f64>>, Vec<Vector2<f64>>);
+    type Scene = (Matrix3<f64>, Se3, Vec<Vector2<f64>>, Vec<Vector2<f64>>);
 
     /// Two-view pixel scene: returns `(F_true, T_21, p1, p2)` with pixel noise σ.
     pub(crate) fn pixel_scene(r: &mut ChaCha8Rng, pts: &[Vector3<f64>], sigma: f64) -> Scene {
@@ -150,13 +150,13 @@ pub(crate) mod tests {
             Vector3::new(1.0, 1.0, 0.5),
         )
         .normalize();
-        let t21 = Pose::new(rot, -(rot * c2));
+        let t21 = Se3::from_matrix_parts(rot, -(rot * c2));
         let kinv = k().try_inverse().unwrap();
         let f = kinv.transpose() * essential_from_pose(&t21) * kinv;
         let noise = |r: &mut ChaCha8Rng| Vector2::new(sigma * gauss(r), sigma * gauss(r));
         let p1 = pts
             .iter()
-            .map(|p| pixel(&k(), &Pose::identity(), p) + noise(r))
+            .map(|p| pixel(&k(), &Se3::identity(), p) + noise(r))
             .collect();
         let p2 = pts
             .iter()
@@ -196,7 +196,7 @@ pub(crate) mod tests {
                 let test_pts = scene_points(&mut r, 50);
                 let mut e = 0.0;
                 for p in &test_pts {
-                    let (a, b) = (pixel(&k(), &Pose::identity(), p), pixel(&k(), &t21, p));
+                    let (a, b) = (pixel(&k(), &Se3::identity(), p), pixel(&k(), &t21, p));
                     e += sampson_distance_fundamental(&f, &a, &b).powi(2);
                 }
                 acc += (e / test_pts.len() as f64).sqrt();

@@ -15,7 +15,8 @@
 use super::error::{GeometryError, Result};
 use super::kabsch::kabsch;
 use super::kdtree::KdTree3;
-use super::pose::{is_finite3, Pose};
+use super::pose::is_finite3;
+use factorgraph::lie::Se3;
 use nalgebra::Vector3;
 
 /// Options of [`icp_point_to_point`].
@@ -49,7 +50,7 @@ impl Default for IcpOptions {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IcpResult {
     /// Estimated `T_target_source`: `target ≈ R source + t`.
-    pub transform: Pose,
+    pub transform: Se3,
     /// Number of iterations performed.
     pub iterations: usize,
     /// RMS distance of the last correspondence set under the final transform.
@@ -66,7 +67,7 @@ pub struct IcpResult {
 pub fn icp_point_to_point(
     source: &[Vector3<f64>],
     target: &[Vector3<f64>],
-    initial: &Pose,
+    initial: &Se3,
     options: &IcpOptions,
 ) -> Result<IcpResult> {
     if source.len() < 3 || target.len() < 3 {
@@ -113,7 +114,7 @@ pub fn icp_point_to_point(
             });
         }
         let sim = kabsch(&src_pairs, &dst_pairs)?;
-        transform = sim.to_pose();
+        transform = sim.rigid();
         let rms = sim.rms(&src_pairs, &dst_pairs);
         result = IcpResult {
             transform,
@@ -137,9 +138,9 @@ pub fn icp_point_to_point(
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
-    use super::super::pose::{rotation_angle, so3_exp};
     use super::super::test_util::{gauss3, rng};
     use super::*;
+    use factorgraph::lie::{exp_so3_matrix, rotation_angle};
     use rand::Rng;
 
     /// 500 points on a non-symmetric shape: a bumpy height field plus a tilted "fin".
@@ -159,11 +160,11 @@ mod tests {
             .collect()
     }
 
-    fn truth() -> Pose {
+    fn truth() -> Se3 {
         // 20° about a generic axis, translation ≈ 10 % of the ~2.5 extent.
         let axis = Vector3::new(0.3, -0.5, 0.8).normalize();
-        Pose::new(
-            so3_exp(&(axis * 20f64.to_radians())),
+        Se3::from_matrix_parts(
+            exp_so3_matrix(&(axis * 20f64.to_radians())),
             Vector3::new(0.15, -0.1, 0.12),
         )
     }
@@ -173,9 +174,9 @@ mod tests {
         let src = shape(11);
         let t = truth();
         let dst: Vec<_> = src.iter().map(|p| t.transform_point(p)).collect();
-        let res =
-            icp_point_to_point(&src, &dst, &Pose::identity(), &IcpOptions::default()).unwrap();
-        let rot_err = rotation_angle(&(res.transform.rotation.transpose() * t.rotation));
+        let res = icp_point_to_point(&src, &dst, &Se3::identity(), &IcpOptions::default()).unwrap();
+        let rot_err =
+            rotation_angle(&(res.transform.rotation_matrix().transpose() * t.rotation_matrix()));
         let trans_err = (res.transform.translation - t.translation).norm();
         println!(
             "MEASURE icp rot {rot_err:e} trans {trans_err:e} iters {} rms {:e}",
@@ -203,8 +204,8 @@ mod tests {
                 .map(|p| t.transform_point(p) + gauss3(&mut r, sigma))
                 .collect();
             // Start near the truth so that the gate keeps all true pairs.
-            let init = Pose::new(
-                so3_exp(&Vector3::new(0.02, 0.0, -0.02)) * t.rotation,
+            let init = Se3::from_matrix_parts(
+                exp_so3_matrix(&Vector3::new(0.02, 0.0, -0.02)) * t.rotation_matrix(),
                 t.translation,
             );
             let opts = IcpOptions {
@@ -233,7 +234,7 @@ mod tests {
             ..IcpOptions::default()
         };
         assert!(matches!(
-            icp_point_to_point(&src, &dst, &Pose::identity(), &opts),
+            icp_point_to_point(&src, &dst, &Se3::identity(), &opts),
             Err(GeometryError::NotEnoughData { .. })
         ));
     }

@@ -12,57 +12,17 @@
 //! R   = U S Vᵀ,   s = tr(D S) / σ_s²  (s = 1 for Kabsch),   t = μ_d − s R μ_s
 //! ```
 //!
-//! The resulting [`Similarity3`] maps the **source frame into the destination frame**.
+//! The resulting [`Sim3`] maps the **source frame into the destination frame**.
 
 use super::error::{GeometryError, Result};
 use super::linalg::svd3;
-use super::pose::{is_finite3, Pose};
-use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use super::pose::is_finite3;
+use factorgraph::lie::Sim3;
+use nalgebra::{Matrix3, Vector3};
 
 /// Relative threshold on the singular values of the cross-covariance below which the
 /// configuration is considered degenerate (collinear / coincident points).
 const DEGENERACY_TOL: f64 = 1e-10;
-
-/// A similarity transform `dst = scale · rotation · src + translation`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Similarity3 {
-    /// Rotation `R_ds` (source → destination), determinant +1.
-    pub rotation: Matrix3<f64>,
-    /// Translation `t_ds` in the destination frame.
-    pub translation: Vector3<f64>,
-    /// Isotropic scale `s` (1 for a rigid Kabsch alignment).
-    pub scale: f64,
-}
-
-impl Similarity3 {
-    /// Applies the transform: `s R p + t`.
-    pub fn transform_point(&self, p: &Vector3<f64>) -> Vector3<f64> {
-        self.scale * (self.rotation * p) + self.translation
-    }
-
-    /// Rotation as a unit quaternion.
-    pub fn quaternion(&self) -> UnitQuaternion<f64> {
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(self.rotation))
-    }
-
-    /// Rigid part `(R, t)` as a [`Pose`] (the scale is dropped).
-    pub fn to_pose(&self) -> Pose {
-        Pose::new(self.rotation, self.translation)
-    }
-
-    /// Root-mean-square alignment residual `sqrt(mean |dst_i − T(src_i)|²)`.
-    pub fn rms(&self, src: &[Vector3<f64>], dst: &[Vector3<f64>]) -> f64 {
-        if src.is_empty() {
-            return 0.0;
-        }
-        let sum: f64 = src
-            .iter()
-            .zip(dst)
-            .map(|(s, d)| (d - self.transform_point(s)).norm_squared())
-            .sum();
-        (sum / src.len() as f64).sqrt()
-    }
-}
 
 /// Rigid alignment (Kabsch): `dst ≈ R src + t`, scale fixed to 1.
 ///
@@ -70,17 +30,13 @@ impl Similarity3 {
 /// [`GeometryError::LengthMismatch`], [`GeometryError::InvalidInput`] for non-finite input and
 /// [`GeometryError::Degenerate`] for collinear or coincident points (rotation about the line
 /// is unobservable). Coplanar point sets are fine.
-pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>]) -> Result<Similarity3> {
+pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>]) -> Result<Sim3> {
     umeyama(src, dst, false)
 }
 
 /// Umeyama alignment: `dst ≈ s R src + t`, with the scale `s` estimated when `with_scale`
 /// is `true` (otherwise `s = 1`, i.e. [`kabsch`]). Same errors as [`kabsch`].
-pub fn umeyama(
-    src: &[Vector3<f64>],
-    dst: &[Vector3<f64>],
-    with_scale: bool,
-) -> Result<Similarity3> {
+pub fn umeyama(src: &[Vector3<f64>], dst: &[Vector3<f64>], with_scale: bool) -> Result<Sim3> {
     let weights = vec![1.0; src.len()];
     weighted_umeyama(src, dst, &weights, with_scale)
 }
@@ -92,7 +48,7 @@ pub fn weighted_umeyama(
     dst: &[Vector3<f64>],
     weights: &[f64],
     with_scale: bool,
-) -> Result<Similarity3> {
+) -> Result<Sim3> {
     if src.len() != dst.len() {
         return Err(GeometryError::LengthMismatch {
             left: src.len(),
@@ -162,19 +118,15 @@ pub fn weighted_umeyama(
         1.0
     };
     let translation = mu_d - scale * (rotation * mu_s);
-    Ok(Similarity3 {
-        rotation,
-        translation,
-        scale,
-    })
+    Ok(Sim3::from_matrix_parts(rotation, translation, scale))
 }
 
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
-    use super::super::pose::so3_exp;
     use super::super::test_util::gauss;
     use super::*;
+    use factorgraph::lie::exp_so3_matrix;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -193,15 +145,15 @@ mod tests {
     #[test]
     fn kabsch_and_umeyama_recover_truth_noise_free() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let r = so3_exp(&Vector3::new(0.4, -1.1, 2.0));
+        let r = exp_so3_matrix(&Vector3::new(0.4, -1.1, 2.0));
         let t = Vector3::new(3.0, -1.0, 0.5);
         let src = cloud(&mut rng, 50);
         let dst: Vec<_> = src.iter().map(|p| r * p + t).collect();
         let k = kabsch(&src, &dst).unwrap();
         assert!(
-            (k.rotation - r).norm() < 1e-12,
+            (k.rotation_matrix() - r).norm() < 1e-12,
             "{}",
-            (k.rotation - r).norm()
+            (k.rotation_matrix() - r).norm()
         );
         assert!((k.translation - t).norm() < 1e-12);
         assert_eq!(k.scale, 1.0);
@@ -209,22 +161,22 @@ mod tests {
         let dst_s: Vec<_> = src.iter().map(|p| 2.5 * (r * p) + t).collect();
         let u = umeyama(&src, &dst_s, true).unwrap();
         assert!((u.scale - 2.5).abs() < 1e-12);
-        assert!((u.rotation - r).norm() < 1e-12);
+        assert!((u.rotation_matrix() - r).norm() < 1e-12);
         assert!((u.translation - t).norm() < 1e-11);
         assert!(u.rms(&src, &dst_s) < 1e-12);
         // Minimal: three points; coplanar sets are fine and the reflection fix keeps det = +1.
         let k3 = kabsch(&src[..3], &dst[..3]).unwrap();
-        assert!((k3.rotation - r).norm() < 1e-10);
-        assert!((k3.rotation.determinant() - 1.0).abs() < 1e-12);
+        assert!((k3.rotation_matrix() - r).norm() < 1e-10);
+        assert!((k3.rotation_matrix().determinant() - 1.0).abs() < 1e-12);
         let planar: Vec<_> = src.iter().map(|p| Vector3::new(p.x, p.y, 0.0)).collect();
         let planar_dst: Vec<_> = planar.iter().map(|p| r * p + t).collect();
         let kp = kabsch(&planar, &planar_dst).unwrap();
-        assert!((kp.rotation - r).norm() < 1e-12);
+        assert!((kp.rotation_matrix() - r).norm() < 1e-12);
     }
 
     #[test]
     fn kabsch_error_grows_with_noise() {
-        let r = so3_exp(&Vector3::new(-0.3, 0.2, 0.9));
+        let r = exp_so3_matrix(&Vector3::new(-0.3, 0.2, 0.9));
         let t = Vector3::new(0.1, 0.2, 0.3);
         let mut errs = Vec::new();
         for sigma in [1e-3, 1e-2] {
@@ -243,7 +195,7 @@ mod tests {
                     })
                     .collect();
                 let k = kabsch(&src, &dst).unwrap();
-                e += super::super::pose::rotation_angle(&(k.rotation.transpose() * r));
+                e += factorgraph::lie::rotation_angle(&(k.rotation_matrix().transpose() * r));
             }
             errs.push(e / 20.0);
         }
@@ -258,7 +210,7 @@ mod tests {
         let line: Vec<_> = (0..10)
             .map(|i| Vector3::new(1.0, 2.0, 3.0) * i as f64)
             .collect();
-        let r = so3_exp(&Vector3::new(0.1, 0.2, 0.3));
+        let r = exp_so3_matrix(&Vector3::new(0.1, 0.2, 0.3));
         let line_dst: Vec<_> = line.iter().map(|p| r * p).collect();
         assert_eq!(
             kabsch(&line, &line_dst),

@@ -1,7 +1,7 @@
 //! Glue between the geometry refinements and the project's solver: solver options for the
 //! tiny dense problems of the toolkit (one pose, one point, one relative pose), the error
 //! mapping, the normalised-plane projection with its Jacobian and the quaternion storage of
-//! [`Pose`] rotations.
+//! [`Se3`] rotations.
 //!
 //! Every nonlinear refinement of the toolkit ([`refine_pose`](super::refine_pose),
 //! [`refine_point`](super::refine_point),
@@ -10,7 +10,7 @@
 //! Gauss–Newton / LM loop.
 
 use super::error::{GeometryError, Result};
-use nalgebra::{Matrix2x3, Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix2x3, Vector2, Vector3};
 use solvers::{LinearSolverKind, Options, Summary, Termination};
 
 /// Stopping rules of a refinement, mapped one-to-one onto [`solvers::Options`].
@@ -93,44 +93,13 @@ pub(crate) fn project_with_jacobian(p: &Vector3<f64>) -> Option<(Vector2<f64>, M
     (uv.x.is_finite() && uv.y.is_finite()).then_some((uv, d))
 }
 
-/// A rotation matrix as a unit quaternion stored `[x, y, z, w]` (the storage of
-/// `factorgraph::manifold::QuaternionManifold::vins` and `Se3Manifold`).
-pub(crate) fn quaternion_xyzw(rotation: &Matrix3<f64>) -> [f64; 4] {
-    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*rotation));
-    [q.i, q.j, q.k, q.w]
-}
-
-/// The rotation matrix of a quaternion stored `[x, y, z, w]` (normalised first); `None` for
-/// a zero, non-finite or short slice.
-pub(crate) fn rotation_from_xyzw(q: &[f64]) -> Option<Matrix3<f64>> {
-    let &[x, y, z, w] = q.get(..4)? else {
-        return None;
-    };
-    let q = Quaternion::new(w, x, y, z);
-    let n = q.norm();
-    if !(n > 0.0 && n.is_finite()) {
-        return None;
-    }
-    Some(
-        UnitQuaternion::from_quaternion(q)
-            .to_rotation_matrix()
-            .into_inner(),
-    )
-}
-
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
-    use super::super::pose::so3_exp;
     use super::*;
 
     #[test]
-    fn quaternion_storage_round_trip_and_projection() {
-        let r = so3_exp(&Vector3::new(0.3, -2.9, 0.4));
-        let q = quaternion_xyzw(&r);
-        assert!((rotation_from_xyzw(&q).unwrap() - r).norm() < 1e-14);
-        assert!(rotation_from_xyzw(&[0.0; 4]).is_none());
-        assert!(rotation_from_xyzw(&[1.0; 3]).is_none());
+    fn projection_and_options() {
         let (uv, d) = project_with_jacobian(&Vector3::new(1.0, -2.0, 4.0)).unwrap();
         assert_eq!(uv, Vector2::new(0.25, -0.5));
         assert_eq!(d, Matrix2x3::new(0.25, 0.0, -0.0625, 0.0, 0.25, 0.125));

@@ -2,8 +2,9 @@
 //!
 //! # Conventions
 //!
-//! A [`Pose2`] is `T_wb` (body → world): `p_w = R(θ) p_b + t`, i.e. the robot sits at
-//! `t` in the world with heading `θ` (angle of its body x-axis, counter-clockwise).
+//! A planar pose is an [`Se2`] `T_wb` (body → world): `p_w = R(θ) p_b + t`, i.e. the robot
+//! sits at `t` in the world with heading `θ = angle` (angle of its body x-axis,
+//! counter-clockwise).
 //! Measurements are taken in the body frame:
 //!
 //! * relative position `z_i = R(θ)ᵀ (l_i − t)`;
@@ -26,44 +27,11 @@
 
 use super::error::{GeometryError, Result};
 use super::linalg::right_singular;
+use factorgraph::lie::Se2;
 use nalgebra::{DMatrix, Matrix2, Rotation2, Vector2};
 
 /// Relative tolerance for rank / spread tests.
 const DEGENERACY_TOL: f64 = 1e-9;
-
-/// Planar pose `T_wb`: `p_w = R(heading) p_b + translation`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Pose2 {
-    /// Heading `θ` in radians, wrapped to `(−π, π]`.
-    pub heading: f64,
-    /// Robot position in the world frame.
-    pub translation: Vector2<f64>,
-}
-
-impl Pose2 {
-    /// Creates a pose (the heading is wrapped to `(−π, π]`).
-    pub fn new(heading: f64, translation: Vector2<f64>) -> Self {
-        Self {
-            heading: wrap_angle(heading),
-            translation,
-        }
-    }
-
-    /// Rotation matrix `R(θ)`.
-    pub fn rotation(&self) -> Matrix2<f64> {
-        Rotation2::new(self.heading).into_inner()
-    }
-
-    /// Maps a body-frame point to the world: `R(θ) p_b + t`.
-    pub fn transform_point(&self, p_b: &Vector2<f64>) -> Vector2<f64> {
-        self.rotation() * p_b + self.translation
-    }
-
-    /// Relative position of a world landmark in the body frame: `R(θ)ᵀ (l − t)`.
-    pub fn observe(&self, landmark: &Vector2<f64>) -> Vector2<f64> {
-        self.rotation().transpose() * (landmark - self.translation)
-    }
-}
 
 /// Range and bearing of a landmark measured in the body frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -72,16 +40,6 @@ pub struct RangeBearing {
     pub range: f64,
     /// Bearing in radians relative to the body x-axis.
     pub bearing: f64,
-}
-
-/// Wraps an angle to `(−π, π]`.
-pub fn wrap_angle(a: f64) -> f64 {
-    let w = a.sin().atan2(a.cos());
-    if w <= -std::f64::consts::PI {
-        w + 2.0 * std::f64::consts::PI
-    } else {
-        w
-    }
 }
 
 fn finite2(v: &Vector2<f64>) -> bool {
@@ -104,7 +62,7 @@ fn check_lengths(a: usize, b: usize, needed: usize) -> Result<()> {
 pub fn localize_from_relative_positions(
     landmarks: &[Vector2<f64>],
     observed: &[Vector2<f64>],
-) -> Result<Pose2> {
+) -> Result<Se2> {
     check_lengths(landmarks.len(), observed.len(), 2)?;
     if !landmarks.iter().chain(observed).all(finite2) {
         return Err(GeometryError::InvalidInput(
@@ -131,7 +89,8 @@ pub fn localize_from_relative_positions(
     }
     let heading = cross.atan2(dot);
     let r = Rotation2::new(heading).into_inner();
-    Ok(Pose2::new(heading, lm - r * zm))
+    let t = lm - r * zm;
+    Ok(Se2::new(t.x, t.y, heading))
 }
 
 /// Pose from two (or more) landmarks observed with range and bearing:
@@ -139,7 +98,7 @@ pub fn localize_from_relative_positions(
 pub fn localize_range_bearing(
     landmarks: &[Vector2<f64>],
     measurements: &[RangeBearing],
-) -> Result<Pose2> {
+) -> Result<Se2> {
     check_lengths(landmarks.len(), measurements.len(), 2)?;
     let mut observed = Vec::with_capacity(measurements.len());
     for m in measurements {
@@ -193,7 +152,7 @@ pub fn trilaterate(landmarks: &[Vector2<f64>], ranges: &[f64]) -> Result<Vector2
 /// docs). Errors: [`GeometryError::Degenerate`] when the robot lies on the circle through
 /// the landmarks (the "danger circle"; for collinear landmarks: on their line) or when
 /// landmarks coincide — the pose is then not unique.
-pub fn resection_bearings(landmarks: &[Vector2<f64>], bearings: &[f64]) -> Result<Pose2> {
+pub fn resection_bearings(landmarks: &[Vector2<f64>], bearings: &[f64]) -> Result<Se2> {
     check_lengths(landmarks.len(), bearings.len(), 3)?;
     if !landmarks.iter().all(finite2) || !bearings.iter().all(|b| b.is_finite()) {
         return Err(GeometryError::InvalidInput(
@@ -248,7 +207,8 @@ pub fn resection_bearings(landmarks: &[Vector2<f64>], bearings: &[f64]) -> Resul
     if front < 0.0 {
         heading += std::f64::consts::PI;
     }
-    Ok(Pose2::new(heading, spread * p + lm))
+    let t = spread * p + lm;
+    Ok(Se2::new(t.x, t.y, heading))
 }
 
 #[cfg(test)]
@@ -265,12 +225,12 @@ mod tests {
         ]
     }
 
-    fn truth() -> Pose2 {
-        Pose2::new(2.5, Vector2::new(1.5, -0.7))
+    fn truth() -> Se2 {
+        Se2::new(1.5, -0.7, 2.5)
     }
 
-    fn bearing(p: &Pose2, l: &Vector2<f64>) -> f64 {
-        let z = p.observe(l);
+    fn bearing(p: &Se2, l: &Vector2<f64>) -> f64 {
+        let z = p.inverse_transform_point(l);
         z.y.atan2(z.x)
     }
 
@@ -286,7 +246,7 @@ mod tests {
             })
             .collect();
         let est = localize_range_bearing(&lms[..2], &meas).unwrap();
-        assert!((est.heading - t.heading).abs() < 1e-12);
+        assert!((est.angle - t.angle).abs() < 1e-12);
         assert!((est.translation - t.translation).norm() < 1e-12);
         // Noise on bearings (σ and 4σ): the position error grows roughly 4×.
         let mut errs = Vec::new();
@@ -367,7 +327,7 @@ mod tests {
         let lms = landmarks();
         let b: Vec<f64> = lms.iter().map(|l| bearing(&t, l)).collect();
         let est = resection_bearings(&lms, &b).unwrap();
-        assert!(wrap_angle(est.heading - t.heading).abs() < 1e-12);
+        assert!(factorgraph::lie::wrap_angle(est.angle - t.angle).abs() < 1e-12);
         assert!(
             (est.translation - t.translation).norm() < 1e-11,
             "{}",
@@ -398,7 +358,8 @@ mod tests {
         let centre = Vector2::new(1.0, 2.0);
         let on_circle = |a: f64| centre + 5.0 * Vector2::new(a.cos(), a.sin());
         let circ = [on_circle(0.3), on_circle(2.0), on_circle(4.0)];
-        let robot = Pose2::new(0.4, on_circle(5.5));
+        let c = on_circle(5.5);
+        let robot = Se2::new(c.x, c.y, 0.4);
         let bc: Vec<f64> = circ.iter().map(|l| bearing(&robot, l)).collect();
         assert!(matches!(
             resection_bearings(&circ, &bc),

@@ -2,7 +2,8 @@
 //!
 //! # Frame conventions (used throughout)
 //!
-//! * A [`Pose`] `T_ab = (R_ab, t_ab)` maps frame-`b` coordinates into frame `a`:
+//! * A pose [`Se3`](factorgraph::lie::Se3) `T_ab = (R_ab, t_ab)` maps frame-`b` coordinates
+//!   into frame `a`:
 //!   `X_a = R_ab X_b + t_ab`.
 //! * Camera poses (PnP, triangulation) are `T_cw`: `X_c = R_cw X_w + t_cw`.
 //! * Relative poses (essential matrix) are `T_21`: `X_2 = R_21 X_1 + t_21`, and
@@ -27,7 +28,7 @@
 //! | [`epnp`](mod@epnp) | EPnP (n ≥ 4, non-planar) |
 //! | [`pose_refinement`] | refinement of `T_cw` on SE(3) (reprojection error, optional Huber loss) |
 //! | [`ransac`](mod@ransac) | generic adaptive RANSAC ([`RansacModel`]) |
-//! | [`pose`], [`polynomial`], [`error`] | shared types, SO(3) helpers, root finders, errors |
+//! | [`pose`], [`polynomial`], [`error`] | frame conventions, projection, root finders, errors |
 //!
 //! The nonlinear refinements ([`refine_pose`], [`refine_point`],
 //! [`essential::refine_relative_pose`]) state a `factorgraph::Problem` and minimise it with
@@ -67,14 +68,13 @@ pub use essential::{
 pub use five_point::{essential_five_point, EssentialEstimator};
 pub use fundamental::{fundamental_8point, sampson_distance_fundamental, FundamentalEstimator};
 pub use icp::{icp_point_to_point, IcpOptions, IcpResult};
-pub use kabsch::{kabsch, umeyama, Similarity3};
+pub use kabsch::{kabsch, umeyama};
 pub use kdtree::KdTree3;
 pub use localization2d::{
     localize_from_relative_positions, localize_range_bearing, resection_bearings, trilaterate,
-    Pose2, RangeBearing,
+    RangeBearing,
 };
 pub use p3p::{p3p, PnPEstimator};
-pub use pose::Pose;
 pub use pose_refinement::{refine_pose, reprojection_error, PoseRefinement, RefineOptions};
 pub use ransac::{ransac, required_iterations, RansacModel, RansacOptions, RansacResult};
 pub use triangulation::{

@@ -24,9 +24,10 @@
 use super::error::{GeometryError, Result};
 use super::linalg::nearest_rotation;
 use super::polynomial::{solve_cubic, solve_quadratic};
-use super::pose::{is_finite3, Pose};
+use super::pose::is_finite3;
 use super::pose_refinement::{refine_pose, reprojection_error, RefineOptions};
 use super::ransac::RansacModel;
+use factorgraph::lie::Se3;
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 /// Adjugate of a 3×3 matrix (columns `r₁×r₂, r₂×r₀, r₀×r₁` of the rows `r_k`).
@@ -79,7 +80,7 @@ fn refine_lambda(l: &mut Vector3<f64>, a: [f64; 3], b: [f64; 3]) {
 ///
 /// Errors: wrong number of inputs, non-finite input, collinear or coincident world points
 /// ([`GeometryError::Degenerate`]).
-pub fn p3p(points_w: &[Vector3<f64>], bearings: &[Vector3<f64>]) -> Result<Vec<Pose>> {
+pub fn p3p(points_w: &[Vector3<f64>], bearings: &[Vector3<f64>]) -> Result<Vec<Se3>> {
     if points_w.len() != 3 || bearings.len() != 3 {
         return Err(GeometryError::InvalidInput(
             "P3P needs exactly 3 points and 3 bearings",
@@ -187,7 +188,7 @@ pub fn p3p(points_w: &[Vector3<f64>], bearings: &[Vector3<f64>]) -> Result<Vec<P
     let xinv = xmat
         .try_inverse()
         .ok_or(GeometryError::Degenerate("collinear world points"))?;
-    let mut poses: Vec<Pose> = Vec::with_capacity(lambdas.len());
+    let mut poses: Vec<Se3> = Vec::with_capacity(lambdas.len());
     for mut l in lambdas {
         refine_lambda(&mut l, [a12, a13, a23], [b12, b13, b23]);
         let (p1, p2, p3) = (y[0] * l[0], y[1] * l[1], y[2] * l[2]);
@@ -197,10 +198,11 @@ pub fn p3p(points_w: &[Vector3<f64>], bearings: &[Vector3<f64>]) -> Result<Vec<P
             continue;
         };
         let t = p1 - r * x[0];
-        let pose = Pose::new(r, t);
+        let pose = Se3::from_matrix_parts(r, t);
         if is_finite3(&t)
             && poses.iter().all(|p| {
-                (p.rotation - r).norm() + (p.translation - t).norm() > 1e-9 * (1.0 + t.norm())
+                (p.rotation_matrix() - r).norm() + (p.translation - t).norm()
+                    > 1e-9 * (1.0 + t.norm())
             })
         {
             poses.push(pose);
@@ -222,7 +224,7 @@ pub struct PnPEstimator {
 }
 
 impl RansacModel for PnPEstimator {
-    type Model = Pose;
+    type Model = Se3;
     type Datum = (Vector3<f64>, Vector3<f64>);
 
     fn sample_size(&self) -> usize {
@@ -251,13 +253,13 @@ impl RansacModel for PnPEstimator {
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
-    use super::super::pose::rotation_angle;
     use super::super::test_util::{observe, random_camera, rng, scene_points};
     use super::*;
+    use factorgraph::lie::rotation_angle;
 
-    pub(crate) fn pose_error(a: &Pose, b: &Pose) -> (f64, f64) {
+    pub(crate) fn pose_error(a: &Se3, b: &Se3) -> (f64, f64) {
         (
-            rotation_angle(&(a.rotation.transpose() * b.rotation)),
+            rotation_angle(&(a.rotation_matrix().transpose() * b.rotation_matrix())),
             (a.translation - b.translation).norm(),
         )
     }

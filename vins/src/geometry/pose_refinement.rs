@@ -19,9 +19,10 @@
 
 use super::error::{GeometryError, Result};
 use super::least_squares::{self, project_with_jacobian, Tolerances};
-use super::pose::{is_finite3, skew, Pose};
+use super::pose::is_finite3;
+use factorgraph::lie::{hat, Se3};
 use factorgraph::loss::HuberLoss;
-use factorgraph::manifold::Se3Manifold;
+use factorgraph::value::BlockValue;
 use factorgraph::{CostFunction, Jacobians, LossFunction, Problem};
 use nalgebra::{Vector2, Vector3};
 use std::sync::Arc;
@@ -65,7 +66,7 @@ impl Default for RefineOptions {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoseRefinement {
     /// Refined `T_cw`.
-    pub pose: Pose,
+    pub pose: Se3,
     /// RMS reprojection error (normalised image units) of the initial pose.
     pub initial_rms: f64,
     /// RMS reprojection error (normalised image units) of the refined pose.
@@ -78,7 +79,7 @@ pub struct PoseRefinement {
 
 /// Reprojection error `|π(R X + t) − π(f)|` on the normalised image plane; `+∞` if the point
 /// or the observation is not in front of the camera (`z ≤ 0`).
-pub fn reprojection_error(pose: &Pose, point_w: &Vector3<f64>, observation: &Vector3<f64>) -> f64 {
+pub fn reprojection_error(pose: &Se3, point_w: &Vector3<f64>, observation: &Vector3<f64>) -> f64 {
     let p = pose.transform_point(point_w);
     if p.z <= 0.0 || observation.z <= 0.0 {
         return f64::INFINITY;
@@ -121,7 +122,7 @@ impl CostFunction for PoseReprojectionCost {
         residuals: &mut [f64],
         jacobians: Option<Jacobians<'_, '_>>,
     ) -> bool {
-        let Some(pose) = parameters.first().and_then(|x| pose_from_storage(x)) else {
+        let Some(pose) = parameters.first().and_then(|x| Se3::read(x).ok()) else {
             return false;
         };
         let Some((uv, d_pi)) = project_with_jacobian(&pose.transform_point(&self.point_w)) else {
@@ -133,7 +134,7 @@ impl CostFunction for PoseReprojectionCost {
         if let Some(j) = jacobians.and_then(|j| j.get_mut(0)?.as_deref_mut()) {
             // ∂p/∂δt = I (world-frame translation step), ∂p/∂δθ = −R [X]ₓ.
             let j_t = d_pi;
-            let j_theta = -(d_pi * pose.rotation * skew(&self.point_w));
+            let j_theta = -(d_pi * pose.rotation_matrix() * hat(&self.point_w));
             for row in 0..2 {
                 for c in 0..3 {
                     j[6 * row + c] = j_t[(row, c)];
@@ -145,22 +146,8 @@ impl CostFunction for PoseReprojectionCost {
     }
 }
 
-/// `T_cw` as the `Se3Manifold` storage `[t_cw, q_cw (x, y, z, w)]`.
-fn pose_to_storage(pose: &Pose) -> [f64; 7] {
-    let q = least_squares::quaternion_xyzw(&pose.rotation);
-    let t = pose.translation;
-    [t.x, t.y, t.z, q[0], q[1], q[2], q[3]]
-}
-
-/// Reads `[t, q_xyzw]` (quaternion normalised); `None` for a short or degenerate block.
-fn pose_from_storage(x: &[f64]) -> Option<Pose> {
-    let t = Vector3::new(*x.first()?, *x.get(1)?, *x.get(2)?);
-    let rotation = least_squares::rotation_from_xyzw(x.get(3..7)?)?;
-    Some(Pose::new(rotation, t))
-}
-
 /// Sum of squared reprojection errors, `None` if a point is not in front of the camera.
-fn total_cost(pose: &Pose, pw: &[Vector3<f64>], uv: &[Vector2<f64>]) -> Option<f64> {
+fn total_cost(pose: &Se3, pw: &[Vector3<f64>], uv: &[Vector2<f64>]) -> Option<f64> {
     let mut c = 0.0;
     for (x, m) in pw.iter().zip(uv) {
         let p = pose.transform_point(x);
@@ -182,7 +169,7 @@ fn total_cost(pose: &Pose, pw: &[Vector3<f64>], uv: &[Vector2<f64>]) -> Option<f
 pub fn refine_pose(
     points_w: &[Vector3<f64>],
     observations: &[Vector3<f64>],
-    initial: &Pose,
+    initial: &Se3,
     options: &RefineOptions,
 ) -> Result<PoseRefinement> {
     if points_w.len() != observations.len() {
@@ -224,7 +211,7 @@ pub fn refine_pose(
 
     let mut problem = Problem::new();
     let block = problem
-        .add_parameter_block_on(&pose_to_storage(initial), Se3Manifold::decoupled())
+        .add_value(initial)
         .map_err(|_| GeometryError::Numerical("pose block"))?;
     for (x, m) in points_w.iter().zip(&uv) {
         let cost = PoseReprojectionCost {
@@ -244,10 +231,8 @@ pub fn refine_pose(
     };
     let summary = least_squares::solve(&mut problem, &least_squares::dense_options(&tolerances))?;
     let pose = problem
-        .parameter_values(block)
-        .ok()
-        .and_then(pose_from_storage)
-        .ok_or(GeometryError::Numerical("refined pose not readable"))?;
+        .value::<Se3>(block)
+        .map_err(|_| GeometryError::Numerical("refined pose not readable"))?;
     let cost = total_cost(&pose, points_w, &uv).ok_or(GeometryError::NegativeDepth)?;
     Ok(PoseRefinement {
         pose,
@@ -261,9 +246,9 @@ pub fn refine_pose(
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
-    use super::super::pose::{rotation_angle, so3_exp};
     use super::super::test_util::{observe, random_camera, rng, scene_points};
     use super::*;
+    use factorgraph::lie::{exp_so3_matrix, rotation_angle};
     use rand::Rng;
 
     #[test]
@@ -277,14 +262,15 @@ mod tests {
                 let cam = random_camera(&mut r);
                 let pw = scene_points(&mut r, 50);
                 let f: Vec<_> = pw.iter().map(|p| observe(&mut r, &cam, p, sigma)).collect();
-                let init = Pose::new(
-                    so3_exp(&Vector3::new(0.05, -0.04, 0.03)) * cam.rotation,
+                let init = Se3::from_matrix_parts(
+                    exp_so3_matrix(&Vector3::new(0.05, -0.04, 0.03)) * cam.rotation_matrix(),
                     cam.translation + Vector3::new(0.2, -0.1, 0.3),
                 );
                 let res = refine_pose(&pw, &f, &init, &RefineOptions::default()).unwrap();
                 assert!(res.converged && res.rms <= res.initial_rms);
-                let e = rotation_angle(&(res.pose.rotation.transpose() * cam.rotation))
-                    + (res.pose.translation - cam.translation).norm();
+                let e = rotation_angle(
+                    &(res.pose.rotation_matrix().transpose() * cam.rotation_matrix()),
+                ) + (res.pose.translation - cam.translation).norm();
                 if sigma == 0.0 {
                     assert!(e < 1e-10, "{e}");
                     assert!(res.rms < 1e-12);
@@ -310,13 +296,13 @@ mod tests {
         let pw = [Vector3::new(0.0, 0.0, 5.0), Vector3::new(1.0, 0.0, 5.0)];
         let f = [Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.2, 0.0, 1.0)];
         assert!(matches!(
-            refine_pose(&pw, &f, &Pose::identity(), &RefineOptions::default()),
+            refine_pose(&pw, &f, &Se3::identity(), &RefineOptions::default()),
             Err(GeometryError::NotEnoughData { .. })
         ));
         let pw3 = [pw[0], pw[1], Vector3::new(0.0, 0.0, -5.0)];
         let f3 = [f[0], f[1], Vector3::new(0.0, 0.0, 1.0)];
         assert_eq!(
-            refine_pose(&pw3, &f3, &Pose::identity(), &RefineOptions::default()),
+            refine_pose(&pw3, &f3, &Se3::identity(), &RefineOptions::default()),
             Err(GeometryError::NegativeDepth)
         );
     }
@@ -326,7 +312,7 @@ mod tests {
         use factorgraph::testing::check_cost_function_jacobians;
         use factorgraph::Manifold;
         let mut r = rng(84);
-        let manifold = Se3Manifold::decoupled();
+        let manifold = factorgraph::manifold::Se3Manifold::decoupled();
         for _ in 0..10 {
             let cam = random_camera(&mut r);
             let x = scene_points(&mut r, 1)[0];
@@ -335,7 +321,7 @@ mod tests {
                 point_w: x,
                 uv: Vector2::new(f.x, f.y),
             };
-            let storage = pose_to_storage(&cam);
+            let storage = cam.to_storage();
             let report = check_cost_function_jacobians(
                 &cost,
                 &[Some(&manifold as &dyn Manifold)],
@@ -350,7 +336,7 @@ mod tests {
             uv: Vector2::zeros(),
         };
         let mut res = [0.0; 2];
-        assert!(!cost.evaluate(&[&pose_to_storage(&Pose::identity())], &mut res, None));
+        assert!(!cost.evaluate(&[&Se3::identity().to_storage()], &mut res, None));
     }
 
     #[test]
@@ -365,8 +351,8 @@ mod tests {
             for fi in f.iter_mut().step_by(10) {
                 fi.x += 0.05 + 0.05 * r.random_range(0.0..1.0);
             }
-            let init = Pose::new(
-                so3_exp(&Vector3::new(0.02, -0.01, 0.01)) * cam.rotation,
+            let init = Se3::from_matrix_parts(
+                exp_so3_matrix(&Vector3::new(0.02, -0.01, 0.01)) * cam.rotation_matrix(),
                 cam.translation + Vector3::new(0.05, -0.05, 0.1),
             );
             let l2 = refine_pose(&pw, &f, &init, &RefineOptions::default()).unwrap();
@@ -381,8 +367,8 @@ mod tests {
             )
             .unwrap();
             assert!(huber.converged);
-            let err = |p: &Pose| {
-                rotation_angle(&(p.rotation.transpose() * cam.rotation))
+            let err = |p: &Se3| {
+                rotation_angle(&(p.rotation_matrix().transpose() * cam.rotation_matrix()))
                     + (p.translation - cam.translation).norm()
             };
             e_l2 += err(&l2.pose);
@@ -393,7 +379,7 @@ mod tests {
         let pw = scene_points(&mut r, 5);
         let f: Vec<_> = pw
             .iter()
-            .map(|p| observe(&mut r, &Pose::identity(), p, 0.0))
+            .map(|p| observe(&mut r, &Se3::identity(), p, 0.0))
             .collect();
         for bad in [
             RefineOptions {
@@ -406,7 +392,7 @@ mod tests {
             },
         ] {
             assert!(matches!(
-                refine_pose(&pw, &f, &Pose::identity(), &bad),
+                refine_pose(&pw, &f, &Se3::identity(), &bad),
                 Err(GeometryError::InvalidInput(_))
             ));
         }

@@ -259,11 +259,11 @@ mod tests {
     use super::super::fundamental::tests::{k, pixel};
     use super::super::fundamental::{sampson_distance_fundamental, FundamentalEstimator};
     use super::super::p3p::PnPEstimator;
-    use super::super::pose::{rotation_angle, Pose};
     use super::super::test_util::{
         gauss, observe, random_camera, random_rotation, rng, scene_points,
     };
     use super::*;
+    use factorgraph::lie::{rotation_angle, Se3};
     use nalgebra::{Vector2, Vector3};
     use rand::Rng;
     use rand_chacha::ChaCha8Rng;
@@ -383,20 +383,20 @@ mod tests {
     fn ransac_essential_five_point_half_outliers() {
         let mut r = rng(102);
         let rot = random_rotation(&mut r, 0.3);
-        let t21 = Pose::new(rot, -(rot * Vector3::new(0.8, -0.3, 0.2)));
+        let t21 = Se3::from_matrix_parts(rot, -(rot * Vector3::new(0.8, -0.3, 0.2)));
         let pts = scene_points(&mut r, 100);
         let sigma = 0.001; // 0.5 px at f = 500
         let mut data = Vec::new();
         let mut truth = Vec::new();
         for p in &pts {
             data.push((
-                observe(&mut r, &Pose::identity(), p, sigma),
+                observe(&mut r, &Se3::identity(), p, sigma),
                 observe(&mut r, &t21, p, sigma),
             ));
             truth.push(true);
             let q = scene_points(&mut r, 2);
             data.push((
-                observe(&mut r, &Pose::identity(), &q[0], 0.0),
+                observe(&mut r, &Se3::identity(), &q[0], 0.0),
                 observe(&mut r, &t21, &q[1], 0.0),
             ));
             truth.push(false);
@@ -418,7 +418,8 @@ mod tests {
             .map(|(d, _)| *d)
             .unzip();
         let rel = recover_pose(&res.model, &x1, &x2, &CheiralityOptions::default()).unwrap();
-        let rot_err = rotation_angle(&(rel.pose.rotation.transpose() * t21.rotation));
+        let rot_err =
+            rotation_angle(&(rel.pose.rotation_matrix().transpose() * t21.rotation_matrix()));
         let t_err = (rel.pose.translation - t21.translation.normalize()).norm();
         println!("MEASURE E ransac rot {rot_err} t {t_err}");
         assert!(rot_err < 0.01 && t_err < 0.05, "{rot_err} {t_err}");
@@ -428,14 +429,14 @@ mod tests {
     fn ransac_fundamental_eight_point_half_outliers() {
         let mut r = rng(103);
         let rot = random_rotation(&mut r, 0.3);
-        let t21 = Pose::new(rot, -(rot * Vector3::new(-0.7, 0.4, 0.3)));
+        let t21 = Se3::from_matrix_parts(rot, -(rot * Vector3::new(-0.7, 0.4, 0.3)));
         let kk = k();
         let mut data = Vec::new();
         let mut truth = Vec::new();
         for p in scene_points(&mut r, 150) {
             let noise = |r: &mut ChaCha8Rng| Vector2::new(0.5 * gauss(r), 0.5 * gauss(r));
             data.push((
-                pixel(&kk, &Pose::identity(), &p) + noise(&mut r),
+                pixel(&kk, &Se3::identity(), &p) + noise(&mut r),
                 pixel(&kk, &t21, &p) + noise(&mut r),
             ));
             truth.push(true);
@@ -459,7 +460,7 @@ mod tests {
         for p in scene_points(&mut r, 20) {
             let d = sampson_distance_fundamental(
                 &res.model,
-                &pixel(&kk, &Pose::identity(), &p),
+                &pixel(&kk, &Se3::identity(), &p),
                 &pixel(&kk, &t21, &p),
             );
             assert!(d < 1.0, "{d}");
@@ -489,7 +490,8 @@ mod tests {
         println!("MEASURE PnP recall {recall} false {false_pos}");
         assert!(recall >= 0.95 && false_pos <= 5, "{recall} {false_pos}");
         check_iterations(&res, &opts, 3);
-        let rot_err = rotation_angle(&(res.model.rotation.transpose() * cam.rotation));
+        let rot_err =
+            rotation_angle(&(res.model.rotation_matrix().transpose() * cam.rotation_matrix()));
         let t_err = (res.model.translation - cam.translation).norm();
         println!("MEASURE PnP ransac rot {rot_err} t {t_err}");
         assert!(rot_err < 2e-3 && t_err < 0.02, "{rot_err} {t_err}");

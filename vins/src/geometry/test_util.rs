@@ -1,7 +1,7 @@
 //! Shared helpers for the unit tests (synthetic scenes, Gaussian noise).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use super::pose::{so3_exp, Pose};
+use factorgraph::lie::{exp_so3_matrix, Se3};
 use nalgebra::{Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -26,7 +26,7 @@ pub fn gauss3(rng: &mut ChaCha8Rng, sigma: f64) -> Vector3<f64> {
 /// Random rotation with angle up to `max_angle` radians.
 pub fn random_rotation(rng: &mut ChaCha8Rng, max_angle: f64) -> nalgebra::Matrix3<f64> {
     let axis = Vector3::new(gauss(rng), gauss(rng), gauss(rng)).normalize();
-    so3_exp(&(axis * rng.random_range(0.0..max_angle)))
+    exp_so3_matrix(&(axis * rng.random_range(0.0..max_angle)))
 }
 
 /// Uniform point in the box `[lo, hi]`.
@@ -53,19 +53,19 @@ pub fn scene_points(rng: &mut ChaCha8Rng, n: usize) -> Vec<Vector3<f64>> {
 
 /// Random camera pose `T_cw` looking roughly at the scene of [`scene_points`]
 /// (small rotation, centre within ±1 of the origin), so that all points have z_c > 0.
-pub fn random_camera(rng: &mut ChaCha8Rng) -> Pose {
+pub fn random_camera(rng: &mut ChaCha8Rng) -> Se3 {
     let r = random_rotation(rng, 0.3);
     let c = uniform3(
         rng,
         Vector3::new(-1.0, -1.0, -1.0),
         Vector3::new(1.0, 1.0, 0.5),
     );
-    Pose::new(r, -(r * c))
+    Se3::from_matrix_parts(r, -(r * c))
 }
 
 /// Normalised observation `(x/z, y/z, 1)` of `p_w` in camera `t_cw`, plus pixel noise
 /// `sigma` (in normalised units) on both image coordinates.
-pub fn observe(rng: &mut ChaCha8Rng, t_cw: &Pose, p_w: &Vector3<f64>, sigma: f64) -> Vector3<f64> {
+pub fn observe(rng: &mut ChaCha8Rng, t_cw: &Se3, p_w: &Vector3<f64>, sigma: f64) -> Vector3<f64> {
     let p = t_cw.transform_point(p_w);
     let uv = Vector2::new(p.x / p.z, p.y / p.z);
     Vector3::new(uv.x + sigma * gauss(rng), uv.y + sigma * gauss(rng), 1.0)

@@ -26,7 +26,8 @@
 use super::error::{GeometryError, Result};
 use super::least_squares::{self, project_with_jacobian, Tolerances};
 use super::linalg::right_singular;
-use super::pose::{is_finite3, skew, Pose};
+use super::pose::is_finite3;
+use factorgraph::lie::{hat, Se3};
 use factorgraph::{CostFunction, Jacobians, Problem};
 use nalgebra::{DMatrix, Vector2, Vector3};
 
@@ -66,7 +67,7 @@ pub struct TriangulatedPoint {
     pub depths: Vec<f64>,
 }
 
-fn check_views(poses: &[Pose], observations: &[Vector3<f64>]) -> Result<()> {
+fn check_views(poses: &[Se3], observations: &[Vector3<f64>]) -> Result<()> {
     if poses.len() != observations.len() {
         return Err(GeometryError::LengthMismatch {
             left: poses.len(),
@@ -80,9 +81,7 @@ fn check_views(poses: &[Pose], observations: &[Vector3<f64>]) -> Result<()> {
         });
     }
     if !observations.iter().all(|f| is_finite3(f) && f.norm() > 0.0)
-        || !poses
-            .iter()
-            .all(|p| is_finite3(&p.translation) && p.rotation.iter().all(|x| x.is_finite()))
+        || !poses.iter().all(Se3::is_finite)
     {
         return Err(GeometryError::InvalidInput(
             "non-finite pose or zero/non-finite observation",
@@ -93,12 +92,12 @@ fn check_views(poses: &[Pose], observations: &[Vector3<f64>]) -> Result<()> {
 
 /// Linear (DLT) triangulation, see the module docs. Errors: fewer than 2 views, invalid
 /// input, or a point at infinity ([`GeometryError::Degenerate`]).
-pub fn triangulate_dlt(poses: &[Pose], observations: &[Vector3<f64>]) -> Result<Vector3<f64>> {
+pub fn triangulate_dlt(poses: &[Se3], observations: &[Vector3<f64>]) -> Result<Vector3<f64>> {
     check_views(poses, observations)?;
     let mut a = DMatrix::zeros(3 * poses.len(), 4);
     for (i, (pose, f)) in poses.iter().zip(observations).enumerate() {
-        let s = skew(&f.normalize());
-        let sr = s * pose.rotation;
+        let s = hat(&f.normalize());
+        let sr = s * pose.rotation_matrix();
         let st = s * pose.translation;
         for r in 0..3 {
             for c in 0..3 {
@@ -118,11 +117,11 @@ pub fn triangulate_dlt(poses: &[Pose], observations: &[Vector3<f64>]) -> Result<
 
 /// Largest angle (degrees) between two viewing rays expressed in the world frame,
 /// `max_{i<j} ∠(R_iᵀ f_i, R_jᵀ f_j)`.
-pub fn parallax_deg(poses: &[Pose], observations: &[Vector3<f64>]) -> f64 {
+pub fn parallax_deg(poses: &[Se3], observations: &[Vector3<f64>]) -> f64 {
     let rays: Vec<Vector3<f64>> = poses
         .iter()
         .zip(observations)
-        .map(|(p, f)| p.rotation.transpose() * f.normalize())
+        .map(|(p, f)| p.rotation.inverse_transform_vector(&f.normalize()))
         .collect();
     let mut best: f64 = 0.0;
     for i in 0..rays.len() {
@@ -135,7 +134,7 @@ pub fn parallax_deg(poses: &[Pose], observations: &[Vector3<f64>]) -> f64 {
 }
 
 /// Depth of `point` along the ray `f` of the camera `pose`: `(R X + t) · f / |f|`.
-pub fn depth_along_ray(pose: &Pose, observation: &Vector3<f64>, point: &Vector3<f64>) -> f64 {
+pub fn depth_along_ray(pose: &Se3, observation: &Vector3<f64>, point: &Vector3<f64>) -> f64 {
     pose.transform_point(point).dot(&observation.normalize())
 }
 
@@ -144,7 +143,7 @@ pub fn depth_along_ray(pose: &Pose, observation: &Vector3<f64>, point: &Vector3<
 /// `options.min_parallax_deg`, [`GeometryError::NegativeDepth`] if `check_depth` and the
 /// point is behind a camera, plus the errors of [`triangulate_dlt`] / [`refine_point`].
 pub fn triangulate(
-    poses: &[Pose],
+    poses: &[Se3],
     observations: &[Vector3<f64>],
     options: &TriangulationOptions,
 ) -> Result<TriangulatedPoint> {
@@ -188,7 +187,7 @@ pub fn triangulate(
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PointReprojectionCost {
     /// The camera pose `T_cw`.
-    pub pose: Pose,
+    pub pose: Se3,
     /// The observation on the normalised image plane.
     pub uv: Vector2<f64>,
 }
@@ -218,7 +217,7 @@ impl CostFunction for PointReprojectionCost {
         residuals[0] = uv.x - self.uv.x;
         residuals[1] = uv.y - self.uv.y;
         if let Some(j) = jacobians.and_then(|j| j.get_mut(0)?.as_deref_mut()) {
-            let jx = d_pi * self.pose.rotation;
+            let jx = d_pi * self.pose.rotation_matrix();
             for row in 0..2 {
                 for c in 0..3 {
                     j[3 * row + c] = jx[(row, c)];
@@ -237,7 +236,7 @@ impl CostFunction for PointReprojectionCost {
 /// behind a camera ([`GeometryError::NegativeDepth`]), a non-finite initial point
 /// ([`GeometryError::InvalidInput`]) or a solver failure ([`GeometryError::Numerical`]).
 pub fn refine_point(
-    poses: &[Pose],
+    poses: &[Se3],
     observations: &[Vector3<f64>],
     initial: &Vector3<f64>,
     max_iterations: usize,
@@ -293,7 +292,7 @@ mod tests {
         for n_views in [2usize, 5] {
             for _ in 0..20 {
                 let x = scene_points(&mut r, 1)[0];
-                let poses: Vec<Pose> = (0..n_views).map(|_| random_camera(&mut r)).collect();
+                let poses: Vec<Se3> = (0..n_views).map(|_| random_camera(&mut r)).collect();
                 let obs: Vec<_> = poses.iter().map(|p| observe(&mut r, p, &x, 0.0)).collect();
                 let t = triangulate(
                     &poses,
@@ -333,9 +332,9 @@ mod tests {
                 let x = scene_points(&mut r, 1)[0];
                 // Wide baseline stereo-like rig: cameras 2 m apart, looking at the scene.
                 let poses = [
-                    Pose::new(Matrix3::identity(), Vector3::new(1.0, 0.0, 0.0)),
-                    Pose::new(Matrix3::identity(), Vector3::new(-1.0, 0.0, 0.0)),
-                    Pose::new(Matrix3::identity(), Vector3::new(0.0, 1.0, 0.0)),
+                    Se3::from_matrix_parts(Matrix3::identity(), Vector3::new(1.0, 0.0, 0.0)),
+                    Se3::from_matrix_parts(Matrix3::identity(), Vector3::new(-1.0, 0.0, 0.0)),
+                    Se3::from_matrix_parts(Matrix3::identity(), Vector3::new(0.0, 1.0, 0.0)),
                 ];
                 let obs: Vec<_> = poses
                     .iter()
@@ -376,9 +375,9 @@ mod tests {
         let x = Vector3::new(0.3, -0.2, 5.0);
         let mut r = rng(33);
         // Zero baseline: two cameras at the same centre, different orientation.
-        let p1 = Pose::identity();
-        let rot = super::super::pose::so3_exp(&Vector3::new(0.0, 0.1, 0.0));
-        let p2 = Pose::new(rot, Vector3::zeros());
+        let p1 = Se3::identity();
+        let rot = factorgraph::lie::exp_so3_matrix(&Vector3::new(0.0, 0.1, 0.0));
+        let p2 = Se3::from_matrix_parts(rot, Vector3::zeros());
         let obs = [observe(&mut r, &p1, &x, 0.0), observe(&mut r, &p2, &x, 0.0)];
         match triangulate(&[p1, p2], &obs, &TriangulationOptions::default()) {
             Err(GeometryError::InsufficientParallax { parallax_deg, .. }) => {
@@ -387,8 +386,8 @@ mod tests {
             other => panic!("{other:?}"),
         }
         // Rays that intersect behind the cameras.
-        let q1 = Pose::new(Matrix3::identity(), Vector3::new(0.5, 0.0, 0.0));
-        let q2 = Pose::new(Matrix3::identity(), Vector3::new(-0.5, 0.0, 0.0));
+        let q1 = Se3::from_matrix_parts(Matrix3::identity(), Vector3::new(0.5, 0.0, 0.0));
+        let q2 = Se3::from_matrix_parts(Matrix3::identity(), Vector3::new(-0.5, 0.0, 0.0));
         let behind = Vector3::new(0.0, 0.0, -5.0);
         let fb = [
             q1.transform_point(&behind) * -1.0,
@@ -432,14 +431,14 @@ mod tests {
             assert!(report.ok, "{report}");
         }
         let cost = PointReprojectionCost {
-            pose: Pose::identity(),
+            pose: Se3::identity(),
             uv: Vector2::zeros(),
         };
         assert!(!cost.evaluate(&[&[0.0, 0.0, -1.0]], &mut [0.0; 2], None));
         // Refinement input errors.
         let poses = [
-            Pose::identity(),
-            Pose::new(Matrix3::identity(), Vector3::x()),
+            Se3::identity(),
+            Se3::from_matrix_parts(Matrix3::identity(), Vector3::x()),
         ];
         let obs = [Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.2, 0.0, 1.0)];
         assert_eq!(
