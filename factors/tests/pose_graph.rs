@@ -8,10 +8,10 @@ use factorgraph::testing::check_cost_function_jacobians;
 use factorgraph::{CostFunction, Manifold, Problem};
 use factors::pose_graph::g2o::{parse_g2o, to_g2o_string, G2oError};
 use factors::pose_graph::{
-    build_problem, chordal_initialisation, g2o_chi2, odometry_initialisation, rotation_from_rpy,
-    sesync_objective, values_from_file, BuildOptions, Edge, EuclideanPrior, FourDofEdge,
-    IsotropicPose2Edge, IsotropicPose3Edge, IsotropicWeights, Objective, Pose, PoseGraph,
-    PosePrior2, PosePrior3, PoseValues, RelativePose2Edge, RelativePose3Edge, Vertex,
+    build_problem, chordal_initialisation, g2o_chi2, odometry_initialisation, sesync_objective,
+    values_from_file, BuildOptions, Edge, EuclideanPrior, FourDofEdge, IsotropicPose2Edge,
+    IsotropicPose3Edge, IsotropicWeights, Objective, Pose, PoseGraph, PosePrior2, PosePrior3,
+    PoseValues, RelativePose2Edge, RelativePose3Edge, Vertex,
 };
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
 use rand::{Rng, SeedableRng};
@@ -465,7 +465,7 @@ fn pose_graph_four_dof_recovers_yaw_drift() {
         .collect();
     let rel = |i: usize, j: usize| {
         let (pi, roll, pitch, yaw) = truth[i];
-        let r = rotation_from_rpy(roll, pitch, yaw);
+        let r = factorgraph::lie::rotation_from_rpy(roll, pitch, yaw);
         let d = Vector3::from(truth[j].0) - Vector3::from(pi);
         let p = r.transpose() * d;
         (

@@ -6,11 +6,12 @@
 
 use std::collections::HashMap;
 
+use factorgraph::lie::Se3;
 use factorgraph::manifold::Se3Manifold;
 use factorgraph::{ParameterBlockId, Problem};
 use factors::imu::{ImuFactor, ImuPreintegration, ImuState};
 use factors::vision::{sqrt_information_from_pixel_sigma, UnitSphereFactor};
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -103,7 +104,7 @@ fn vio_ba_recovers_poses_velocities_and_biases() {
     problem.set_constant(poses[0]).unwrap();
     let t_bc = config.t_bc;
     let q = t_bc.rotation.quaternion();
-    let p = t_bc.translation.vector;
+    let p = t_bc.translation;
     let extrinsic = problem
         .add_parameter_block_on(
             &[p.x, p.y, p.z, q.i, q.j, q.k, q.w],
@@ -159,10 +160,9 @@ fn vio_ba_recovers_poses_velocities_and_biases() {
         let obs = &tracks[id];
         let (k0, ray0) = obs[0];
         let x0 = &truth[k0];
-        let t_wc = Isometry3::from_parts(Translation3::from(x0.p_wb), x0.q_wb) * t_bc;
+        let t_wc = Se3::new(x0.q_wb, x0.p_wb) * t_bc;
         let z = t_wc
-            .inverse_transform_point(&Point3::from(data.landmarks[*id as usize]))
-            .coords
+            .inverse_transform_point(&data.landmarks[*id as usize])
             .z;
         let noise: f64 = StandardNormal.sample(&mut rng);
         let lambda0 = (1.0 / z) * (1.0 + 0.1 * noise);

@@ -2,6 +2,7 @@
 //! bearing to known landmarks; its poses `(x, y, θ)` (world from body, on the SE(2) manifold)
 //! are estimated from dead-reckoning.
 
+use factorgraph::lie::wrap_angle;
 use factorgraph::manifold::Se2Manifold;
 use factorgraph::{AutoDiffCostFunction, CostFunctor, ParameterBlockId, Problem, Scalar};
 use rand::SeedableRng;
@@ -10,12 +11,6 @@ use rand_distr::{Distribution, Normal};
 use solvers::{Options, SolveError, Summary};
 
 use std::f64::consts::{PI, TAU};
-
-/// Wraps an angle to (−π, π], for any scalar (the derivative is that of the identity).
-pub fn wrap<T: Scalar>(angle: T) -> T {
-    let turns = ((angle.value() + PI) / TAU).floor();
-    angle - turns * TAU
-}
 
 /// Range and bearing from the robot pose `[x, y, θ]` to a known landmark, whitened.
 #[derive(Debug, Clone, Copy)]
@@ -40,12 +35,12 @@ impl CostFunctor for RangeBearing {
         let dy = -p[0][1] + self.landmark[1];
         let range = (dx * dx + dy * dy).sqrt();
         r[0] = (range - self.range) / self.sigma_range;
-        r[1] = wrap(dy.atan2(dx) - p[0][2] - self.bearing) / self.sigma_bearing;
+        r[1] = wrap_angle(dy.atan2(dx) - p[0][2] - self.bearing) / self.sigma_bearing;
         true
     }
 }
 
-/// Odometry between consecutive poses: `[R(θ_i)ᵀ(p_j − p_i) − d ; wrap(θ_j − θ_i − dθ)]`,
+/// Odometry between consecutive poses: `[R(θ_i)ᵀ(p_j − p_i) − d ; wrap_angle(θ_j − θ_i − dθ)]`,
 /// whitened.
 #[derive(Debug, Clone, Copy)]
 pub struct Odometry {
@@ -66,7 +61,7 @@ impl CostFunctor for Odometry {
         let dy = p[1][1] - p[0][1];
         r[0] = (c * dx + s * dy - self.motion[0]) / self.sigma_translation;
         r[1] = (-s * dx + c * dy - self.motion[1]) / self.sigma_translation;
-        r[2] = wrap(p[1][2] - p[0][2] - self.motion[2]) / self.sigma_rotation;
+        r[2] = wrap_angle(p[1][2] - p[0][2] - self.motion[2]) / self.sigma_rotation;
         true
     }
 }
@@ -97,7 +92,7 @@ pub fn solve(num_poses: usize, seed: u64, options: &Options) -> Result<Localizat
     let truth: Vec<[f64; 3]> = (0..num_poses)
         .map(|k| {
             let a = TAU * k as f64 / num_poses as f64;
-            [10.0 * a.cos(), 10.0 * a.sin(), wrap(a + PI / 2.0)]
+            [10.0 * a.cos(), 10.0 * a.sin(), wrap_angle(a + PI / 2.0)]
         })
         .collect();
     let mut problem = Problem::new();
@@ -112,14 +107,14 @@ pub fn solve(num_poses: usize, seed: u64, options: &Options) -> Result<Localizat
             let motion = [
                 c * dx + s * dy + normal(sig_t).sample(&mut rng),
                 -s * dx + c * dy + normal(sig_t).sample(&mut rng),
-                wrap(b[2] - a[2] + normal(sig_r).sample(&mut rng)),
+                wrap_angle(b[2] - a[2] + normal(sig_r).sample(&mut rng)),
             ];
             // Dead-reckoning initial guess.
             let (c, s) = (estimate[2].cos(), estimate[2].sin());
             estimate = [
                 estimate[0] + c * motion[0] - s * motion[1],
                 estimate[1] + s * motion[0] + c * motion[1],
-                wrap(estimate[2] + motion[2]),
+                wrap_angle(estimate[2] + motion[2]),
             ];
             odometry.push(motion);
         }
@@ -142,7 +137,7 @@ pub fn solve(num_poses: usize, seed: u64, options: &Options) -> Result<Localizat
             let measurement = RangeBearing {
                 landmark: *l,
                 range: (dx * dx + dy * dy).sqrt() + normal(sig_range).sample(&mut rng),
-                bearing: wrap(dy.atan2(dx) - pose[2] + normal(sig_bearing).sample(&mut rng)),
+                bearing: wrap_angle(dy.atan2(dx) - pose[2] + normal(sig_bearing).sample(&mut rng)),
                 sigma_range: sig_range,
                 sigma_bearing: sig_bearing,
             };

@@ -5,8 +5,23 @@ use std::ops::Mul;
 
 use nalgebra::{Matrix2, Vector2, Vector3};
 
-/// Wraps an angle to `(−π, π]`. Non-finite input is returned unchanged.
-pub fn wrap_angle(theta: f64) -> f64 {
+use crate::Scalar;
+
+/// Wraps an angle to `(−π, π]`, for `f64` and for jets (the derivative is that of the
+/// identity: wrapping subtracts a constant multiple of 2π). Non-finite input is returned
+/// unchanged.
+pub fn wrap_angle<T: Scalar>(theta: T) -> T {
+    let v = theta.value();
+    let w = wrap_angle_f64(v);
+    if w == v {
+        theta
+    } else {
+        // (θ − v) is exactly zero in the value part, so the result's value is exactly w.
+        theta - v + w
+    }
+}
+
+fn wrap_angle_f64(theta: f64) -> f64 {
     if (-PI..=PI).contains(&theta) && theta != -PI {
         return theta;
     }
@@ -156,6 +171,10 @@ mod tests {
             let w = wrap_angle(k as f64 * 0.77);
             assert!(w > -PI && w <= PI);
         }
+        // Jets: the value is wrapped exactly, the derivative passes through.
+        let j = wrap_angle(crate::Jet::<1>::variable(3.0 * PI + 0.25, 0));
+        assert_eq!(j.a, wrap_angle(3.0 * PI + 0.25));
+        assert_eq!(j.v[0], 1.0);
     }
 
     #[test]

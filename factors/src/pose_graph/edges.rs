@@ -1,12 +1,13 @@
 //! Relative-pose edges in SE(2) and SE(3) with full information matrices (g2o / GTSAM
 //! convention: the error of `T_ab_meas⁻¹ · T_a⁻¹ · T_b`, expressed in the measurement's frame).
 
-use factorgraph::lie::{rotation_2d, wrap_angle};
+use factorgraph::lie::{hat, rotation_2d, wrap_angle, Se3};
 use factorgraph::manifold::{Se2Retraction, Se3Retraction};
+use factorgraph::value::BlockValue;
 use factorgraph::{CostFunction, Jacobians};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
-use super::linalg::{mat_vec, put3, read_pose3, rot, skew, sqrt_information, whiten_into};
+use super::linalg::{mat_vec, put3, sqrt_information, whiten_into};
 use super::PoseGraphError;
 
 /// A relative-pose measurement `T_ab` between two SE(3) poses stored
@@ -49,12 +50,15 @@ impl RelativePose3Edge {
         information: &[f64],
         retraction: Se3Retraction,
     ) -> Result<Self, PoseGraphError> {
-        let (p_meas, q_meas) = read_pose3(measurement).ok_or(PoseGraphError::InvalidMeasurement)?;
+        let Se3 {
+            translation: p_meas,
+            rotation: q_meas,
+        } = Se3::read(measurement).map_err(|_| PoseGraphError::InvalidMeasurement)?;
         let sqrt_info = sqrt_information::<6>(information)
             .ok_or(PoseGraphError::InvalidInformation { expected: 36 })?;
         Ok(Self {
             p_meas,
-            r_meas_t: rot(&q_meas).transpose(),
+            r_meas_t: q_meas.to_rotation_matrix().into_inner().transpose(),
             q_meas_inv: q_meas.inverse(),
             sqrt_info,
             retraction,
@@ -78,9 +82,15 @@ impl RelativePose3Edge {
         [f64; 6],
         (Matrix3<f64>, Matrix3<f64>, Vector3<f64>, f64, Vector3<f64>),
     )> {
-        let (pa, qa) = read_pose3(a)?;
-        let (pb, qb) = read_pose3(b)?;
-        let ra = rot(&qa);
+        let Se3 {
+            translation: pa,
+            rotation: qa,
+        } = Se3::read(a).ok()?;
+        let Se3 {
+            translation: pb,
+            rotation: qb,
+        } = Se3::read(b).ok()?;
+        let ra = qa.to_rotation_matrix().into_inner();
         let ra_t_d = ra.transpose() * (pb - pa);
         let et = self.r_meas_t * (ra_t_d - self.p_meas);
         let qe = (self.q_meas_inv * qa.inverse() * qb).into_inner();
@@ -91,7 +101,7 @@ impl RelativePose3Edge {
         };
         let e = [et.x, et.y, et.z, 2.0 * v.x, 2.0 * v.y, 2.0 * v.z];
         let rb = match self.retraction {
-            Se3Retraction::Group => rot(&qb),
+            Se3Retraction::Group => qb.to_rotation_matrix().into_inner(),
             Se3Retraction::Decoupled => Matrix3::identity(),
         };
         Some((e, (ra, rb, ra_t_d, w, v)))
@@ -126,7 +136,7 @@ impl CostFunction for RelativePose3Edge {
             return true;
         };
         let rmt_rat = self.r_meas_t * ra.transpose();
-        let sv = skew(&v);
+        let sv = hat(&v);
         let wi = Matrix3::identity() * w;
         if let Some(ja) = jacobians[0].as_deref_mut() {
             let mut j = [[0.0; 6]; 6];
@@ -135,7 +145,7 @@ impl CostFunction for RelativePose3Edge {
                 Se3Retraction::Group => -self.r_meas_t,
             };
             put3(&mut j, 0, 0, &jt);
-            put3(&mut j, 0, 3, &(self.r_meas_t * skew(&ra_t_d)));
+            put3(&mut j, 0, 3, &(self.r_meas_t * hat(&ra_t_d)));
             put3(&mut j, 3, 3, &(-(wi - sv) * self.r_meas_t));
             whiten_into(&self.sqrt_info, &j, ja);
         }

@@ -1,31 +1,11 @@
 //! The 4-DOF relative-pose edge of VINS-Mono's global pose graph.
 
-use factorgraph::lie::wrap_angle;
+use factorgraph::lie::{rotation_from_rpy, wrap_angle};
 use factorgraph::loss::HuberLoss;
 use factorgraph::{CostFunction, Jacobians, LossFunction};
 use nalgebra::{Matrix3, Vector3};
 
 use super::PoseGraphError;
-
-/// `R(φ, θ, ψ) = Rz(ψ)·Ry(θ)·Rx(φ)` (roll φ, pitch θ, yaw ψ, radians; VINS' `ypr2R`).
-pub fn rotation_from_rpy(roll: f64, pitch: f64, yaw: f64) -> Matrix3<f64> {
-    rot_z(yaw) * rot_y(pitch) * rot_x(roll)
-}
-
-fn rot_x(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
-}
-
-fn rot_y(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
-}
-
-fn rot_z(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
-}
 
 /// Whether a 4-DOF edge is sequential odometry or a loop closure.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -115,7 +95,7 @@ impl FourDofEdge {
         Ok(Self {
             p_meas: Vector3::from(p_ij),
             yaw_meas: yaw_ij,
-            tilt_t: (rot_y(pitch_i) * rot_x(roll_i)).transpose(),
+            tilt_t: rotation_from_rpy(roll_i, pitch_i, 0.0).transpose(),
             weights,
             kind,
         })

@@ -1,11 +1,11 @@
 //! Isotropic (chordal) relative-pose edges: the objective SE-Sync certifies.
 
-use factorgraph::lie::rotation_2d;
+use factorgraph::lie::{hat, rotation_2d, Se3};
 use factorgraph::manifold::{Se2Retraction, Se3Retraction};
+use factorgraph::value::BlockValue;
 use factorgraph::{CostFunction, Jacobians};
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
-use super::linalg::{read_pose3, rot, skew};
 use super::PoseGraphError;
 
 /// The scalar weights `κ` (rotation) and `τ` (translation) of an isotropic edge.
@@ -95,10 +95,13 @@ impl IsotropicPose3Edge {
         weights: IsotropicWeights,
         retraction: Se3Retraction,
     ) -> Result<Self, PoseGraphError> {
-        let (t_meas, q) = read_pose3(measurement).ok_or(PoseGraphError::InvalidMeasurement)?;
+        let Se3 {
+            translation: t_meas,
+            rotation: q,
+        } = Se3::read(measurement).map_err(|_| PoseGraphError::InvalidMeasurement)?;
         Ok(Self {
             t_meas,
-            r_meas: rot(&q),
+            r_meas: q.to_rotation_matrix().into_inner(),
             sqrt_kappa: weights.kappa.sqrt(),
             sqrt_tau: weights.tau.sqrt(),
             retraction,
@@ -125,12 +128,11 @@ impl CostFunction for IsotropicPose3Edge {
         residuals: &mut [f64],
         jacobians: Option<Jacobians<'_, '_>>,
     ) -> bool {
-        let (Some((ti, qi)), Some((tj, qj))) =
-            (read_pose3(parameters[0]), read_pose3(parameters[1]))
-        else {
+        let (Ok(pose_i), Ok(pose_j)) = (Se3::read(parameters[0]), Se3::read(parameters[1])) else {
             return false;
         };
-        let (ri, rj) = (rot(&qi), rot(&qj));
+        let (ti, tj) = (pose_i.translation, pose_j.translation);
+        let (ri, rj) = (pose_i.rotation_matrix(), pose_j.rotation_matrix());
         let et = (tj - ti - ri * self.t_meas) * self.sqrt_tau;
         let er = (rj - ri * self.r_meas) * self.sqrt_kappa;
         residuals[..3].copy_from_slice(et.as_slice());
@@ -142,7 +144,7 @@ impl CostFunction for IsotropicPose3Edge {
         if let Some(ja) = jacobians[0].as_deref_mut() {
             ja[..72].fill(0.0);
             let jt = if group { -ri } else { -Matrix3::identity() } * self.sqrt_tau;
-            let jr = ri * skew(&self.t_meas) * self.sqrt_tau;
+            let jr = ri * hat(&self.t_meas) * self.sqrt_tau;
             for r in 0..3 {
                 for c in 0..3 {
                     ja[r * 6 + c] = jt[(r, c)];
@@ -150,7 +152,7 @@ impl CostFunction for IsotropicPose3Edge {
                 }
             }
             for k in 0..3 {
-                let m = ri * skew(&Vector3::ith(k, 1.0)) * self.r_meas * (-self.sqrt_kappa);
+                let m = ri * hat(&Vector3::ith(k, 1.0)) * self.r_meas * (-self.sqrt_kappa);
                 for (idx, v) in m.iter().enumerate() {
                     ja[(3 + idx) * 6 + 3 + k] = *v;
                 }
@@ -165,7 +167,7 @@ impl CostFunction for IsotropicPose3Edge {
                 }
             }
             for k in 0..3 {
-                let m = rj * skew(&Vector3::ith(k, 1.0)) * self.sqrt_kappa;
+                let m = rj * hat(&Vector3::ith(k, 1.0)) * self.sqrt_kappa;
                 for (idx, v) in m.iter().enumerate() {
                     jb[(3 + idx) * 6 + 3 + k] = *v;
                 }

@@ -1,6 +1,6 @@
 //! Small dense helpers shared by the pose-graph factors (row-major fixed-size arrays).
 
-use nalgebra::{Matrix3, Quaternion, SMatrix, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, SMatrix};
 
 /// The upper-triangular square root `S` (`SᵀS = Λ`) of a symmetric information matrix given
 /// row-major, `N × N`. Uses Cholesky (`Λ = LLᵀ`, `S = Lᵀ`); if `Λ` is not positive definite
@@ -46,33 +46,6 @@ pub(crate) fn whiten_into<const N: usize, const C: usize>(
             out[r * C + c] = acc;
         }
     }
-}
-
-/// Reads `[x, y, z, qx, qy, qz, qw]` as `(p, q)` with `q` normalised; `None` for a zero or
-/// non-finite quaternion.
-#[inline]
-pub(crate) fn read_pose3(x: &[f64]) -> Option<(Vector3<f64>, UnitQuaternion<f64>)> {
-    let q = Quaternion::new(x[6], x[3], x[4], x[5]);
-    let n = q.norm();
-    if !(n > 0.0 && n.is_finite()) {
-        return None;
-    }
-    Some((
-        Vector3::new(x[0], x[1], x[2]),
-        UnitQuaternion::new_unchecked(q / n),
-    ))
-}
-
-/// The rotation matrix of a unit quaternion.
-#[inline]
-pub(crate) fn rot(q: &UnitQuaternion<f64>) -> Matrix3<f64> {
-    q.to_rotation_matrix().into_inner()
-}
-
-/// `[v]×`, the cross-product matrix.
-#[inline]
-pub(crate) fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
 /// Copies a 3×3 matrix into `j[r0..r0+3][c0..c0+3]`.

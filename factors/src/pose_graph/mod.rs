@@ -29,7 +29,7 @@ mod linalg;
 mod prior;
 
 pub use edges::{RelativePose2Edge, RelativePose3Edge};
-pub use four_dof::{rotation_from_rpy, FourDofEdge, FourDofKind};
+pub use four_dof::{FourDofEdge, FourDofKind};
 pub use graph::{
     build_problem, g2o_chi2, gauge_ids, sesync_objective, BuildOptions, Dimension, Edge, Objective,
     Pose, PoseGraph, PoseGraphProblem, PoseValues, Vertex,

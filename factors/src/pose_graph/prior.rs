@@ -1,11 +1,12 @@
 //! Prior factors on SE(2)/SE(3) poses and on Euclidean blocks.
 
-use factorgraph::lie::{rotation_2d, wrap_angle};
+use factorgraph::lie::{hat, rotation_2d, wrap_angle, Se3};
 use factorgraph::manifold::{Se2Retraction, Se3Retraction};
+use factorgraph::value::BlockValue;
 use factorgraph::{CostFunction, Jacobians};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
-use super::linalg::{mat_vec, put3, read_pose3, rot, skew, sqrt_information, whiten_into};
+use super::linalg::{mat_vec, put3, sqrt_information, whiten_into};
 use super::PoseGraphError;
 
 /// A prior `T̄` on an SE(3) pose `[x, y, z, qx, qy, qz, qw]`: the error of `T̄⁻¹·T`,
@@ -26,12 +27,15 @@ impl PosePrior3 {
         information: &[f64],
         retraction: Se3Retraction,
     ) -> Result<Self, PoseGraphError> {
-        let (p_prior, q) = read_pose3(pose).ok_or(PoseGraphError::InvalidMeasurement)?;
+        let Se3 {
+            translation: p_prior,
+            rotation: q,
+        } = Se3::read(pose).map_err(|_| PoseGraphError::InvalidMeasurement)?;
         let sqrt_info = sqrt_information::<6>(information)
             .ok_or(PoseGraphError::InvalidInformation { expected: 36 })?;
         Ok(Self {
             p_prior,
-            r_prior_t: rot(&q).transpose(),
+            r_prior_t: q.to_rotation_matrix().into_inner().transpose(),
             q_prior_inv: q.inverse(),
             sqrt_info,
             retraction,
@@ -58,7 +62,11 @@ impl CostFunction for PosePrior3 {
         residuals: &mut [f64],
         jacobians: Option<Jacobians<'_, '_>>,
     ) -> bool {
-        let Some((p, q)) = read_pose3(parameters[0]) else {
+        let Ok(Se3 {
+            translation: p,
+            rotation: q,
+        }) = Se3::read(parameters[0])
+        else {
             return false;
         };
         let et = self.r_prior_t * (p - self.p_prior);
@@ -74,10 +82,10 @@ impl CostFunction for PosePrior3 {
             let mut j = [[0.0; 6]; 6];
             let jt = match self.retraction {
                 Se3Retraction::Decoupled => self.r_prior_t,
-                Se3Retraction::Group => self.r_prior_t * rot(&q),
+                Se3Retraction::Group => self.r_prior_t * q.to_rotation_matrix().into_inner(),
             };
             put3(&mut j, 0, 0, &jt);
-            put3(&mut j, 3, 3, &(Matrix3::identity() * w + skew(&v)));
+            put3(&mut j, 3, 3, &(Matrix3::identity() * w + hat(&v)));
             whiten_into(&self.sqrt_info, &j, j0);
         }
         true

@@ -1,33 +1,28 @@
 //! The shared chain `P_ci → P_bi → P_w → P_bj → P_cj` and its Jacobians.
 
-use nalgebra::{Matrix3, Quaternion, SMatrix, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, SMatrix, Vector3};
 
-use factorgraph::lie::hat;
+use factorgraph::lie::{hat, Se3};
+use factorgraph::value::BlockValue;
 
-/// A rigid transform read from `[p, q_xyzw]`.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Pose {
-    pub p: Vector3<f64>,
-    pub r: Matrix3<f64>,
+/// Reads a pose block `[p, q_xyzw]` (normalised; `None` for a short, non-finite or zero-norm
+/// block).
+pub(crate) fn read_pose(x: &[f64]) -> Option<Se3> {
+    x.get(..7).and_then(|x| Se3::read(x).ok())
 }
 
-impl Pose {
-    /// Reads and normalises; `None` for a zero or non-finite quaternion or a short slice.
-    pub fn read(x: &[f64]) -> Option<Self> {
-        if x.len() < 7 {
-            return None;
+/// A pose with its rotation as a matrix, the form the chain's Jacobians use.
+struct Frame {
+    p: Vector3<f64>,
+    r: Matrix3<f64>,
+}
+
+impl Frame {
+    fn new(t: &Se3) -> Self {
+        Self {
+            p: t.translation,
+            r: t.rotation_matrix(),
         }
-        let q = Quaternion::new(x[6], x[3], x[4], x[5]);
-        let n = q.norm();
-        if !(n > 0.0 && n.is_finite()) {
-            return None;
-        }
-        Some(Self {
-            p: Vector3::new(x[0], x[1], x[2]),
-            r: UnitQuaternion::new_unchecked(q / n)
-                .to_rotation_matrix()
-                .into_inner(),
-        })
     }
 }
 
@@ -43,12 +38,13 @@ pub(crate) struct Chain {
 
 /// Transfers `p_ci` (camera `i`) to camera `j`; Jacobians only when `jacobians` is `true`.
 pub(crate) fn transfer(
-    pose_i: &Pose,
-    pose_j: &Pose,
-    ext: &Pose,
+    pose_i: &Se3,
+    pose_j: &Se3,
+    ext: &Se3,
     p_ci: &Vector3<f64>,
     jacobians: bool,
 ) -> Chain {
+    let (pose_i, pose_j, ext) = (Frame::new(pose_i), Frame::new(pose_j), Frame::new(ext));
     let p_bi = ext.r * p_ci + ext.p;
     let p_w = pose_i.r * p_bi + pose_i.p;
     let p_bj = pose_j.r.transpose() * (p_w - pose_j.p);

@@ -5,7 +5,7 @@ use nalgebra::{SMatrix, Vector2, Vector3};
 use factorgraph::lie::hat;
 use factorgraph::{CostFunction, Jacobians};
 
-use super::chain::{transfer, write, Pose};
+use super::chain::{read_pose, transfer, write};
 use super::PinholeCamera;
 
 /// Smallest accepted depth in front of the camera [m].
@@ -95,9 +95,9 @@ impl CostFunction for PinholeFactor {
             return false;
         }
         let (Some(pose_i), Some(pose_j), Some(ext)) = (
-            Pose::read(parameters[0]),
-            Pose::read(parameters[1]),
-            Pose::read(parameters[2]),
+            read_pose(parameters[0]),
+            read_pose(parameters[1]),
+            read_pose(parameters[2]),
         ) else {
             return false;
         };
@@ -184,13 +184,14 @@ impl CostFunction for PinholeLandmarkFactor {
         if parameters.len() < 3 || residuals.len() < 2 || parameters[2].len() < 3 {
             return false;
         }
-        let (Some(pose), Some(ext)) = (Pose::read(parameters[0]), Pose::read(parameters[1])) else {
+        let (Some(pose), Some(ext)) = (read_pose(parameters[0]), read_pose(parameters[1])) else {
             return false;
         };
         let p_w = Vector3::new(parameters[2][0], parameters[2][1], parameters[2][2]);
-        let p_b = pose.r.transpose() * (p_w - pose.p);
-        let r_cb = ext.r.transpose();
-        let p_c = r_cb * (p_b - ext.p);
+        let r_wb = pose.rotation_matrix();
+        let p_b = r_wb.transpose() * (p_w - pose.translation);
+        let r_cb = ext.rotation_matrix().transpose();
+        let p_c = r_cb * (p_b - ext.translation);
         let Some((r, reduce)) = pixel_residual(&self.camera, &p_c, &self.uv, self.sqrt_information)
         else {
             return false;
@@ -200,7 +201,7 @@ impl CostFunction for PinholeLandmarkFactor {
         let Some(jacobians) = jacobians else {
             return true;
         };
-        let a = r_cb * pose.r.transpose();
+        let a = r_cb * r_wb.transpose();
         if let Some(Some(out)) = jacobians.get_mut(0) {
             let mut d = SMatrix::<f64, 3, 6>::zeros();
             d.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-a));

@@ -4,7 +4,7 @@ use nalgebra::{Matrix3, SMatrix, Vector3};
 
 use factorgraph::{CostFunction, Jacobians};
 
-use super::chain::{transfer, write, Pose};
+use super::chain::{read_pose, transfer, write};
 
 /// An orthonormal basis `[b₁; b₂]` (2×3, rows) of the plane orthogonal to the unit vector `a`.
 pub fn tangent_basis(a: &Vector3<f64>) -> SMatrix<f64, 2, 3> {
@@ -132,9 +132,9 @@ fn evaluate_sphere(
         return false;
     }
     let (Some(pose_i), Some(pose_j), Some(ext), Some(lambda)) = (
-        Pose::read(parameters[0]),
-        Pose::read(parameters[1]),
-        Pose::read(parameters[2]),
+        read_pose(parameters[0]),
+        read_pose(parameters[1]),
+        read_pose(parameters[2]),
         inverse_depth(parameters[3]),
     ) else {
         return false;

@@ -16,11 +16,10 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use factorgraph::lie::Se3;
 use factors::imu::{ImuNoise, ImuSample, ImuState};
 use factors::vision::PinholeCamera;
-use nalgebra::{
-    Isometry3, Matrix3, Quaternion, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3,
-};
+use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector2, Vector3};
 
 use super::{
     CameraCalibration, CameraFrame, DatasetError, FeatureObservation, GroundTruthState, Sequence,
@@ -145,10 +144,12 @@ fn read_imu_noise(path: &Path) -> Result<Option<ImuNoise>, DatasetError> {
     )
 }
 
-fn isometry_from_rows(m: &[f64]) -> Isometry3<f64> {
+/// `T_BS` from the 16 row-major numbers of a 4×4 homogeneous matrix (the rotation block is
+/// projected onto SO(3), so rounding in the file is harmless).
+fn se3_from_rows(m: &[f64]) -> Se3 {
     let r = Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
     let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
-    Isometry3::from_parts(Translation3::new(m[3], m[7], m[11]), q)
+    Se3::new(q, Vector3::new(m[3], m[7], m[11]))
 }
 
 fn read_camera(path: &Path) -> Result<Option<CameraCalibration>, DatasetError> {
@@ -178,7 +179,7 @@ fn read_camera(path: &Path) -> Result<Option<CameraCalibration>, DatasetError> {
             res.first().copied().unwrap_or(0.0) as u32,
             res.get(1).copied().unwrap_or(0.0) as u32,
         ],
-        t_bc: isometry_from_rows(&t_bs),
+        t_bc: se3_from_rows(&t_bs),
         rate_hz: yaml_numbers(&text, "rate_hz")
             .and_then(|v| v.first().copied())
             .unwrap_or(0.0),
@@ -347,7 +348,7 @@ pub fn write_euroc(root: &Path, sequence: &Sequence) -> Result<(), DatasetError>
         write_file(mav.join("cam0/data.csv"), &s)?;
     }
     if let Some(c) = &sequence.camera {
-        let m = c.t_bc.to_homogeneous();
+        let m = c.t_bc.to_isometry().to_homogeneous();
         let mut rows = String::new();
         for r in 0..4 {
             let _ = write!(
@@ -448,7 +449,7 @@ mod tests {
         );
         assert_eq!(cam.resolution, [752, 480]);
         assert!(
-            (cam.t_bc.translation.vector
+            (cam.t_bc.translation
                 - Vector3::new(-0.0216401454975, -0.064676986768, 0.00981073058949))
             .norm()
                 < 1e-12

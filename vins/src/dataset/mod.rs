@@ -7,9 +7,10 @@ pub use euroc::{read_euroc, write_euroc};
 
 use std::path::PathBuf;
 
+use factorgraph::lie::Se3;
 use factors::imu::{ImuNoise, ImuSample, ImuState};
 use factors::vision::PinholeCamera;
-use nalgebra::{Isometry3, Vector2, Vector3};
+use nalgebra::{Vector2, Vector3};
 
 /// A ground-truth state `T_wb`, `v_wb` and the IMU biases at time `t` [s].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -52,7 +53,7 @@ pub struct CameraCalibration {
     /// Image `[width, height]` [px].
     pub resolution: [u32; 2],
     /// Camera-to-body extrinsic `T_bc` (EuRoC's `T_BS`).
-    pub t_bc: Isometry3<f64>,
+    pub t_bc: Se3,
     /// Frame rate [Hz].
     pub rate_hz: f64,
 }

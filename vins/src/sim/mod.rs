@@ -16,9 +16,10 @@ pub use trajectory::{FigureEight, TrajectoryPoint};
 
 use std::collections::HashMap;
 
+use factorgraph::lie::Se3;
 use factors::imu::{ImuNoise, ImuSample, ImuState, DEFAULT_GRAVITY};
 use factors::vision::PinholeCamera;
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -56,7 +57,7 @@ pub struct SimConfig {
     /// Pixel noise standard deviation [px].
     pub pixel_sigma: f64,
     /// Camera-to-body extrinsic `T_bc`.
-    pub t_bc: Isometry3<f64>,
+    pub t_bc: Se3,
     /// Number of landmarks, placed on a cylinder around the trajectory.
     pub num_landmarks: usize,
     /// Radius of the landmark cylinder [m] (points jittered by ±1 m).
@@ -88,7 +89,7 @@ impl Default for SimConfig {
             camera: PinholeCamera::new(460.0, 460.0, 376.0, 240.0),
             resolution: [752, 480],
             pixel_sigma: 1.0,
-            t_bc: Isometry3::from_parts(Translation3::new(0.05, -0.03, 0.01), r_bc),
+            t_bc: Se3::new(r_bc, Vector3::new(0.05, -0.03, 0.01)),
             num_landmarks: 1500,
             landmark_radius: 8.0,
             landmark_height: [-1.0, 4.0],
@@ -254,11 +255,11 @@ fn observe(
     frame_dt: f64,
     rng: &mut ChaCha8Rng,
 ) -> CameraFrame {
-    let t_wc = Isometry3::from_parts(Translation3::from(x.p_wb), x.q_wb) * config.t_bc;
+    let t_wc = Se3::new(x.q_wb, x.p_wb) * config.t_bc;
     let [w, h] = config.resolution;
     let mut observations = Vec::new();
     for (id, p_w) in landmarks.iter().enumerate() {
-        let p_c = t_wc.inverse_transform_point(&Point3::from(*p_w)).coords;
+        let p_c = t_wc.inverse_transform_point(p_w);
         if p_c.z < 0.2 || p_c.norm() > config.max_range {
             continue;
         }

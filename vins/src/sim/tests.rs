@@ -1,6 +1,6 @@
 use super::*;
 use crate::dataset::{read_euroc, write_euroc};
-use factorgraph::lie::log_so3;
+use factorgraph::lie::{log_so3, Se3};
 use factorgraph::CostFunction;
 use factors::imu::{ImuFactor, ImuPreintegration};
 
@@ -118,13 +118,10 @@ fn sim_observations_are_tracked_and_consistent() {
         );
         let gt = data.ground_truth_at(f.t).unwrap();
         assert!((gt.t - f.t).abs() < 1e-12);
-        let t_wc =
-            Isometry3::from_parts(Translation3::from(gt.state.p_wb), gt.state.q_wb) * config.t_bc;
+        let t_wc = Se3::new(gt.state.q_wb, gt.state.p_wb) * config.t_bc;
         for o in &f.observations {
             *seen.entry(o.feature_id).or_default() += 1;
-            let p_c = t_wc
-                .inverse_transform_point(&Point3::from(data.landmarks[o.feature_id as usize]))
-                .coords;
+            let p_c = t_wc.inverse_transform_point(&data.landmarks[o.feature_id as usize]);
             assert!((p_c / p_c.z - o.point).norm() < 1e-12);
         }
     }
@@ -176,6 +173,6 @@ fn sim_euroc_round_trip() {
     };
     assert_eq!(ca.camera, cb.camera);
     assert_eq!(ca.resolution, cb.resolution);
-    assert!((ca.t_bc.translation.vector - cb.t_bc.translation.vector).norm() < 1e-15);
+    assert!((ca.t_bc.translation - cb.t_bc.translation).norm() < 1e-15);
     assert!(ca.t_bc.rotation.angle_to(&cb.t_bc.rotation) < 1e-12);
 }
