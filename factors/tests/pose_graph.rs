@@ -5,6 +5,7 @@ use factorgraph::lie::{Se2, Se3};
 use factorgraph::loss::LossSpec;
 use factorgraph::manifold::{Euclidean, Se2Manifold, Se2Retraction, Se3Manifold, Se3Retraction};
 use factorgraph::testing::check_cost_function_jacobians;
+use factorgraph::value::BlockValue;
 use factorgraph::{CostFunction, Manifold, Problem};
 use factors::pose_graph::g2o::{parse_g2o, to_g2o_string, G2oError};
 use factors::pose_graph::{
@@ -45,16 +46,11 @@ fn random_info(rng: &mut ChaCha8Rng, n: usize) -> Vec<f64> {
 }
 
 fn se3_pose(t: &Se3) -> [f64; 7] {
-    let q = t.rotation.quaternion();
-    let p = t.translation;
-    [p.x, p.y, p.z, q.i, q.j, q.k, q.w]
+    t.to_storage()
 }
 
 fn pose3_to_se3(x: &[f64]) -> Se3 {
-    Se3::new(
-        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(x[6], x[3], x[4], x[5])),
-        Vector3::new(x[0], x[1], x[2]),
-    )
+    Se3::read(x).unwrap()
 }
 
 #[track_caller]
@@ -205,7 +201,7 @@ fn noisy_loop_graph_3d(rng: &mut ChaCha8Rng, sigma_t: f64, sigma_r: f64) -> (Pos
         edges.push(Edge {
             from: i,
             to: j,
-            measurement: Pose::Se3(se3_pose(&noisy)),
+            measurement: Pose::Se3(noisy),
             information: info.clone(),
         });
     };
@@ -260,12 +256,12 @@ fn chordal(graph: &PoseGraph) -> PoseValues {
 
 fn max_error_3d(values: &PoseValues, truth: &[Se3]) -> (f64, f64) {
     let t0 = truth[0];
-    let v0 = pose3_to_se3(values[&0].as_slice());
+    let v0 = pose3_to_se3(&values[&0].to_storage());
     let align = t0.compose(&v0.inverse());
     let mut et: f64 = 0.0;
     let mut er: f64 = 0.0;
     for (k, t) in truth.iter().enumerate() {
-        let est = align.compose(&pose3_to_se3(values[&k].as_slice()));
+        let est = align.compose(&pose3_to_se3(&values[&k].to_storage()));
         et = et.max((est.translation - t.translation).norm());
         er = er.max(est.rotation.angle_to(&t.rotation));
     }
@@ -310,7 +306,7 @@ fn pose_graph_synthetic_3d_converges_and_huber_rejects_wrong_loop() {
     bad.edges.push(Edge {
         from: 5,
         to: 50,
-        measurement: Pose::Se3([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]),
+        measurement: Pose::Se3(Se3::identity()),
         information: info,
     });
     let huber = BuildOptions {
@@ -326,7 +322,7 @@ fn pose_graph_synthetic_3d_converges_and_huber_rejects_wrong_loop() {
     // The robust solution stays close to the correct one.
     let reference: Vec<Se3> = solved
         .values()
-        .map(|p| pose3_to_se3(p.as_slice()))
+        .map(|p| pose3_to_se3(&p.to_storage()))
         .collect();
     let (d, _) = max_error_3d(&robust, &reference);
     let plain = solve_graph(&bad, &solved, &BuildOptions::default());
@@ -376,7 +372,7 @@ fn pose_graph_synthetic_2d_converges_and_huber_rejects_wrong_loop() {
         edges.push(Edge {
             from: i,
             to: j,
-            measurement: Pose::Se2([noisy.translation.x, noisy.translation.y, noisy.angle]),
+            measurement: Pose::Se2(noisy),
             information: info.clone(),
         });
     };
@@ -394,9 +390,9 @@ fn pose_graph_synthetic_2d_converges_and_huber_rejects_wrong_loop() {
     let err = |values: &PoseValues| -> f64 {
         let align = truth[0].compose(
             &Se2::new(
-                values[&0].as_slice()[0],
-                values[&0].as_slice()[1],
-                values[&0].as_slice()[2],
+                values[&0].to_storage()[0],
+                values[&0].to_storage()[1],
+                values[&0].to_storage()[2],
             )
             .inverse(),
         );
@@ -404,7 +400,7 @@ fn pose_graph_synthetic_2d_converges_and_huber_rejects_wrong_loop() {
             .iter()
             .enumerate()
             .map(|(k, t)| {
-                let v = values[&k].as_slice();
+                let v = values[&k].to_storage();
                 let est = align.compose(&Se2::new(v[0], v[1], v[2]));
                 (est.translation - t.translation).norm()
             })
@@ -426,7 +422,7 @@ fn pose_graph_synthetic_2d_converges_and_huber_rejects_wrong_loop() {
     bad.edges.push(Edge {
         from: 3,
         to: 60,
-        measurement: Pose::Se2([0.5, 0.0, 0.0]),
+        measurement: Pose::Se2(Se2::new(0.5, 0.0, 0.0)),
         information: info.clone(),
     });
     let plain = solve_graph(&bad, &solved, &BuildOptions::default());
@@ -548,13 +544,13 @@ fn pose_graph_g2o_round_trip_and_errors() {
         vertices: (0..3)
             .map(|id| Vertex {
                 id,
-                pose: Pose::Se3(random_pose3(&mut rng)),
+                pose: Pose::Se3(pose3_to_se3(&random_pose3(&mut rng))),
             })
             .collect(),
         edges: vec![Edge {
             from: 0,
             to: 2,
-            measurement: Pose::Se3(random_pose3(&mut rng)),
+            measurement: Pose::Se3(pose3_to_se3(&random_pose3(&mut rng))),
             information: random_info(&mut rng, 6),
         }],
         fixed: vec![],

@@ -8,7 +8,7 @@ fn xy(values: &PoseValues) -> Vec<(usize, f64, f64)> {
     values
         .iter()
         .map(|(&id, p)| {
-            let s = p.as_slice();
+            let s = p.translation();
             (id, s[0], s[1])
         })
         .collect()
@@ -77,8 +77,8 @@ pub fn trajectory_svg(
                 continue;
             }
             if let (Some(a), Some(b)) = (values.get(&e.from), values.get(&e.to)) {
-                let (ax, ay) = map(a.as_slice()[0], a.as_slice()[1]);
-                let (bx, by) = map(b.as_slice()[0], b.as_slice()[1]);
+                let (ax, ay) = map(a.translation()[0], a.translation()[1]);
+                let (bx, by) = map(b.translation()[0], b.translation()[1]);
                 let _ = write!(path, "M{ax:.1} {ay:.1}L{bx:.1} {by:.1}");
             }
         }

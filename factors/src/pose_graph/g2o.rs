@@ -10,6 +10,8 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use super::graph::{Edge, Pose, PoseGraph, Vertex};
+use factorgraph::lie::{Se2, Se3};
+use factorgraph::value::BlockValue;
 
 /// A g2o read or write failure.
 #[derive(Debug, thiserror::Error)]
@@ -91,19 +93,16 @@ pub fn parse_g2o(text: &str, file: &str) -> Result<PoseGraph, G2oError> {
                 let v = numbers(&rest[1..])?;
                 graph.vertices.push(Vertex {
                     id: id(rest[0])?,
-                    pose: Pose::Se2([v[0], v[1], v[2]]),
+                    pose: Pose::Se2(Se2::new(v[0], v[1], v[2])),
                 });
             }
             "VERTEX_SE3:QUAT" => {
                 expect(8)?;
                 let v = numbers(&rest[1..])?;
-                let q = [v[3], v[4], v[5], v[6]];
-                if q.iter().all(|c| *c == 0.0) {
-                    return Err(err(format!("{tag}: zero quaternion")));
-                }
+                let pose = Se3::read(&v).map_err(|_| err(format!("{tag}: zero quaternion")))?;
                 graph.vertices.push(Vertex {
                     id: id(rest[0])?,
-                    pose: Pose::Se3([v[0], v[1], v[2], v[3], v[4], v[5], v[6]]),
+                    pose: Pose::Se3(pose),
                 });
             }
             "EDGE_SE2" => {
@@ -112,20 +111,19 @@ pub fn parse_g2o(text: &str, file: &str) -> Result<PoseGraph, G2oError> {
                 graph.edges.push(Edge {
                     from: id(rest[0])?,
                     to: id(rest[1])?,
-                    measurement: Pose::Se2([v[0], v[1], v[2]]),
+                    measurement: Pose::Se2(Se2::new(v[0], v[1], v[2])),
                     information: symmetric_from_upper(&v[3..], 3),
                 });
             }
             "EDGE_SE3:QUAT" => {
                 expect(2 + 7 + 21)?;
                 let v = numbers(&rest[2..])?;
-                if v[3..7].iter().all(|c| *c == 0.0) {
-                    return Err(err(format!("{tag}: zero quaternion")));
-                }
+                let measurement =
+                    Se3::read(&v[..7]).map_err(|_| err(format!("{tag}: zero quaternion")))?;
                 graph.edges.push(Edge {
                     from: id(rest[0])?,
                     to: id(rest[1])?,
-                    measurement: Pose::Se3([v[0], v[1], v[2], v[3], v[4], v[5], v[6]]),
+                    measurement: Pose::Se3(measurement),
                     information: symmetric_from_upper(&v[7..], 6),
                 });
             }
@@ -169,11 +167,12 @@ pub fn to_g2o_string(graph: &PoseGraph) -> String {
     for v in &graph.vertices {
         match v.pose {
             Pose::Se2(p) => {
-                let _ = writeln!(out, "VERTEX_SE2 {} {} {} {}", v.id, p[0], p[1], p[2]);
+                let [x, y, theta] = p.to_storage();
+                let _ = writeln!(out, "VERTEX_SE2 {} {x} {y} {theta}", v.id);
             }
             Pose::Se3(p) => {
                 let _ = write!(out, "VERTEX_SE3:QUAT {}", v.id);
-                for x in p {
+                for x in p.to_storage() {
                     let _ = write!(out, " {x}");
                 }
                 out.push('\n');
@@ -181,10 +180,11 @@ pub fn to_g2o_string(graph: &PoseGraph) -> String {
         }
     }
     for e in &graph.edges {
-        let (tag, n, meas): (&str, usize, &[f64]) = match &e.measurement {
-            Pose::Se2(m) => ("EDGE_SE2", 3, m),
-            Pose::Se3(m) => ("EDGE_SE3:QUAT", 6, m),
+        let (tag, n) = match &e.measurement {
+            Pose::Se2(_) => ("EDGE_SE2", 3),
+            Pose::Se3(_) => ("EDGE_SE3:QUAT", 6),
         };
+        let meas = e.measurement.to_storage();
         let _ = write!(out, "{tag} {} {}", e.from, e.to);
         for x in meas {
             let _ = write!(out, " {x}");

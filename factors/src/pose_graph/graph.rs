@@ -3,30 +3,50 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
+use factorgraph::lie::{Se2, Se3};
 use factorgraph::loss::LossSpec;
 use factorgraph::manifold::{Se2Manifold, Se2Retraction, Se3Manifold, Se3Retraction};
+use factorgraph::value::{BlockValue, ValueError};
 use factorgraph::{CostFunction, LossFunction, Manifold, ParameterBlockId, Problem};
 
 use super::edges::{RelativePose2Edge, RelativePose3Edge};
 use super::isotropic::{IsotropicPose2Edge, IsotropicPose3Edge, IsotropicWeights};
 use super::PoseGraphError;
 
-/// A pose value: planar `[x, y, θ]` or spatial `[x, y, z, qx, qy, qz, qw]`.
+/// A vertex value or measurement of a planar or spatial graph: an [`Se2`] (stored `[x, y, θ]`)
+/// or an [`Se3`] (stored `[x, y, z, qx, qy, qz, qw]`), laid out in blocks through
+/// [`BlockValue`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Pose {
-    /// `[x, y, θ]`.
-    Se2([f64; 3]),
-    /// `[x, y, z, qx, qy, qz, qw]`.
-    Se3([f64; 7]),
+    /// A planar pose.
+    Se2(Se2),
+    /// A spatial pose.
+    Se3(Se3),
 }
 
 impl Pose {
-    /// The stored numbers.
-    pub fn as_slice(&self) -> &[f64] {
+    /// The block layout, `[x, y, θ]` or `[x, y, z, qx, qy, qz, qw]` (quaternion normalised).
+    pub fn to_storage(&self) -> Vec<f64> {
         match self {
-            Pose::Se2(p) => p,
-            Pose::Se3(p) => p,
+            Pose::Se2(p) => p.to_storage().to_vec(),
+            Pose::Se3(p) => p.to_storage().to_vec(),
         }
+    }
+
+    /// The translation (2 or 3 numbers).
+    pub fn translation(&self) -> &[f64] {
+        match self {
+            Pose::Se2(p) => p.translation.as_slice(),
+            Pose::Se3(p) => p.translation.as_slice(),
+        }
+    }
+
+    /// Reads a block of a graph of the given dimension.
+    pub fn read(dimension: Dimension, x: &[f64]) -> Result<Pose, ValueError> {
+        Ok(match dimension {
+            Dimension::Two => Pose::Se2(Se2::read(x)?),
+            Dimension::Three => Pose::Se3(Se3::read(x)?),
+        })
     }
 
     /// The dimension of the space the pose lives in.
@@ -40,8 +60,8 @@ impl Pose {
     /// The identity pose of a dimension.
     pub fn identity(dimension: Dimension) -> Pose {
         match dimension {
-            Dimension::Two => Pose::Se2([0.0; 3]),
-            Dimension::Three => Pose::Se3([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]),
+            Dimension::Two => Pose::Se2(Se2::identity()),
+            Dimension::Three => Pose::Se3(Se3::identity()),
         }
     }
 }
@@ -186,12 +206,10 @@ impl PoseGraphProblem {
     pub fn values(&self) -> Result<PoseValues, PoseGraphError> {
         let mut out = self.passive.clone();
         for (&id, &block) in self.node_ids.iter().zip(&self.blocks) {
-            let x = self.problem.parameter_values(block)?;
-            let pose = if x.len() == 3 {
-                Pose::Se2([x[0], x[1], x[2]])
+            let pose = if self.problem.parameter_block_size(block)? == 3 {
+                Pose::Se2(self.problem.value(block)?)
             } else {
-                let n = (x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6]).sqrt();
-                Pose::Se3([x[0], x[1], x[2], x[3] / n, x[4] / n, x[5] / n, x[6] / n])
+                Pose::Se3(self.problem.value(block)?)
             };
             out.insert(id, pose);
         }
@@ -218,22 +236,22 @@ pub fn gauge_ids(graph: &PoseGraph) -> Vec<usize> {
 fn edge_cost(edge: &Edge, options: &BuildOptions) -> Result<Arc<dyn CostFunction>, PoseGraphError> {
     Ok(match (&edge.measurement, options.objective) {
         (Pose::Se2(m), Objective::G2o) => Arc::new(RelativePose2Edge::with_retraction(
-            m,
+            &m.to_storage(),
             &edge.information,
             options.se2_retraction,
         )?),
         (Pose::Se3(m), Objective::G2o) => Arc::new(RelativePose3Edge::with_retraction(
-            m,
+            &m.to_storage(),
             &edge.information,
             options.se3_retraction,
         )?),
         (Pose::Se2(m), Objective::SeSync) => Arc::new(IsotropicPose2Edge::new(
-            m,
+            &m.to_storage(),
             IsotropicWeights::from_information_2d(&edge.information)?,
             options.se2_retraction,
         )?),
         (Pose::Se3(m), Objective::SeSync) => Arc::new(IsotropicPose3Edge::new(
-            m,
+            &m.to_storage(),
             IsotropicWeights::from_information_3d(&edge.information)?,
             options.se3_retraction,
         )?),
@@ -264,7 +282,7 @@ pub fn build_problem(
         if pose.dimension() != dimension {
             return Err(PoseGraphError::MixedDimensions);
         }
-        let block = problem.add_parameter_block(pose.as_slice());
+        let block = problem.add_parameter_block(&pose.to_storage());
         problem.set_manifold_arc(block, Some(manifold.clone()))?;
         node_ids.push(id);
         blocks.push(block);
@@ -332,7 +350,11 @@ fn sum_over_edges(
             .get(&edge.to)
             .ok_or(PoseGraphError::MissingValue(edge.to))?;
         let m = cost.num_residuals();
-        if !cost.evaluate(&[a.as_slice(), b.as_slice()], &mut residuals[..m], None) {
+        if !cost.evaluate(
+            &[&a.to_storage(), &b.to_storage()],
+            &mut residuals[..m],
+            None,
+        ) {
             return Err(PoseGraphError::InvalidMeasurement);
         }
         total += residuals[..m].iter().map(|r| r * r).sum::<f64>();

@@ -5,7 +5,7 @@ use std::collections::{BTreeMap, VecDeque};
 
 use factorgraph::lie::{Se2, Se3};
 use factorgraph::{CostFunction, Jacobians, Problem};
-use nalgebra::{Matrix2, Matrix3, Quaternion, UnitQuaternion, Vector3};
+use nalgebra::{Matrix2, Matrix3, UnitQuaternion, Vector3};
 
 use super::graph::{gauge_ids, Dimension, Pose, PoseGraph, PoseValues};
 use super::isotropic::IsotropicWeights;
@@ -48,39 +48,35 @@ pub fn values_from_file(graph: &PoseGraph) -> Option<PoseValues> {
         .then_some(values)
 }
 
+/// The planar pose of a value (the identity for a spatial one; graphs are checked to have one
+/// dimension before values are composed).
 fn to_se2(p: &Pose) -> Se2 {
-    let s = p.as_slice();
-    Se2::new(s[0], s[1], s[2])
+    match p {
+        Pose::Se2(p) => *p,
+        Pose::Se3(_) => Se2::identity(),
+    }
 }
 
+/// The spatial pose of a value (the identity for a planar one).
 fn to_se3(p: &Pose) -> Se3 {
-    let s = p.as_slice();
-    let q = Quaternion::new(s[6], s[3], s[4], s[5]);
-    Se3::new(
-        UnitQuaternion::from_quaternion(q),
-        Vector3::new(s[0], s[1], s[2]),
-    )
-}
-
-fn from_se3(t: &Se3) -> Pose {
-    let q = t.rotation.quaternion();
-    let p = t.translation;
-    Pose::Se3([p.x, p.y, p.z, q.i, q.j, q.k, q.w])
+    match p {
+        Pose::Se3(p) => *p,
+        Pose::Se2(_) => Se3::identity(),
+    }
 }
 
 /// `T_j = T_i · T_ij` (`forward`) or `T_i = T_j · T_ij⁻¹`.
 fn compose(base: &Pose, measurement: &Pose, forward: bool) -> Pose {
     match base {
-        Pose::Se2(_) => {
+        Pose::Se2(b) => {
             let m = to_se2(measurement);
             let m = if forward { m } else { m.inverse() };
-            let t = to_se2(base).compose(&m);
-            Pose::Se2([t.translation.x, t.translation.y, t.angle])
+            Pose::Se2(b.compose(&m))
         }
-        Pose::Se3(_) => {
+        Pose::Se3(b) => {
             let m = to_se3(measurement);
             let m = if forward { m } else { m.inverse() };
-            from_se3(&to_se3(base).compose(&m))
+            Pose::Se3(b.compose(&m))
         }
     }
 }
@@ -344,7 +340,7 @@ pub fn chordal_initialisation(
     // Translations.
     let mut translation_edges = Vec::with_capacity(graph.edges.len());
     for (e, w) in graph.edges.iter().zip(&all_weights) {
-        let t = &e.measurement.as_slice()[..n];
+        let t = &e.measurement.translation()[..n];
         let r = &rotations[index(e.from)];
         let b: Vec<f64> = (0..n)
             .map(|row| (0..n).map(|k| r[k * n + row] * t[k]).sum())
@@ -365,7 +361,7 @@ pub fn chordal_initialisation(
     }
     let translation_anchors: Vec<(usize, Vec<f64>)> = anchor_poses
         .iter()
-        .map(|(id, p)| (*id, p.as_slice()[..n].to_vec()))
+        .map(|(id, p)| (*id, p.translation()[..n].to_vec()))
         .collect();
     let translations = solve_linear(
         &nodes,
@@ -382,10 +378,10 @@ pub fn chordal_initialisation(
             let t = &translations[k];
             let r = &rotations[k];
             let pose = match dimension {
-                Dimension::Two => Pose::Se2([t[0], t[1], r[1].atan2(r[0])]),
+                Dimension::Two => Pose::Se2(Se2::new(t[0], t[1], r[1].atan2(r[0]))),
                 Dimension::Three => {
                     let q = UnitQuaternion::from_matrix(&Matrix3::from_column_slice(r));
-                    from_se3(&Se3::new(q, Vector3::new(t[0], t[1], t[2])))
+                    Pose::Se3(Se3::new(q, Vector3::new(t[0], t[1], t[2])))
                 }
             };
             (id, pose)
