@@ -77,7 +77,7 @@ fn se3_group_operations_match_homogeneous_matrices() {
         assert!((homogeneous(&inv) * a.matrix - Matrix4::identity()).norm() < 1e-13);
         let p = Vector3::new(0.3, -1.2, 2.5);
         let expected = a.matrix * p.push(1.0);
-        assert!((a.se3.act(&p) - expected.xyz()).norm() < 1e-13);
+        assert!((a.se3.transform_point(&p) - expected.xyz()).norm() < 1e-13);
     }
 }
 
