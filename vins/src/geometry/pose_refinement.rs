@@ -4,7 +4,7 @@
 //! # Problem
 //!
 //! One parameter block, `T_cw` stored `[t_cw, q_cw]` (`q` an `[x, y, z, w]` unit
-//! quaternion) on [`Se3Manifold::decoupled`] (`t ⊞ δt = t + δt`, `q ⊞ δθ = q ⊗ Exp(δθ)`), and
+//! quaternion) on [`Se3Manifold::decoupled`](factorgraph::manifold::Se3Manifold::decoupled) (`t ⊞ δt = t + δt`, `q ⊞ δθ = q ⊗ Exp(δθ)`), and
 //! one residual block per point ([`PoseReprojectionCost`], 2 residuals, analytic Jacobians in
 //! the 6-dimensional tangent space), optionally with a Huber loss:
 //!
@@ -92,7 +92,7 @@ pub fn reprojection_error(pose: &Se3, point_w: &Vector3<f64>, observation: &Vect
 }
 
 /// Reprojection residual of one world point in the camera `T_cw`, for a block `[t_cw, q_cw]`
-/// (`q` stored `[x, y, z, w]`) on [`Se3Manifold::decoupled`]:
+/// (`q` stored `[x, y, z, w]`) on [`Se3Manifold::decoupled`](factorgraph::manifold::Se3Manifold::decoupled):
 /// `r = π(R X + t) − uv` (2 residuals), Jacobian in the tangent space `[δt, δθ]` (2×6, see the
 /// module docs). Not evaluable (returns `false`) when the point is not in front of the camera.
 #[derive(Debug, Clone, Copy, PartialEq)]
