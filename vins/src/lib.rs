@@ -2,6 +2,9 @@
 //!
 //! Built on `factorgraph`, `solvers` and `factors`.
 #![warn(missing_docs)]
+pub mod calibration;
+pub mod camera;
 pub mod dataset;
+pub mod eval;
 pub mod geometry;
 pub mod sim;

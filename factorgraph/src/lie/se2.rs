@@ -125,6 +125,11 @@ impl Se2 {
         self.rotation_matrix() * p + self.translation
     }
 
+    /// The group action, the same as [`transform_point`](Se2::transform_point).
+    pub fn act(&self, p: &Vector2<f64>) -> Vector2<f64> {
+        self.transform_point(p)
+    }
+
     /// The inverse transform of a point, `p_b = R(θ)ᵀ (p_a − t)` (for a robot pose `T_wb`: a
     /// world landmark's position relative to the robot, in its body frame).
     pub fn inverse_transform_point(&self, p: &Vector2<f64>) -> Vector2<f64> {

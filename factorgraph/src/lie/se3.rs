@@ -97,6 +97,11 @@ impl Se3 {
         self.rotation * p + self.translation
     }
 
+    /// The group action, the same as [`transform_point`](Se3::transform_point).
+    pub fn act(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.transform_point(p)
+    }
+
     /// The inverse transform of a point: `p_b = R_abᵀ (p_a − t_ab)`.
     pub fn inverse_transform_point(&self, p: &Vector3<f64>) -> Vector3<f64> {
         self.rotation

@@ -23,9 +23,17 @@
 //! | [`essential`] | normalised 8-point `E`, decomposition, cheirality, Sampson distance |
 //! | [`five_point`] | five-point `E` (action matrix, ≤ 10 solutions), RANSAC estimator |
 //! | [`fundamental`] | normalised 8-point `F`, RANSAC estimator |
+//! | [`homography`] | normalised DLT `H`, RANSAC estimator, refinement, decomposition |
+//! | [`model_selection`] | homography-vs-essential choice for initialisation (ORB-SLAM's score) |
+//! | [`planar_pnp`](mod@planar_pnp) | pose from a planar target (homography start + refinement) |
+//! | [`batch_triangulation`] | triangulation of many tracks against a pose list |
 //! | [`triangulation`] | DLT triangulation, parallax / depth checks, reprojection refinement |
 //! | [`p3p`](mod@p3p) | Lambda Twist P3P (≤ 4 solutions), PnP RANSAC estimator |
 //! | [`epnp`](mod@epnp) | EPnP (n ≥ 4, non-planar) |
+//! | [`dls_pnp`](mod@dls_pnp) | globally optimal PnP (DLS: all critical points via a Macaulay matrix, n ≥ 3) |
+//! | [`range_localization`] | 2-D / 3-D localisation from ranges, pose disambiguation from known moves |
+//! | [`relative_position_localization`] | 3-D localisation from relative positions (closed form, Kabsch) |
+//! | [`probabilistic_icp`](mod@probabilistic_icp) | EM registration to a Gaussian mixture (annealing, outliers, robust kernel) |
 //! | [`pose_refinement`] | refinement of `T_cw` on SE(3) (reprojection error, optional Huber loss) |
 //! | [`ransac`](mod@ransac) | generic adaptive RANSAC ([`RansacModel`]) |
 //! | [`pose`], [`polynomial`], [`error`] | frame conventions, projection, root finders, errors |
@@ -39,26 +47,39 @@
 //! No function panics on bad input: failures and degenerate configurations are reported as
 //! [`GeometryError`].
 
+pub mod batch_triangulation;
+pub mod dls_pnp;
 pub mod epnp;
 pub mod error;
 pub mod essential;
 pub mod five_point;
 pub mod fundamental;
+pub mod homography;
 pub mod icp;
 pub mod kabsch;
 pub mod kdtree;
 mod least_squares;
 mod linalg;
 pub mod localization2d;
+mod macaulay;
+pub mod model_selection;
 pub mod p3p;
+pub mod planar_pnp;
 pub mod polynomial;
 pub mod pose;
 pub mod pose_refinement;
+pub mod probabilistic_icp;
+pub mod range_localization;
 pub mod ransac;
+pub mod relative_position_localization;
 #[cfg(test)]
 mod test_util;
 pub mod triangulation;
 
+pub use batch_triangulation::{triangulate_tracks, TrackObservation};
+pub use dls_pnp::{
+    dls_pnp, dls_pnp_refined, DlsFrames, DlsMinimum, DlsOptions, DlsRefinement, DlsSolution,
+};
 pub use epnp::{epnp, epnp_refined};
 pub use error::{GeometryError, Result};
 pub use essential::{
@@ -67,6 +88,10 @@ pub use essential::{
 };
 pub use five_point::{essential_five_point, EssentialEstimator};
 pub use fundamental::{fundamental_8point, sampson_distance_fundamental, FundamentalEstimator};
+pub use homography::{
+    decompose_homography, homography_dlt, homography_transfer_error, refine_homography,
+    select_homography_decomposition, HomographyDecomposition, HomographyEstimator,
+};
 pub use icp::{icp_point_to_point, IcpOptions, IcpResult};
 pub use kabsch::{kabsch, umeyama};
 pub use kdtree::KdTree3;
@@ -74,9 +99,23 @@ pub use localization2d::{
     localize_from_relative_positions, localize_range_bearing, resection_bearings, trilaterate,
     RangeBearing,
 };
+pub use model_selection::{select_two_view_model, ModelSelection, TwoViewModel};
 pub use p3p::{p3p, PnPEstimator};
+pub use planar_pnp::{planar_pnp, PlanarPnP, PlanarPnPOptions};
 pub use pose_refinement::{refine_pose, reprojection_error, PoseRefinement, RefineOptions};
+pub use probabilistic_icp::{
+    probabilistic_icp, MixtureModel, ProbabilisticIcpOptions, ProbabilisticIcpResult,
+};
+pub use range_localization::{
+    disambiguate_pose_2d, localize_ranges_and_moves_3d, localize_three_ranges_3d,
+    localize_two_ranges_2d, orientation_from_two_moves, refine_position_from_ranges,
+    trilaterate_3d, PoseHypothesis2d, PoseHypothesis3d, RangeCost, RangeFix,
+    RangeLocalizationOptions,
+};
 pub use ransac::{ransac, required_iterations, RansacModel, RansacOptions, RansacResult};
+pub use relative_position_localization::{
+    localize_relative_positions_3d, localize_relative_positions_kabsch,
+};
 pub use triangulation::{
     refine_point, triangulate, triangulate_dlt, TriangulatedPoint, TriangulationOptions,
 };
