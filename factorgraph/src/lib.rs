@@ -47,6 +47,7 @@ pub mod program;
 mod scalar;
 mod sparse;
 pub mod testing;
+pub mod value;
 
 pub use cost::{
     AnalyticCostFunction, AutoDiffCostFunction, CostFunction, CostFunctor, DynResidualFn,
@@ -61,7 +62,7 @@ pub use problem::{
     ResidualBlockId, ResidualBlockRef, StateSnapshot,
 };
 pub use program::{BlockSparseMatrix, BlockStructure};
-pub use scalar::Scalar;
+pub use scalar::{F64Ops, Scalar};
 pub use sparse::{csr_to_dense, csr_to_faer};
 /// The sparse-matrix crate of [`Evaluation::jacobian`] (re-exported so users need not pin it).
 pub use sprs;

@@ -14,7 +14,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use factorgraph::lie::Se3;
-use nalgebra::{Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
@@ -137,14 +137,7 @@ fn main() {
                 let dls_ref = dls_pnp_refined(&pw, &obs, &dls_opts, &refine, 4)
                     .ok()
                     .map(|r| r.pose);
-                let epnp = epnp_refined(&pw, &obs, &refine).ok().map(|r| {
-                    Se3::new(
-                        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
-                            r.pose.rotation,
-                        )),
-                        r.pose.translation,
-                    )
-                });
+                let epnp = epnp_refined(&pw, &obs, &refine).ok().map(|r| r.pose);
                 let q = truth.rotation;
                 scenes.push(json!({
                     "n": n, "sigma_px": sigma_px, "focal": FOCAL, "cx": 320.0, "cy": 240.0,

@@ -8,7 +8,7 @@ use factorgraph::lie::Se3;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use vins::geometry::{dls_pnp_refined, epnp_refined, refine_pose, DlsOptions, Pose, RefineOptions};
+use vins::geometry::{dls_pnp_refined, epnp_refined, refine_pose, DlsOptions, RefineOptions};
 
 const FOCAL: f64 = 500.0;
 
@@ -29,10 +29,10 @@ fn scene(
     rng: &mut ChaCha8Rng,
     n: usize,
     sigma_px: f64,
-) -> (Pose, Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+) -> (Se3, Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
     let r = random_rotation(rng);
     let c = Vector3::new(gauss(rng), gauss(rng), gauss(rng));
-    let cam = Pose::new(r, -(r * c));
+    let cam = Se3::from_matrix_parts(r, -(r * c));
     let inv = cam.inverse();
     let mut pw = Vec::new();
     let mut obs = Vec::new();
@@ -80,7 +80,7 @@ fn dls_refined_reaches_the_global_reprojection_minimum() {
                 let mut best_local = f64::INFINITY;
                 for _ in 0..40 {
                     let r = random_rotation(&mut rng);
-                    let start = Pose::new(r, 6.0 * mean_b - r * centroid);
+                    let start = Se3::from_matrix_parts(r, 6.0 * mean_b - r * centroid);
                     if let Ok(res) = refine_pose(&pw, &obs, &start, &refine) {
                         best_local = best_local.min(res.rms);
                     }
@@ -106,11 +106,11 @@ fn dls_refined_at_least_as_accurate_as_epnp_gauss_newton() {
         for _ in 0..20 {
             let (cam, pw, obs) = scene(&mut rng, n, 2.0);
             let ours = dls_pnp_refined(&pw, &obs, &DlsOptions::default(), &refine, 4).unwrap();
-            ours_err += rot_err(&se3_rotation(&ours.pose), &cam.rotation);
+            ours_err += rot_err(&se3_rotation(&ours.pose), &cam.rotation_matrix());
             ours_rms += ours.rms;
             match epnp_refined(&pw, &obs, &refine) {
                 Ok(e) => {
-                    epnp_err += rot_err(&e.pose.rotation, &cam.rotation);
+                    epnp_err += rot_err(&e.pose.rotation_matrix(), &cam.rotation_matrix());
                     epnp_rms += e.rms;
                 }
                 Err(_) => {

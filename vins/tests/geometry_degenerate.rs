@@ -1,14 +1,15 @@
 //! Degenerate inputs of the geometry solvers are answered as errors, not as numbers.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use factorgraph::lie::Se3;
 use nalgebra::{Matrix3, Vector3};
 use vins::geometry::{
-    p3p, sampson_distance, triangulate, triangulate_dlt, GeometryError, Pose, TriangulationOptions,
+    p3p, sampson_distance, triangulate, triangulate_dlt, GeometryError, TriangulationOptions,
 };
 
 #[test]
 fn dlt_with_identical_cameras_is_degenerate() {
-    let pose = Pose::new(Matrix3::identity(), Vector3::new(0.1, 0.2, 0.3));
+    let pose = Se3::from_matrix_parts(Matrix3::identity(), Vector3::new(0.1, 0.2, 0.3));
     let obs = [Vector3::new(0.1, 0.0, 1.0), Vector3::new(0.1, 0.0, 1.0)];
     assert!(matches!(
         triangulate_dlt(&[pose, pose], &obs),
@@ -19,8 +20,8 @@ fn dlt_with_identical_cameras_is_degenerate() {
 #[test]
 fn refinement_without_depth_check_returns_a_point_behind_the_camera() {
     let poses = [
-        Pose::identity(),
-        Pose::new(Matrix3::identity(), Vector3::new(-1.0, 0.0, 0.0)),
+        Se3::identity(),
+        Se3::from_matrix_parts(Matrix3::identity(), Vector3::new(-1.0, 0.0, 0.0)),
     ];
     // The point (0.5, 0, -5) lies behind both cameras; bearings point away from it.
     let x = Vector3::new(0.5, 0.0, -5.0);

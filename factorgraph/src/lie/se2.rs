@@ -5,8 +5,23 @@ use std::ops::Mul;
 
 use nalgebra::{Matrix2, Vector2, Vector3};
 
-/// Wraps an angle to `(−π, π]`. Non-finite input is returned unchanged.
-pub fn wrap_angle(theta: f64) -> f64 {
+use crate::Scalar;
+
+/// Wraps an angle to `(−π, π]`, for `f64` and for jets (the derivative is that of the
+/// identity: wrapping subtracts a constant multiple of 2π). Non-finite input is returned
+/// unchanged.
+pub fn wrap_angle<T: Scalar>(theta: T) -> T {
+    let v = theta.value();
+    let w = wrap_angle_f64(v);
+    if w == v {
+        theta
+    } else {
+        // (θ − v) is exactly zero in the value part, so the result's value is exactly w.
+        theta - v + w
+    }
+}
+
+fn wrap_angle_f64(theta: f64) -> f64 {
     if (-PI..=PI).contains(&theta) && theta != -PI {
         return theta;
     }
@@ -105,9 +120,20 @@ impl Se2 {
         Se2::new(t.x, t.y, -self.angle)
     }
 
-    /// Transforms a point: `R(θ) p + t`.
-    pub fn act(&self, p: &Vector2<f64>) -> Vector2<f64> {
+    /// Transforms a point: `p_a = R(θ) p_b + t`.
+    pub fn transform_point(&self, p: &Vector2<f64>) -> Vector2<f64> {
         self.rotation_matrix() * p + self.translation
+    }
+
+    /// The group action, the same as [`transform_point`](Se2::transform_point).
+    pub fn act(&self, p: &Vector2<f64>) -> Vector2<f64> {
+        self.transform_point(p)
+    }
+
+    /// The inverse transform of a point, `p_b = R(θ)ᵀ (p_a − t)` (for a robot pose `T_wb`: a
+    /// world landmark's position relative to the robot, in its body frame).
+    pub fn inverse_transform_point(&self, p: &Vector2<f64>) -> Vector2<f64> {
+        self.rotation_matrix().transpose() * (p - self.translation)
     }
 
     /// The exponential map `[ρ, φ] ↦ (V(φ) ρ, φ)`.
@@ -150,6 +176,10 @@ mod tests {
             let w = wrap_angle(k as f64 * 0.77);
             assert!(w > -PI && w <= PI);
         }
+        // Jets: the value is wrapped exactly, the derivative passes through.
+        let j = wrap_angle(crate::Jet::<1>::variable(3.0 * PI + 0.25, 0));
+        assert_eq!(j.a, wrap_angle(3.0 * PI + 0.25));
+        assert_eq!(j.v[0], 1.0);
     }
 
     #[test]
@@ -189,7 +219,11 @@ mod tests {
         let a = Se2::new(1.0, 2.0, 0.5);
         let b = Se2::new(-0.5, 0.3, 3.0);
         let p = Vector2::new(0.3, -1.0);
-        assert!(((a * b).act(&p) - a.act(&b.act(&p))).norm() < 1e-12);
+        assert!(
+            ((a * b).transform_point(&p) - a.transform_point(&b.transform_point(&p))).norm()
+                < 1e-12
+        );
+        assert!((a.inverse_transform_point(&a.transform_point(&p)) - p).norm() < 1e-12);
         let id = a.compose(&a.inverse());
         assert!(id.angle.abs() < 1e-12 && id.translation.norm() < 1e-12);
         assert!((a * b).angle > -PI && (a * b).angle <= PI);

@@ -14,6 +14,7 @@ mod residual_block;
 mod residuals;
 mod slots;
 mod snapshot;
+mod typed;
 
 use std::sync::Arc;
 

@@ -187,7 +187,7 @@ pub fn align(
                 },
                 e => EvalError::Alignment(e),
             })?;
-            let r = Rotation3::from_matrix_unchecked(s.rotation);
+            let r = Rotation3::from_matrix_unchecked(s.rotation_matrix());
             (
                 Se3::new(UnitQuaternion::from_rotation_matrix(&r), s.translation),
                 s.scale,

@@ -3,8 +3,8 @@
 //! [`triangulate`] (parallax and depth checks, optional refinement).
 
 use super::error::{GeometryError, Result};
-use super::pose::Pose;
 use super::triangulation::{triangulate, TriangulatedPoint, TriangulationOptions};
+use factorgraph::lie::Se3;
 use nalgebra::Vector3;
 
 /// One observation of a track: the camera index into the pose slice and the bearing.
@@ -20,7 +20,7 @@ pub struct TrackObservation {
 /// A track with an out-of-range camera index is [`GeometryError::InvalidInput`]; the other
 /// errors are those of [`triangulate`].
 pub fn triangulate_tracks(
-    poses_cw: &[Pose],
+    poses_cw: &[Se3],
     tracks: &[Vec<TrackObservation>],
     options: &TriangulationOptions,
 ) -> Vec<Result<TriangulatedPoint>> {
@@ -49,8 +49,10 @@ mod tests {
 
     #[test]
     fn triangulates_each_track_and_reports_bad_ones() {
-        let poses: Vec<Pose> = (0..3)
-            .map(|i| Pose::new(Matrix3::identity(), Vector3::new(-0.5 * i as f64, 0.0, 0.0)))
+        let poses: Vec<Se3> = (0..3)
+            .map(|i| {
+                Se3::from_matrix_parts(Matrix3::identity(), Vector3::new(-0.5 * i as f64, 0.0, 0.0))
+            })
             .collect();
         let points = [Vector3::new(0.3, -0.2, 4.0), Vector3::new(-1.0, 0.5, 7.0)];
         let mut tracks: Vec<Vec<TrackObservation>> = points

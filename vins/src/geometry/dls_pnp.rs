@@ -54,7 +54,6 @@ use super::linalg::nearest_rotation;
 use super::macaulay::{
     gradient_of_quartic, monomial_index, monomials, CubicSystemTemplate, NUM_QUARTIC,
 };
-use super::pose::Pose;
 use super::pose_refinement::{refine_pose, RefineOptions};
 use factorgraph::lie::{exp_so3, hat, Se3};
 use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, UnitQuaternion, Vector3};
@@ -506,17 +505,6 @@ pub fn dls_pnp(
     })
 }
 
-fn se3_to_pose(t: &Se3) -> Pose {
-    Pose::new(t.rotation.to_rotation_matrix().into_inner(), t.translation)
-}
-
-fn pose_to_se3(p: &Pose) -> Se3 {
-    Se3::new(
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(p.rotation)),
-        p.translation,
-    )
-}
-
 /// [`dls_pnp`], then the reprojection error minimised from each of its minima (at most
 /// `max_minima`, best first) with [`refine_pose`](super::refine_pose) on the project's
 /// solver; returns the lowest. Errors: those of [`dls_pnp`], and
@@ -532,13 +520,13 @@ pub fn dls_pnp_refined(
     let mut best: Option<DlsRefinement> = None;
     let mut refined = 0;
     for m in solution.minima.iter().take(max_minima.max(1)) {
-        let Ok(r) = refine_pose(points_w, observations, &se3_to_pose(&m.pose), refine) else {
+        let Ok(r) = refine_pose(points_w, observations, &m.pose, refine) else {
             continue;
         };
         refined += 1;
         if best.is_none_or(|b| r.rms < b.rms) {
             best = Some(DlsRefinement {
-                pose: pose_to_se3(&r.pose),
+                pose: r.pose,
                 rms: r.rms,
                 refined: 0,
             });
@@ -583,7 +571,7 @@ pub(crate) mod tests {
             );
         }
         // The object-space cost matches its definition with optimal depths and translation.
-        let c = cam.rotation;
+        let c = cam.rotation_matrix();
         let t = red.translation(&c);
         assert!((t - cam.translation).norm() < 0.05);
         let direct: f64 = pw
@@ -610,13 +598,16 @@ pub(crate) mod tests {
                         * Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI)
                             .into_inner();
                     let pw2: Vec<_> = pw.iter().map(|p| flip * p).collect();
-                    cam = Pose::new(cam.rotation * flip.transpose(), cam.translation);
+                    cam = Se3::from_matrix_parts(
+                        cam.rotation_matrix() * flip.transpose(),
+                        cam.translation,
+                    );
                     let obs: Vec<_> = pw2.iter().map(|p| observe(&mut r, &cam, p, 0.0)).collect();
                     let sol = dls_pnp(&pw2, &obs, &DlsOptions::default()).unwrap();
                     let best = sol
                         .minima
                         .iter()
-                        .map(|m| pose_error(&m.pose, &pose_to_se3(&cam)))
+                        .map(|m| pose_error(&m.pose, &cam))
                         .fold(f64::INFINITY, f64::min);
                     assert!(best < 1e-9, "n {n} flipped: {best}");
                     continue;
@@ -626,11 +617,11 @@ pub(crate) mod tests {
                 let best = sol
                     .minima
                     .iter()
-                    .map(|m| pose_error(&m.pose, &pose_to_se3(&cam)))
+                    .map(|m| pose_error(&m.pose, &cam))
                     .fold(f64::INFINITY, f64::min);
                 assert!(best < 1e-9, "n {n}: {best}");
                 if n >= 6 {
-                    assert!(pose_error(&sol.pose, &pose_to_se3(&cam)) < 1e-9);
+                    assert!(pose_error(&sol.pose, &cam) < 1e-9);
                 }
             }
         }
@@ -648,7 +639,7 @@ pub(crate) mod tests {
                 let pw = scene_points(&mut r, 30);
                 let obs: Vec<_> = pw.iter().map(|p| observe(&mut r, &cam, p, sigma)).collect();
                 let sol = dls_pnp(&pw, &obs, &DlsOptions::default()).unwrap();
-                total += pose_error(&sol.pose, &pose_to_se3(&cam));
+                total += pose_error(&sol.pose, &cam);
             }
             assert!(total > last, "{sigma_px}: {total} vs {last}");
             last = total;

@@ -127,18 +127,18 @@ pub fn select_two_view_model(
 mod tests {
     use super::super::essential::{essential_8point, essential_from_pose};
     use super::super::homography::homography_dlt;
-    use super::super::pose::{so3_exp, Pose};
     use super::*;
+    use factorgraph::lie::{exp_so3_matrix, Se3};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal};
 
-    fn views(planar: bool, seed: u64) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>, Pose) {
+    fn views(planar: bool, seed: u64) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>, Se3) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let sigma = 1.0 / 460.0;
         let noise = Normal::new(0.0, sigma).unwrap();
-        let t21 = Pose::new(
-            so3_exp(&Vector3::new(0.02, -0.05, 0.01)),
+        let t21 = Se3::from_matrix_parts(
+            exp_so3_matrix(&Vector3::new(0.02, -0.05, 0.01)),
             Vector3::new(0.4, 0.05, 0.02),
         );
         let (mut x1, mut x2) = (Vec::new(), Vec::new());

@@ -38,7 +38,7 @@
 use super::error::{GeometryError, Result};
 use super::kabsch::weighted_umeyama;
 use factorgraph::lie::Se3;
-use nalgebra::{Rotation3, UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -329,8 +329,7 @@ pub fn probabilistic_icp(
         }
         weights.iter_mut().for_each(|v| *v /= wmax);
         let fit = weighted_umeyama(source, &targets, &weights, false)?;
-        let q =
-            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(fit.rotation));
+        let q = fit.rotation;
         let step = q.angle_to(&transform.rotation)
             + (fit.translation - transform.translation).norm() / sigma0;
         transform = Se3::new(q, fit.translation);
@@ -354,10 +353,10 @@ pub fn probabilistic_icp(
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 pub(crate) mod tests {
     use super::super::icp::{icp_point_to_point, IcpOptions};
-    use super::super::pose::Pose;
     use super::super::test_util::{gauss3, rng};
     use super::*;
     use factorgraph::lie::exp_so3;
+    use factorgraph::lie::Se3;
     use rand::Rng;
     use rand_chacha::ChaCha8Rng;
 
@@ -438,15 +437,10 @@ pub(crate) mod tests {
         let i = icp_point_to_point(
             &t.source,
             &t.model,
-            &Pose::identity(),
+            &Se3::identity(),
             &IcpOptions::default(),
         )
-        .map(|r| {
-            let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
-                r.transform.rotation,
-            ));
-            success(&Se3::new(q, r.transform.translation), &t.truth)
-        })
+        .map(|r| success(&r.transform, &t.truth))
         .unwrap_or(false);
         (p, i)
     }

@@ -81,7 +81,7 @@ pub fn localize_relative_positions_kabsch(
     measurements: &[Vector3<f64>],
 ) -> Result<Se3> {
     let fit = kabsch(measurements, landmarks)?;
-    Ok(to_se3(&fit.rotation, fit.translation))
+    Ok(to_se3(&fit.rotation_matrix(), fit.translation))
 }
 
 #[cfg(test)]
