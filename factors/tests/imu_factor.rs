@@ -355,3 +355,81 @@ fn imu_shared_preintegration_changes_the_residual_in_a_problem() {
     assert_ne!(after, before);
     assert!((after - expected).abs() <= 1e-12 * expected);
 }
+
+#[test]
+fn imu_relinearization_callback_repropagates_at_the_trial_bias() {
+    // The callback is registered on the problem; moving frame i's bias beyond the thresholds and
+    // evaluating re-propagates the shared preintegration at exactly that bias, and a solve that
+    // moves the bias keeps the linearisation within the thresholds of the final estimate.
+    use factorgraph::manifold::Se3Manifold;
+    use factorgraph::{EvaluateOptions, Problem};
+    use factors::imu::ImuRelinearization;
+    let (pre, state_i, state_j) = setup(13, 1.0);
+    let shared = SharedPreintegration::new(pre.clone()).unwrap();
+    let mut problem = Problem::new();
+    let pi = problem
+        .add_parameter_block_on(&state_i.pose_block(), Se3Manifold::decoupled())
+        .unwrap();
+    let bi = problem.add_parameter_block(&state_i.speed_bias_block());
+    let pj = problem
+        .add_parameter_block_on(&state_j.pose_block(), Se3Manifold::decoupled())
+        .unwrap();
+    let bj = problem.add_parameter_block(&state_j.speed_bias_block());
+    problem
+        .add_residual_block(
+            ImuFactor::from_shared(shared.clone()),
+            None,
+            &[pi, bi, pj, bj],
+        )
+        .unwrap();
+    let thresholds = RelinearizationThresholds::default();
+    let relinearization = ImuRelinearization::new(thresholds);
+    relinearization.link(shared.clone(), bi);
+    problem.add_evaluation_callback(Box::new(relinearization.clone()));
+    assert_eq!(relinearization.len(), 1);
+
+    // Move b_g of frame i by 0.05 rad/s (> 0.01) and evaluate.
+    let mut block = state_i.speed_bias_block();
+    block[6] += 0.05;
+    problem.set_parameter_values(bi, &block).unwrap();
+    problem.evaluate(&EvaluateOptions::default()).unwrap();
+    assert_eq!(relinearization.repropagations(), 1);
+    let lin = shared.linearization_bias();
+    assert_eq!(lin.gyro.x, block[6]);
+    assert_eq!(lin.accel.x, block[3]);
+    // The cost equals that of a fresh factor linearised at the new bias.
+    let mut fresh = pre.clone();
+    fresh.repropagate(lin);
+    let mut reference = Problem::new();
+    let ids: Vec<_> = [
+        (&state_i.pose_block()[..], true),
+        (&block[..], false),
+        (&state_j.pose_block()[..], true),
+        (&state_j.speed_bias_block()[..], false),
+    ]
+    .iter()
+    .map(|(v, pose)| {
+        if *pose {
+            reference
+                .add_parameter_block_on(v, Se3Manifold::decoupled())
+                .unwrap()
+        } else {
+            reference.add_parameter_block(v)
+        }
+    })
+    .collect();
+    reference
+        .add_residual_block(ImuFactor::new(&fresh).unwrap(), None, &ids)
+        .unwrap();
+    let cost = |p: &Problem| p.evaluate(&EvaluateOptions::default()).unwrap().cost;
+    let (a, b) = (cost(&problem), cost(&reference));
+    assert!((a - b).abs() <= 1e-12 * b.max(1.0), "{a} vs {b}");
+    // Below the thresholds nothing re-propagates.
+    block[6] += 0.001;
+    problem.set_parameter_values(bi, &block).unwrap();
+    problem.evaluate(&EvaluateOptions::default()).unwrap();
+    assert_eq!(relinearization.repropagations(), 1);
+    assert_eq!(relinearization.failures(), 0);
+    relinearization.unlink_block(bi);
+    assert!(relinearization.is_empty());
+}

@@ -243,13 +243,16 @@ fn vins_window() -> Problem {
 /// The Schur program's Jacobian at the problem's state, Jacobi-scaled, with `b = −r` and the
 /// Levenberg–Marquardt diagonal for radius 1e4; and the number of eliminated blocks.
 fn linear_system(problem: &Problem) -> (BlockSparseMatrix, Vec<f64>, Vec<f64>, usize) {
-    let options = solvers::Options::default();
+    let options = solvers::Options {
+        linear_solver: solvers::LinearSolverKind::SparseSchur,
+        ..Default::default()
+    };
     let (program, num_e) =
-        solvers::internals::schur_program(problem, &options).unwrap_or_else(|e| panic!("{e}"));
+        solvers::internals::build_program(problem, &options).unwrap_or_else(|e| panic!("{e}"));
     let mut evaluator = Evaluator::new(&program);
     let mut residuals = vec![0.0; program.num_residuals()];
     let mut jacobian = program.jacobian_structure().create_matrix();
-    let state = problem.state().to_vec();
+    let state = factorgraph::program::state(problem).to_vec();
     evaluator
         .evaluate(&program, &state, true, &mut residuals, Some(&mut jacobian))
         .unwrap_or_else(|e| panic!("{e:?}"));

@@ -10,13 +10,14 @@
 //!   (exponential map for the rotation), error and Jacobians — a leaf the factor reads;
 //! - [`ImuFactor`] / [`ImuGravityFactor`]: the 15-dimensional residual between the `[p, q]`
 //!   pose and `[v, b_a, b_g]` speed-bias blocks of two frames, reading their delta through a
-//!   [`SharedPreintegration`] that can be re-linearised in place when the bias estimate moves;
+//!   [`SharedPreintegration`] that can be re-linearised in place when the bias estimate moves,
+//!   before every evaluation, by an [`ImuRelinearization`] evaluation callback;
 //! - [`ImuState`], [`propagate_state`] and [`ImuPropagator`]: IMU-rate state propagation.
 //!
 //! Frames: `w` world (gravity `g_w`, by default [`DEFAULT_GRAVITY`] `= [0, 0, −9.81]`), `b` body,
 //! `s` the IMU sensor (= `b` by default). A pose block is `T_wb` stored
 //! `[p_wb, q_wb (x, y, z, w)]`; a speed-bias block is `[v_wb (world frame), b_a, b_g]`. Module
-//! dependencies run one way: `factor` → `shared` → `preintegration` → `delta`.
+//! dependencies run one way: `relinearization`, `factor` → `shared` → `preintegration` → `delta`.
 
 mod bias;
 mod delta;
@@ -26,6 +27,7 @@ mod noise;
 mod params;
 mod preintegration;
 mod propagate;
+mod relinearization;
 mod sample;
 mod shared;
 mod state;
@@ -41,6 +43,7 @@ pub use noise::ImuNoise;
 pub use params::PreintegrationParams;
 pub use preintegration::{ImuPreintegration, RelinearizationThresholds};
 pub use propagate::{propagate_state, ImuPropagator};
+pub use relinearization::ImuRelinearization;
 pub use sample::{samples_between, ImuSample};
 pub use shared::SharedPreintegration;
 pub use state::ImuState;

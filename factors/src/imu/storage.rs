@@ -2,9 +2,10 @@
 //! pose blocks `[p_wb, q_wb (x, y, z, w)]` (7, the layout of `Se3Manifold`) and speed-bias
 //! blocks `[v_wb, b_a, b_g]` (9).
 
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 
 use factorgraph::lie::Se3;
+use factorgraph::value::{BlockValue, SpeedBias};
 
 use super::ImuBias;
 
@@ -13,40 +14,27 @@ pub(crate) const POSE_SIZE: usize = 7;
 /// Size of a speed-bias block.
 pub(crate) const SPEED_BIAS_SIZE: usize = 9;
 
-fn vec3(x: &[f64], offset: usize) -> Vector3<f64> {
-    Vector3::new(x[offset], x[offset + 1], x[offset + 2])
-}
-
-/// Reads a pose block (≥ 7 values), normalising the quaternion; `None` for a short slice or a
-/// zero or non-finite quaternion.
+/// Reads a pose block (≥ 7 values; the first 7 are read) through
+/// [`BlockValue`](factorgraph::value::BlockValue), which normalises the quaternion; `None` for a
+/// short slice or a zero or non-finite entry.
 pub(crate) fn read_pose(x: &[f64]) -> Option<Se3> {
-    if x.len() < POSE_SIZE {
-        return None;
-    }
-    let q = Quaternion::new(x[6], x[3], x[4], x[5]);
-    let n = q.norm();
-    if !(n > 0.0 && n.is_finite()) {
-        return None;
-    }
-    Some(Se3::new(UnitQuaternion::new_unchecked(q / n), vec3(x, 0)))
+    Se3::read(x.get(..POSE_SIZE)?).ok()
 }
 
 /// Writes a pose block.
 pub(crate) fn write_pose(pose: &Se3) -> [f64; POSE_SIZE] {
-    let (p, q) = (pose.translation, pose.rotation.quaternion());
-    [p.x, p.y, p.z, q.i, q.j, q.k, q.w]
+    pose.to_storage()
 }
 
-/// Reads a speed-bias block (≥ 9 values) as `(v_wb, biases)`; `None` for a short slice.
+/// Reads a speed-bias block (≥ 9 values; the first 9 are read) as `(v_wb, biases)`; `None` for a
+/// short slice or a non-finite entry.
 pub(crate) fn read_speed_bias(x: &[f64]) -> Option<(Vector3<f64>, ImuBias)> {
-    if x.len() < SPEED_BIAS_SIZE {
-        return None;
-    }
+    let sb = SpeedBias::read(x.get(..SPEED_BIAS_SIZE)?).ok()?;
     Some((
-        vec3(x, 0),
+        sb.v_wb,
         ImuBias {
-            accel: vec3(x, 3),
-            gyro: vec3(x, 6),
+            accel: sb.bias_accel,
+            gyro: sb.bias_gyro,
         },
     ))
 }
@@ -62,7 +50,7 @@ pub(crate) fn write_speed_bias(v_wb: &Vector3<f64>, bias: &ImuBias) -> [f64; SPE
 
 /// Reads a 3-vector block (gravity), `None` for a short slice.
 pub(crate) fn read_vector3(x: &[f64]) -> Option<Vector3<f64>> {
-    (x.len() >= 3).then(|| vec3(x, 0))
+    (x.len() >= 3).then(|| Vector3::new(x[0], x[1], x[2]))
 }
 
 /// Serde of an [`Se3`] as its pose block `[p, q_xyzw]`.
@@ -84,6 +72,7 @@ pub(crate) mod se3_serde {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::UnitQuaternion;
 
     #[test]
     fn pose_and_speed_bias_blocks_round_trip() {

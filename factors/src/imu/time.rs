@@ -1,4 +1,4 @@
-//! Integer-nanosecond timestamps (EuRoC's `#timestamp [ns]`).
+//! Integer-nanosecond timestamps (EuRoC's `#timestamp (ns)`).
 
 use serde::{Deserialize, Serialize};
 

@@ -33,13 +33,13 @@ use serde::{Deserialize, Serialize};
 /// A pinhole camera without distortion: `u = f_x x/z + c_x`, `v = f_y y/z + c_y`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PinholeCamera {
-    /// Focal length in x [px].
+    /// Focal length in x (px).
     pub fx: f64,
-    /// Focal length in y [px].
+    /// Focal length in y (px).
     pub fy: f64,
-    /// Principal point x [px].
+    /// Principal point x (px).
     pub cx: f64,
-    /// Principal point y [px].
+    /// Principal point y (px).
     pub cy: f64,
 }
 

@@ -8,7 +8,7 @@ use factorgraph::{CostFunction, Jacobians};
 use super::chain::{read_pose, transfer, write};
 use super::PinholeCamera;
 
-/// Smallest accepted depth in front of the camera [m].
+/// Smallest accepted depth in front of the camera (m).
 const MIN_DEPTH: f64 = 1e-6;
 
 /// Pixel residual `s (π(P_c) − uv)` and `∂r/∂P_c`; `None` behind the camera.

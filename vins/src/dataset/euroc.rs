@@ -1,12 +1,12 @@
 //! The EuRoC MAV (ASL) folder layout.
 //!
 //! ```text
-//! <root>/mav0/imu0/data.csv                        #timestamp [ns],w_RS_S_x,y,z [rad/s],a_RS_S_x,y,z [m/s²]
+//! <root>/mav0/imu0/data.csv                        #timestamp (ns),w_RS_S_x,y,z (rad/s),a_RS_S_x,y,z (m/s²)
 //! <root>/mav0/imu0/sensor.yaml                     noise densities
 //! <root>/mav0/state_groundtruth_estimate0/data.csv #timestamp,p (3),q (w,x,y,z),v (3),b_w (3),b_a (3)
-//! <root>/mav0/cam0/data.csv                        #timestamp [ns],filename
+//! <root>/mav0/cam0/data.csv                        #timestamp (ns),filename
 //! <root>/mav0/cam0/sensor.yaml                     T_BS, intrinsics, distortion, resolution, rate
-//! <root>/mav0/features0/data.csv                   #timestamp [ns],feature_id,u,v [px],x,y (normalised),vx,vy [1/s]
+//! <root>/mav0/features0/data.csv                   #timestamp (ns),feature_id,u,v (px),x,y (normalised),vx,vy (1/s)
 //! ```
 //!
 //! `features0/` is this project's extension for feature tracks (the simulator writes it; a
@@ -398,7 +398,7 @@ pub fn write_euroc(root: &Path, sequence: &Sequence) -> Result<(), DatasetError>
     Ok(())
 }
 
-/// The nominal rate of an IMU stream [Hz] (0 for fewer than two samples).
+/// The nominal rate of an IMU stream (Hz) (0 for fewer than two samples).
 fn imu_rate(imu: &[ImuSample]) -> f64 {
     match (imu.first(), imu.last()) {
         (Some(a), Some(b)) if imu.len() > 1 && b.time > a.time => {

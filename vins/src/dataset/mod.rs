@@ -12,10 +12,10 @@ use factors::imu::{ImuNoise, ImuSample, ImuState};
 use factors::vision::PinholeCamera;
 use nalgebra::{Vector2, Vector3};
 
-/// A ground-truth state `T_wb`, `v_wb` and the IMU biases at time `t` [s].
+/// A ground-truth state `T_wb`, `v_wb` and the IMU biases at time `t` (s).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GroundTruthState {
-    /// Time [s] relative to the sequence's time origin.
+    /// Time (s) relative to the sequence's time origin.
     pub t: f64,
     /// The state (pose, velocity, biases).
     pub state: ImuState,
@@ -30,14 +30,14 @@ pub struct FeatureObservation {
     pub uv: Vector2<f64>,
     /// Undistorted normalised image point `[x, y, 1]`.
     pub point: Vector3<f64>,
-    /// Velocity of the normalised point `[ẋ, ẏ]` [1/s] (zero on a track's first image).
+    /// Velocity of the normalised point `[ẋ, ẏ]` (1/s) (zero on a track's first image).
     pub velocity: Vector2<f64>,
 }
 
 /// The features of one camera image.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct CameraFrame {
-    /// Time [s] relative to the sequence's time origin.
+    /// Time (s) relative to the sequence's time origin.
     pub t: f64,
     /// The observations, by increasing feature id.
     pub observations: Vec<FeatureObservation>,
@@ -50,24 +50,24 @@ pub struct CameraCalibration {
     pub camera: PinholeCamera,
     /// Radial-tangential distortion `[k1, k2, p1, p2]`.
     pub distortion: [f64; 4],
-    /// Image `[width, height]` [px].
+    /// Image `[width, height]` (px).
     pub resolution: [u32; 2],
     /// Camera-to-body extrinsic `T_bc` (EuRoC's `T_BS`).
     pub t_bc: Se3,
-    /// Frame rate [Hz].
+    /// Frame rate (Hz).
     pub rate_hz: f64,
 }
 
 /// A visual-inertial sequence: what a runner consumes, from a recording or the simulator.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Sequence {
-    /// Absolute time [ns] of `t = 0` (EuRoC timestamps are `time_origin_ns + t·10⁹`).
+    /// Absolute time (ns) of `t = 0` (EuRoC timestamps are `time_origin_ns + t·10⁹`).
     pub time_origin_ns: i64,
     /// IMU samples, increasing time.
     pub imu: Vec<ImuSample>,
     /// Ground truth (may be empty).
     pub ground_truth: Vec<GroundTruthState>,
-    /// Image times [s] (`cam0/data.csv`).
+    /// Image times (s) (`cam0/data.csv`).
     pub frame_times: Vec<f64>,
     /// Feature tracks per image (`features0/data.csv`; empty for a recording without tracks).
     pub frames: Vec<CameraFrame>,

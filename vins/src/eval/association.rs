@@ -7,7 +7,7 @@
 //! trajectory may serve several matches (evo does the same).
 //!
 //! With `interpolate`, the longer trajectory is instead *resampled* by
-//! [`interpolate_at`](super::interpolation::interpolate_at) at the matched stamps of the shorter
+//! [`interpolate_at`] at the matched stamps of the shorter
 //! one (linear position, slerp rotation): the pairs are the same, the poses are exactly
 //! simultaneous. Trajectories without stamps (KITTI) are associated by index.
 

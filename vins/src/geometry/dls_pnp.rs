@@ -506,7 +506,7 @@ pub fn dls_pnp(
 }
 
 /// [`dls_pnp`], then the reprojection error minimised from each of its minima (at most
-/// `max_minima`, best first) with [`refine_pose`](super::refine_pose) on the project's
+/// `max_minima`, best first) with [`refine_pose`] on the project's
 /// solver; returns the lowest. Errors: those of [`dls_pnp`], and
 /// [`GeometryError::NoSolution`] if no refinement succeeds.
 pub fn dls_pnp_refined(

@@ -34,11 +34,11 @@ use crate::dataset::{
 pub struct SimConfig {
     /// Seed of every random draw.
     pub seed: u64,
-    /// Length [s].
+    /// Length (s).
     pub duration: f64,
-    /// IMU rate [Hz].
+    /// IMU rate (Hz).
     pub imu_rate: f64,
-    /// Camera rate [Hz]; `imu_rate / camera_rate` must be an integer (images at IMU samples).
+    /// Camera rate (Hz); `imu_rate / camera_rate` must be an integer (images at IMU samples).
     pub camera_rate: f64,
     /// IMU noise densities; [`SimConfig::noise_free`] zeroes them.
     pub imu_noise: ImuNoise,
@@ -52,21 +52,21 @@ pub struct SimConfig {
     pub trajectory: FigureEight,
     /// Camera intrinsics.
     pub camera: PinholeCamera,
-    /// Image `[width, height]` [px].
+    /// Image `[width, height]` (px).
     pub resolution: [u32; 2],
-    /// Pixel noise standard deviation [px].
+    /// Pixel noise standard deviation (px).
     pub pixel_sigma: f64,
     /// Camera-to-body extrinsic `T_bc`.
     pub t_bc: Se3,
     /// Number of landmarks, placed on a cylinder around the trajectory.
     pub num_landmarks: usize,
-    /// Radius of the landmark cylinder [m] (points jittered by ±1 m).
+    /// Radius of the landmark cylinder (m) (points jittered by ±1 m).
     pub landmark_radius: f64,
-    /// Height range of the landmarks `[z_min, z_max]` [m].
+    /// Height range of the landmarks `[z_min, z_max]` (m).
     pub landmark_height: [f64; 2],
-    /// Largest distance at which a landmark is observed [m].
+    /// Largest distance at which a landmark is observed (m).
     pub max_range: f64,
-    /// Absolute time [ns] of `t = 0` in written datasets.
+    /// Absolute time (ns) of `t = 0` in written datasets.
     pub time_origin_ns: i64,
 }
 

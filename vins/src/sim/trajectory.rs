@@ -27,15 +27,15 @@ pub struct TrajectoryPoint {
 /// (`R = R_z(yaw) R_y(pitch) R_x(roll)`), with analytic velocity, acceleration and body rate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FigureEight {
-    /// Centre `c` [m].
+    /// Centre `c` (m).
     pub center: Vector3<f64>,
-    /// Amplitudes `[A_x, A_y, A_z]` [m].
+    /// Amplitudes `[A_x, A_y, A_z]` (m).
     pub amplitude: Vector3<f64>,
-    /// Period of the eight [s].
+    /// Period of the eight (s).
     pub period: f64,
-    /// Attitude amplitudes `[A_φ, A_θ, A_ψ]` [rad].
+    /// Attitude amplitudes `[A_φ, A_θ, A_ψ]` (rad).
     pub attitude_amplitude: Vector3<f64>,
-    /// Mean yaw `ψ₀` [rad].
+    /// Mean yaw `ψ₀` (rad).
     pub yaw_offset: f64,
 }
 
@@ -58,7 +58,7 @@ fn sine(a: f64, f: f64, phase: f64, t: f64) -> (f64, f64, f64) {
 }
 
 impl FigureEight {
-    /// The state at time `t` [s].
+    /// The state at time `t` (s).
     pub fn at(&self, t: f64) -> TrajectoryPoint {
         let w = std::f64::consts::TAU / self.period;
         let axes = [
