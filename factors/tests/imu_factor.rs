@@ -288,26 +288,10 @@ fn imu_factor_residual_vanishes_at_world_frame_propagation() {
 #[test]
 fn imu_shared_preintegration_changes_the_residual_in_a_problem() {
     // The factor stays in the problem; update_bias changes what it evaluates.
-    use factorgraph::manifold::Se3Manifold;
     use factorgraph::{EvaluateOptions, Problem};
     let (pre, state_i, state_j) = setup(11, 1.0);
     let shared = SharedPreintegration::new(pre.clone()).unwrap();
-    let mut problem = Problem::new();
-    let pi = problem
-        .add_parameter_block_on(&state_i.pose_block(), Se3Manifold::decoupled())
-        .unwrap();
-    let bi = problem.add_parameter_block(&state_i.speed_bias_block());
-    let pj = problem
-        .add_parameter_block_on(&state_j.pose_block(), Se3Manifold::decoupled())
-        .unwrap();
-    let bj = problem.add_parameter_block(&state_j.speed_bias_block());
-    problem
-        .add_residual_block(
-            ImuFactor::from_shared(shared.clone()),
-            None,
-            &[pi, bi, pj, bj],
-        )
-        .unwrap();
+    let (problem, [_, bi, _, _]) = imu_problem(&shared, &state_i, &state_j);
     let cost = |p: &Problem| p.evaluate(&EvaluateOptions::default()).unwrap().cost;
     let before = cost(&problem);
     // Below the thresholds nothing changes.
@@ -366,22 +350,7 @@ fn imu_relinearization_callback_repropagates_at_the_trial_bias() {
     use factors::imu::ImuRelinearization;
     let (pre, state_i, state_j) = setup(13, 1.0);
     let shared = SharedPreintegration::new(pre.clone()).unwrap();
-    let mut problem = Problem::new();
-    let pi = problem
-        .add_parameter_block_on(&state_i.pose_block(), Se3Manifold::decoupled())
-        .unwrap();
-    let bi = problem.add_parameter_block(&state_i.speed_bias_block());
-    let pj = problem
-        .add_parameter_block_on(&state_j.pose_block(), Se3Manifold::decoupled())
-        .unwrap();
-    let bj = problem.add_parameter_block(&state_j.speed_bias_block());
-    problem
-        .add_residual_block(
-            ImuFactor::from_shared(shared.clone()),
-            None,
-            &[pi, bi, pj, bj],
-        )
-        .unwrap();
+    let (mut problem, [_, bi, _, _]) = imu_problem(&shared, &state_i, &state_j);
     let thresholds = RelinearizationThresholds::default();
     let relinearization = ImuRelinearization::new(thresholds);
     relinearization.link(shared.clone(), bi);
@@ -432,4 +401,27 @@ fn imu_relinearization_callback_repropagates_at_the_trial_bias() {
     assert_eq!(relinearization.failures(), 0);
     relinearization.unlink_block(bi);
     assert!(relinearization.is_empty());
+}
+
+/// A problem with the pose and speed-bias blocks of two frames and one IMU factor reading
+/// `shared`; the block ids in the factor's order `[pose_i, speed_bias_i, pose_j, speed_bias_j]`.
+fn imu_problem(
+    shared: &SharedPreintegration,
+    state_i: &ImuState,
+    state_j: &ImuState,
+) -> (factorgraph::Problem, [factorgraph::ParameterBlockId; 4]) {
+    let mut problem = factorgraph::Problem::new();
+    let pi = problem
+        .add_parameter_block_on(&state_i.pose_block(), Se3Manifold::decoupled())
+        .unwrap();
+    let bi = problem.add_parameter_block(&state_i.speed_bias_block());
+    let pj = problem
+        .add_parameter_block_on(&state_j.pose_block(), Se3Manifold::decoupled())
+        .unwrap();
+    let bj = problem.add_parameter_block(&state_j.speed_bias_block());
+    let ids = [pi, bi, pj, bj];
+    problem
+        .add_residual_block(ImuFactor::from_shared(shared.clone()), None, &ids)
+        .unwrap();
+    (problem, ids)
 }
