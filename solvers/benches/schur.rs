@@ -31,21 +31,21 @@ const FRAMES: usize = 11;
 const LANDMARKS: usize = 200;
 
 fn qmul<T: Scalar>(a: &[T; 4], b: &[T; 4]) -> [T; 4] {
-    [
-        a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1],
-        a[3] * b[1] - a[0] * b[2] + a[1] * b[3] + a[2] * b[0],
-        a[3] * b[2] + a[0] * b[1] - a[1] * b[0] + a[2] * b[3],
-        a[3] * b[3] - a[0] * b[0] - a[1] * b[1] - a[2] * b[2],
-    ]
+    let mut out = [T::zero(); 4];
+    factorgraph::lie::quaternion_product(a, b, &mut out);
+    out
 }
 
 fn conj<T: Scalar>(q: &[T; 4]) -> [T; 4] {
-    [-q[0], -q[1], -q[2], q[3]]
+    let mut out = [T::zero(); 4];
+    factorgraph::lie::quaternion_conjugate(q, &mut out);
+    out
 }
 
 fn rotate<T: Scalar>(q: &[T; 4], v: [T; 3]) -> [T; 3] {
-    let r = qmul(&qmul(q, &[v[0], v[1], v[2], T::zero()]), &conj(q));
-    [r[0], r[1], r[2]]
+    let mut out = [T::zero(); 3];
+    factorgraph::lie::unit_quaternion_rotate_point(q, &v, &mut out);
+    out
 }
 
 fn quat<T: Scalar>(x: &[T]) -> [T; 4] {
