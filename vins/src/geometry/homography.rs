@@ -24,6 +24,7 @@
 //!   most points in front of both cameras.
 
 use super::error::{GeometryError, Result};
+use super::essential::hartley_normalization;
 use super::least_squares::{self, Tolerances};
 use super::ransac::RansacModel;
 use factorgraph::lie::Se3;
@@ -32,28 +33,6 @@ use factorgraph::manifold::SphereManifold;
 use factorgraph::{AutoDiffCostFunction, CostFunctor, LossFunction, Problem, Scalar};
 use nalgebra::{DMatrix, Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
 use std::sync::Arc;
-
-/// Hartley normalisation `T` (`T x` has centroid 0 and mean distance √2).
-fn normalization(points: &[Vector2<f64>]) -> Result<Matrix3<f64>> {
-    let n = points.len() as f64;
-    let c = points.iter().fold(Vector2::zeros(), |a, p| a + p) / n;
-    let mean = points.iter().map(|p| (p - c).norm()).sum::<f64>() / n;
-    if !(mean > 1e-300 && mean.is_finite()) {
-        return Err(GeometryError::Degenerate("all points coincide"));
-    }
-    let s = std::f64::consts::SQRT_2 / mean;
-    Ok(Matrix3::new(
-        s,
-        0.0,
-        -s * c.x,
-        0.0,
-        s,
-        -s * c.y,
-        0.0,
-        0.0,
-        1.0,
-    ))
-}
 
 fn check_pairs(x1: &[Vector2<f64>], x2: &[Vector2<f64>], needed: usize) -> Result<()> {
     if x1.len() != x2.len() {
@@ -96,8 +75,8 @@ fn normalize_h(h: Matrix3<f64>) -> Result<Matrix3<f64>> {
 /// is [`GeometryError::Degenerate`].
 pub fn homography_dlt(x1: &[Vector2<f64>], x2: &[Vector2<f64>]) -> Result<Matrix3<f64>> {
     check_pairs(x1, x2, 4)?;
-    let t1 = normalization(x1)?;
-    let t2 = normalization(x2)?;
+    let t1 = hartley_normalization(x1)?;
+    let t2 = hartley_normalization(x2)?;
     let n = x1.len();
     let rows = (2 * n).max(9);
     let mut a = DMatrix::<f64>::zeros(rows, 9);
