@@ -5,6 +5,7 @@
 pub mod calibration;
 pub mod camera;
 pub mod dataset;
+pub mod estimator;
 pub mod eval;
 pub mod geometry;
 pub mod sim;

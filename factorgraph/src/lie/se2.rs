@@ -75,7 +75,7 @@ pub(crate) fn se2_v_inverse_times(phi: f64, t: &Vector2<f64>) -> Vector2<f64> {
 ///
 /// Tangent vectors are `ξ = [ρ_x, ρ_y, φ]`, `Exp(ξ) = (R(φ), V(φ) ρ)` with
 /// `V(φ) = [[sin φ/φ, −(1 − cos φ)/φ], [(1 − cos φ)/φ, sin φ/φ]]`. The angle is kept in `(−π, π]`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Se2 {
     /// `t_ab`.
     pub translation: Vector2<f64>,

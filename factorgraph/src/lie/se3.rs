@@ -19,7 +19,7 @@ use super::so3::{angle_between, exp_so3, left_jacobian_inverse_so3, left_jacobia
 /// projection is `T_cw` (world → camera), whose [`center`](Se3::center) is the camera centre
 /// in the world. In a parameter block it is stored `[p, q_xyzw]` (see
 /// [`BlockValue`](crate::value::BlockValue)).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Se3 {
     /// `R_ab`.
     pub rotation: UnitQuaternion<f64>,

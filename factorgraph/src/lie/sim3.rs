@@ -11,7 +11,7 @@ use super::se3::Se3;
 ///
 /// This is what a point-set alignment returns (Umeyama: `dst ≈ s R src + t`, so `S_dst,src`),
 /// and what aligns an estimated trajectory to ground truth up to scale (monocular VIO).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Sim3 {
     /// `R_ab`.
     pub rotation: UnitQuaternion<f64>,
