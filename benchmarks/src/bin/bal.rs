@@ -18,7 +18,7 @@ use solvers::Options;
 
 /// Solve a BAL problem (plain text or .bz2) and print the solver report.
 #[derive(Debug, Parser)]
-#[command(version, about)]
+#[command(version)]
 struct Args {
     /// The BAL file.
     file: PathBuf,

@@ -14,7 +14,7 @@ use factors::bal::write_bal;
 /// Generate a synthetic BAL problem: cameras along a circle looking outward at a band of
 /// points, frustum/distance visibility, pixel noise, perturbed start.
 #[derive(Debug, Parser)]
-#[command(version, about)]
+#[command(version)]
 struct Args {
     /// Number of cameras.
     #[arg(long, default_value_t = 20)]

@@ -30,7 +30,7 @@ use solvers::Options;
 
 /// Sweep synthetic BAL problem sizes and plot time per iteration against observations.
 #[derive(Debug, Parser)]
-#[command(version, about)]
+#[command(version)]
 struct Args {
     /// Camera counts of the sweep, comma-separated.
     #[arg(
