@@ -422,7 +422,7 @@ pub(crate) fn euclidean_prior(
 }
 
 /// VINS-Mono's 4-DOF (x, y, z, yaw) pose-graph edge; `kind` `"odometry"` or `"loop_closure"`;
-/// `weights` = `[w_x, w_y, w_z, w_yaw]`. Blocks: pose i, pose j (`[p, q_xyzw]`).
+/// `weights` = `[w_x, w_y, w_z, w_yaw]`. Blocks: pose i, pose j, each `[x, y, z, ψ]` (Euclidean).
 #[pyfunction]
 #[pyo3(signature = (p_ij, yaw_ij, roll_i, pitch_i, weights = [1.0, 1.0, 1.0, 1.0], kind = "odometry"))]
 pub(crate) fn four_dof_edge(

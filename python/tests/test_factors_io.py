@@ -30,7 +30,7 @@ def test_pose_edges_and_priors_are_gradient_checked():
         p2 = fg.pose_prior2([0.3, -0.2, 0.4], np.eye(3), retraction=retraction)
         assert p2.check_jacobians([[1.0, 2.0, 0.1]], [m2])["ok"]
     four = fg.four_dof_edge([1.0, 0.2, 0.0], 0.3, 0.01, -0.02, kind="loop_closure")
-    r = four.check_jacobians([random_pose(rng), random_pose(rng)], [SE3, SE3], tolerance=1e-5)
+    r = four.check_jacobians([[0.1, 0.2, 0.3, 0.4], [1.0, 0.5, 0.2, 0.9]], tolerance=1e-5)
     assert r["ok"], r["message"]
     assert fg.four_dof_edge([1.0, 0.2, 0.0], 0.3, 0.01, -0.02).num_residuals == 4
 

@@ -94,7 +94,7 @@ def test_evaluate_trajectory():
     assert res["num_matches"] == n
     assert res["ate"]["translation"]["rmse"] < 1e-9
     assert res["path_length_m"] == pytest.approx(10.0, rel=1e-2)
-    res2 = fg.evaluate_trajectory(times, poses, times, est, alignment={"method": "None"})
+    res2 = fg.evaluate_trajectory(times, poses, times, est, alignment={"method": "none"})
     assert res2["ate"]["translation"]["rmse"] == pytest.approx(0.01, rel=1e-6)
     with pytest.raises(fg.FactorGraphError):
         fg.evaluate_trajectory(times, poses, times, est, alignment={"method": "Nope"})

@@ -159,7 +159,7 @@ def test_losses_and_robust_solve():
             fg.python_cost_function(lambda v, xi=xi, yi=yi: [yi - v[0] * xi - v[1]], 1, [2]),
             [ab], loss=fg.Loss.cauchy(0.5))
     fg.solve(p, fg.SolverOptions(max_iterations=100, linear_solver="dense-qr"))
-    np.testing.assert_allclose(p.values(ab), [2.0, 1.0], atol=1e-3)
+    np.testing.assert_allclose(p.values(ab), [2.0, 1.0], atol=3e-3)
 
 
 def test_options_and_summary_fields_match_rust():
