@@ -152,6 +152,8 @@ class Summary:
     message: str
     num_iterations: int
     total_time_s: float
+    call_time_s: float
+    """Wall time of the Rust solve call; perf_counter() around solve() minus this = binding overhead."""
     iterations: List[Dict[str, Any]]
     times: Dict[str, float]
     def full_report(self) -> str: ...

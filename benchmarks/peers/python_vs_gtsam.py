@@ -5,17 +5,19 @@ The same pose graphs (g2o) and BAL problems are solved from Python by `factorgra
 project, PyO3) and by `gtsam` (PyPI), alternating in one loop (ours, GTSAM, ours, …) for
 --repeats rounds; the table reports medians of the solve times, the median of the per-round
 ratios ours/GTSAM, the final costs, iterations, and the binding overhead of a solve: the wall
-time of `factorgraph.solve` from Python minus the Rust solver's own `summary.total_time_s`
-(argument conversion, GIL release, `Summary` construction).
+time of `factorgraph.solve` from Python minus the wall time of the Rust `solvers::solve` call
+measured inside the binding (`summary.call_time_s`): argument conversion, GIL release and
+re-acquisition, `Summary` construction.
 
 Matched problems and tolerances:
 - pose graphs: g2o edges with their information matrices; GTSAM `readG2o` + BetweenFactors
   and a tight prior on the lowest pose (as benchmarks/peers/gtsam_pose_graph.py); ours fixes
   the same pose (the runner's gauge). Costs are compared in one convention: GTSAM's optimised
   poses are evaluated with our g2o cost (½χ²), next to GTSAM's own error.
-- BAL: GTSAM `SfmData.FromBalFile` + `GeneralSFMFactorCal3Bundler` (σ = 1 px) with the
-  priors its example uses (camera 0, point 0, σ = 0.1) to fix the gauge; its final cost is
-  the reprojection error alone (priors excluded), comparable with ours (½ Σ ‖r‖², px²).
+- BAL: GTSAM `SfmData.FromBalFile` + `GeneralSFMFactorCal3Bundler` (σ = 1 px), no gauge
+  prior (as ours: LM's damping handles the 7-DOF gauge; `--bal-gauge prior` adds the priors of
+  GTSAM's example, camera 0 and point 0 at σ = 0.1, which over-constrain the scene); its final
+  cost is the reprojection error alone, comparable with ours (½ Σ ‖r‖², px²).
 - both: Levenberg-Marquardt, at most --max-iterations, relative cost-decrease tolerance
   --tol (ours `function_tolerance`, GTSAM `relativeErrorTol`, `absoluteErrorTol` = 0).
 
@@ -63,7 +65,7 @@ def ours_pose_graph(path, a):
     t0 = time.perf_counter()
     s = fg.solve(problem, opts)
     wall = time.perf_counter() - t0
-    return {"time": wall, "overhead": wall - s.total_time_s, "cost": s.final_cost,
+    return {"time": wall, "overhead": wall - s.call_time_s, "cost": s.final_cost,
             "iterations": s.num_iterations}
 
 
@@ -110,7 +112,7 @@ def ours_bal(path, a):
     t0 = time.perf_counter()
     s = fg.solve(problem, opts)
     wall = time.perf_counter() - t0
-    return {"time": wall, "overhead": wall - s.total_time_s, "cost": s.final_cost,
+    return {"time": wall, "overhead": wall - s.call_time_s, "cost": s.final_cost,
             "iterations": s.num_iterations}
 
 
@@ -125,10 +127,11 @@ def gtsam_bal(path, a):
             i, uv = track.measurement(m)
             graph.add(gtsam.GeneralSFMFactorCal3Bundler(uv, noise, C(i), P(j)))
     reprojection = gtsam.NonlinearFactorGraph(graph)
-    graph.push_back(gtsam.PriorFactorPinholeCameraCal3Bundler(
-        C(0), scene.camera(0), gtsam.noiseModel.Isotropic.Sigma(9, 0.1)))
-    graph.push_back(gtsam.PriorFactorPoint3(
-        P(0), scene.track(0).point3(), gtsam.noiseModel.Isotropic.Sigma(3, 0.1)))
+    if a.bal_gauge == "prior":
+        graph.push_back(gtsam.PriorFactorPinholeCameraCal3Bundler(
+            C(0), scene.camera(0), gtsam.noiseModel.Isotropic.Sigma(9, 0.1)))
+        graph.push_back(gtsam.PriorFactorPoint3(
+            P(0), scene.track(0).point3(), gtsam.noiseModel.Isotropic.Sigma(3, 0.1)))
     initial = gtsam.Values()
     for i in range(scene.numberCameras()):
         initial.insert(C(i), scene.camera(i))
@@ -156,7 +159,7 @@ def overhead_tiny(repeats=2000):
     for _ in range(repeats):
         t0 = time.perf_counter()
         s = fg.solve(p, o)
-        diffs.append(time.perf_counter() - t0 - s.total_time_s)
+        diffs.append(time.perf_counter() - t0 - s.call_time_s)
     return statistics.median(diffs)
 
 
@@ -166,6 +169,7 @@ def main():
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--max-iterations", type=int, default=100)
     ap.add_argument("--tol", type=float, default=1e-6)
+    ap.add_argument("--bal-gauge", choices=["none", "prior"], default="none")
     ap.add_argument("--threads", type=int, default=0, help="ours (0 = all cores); GTSAM uses its own")
     a = ap.parse_args()
     files = [f for f in a.files if os.path.exists(f)]

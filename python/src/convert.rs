@@ -92,7 +92,11 @@ pub(crate) fn matrix_f64(obj: &Bound<'_, PyAny>) -> PyResult<(usize, usize, Vec<
     })?;
     let shape = a.shape();
     let (rows, cols) = (shape[0], shape[1]);
-    Ok((rows, cols, a.readonly().as_array().iter().copied().collect()))
+    Ok((
+        rows,
+        cols,
+        a.readonly().as_array().iter().copied().collect(),
+    ))
 }
 
 /// An `n × 3` array-like as rows of 3-vectors.
@@ -161,10 +165,7 @@ pub(crate) fn merge_kwargs<T: Serialize + DeserializeOwned>(
     let mut value = serde_json::to_value(base).map_err(err)?;
     if let Some(kw) = kwargs {
         if !kw.is_empty() {
-            let s: String = py
-                .import("json")?
-                .call_method1("dumps", (kw,))?
-                .extract()?;
+            let s: String = py.import("json")?.call_method1("dumps", (kw,))?.extract()?;
             let patch: serde_json::Value = serde_json::from_str(&s).map_err(err)?;
             merge(&mut value, patch, "")?;
         }

@@ -341,7 +341,10 @@ pub(crate) fn python_cost_function(
 #[pyfunction]
 pub(crate) fn snavely_reprojection(observed: &Bound<'_, PyAny>) -> PyResult<PyCostFunction> {
     let xy = array_f64::<2>(observed, "observed")?;
-    Ok(PyCostFunction::of(SnavelyReprojection::new(xy), "snavely_reprojection"))
+    Ok(PyCostFunction::of(
+        SnavelyReprojection::new(xy),
+        "snavely_reprojection",
+    ))
 }
 
 /// The one conversion of a pose measurement `[p, q_xyzw]` for the SE(3) constructors (the
@@ -361,8 +364,8 @@ pub(crate) fn relative_pose3_edge(
 ) -> PyResult<PyCostFunction> {
     let m = se3_measurement(measurement, "measurement")?;
     let (_, _, info) = matrix_f64(information)?;
-    let e = RelativePose3Edge::with_retraction(&m, &info, se3_retraction(retraction)?)
-        .map_err(err)?;
+    let e =
+        RelativePose3Edge::with_retraction(&m, &info, se3_retraction(retraction)?).map_err(err)?;
     Ok(PyCostFunction::of(e, "relative_pose3_edge"))
 }
 
@@ -376,8 +379,8 @@ pub(crate) fn relative_pose2_edge(
 ) -> PyResult<PyCostFunction> {
     let m = array_f64::<3>(measurement, "measurement")?;
     let (_, _, info) = matrix_f64(information)?;
-    let e = RelativePose2Edge::with_retraction(&m, &info, se2_retraction(retraction)?)
-        .map_err(err)?;
+    let e =
+        RelativePose2Edge::with_retraction(&m, &info, se2_retraction(retraction)?).map_err(err)?;
     Ok(PyCostFunction::of(e, "relative_pose2_edge"))
 }
 
@@ -460,7 +463,7 @@ pub(crate) fn unit_sphere_factor(
     )
 }
 
-/// [`unit_sphere_factor`] with the camera-IMU time offset `t_d` as a fifth block (1).
+/// `unit_sphere_factor` with the camera-IMU time offset `t_d` as a fifth block (1).
 #[pyfunction]
 pub(crate) fn unit_sphere_td_factor(
     ray_i: [f64; 3],
@@ -486,7 +489,7 @@ pub(crate) fn unit_sphere_td_factor(
 }
 
 /// The pixel reprojection factor of an inverse-depth feature; `camera` = `(fx, fy, cx, cy)`.
-/// Blocks as [`unit_sphere_factor`].
+/// Blocks as `unit_sphere_factor`.
 #[pyfunction]
 pub(crate) fn pinhole_factor(
     camera: [f64; 4],
@@ -515,6 +518,9 @@ pub(crate) fn pinhole_landmark_factor(
         "pinhole_landmark_factor",
     )
 }
+
+/// Two 1-D arrays (a pose block and a speed-bias block).
+type ArrayPair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
 /// IMU preintegration between two keyframes (Forster et al., on-manifold; bias-corrected to
 /// first order).
@@ -607,7 +613,7 @@ impl PyImuPreintegration {
         py: Python<'py>,
         pose: &Bound<'py, PyAny>,
         speed_bias: &Bound<'py, PyAny>,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    ) -> PyResult<ArrayPair<'py>> {
         let s = ImuState::from_blocks(&vec_f64(pose)?, &vec_f64(speed_bias)?).ok_or_else(|| {
             FactorGraphError::new_err("invalid pose (7) or speed-bias (9) block".to_string())
         })?;
@@ -629,6 +635,8 @@ impl PyImuPreintegration {
 
 /// The IMU factor of a preintegration (see `ImuPreintegration.factor`).
 #[pyfunction]
-pub(crate) fn imu_factor(preintegration: PyRef<'_, PyImuPreintegration>) -> PyResult<PyCostFunction> {
+pub(crate) fn imu_factor(
+    preintegration: PyRef<'_, PyImuPreintegration>,
+) -> PyResult<PyCostFunction> {
     preintegration.factor()
 }

@@ -31,12 +31,19 @@ fn read_pose(obj: &Bound<'_, PyAny>) -> PyResult<Se3> {
 fn matrix3(obj: &Bound<'_, PyAny>) -> PyResult<Matrix3<f64>> {
     let (r, c, v) = matrix_f64(obj)?;
     if (r, c) != (3, 3) {
-        return Err(FactorGraphError::new_err(format!("expected a 3 × 3 matrix, got {r} × {c}")));
+        return Err(FactorGraphError::new_err(format!(
+            "expected a 3 × 3 matrix, got {r} × {c}"
+        )));
     }
     Ok(Matrix3::from_row_slice(&v))
 }
 
-fn ransac_options(threshold: f64, confidence: f64, max_iterations: usize, seed: u64) -> RansacOptions {
+fn ransac_options(
+    threshold: f64,
+    confidence: f64,
+    max_iterations: usize,
+    seed: u64,
+) -> RansacOptions {
     RansacOptions {
         threshold,
         confidence,
@@ -83,7 +90,9 @@ fn essential_ransac<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let data: Vec<_> = rows3(x1, "x1")?.into_iter().zip(rows3(x2, "x2")?).collect();
     let opts = ransac_options(threshold, confidence, max_iterations, seed);
-    let r = py.detach(|| ransac(&EssentialEstimator, &data, &opts)).map_err(err)?;
+    let r = py
+        .detach(|| ransac(&EssentialEstimator, &data, &opts))
+        .map_err(err)?;
     let d = PyDict::new(py);
     d.set_item("E", np_mat(py, &r.model)?)?;
     d.set_item("inliers", numpy::IntoPyArray::into_pyarray(r.inliers, py))?;
@@ -123,8 +132,8 @@ fn p3p<'py>(
     points_w: &Bound<'py, PyAny>,
     bearings: &Bound<'py, PyAny>,
 ) -> PyResult<Vec<Bound<'py, PyArray1<f64>>>> {
-    let poses = geo::p3p(&rows3(points_w, "points_w")?, &rows3(bearings, "bearings")?)
-        .map_err(err)?;
+    let poses =
+        geo::p3p(&rows3(points_w, "points_w")?, &rows3(bearings, "bearings")?).map_err(err)?;
     Ok(poses.iter().map(|p| pose_array(py, p)).collect())
 }
 
@@ -135,8 +144,11 @@ fn epnp<'py>(
     points_w: &Bound<'py, PyAny>,
     observations: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let p = geo::epnp(&rows3(points_w, "points_w")?, &rows3(observations, "observations")?)
-        .map_err(err)?;
+    let p = geo::epnp(
+        &rows3(points_w, "points_w")?,
+        &rows3(observations, "observations")?,
+    )
+    .map_err(err)?;
     Ok(pose_array(py, &p))
 }
 
@@ -277,7 +289,9 @@ fn evaluate_trajectory<'py>(
     let opts: EvaluationOptions = merge_kwargs(py, &EvaluationOptions::default(), options)?;
     let reference = trajectory(reference_times, reference_poses)?;
     let estimate = trajectory(estimate_times, estimate_poses)?;
-    let e = py.detach(|| evaluate(&reference, &estimate, &opts)).map_err(err)?;
+    let e = py
+        .detach(|| evaluate(&reference, &estimate, &opts))
+        .map_err(err)?;
     let d = PyDict::new(py);
     let ate = PyDict::new(py);
     ate.set_item("translation", to_py(py, &e.ate.translation)?)?;

@@ -6,7 +6,9 @@ use std::sync::Arc;
 use factorgraph::manifold::{Se2Retraction, Se3Retraction};
 use factorgraph::{LossFunction, ParameterBlockId};
 use factors::bal::{read_bal as rs_read_bal, write_bal, BalCost, BalProblem};
-use factors::pose_graph::g2o::{parse_g2o as rs_parse_g2o, read_g2o as rs_read_g2o, to_g2o_string, write_g2o};
+use factors::pose_graph::g2o::{
+    parse_g2o as rs_parse_g2o, read_g2o as rs_read_g2o, to_g2o_string, write_g2o,
+};
 use factors::pose_graph::{
     build_problem, g2o_chi2, odometry_initialization, sesync_objective, values_from_file,
     BuildOptions, Dimension, Objective, Pose, PoseGraph, PoseValues,
@@ -102,8 +104,7 @@ impl PyBalProblem {
         } else {
             BalCost::Analytic
         };
-        let (problem, cameras, points) =
-            self.inner.build_problem_with(loss, cost).map_err(err)?;
+        let (problem, cameras, points) = self.inner.build_problem_with(loss, cost).map_err(err)?;
         Ok((
             PyProblem { inner: problem },
             cameras.into_iter().map(PyBlockId).collect(),
@@ -159,10 +160,7 @@ fn pose_values<'py>(py: Python<'py>, values: &PoseValues) -> PyResult<Bound<'py,
     Ok(d)
 }
 
-fn read_values(
-    dimension: Dimension,
-    values: &Bound<'_, PyDict>,
-) -> PyResult<PoseValues> {
+fn read_values(dimension: Dimension, values: &Bound<'_, PyDict>) -> PyResult<PoseValues> {
     let mut out = BTreeMap::new();
     for (k, v) in values.iter() {
         let id: usize = k.extract()?;
@@ -203,7 +201,14 @@ impl PyPoseGraph {
     fn edges<'py>(
         &self,
         py: Python<'py>,
-    ) -> PyResult<Vec<(usize, usize, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)>> {
+    ) -> PyResult<
+        Vec<(
+            usize,
+            usize,
+            Bound<'py, PyArray1<f64>>,
+            Bound<'py, PyArray2<f64>>,
+        )>,
+    > {
         self.inner
             .edges
             .iter()
@@ -221,7 +226,11 @@ impl PyPoseGraph {
     /// Initial values: `"file"` (the vertices; `None` if some node has none) or `"odometry"`
     /// (composing edges along a spanning tree). A dict node id → pose array.
     #[pyo3(signature = (init = "file"))]
-    fn initial_values<'py>(&self, py: Python<'py>, init: &str) -> PyResult<Option<Bound<'py, PyDict>>> {
+    fn initial_values<'py>(
+        &self,
+        py: Python<'py>,
+        init: &str,
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
         let v = match init {
             "file" => values_from_file(&self.inner),
             "odometry" => Some(odometry_initialization(&self.inner).map_err(err)?),
@@ -296,17 +305,29 @@ impl PyPoseGraph {
     }
     /// `½χ²` of the g2o edges at `values`.
     fn g2o_cost(&self, values: &Bound<'_, PyDict>) -> PyResult<f64> {
-        let d = self.inner.dimension().map_err(err)?.ok_or_else(|| FactorGraphError::new_err("empty graph".to_string()))?;
+        let d = self
+            .inner
+            .dimension()
+            .map_err(err)?
+            .ok_or_else(|| FactorGraphError::new_err("empty graph".to_string()))?;
         Ok(0.5 * g2o_chi2(&self.inner, &read_values(d, values)?).map_err(err)?)
     }
     /// SE-Sync's objective `F` at `values`.
     fn sesync_objective(&self, values: &Bound<'_, PyDict>) -> PyResult<f64> {
-        let d = self.inner.dimension().map_err(err)?.ok_or_else(|| FactorGraphError::new_err("empty graph".to_string()))?;
+        let d = self
+            .inner
+            .dimension()
+            .map_err(err)?
+            .ok_or_else(|| FactorGraphError::new_err("empty graph".to_string()))?;
         sesync_objective(&self.inner, &read_values(d, values)?).map_err(err)
     }
     /// The graph with its vertices replaced by `values`.
     fn with_values(&self, values: &Bound<'_, PyDict>) -> PyResult<PyPoseGraph> {
-        let d = self.inner.dimension().map_err(err)?.ok_or_else(|| FactorGraphError::new_err("empty graph".to_string()))?;
+        let d = self
+            .inner
+            .dimension()
+            .map_err(err)?
+            .ok_or_else(|| FactorGraphError::new_err("empty graph".to_string()))?;
         Ok(PyPoseGraph {
             inner: self.inner.with_values(&read_values(d, values)?),
         })

@@ -5,7 +5,7 @@
 //! does not link libpython, so it builds, lints and documents with the rest of the workspace on
 //! a machine without Python development files; it has no Rust tests (pytest covers it).
 //!
-//! Layout: [`convert`] (arrays, options through serde, errors), `problem` (Problem, ids,
+//! Layout: `convert` (arrays, options through serde, errors), `problem` (Problem, ids,
 //! manifolds, losses), `cost` (built-in factors, Python residuals, IMU preintegration),
 //! `solve` (solve, options, summary, covariance, marginalisation), `io` (BAL, g2o),
 //! `geometry` (two-view, PnP, triangulation, alignment, trajectory evaluation).

@@ -17,9 +17,7 @@ use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::convert::{
-    clear_callback_error, err, np1, np2, vec_f64, with_callback_error,
-};
+use crate::convert::{clear_callback_error, err, np1, np2, vec_f64, with_callback_error};
 use crate::cost::PyCostFunction;
 use crate::FactorGraphError;
 
@@ -193,7 +191,10 @@ impl PyManifold {
                 "subset: indices {constant_indices:?} out of range or repeated for size {size}"
             ))
         })?;
-        Ok(Self::new(m, format!("subset({size}, {constant_indices:?})")))
+        Ok(Self::new(
+            m,
+            format!("subset({size}, {constant_indices:?})"),
+        ))
     }
 
     /// The product of manifolds (blocks concatenated).
@@ -231,7 +232,10 @@ impl PyManifold {
         self.check(&x, Some(&d))?;
         let mut out = vec![0.0; self.inner.ambient_size()];
         if !self.inner.plus(&x, &d, &mut out) {
-            return Err(FactorGraphError::new_err(format!("{}: plus failed", self.name)));
+            return Err(FactorGraphError::new_err(format!(
+                "{}: plus failed",
+                self.name
+            )));
         }
         Ok(np1(py, out))
     }
@@ -248,7 +252,10 @@ impl PyManifold {
         self.check(&y, None)?;
         let mut out = vec![0.0; self.inner.tangent_size()];
         if !self.inner.minus(&y, &x, &mut out) {
-            return Err(FactorGraphError::new_err(format!("{}: minus failed", self.name)));
+            return Err(FactorGraphError::new_err(format!(
+                "{}: minus failed",
+                self.name
+            )));
         }
         Ok(np1(py, out))
     }
@@ -342,18 +349,45 @@ pub(crate) fn parse_loss_spec(spec: &str) -> PyResult<LossSpec> {
         if params.len() == n {
             Ok(())
         } else {
-            Err(fail(format!("{name} takes {n} parameter(s), got {}", params.len())))
+            Err(fail(format!(
+                "{name} takes {n} parameter(s), got {}",
+                params.len()
+            )))
         }
     };
     let range = || fail("parameters must be > 0".to_string());
     match name.as_str() {
         "trivial" | "none" => arity(0).map(|()| LossSpec::Trivial),
-        "huber" => arity(1).and_then(|()| HuberLoss::try_new(params[0]).map(LossSpec::Huber).ok_or_else(range)),
-        "soft_l1" | "softl1" => arity(1).and_then(|()| SoftLOneLoss::try_new(params[0]).map(LossSpec::SoftLOne).ok_or_else(range)),
-        "cauchy" => arity(1).and_then(|()| CauchyLoss::try_new(params[0]).map(LossSpec::Cauchy).ok_or_else(range)),
-        "arctan" => arity(1).and_then(|()| ArctanLoss::try_new(params[0]).map(LossSpec::Arctan).ok_or_else(range)),
-        "tukey" => arity(1).and_then(|()| TukeyLoss::try_new(params[0]).map(LossSpec::Tukey).ok_or_else(range)),
-        "tolerant" => arity(2).and_then(|()| TolerantLoss::try_new(params[0], params[1]).map(LossSpec::Tolerant).ok_or_else(range)),
+        "huber" => arity(1).and_then(|()| {
+            HuberLoss::try_new(params[0])
+                .map(LossSpec::Huber)
+                .ok_or_else(range)
+        }),
+        "soft_l1" | "softl1" => arity(1).and_then(|()| {
+            SoftLOneLoss::try_new(params[0])
+                .map(LossSpec::SoftLOne)
+                .ok_or_else(range)
+        }),
+        "cauchy" => arity(1).and_then(|()| {
+            CauchyLoss::try_new(params[0])
+                .map(LossSpec::Cauchy)
+                .ok_or_else(range)
+        }),
+        "arctan" => arity(1).and_then(|()| {
+            ArctanLoss::try_new(params[0])
+                .map(LossSpec::Arctan)
+                .ok_or_else(range)
+        }),
+        "tukey" => arity(1).and_then(|()| {
+            TukeyLoss::try_new(params[0])
+                .map(LossSpec::Tukey)
+                .ok_or_else(range)
+        }),
+        "tolerant" => arity(2).and_then(|()| {
+            TolerantLoss::try_new(params[0], params[1])
+                .map(LossSpec::Tolerant)
+                .ok_or_else(range)
+        }),
         _ => Err(fail(
             "expected trivial, huber:a, soft_l1:a, cauchy:a, arctan:a, tolerant:a,b or tukey:a"
                 .to_string(),
@@ -389,19 +423,31 @@ impl PyLoss {
     #[staticmethod]
     fn soft_l1(a: f64) -> PyResult<Self> {
         let l = SoftLOneLoss::try_new(a).ok_or_else(|| bad_scale("soft_l1", a))?;
-        Ok(Self::of(l, Some(LossSpec::SoftLOne(l)), format!("soft_l1:{a}")))
+        Ok(Self::of(
+            l,
+            Some(LossSpec::SoftLOne(l)),
+            format!("soft_l1:{a}"),
+        ))
     }
     /// Cauchy: `a² log(1 + s/a²)`.
     #[staticmethod]
     fn cauchy(a: f64) -> PyResult<Self> {
         let l = CauchyLoss::try_new(a).ok_or_else(|| bad_scale("cauchy", a))?;
-        Ok(Self::of(l, Some(LossSpec::Cauchy(l)), format!("cauchy:{a}")))
+        Ok(Self::of(
+            l,
+            Some(LossSpec::Cauchy(l)),
+            format!("cauchy:{a}"),
+        ))
     }
     /// Arctan: `a atan(s/a)`.
     #[staticmethod]
     fn arctan(a: f64) -> PyResult<Self> {
         let l = ArctanLoss::try_new(a).ok_or_else(|| bad_scale("arctan", a))?;
-        Ok(Self::of(l, Some(LossSpec::Arctan(l)), format!("arctan:{a}")))
+        Ok(Self::of(
+            l,
+            Some(LossSpec::Arctan(l)),
+            format!("arctan:{a}"),
+        ))
     }
     /// Tolerant: `b log(1 + e^{(s−a)/b}) − b log(1 + e^{−a/b})`.
     #[staticmethod]
@@ -409,7 +455,11 @@ impl PyLoss {
         let l = TolerantLoss::try_new(a, b).ok_or_else(|| {
             FactorGraphError::new_err(format!("tolerant: need a ≥ 0 and b > 0, got {a}, {b}"))
         })?;
-        Ok(Self::of(l, Some(LossSpec::Tolerant(l)), format!("tolerant:{a},{b}")))
+        Ok(Self::of(
+            l,
+            Some(LossSpec::Tolerant(l)),
+            format!("tolerant:{a},{b}"),
+        ))
     }
     /// Tukey's biweight with scale `a`.
     #[staticmethod]
@@ -433,7 +483,11 @@ impl PyLoss {
     #[staticmethod]
     fn composed(f: PyRef<'_, PyLoss>, g: PyRef<'_, PyLoss>) -> Self {
         let name = format!("composed({}, {})", f.name, g.name);
-        Self::of(ComposedLoss::new(f.inner.clone(), g.inner.clone()), None, name)
+        Self::of(
+            ComposedLoss::new(f.inner.clone(), g.inner.clone()),
+            None,
+            name,
+        )
     }
     /// `[ρ(s), ρ'(s), ρ''(s)]`.
     fn evaluate(&self, s: f64) -> [f64; 3] {
@@ -560,7 +614,11 @@ impl PyProblem {
     }
 
     /// A copy of a block's values.
-    fn values<'py>(&self, py: Python<'py>, block: PyBlockId) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn values<'py>(
+        &self,
+        py: Python<'py>,
+        block: PyBlockId,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let v = self.inner.parameter_values(block.0).map_err(err)?;
         Ok(PyArray1::from_slice(py, v))
     }

@@ -1,6 +1,7 @@
 //! `solve`, solver options and summary, covariance, marginalisation.
 
 use std::sync::OnceLock;
+use std::time::Instant;
 
 use factorgraph::ParameterBlockId;
 use numpy::PyArray2;
@@ -44,14 +45,19 @@ impl PyOptions {
     /// The groups of blocks of the elimination ordering (Schur solvers eliminate the first
     /// group), e.g. `[points, cameras]`; `None` chooses automatically.
     fn set_ordering(&mut self, groups: Option<Vec<Vec<PyBlockId>>>) {
-        self.inner.linear_solver_ordering =
-            groups.map(|g| g.into_iter().map(|v| v.into_iter().map(|b| b.0).collect()).collect());
+        self.inner.linear_solver_ordering = groups.map(|g| {
+            g.into_iter()
+                .map(|v| v.into_iter().map(|b| b.0).collect())
+                .collect()
+        });
     }
 
     fn __getattr__<'py>(&self, py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
         let d = to_py(py, &self.inner)?;
         d.get_item(name).map_err(|_| {
-            pyo3::exceptions::PyAttributeError::new_err(format!("SolverOptions has no field `{name}`"))
+            pyo3::exceptions::PyAttributeError::new_err(format!(
+                "SolverOptions has no field `{name}`"
+            ))
         })
     }
 
@@ -78,6 +84,8 @@ impl PyOptions {
 #[pyclass(name = "Summary", module = "factorgraph", frozen)]
 pub(crate) struct PySummary {
     pub inner: Summary,
+    /// Wall time of the Rust `solvers::solve` call (s), measured inside the binding.
+    call_time_s: f64,
     fields: OnceLock<Py<PyAny>>,
 }
 
@@ -120,6 +128,13 @@ impl PySummary {
     #[getter]
     fn total_time_s(&self) -> f64 {
         self.inner.times.total_s
+    }
+    /// Wall time of the Rust `solvers::solve` call (s), measured by the binding around it
+    /// (includes the thread pool's set-up and tear-down, which `total_time_s` does not); a
+    /// `time.perf_counter()` interval around `solve()` minus this is the binding's overhead.
+    #[getter]
+    fn call_time_s(&self) -> f64 {
+        self.call_time_s
     }
     /// The summary as a dict (the Rust serde form).
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
@@ -168,9 +183,15 @@ pub(crate) fn solve(
     };
     clear_callback_error();
     let p = &mut problem.inner;
-    let summary = with_callback_error(py.detach(|| solvers::solve(p, options)))?;
+    let (result, call_time_s) = py.detach(|| {
+        let start = Instant::now();
+        let result = solvers::solve(p, options);
+        (result, start.elapsed().as_secs_f64())
+    });
+    let summary = with_callback_error(result)?;
     Ok(PySummary {
         inner: summary,
+        call_time_s,
         fields: OnceLock::new(),
     })
 }
@@ -193,7 +214,11 @@ impl PyCovariance {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let b = b.unwrap_or(a);
         let m = self.inner.block(a.0, b.0).ok_or_else(|| {
-            FactorGraphError::new_err(format!("block ({a:?}, {b:?}) was not requested", a = a.0, b = b.0))
+            FactorGraphError::new_err(format!(
+                "block ({a:?}, {b:?}) was not requested",
+                a = a.0,
+                b = b.0
+            ))
         })?;
         np_mat(py, &m)
     }
@@ -207,7 +232,9 @@ impl PyCovariance {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let b = b.unwrap_or(a);
         let m = self.inner.scaled_block(a.0, b.0).ok_or_else(|| {
-            FactorGraphError::new_err("block not requested, or no residual degrees of freedom".to_string())
+            FactorGraphError::new_err(
+                "block not requested, or no residual degrees of freedom".to_string(),
+            )
         })?;
         np_mat(py, &m)
     }
@@ -267,7 +294,12 @@ impl PyMarginalPrior {
     /// The blocks the prior is over, in its column order.
     #[getter]
     fn kept_blocks(&self) -> Vec<PyBlockId> {
-        self.inner.kept_blocks().iter().copied().map(PyBlockId).collect()
+        self.inner
+            .kept_blocks()
+            .iter()
+            .copied()
+            .map(PyBlockId)
+            .collect()
     }
     /// `J` (rank × tangent dimension).
     #[getter]

@@ -182,6 +182,7 @@ def test_options_and_summary_fields_match_rust():
     assert s.final_cost < 1e-20
     assert s.num_parameter_blocks == 1
     assert s.times["total_s"] == s.total_time_s
+    assert s.call_time_s >= s.total_time_s > 0.0
     assert s.num_iterations == len(s.iterations) - 1
     assert s.is_solution_usable()
     assert "Termination" in s.full_report() or "termination" in s.full_report().lower()
