@@ -7,9 +7,14 @@
 # keep working without it). Needs network access to PyPI the first time (maturin, pytest,
 # numpy); set FG_PY_VENV to reuse another virtual environment.
 set -euo pipefail
-root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+script_dir="${BASH_SOURCE[0]%/*}"
+[ "$script_dir" = "${BASH_SOURCE[0]}" ] && script_dir=.
+root="$(cd "$script_dir/.." && pwd)"
 cd "$root"
 py="${PYTHON:-$(command -v python3 || true)}"
+if [ -n "$py" ] && ! "$py" -c 'import sys; sys.exit(sys.version_info < (3, 8))' >/dev/null 2>&1; then
+  py=""
+fi
 if [ -z "$py" ]; then
   echo "skipped: python3 not found"
   exit 0

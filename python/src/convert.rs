@@ -112,6 +112,19 @@ pub(crate) fn rows3(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<nalgebra
         .collect())
 }
 
+/// An `n × 2` array-like as rows of 2-vectors.
+pub(crate) fn rows2(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<nalgebra::Vector2<f64>>> {
+    let (rows, cols, v) = matrix_f64(obj)?;
+    if cols != 2 {
+        return Err(FactorGraphError::new_err(format!(
+            "{what}: expected an n × 2 array, got {rows} × {cols}"
+        )));
+    }
+    Ok(v.chunks_exact(2)
+        .map(|c| nalgebra::Vector2::new(c[0], c[1]))
+        .collect())
+}
+
 /// A 1-D NumPy array (takes the vector: no copy of the data).
 pub(crate) fn np1<'py>(py: Python<'py>, v: Vec<f64>) -> Bound<'py, PyArray1<f64>> {
     v.into_pyarray(py)

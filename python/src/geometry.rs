@@ -101,6 +101,49 @@ fn essential_ransac<'py>(
     Ok(d)
 }
 
+/// RANSAC for a pixel-space two-view model on `n × 2` correspondences: `model`
+/// `"fundamental"` (7/8-point, Sampson distance) or `"homography"` (4-point DLT, transfer
+/// error, Huber refit at `threshold`); dict `model` (3 × 3), `inliers`, `num_inliers`,
+/// `iterations`.
+#[pyfunction]
+#[pyo3(signature = (model, x1, x2, threshold, confidence = 0.99, max_iterations = 10_000, seed = 0))]
+#[allow(clippy::too_many_arguments)]
+fn two_view_ransac<'py>(
+    py: Python<'py>,
+    model: &str,
+    x1: &Bound<'py, PyAny>,
+    x2: &Bound<'py, PyAny>,
+    threshold: f64,
+    confidence: f64,
+    max_iterations: usize,
+    seed: u64,
+) -> PyResult<Bound<'py, PyDict>> {
+    use crate::convert::rows2;
+    let data: Vec<_> = rows2(x1, "x1")?.into_iter().zip(rows2(x2, "x2")?).collect();
+    let opts = ransac_options(threshold, confidence, max_iterations, seed);
+    let r = match model {
+        "fundamental" => py.detach(|| ransac(&geo::FundamentalEstimator, &data, &opts)),
+        "homography" => {
+            let est = geo::HomographyEstimator {
+                huber_scale: threshold,
+            };
+            py.detach(|| ransac(&est, &data, &opts))
+        }
+        _ => {
+            return Err(FactorGraphError::new_err(format!(
+                "unknown model `{model}`; expected `fundamental` or `homography`"
+            )))
+        }
+    }
+    .map_err(err)?;
+    let d = PyDict::new(py);
+    d.set_item("model", np_mat(py, &r.model)?)?;
+    d.set_item("inliers", numpy::IntoPyArray::into_pyarray(r.inliers, py))?;
+    d.set_item("num_inliers", r.num_inliers)?;
+    d.set_item("iterations", r.iterations)?;
+    Ok(d)
+}
+
 /// The relative pose `T_21` of an essential matrix by cheirality: dict `pose`,
 /// `num_in_front`, `in_front`, `median_parallax_deg`.
 #[pyfunction]
@@ -382,6 +425,7 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(essential_ransac, m)?)?;
     m.add_function(wrap_pyfunction!(essential_from_pose, m)?)?;
     m.add_function(wrap_pyfunction!(recover_pose, m)?)?;
+    m.add_function(wrap_pyfunction!(two_view_ransac, m)?)?;
     m.add_function(wrap_pyfunction!(p3p, m)?)?;
     m.add_function(wrap_pyfunction!(epnp, m)?)?;
     m.add_function(wrap_pyfunction!(pnp_ransac, m)?)?;

@@ -59,6 +59,32 @@ def test_essential_and_recover_pose():
     assert min(np.linalg.norm(e8n - etn), np.linalg.norm(e8n + etn)) < 1e-6
 
 
+def test_two_view_ransac_homography_and_fundamental():
+    rng = np.random.default_rng(4)
+    h = np.array([[1.1, 0.05, 10.0], [-0.03, 0.95, -5.0], [1e-4, 2e-4, 1.0]])
+    x1 = rng.uniform(0, 640, size=(60, 2))
+    xh = np.c_[x1, np.ones(60)] @ h.T
+    x2 = xh[:, :2] / xh[:, 2:3]
+    x2[:6] += 40.0  # outliers
+    res = fg.two_view_ransac("homography", x1, x2, threshold=1.0, seed=3)
+    assert res["num_inliers"] == 54 and not res["inliers"][:6].any()
+    est = res["model"] / res["model"][2, 2]
+    np.testing.assert_allclose(est, h, rtol=1e-5, atol=1e-7)
+    # Fundamental matrix of a general 3-D scene seen by two pinhole cameras.
+    k = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    pts = scene(5, 60)
+    r, t = rot_z(0.05), np.array([1.0, 0.2, 0.1])
+    p1 = pts @ k.T
+    p2 = (pts @ r.T + t) @ k.T
+    u1, u2 = p1[:, :2] / p1[:, 2:3], p2[:, :2] / p2[:, 2:3]
+    res = fg.two_view_ransac("fundamental", u1, u2, threshold=0.5, seed=1)
+    assert res["num_inliers"] == 60
+    f = res["model"]
+    assert max(abs(np.r_[b, 1.0] @ f @ np.r_[a, 1.0]) for a, b in zip(u1, u2)) < 1e-6 * np.linalg.norm(f) * 640**2
+    with pytest.raises(fg.FactorGraphError):
+        fg.two_view_ransac("affine", u1, u2, threshold=0.5)
+
+
 def test_triangulate_umeyama_icp():
     X = np.array([0.3, -0.2, 5.0])
     poses = [np.array([0, 0, 0, 0, 0, 0, 1.0]), np.array([-1.0, 0, 0, 0, 0, 0, 1.0])]
