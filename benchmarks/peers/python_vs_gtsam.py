@@ -173,7 +173,12 @@ def main():
     ap.add_argument("--threads", type=int, default=0, help="ours (0 = all cores); GTSAM uses its own")
     a = ap.parse_args()
     files = [f for f in a.files if os.path.exists(f)]
-    print(f"factorgraph {fg.__version__} vs gtsam {getattr(gtsam, '__version__', '?')}; "
+    try:
+        from importlib.metadata import version
+        gtsam_version = version("gtsam")
+    except Exception:  # pragma: no cover
+        gtsam_version = "?"
+    print(f"factorgraph {fg.__version__} vs gtsam {gtsam_version}; "
           f"{a.repeats} alternating rounds, medians; tol {a.tol}, ≤ {a.max_iterations} iterations; "
           f"{os.cpu_count()} cores (shared: timings under load)")
     print(f"binding overhead of solve() on a 1-block problem: {overhead_tiny() * 1e6:.1f} µs (median)")
