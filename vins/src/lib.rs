@@ -7,5 +7,8 @@ pub mod camera;
 pub mod dataset;
 pub mod estimator;
 pub mod eval;
+pub mod frontend;
 pub mod geometry;
+pub mod image;
+pub mod render;
 pub mod sim;

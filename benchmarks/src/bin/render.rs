@@ -1,0 +1,387 @@
+//! `render`: photo-realistic test sequences with exact ground truth.
+//!
+//! ```text
+//! cargo run --release -p benchmarks --bin render -- --out DIR
+//!     [--trajectory sim | GROUND_TRUTH_FILE] [--start S] [--duration S] [--textures EUROC_FOLDER]
+//!     [--noise SIGMA] [--blur N] [--exposure AMPLITUDE] [--boxes N] [--seed N]
+//! cargo run --release -p benchmarks --bin render -- --score DIR --tracks TRACKS.csv [--json FILE]
+//! ```
+//!
+//! Renders a textured room (real EuRoC frames as textures) along the simulator's figure-eight
+//! or a ground-truth trajectory file (TUM / EuRoC / OpenVINS formats, via
+//! `vins::eval::read_trajectory`), at 752×480 and 20 Hz through the EuRoC `cam0` model, with
+//! the IMU synthesised along the same curve (EuRoC noise and bias walk), and writes an ASL
+//! folder (`mav0/cam0/data/*.png`, `cam0/data.csv`, `imu0`, ground truth, sensor files) plus
+//! `render.json` with the settings. `--score` rebuilds the scene from `render.json` and
+//! scores a track file (`frame, id, u, v` or the `track` runner's csv) against the exact
+//! projections of the 3-D points hit at each track's first pixel.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use clap::Parser;
+use factorgraph::lie::Se3;
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+use vins::camera::{Camera, PinholeRadtan};
+use vins::dataset::CameraCalibration;
+use vins::image::GrayImage;
+use vins::render::{
+    exact_track, render_image, synthesize_sequence, write_rendered_euroc, PoseSpline, RayTable,
+    RenderOptions, Scene, SynthesisOptions,
+};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "render",
+    about = "Render a textured-room EuRoC-layout sequence with exact ground truth, or score tracks against it."
+)]
+struct Args {
+    /// Output ASL folder.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// `sim` (the simulator's figure-eight) or a ground-truth trajectory file.
+    #[arg(long, default_value = "sim")]
+    trajectory: String,
+    /// Start time on the trajectory (s, relative to its first pose).
+    #[arg(long, default_value_t = 0.0)]
+    start: f64,
+    /// Length (s).
+    #[arg(long, default_value_t = 10.0)]
+    duration: f64,
+    /// EuRoC folder whose cam0 images are the textures.
+    #[arg(long, default_value = "../shared/data/vio/euroc_V1_01_easy_micro")]
+    textures: PathBuf,
+    /// Pixel noise σ (grey levels).
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    /// Motion-blur samples over a 5 ms exposure (1 = none).
+    #[arg(long, default_value_t = 1)]
+    blur: usize,
+    /// Relative exposure change amplitude (gain = 1 + A·sin(2π t / 4 s)).
+    #[arg(long, default_value_t = 0.0)]
+    exposure: f64,
+    /// Boxes in the room.
+    #[arg(long, default_value_t = 6)]
+    boxes: usize,
+    /// Seed (scene and IMU noise).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Score a rendered folder instead of rendering.
+    #[arg(long)]
+    score: Option<PathBuf>,
+    /// Tracks to score.
+    #[arg(long)]
+    tracks: Option<PathBuf>,
+    /// Summary as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// What `render.json` records (enough to rebuild the scene and the poses).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct RenderConfig {
+    trajectory: String,
+    start: f64,
+    duration: f64,
+    textures: PathBuf,
+    noise: f64,
+    blur: usize,
+    exposure: f64,
+    boxes: usize,
+    seed: u64,
+}
+
+fn err(e: impl std::fmt::Display) -> String {
+    e.to_string()
+}
+
+/// EuRoC V1_01 cam0: the camera and `T_bc`.
+fn euroc_cam0() -> Result<(Camera, CameraCalibration), String> {
+    let (fx, fy, cx, cy) = (458.654, 457.296, 367.215, 248.375);
+    let dist = [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05];
+    let camera = Camera::PinholeRadtan(
+        PinholeRadtan::new(
+            fx,
+            fy,
+            cx,
+            cy,
+            [dist[0], dist[1], dist[2], dist[3], 0.0],
+            (752, 480),
+        )
+        .map_err(err)?,
+    );
+    let r = nalgebra::Matrix3::new(
+        0.0148655429818,
+        -0.999880929698,
+        0.00414029679422,
+        0.999557249008,
+        0.0149672133247,
+        0.025715529948,
+        -0.0257744366974,
+        0.00375618835797,
+        0.999660727178,
+    );
+    let t_bc = Se3::new(
+        UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix(&r)),
+        Vector3::new(-0.0216401454975, -0.064676986768, 0.00981073058949),
+    );
+    let calib = CameraCalibration {
+        camera: factors::vision::PinholeCamera::new(fx, fy, cx, cy),
+        distortion: dist,
+        resolution: [752, 480],
+        t_bc,
+        rate_hz: 20.0,
+    };
+    Ok((camera, calib))
+}
+
+struct Setup {
+    scene: Scene,
+    camera: Camera,
+    sequence: vins::dataset::Sequence,
+    /// `T_wc` at every frame time (the centre of the exposure).
+    t_wc: Vec<Se3>,
+    spline_pose: Box<dyn Fn(f64) -> Se3>,
+}
+
+fn setup(c: &RenderConfig) -> Result<Setup, String> {
+    let (camera, calib) = euroc_cam0()?;
+    let t_bc = calib.t_bc;
+    let opts = SynthesisOptions {
+        duration: c.duration,
+        seed: c.seed,
+        ..SynthesisOptions::default()
+    };
+    let (sequence, spline_pose): (_, Box<dyn Fn(f64) -> Se3>) = if c.trajectory == "sim" {
+        let fig = vins::sim::FigureEight::default();
+        let o = SynthesisOptions {
+            start: c.start,
+            ..opts
+        };
+        let seq = synthesize_sequence(|t| fig.at(t), &o, Some(calib));
+        let start = c.start;
+        (
+            seq,
+            Box::new(move |t| {
+                let x = fig.at(start + t);
+                Se3::new(x.q_wb, x.p_wb)
+            }),
+        )
+    } else {
+        let traj = vins::eval::read_trajectory(Path::new(&c.trajectory), None).map_err(err)?;
+        let spline =
+            PoseSpline::from_trajectory(&traj).ok_or("trajectory needs ≥ 3 increasing stamps")?;
+        let start = spline.start() + c.start;
+        let o = SynthesisOptions { start, ..opts };
+        let seq = synthesize_sequence(|t| spline.at(t), &o, Some(calib));
+        (seq, Box::new(move |t| spline.pose(start + t)))
+    };
+    let positions: Vec<Vector3<f64>> = sequence.ground_truth.iter().map(|g| g.state.p_wb).collect();
+    let cam_dir = c.textures.join("mav0/cam0/data");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&cam_dir)
+        .map_err(|e| format!("{}: {e}", cam_dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    files.sort();
+    let picks = [0usize, files.len() / 2, files.len().saturating_sub(1)];
+    let mut textures = Vec::new();
+    for &k in &picks {
+        if let Some(f) = files.get(k) {
+            let img = GrayImage::load(f).map_err(err)?;
+            // The image and its mirror: six textures from three frames.
+            let (w, h) = (img.width(), img.height());
+            let mirrored: Vec<u8> = (0..h)
+                .flat_map(|y| img.row(y).iter().rev().copied().collect::<Vec<_>>())
+                .collect();
+            textures.push(img);
+            textures.push(GrayImage::from_raw(w, h, mirrored).map_err(err)?);
+        }
+    }
+    if textures.is_empty() {
+        return Err(format!("no texture images in {}", cam_dir.display()));
+    }
+    let scene = Scene::room_around(&positions, &textures, 2.5, c.boxes, c.seed);
+    let t_wc = sequence
+        .frame_times
+        .iter()
+        .map(|&t| spline_pose(t).compose(&t_bc))
+        .collect();
+    Ok(Setup {
+        scene,
+        camera,
+        sequence,
+        t_wc,
+        spline_pose,
+    })
+}
+
+#[derive(Debug, Serialize)]
+struct RenderSummary {
+    frames: usize,
+    ms_per_frame: f64,
+    room_min: [f64; 3],
+    room_max: [f64; 3],
+    boxes: usize,
+}
+
+fn render(args: &Args, out: &Path) -> Result<RenderSummary, String> {
+    let c = RenderConfig {
+        trajectory: args.trajectory.clone(),
+        start: args.start,
+        duration: args.duration,
+        textures: args.textures.clone(),
+        noise: args.noise,
+        blur: args.blur.max(1),
+        exposure: args.exposure,
+        boxes: args.boxes,
+        seed: args.seed,
+    };
+    let s = setup(&c)?;
+    let rays = RayTable::new(&s.camera);
+    let t_bc = s.sequence.camera.map(|c| c.t_bc).unwrap_or_default();
+    let start = Instant::now();
+    let mut images = Vec::with_capacity(s.t_wc.len());
+    for (k, &t) in s.sequence.frame_times.iter().enumerate() {
+        let poses: Vec<Se3> = if c.blur <= 1 {
+            vec![s.t_wc[k]]
+        } else {
+            (0..c.blur)
+                .map(|j| {
+                    let dt = 0.005 * (j as f64 / (c.blur - 1) as f64 - 0.5);
+                    (s.spline_pose)(t + dt).compose(&t_bc)
+                })
+                .collect()
+        };
+        let options = RenderOptions {
+            gain: 1.0 + c.exposure * (std::f64::consts::TAU * t / 4.0).sin(),
+            noise_sigma: c.noise,
+            seed: c.seed.wrapping_mul(1_000_003).wrapping_add(k as u64),
+        };
+        images.push(render_image(&s.scene, &rays, &poses, &options));
+    }
+    let ms = start.elapsed().as_secs_f64() * 1e3 / images.len().max(1) as f64;
+    write_rendered_euroc(out, &s.sequence, &images).map_err(err)?;
+    let cfg_path = out.join("render.json");
+    std::fs::write(&cfg_path, serde_json::to_string_pretty(&c).map_err(err)?)
+        .map_err(|e| format!("{}: {e}", cfg_path.display()))?;
+    Ok(RenderSummary {
+        frames: images.len(),
+        ms_per_frame: ms,
+        room_min: s.scene.room_min,
+        room_max: s.scene.room_max,
+        boxes: s.scene.boxes.len(),
+    })
+}
+
+#[derive(Debug, Serialize)]
+struct ScoreSummary {
+    points: usize,
+    tracks: usize,
+    median_px: f64,
+    p90_px: f64,
+    mean_px: f64,
+    fraction_within_1px: f64,
+}
+
+/// Tracks as `frame index → [(id, uv)]`: `frame,id,u,v` rows, or the `track` runner's csv
+/// (`timestamp_ns,id,u,v,...`, frames by distinct stamps).
+fn read_tracks(path: &Path) -> Result<Vec<(usize, u64, Vector2<f64>)>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut rows = Vec::new();
+    let mut stamps: Vec<i64> = Vec::new();
+    for line in text.lines() {
+        if line.starts_with('#') || line.trim().is_empty() {
+            continue;
+        }
+        let v: Vec<&str> = line.split(',').collect();
+        if v.len() < 4 {
+            continue;
+        }
+        let key: i64 = v[0].trim().parse().map_err(err)?;
+        let id: u64 = v[1].trim().parse::<f64>().map_err(err)? as u64;
+        let u: f64 = v[2].trim().parse().map_err(err)?;
+        let w: f64 = v[3].trim().parse().map_err(err)?;
+        if stamps.last() != Some(&key) {
+            stamps.push(key);
+        }
+        rows.push((key, id, Vector2::new(u, w)));
+    }
+    let ns = stamps.first().is_some_and(|&s| s > 1_000_000_000);
+    Ok(rows
+        .into_iter()
+        .map(|(key, id, uv)| {
+            let frame = if ns {
+                stamps.iter().position(|&s| s == key).unwrap_or(0)
+            } else {
+                key as usize
+            };
+            (frame, id, uv)
+        })
+        .collect())
+}
+
+fn score(dir: &Path, tracks: &Path) -> Result<ScoreSummary, String> {
+    let path = dir.join("render.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let c: RenderConfig = serde_json::from_str(&text).map_err(err)?;
+    let s = setup(&c)?;
+    let rows = read_tracks(tracks)?;
+    let mut first: HashMap<u64, (usize, Vector2<f64>)> = HashMap::new();
+    let mut errors = Vec::new();
+    for (frame, id, uv) in rows {
+        let (f0, uv0) = *first.entry(id).or_insert((frame, uv));
+        if f0 == frame || frame >= s.t_wc.len() {
+            continue;
+        }
+        if let Some(truth) = exact_track(&s.scene, &s.camera, &s.t_wc[f0], &uv0, &s.t_wc[frame]) {
+            errors.push((uv - truth).norm());
+        }
+    }
+    errors.sort_by(f64::total_cmp);
+    let n = errors.len();
+    if n == 0 {
+        return Err("no scorable track points".into());
+    }
+    Ok(ScoreSummary {
+        points: n,
+        tracks: first.len(),
+        median_px: errors[n / 2],
+        p90_px: errors[(n * 9) / 10],
+        mean_px: errors.iter().sum::<f64>() / n as f64,
+        fraction_within_1px: errors.iter().filter(|&&e| e <= 1.0).count() as f64 / n as f64,
+    })
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let result = match (&args.score, &args.out) {
+        (Some(dir), _) => match &args.tracks {
+            Some(t) => score(dir, t).and_then(|s| serde_json::to_string_pretty(&s).map_err(err)),
+            None => Err("--score needs --tracks".into()),
+        },
+        (None, Some(out)) => {
+            render(&args, out).and_then(|s| serde_json::to_string_pretty(&s).map_err(err))
+        }
+        _ => Err("give --out DIR (render) or --score DIR --tracks FILE".into()),
+    };
+    match result {
+        Ok(json) => {
+            println!("{json}");
+            if let Some(p) = &args.json {
+                if let Err(e) = std::fs::write(p, &json) {
+                    eprintln!("{}: {e}", p.display());
+                    return ExitCode::FAILURE;
+                }
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("render: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,293 @@
+//! Shi–Tomasi corners with OpenCV `goodFeaturesToTrack` semantics.
+
+use crate::image::{sobel3_gradients, GrayImage, PlaneF32};
+use serde::{Deserialize, Serialize};
+
+/// Options of [`good_features_to_track`] (VINS-Mono: quality 0.01, `MIN_DIST` 30).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CornerOptions {
+    /// Largest number of corners returned (0 = no limit).
+    pub max_corners: usize,
+    /// Corners weaker than `quality_level · max λ_min` are dropped.
+    pub quality_level: f64,
+    /// Minimum Euclidean distance between returned corners (px).
+    pub min_distance: f64,
+    /// Side of the structure-tensor window (px).
+    pub block_size: usize,
+}
+
+impl Default for CornerOptions {
+    fn default() -> Self {
+        Self {
+            max_corners: 150,
+            quality_level: 0.01,
+            min_distance: 30.0,
+            block_size: 3,
+        }
+    }
+}
+
+/// A detected corner.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Corner {
+    /// Column (px).
+    pub x: f32,
+    /// Row (px).
+    pub y: f32,
+    /// Minimum eigenvalue of the structure tensor (OpenCV `cornerMinEigenVal` scale).
+    pub response: f32,
+}
+
+/// The minimum eigenvalue of the structure tensor at every pixel (OpenCV
+/// `cornerMinEigenVal(blockSize, ksize = 3)`): Sobel gradients scaled by
+/// `1/(4·blockSize·255)`, `M = Σ_block [gx² gxgy; gxgy gy²]` (reflect-101 border),
+/// `λ_min = (a + c)/2 − √(((a − c)/2)² + b²)`.
+pub fn min_eigenvalue_image(img: &GrayImage, block_size: usize) -> Vec<f32> {
+    let (w, h) = (img.width(), img.height());
+    let block = block_size.max(1) | 1;
+    let r = block / 2;
+    let plane = PlaneF32::from_gray(img, 1);
+    let scale = 1.0 / (4.0 * block as f32 * 255.0);
+    let (gx, gy) = sobel3_gradients(&plane, scale);
+    // Products on the interior, with a reflected border of r for the box sum.
+    let mut cxx = PlaneF32::zeros(w, h, r);
+    let mut cxy = PlaneF32::zeros(w, h, r);
+    let mut cyy = PlaneF32::zeros(w, h, r);
+    {
+        let (sx, sy) = (gx.raw(), gy.raw());
+        let stride = cxx.stride();
+        for y in 0..h {
+            let gi = gx.index(0, y as isize);
+            let ci = (y + r) * stride + r;
+            let a = cxx.raw_mut();
+            for x in 0..w {
+                a[ci + x] = sx[gi + x] * sx[gi + x];
+            }
+            let b = cxy.raw_mut();
+            for x in 0..w {
+                b[ci + x] = sx[gi + x] * sy[gi + x];
+            }
+            let c = cyy.raw_mut();
+            for x in 0..w {
+                c[ci + x] = sy[gi + x] * sy[gi + x];
+            }
+        }
+    }
+    cxx.fill_border();
+    cxy.fill_border();
+    cyy.fill_border();
+    let sum_xx = box_sum(&cxx, r);
+    let sum_xy = box_sum(&cxy, r);
+    let sum_yy = box_sum(&cyy, r);
+    let mut out = vec![0.0f32; w * h];
+    for i in 0..w * h {
+        let a = sum_xx[i] * 0.5;
+        let b = sum_xy[i];
+        let c = sum_yy[i] * 0.5;
+        out[i] = (a + c) - ((a - c) * (a - c) + b * b).sqrt();
+    }
+    out
+}
+
+/// Unnormalised `(2r+1)²` box sum of the interior of a plane with border `r`.
+fn box_sum(p: &PlaneF32, r: usize) -> Vec<f32> {
+    let (w, h) = (p.width(), p.height());
+    let stride = p.stride();
+    let rows = h + 2 * r;
+    let d = p.raw();
+    // Horizontal sums for every padded row, interior columns.
+    let mut tmp = vec![0.0f32; rows * w];
+    for y in 0..rows {
+        let row = &d[y * stride..(y + 1) * stride];
+        let out = &mut tmp[y * w..(y + 1) * w];
+        for x in 0..w {
+            let mut s = 0.0;
+            for k in 0..=2 * r {
+                s += row[x + k];
+            }
+            out[x] = s;
+        }
+    }
+    let mut out = vec![0.0f32; w * h];
+    for y in 0..h {
+        let dst = &mut out[y * w..(y + 1) * w];
+        for k in 0..=2 * r {
+            let src = &tmp[(y + k) * w..(y + k + 1) * w];
+            for x in 0..w {
+                dst[x] += src[x];
+            }
+        }
+    }
+    out
+}
+
+/// Shi–Tomasi corners as OpenCV `goodFeaturesToTrack` (no Harris): `λ_min` per pixel
+/// ([`min_eigenvalue_image`]), values below `quality_level · max λ_min` dropped, 3×3
+/// non-maximum suppression on rows/columns `1..size−1`, pixels where `mask` is zero skipped,
+/// strongest first (ties: the later pixel first, as OpenCV), then greedily accepted when no
+/// accepted corner lies closer than `min_distance`, up to `max_corners`.
+///
+/// `mask`, when given, must have the image's size (otherwise it is ignored).
+pub fn good_features_to_track(
+    img: &GrayImage,
+    options: &CornerOptions,
+    mask: Option<&GrayImage>,
+) -> Vec<Corner> {
+    let (w, h) = (img.width(), img.height());
+    if w < 3 || h < 3 {
+        return Vec::new();
+    }
+    let mask = mask.filter(|m| m.width() == w && m.height() == h);
+    let eig = min_eigenvalue_image(img, options.block_size);
+    let max_val = eig.iter().copied().fold(0.0f32, f32::max);
+    if !(max_val > 0.0) {
+        return Vec::new();
+    }
+    let thresh = (options.quality_level * max_val as f64) as f32;
+    // Candidates: thresholded local maxima (3×3 dilation equality).
+    let mut cand: Vec<(f32, u32)> = Vec::new();
+    for y in 1..h - 1 {
+        let (up, mid, dn) = (
+            &eig[(y - 1) * w..y * w],
+            &eig[y * w..(y + 1) * w],
+            &eig[(y + 1) * w..(y + 2) * w],
+        );
+        let mrow = mask.map(|m| m.row(y));
+        for x in 1..w - 1 {
+            let v = mid[x];
+            if !(v > thresh) {
+                continue;
+            }
+            if let Some(m) = mrow {
+                if m[x] == 0 {
+                    continue;
+                }
+            }
+            // Dilation over the thresholded image: neighbours below the threshold count as 0.
+            let nb = [
+                up[x - 1],
+                up[x],
+                up[x + 1],
+                mid[x - 1],
+                mid[x + 1],
+                dn[x - 1],
+                dn[x],
+                dn[x + 1],
+            ];
+            if nb.iter().all(|&n| n <= v || n <= thresh) {
+                cand.push((v, (y * w + x) as u32));
+            }
+        }
+    }
+    cand.sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(b.1.cmp(&a.1)));
+    let mut corners = Vec::new();
+    let min_d = options.min_distance;
+    if min_d < 1.0 {
+        for &(v, i) in &cand {
+            if options.max_corners > 0 && corners.len() >= options.max_corners {
+                break;
+            }
+            let (x, y) = ((i as usize % w) as f32, (i as usize / w) as f32);
+            corners.push(Corner { x, y, response: v });
+        }
+        return corners;
+    }
+    // Grid of cell size min_distance, as OpenCV.
+    let cell = min_d.floor().max(1.0) as usize;
+    let gw = w.div_ceil(cell);
+    let gh = h.div_ceil(cell);
+    let mut grid: Vec<Vec<(f32, f32)>> = vec![Vec::new(); gw * gh];
+    let min_d2 = (min_d * min_d) as f32;
+    for &(v, i) in &cand {
+        let (xi, yi) = (i as usize % w, i as usize / w);
+        let (x, y) = (xi as f32, yi as f32);
+        let (cx, cy) = (xi / cell, yi / cell);
+        let mut good = true;
+        'outer: for gy in cy.saturating_sub(1)..=(cy + 1).min(gh - 1) {
+            for gx in cx.saturating_sub(1)..=(cx + 1).min(gw - 1) {
+                for &(px, py) in &grid[gy * gw + gx] {
+                    let (dx, dy) = (px - x, py - y);
+                    if dx * dx + dy * dy < min_d2 {
+                        good = false;
+                        break 'outer;
+                    }
+                }
+            }
+        }
+        if good {
+            grid[cy * gw + cx].push((x, y));
+            corners.push(Corner { x, y, response: v });
+            if options.max_corners > 0 && corners.len() >= options.max_corners {
+                break;
+            }
+        }
+    }
+    corners
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    /// A dark image with bright squares: corners at the square corners.
+    fn squares() -> GrayImage {
+        let (w, h) = (120, 90);
+        let mut img = GrayImage::new(w, h);
+        for (x0, y0) in [(20usize, 20usize), (70, 40)] {
+            for y in y0..y0 + 25 {
+                for x in x0..x0 + 25 {
+                    img.data_mut()[y * w + x] = 200;
+                }
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn finds_square_corners_with_min_distance_and_mask() {
+        let img = squares();
+        let opts = CornerOptions {
+            max_corners: 100,
+            quality_level: 0.1,
+            min_distance: 10.0,
+            block_size: 3,
+        };
+        let c = good_features_to_track(&img, &opts, None);
+        assert_eq!(c.len(), 8, "{c:?}");
+        for a in &c {
+            // Each corner within 2 px of a true square corner.
+            let ok = [(20.0, 20.0), (44.0, 20.0), (20.0, 44.0), (44.0, 44.0)]
+                .iter()
+                .chain([(70.0, 40.0), (94.0, 40.0), (70.0, 64.0), (94.0, 64.0)].iter())
+                .any(|&(x, y): &(f32, f32)| (a.x - x).abs() <= 2.0 && (a.y - y).abs() <= 2.0);
+            assert!(ok, "{a:?}");
+        }
+        for (i, a) in c.iter().enumerate() {
+            for b in &c[i + 1..] {
+                assert!((a.x - b.x).hypot(a.y - b.y) >= 10.0);
+            }
+        }
+        // Responses sorted strongest first.
+        assert!(c.windows(2).all(|p| p[0].response >= p[1].response));
+        // A mask hiding the left square leaves 4.
+        let mut mask = GrayImage::from_raw(120, 90, vec![255; 120 * 90]).unwrap();
+        for y in 0..90 {
+            for x in 0..60 {
+                mask.data_mut()[y * 120 + x] = 0;
+            }
+        }
+        let c = good_features_to_track(&img, &opts, Some(&mask));
+        assert_eq!(c.len(), 4);
+        let c = good_features_to_track(
+            &img,
+            &CornerOptions {
+                max_corners: 3,
+                ..opts
+            },
+            None,
+        );
+        assert_eq!(c.len(), 3);
+    }
+}

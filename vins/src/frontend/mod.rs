@@ -1,0 +1,14 @@
+//! The visual front end of VINS-Mono: Shi–Tomasi corners ([`good_features_to_track`]),
+//! pyramidal Lucas–Kanade tracking ([`track_klt`]) and the per-camera [`FeatureTracker`]
+//! that turns images into the [`crate::dataset::CameraFrame`] tracks the estimator reads.
+
+mod corners;
+mod klt;
+mod tracker;
+
+pub use corners::{good_features_to_track, min_eigenvalue_image, Corner, CornerOptions};
+pub use klt::{klt_pyramid, track_klt, KltOptions, KltResult, KltWorkspace};
+pub use tracker::{FeatureTracker, TrackStats, TrackerOptions};
+
+#[cfg(test)]
+pub(crate) mod tests;

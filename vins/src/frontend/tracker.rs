@@ -1,0 +1,379 @@
+//! [`FeatureTracker`]: VINS-Mono's feature tracker (KLT tracking, optional forward–backward
+//! check, fundamental-matrix RANSAC on undistorted points, mask-spread Shi–Tomasi top-up).
+
+use std::collections::HashMap;
+
+use nalgebra::{Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::corners::{good_features_to_track, CornerOptions};
+use super::klt::{klt_pyramid, track_klt, KltOptions, KltWorkspace};
+use crate::camera::{Camera, CameraModel};
+use crate::dataset::{CameraFrame, FeatureObservation};
+use crate::geometry::ransac::{ransac, RansacOptions};
+use crate::geometry::FundamentalEstimator;
+use crate::image::{clahe, ClaheOptions, GrayImage, ImagePyramid, RgbImage};
+
+/// Options of [`FeatureTracker`] (defaults: VINS-Mono's EuRoC configuration).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TrackerOptions {
+    /// Features kept per image (`max_cnt`).
+    pub max_features: usize,
+    /// Minimum distance between features (px) (`min_dist`).
+    pub min_distance: f64,
+    /// Shi–Tomasi quality level relative to the strongest corner.
+    pub quality_level: f64,
+    /// Fundamental-matrix RANSAC threshold (px at [`TrackerOptions::focal_length`])
+    /// (`F_threshold`); `≤ 0` disables the check.
+    pub f_threshold: f64,
+    /// Focal length (px) of the virtual pinhole camera the undistorted points are put on for
+    /// the RANSAC threshold (VINS-Mono's `FOCAL_LENGTH` = 460).
+    pub focal_length: f64,
+    /// Forward–backward check (VINS-Fusion `flow_back`): a track survives when tracking it
+    /// back lands within [`TrackerOptions::flow_back_threshold`] of where it started.
+    pub flow_back: bool,
+    /// Largest forward–backward distance (px).
+    pub flow_back_threshold: f32,
+    /// Points closer than this to the image edge are dropped (px) (VINS `BORDER_SIZE` = 1).
+    pub border: f32,
+    /// Optional CLAHE before tracking (VINS-Mono `equalize`).
+    pub clahe: Option<ClaheOptions>,
+    /// Lucas–Kanade parameters.
+    pub klt: KltOptions,
+}
+
+impl Default for TrackerOptions {
+    fn default() -> Self {
+        Self {
+            max_features: 150,
+            min_distance: 30.0,
+            quality_level: 0.01,
+            f_threshold: 1.0,
+            focal_length: 460.0,
+            flow_back: true,
+            flow_back_threshold: 0.5,
+            border: 1.0,
+            clahe: None,
+            klt: KltOptions::default(),
+        }
+    }
+}
+
+/// Counters of one [`FeatureTracker::track`] call.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct TrackStats {
+    /// Tracks carried over from the previous image.
+    pub tracked: usize,
+    /// Tracks lost by KLT status, the border or the forward–backward check.
+    pub lost_flow: usize,
+    /// Tracks rejected by the fundamental-matrix RANSAC.
+    pub lost_ransac: usize,
+    /// Tracks dropped by the minimum-distance mask.
+    pub lost_mask: usize,
+    /// New corners detected.
+    pub new: usize,
+}
+
+struct Previous {
+    t: f64,
+    pyramid: ImagePyramid,
+    image: GrayImage,
+    /// Normalised point `[x, y]` by id (for velocities).
+    normalized: HashMap<u64, Vector2<f64>>,
+}
+
+/// VINS-Mono's feature tracker on one camera.
+///
+/// Per image: KLT from the previous image (optionally checked backwards), border check,
+/// fundamental-matrix RANSAC on the undistorted points placed on a virtual pinhole camera of
+/// focal length `focal_length`, then — longest tracks first — a minimum-distance mask, and
+/// Shi–Tomasi corners outside it up to `max_features`. Tracks keep their id; velocities are
+/// `(x_k − x_{k−1}) / Δt` of the normalised points (zero on a track's first image).
+pub struct FeatureTracker {
+    camera: Camera,
+    options: TrackerOptions,
+    ids: Vec<u64>,
+    counts: Vec<u32>,
+    points: Vec<[f32; 2]>,
+    next_id: u64,
+    previous: Option<Previous>,
+    workspace: KltWorkspace,
+    stats: TrackStats,
+}
+
+impl FeatureTracker {
+    /// A tracker for images of `camera` (its model undistorts the points).
+    pub fn new(camera: Camera, options: TrackerOptions) -> Self {
+        Self {
+            camera,
+            options,
+            ids: Vec::new(),
+            counts: Vec::new(),
+            points: Vec::new(),
+            next_id: 0,
+            previous: None,
+            workspace: KltWorkspace::default(),
+            stats: TrackStats::default(),
+        }
+    }
+
+    /// The options.
+    pub fn options(&self) -> &TrackerOptions {
+        &self.options
+    }
+
+    /// The camera.
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// Counters of the last [`FeatureTracker::track`] call.
+    pub fn last_stats(&self) -> TrackStats {
+        self.stats
+    }
+
+    /// Current tracks: `(id, pixel, number of images seen)`.
+    pub fn tracks(&self) -> impl Iterator<Item = (u64, [f32; 2], u32)> + '_ {
+        self.ids
+            .iter()
+            .zip(&self.points)
+            .zip(&self.counts)
+            .map(|((&i, &p), &c)| (i, p, c))
+    }
+
+    /// Tracks into `image` taken at time `t` (s) and returns its features, by increasing id.
+    pub fn track(&mut self, t: f64, image: &GrayImage) -> CameraFrame {
+        let opts = self.options;
+        let mut stats = TrackStats::default();
+        let img = match &opts.clahe {
+            Some(c) => clahe(image, c),
+            None => image.clone(),
+        };
+        let pyramid = klt_pyramid(&img, &opts.klt);
+        let (w, h) = (img.width() as f32, img.height() as f32);
+        let mut prev_points = Vec::new();
+        if let Some(prev) = &self.previous {
+            if !self.points.is_empty() {
+                let fwd = track_klt(
+                    &prev.pyramid,
+                    &pyramid,
+                    &self.points,
+                    None,
+                    &opts.klt,
+                    &mut self.workspace,
+                );
+                let mut keep: Vec<bool> = fwd.iter().map(|r| r.status).collect();
+                if opts.flow_back {
+                    let cur: Vec<[f32; 2]> = fwd.iter().map(|r| r.point).collect();
+                    let back = track_klt(
+                        &pyramid,
+                        &prev.pyramid,
+                        &cur,
+                        Some(&self.points),
+                        &opts.klt,
+                        &mut self.workspace,
+                    );
+                    for (k, b) in back.iter().enumerate() {
+                        let d =
+                            (b.point[0] - self.points[k][0]).hypot(b.point[1] - self.points[k][1]);
+                        keep[k] &= b.status && d <= opts.flow_back_threshold;
+                    }
+                }
+                let b = opts.border;
+                for (k, r) in fwd.iter().enumerate() {
+                    let [x, y] = [r.point[0].round(), r.point[1].round()];
+                    keep[k] &= x >= b && y >= b && x < w - b && y < h - b;
+                }
+                let mut j = 0;
+                for k in 0..self.points.len() {
+                    if keep[k] {
+                        prev_points.push(self.points[k]);
+                        self.points[j] = fwd[k].point;
+                        self.ids[j] = self.ids[k];
+                        self.counts[j] = self.counts[k];
+                        j += 1;
+                    }
+                }
+                stats.lost_flow = self.points.len() - j;
+                self.points.truncate(j);
+                self.ids.truncate(j);
+                self.counts.truncate(j);
+            }
+        }
+        for c in &mut self.counts {
+            *c += 1;
+        }
+        if opts.f_threshold > 0.0 && self.points.len() >= 8 {
+            let before = self.points.len();
+            self.reject_with_f(&prev_points, img.width(), img.height());
+            stats.lost_ransac = before - self.points.len();
+        }
+        let before_mask = self.points.len();
+        let mask = self.set_mask(img.width(), img.height());
+        stats.lost_mask = before_mask - self.points.len();
+        stats.tracked = self.points.len();
+        let wanted = opts.max_features.saturating_sub(self.points.len());
+        if wanted > 0 {
+            let corners = good_features_to_track(
+                &img,
+                &CornerOptions {
+                    max_corners: wanted,
+                    quality_level: opts.quality_level,
+                    min_distance: opts.min_distance,
+                    block_size: 3,
+                },
+                Some(&mask),
+            );
+            stats.new = corners.len();
+            for c in corners {
+                self.points.push([c.x, c.y]);
+                self.ids.push(self.next_id);
+                self.counts.push(1);
+                self.next_id += 1;
+            }
+        }
+        // Observations.
+        let dt = self.previous.as_ref().map(|p| t - p.t).unwrap_or(0.0);
+        let mut normalized = HashMap::with_capacity(self.points.len());
+        let mut observations = Vec::with_capacity(self.points.len());
+        for k in 0..self.points.len() {
+            let uv = Vector2::new(self.points[k][0] as f64, self.points[k][1] as f64);
+            let Ok(n) = self.camera.pixel_to_normalized(&uv) else {
+                continue;
+            };
+            let id = self.ids[k];
+            let velocity = match self.previous.as_ref().and_then(|p| p.normalized.get(&id)) {
+                Some(prev) if dt > 0.0 => (n - prev) / dt,
+                _ => Vector2::zeros(),
+            };
+            normalized.insert(id, n);
+            observations.push(FeatureObservation {
+                feature_id: id,
+                uv,
+                point: Vector3::new(n.x, n.y, 1.0),
+                velocity,
+            });
+        }
+        observations.sort_by_key(|o| o.feature_id);
+        self.previous = Some(Previous {
+            t,
+            pyramid,
+            image: img,
+            normalized,
+        });
+        self.stats = stats;
+        CameraFrame { t, observations }
+    }
+
+    /// The pixel of `uv` undistorted onto a virtual pinhole camera of focal length
+    /// `focal_length` centred on the image (VINS-Mono `rejectWithF`).
+    fn virtual_pixel(&self, p: [f32; 2], w: usize, h: usize) -> Option<Vector2<f64>> {
+        let n = self
+            .camera
+            .pixel_to_normalized(&Vector2::new(p[0] as f64, p[1] as f64))
+            .ok()?;
+        let f = self.options.focal_length;
+        Some(Vector2::new(
+            f * n.x + w as f64 / 2.0,
+            f * n.y + h as f64 / 2.0,
+        ))
+    }
+
+    fn reject_with_f(&mut self, prev_points: &[[f32; 2]], w: usize, h: usize) {
+        let mut data = Vec::with_capacity(self.points.len());
+        let mut index = Vec::with_capacity(self.points.len());
+        for k in 0..self.points.len() {
+            if let (Some(a), Some(b)) = (
+                self.virtual_pixel(prev_points[k], w, h),
+                self.virtual_pixel(self.points[k], w, h),
+            ) {
+                data.push((a, b));
+                index.push(k);
+            }
+        }
+        let options = RansacOptions {
+            threshold: self.options.f_threshold,
+            confidence: 0.99,
+            max_iterations: 1000,
+            ..RansacOptions::default()
+        };
+        let Ok(result) = ransac(&FundamentalEstimator, &data, &options) else {
+            return;
+        };
+        let mut keep = vec![false; self.points.len()];
+        for (j, &k) in index.iter().enumerate() {
+            keep[k] = result.inliers[j];
+        }
+        self.retain(&keep);
+    }
+
+    fn retain(&mut self, keep: &[bool]) {
+        let mut j = 0;
+        for k in 0..self.points.len() {
+            if keep[k] {
+                self.points[j] = self.points[k];
+                self.ids[j] = self.ids[k];
+                self.counts[j] = self.counts[k];
+                j += 1;
+            }
+        }
+        self.points.truncate(j);
+        self.ids.truncate(j);
+        self.counts.truncate(j);
+    }
+
+    /// VINS-Mono `setMask`: longest tracks first (stable), a track survives when its pixel is
+    /// still free, and blocks a disc of radius `min_distance` around itself.
+    fn set_mask(&mut self, w: usize, h: usize) -> GrayImage {
+        let mut mask = GrayImage::from_raw(w, h, vec![255; w * h]).unwrap_or_default();
+        let mut order: Vec<usize> = (0..self.points.len()).collect();
+        order.sort_by(|&a, &b| self.counts[b].cmp(&self.counts[a]));
+        let r = self.options.min_distance.max(0.0);
+        let ri = r.ceil() as i64;
+        let mut keep = vec![false; self.points.len()];
+        for &k in &order {
+            let [x, y] = self.points[k];
+            let (cx, cy) = (x.round() as i64, y.round() as i64);
+            let free = cx >= 0
+                && cy >= 0
+                && (cx as usize) < w
+                && (cy as usize) < h
+                && mask.data()[cy as usize * w + cx as usize] == 255;
+            if !free {
+                continue;
+            }
+            keep[k] = true;
+            for dy in -ri..=ri {
+                let yy = cy + dy;
+                if yy < 0 || yy >= h as i64 {
+                    continue;
+                }
+                let half = ((r * r - (dy * dy) as f64).max(0.0)).sqrt().floor() as i64;
+                let x0 = (cx - half).max(0) as usize;
+                let x1 = ((cx + half).min(w as i64 - 1)).max(-1);
+                if x1 < x0 as i64 {
+                    continue;
+                }
+                let row = yy as usize * w;
+                mask.data_mut()[row + x0..=row + x1 as usize].fill(0);
+            }
+        }
+        // Keep the survivors in their stored order (ids stay increasing within the lists).
+        self.retain(&keep);
+        mask
+    }
+
+    /// The last image with every track drawn, coloured by age (blue = new, red = ≥ 20
+    /// images), as VINS-Mono's debug image; `None` before the first image.
+    pub fn debug_image(&self) -> Option<RgbImage> {
+        let prev = self.previous.as_ref()?;
+        let mut out = RgbImage::from_gray(&prev.image);
+        for (k, p) in self.points.iter().enumerate() {
+            let a = (self.counts[k] as f64 / 20.0).min(1.0);
+            let rgb = [(255.0 * a) as u8, 0, (255.0 * (1.0 - a)) as u8];
+            out.disc(p[0] as f64, p[1] as f64, 2, rgb);
+        }
+        Some(out)
+    }
+}

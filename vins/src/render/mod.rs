@@ -1,0 +1,538 @@
+//! A textured-room renderer with exact ground truth, for front-end and end-to-end tests.
+//!
+//! The scene is an axis-aligned room (seen from inside) with axis-aligned boxes in it; every
+//! face carries a real image as texture (mirrored-repeat, `texel_size` metres per texel,
+//! trilinear mip-mapping against aliasing). An image is rendered by casting the ray of every
+//! pixel (`T_wc · lift(uv)`, any [`crate::camera`] model) and sampling the texture at the hit.
+//! [`Scene::raycast`] gives the exact 3-D point behind any pixel, so the true position of a
+//! tracked point in any later image is its projection ([`exact_track`]).
+//!
+//! [`trajectory`] turns a ground-truth pose file into a smooth trajectory with analytic
+//! velocity, acceleration and body rate, from which [`synthesize_sequence`] draws IMU samples
+//! with EuRoC noise and bias random walk; [`write_rendered_euroc`] writes an ASL folder.
+
+pub mod trajectory;
+
+pub use trajectory::{synthesize_sequence, PoseSpline, SynthesisOptions};
+
+use std::path::Path;
+
+use factorgraph::lie::Se3;
+use nalgebra::{Vector2, Vector3};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{Camera, CameraModel};
+use crate::dataset::{write_euroc, DatasetError, Sequence};
+use crate::image::{pyr_down, GrayImage, PlaneF32};
+
+/// A mip-mapped texture (level 0 = the image, each level `pyrDown` of the previous).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Texture {
+    levels: Vec<(usize, usize, Vec<f32>)>,
+}
+
+#[inline]
+fn mirror(i: i64, n: usize) -> usize {
+    let n = n as i64;
+    let p = i.rem_euclid(2 * n);
+    (if p < n { p } else { 2 * n - 1 - p }) as usize
+}
+
+impl Texture {
+    /// A texture from an image, with mip levels down to 16 px.
+    pub fn from_gray(img: &GrayImage) -> Self {
+        let mut levels = Vec::new();
+        let mut plane = PlaneF32::from_gray(img, 2);
+        loop {
+            let (w, h) = (plane.width(), plane.height());
+            let mut data = Vec::with_capacity(w * h);
+            for y in 0..h {
+                data.extend_from_slice(&plane.row_padded(y as isize)[2..2 + w]);
+            }
+            levels.push((w, h, data));
+            if w < 32 || h < 32 || levels.len() >= 8 {
+                break;
+            }
+            plane = pyr_down(&plane, 2);
+        }
+        Self { levels }
+    }
+
+    #[inline]
+    fn bilinear(&self, level: usize, u: f32, v: f32) -> f32 {
+        let (w, h, d) = &self.levels[level];
+        let (uf, vf) = (u.floor(), v.floor());
+        let (a, b) = (u - uf, v - vf);
+        let (x0, y0) = (uf as i64, vf as i64);
+        let (xa, xb) = (mirror(x0, *w), mirror(x0 + 1, *w));
+        let (ya, yb) = (mirror(y0, *h) * w, mirror(y0 + 1, *h) * w);
+        (1.0 - b) * ((1.0 - a) * d[ya + xa] + a * d[ya + xb])
+            + b * ((1.0 - a) * d[yb + xa] + a * d[yb + xb])
+    }
+
+    /// Trilinear sample at level-0 texel coordinates `(u, v)` (texel centres at integers)
+    /// with level of detail `lod ≥ 0` (log₂ of the texel footprint of one pixel).
+    pub fn sample(&self, u: f32, v: f32, lod: f32) -> f32 {
+        if self.levels.is_empty() {
+            return 0.0;
+        }
+        let max = (self.levels.len() - 1) as f32;
+        let lod = lod.clamp(0.0, max);
+        let l0 = lod.floor() as usize;
+        let f = lod - l0 as f32;
+        // Level l texel centre k sits at level-0 coordinate 2ˡ k (pyrDown keeps even samples).
+        let s0 = 1.0 / (1u32 << l0) as f32;
+        let v0 = self.bilinear(l0, u * s0, v * s0);
+        if f <= 1e-3 || l0 + 1 >= self.levels.len() {
+            return v0;
+        }
+        let s1 = s0 * 0.5;
+        let v1 = self.bilinear(l0 + 1, u * s1, v * s1);
+        v0 + f * (v1 - v0)
+    }
+}
+
+/// An axis-aligned box in the room.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SceneBox {
+    /// Lower corner (m, world).
+    pub min: [f64; 3],
+    /// Upper corner (m, world).
+    pub max: [f64; 3],
+    /// Texture index.
+    pub texture: usize,
+}
+
+/// A room with boxes; see the module docs.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Scene {
+    /// Lower corner of the room (m, world).
+    pub room_min: [f64; 3],
+    /// Upper corner of the room (m, world).
+    pub room_max: [f64; 3],
+    /// Texture of each room face, `[−x, +x, −y, +y, −z, +z]`.
+    pub room_textures: [usize; 6],
+    /// Boxes.
+    pub boxes: Vec<SceneBox>,
+    /// Textures.
+    pub textures: Vec<Texture>,
+    /// Metres per texel.
+    pub texel_size: f64,
+}
+
+/// A ray hit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hit {
+    /// Ray parameter (distance for a unit direction).
+    pub t: f64,
+    /// Hit point (world).
+    pub point: Vector3<f64>,
+    /// Face: `6·(box index + 1) + face` for boxes, `face` for the room (`face = 2·axis + side`).
+    pub surface: usize,
+}
+
+impl Scene {
+    /// A room enclosing `positions` with `margin` metres on every side (at least
+    /// `min_size` across), textured with `images` in turn, with `num_boxes` boxes standing on
+    /// the floor along the walls (placed by `seed`, away from the positions by `clearance`).
+    pub fn room_around(
+        positions: &[Vector3<f64>],
+        images: &[GrayImage],
+        margin: f64,
+        num_boxes: usize,
+        seed: u64,
+    ) -> Self {
+        use rand::Rng;
+        let mut lo = Vector3::repeat(f64::INFINITY);
+        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+        for p in positions {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        if positions.is_empty() {
+            lo = Vector3::zeros();
+            hi = Vector3::zeros();
+        }
+        let room_min = [
+            lo.x - margin,
+            lo.y - margin,
+            (lo.z - margin).min(lo.z - 1.0),
+        ];
+        let room_max = [
+            hi.x + margin,
+            hi.y + margin,
+            hi.z + margin.min(2.0).max(1.0),
+        ];
+        let textures: Vec<Texture> = images.iter().map(Texture::from_gray).collect();
+        let nt = textures.len().max(1);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut boxes = Vec::new();
+        let clearance = 0.6;
+        let mut tries = 0;
+        while boxes.len() < num_boxes && tries < 200 * (num_boxes + 1) {
+            tries += 1;
+            let size = [
+                rng.random_range(0.4..1.2),
+                rng.random_range(0.4..1.2),
+                rng.random_range(0.5..1.6),
+            ];
+            if room_max[0] - size[0] <= room_min[0] || room_max[1] - size[1] <= room_min[1] {
+                break;
+            }
+            let x = rng.random_range(room_min[0]..room_max[0] - size[0]);
+            let y = rng.random_range(room_min[1]..room_max[1] - size[1]);
+            let bmin = [x, y, room_min[2]];
+            let bmax = [x + size[0], y + size[1], room_min[2] + size[2]];
+            let near = positions.iter().any(|p| {
+                p.x > bmin[0] - clearance
+                    && p.x < bmax[0] + clearance
+                    && p.y > bmin[1] - clearance
+                    && p.y < bmax[1] + clearance
+                    && p.z < bmax[2] + clearance
+            });
+            if !near {
+                boxes.push(SceneBox {
+                    min: bmin,
+                    max: bmax,
+                    texture: (boxes.len() + 6) % nt,
+                });
+            }
+        }
+        Self {
+            room_min,
+            room_max,
+            room_textures: [0, 1 % nt, 2 % nt, 3 % nt, 4 % nt, 5 % nt],
+            boxes,
+            textures,
+            texel_size: 0.006,
+        }
+    }
+
+    /// The first surface hit by the ray `o + t·d`, `t > 0` (exact, `f64`). `None` when the
+    /// origin is outside the room or the ray escapes (degenerate direction).
+    pub fn raycast(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<Hit> {
+        let o = [o.x, o.y, o.z];
+        let d = [d.x, d.y, d.z];
+        let (t, surface) = self.cast(o, d)?;
+        Some(Hit {
+            t,
+            point: Vector3::new(o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]),
+            surface,
+        })
+    }
+
+    #[inline]
+    fn cast<T: Float>(&self, o: [T; 3], d: [T; 3]) -> Option<(T, usize)> {
+        // Room exit.
+        let mut best = T::INF;
+        let mut face = usize::MAX;
+        for a in 0..3 {
+            let (lo, hi) = (T::from(self.room_min[a]), T::from(self.room_max[a]));
+            if !(o[a] > lo && o[a] < hi) {
+                return None;
+            }
+            if d[a] > T::ZERO {
+                let t = (hi - o[a]) / d[a];
+                if t < best {
+                    best = t;
+                    face = 2 * a + 1;
+                }
+            } else if d[a] < T::ZERO {
+                let t = (lo - o[a]) / d[a];
+                if t < best {
+                    best = t;
+                    face = 2 * a;
+                }
+            }
+        }
+        if face == usize::MAX {
+            return None;
+        }
+        for (k, b) in self.boxes.iter().enumerate() {
+            let mut t_near = T::NEG_INF;
+            let mut t_far = T::INF;
+            let mut near_face = 0;
+            let mut miss = false;
+            for a in 0..3 {
+                let (lo, hi) = (T::from(b.min[a]), T::from(b.max[a]));
+                if d[a] == T::ZERO {
+                    if o[a] < lo || o[a] > hi {
+                        miss = true;
+                        break;
+                    }
+                    continue;
+                }
+                let inv = T::ONE / d[a];
+                let (t0, t1) = ((lo - o[a]) * inv, (hi - o[a]) * inv);
+                let (tn, tf, f) = if t0 < t1 {
+                    (t0, t1, 2 * a)
+                } else {
+                    (t1, t0, 2 * a + 1)
+                };
+                if tn > t_near {
+                    t_near = tn;
+                    near_face = f;
+                }
+                if tf < t_far {
+                    t_far = tf;
+                }
+            }
+            if !miss && t_near <= t_far && t_near > T::ZERO && t_near < best {
+                best = t_near;
+                face = 6 * (k + 1) + near_face;
+            }
+        }
+        Some((best, face))
+    }
+
+    /// `(texture, u, v)` texel coordinates of a hit point on `surface`, and the cosine
+    /// factor's axis.
+    #[inline]
+    fn texel<T: Float>(&self, p: [T; 3], surface: usize) -> (usize, T, T, usize) {
+        let (tex, axis, origin) = if surface < 6 {
+            (self.room_textures[surface], surface / 2, &self.room_min)
+        } else {
+            let b = &self.boxes[surface / 6 - 1];
+            (b.texture, (surface % 6) / 2, &b.min)
+        };
+        let (ua, va) = match axis {
+            0 => (1, 2),
+            1 => (0, 2),
+            _ => (0, 1),
+        };
+        let inv = T::from(1.0 / self.texel_size);
+        // A per-face offset so that equal textures do not repeat in phase.
+        let off = T::from((surface * 211 % 997) as f64);
+        let u = (p[ua] - T::from(origin[ua])) * inv + off;
+        // Image rows run downwards: v grows with −z on the walls.
+        let v = if axis == 2 {
+            (p[va] - T::from(origin[va])) * inv + off
+        } else {
+            (T::from(origin[va]) - p[va]) * inv + off
+        };
+        (tex, u, v, axis)
+    }
+
+    /// The scene's intensity along a ray (0–255 scale): `shade · texture` at the hit with a
+    /// level of detail from the hit distance, the pixel's angular size and the incidence.
+    #[inline]
+    fn shade_ray(&self, o: [f32; 3], d: [f32; 3], pixel_angle: f32) -> f32 {
+        let Some((t, surface)) = self.cast(o, d) else {
+            return 0.0;
+        };
+        let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
+        let (tex, u, v, axis) = self.texel(p, surface);
+        let Some(texture) = self.textures.get(tex) else {
+            return 0.0;
+        };
+        let cos = d[axis].abs().max(0.25);
+        let footprint = t * pixel_angle / (self.texel_size as f32 * cos);
+        let lod = footprint.max(1.0).log2();
+        // Faces differ slightly in brightness so that box silhouettes show.
+        let shade = 0.85 + 0.05 * (surface % 5) as f32;
+        shade * texture.sample(u, v, lod)
+    }
+}
+
+/// Minimal float abstraction so that rendering runs in `f32` and exact rays in `f64`.
+trait Float:
+    Copy
+    + PartialOrd
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Div<Output = Self>
+{
+    const ZERO: Self;
+    const ONE: Self;
+    const INF: Self;
+    const NEG_INF: Self;
+    fn from(v: f64) -> Self;
+}
+
+impl Float for f32 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    const INF: Self = f32::INFINITY;
+    const NEG_INF: Self = f32::NEG_INFINITY;
+    fn from(v: f64) -> Self {
+        v as f32
+    }
+}
+
+impl Float for f64 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    const INF: Self = f64::INFINITY;
+    const NEG_INF: Self = f64::NEG_INFINITY;
+    fn from(v: f64) -> Self {
+        v
+    }
+}
+
+/// The unit bearing of every pixel of a camera (`lift`), row-major; `[0, 0, 0]` where the
+/// model cannot lift the pixel. Computed once per camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RayTable {
+    width: usize,
+    height: usize,
+    rays: Vec<[f32; 3]>,
+    pixel_angle: f32,
+}
+
+impl RayTable {
+    /// The bearings of `camera`'s pixels.
+    pub fn new(camera: &Camera) -> Self {
+        let (w, h) = camera.image_size();
+        let (w, h) = (w as usize, h as usize);
+        let mut rays = Vec::with_capacity(w * h);
+        for y in 0..h {
+            for x in 0..w {
+                let b = camera
+                    .lift(&Vector2::new(x as f64, y as f64))
+                    .map(|b| b.normalize())
+                    .ok()
+                    .filter(|b| b.iter().all(|v| v.is_finite()));
+                rays.push(b.map_or([0.0; 3], |b| [b.x as f32, b.y as f32, b.z as f32]));
+            }
+        }
+        Self {
+            width: w,
+            height: h,
+            rays,
+            pixel_angle: (1.0 / camera.mean_focal_length()) as f32,
+        }
+    }
+}
+
+/// Photometric options of [`render_image`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RenderOptions {
+    /// Gain on the texture intensity (exposure).
+    pub gain: f64,
+    /// Gaussian pixel noise (grey levels, σ).
+    pub noise_sigma: f64,
+    /// Seed of the noise.
+    pub seed: u64,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        Self {
+            gain: 1.0,
+            noise_sigma: 0.0,
+            seed: 0,
+        }
+    }
+}
+
+/// Renders the scene from the camera poses `t_wc` (several poses are averaged: motion blur
+/// over the exposure), 8 bits.
+pub fn render_image(
+    scene: &Scene,
+    rays: &RayTable,
+    t_wc: &[Se3],
+    options: &RenderOptions,
+) -> GrayImage {
+    let n = rays.width * rays.height;
+    let mut acc = vec![0.0f32; n];
+    for pose in t_wc {
+        let r = pose.rotation_matrix();
+        let r: [[f32; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| r[(i, j)] as f32));
+        let o = [
+            pose.translation.x as f32,
+            pose.translation.y as f32,
+            pose.translation.z as f32,
+        ];
+        for (a, b) in acc.iter_mut().zip(&rays.rays) {
+            if b[2] == 0.0 && b[0] == 0.0 && b[1] == 0.0 {
+                continue;
+            }
+            let d = [
+                r[0][0] * b[0] + r[0][1] * b[1] + r[0][2] * b[2],
+                r[1][0] * b[0] + r[1][1] * b[1] + r[1][2] * b[2],
+                r[2][0] * b[0] + r[2][1] * b[1] + r[2][2] * b[2],
+            ];
+            *a += scene.shade_ray(o, d, rays.pixel_angle);
+        }
+    }
+    let scale = options.gain as f32 / t_wc.len().max(1) as f32;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(options.seed);
+    let noise = Normal::new(0.0f32, options.noise_sigma.max(0.0) as f32).ok();
+    let data = acc
+        .iter()
+        .map(|&v| {
+            let e = match (&noise, options.noise_sigma > 0.0) {
+                (Some(nd), true) => nd.sample(&mut rng),
+                _ => 0.0,
+            };
+            (v * scale + e).round().clamp(0.0, 255.0) as u8
+        })
+        .collect();
+    GrayImage::from_raw(rays.width, rays.height, data).unwrap_or_default()
+}
+
+/// The exact pixel in the camera at `t_wc_to` of the scene point seen at pixel `uv` from
+/// `t_wc_from`; `None` when the ray misses, the point is behind or outside the other
+/// camera, or occluded there (the other camera's ray hits something else first).
+pub fn exact_track(
+    scene: &Scene,
+    camera: &Camera,
+    t_wc_from: &Se3,
+    uv: &Vector2<f64>,
+    t_wc_to: &Se3,
+) -> Option<Vector2<f64>> {
+    let b = camera.lift(uv).ok()?;
+    let hit = scene.raycast(&t_wc_from.translation, &(t_wc_from.rotation * b))?;
+    exact_projection(scene, camera, &hit.point, t_wc_to)
+}
+
+/// The pixel of world point `x` in the camera at `t_wc`, if visible (not occluded).
+pub fn exact_projection(
+    scene: &Scene,
+    camera: &Camera,
+    x: &Vector3<f64>,
+    t_wc: &Se3,
+) -> Option<Vector2<f64>> {
+    let p_c = t_wc.inverse_transform_point(x);
+    let uv = camera.project(&p_c).ok()?;
+    let (w, h) = camera.image_size();
+    if uv.x < 0.0 || uv.y < 0.0 || uv.x > w as f64 - 1.0 || uv.y > h as f64 - 1.0 {
+        return None;
+    }
+    let d = x - t_wc.translation;
+    let dist = d.norm();
+    let hit = scene.raycast(&t_wc.translation, &(d / dist))?;
+    ((hit.t - dist).abs() <= 1e-6 * dist.max(1.0) + 1e-6).then_some(uv)
+}
+
+/// Writes a rendered sequence as a EuRoC ASL folder: [`write_euroc`] (IMU, ground truth,
+/// `cam0/data.csv`, the sensor files from `sequence.camera`, i.e. pinhole-radtan) plus
+/// `cam0/data/<ns>.png`, one image per frame time.
+pub fn write_rendered_euroc(
+    root: &Path,
+    sequence: &Sequence,
+    images: &[GrayImage],
+) -> Result<(), DatasetError> {
+    write_euroc(root, sequence)?;
+    let dir = root.join("mav0/cam0/data");
+    std::fs::create_dir_all(&dir).map_err(|e| DatasetError::Io {
+        path: dir.clone(),
+        source: e,
+    })?;
+    for (t, img) in sequence.frame_times.iter().zip(images) {
+        let ns = sequence.time_origin_ns + (t * 1e9).round() as i64;
+        let path = dir.join(format!("{ns}.png"));
+        img.save_png(&path).map_err(|e| DatasetError::Io {
+            path: path.clone(),
+            source: std::io::Error::other(e.to_string()),
+        })?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests;

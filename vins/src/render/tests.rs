@@ -1,0 +1,123 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use super::*;
+use crate::camera::{Camera, PinholeRadtan};
+use crate::frontend::{FeatureTracker, TrackerOptions};
+use nalgebra::UnitQuaternion;
+
+fn textures() -> Vec<GrayImage> {
+    (0..3)
+        .map(|k| crate::frontend::tests::blob_texture(256, 192, 10 + k))
+        .collect()
+}
+
+fn small_camera() -> Camera {
+    Camera::PinholeRadtan(
+        PinholeRadtan::new(
+            200.0,
+            200.0,
+            160.0,
+            120.0,
+            [-0.1, 0.01, 0.0, 0.0, 0.0],
+            (320, 240),
+        )
+        .unwrap(),
+    )
+}
+
+/// A camera looking along +x (camera z = world x, camera x = −world y, camera y = −world z).
+fn pose(p: Vector3<f64>, yaw: f64) -> Se3 {
+    let r_wc = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw)
+        * UnitQuaternion::from_matrix(&nalgebra::Matrix3::new(
+            0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
+        ));
+    Se3::new(r_wc, p)
+}
+
+#[test]
+fn raycast_hits_room_and_boxes_exactly() {
+    let mut scene = Scene::room_around(&[Vector3::zeros()], &textures(), 3.0, 0, 1);
+    scene.boxes.push(SceneBox {
+        min: [1.0, -0.5, -3.0],
+        max: [1.5, 0.5, 0.2],
+        texture: 0,
+    });
+    let h = scene
+        .raycast(&Vector3::zeros(), &Vector3::new(1.0, 0.0, 0.0))
+        .unwrap();
+    assert!((h.t - 1.0).abs() < 1e-12);
+    assert_eq!(h.surface, 6);
+    let h = scene
+        .raycast(&Vector3::zeros(), &Vector3::new(0.0, 1.0, 0.0))
+        .unwrap();
+    assert!((h.point.y - 3.0).abs() < 1e-12);
+    assert_eq!(h.surface, 3);
+    // Exact projections round-trip, and an occluded point is rejected.
+    let cam = small_camera();
+    let t0 = pose(Vector3::new(-1.0, 0.3, 0.0), 0.1);
+    let t1 = pose(Vector3::new(-0.9, 0.35, 0.02), 0.12);
+    let uv = Vector2::new(100.3, 140.7);
+    let back = exact_track(&scene, &cam, &t0, &uv, &t0).unwrap();
+    assert!((back - uv).norm() < 1e-6);
+    assert!(exact_track(&scene, &cam, &t0, &uv, &t1).is_some());
+    let behind_box = Vector3::new(2.9, 0.0, 0.0);
+    assert!(exact_projection(&scene, &cam, &behind_box, &pose(Vector3::zeros(), 0.0)).is_none());
+}
+
+#[test]
+fn rendered_sequence_tracks_match_exact_projections() {
+    let traj: Vec<Se3> = (0..12)
+        .map(|k| {
+            let s = k as f64 * 0.05;
+            pose(Vector3::new(0.4 * s, 0.3 * s, 0.1 * s), 0.2 * s)
+        })
+        .collect();
+    let positions: Vec<_> = traj.iter().map(|p| p.translation).collect();
+    let scene = Scene::room_around(&positions, &textures(), 2.5, 3, 7);
+    let cam = small_camera();
+    let rays = RayTable::new(&cam);
+    let start = std::time::Instant::now();
+    let images: Vec<GrayImage> = traj
+        .iter()
+        .map(|p| {
+            render_image(
+                &scene,
+                &rays,
+                std::slice::from_ref(p),
+                &RenderOptions::default(),
+            )
+        })
+        .collect();
+    let ms = start.elapsed().as_secs_f64() * 1e3 / images.len() as f64;
+    let mut tracker = FeatureTracker::new(
+        cam.clone(),
+        TrackerOptions {
+            max_features: 120,
+            min_distance: 15.0,
+            ..TrackerOptions::default()
+        },
+    );
+    let mut first: std::collections::HashMap<u64, (usize, Vector2<f64>)> = Default::default();
+    let mut errors = Vec::new();
+    for (k, img) in images.iter().enumerate() {
+        let f = tracker.track(k as f64 * 0.05, img);
+        for o in &f.observations {
+            let (k0, uv0) = *first.entry(o.feature_id).or_insert((k, o.uv));
+            if k0 == k {
+                continue;
+            }
+            if let Some(truth) = exact_track(&scene, &cam, &traj[k0], &uv0, &traj[k]) {
+                errors.push((o.uv - truth).norm());
+            }
+        }
+    }
+    errors.sort_by(f64::total_cmp);
+    let median = errors[errors.len() / 2];
+    let p90 = errors[errors.len() * 9 / 10];
+    eprintln!(
+        "rendered 320x240: {ms:.1} ms/frame (test profile); {} track points, median {median:.3} px, p90 {p90:.3} px",
+        errors.len()
+    );
+    assert!(errors.len() > 300);
+    assert!(median <= 0.2, "median {median}");
+}
