@@ -60,11 +60,14 @@ class OpenCvTracker:
         self.ids = []
         self.cnt = []
         self.next_id = 0
+        self.core_ms = 0.0  # time inside the cv2 calls only (no Python bookkeeping)
         self.lk = dict(winSize=(p["win"], p["win"]), maxLevel=p["max_level"],
                        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, p["iters"], p["eps"]))
 
     def undistort_virtual(self, pts):
+        t = time.perf_counter()
         und = cv2.undistortPoints(pts.reshape(-1, 1, 2).astype(np.float64), self.K, self.dist).reshape(-1, 2)
+        self.core_ms += (time.perf_counter() - t) * 1e3
         w, h = self.size
         return und * self.p["focal"] + np.array([w / 2.0, h / 2.0])
 
@@ -72,11 +75,15 @@ class OpenCvTracker:
         p = self.p
         h, w = img.shape
         if self.prev_img is not None and len(self.pts) > 0:
+            t0 = time.perf_counter()
             cur, st, _ = cv2.calcOpticalFlowPyrLK(self.prev_img, img, self.pts, None, **self.lk)
+            self.core_ms += (time.perf_counter() - t0) * 1e3
             st = st.reshape(-1).astype(bool)
             if p["flow_back"]:
+                t0 = time.perf_counter()
                 back, st2, _ = cv2.calcOpticalFlowPyrLK(img, self.prev_img, cur, self.pts.copy(),
                                                         flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self.lk)
+                self.core_ms += (time.perf_counter() - t0) * 1e3
                 d = np.linalg.norm(back - self.pts, axis=1)
                 st &= st2.reshape(-1).astype(bool) & (d <= p["flow_back_px"])
             r = np.round(cur)
@@ -91,7 +98,9 @@ class OpenCvTracker:
         if p["f_threshold"] > 0 and len(self.pts) >= 8:
             a = self.undistort_virtual(prev)
             b = self.undistort_virtual(self.pts)
+            t0 = time.perf_counter()
             _, mask = cv2.findFundamentalMat(a, b, cv2.FM_RANSAC, p["f_threshold"], 0.99)
+            self.core_ms += (time.perf_counter() - t0) * 1e3
             if mask is not None:
                 keep = mask.reshape(-1).astype(bool)
                 self.pts = self.pts[keep]
@@ -111,7 +120,9 @@ class OpenCvTracker:
         self.cnt = [c for c, s in zip(self.cnt, keep) if s]
         n_new = p["max_cnt"] - len(self.pts)
         if n_new > 0:
+            t0 = time.perf_counter()
             c = cv2.goodFeaturesToTrack(img, n_new, p["quality"], p["min_dist"], mask=mask)
+            self.core_ms += (time.perf_counter() - t0) * 1e3
             if c is not None:
                 c = c.reshape(-1, 2).astype(np.float32)
                 self.pts = np.vstack([self.pts, c]) if len(self.pts) else c
@@ -131,6 +142,7 @@ def run_opencv(images, K, dist):
         t = time.perf_counter()
         frames.append(tr.track(img))
         ms.append((time.perf_counter() - t) * 1e3)
+    run_opencv.last_core_ms = tr.core_ms / max(len(images), 1)
     return frames, ms
 
 
@@ -206,15 +218,19 @@ def rotation_about(c, angle, scale):
 
 
 def standard_warps(w, h):
+    """The warps of vins/src/frontend/tests.rs: small_warps then large_warps."""
     I = np.eye(2)
     c = (w / 2.0, h / 2.0)
     return [("shift 0.37,-0.61", I, np.array([0.37, -0.61])),
             ("shift 3.3,2.7", I, np.array([3.3, 2.7])),
             ("shift 12.4,-7.8", I, np.array([12.4, -7.8])),
             ("shift -25.3,14.6", I, np.array([-25.3, 14.6])),
+            ("rot 0.5deg", *rotation_about(c, np.radians(0.5), 1.0)),
+            ("rot -0.3deg scale 1.005", *rotation_about(c, np.radians(-0.3), 1.005)),
+            ("affine 0.3%", np.array([[1.003, 0.002], [-0.002, 0.997]]), np.array([2.6, -1.4])),
             ("rot 2deg", *rotation_about(c, np.radians(2.0), 1.0)),
             ("rot -1deg scale 1.02", *rotation_about(c, np.radians(-1.0), 1.02)),
-            ("affine", np.array([[1.01, 0.015], [-0.01, 0.99]]), np.array([4.2, -3.1]))]
+            ("affine 1.5%", np.array([[1.01, 0.015], [-0.01, 0.99]]), np.array([4.2, -3.1]))]
 
 
 def warp_metrics(p0, p1, ok, A, t, w, h, m=12.0):
@@ -272,33 +288,50 @@ def eval_warps(data):
 
 
 def drift_and_lengths(frames):
-    first, drift, lengths = {}, 0.0, {}
+    """Residual drift of the tracks alive since frame 0 after a per-frame affine image motion
+    (the 'static' excerpt rotates ~0.15 deg), as the Rust test measures it; mean track length;
+    mean features per frame; number of full-length tracks."""
+    f0 = {k: (u, v) for k, u, v in frames[0]}
+    res = []
+    for f in frames[1:]:
+        P = [(f0[k], (u, v)) for k, u, v in f if k in f0]
+        if len(P) < 10:
+            continue
+        X = np.array([[a[0], a[1], 1.0] for a, _ in P])
+        Y = np.array([b for _, b in P])
+        M = np.linalg.lstsq(X, Y, rcond=None)[0]
+        res += np.linalg.norm(X @ M - Y, axis=1).tolist()
+    lengths = {}
     for f in frames:
-        for k, u, v in f:
-            x0 = first.setdefault(k, (u, v))
-            drift = max(drift, float(np.hypot(u - x0[0], v - x0[1])))
+        for k, _, _ in f:
             lengths[k] = lengths.get(k, 0) + 1
-    return drift, float(np.mean(list(lengths.values()))), float(np.mean([len(f) for f in frames]))
+    full = sum(1 for v in lengths.values() if v == len(frames))
+    r = np.asarray(res)
+    drift = dict(median=float(np.median(r)), p95=float(np.percentile(r, 95)), max=float(r.max()))
+    return drift, float(np.mean(list(lengths.values()))), float(np.mean([len(f) for f in frames])), full
 
 
 def eval_euroc(data, runs):
     root, _, files = euroc_paths(data)
     images = [cv2.imread(f, cv2.IMREAD_GRAYSCALE) for f in files]
-    ours_ms, cv_ms = [], []
+    ours_ms, cv_ms, cv_core = [], [], []
     ours_frames = cv_frames = None
     for _ in range(runs):  # alternate
         ours_frames, s = run_ours(None, None, euroc=root)
         ours_ms.append(s["ms_per_frame"])
         cv_frames, ms = run_opencv(images, EUROC_K, EUROC_D)
         cv_ms.append(float(np.mean(ms)))
-    od, ol, of = drift_and_lengths(ours_frames)
-    cd, cl, cf = drift_and_lengths(cv_frames)
+        cv_core.append(run_opencv.last_core_ms)
+    od, ol, of, ofull = drift_and_lengths(ours_frames)
+    cd, cl, cf, cfull = drift_and_lengths(cv_frames)
     return dict(frames=len(images),
                 ours=dict(ms_per_frame_median=statistics.median(ours_ms), runs=ours_ms,
-                          max_drift_px=od, mean_track_length=ol, mean_features=of),
+                          drift_px=od, mean_track_length=ol, mean_features=of, full_tracks=ofull),
                 opencv=dict(ms_per_frame_median=statistics.median(cv_ms), runs=cv_ms,
-                            max_drift_px=cd, mean_track_length=cl, mean_features=cf),
-                time_ratio_ours_over_opencv=statistics.median(ours_ms) / statistics.median(cv_ms))
+                            cv2_calls_only_ms_per_frame_median=statistics.median(cv_core),
+                            drift_px=cd, mean_track_length=cl, mean_features=cf, full_tracks=cfull),
+                time_ratio_ours_over_opencv=statistics.median(ours_ms) / statistics.median(cv_ms),
+                time_ratio_ours_over_opencv_cv2_calls_only=statistics.median(ours_ms) / statistics.median(cv_core))
 
 
 def quat_to_rot(q):  # x y z w
@@ -418,31 +451,36 @@ def eval_kitti(data, runs):
                 ours_steps=len(steps(ours)), opencv_steps=len(steps(cvf)))
 
 
+RENDER_BIN = os.path.join(ROOT, "target", "release", "render")
+
+
 def eval_rendered(folder, runs):
-    """Track error against exact projections; `exact.csv`: frame, u0, v0 of a grid? -- uses
-    `mav0/cam0/depth/` not needed: the render runner writes `mav0/cam0/points.csv` with the
-    world point behind every first detection being recomputable via `render --exact`."""
-    cam = os.path.join(folder, "mav0", "cam0")
-    files = sorted(os.path.join(cam, "data", f) for f in os.listdir(os.path.join(cam, "data")))
+    """A folder written by the `render` runner: both trackers on its cam0 images (EuRoC cam0
+    calibration), timing alternated, and both track sets scored by `render --score` against
+    the exact projections of the 3-D points hit at each track's first pixel."""
+    cam = os.path.join(folder, "mav0", "cam0", "data")
+    files = sorted(os.path.join(cam, f) for f in os.listdir(cam) if f.endswith(".png"))
     images = [cv2.imread(f, cv2.IMREAD_GRAYSCALE) for f in files]
-    ours_ms, cv_ms, ours, cvf = [], [], None, None
+    ours_ms, cv_ms, cv_core, ours, cvf = [], [], [], None, None
     for _ in range(runs):
         ours, s = run_ours(None, None, euroc=folder)
         ours_ms.append(s["ms_per_frame"])
-        cvf, ms = run_opencv(images, EUROC_K, np.zeros(5))
+        cvf, ms = run_opencv(images, EUROC_K, EUROC_D)
         cv_ms.append(float(np.mean(ms)))
-    out = dict(ours_ms=statistics.median(ours_ms), opencv_ms=statistics.median(cv_ms))
-    exact = os.path.join(cam, "exact_flow.py.json")
-    if os.path.exists(exact):
-        out["note"] = "see exact_flow"
-    # Write both track sets so that `render --score` (Rust) scores them the same way.
-    for name, frames in (("ours", ours), ("opencv", cvf)):
-        path = os.path.join(folder, f"tracks_{name}.csv")
-        with open(path, "w") as f:
-            for i, fr in enumerate(frames):
-                for k, u, v in fr:
-                    f.write(f"{i},{k},{u:.6f},{v:.6f}\n")
-        out[f"{name}_tracks"] = path
+        cv_core.append(run_opencv.last_core_ms)
+    out = dict(frames=len(images), ours_ms_per_frame=statistics.median(ours_ms),
+               opencv_ms_per_frame=statistics.median(cv_ms),
+               opencv_cv2_calls_only_ms_per_frame=statistics.median(cv_core))
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, frames in (("ours", ours), ("opencv", cvf)):
+            path = os.path.join(tmp, f"tracks_{name}.csv")
+            with open(path, "w") as f:
+                for i, fr in enumerate(frames):
+                    for k, u, v in fr:
+                        f.write(f"{i},{k},{u:.6f},{v:.6f}\n")
+            r = subprocess.run([RENDER_BIN, "--score", folder, "--tracks", path],
+                               check=True, capture_output=True, text=True)
+            out[name] = json.loads(r.stdout)
     return out
 
 

@@ -1,6 +1,6 @@
 //! Shi–Tomasi corners with OpenCV `goodFeaturesToTrack` semantics.
 
-use crate::image::{sobel3_gradients, GrayImage, PlaneF32};
+use crate::image::GrayImage;
 use serde::{Deserialize, Serialize};
 
 /// Options of [`good_features_to_track`] (VINS-Mono: quality 0.01, `MIN_DIST` 30).
@@ -45,78 +45,84 @@ pub struct Corner {
 /// `λ_min = (a + c)/2 − √(((a − c)/2)² + b²)`.
 pub fn min_eigenvalue_image(img: &GrayImage, block_size: usize) -> Vec<f32> {
     let (w, h) = (img.width(), img.height());
+    if w < 2 || h < 2 {
+        return vec![0.0; w * h];
+    }
     let block = block_size.max(1) | 1;
     let r = block / 2;
-    let plane = PlaneF32::from_gray(img, 1);
     let scale = 1.0 / (4.0 * block as f32 * 255.0);
-    let (gx, gy) = sobel3_gradients(&plane, scale);
-    // Products on the interior, with a reflected border of r for the box sum.
-    let mut cxx = PlaneF32::zeros(w, h, r);
-    let mut cxy = PlaneF32::zeros(w, h, r);
-    let mut cyy = PlaneF32::zeros(w, h, r);
-    {
-        let (sx, sy) = (gx.raw(), gy.raw());
-        let stride = cxx.stride();
-        for y in 0..h {
-            let gi = gx.index(0, y as isize);
-            let ci = (y + r) * stride + r;
-            let a = cxx.raw_mut();
-            for x in 0..w {
-                a[ci + x] = sx[gi + x] * sx[gi + x];
-            }
-            let b = cxy.raw_mut();
-            for x in 0..w {
-                b[ci + x] = sx[gi + x] * sy[gi + x];
-            }
-            let c = cyy.raw_mut();
-            for x in 0..w {
-                c[ci + x] = sy[gi + x] * sy[gi + x];
-            }
-        }
-    }
-    cxx.fill_border();
-    cxy.fill_border();
-    cyy.fill_border();
-    let sum_xx = box_sum(&cxx, r);
-    let sum_xy = box_sum(&cxy, r);
-    let sum_yy = box_sum(&cyy, r);
-    let mut out = vec![0.0f32; w * h];
-    for i in 0..w * h {
-        let a = sum_xx[i] * 0.5;
-        let b = sum_xy[i];
-        let c = sum_yy[i] * 0.5;
-        out[i] = (a + c) - ((a - c) * (a - c) + b * b).sqrt();
-    }
-    out
-}
-
-/// Unnormalised `(2r+1)²` box sum of the interior of a plane with border `r`.
-fn box_sum(p: &PlaneF32, r: usize) -> Vec<f32> {
-    let (w, h) = (p.width(), p.height());
-    let stride = p.stride();
-    let rows = h + 2 * r;
-    let d = p.raw();
-    // Horizontal sums for every padded row, interior columns.
-    let mut tmp = vec![0.0f32; rows * w];
-    for y in 0..rows {
-        let row = &d[y * stride..(y + 1) * stride];
-        let out = &mut tmp[y * w..(y + 1) * w];
-        for x in 0..w {
-            let mut s = 0.0;
-            for k in 0..=2 * r {
-                s += row[x + k];
-            }
-            out[x] = s;
-        }
-    }
-    let mut out = vec![0.0f32; w * h];
+    let data = img.data();
+    // Horizontal box sums of the three products, row by row (gradients streamed per row).
+    let mut hxx = vec![0.0f32; w * h];
+    let mut hxy = vec![0.0f32; w * h];
+    let mut hyy = vec![0.0f32; w * h];
+    let (mut px, mut py, mut pp) = (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]);
+    let mut row_f = [
+        vec![0.0f32; w + 2],
+        vec![0.0f32; w + 2],
+        vec![0.0f32; w + 2],
+    ];
     for y in 0..h {
-        let dst = &mut out[y * w..(y + 1) * w];
-        for k in 0..=2 * r {
-            let src = &tmp[(y + k) * w..(y + k + 1) * w];
+        for (k, rf) in row_f.iter_mut().enumerate() {
+            let yy = crate::image::reflect101(y as isize + k as isize - 1, h);
+            let src = &data[yy * w..(yy + 1) * w];
             for x in 0..w {
-                dst[x] += src[x];
+                rf[x + 1] = src[x] as f32;
             }
+            rf[0] = rf[2];
+            rf[w + 1] = rf[w - 1];
+        }
+        let (up, mid, dn) = (&row_f[0], &row_f[1], &row_f[2]);
+        for x in 0..w {
+            let c = x + 1;
+            let gx = (up[c + 1] - up[c - 1] + dn[c + 1] - dn[c - 1]
+                + 2.0 * (mid[c + 1] - mid[c - 1]))
+                * scale;
+            let gy =
+                (dn[c - 1] - up[c - 1] + dn[c + 1] - up[c + 1] + 2.0 * (dn[c] - up[c])) * scale;
+            px[x] = gx * gx;
+            py[x] = gy * gy;
+            pp[x] = gx * gy;
+        }
+        let o = y * w;
+        for (src, dst) in [(&px, &mut hxx), (&pp, &mut hxy), (&py, &mut hyy)] {
+            let dst = &mut dst[o..o + w];
+            for x in 0..w {
+                if x >= r && x + r < w {
+                    let mut s = 0.0;
+                    for v in &src[x - r..=x + r] {
+                        s += v;
+                    }
+                    dst[x] = s;
+                } else {
+                    let mut s = 0.0;
+                    for k in 0..=2 * r {
+                        s += src[crate::image::reflect101(x as isize + k as isize - r as isize, w)];
+                    }
+                    dst[x] = s;
+                }
+            }
+        }
+    }
+    // Vertical sums and the eigenvalue.
+    let mut out = vec![0.0f32; w * h];
+    let (mut a, mut b, mut c) = (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]);
+    for y in 0..h {
+        a.fill(0.0);
+        b.fill(0.0);
+        c.fill(0.0);
+        for k in 0..=2 * r {
+            let yy = crate::image::reflect101(y as isize + k as isize - r as isize, h) * w;
+            for x in 0..w {
+                a[x] += hxx[yy + x];
+                b[x] += hxy[yy + x];
+                c[x] += hyy[yy + x];
+            }
+        }
+        let dst = &mut out[y * w..(y + 1) * w];
+        for x in 0..w {
+            let (aa, bb, cc) = (a[x] * 0.5, b[x], c[x] * 0.5);
+            dst[x] = (aa + cc) - ((aa - cc) * (aa - cc) + bb * bb).sqrt();
         }
     }
     out
@@ -140,7 +146,17 @@ pub fn good_features_to_track(
     }
     let mask = mask.filter(|m| m.width() == w && m.height() == h);
     let eig = min_eigenvalue_image(img, options.block_size);
-    let max_val = eig.iter().copied().fold(0.0f32, f32::max);
+    // OpenCV takes the maximum inside the mask only (`minMaxLoc(eig, …, mask)`): with the
+    // strongest regions masked by existing tracks, weaker corners elsewhere qualify.
+    let max_val = match mask {
+        Some(m) => eig
+            .iter()
+            .zip(m.data())
+            .filter(|(_, &mv)| mv != 0)
+            .map(|(&e, _)| e)
+            .fold(0.0f32, f32::max),
+        None => eig.iter().copied().fold(0.0f32, f32::max),
+    };
     if !(max_val > 0.0) {
         return Vec::new();
     }

@@ -56,6 +56,37 @@ pub struct KltWorkspace {
     i: Vec<f32>,
     ix: Vec<f32>,
     iy: Vec<f32>,
+    d: Vec<f32>,
+}
+
+/// `out[c] = w₀ a[c] + w₁ a[c+1] + w₂ b[c] + w₃ b[c+1]` (one bilinear row; `a`, `b` have
+/// `out.len() + 1` elements). Written as zipped slices so that it vectorises.
+#[inline]
+fn interpolate_row(a: &[f32], b: &[f32], w: &[f32; 4], out: &mut [f32]) {
+    let n = out.len();
+    let (a0, a1, b0, b1) = (&a[..n], &a[1..n + 1], &b[..n], &b[1..n + 1]);
+    for ((((o, &p), &q), &r), &s) in out.iter_mut().zip(a0).zip(a1).zip(b0).zip(b1) {
+        *o = w[0] * p + w[1] * q + w[2] * r + w[3] * s;
+    }
+}
+
+/// `Σ a·b` with eight independent partial sums (vectorisable; the summation order is fixed,
+/// so results are deterministic).
+#[inline]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut s: f32 = acc.iter().sum();
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
 }
 
 /// Bilinear weights and base index of the window whose top-left corner is at `(x, y)`;
@@ -108,6 +139,7 @@ pub fn track_klt(
     workspace.i.resize(n, 0.0);
     workspace.ix.resize(n, 0.0);
     workspace.iy.resize(n, 0.0);
+    workspace.d.resize(n, 0.0);
     let levels = prev.levels.len().min(next.levels.len());
     let ok_pyr = levels > 0
         && prev.levels[0].gx.width() == prev.levels[0].image.width()
@@ -154,29 +186,32 @@ pub fn track_klt(
             };
             let stride = lp.image.stride();
             let (img, gx, gy) = (lp.image.raw(), lp.gx.raw(), lp.gy.raw());
-            let (mut a11, mut a12, mut a22) = (0.0f32, 0.0f32, 0.0f32);
             for r in 0..win {
                 let b0 = base + r * stride;
                 let b1 = b0 + stride;
-                let (i0, i1) = (&img[b0..b0 + win + 1], &img[b1..b1 + win + 1]);
-                let (x0, x1) = (&gx[b0..b0 + win + 1], &gx[b1..b1 + win + 1]);
-                let (y0, y1) = (&gy[b0..b0 + win + 1], &gy[b1..b1 + win + 1]);
                 let o = r * win;
-                let bi = &mut workspace.i[o..o + win];
-                let bx = &mut workspace.ix[o..o + win];
-                let by = &mut workspace.iy[o..o + win];
-                for c in 0..win {
-                    let iv = w[0] * i0[c] + w[1] * i0[c + 1] + w[2] * i1[c] + w[3] * i1[c + 1];
-                    let xv = w[0] * x0[c] + w[1] * x0[c + 1] + w[2] * x1[c] + w[3] * x1[c + 1];
-                    let yv = w[0] * y0[c] + w[1] * y0[c + 1] + w[2] * y1[c] + w[3] * y1[c + 1];
-                    bi[c] = iv;
-                    bx[c] = xv;
-                    by[c] = yv;
-                    a11 += xv * xv;
-                    a12 += xv * yv;
-                    a22 += yv * yv;
-                }
+                interpolate_row(
+                    &img[b0..b0 + win + 1],
+                    &img[b1..b1 + win + 1],
+                    &w,
+                    &mut workspace.i[o..o + win],
+                );
+                interpolate_row(
+                    &gx[b0..b0 + win + 1],
+                    &gx[b1..b1 + win + 1],
+                    &w,
+                    &mut workspace.ix[o..o + win],
+                );
+                interpolate_row(
+                    &gy[b0..b0 + win + 1],
+                    &gy[b1..b1 + win + 1],
+                    &w,
+                    &mut workspace.iy[o..o + win],
+                );
             }
+            let a11 = dot(&workspace.ix, &workspace.ix);
+            let a12 = dot(&workspace.ix, &workspace.iy);
+            let a22 = dot(&workspace.iy, &workspace.iy);
             let det = a11 * a22 - a12 * a12;
             let min_eig = (a22 + a11 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) * 0.5;
             if min_eig * eig_scale < options.min_eigen_threshold || det < det_min {
@@ -201,23 +236,22 @@ pub fn track_klt(
                     }
                     break;
                 };
-                let (mut b1, mut b2) = (0.0f32, 0.0f32);
                 for r in 0..win {
                     let r0 = nb + r * nstride;
                     let r1 = r0 + nstride;
-                    let (j0, j1) = (&jimg[r0..r0 + win + 1], &jimg[r1..r1 + win + 1]);
                     let o = r * win;
-                    let bi = &workspace.i[o..o + win];
-                    let bx = &workspace.ix[o..o + win];
-                    let by = &workspace.iy[o..o + win];
-                    for c in 0..win {
-                        let jv =
-                            wj[0] * j0[c] + wj[1] * j0[c + 1] + wj[2] * j1[c] + wj[3] * j1[c + 1];
-                        let diff = jv - bi[c];
-                        b1 += diff * bx[c];
-                        b2 += diff * by[c];
-                    }
+                    interpolate_row(
+                        &jimg[r0..r0 + win + 1],
+                        &jimg[r1..r1 + win + 1],
+                        &wj,
+                        &mut workspace.d[o..o + win],
+                    );
                 }
+                for (d, i) in workspace.d.iter_mut().zip(&workspace.i) {
+                    *d -= i;
+                }
+                let b1 = dot(&workspace.d, &workspace.ix);
+                let b2 = dot(&workspace.d, &workspace.iy);
                 let dx = (a12 * b2 - a22 * b1) * inv_det;
                 let dy = (a12 * b1 - a11 * b2) * inv_det;
                 nx += dx;

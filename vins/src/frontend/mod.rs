@@ -3,10 +3,12 @@
 //! that turns images into the [`crate::dataset::CameraFrame`] tracks the estimator reads.
 
 mod corners;
+mod folder;
 mod klt;
 mod tracker;
 
 pub use corners::{good_features_to_track, min_eigenvalue_image, Corner, CornerOptions};
+pub use folder::{euroc_image_files, track_euroc_camera, FrontendError};
 pub use klt::{klt_pyramid, track_klt, KltOptions, KltResult, KltWorkspace};
 pub use tracker::{FeatureTracker, TrackStats, TrackerOptions};
 

@@ -7,7 +7,7 @@ use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::corners::{good_features_to_track, CornerOptions};
-use super::klt::{klt_pyramid, track_klt, KltOptions, KltWorkspace};
+use super::klt::{track_klt, KltOptions, KltWorkspace};
 use crate::camera::{Camera, CameraModel};
 use crate::dataset::{CameraFrame, FeatureObservation};
 use crate::geometry::ransac::{ransac, RansacOptions};
@@ -98,6 +98,7 @@ pub struct FeatureTracker {
     points: Vec<[f32; 2]>,
     next_id: u64,
     previous: Option<Previous>,
+    spare: Option<ImagePyramid>,
     workspace: KltWorkspace,
     stats: TrackStats,
 }
@@ -113,6 +114,7 @@ impl FeatureTracker {
             points: Vec::new(),
             next_id: 0,
             previous: None,
+            spare: None,
             workspace: KltWorkspace::default(),
             stats: TrackStats::default(),
         }
@@ -150,7 +152,9 @@ impl FeatureTracker {
             Some(c) => clahe(image, c),
             None => image.clone(),
         };
-        let pyramid = klt_pyramid(&img, &opts.klt);
+        // Reuse the buffers of the pyramid from two images ago.
+        let mut pyramid = self.spare.take().unwrap_or_default();
+        pyramid.rebuild(&img, opts.klt.max_level, opts.klt.pad(), true);
         let (w, h) = (img.width() as f32, img.height() as f32);
         let mut prev_points = Vec::new();
         if let Some(prev) = &self.previous {
@@ -256,12 +260,13 @@ impl FeatureTracker {
             });
         }
         observations.sort_by_key(|o| o.feature_id);
-        self.previous = Some(Previous {
+        let old = self.previous.replace(Previous {
             t,
             pyramid,
             image: img,
             normalized,
         });
+        self.spare = old.map(|p| p.pyramid);
         self.stats = stats;
         CameraFrame { t, observations }
     }

@@ -134,16 +134,17 @@ mod tests {
 
     #[test]
     fn clahe_stretches_low_contrast_and_keeps_order() {
-        let (w, h) = (64, 48);
+        let (w, h) = (256, 128);
         let data: Vec<u8> = (0..w * h).map(|i| 100 + ((i % w) / 8) as u8).collect();
         let img = GrayImage::from_raw(w, h, data).unwrap();
         let out = clahe(&img, &ClaheOptions::default());
-        let row = out.row(20);
+        let row = out.row(60);
         let span = row.iter().max().unwrap() - row.iter().min().unwrap();
-        assert!(span > 7 * 2, "contrast not increased: {span}");
-        // Non-decreasing along the ramp inside one tile row.
+        // The input spans 31 grey levels along a row.
+        assert!(span > 35, "contrast not increased: {span}");
+        // Non-decreasing along the ramp.
         for x in 1..w {
-            assert!(row[x] + 2 >= row[x - 1]);
+            assert!(row[x] + 1 >= row[x - 1], "{x}: {} {}", row[x - 1], row[x]);
         }
         // A constant image stays (nearly) constant.
         let flat = GrayImage::from_raw(w, h, vec![77; w * h]).unwrap();

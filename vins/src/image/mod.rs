@@ -10,7 +10,9 @@ mod clahe;
 mod pyramid;
 
 pub use clahe::{clahe, ClaheOptions};
-pub use pyramid::{pyr_down, scharr_gradients, sobel3_gradients, ImagePyramid, PyramidLevel};
+pub use pyramid::{
+    pyr_down, pyr_down_into, scharr_gradients, sobel3_gradients, ImagePyramid, PyramidLevel,
+};
 
 use std::path::{Path, PathBuf};
 
@@ -297,9 +299,31 @@ impl PlaneF32 {
         }
     }
 
+    /// Resizes to `width × height` with border `pad`, keeping the allocation; contents are
+    /// zero when the layout changes, unspecified otherwise.
+    pub fn reshape(&mut self, width: usize, height: usize, pad: usize) {
+        if self.width == width && self.height == height && self.pad == pad {
+            return;
+        }
+        self.width = width;
+        self.height = height;
+        self.pad = pad;
+        self.stride = width + 2 * pad;
+        self.data.clear();
+        self.data.resize(self.stride * (height + 2 * pad), 0.0);
+    }
+
     /// The image as `f32` with a reflected border of `pad` pixels.
     pub fn from_gray(img: &GrayImage, pad: usize) -> Self {
-        let mut p = Self::zeros(img.width(), img.height(), pad);
+        let mut p = Self::default();
+        p.assign_gray(img, pad);
+        p
+    }
+
+    /// [`PlaneF32::from_gray`] into `self`, reusing its allocation.
+    pub fn assign_gray(&mut self, img: &GrayImage, pad: usize) {
+        self.reshape(img.width(), img.height(), pad);
+        let p = self;
         for y in 0..img.height() {
             let dst = p.row_mut(y as isize);
             for (d, &s) in dst[pad..pad + img.width()].iter_mut().zip(img.row(y)) {
@@ -307,7 +331,6 @@ impl PlaneF32 {
             }
         }
         p.fill_border();
-        p
     }
 
     /// Refills the border from the interior (`BORDER_REFLECT_101`).

@@ -26,42 +26,68 @@ impl ImagePyramid {
     /// and the Scharr gradients of every level when `gradients`. Levels stop early when a
     /// level would be smaller than `2·pad` pixels in either direction.
     pub fn new(img: &GrayImage, max_level: usize, pad: usize, gradients: bool) -> Self {
+        let mut p = Self::default();
+        p.rebuild(img, max_level, pad, gradients);
+        p
+    }
+
+    /// [`ImagePyramid::new`] into `self`, reusing its buffers (no allocation when the image
+    /// size is unchanged).
+    pub fn rebuild(&mut self, img: &GrayImage, max_level: usize, pad: usize, gradients: bool) {
         let pad = pad.max(2);
-        let mut levels = Vec::with_capacity(max_level + 1);
-        let mut image = PlaneF32::from_gray(img, pad);
-        for level in 0..=max_level {
-            let next = (level < max_level
-                && image.width().div_ceil(2) >= 2 * pad
-                && image.height().div_ceil(2) >= 2 * pad)
-                .then(|| pyr_down(&image, pad));
-            let (gx, gy) = if gradients {
-                scharr_gradients(&image)
+        let mut n = 1;
+        let (mut w, mut h) = (img.width(), img.height());
+        while n <= max_level && w.div_ceil(2) >= 2 * pad && h.div_ceil(2) >= 2 * pad {
+            w = w.div_ceil(2);
+            h = h.div_ceil(2);
+            n += 1;
+        }
+        self.levels.resize_with(n, PyramidLevel::default);
+        let mut tmp = Vec::new();
+        for level in 0..n {
+            let (done, rest) = self.levels.split_at_mut(level);
+            let cur = &mut rest[0];
+            match done.last() {
+                None => cur.image.assign_gray(img, pad),
+                Some(prev) => pyr_down_into(&prev.image, &mut cur.image, pad, &mut tmp),
+            }
+            if gradients {
+                derivative3_into(
+                    &cur.image,
+                    [3.0, 10.0],
+                    1.0 / 32.0,
+                    &mut cur.gx,
+                    &mut cur.gy,
+                );
             } else {
-                (PlaneF32::default(), PlaneF32::default())
-            };
-            levels.push(PyramidLevel { image, gx, gy });
-            match next {
-                Some(n) => image = n,
-                None => break,
+                cur.gx = PlaneF32::default();
+                cur.gy = PlaneF32::default();
             }
         }
-        Self { levels }
     }
 }
 
 /// OpenCV `pyrDown`: 5×5 Gaussian `[1 4 6 4 1]ᵀ[1 4 6 4 1]/256`, then every second pixel;
 /// output `⌈w/2⌉ × ⌈h/2⌉` with a border of `pad` pixels. The source border must be ≥ 2.
 pub fn pyr_down(src: &PlaneF32, pad: usize) -> PlaneF32 {
+    let mut dst = PlaneF32::default();
+    pyr_down_into(src, &mut dst, pad, &mut Vec::new());
+    dst
+}
+
+/// [`pyr_down`] into `dst` (reusing its allocation and the scratch row buffer `tmp`).
+pub fn pyr_down_into(src: &PlaneF32, dst: &mut PlaneF32, pad: usize, tmp: &mut Vec<f32>) {
     assert!(
         src.pad() >= 2,
         "pyr_down needs a source border of at least 2"
     );
     let (w, h) = (src.width(), src.height());
     let (dw, dh) = (w.div_ceil(2), h.div_ceil(2));
-    let mut dst = PlaneF32::zeros(dw, dh, pad);
+    dst.reshape(dw, dh, pad);
     // Horizontal pass on the rows that the vertical pass reads: tmp row r ↔ source row r − 2.
     let rows = 2 * dh + 3;
-    let mut tmp = vec![0.0f32; rows * dw];
+    tmp.clear();
+    tmp.resize(rows * dw, 0.0);
     let sp = src.pad();
     for r in 0..rows {
         let y = r as isize - 2;
@@ -91,15 +117,21 @@ pub fn pyr_down(src: &PlaneF32, pad: usize) -> PlaneF32 {
         }
     }
     dst.fill_border();
-    dst
 }
 
 /// Separable 3×3 derivative `(smooth ⊗ diff)` over the whole padded plane (the outermost ring
 /// of the border is zero): `gx = Σ s(j)·(I(x+1, y+j) − I(x−1, y+j))·scale`, and `gy` likewise.
 fn derivative3(src: &PlaneF32, s: [f32; 2], scale: f32) -> (PlaneF32, PlaneF32) {
+    let mut gx = PlaneF32::default();
+    let mut gy = PlaneF32::default();
+    derivative3_into(src, s, scale, &mut gx, &mut gy);
+    (gx, gy)
+}
+
+fn derivative3_into(src: &PlaneF32, s: [f32; 2], scale: f32, gx: &mut PlaneF32, gy: &mut PlaneF32) {
     let (w, h, pad) = (src.width(), src.height(), src.pad());
-    let mut gx = PlaneF32::zeros(w, h, pad);
-    let mut gy = PlaneF32::zeros(w, h, pad);
+    gx.reshape(w, h, pad);
+    gy.reshape(w, h, pad);
     let stride = src.stride();
     let rows = h + 2 * pad;
     let d = src.raw();
@@ -134,7 +166,6 @@ fn derivative3(src: &PlaneF32, s: [f32; 2], scale: f32) -> (PlaneF32, PlaneF32) 
             }
         }
     }
-    (gx, gy)
 }
 
 /// Scharr gradients `[3 10 3]ᵀ ⊗ [−1 0 1] / 32` (intensity/px), as OpenCV's LK uses.

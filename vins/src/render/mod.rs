@@ -36,6 +36,12 @@ pub struct Texture {
 #[inline]
 fn mirror(i: i64, n: usize) -> usize {
     let n = n as i64;
+    if (0..n).contains(&i) {
+        return i as usize;
+    }
+    if (n..2 * n).contains(&i) {
+        return (2 * n - 1 - i) as usize;
+    }
     let p = i.rem_euclid(2 * n);
     (if p < n { p } else { 2 * n - 1 - p }) as usize
 }
@@ -63,6 +69,10 @@ impl Texture {
     #[inline]
     fn bilinear(&self, level: usize, u: f32, v: f32) -> f32 {
         let (w, h, d) = &self.levels[level];
+        // Reduce to one period of the mirrored repeat (2w × 2h).
+        let (pw, ph) = (2.0 * *w as f32, 2.0 * *h as f32);
+        let u = u - (u * (0.5 / *w as f32)).floor() * pw;
+        let v = v - (v * (0.5 / *h as f32)).floor() * ph;
         let (uf, vf) = (u.floor(), v.floor());
         let (a, b) = (u - uf, v - vf);
         let (x0, y0) = (uf as i64, vf as i64);
@@ -250,6 +260,7 @@ impl Scene {
         if face == usize::MAX {
             return None;
         }
+        let inv_d = [T::ONE / d[0], T::ONE / d[1], T::ONE / d[2]];
         for (k, b) in self.boxes.iter().enumerate() {
             let mut t_near = T::NEG_INF;
             let mut t_far = T::INF;
@@ -264,7 +275,7 @@ impl Scene {
                     }
                     continue;
                 }
-                let inv = T::ONE / d[a];
+                let inv = inv_d[a];
                 let (t0, t1) = ((lo - o[a]) * inv, (hi - o[a]) * inv);
                 let (tn, tf, f) = if t0 < t1 {
                     (t0, t1, 2 * a)
