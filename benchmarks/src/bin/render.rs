@@ -279,6 +279,11 @@ fn render(args: &Args, out: &Path) -> Result<RenderSummary, String> {
 
 #[derive(Debug, Serialize)]
 struct ScoreSummary {
+    /// Frame-to-frame steps scored: the tracked pixel in frame k against the exact
+    /// projection of the point behind the same track's pixel in frame k − 1.
+    step_points: usize,
+    step_median_px: f64,
+    step_p90_px: f64,
     points: usize,
     tracks: usize,
     median_px: f64,
@@ -331,8 +336,18 @@ fn score(dir: &Path, tracks: &Path) -> Result<ScoreSummary, String> {
     let s = setup(&c)?;
     let rows = read_tracks(tracks)?;
     let mut first: HashMap<u64, (usize, Vector2<f64>)> = HashMap::new();
+    let mut last: HashMap<u64, (usize, Vector2<f64>)> = HashMap::new();
     let mut errors = Vec::new();
+    let mut steps = Vec::new();
     for (frame, id, uv) in rows {
+        if let Some((fp, uvp)) = last.insert(id, (frame, uv)) {
+            if fp + 1 == frame && frame < s.t_wc.len() {
+                if let Some(t) = exact_track(&s.scene, &s.camera, &s.t_wc[fp], &uvp, &s.t_wc[frame])
+                {
+                    steps.push((uv - t).norm());
+                }
+            }
+        }
         let (f0, uv0) = *first.entry(id).or_insert((frame, uv));
         if f0 == frame || frame >= s.t_wc.len() {
             continue;
@@ -346,7 +361,12 @@ fn score(dir: &Path, tracks: &Path) -> Result<ScoreSummary, String> {
     if n == 0 {
         return Err("no scorable track points".into());
     }
+    steps.sort_by(f64::total_cmp);
+    let ns = steps.len().max(1);
     Ok(ScoreSummary {
+        step_points: steps.len(),
+        step_median_px: steps.get(steps.len() / 2).copied().unwrap_or(f64::NAN),
+        step_p90_px: steps.get((ns * 9) / 10).copied().unwrap_or(f64::NAN),
         points: n,
         tracks: first.len(),
         median_px: errors[n / 2],

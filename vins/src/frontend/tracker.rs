@@ -3,14 +3,14 @@
 
 use std::collections::HashMap;
 
-use nalgebra::{Vector2, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::corners::{good_features_to_track, CornerOptions};
 use super::klt::{track_klt, KltOptions, KltWorkspace};
 use crate::camera::{Camera, CameraModel};
 use crate::dataset::{CameraFrame, FeatureObservation};
-use crate::geometry::ransac::{ransac, RansacOptions};
+use crate::geometry::ransac::{ransac, RansacModel, RansacOptions};
 use crate::geometry::FundamentalEstimator;
 use crate::image::{clahe, ClaheOptions, GrayImage, ImagePyramid, RgbImage};
 
@@ -73,6 +73,37 @@ pub struct TrackStats {
     pub lost_mask: usize,
     /// New corners detected.
     pub new: usize,
+}
+
+/// The 8-point fundamental-matrix estimator scored as OpenCV's `findFundamentalMat` RANSAC:
+/// the larger of the two point-to-epipolar-line distances (px), stricter than Sampson.
+struct EpipolarMaxEstimator;
+
+impl RansacModel for EpipolarMaxEstimator {
+    type Model = Matrix3<f64>;
+    type Datum = (Vector2<f64>, Vector2<f64>);
+
+    fn sample_size(&self) -> usize {
+        8
+    }
+
+    fn fit(&self, sample: &[Self::Datum]) -> Vec<Self::Model> {
+        FundamentalEstimator.fit(sample)
+    }
+
+    fn residual(&self, f: &Self::Model, d: &Self::Datum) -> f64 {
+        let (x1, x2) = (d.0.push(1.0), d.1.push(1.0));
+        let l2 = f * x1;
+        let l1 = f.transpose() * x2;
+        let e = x2.dot(&l2);
+        let d2 = e * e / (l2.x * l2.x + l2.y * l2.y).max(1e-300);
+        let d1 = e * e / (l1.x * l1.x + l1.y * l1.y).max(1e-300);
+        d1.max(d2).sqrt()
+    }
+
+    fn refit(&self, inliers: &[Self::Datum], model: &Self::Model) -> Option<Self::Model> {
+        FundamentalEstimator.refit(inliers, model)
+    }
 }
 
 struct Previous {
@@ -303,7 +334,7 @@ impl FeatureTracker {
             max_iterations: 1000,
             ..RansacOptions::default()
         };
-        let Ok(result) = ransac(&FundamentalEstimator, &data, &options) else {
+        let Ok(result) = ransac(&EpipolarMaxEstimator, &data, &options) else {
             return;
         };
         let mut keep = vec![false; self.points.len()];
