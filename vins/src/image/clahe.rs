@@ -74,8 +74,8 @@ pub fn clahe(img: &GrayImage, options: &ClaheOptions) -> GrayImage {
                 for c in hist.iter_mut() {
                     *c += batch;
                 }
-                if residual != 0 {
-                    let step = (256 / residual).max(1);
+                if let Some(step) = 256usize.checked_div(residual) {
+                    let step = step.max(1);
                     let mut k = 0;
                     let mut left = residual;
                     while k < 256 && left > 0 {

@@ -170,11 +170,7 @@ impl Scene {
             lo.y - margin,
             (lo.z - margin).min(lo.z - 1.0),
         ];
-        let room_max = [
-            hi.x + margin,
-            hi.y + margin,
-            hi.z + margin.min(2.0).max(1.0),
-        ];
+        let room_max = [hi.x + margin, hi.y + margin, hi.z + margin.clamp(1.0, 2.0)];
         let textures: Vec<Texture> = images.iter().map(Texture::from_gray).collect();
         let nt = textures.len().max(1);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
