@@ -1,0 +1,301 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use super::*;
+use crate::camera::{Camera, PinholeRadtan};
+use crate::image::{warp_affine, GrayImage};
+
+/// A smooth random texture (sum of blurred blobs) for tests that need no data.
+pub(crate) fn blob_texture(w: usize, h: usize, seed: u64) -> GrayImage {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut f = vec![90.0f32; w * h];
+    for _ in 0..(w * h / 150) {
+        let (cx, cy) = (
+            rng.random_range(0.0..w as f32),
+            rng.random_range(0.0..h as f32),
+        );
+        let r: f32 = rng.random_range(2.0..7.0);
+        let a: f32 = rng.random_range(-70.0..70.0);
+        let ri = (3.0 * r) as isize;
+        for dy in -ri..=ri {
+            for dx in -ri..=ri {
+                let (x, y) = (cx as isize + dx, cy as isize + dy);
+                if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                    continue;
+                }
+                let d2 = (x as f32 - cx).powi(2) + (y as f32 - cy).powi(2);
+                f[y as usize * w + x as usize] += a * (-d2 / (2.0 * r * r)).exp();
+            }
+        }
+    }
+    let data = f
+        .iter()
+        .map(|v| v.round().clamp(0.0, 255.0) as u8)
+        .collect();
+    GrayImage::from_raw(w, h, data).unwrap()
+}
+
+pub(crate) fn euroc_camera() -> Camera {
+    Camera::PinholeRadtan(
+        PinholeRadtan::new(
+            458.654,
+            457.296,
+            367.215,
+            248.375,
+            [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0],
+            (752, 480),
+        )
+        .unwrap(),
+    )
+}
+
+/// Tracks the corners of `img` into its warps; returns (median error, tracked fraction) per
+/// warp over the corners whose warped window stays inside the image.
+fn warp_errors(img: &GrayImage, warps: &[([[f64; 2]; 2], [f64; 2])]) -> Vec<(f64, f64)> {
+    let opts = KltOptions::default();
+    let corners = good_features_to_track(
+        img,
+        &CornerOptions {
+            max_corners: 150,
+            min_distance: 20.0,
+            ..CornerOptions::default()
+        },
+        None,
+    );
+    assert!(corners.len() > 80, "{} corners", corners.len());
+    let pts: Vec<[f32; 2]> = corners.iter().map(|c| [c.x, c.y]).collect();
+    let prev = klt_pyramid(img, &opts);
+    let mut ws = KltWorkspace::default();
+    let (w, h) = (img.width() as f64, img.height() as f64);
+    warps
+        .iter()
+        .map(|&(a, t)| {
+            let warped = warp_affine(img, a, t).unwrap();
+            let next = klt_pyramid(&warped, &opts);
+            let res = track_klt(&prev, &next, &pts, None, &opts, &mut ws);
+            let mut errs = Vec::new();
+            let mut good = 0usize;
+            for (p, r) in pts.iter().zip(&res) {
+                let (x, y) = (p[0] as f64, p[1] as f64);
+                let ex = a[0][0] * x + a[0][1] * y + t[0];
+                let ey = a[1][0] * x + a[1][1] * y + t[1];
+                let m = 12.0;
+                // Good corners: their window is inside both images.
+                if ex < m || ey < m || ex > w - m || ey > h - m {
+                    continue;
+                }
+                if x < m || y < m || x > w - m || y > h - m {
+                    continue;
+                }
+                good += 1;
+                if r.status {
+                    errs.push((r.point[0] as f64 - ex).hypot(r.point[1] as f64 - ey));
+                }
+            }
+            errs.sort_by(f64::total_cmp);
+            let median = errs.get(errs.len() / 2).copied().unwrap_or(f64::INFINITY);
+            // Count as tracked only points within 0.5 px of the truth.
+            let tracked = errs.iter().filter(|&&e| e < 0.5).count() as f64 / good.max(1) as f64;
+            (median, tracked)
+        })
+        .collect()
+}
+
+fn rotation_about(c: [f64; 2], angle: f64, scale: f64) -> ([[f64; 2]; 2], [f64; 2]) {
+    let (s, co) = angle.sin_cos();
+    let a = [[scale * co, -scale * s], [scale * s, scale * co]];
+    let t = [
+        c[0] - a[0][0] * c[0] - a[0][1] * c[1],
+        c[1] - a[1][0] * c[0] - a[1][1] * c[1],
+    ];
+    (a, t)
+}
+
+/// Shifts (sub-pixel to 29 px) and small rotations / scale / affine changes: the deformations
+/// that a translational LK window follows to ≤ 0.05 px (OpenCV gives the same errors).
+fn small_warps(w: f64, h: f64) -> Vec<([[f64; 2]; 2], [f64; 2])> {
+    let id = [[1.0, 0.0], [0.0, 1.0]];
+    let c = [w / 2.0, h / 2.0];
+    vec![
+        (id, [0.37, -0.61]),
+        (id, [3.3, 2.7]),
+        (id, [12.4, -7.8]),
+        (id, [-25.3, 14.6]),
+        rotation_about(c, 0.5f64.to_radians(), 1.0),
+        rotation_about(c, -0.3f64.to_radians(), 1.005),
+        ([[1.003, 0.002], [-0.002, 0.997]], [2.6, -1.4]),
+    ]
+}
+
+/// Larger in-window deformations (2° rotation, 2 % scale, 1–1.5 % affine): translational LK
+/// is biased there (OpenCV 5.1 on the same warps: median 0.134, 0.085, 0.056 px).
+fn large_warps(w: f64, h: f64) -> Vec<([[f64; 2]; 2], [f64; 2])> {
+    let c = [w / 2.0, h / 2.0];
+    vec![
+        rotation_about(c, 2f64.to_radians(), 1.0),
+        rotation_about(c, -1f64.to_radians(), 1.02),
+        ([[1.01, 0.015], [-0.01, 0.99]], [4.2, -3.1]),
+    ]
+}
+
+#[test]
+fn klt_on_synthetic_warps_of_a_texture() {
+    let img = blob_texture(320, 240, 3);
+    let warps = &small_warps(320.0, 240.0)[..3];
+    for (k, (median, tracked)) in warp_errors(&img, warps).into_iter().enumerate() {
+        assert!(median <= 0.05, "warp {k}: median {median}");
+        assert!(tracked >= 0.95, "warp {k}: tracked {tracked}");
+    }
+}
+
+#[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
+fn klt_on_synthetic_warps_of_a_real_euroc_frame() {
+    let path = factorgraph::testing::shared_data(
+        "vio/euroc_V1_01_easy_micro/mav0/cam0/data/1403715273262142976.png",
+    );
+    let img = GrayImage::load(path).unwrap();
+    for (k, (median, tracked)) in warp_errors(&img, &small_warps(752.0, 480.0))
+        .into_iter()
+        .enumerate()
+    {
+        eprintln!("small warp {k}: median {median:.4} px, tracked {tracked:.3}");
+        assert!(median <= 0.05, "warp {k}: median {median}");
+        assert!(tracked >= 0.95, "warp {k}: tracked {tracked}");
+    }
+    for (k, (median, tracked)) in warp_errors(&img, &large_warps(752.0, 480.0))
+        .into_iter()
+        .enumerate()
+    {
+        eprintln!("large warp {k}: median {median:.4} px, tracked {tracked:.3}");
+        assert!(median <= 0.15, "warp {k}: median {median}");
+        assert!(tracked >= 0.95, "warp {k}: tracked {tracked}");
+    }
+}
+
+#[test]
+fn tracker_keeps_ids_and_spreads_features() {
+    let img = blob_texture(376, 240, 5);
+    let camera = Camera::PinholeRadtan(
+        PinholeRadtan::new(230.0, 230.0, 188.0, 120.0, [0.0; 5], (376, 240)).unwrap(),
+    );
+    let mut tracker = FeatureTracker::new(
+        camera,
+        TrackerOptions {
+            max_features: 60,
+            min_distance: 15.0,
+            ..TrackerOptions::default()
+        },
+    );
+    let f0 = tracker.track(0.0, &img);
+    assert!(f0.observations.len() >= 50, "{}", f0.observations.len());
+    assert!(f0
+        .observations
+        .iter()
+        .all(|o| o.velocity == nalgebra::Vector2::zeros()));
+    let shifted = warp_affine(&img, [[1.0, 0.0], [0.0, 1.0]], [2.0, 1.0]).unwrap();
+    let f1 = tracker.track(0.05, &shifted);
+    let common: Vec<_> = f1
+        .observations
+        .iter()
+        .filter_map(|o| {
+            f0.observations
+                .iter()
+                .find(|p| p.feature_id == o.feature_id)
+                .map(|p| (p, o))
+        })
+        .collect();
+    assert!(common.len() as f64 >= 0.9 * f0.observations.len() as f64);
+    let mut errs: Vec<f64> = common
+        .iter()
+        .map(|(p, o)| (o.uv - p.uv - nalgebra::Vector2::new(2.0, 1.0)).norm())
+        .collect();
+    errs.sort_by(f64::total_cmp);
+    assert!(errs[errs.len() / 2] < 0.01, "{errs:?}");
+    // A few weak corners of the smooth texture slide along an edge by ~1 px (parallel to the
+    // motion, so neither the forward-backward check nor the F test can see it).
+    assert!(errs[errs.len() * 8 / 10] < 0.05, "{errs:?}");
+    for (p, o) in &common {
+        // Velocity of the normalised point: 2 px/0.05 s at f = 230.
+        let v = (o.uv.x - p.uv.x) / 230.0 / 0.05;
+        assert!((o.velocity.x - v).abs() < 1e-6);
+    }
+    assert!(f1
+        .observations
+        .windows(2)
+        .all(|w| w[0].feature_id < w[1].feature_id));
+    assert!(tracker.debug_image().is_some());
+}
+
+#[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
+fn static_euroc_tracks_do_not_drift() {
+    let dir = factorgraph::testing::shared_data("vio/euroc_V1_01_easy_micro/mav0/cam0/data");
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    files.sort();
+    let mut tracker = FeatureTracker::new(euroc_camera(), TrackerOptions::default());
+    // The "static" excerpt still moves by ~0.15° (≈ 1.2 px) over its 4.7 s (ground truth), so
+    // drift is measured after removing a per-frame affine image motion fitted to the tracks
+    // alive since the first image.
+    let mut first: std::collections::HashMap<u64, nalgebra::Vector2<f64>> = Default::default();
+    let mut residuals = Vec::new();
+    let mut total = 0usize;
+    for (k, f) in files.iter().enumerate() {
+        let img = GrayImage::load(f).unwrap();
+        let frame = tracker.track(k as f64 * 0.05, &img);
+        total += frame.observations.len();
+        if k == 0 {
+            first = frame
+                .observations
+                .iter()
+                .map(|o| (o.feature_id, o.uv))
+                .collect();
+            continue;
+        }
+        let pairs: Vec<_> = frame
+            .observations
+            .iter()
+            .filter_map(|o| first.get(&o.feature_id).map(|p0| (*p0, o.uv)))
+            .collect();
+        if pairs.len() < 10 {
+            continue;
+        }
+        let x = nalgebra::DMatrix::from_fn(pairs.len(), 3, |i, j| match j {
+            0 => pairs[i].0.x,
+            1 => pairs[i].0.y,
+            _ => 1.0,
+        });
+        let y = nalgebra::DMatrix::from_fn(pairs.len(), 2, |i, j| pairs[i].1[j]);
+        let m = (x.transpose() * &x)
+            .lu()
+            .solve(&(x.transpose() * &y))
+            .unwrap();
+        let r = &x * m - y;
+        for i in 0..pairs.len() {
+            residuals.push((r[(i, 0)].powi(2) + r[(i, 1)].powi(2)).sqrt());
+        }
+    }
+    residuals.sort_by(f64::total_cmp);
+    let q = |p: f64| residuals[((residuals.len() - 1) as f64 * p) as usize];
+    let survivors = tracker
+        .tracks()
+        .filter(|t| t.2 as usize == files.len())
+        .count();
+    eprintln!(
+        "{} frames, {:.1} features/frame, {survivors} full-length tracks; drift after the \
+         affine motion: median {:.4} px, p95 {:.4} px, max {:.4} px",
+        files.len(),
+        total as f64 / files.len() as f64,
+        q(0.5),
+        q(0.95),
+        q(1.0)
+    );
+    // OpenCV 5.1 on the same frames and measure: 74 full-length tracks, median 0.044,
+    // p95 0.15, max 2.0 px.
+    assert!(survivors >= 60, "{survivors}");
+    assert!(q(0.5) <= 0.1, "median drift {}", q(0.5));
+}
