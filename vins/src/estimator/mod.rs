@@ -16,3 +16,25 @@
 mod config;
 
 pub use config::{EstimatorConfig, ExtrinsicMode, VisualLoss};
+
+mod alignment;
+mod extrinsic_rotation;
+mod initial_sfm;
+mod initialization_error;
+mod initializer;
+mod static_init;
+
+pub use alignment::{
+    align_visual_inertial, solve_gyroscope_bias, tangent_basis, AlignmentOptions,
+    VisualInertialAlignment,
+};
+pub use extrinsic_rotation::{
+    relative_rotation, ExtrinsicRotationEstimator, ExtrinsicRotationOptions,
+};
+pub use initial_sfm::{solve_sfm, SfmOptions, SfmReprojectionCost, SfmSolution};
+pub use initialization_error::InitializationError;
+pub use initializer::{initialize_window, window_from_alignment, world_from_gravity, InitialWindow};
+pub use static_init::{
+    gyro_excitation, imu_excitation, static_initialization, static_initialization_with,
+    StaticInitialization, StaticOptions,
+};

@@ -1,0 +1,276 @@
+//! The motion initialiser: vision-only SfM ([`solve_sfm`]) + visual-inertial alignment
+//! ([`align_visual_inertial`]) → an initial window of metric states in a world frame with
+//! gravity on `−z` (VINS-Mono's `Estimator::initialStructure` + `visualInitialAlign`).
+//!
+//! # World frame
+//!
+//! `R_{w c0}` is the rotation that takes the refined gravity `g_c0` to `[0, 0, −g]`, followed by
+//! the yaw rotation that makes the **yaw of body frame 0 zero**: VINS-Mono's
+//! `R0 = ypr2R(−yaw(R0 R_{c0 b0}), 0, 0) · g2R(g)` (VINS-Mono's `g` points up, ours down; the
+//! resulting frame is the same). The yaw is unobservable; any other choice differs by a
+//! rotation about `z`. Positions are relative to body 0 (VINS-Mono subtracts
+//! `s p̄_{c0 c0} − R_{c0 b0} p_bc`, so `p_{w b0} = 0`):
+//!
+//! ```text
+//! p_{c0 bk} = s p̄_{c0 ck} − R_{c0 bk} p_bc,      R_{c0 bk} = R_{c0 ck} R_bcᵀ
+//! p_{w bk}  = R_{w c0} (p_{c0 bk} − p_{c0 b0}),   q_{w bk} = q_{w c0} q_{c0 bk}
+//! v_{w bk}  = R_{w c0} v_{c0 bk},                 X_w = R_{w c0} (s X̄_c0 − p_{c0 b0})
+//! ```
+//!
+//! The gyroscope bias of every state is the estimated one; the accelerometer bias is the
+//! preintegrations' linearisation value (zero unless set), ignored during initialisation as in
+//! VINS-Mono.
+
+use std::collections::HashMap;
+
+use factorgraph::lie::rpy_from_quaternion;
+use factors::imu::{ImuPreintegration, ImuState};
+use nalgebra::{UnitQuaternion, Vector3};
+
+use crate::dataset::CameraFrame;
+
+use super::{
+    align_visual_inertial, solve_sfm, AlignmentOptions, EstimatorConfig, InitializationError,
+    SfmOptions, SfmSolution, VisualInertialAlignment,
+};
+
+/// The initialised window (frames in the module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct InitialWindow {
+    /// One state per frame (world, gravity on `−z`, yaw of frame 0 zero, `p_{w b0} = 0`).
+    pub states: Vec<ImuState>,
+    /// Triangulated landmarks in the world frame, by feature id.
+    pub landmarks_w: HashMap<u64, Vector3<f64>>,
+    /// Metric scale of the SfM.
+    pub scale: f64,
+    /// Refined gravity in the SfM reference camera frame `c0`.
+    pub gravity_c0: Vector3<f64>,
+    /// The rotation `q_{w c0}` from the SfM frame to the world.
+    pub q_w_c0: UnitQuaternion<f64>,
+    /// The SfM reference frame index.
+    pub reference: usize,
+    /// RMS reprojection error (px) of the SfM.
+    pub sfm_reprojection_rms_px: f64,
+}
+
+/// `q_{w c0}`: takes `gravity_c0` to `−z` and zeroes the yaw of `q_{w c0} q_{c0 b0}` (see the
+/// module docs).
+pub fn world_from_gravity(
+    gravity_c0: &Vector3<f64>,
+    q_c0_b0: &UnitQuaternion<f64>,
+) -> UnitQuaternion<f64> {
+    let down = -Vector3::z();
+    let tilt = UnitQuaternion::rotation_between(gravity_c0, &down).unwrap_or_else(|| {
+        // g_c0 antiparallel to −z: half a turn about x.
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    });
+    let (_, _, yaw) = rpy_from_quaternion(&(tilt * q_c0_b0));
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -yaw) * tilt
+}
+
+/// Expresses an SfM solution and its alignment in the world frame (see the module docs).
+pub fn window_from_alignment(
+    sfm: &SfmSolution,
+    alignment: &VisualInertialAlignment,
+    preintegrations: &[ImuPreintegration],
+    config: &EstimatorConfig,
+) -> InitialWindow {
+    let q_bc = config.t_bc.rotation;
+    let p_bc = config.t_bc.translation;
+    let s = alignment.scale;
+    let q_c0_b: Vec<UnitQuaternion<f64>> = sfm
+        .poses_c0_ck
+        .iter()
+        .map(|p| p.rotation * q_bc.inverse())
+        .collect();
+    let p_c0_b: Vec<Vector3<f64>> = sfm
+        .poses_c0_ck
+        .iter()
+        .zip(&q_c0_b)
+        .map(|(p, q)| s * p.translation - q * p_bc)
+        .collect();
+    let q_w_c0 = world_from_gravity(&alignment.gravity_c0, &q_c0_b[0]);
+    let origin = p_c0_b[0];
+    let bias_accel = preintegrations
+        .first()
+        .map_or(Vector3::zeros(), |p| p.linearization_bias().accel);
+    let states = (0..sfm.poses_c0_ck.len())
+        .map(|k| ImuState {
+            p_wb: q_w_c0 * (p_c0_b[k] - origin),
+            q_wb: q_w_c0 * q_c0_b[k],
+            v_wb: q_w_c0 * alignment.velocities_c0[k],
+            bias_accel,
+            bias_gyro: alignment.bias_gyro,
+        })
+        .collect();
+    let landmarks_w = sfm
+        .points_c0
+        .iter()
+        .map(|(id, x)| (*id, q_w_c0 * (s * x - origin)))
+        .collect();
+    InitialWindow {
+        states,
+        landmarks_w,
+        scale: s,
+        gravity_c0: alignment.gravity_c0,
+        q_w_c0,
+        reference: sfm.reference,
+        sfm_reprojection_rms_px: sfm.reprojection_rms_px,
+    }
+}
+
+/// Initialises a window from motion: SfM of `frames` (oldest first), alignment with
+/// `preintegrations[k]` (frame `k` → `k+1`, re-propagated in place with the estimated gyroscope
+/// bias), world frame with gravity on `−z` and the yaw of frame 0 zero.
+///
+/// Options come from `config` ([`SfmOptions::from`], [`AlignmentOptions::from`]); the extrinsic
+/// `config.t_bc` is used as given. Errors: those of [`solve_sfm`] and [`align_visual_inertial`].
+pub fn initialize_window(
+    frames: &[CameraFrame],
+    preintegrations: &mut [ImuPreintegration],
+    config: &EstimatorConfig,
+) -> Result<InitialWindow, InitializationError> {
+    if preintegrations.len() + 1 != frames.len() {
+        return Err(InitializationError::InvalidInput(format!(
+            "{} frames need {} preintegrations, got {}",
+            frames.len(),
+            frames.len().saturating_sub(1),
+            preintegrations.len()
+        )));
+    }
+    let sfm = solve_sfm(frames, &SfmOptions::from(config))?;
+    let alignment = align_visual_inertial(
+        &sfm.poses_c0_ck,
+        preintegrations,
+        &config.t_bc,
+        config.g_norm,
+        &AlignmentOptions::from(config),
+    )?;
+    Ok(window_from_alignment(
+        &sfm,
+        &alignment,
+        preintegrations,
+        config,
+    ))
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use crate::estimator::alignment::tests::preintegrations_for;
+    use crate::sim::{simulate, SimConfig};
+
+    /// 4-DOF (yaw + translation) least-squares alignment of `est` onto `truth` positions.
+    fn align_4dof(est: &[Vector3<f64>], truth: &[Vector3<f64>]) -> (UnitQuaternion<f64>, Vector3<f64>) {
+        let n = est.len() as f64;
+        let ce: Vector3<f64> = est.iter().sum::<Vector3<f64>>() / n;
+        let ct: Vector3<f64> = truth.iter().sum::<Vector3<f64>>() / n;
+        let (mut sc, mut ss) = (0.0, 0.0);
+        for (e, t) in est.iter().zip(truth) {
+            let (e, t) = (e - ce, t - ct);
+            sc += e.x * t.x + e.y * t.y;
+            ss += e.x * t.y - e.y * t.x;
+        }
+        let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), ss.atan2(sc));
+        (yaw, ct - yaw * ce)
+    }
+
+    #[test]
+    fn world_frame_puts_gravity_on_minus_z_and_zeroes_the_yaw_of_body_0() {
+        let g = Vector3::new(1.0, -3.0, 9.2).normalize() * 9.81;
+        let q_c0_b0 = UnitQuaternion::from_scaled_axis(Vector3::new(0.4, 1.1, -0.7));
+        let q = world_from_gravity(&g, &q_c0_b0);
+        assert!((q * g - Vector3::new(0.0, 0.0, -9.81)).norm() < 1e-9);
+        let (_, _, yaw) = rpy_from_quaternion(&(q * q_c0_b0));
+        assert!(yaw.abs() < 1e-12);
+    }
+
+    #[test]
+    fn initialize_window_matches_the_truth_after_a_4dof_alignment() {
+        let sim = SimConfig {
+            duration: 3.0,
+            ..SimConfig::default()
+        };
+        let data = simulate(&sim);
+        let indices: Vec<usize> = (0..11).map(|k| 2 * k).collect();
+        let frames: Vec<CameraFrame> = indices
+            .iter()
+            .map(|&f| data.sequence.frames[f].clone())
+            .collect();
+        let mut pre = preintegrations_for(&data, &sim, &indices);
+        let config = EstimatorConfig {
+            t_bc: sim.t_bc,
+            g_norm: sim.gravity.norm(),
+            focal_length: sim.camera.focal_length(),
+            pixel_sigma: sim.pixel_sigma,
+            ..EstimatorConfig::default()
+        };
+        let init = initialize_window(&frames, &mut pre, &config).unwrap();
+        let truth: Vec<ImuState> = indices
+            .iter()
+            .map(|&f| data.ground_truth_at(data.sequence.frames[f].t).unwrap().state)
+            .collect();
+        let est_p: Vec<Vector3<f64>> = init.states.iter().map(|s| s.p_wb).collect();
+        let tru_p: Vec<Vector3<f64>> = truth.iter().map(|s| s.p_wb).collect();
+        let (yaw, t) = align_4dof(&est_p, &tru_p);
+        let (mut pos, mut rot, mut vel): (f64, f64, f64) = (0.0, 0.0, 0.0);
+        for (e, tr) in init.states.iter().zip(&truth) {
+            pos = pos.max((yaw * e.p_wb + t - tr.p_wb).norm());
+            rot = rot.max((yaw * e.q_wb).angle_to(&tr.q_wb).to_degrees());
+            vel = vel.max((yaw * e.v_wb - tr.v_wb).norm());
+        }
+        let lm_err: Vec<f64> = init
+            .landmarks_w
+            .iter()
+            .map(|(id, x)| (yaw * x + t - data.landmarks[*id as usize]).norm())
+            .collect();
+        let mut lm_sorted = lm_err.clone();
+        lm_sorted.sort_by(f64::total_cmp);
+        let lm_median = lm_sorted[lm_sorted.len() / 2];
+        let bg_err = (init.states[0].bias_gyro - truth[0].bias_gyro).norm();
+        println!(
+            "initialize_window: scale {:.4}, max position error {pos:.4} m, rotation {rot:.4} deg, \
+             velocity {vel:.4} m/s, b_g error {bg_err:.2e}, {} landmarks (median error {lm_median:.4} m)",
+            init.scale,
+            init.landmarks_w.len()
+        );
+        assert!(init.states[0].p_wb.norm() < 1e-12);
+        assert!(pos < 0.05, "position {pos}");
+        assert!(rot < 0.5, "rotation {rot}");
+        assert!(vel < 0.1, "velocity {vel}");
+        assert!(bg_err < 1e-3, "b_g {bg_err}");
+        assert!(lm_median < 0.1, "landmarks {lm_median}");
+    }
+}
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod scratch {
+    use super::*;
+    use crate::estimator::alignment::tests::preintegrations_for;
+    use crate::sim::{simulate, SimConfig};
+    #[test]
+    fn scratch_init() {
+        for (stride, ba, zero_ba) in [(2usize, false, true), (2, false, false), (4, false, true), (4, true, false)] {
+            let mut sim = SimConfig { duration: 3.0, ..SimConfig::default() };
+            if zero_ba { sim.initial_bias_accel = Vector3::zeros(); }
+            let data = simulate(&sim);
+            let indices: Vec<usize> = (0..11).map(|k| stride * k).collect();
+            let frames: Vec<CameraFrame> = indices.iter().map(|&f| data.sequence.frames[f].clone()).collect();
+            let mut pre = preintegrations_for(&data, &sim, &indices);
+            let sfm = solve_sfm(&frames, &SfmOptions::default()).unwrap();
+            let truth: Vec<ImuState> = indices.iter().map(|&f| data.ground_truth_at(data.sequence.frames[f].t).unwrap().state).collect();
+            let t_wc: Vec<factorgraph::lie::Se3> = truth.iter().map(|s| factorgraph::lie::Se3::new(s.q_wb, s.p_wb) * sim.t_bc).collect();
+            let l = sfm.reference;
+            let true_scale = (t_wc[l].inverse() * t_wc[10]).translation.norm() / sfm.poses_c0_ck[10].translation.norm();
+            let r = align_visual_inertial(&sfm.poses_c0_ck, &mut pre, &sim.t_bc, sim.gravity.norm(), &AlignmentOptions { estimate_accel_bias: ba, ..Default::default() });
+            match r {
+                Ok(r) => {
+                    let g_true_c0 = t_wc[l].rotation.inverse() * sim.gravity;
+                    eprintln!("stride {stride} ba {ba} zero_ba {zero_ba}: l {l} scale {:.4} true {:.4} g err {:.3} deg |g|lin {:.3} bg err {:.2e}", r.scale, true_scale, r.gravity_c0.angle(&g_true_c0).to_degrees(), r.gravity_norm_linear, (r.bias_gyro - truth[0].bias_gyro).norm());
+                }
+                Err(e) => eprintln!("stride {stride}: {e}"),
+            }
+        }
+    }
+}
