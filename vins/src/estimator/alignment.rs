@@ -339,7 +339,7 @@ pub fn align_visual_inertial(
             preintegrations.len()
         )));
     }
-    if !(g_norm > 0.0 && g_norm.is_finite()) || !poses_c0_ck.iter().all(Se3::is_finite) {
+    if !(g_norm > 0.0 && g_norm.is_finite() && poses_c0_ck.iter().all(Se3::is_finite)) {
         return Err(InitializationError::InvalidInput(
             "non-finite pose or non-positive gravity norm".into(),
         ));
@@ -453,7 +453,12 @@ pub(crate) mod tests {
             .collect()
     }
 
-    pub(crate) fn window(data: &SimData, config: &SimConfig, indices: &[usize], scale: f64) -> Window {
+    pub(crate) fn window(
+        data: &SimData,
+        config: &SimConfig,
+        indices: &[usize],
+        scale: f64,
+    ) -> Window {
         let seq = &data.sequence;
         let truth: Vec<ImuState> = indices
             .iter()
@@ -588,7 +593,10 @@ pub(crate) mod tests {
             100.0 * s_ignored,
             100.0 * s_err
         );
-        assert!(g_err_deg < 0.5 && g_err_deg < g_ignored, "gravity {g_err_deg} deg");
+        assert!(
+            g_err_deg < 0.5 && g_err_deg < g_ignored,
+            "gravity {g_err_deg} deg"
+        );
         assert!(s_err < 0.02 && s_err < s_ignored, "scale {s_err}");
         assert!(v_err < 0.05, "velocity {v_err}");
         assert!(ba_err < 0.03, "accel bias {ba_err}");
@@ -612,24 +620,5 @@ pub(crate) mod tests {
         )
         .unwrap_err();
         assert!(matches!(err, InitializationError::InvalidInput(_)), "{err}");
-    }
-}
-#[cfg(test)]
-#[allow(clippy::unwrap_used)]
-mod scratch {
-    use super::tests::*;
-    use super::*;
-    use crate::sim::{simulate, SimConfig};
-    #[test]
-    fn scratch_align() {
-        for stride in [2usize, 3, 4] { for ba in [false, true] {
-            let config = SimConfig { duration: 6.0, ..SimConfig::default() };
-            let data = simulate(&config);
-            let indices: Vec<usize> = (0..11).map(|k| stride * k).collect();
-            let mut w = window(&data, &config, &indices, 3.7);
-            let r = align_visual_inertial(&w.poses_c0_ck, &mut w.preintegrations, &config.t_bc, config.gravity.norm(), &AlignmentOptions { estimate_accel_bias: ba, ..Default::default() }).unwrap();
-            let g_true_c0 = w.t_w_c0.rotation.inverse() * config.gravity;
-            eprintln!("stride {stride} ba {ba}: g err {:.4} deg scale {:.4} |g|lin {:.4} ba {:?}", r.gravity_c0.angle(&g_true_c0).to_degrees(), r.scale, r.gravity_norm_linear, r.bias_accel.as_slice());
-        }}
     }
 }

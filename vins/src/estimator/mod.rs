@@ -33,7 +33,9 @@ pub use extrinsic_rotation::{
 };
 pub use initial_sfm::{solve_sfm, SfmOptions, SfmReprojectionCost, SfmSolution};
 pub use initialization_error::InitializationError;
-pub use initializer::{initialize_window, window_from_alignment, world_from_gravity, InitialWindow};
+pub use initializer::{
+    initialize_window, window_from_alignment, world_from_gravity, InitialWindow,
+};
 pub use static_init::{
     gyro_excitation, imu_excitation, static_initialization, static_initialization_with,
     StaticInitialization, StaticOptions,

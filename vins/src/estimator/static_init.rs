@@ -89,7 +89,10 @@ pub const EXCITATION_BLOCK: f64 = 0.05;
 
 /// The means of `value(sample)` over consecutive blocks of [`EXCITATION_BLOCK`] seconds (a span
 /// shorter than one block gives one block).
-fn block_means(samples: &[ImuSample], value: impl Fn(&ImuSample) -> Vector3<f64>) -> Vec<Vector3<f64>> {
+fn block_means(
+    samples: &[ImuSample],
+    value: impl Fn(&ImuSample) -> Vector3<f64>,
+) -> Vec<Vector3<f64>> {
     let Some(first) = samples.first() else {
         return Vec::new();
     };
@@ -219,7 +222,10 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let noise = ImuNoise::euroc();
         let dt = 0.005;
-        let (sa, sg) = (noise.discrete_accel_sigma(dt), noise.discrete_gyro_sigma(dt));
+        let (sa, sg) = (
+            noise.discrete_accel_sigma(dt),
+            noise.discrete_gyro_sigma(dt),
+        );
         let g_w = Vector3::new(0.0, 0.0, -9.81);
         (0..n)
             .map(|k| ImuSample {
@@ -260,7 +266,10 @@ mod tests {
             ..SimConfig::default()
         });
         let err = static_initialization(&data.sequence.imu, 9.81).unwrap_err();
-        assert!(matches!(err, InitializationError::NotStatic { .. }), "{err}");
+        assert!(
+            matches!(err, InitializationError::NotStatic { .. }),
+            "{err}"
+        );
         assert!(err.to_string().contains("wait for a static period"));
         assert!(imu_excitation(&data.sequence.imu) > 0.25);
         assert!(static_initialization(&data.sequence.imu[..3], 9.81).is_err());
@@ -286,7 +295,9 @@ mod tests {
         // Tilt error: the angle between the estimated and the true "up" in the body frame
         // (independent of yaw), and the same with the GT accelerometer bias removed first.
         let up_true = gt.q_wb.inverse() * Vector3::z();
-        let tilt = (s.q_wb.inverse() * Vector3::z()).angle(&up_true).to_degrees();
+        let tilt = (s.q_wb.inverse() * Vector3::z())
+            .angle(&up_true)
+            .to_degrees();
         let mean_a = span.iter().map(|x| x.accel).sum::<Vector3<f64>>() / span.len() as f64;
         let tilt_ba = (mean_a - gt.bias_accel).angle(&up_true).to_degrees();
         println!(
