@@ -189,24 +189,25 @@ mod tests {
         assert!(yaw.abs() < 1e-12);
     }
 
-    #[test]
-    fn initialize_window_matches_the_truth_after_a_4dof_alignment() {
-        let sim = SimConfig {
-            duration: 3.0,
-            ..SimConfig::default()
-        };
-        let data = simulate(&sim);
-        let indices: Vec<usize> = (0..11).map(|k| 4 * k).collect();
+    /// Errors of `initialize_window` on a simulated window against the truth after a 4-DOF
+    /// alignment: (scale error, max position m, max rotation deg, max velocity m/s, b_g error,
+    /// median landmark error m, the window).
+    fn run_initialization(
+        sim: &SimConfig,
+        stride: usize,
+    ) -> (f64, f64, f64, f64, f64, f64, InitialWindow) {
+        let data = simulate(sim);
+        let indices: Vec<usize> = (0..11).map(|k| stride * k).collect();
         let frames: Vec<CameraFrame> = indices
             .iter()
             .map(|&f| data.sequence.frames[f].clone())
             .collect();
-        let mut pre = preintegrations_for(&data, &sim, &indices);
+        let mut pre = preintegrations_for(&data, sim, &indices);
         let config = EstimatorConfig {
             t_bc: sim.t_bc,
             g_norm: sim.gravity.norm(),
             focal_length: sim.camera.focal_length(),
-            pixel_sigma: sim.pixel_sigma,
+            pixel_sigma: sim.pixel_sigma.max(0.5),
             ..EstimatorConfig::default()
         };
         let init = initialize_window(&frames, &mut pre, &config).unwrap();
@@ -227,31 +228,69 @@ mod tests {
             rot = rot.max((yaw * e.q_wb).angle_to(&tr.q_wb).to_degrees());
             vel = vel.max((yaw * e.v_wb - tr.v_wb).norm());
         }
-        let lm_err: Vec<f64> = init
+        let mut lm_err: Vec<f64> = init
             .landmarks_w
             .iter()
             .map(|(id, x)| (yaw * x + t - data.landmarks[*id as usize]).norm())
             .collect();
-        let mut lm_sorted = lm_err.clone();
-        lm_sorted.sort_by(f64::total_cmp);
-        let lm_median = lm_sorted[lm_sorted.len() / 2];
+        lm_err.sort_by(f64::total_cmp);
+        let lm_median = lm_err[lm_err.len() / 2];
         let bg_err = (init.states[0].bias_gyro - truth[0].bias_gyro).norm();
+        let extent = (tru_p[10] - tru_p[0]).norm();
+        let scale_err = ((est_p[10] - est_p[0]).norm() / extent - 1.0).abs();
+        (scale_err, pos, rot, vel, bg_err, lm_median, init)
+    }
+
+    #[test]
+    fn initialize_window_is_exact_without_noise() {
+        // No IMU or pixel noise, no accelerometer bias (VINS-Mono ignores it), the simulator's
+        // gyro bias kept: checks every frame convention of the chain.
+        let sim = SimConfig {
+            duration: 3.0,
+            initial_bias_accel: Vector3::zeros(),
+            ..SimConfig::default()
+        }
+        .noise_free();
+        let (scale, pos, rot, vel, bg, lm, init) = run_initialization(&sim, 2);
         println!(
-            "initialize_window: scale {:.4}, max position error {pos:.4} m, rotation {rot:.4} deg, \
-             velocity {vel:.4} m/s, b_g error {bg_err:.2e}, {} landmarks (median error {lm_median:.4} m)",
+            "initialize_window (noise-free): scale error {:.2e}, position {pos:.2e} m, rotation \
+             {rot:.2e} deg, velocity {vel:.2e} m/s, b_g error {bg:.2e}, landmarks {lm:.2e} m",
+            scale
+        );
+        assert!(init.states[0].p_wb.norm() < 1e-12);
+        assert!(
+            scale < 1e-3 && pos < 2e-3 && rot < 0.01 && vel < 5e-3,
+            "{scale} {pos} {rot} {vel}"
+        );
+        assert!(bg < 1e-4 && lm < 5e-3, "{bg} {lm}");
+    }
+
+    #[test]
+    fn initialize_window_matches_the_truth_after_a_4dof_alignment() {
+        // A 2 s window (11 frames 0.2 s apart) with 1 px noise, EuRoC IMU noise and the
+        // simulator's accelerometer bias (0.11 m/s², ignored as in VINS-Mono): the alignment is
+        // limited by the SfM's noise-limited poses (~1 cm, ~0.2°) and the ignored bias (≈10 % of
+        // scale on exact poses); the result is a coarse initial guess for the window
+        // optimisation. The bounds guard against regressions, they are not targets.
+        let sim = SimConfig {
+            duration: 3.0,
+            ..SimConfig::default()
+        };
+        let (scale, pos, rot, vel, bg, lm, init) = run_initialization(&sim, 4);
+        println!(
+            "initialize_window (1 px, EuRoC IMU, b_a 0.11): scale {:.4} (error {:.1} %), max \
+             position error {pos:.4} m, rotation {rot:.4} deg, velocity {vel:.4} m/s, b_g error \
+             {bg:.2e}, {} landmarks (median error {lm:.4} m)",
             init.scale,
+            100.0 * scale,
             init.landmarks_w.len()
         );
-        // A 2 s window (11 frames 0.2 s apart) with 1 px noise and the simulator's accelerometer
-        // bias (0.11 m/s², ignored as in VINS-Mono): the alignment is limited by the SfM's
-        // noise-limited poses (~1 cm, ~0.2°) and the ignored bias (≈10 % of scale on exact poses),
-        // giving a coarse initial guess for the window optimisation (measured: scale −18 %,
-        // 0.35 m, 2.2°, 0.57 m/s). The bounds guard against regressions, not targets.
         assert!(init.states[0].p_wb.norm() < 1e-12);
+        assert!(scale < 0.25, "scale {scale}");
         assert!(pos < 0.5, "position {pos}");
         assert!(rot < 3.0, "rotation {rot}");
         assert!(vel < 0.8, "velocity {vel}");
-        assert!(bg_err < 3e-3, "b_g {bg_err}");
-        assert!(lm_median < 1.5, "landmarks {lm_median}");
+        assert!(bg < 3e-3, "b_g {bg}");
+        assert!(lm < 1.5, "landmarks {lm}");
     }
 }
