@@ -44,6 +44,18 @@
 //! (2 unknowns instead of 3); the same system with `w` is solved and
 //! `ĝ₀ ← normalise(g ĝ₀ + B w)`, `refine_iterations` times (VINS-Mono: 4). The velocities and the
 //! scale of the last solve are returned with the refined gravity.
+//!
+//! # Accuracy (measured on the simulator's figure-eight, see the tests)
+//!
+//! The scale is observed only through the accelerations, i.e. through second differences of the
+//! SfM positions over one interval (signal `½ a T²`). With exact poses: gravity 0.02°, scale 0.5 %
+//! (no accelerometer bias); the simulator's ignored 0.11 m/s² accelerometer bias costs about 1°
+//! of gravity and 10 % of scale over 1–2 s windows, recovered by
+//! [`AlignmentOptions::estimate_accel_bias`] (0.05°, 0.4 %). With SfM poses from 1 px tracks
+//! (~1 cm, ~0.2° errors) the intervals must be long: 11 frames 0.1 s apart give −47 % of scale,
+//! 0.2 s apart −14 % to −18 %; estimating the accelerometer bias then makes it worse. Re-weighting
+//! the velocity rows or a prior on the accelerometer bias did not help (tried). The window
+//! optimisation is expected to refine the result.
 
 use factorgraph::lie::log_so3;
 use factors::imu::{ImuBias, ImuPreintegration};

@@ -12,6 +12,12 @@
 //! ```
 //!
 //! [`EstimatorConfig`] holds every setting, with EuRoC defaults.
+//!
+//! The initialiser's parts are pure functions (inputs → result, no state): [`solve_sfm`]
+//! (vision-only SfM of the window), [`align_visual_inertial`] (gyroscope bias, velocities,
+//! gravity, scale), [`initialize_window`] (both, in a world frame with gravity on `−z`),
+//! [`ExtrinsicRotationEstimator`] / [`relative_rotation`] (online `q_bc`), [`imu_excitation`] /
+//! [`static_initialization`] (stationary start); they fail with an [`InitializationError`].
 
 mod config;
 
@@ -38,5 +44,5 @@ pub use initializer::{
 };
 pub use static_init::{
     gyro_excitation, imu_excitation, static_initialization, static_initialization_with,
-    StaticInitialization, StaticOptions,
+    StaticInitialization, StaticOptions, EXCITATION_BLOCK,
 };
