@@ -830,6 +830,85 @@ mod tests {
     }
 
     #[test]
+    fn sfm_survives_five_percent_outlier_tracks() {
+        let data = simulate(&SimConfig {
+            duration: 3.0,
+            ..SimConfig::default()
+        });
+        let (mut frames, t_wc) = window(&data, 0, 2, 11);
+        // 5 % of the tracks (ids ≡ 0 mod 20) jump by 25 px in every other frame: a wrong
+        // association, as a tracker produces.
+        let mut corrupted = 0;
+        for (k, frame) in frames.iter_mut().enumerate() {
+            for o in &mut frame.observations {
+                if o.feature_id % 20 == 0 && k % 2 == 1 {
+                    o.point.x += 25.0 / 460.0;
+                    o.uv.x += 25.0;
+                    corrupted += 1;
+                }
+            }
+        }
+        let start = std::time::Instant::now();
+        let sol = solve_sfm(&frames, &SfmOptions::default()).unwrap();
+        let elapsed = start.elapsed();
+        let l = sol.reference;
+        let truth: Vec<Se3> = t_wc.iter().map(|t| t_wc[l].inverse() * *t).collect();
+        let rot_err = sol
+            .poses_c0_ck
+            .iter()
+            .zip(&truth)
+            .map(|(e, t)| e.rotation.angle_to(&t.rotation).to_degrees())
+            .fold(0.0, f64::max);
+        let est: Vec<Vector3<f64>> = sol.poses_c0_ck.iter().map(|p| p.translation).collect();
+        let tru: Vec<Vector3<f64>> = truth.iter().map(|p| p.translation).collect();
+        let sim = umeyama(&est, &tru, true).unwrap();
+        let extent = (tru[10] - tru[0]).norm();
+        let pos_err = est
+            .iter()
+            .zip(&tru)
+            .map(|(e, t)| (sim.transform_point(e) - t).norm())
+            .fold(0.0, f64::max);
+        // Tracks seen in both even and odd frames are inconsistent (a track seen only in odd
+        // frames is shifted consistently and is a valid, slightly wrong point).
+        let mixed = |id: u64| {
+            let frames_of: Vec<usize> = (0..frames.len())
+                .filter(|&k| frames[k].observations.iter().any(|o| o.feature_id == id))
+                .collect();
+            frames_of.iter().any(|k| k % 2 == 0) && frames_of.iter().any(|k| k % 2 == 1)
+        };
+        let kept_outliers = sol
+            .points_c0
+            .keys()
+            .filter(|id| *id % 20 == 0 && mixed(**id))
+            .count();
+        let mut ids: Vec<u64> = frames
+            .iter()
+            .flat_map(|f| f.observations.iter().map(|o| o.feature_id))
+            .filter(|id| id % 20 == 0)
+            .collect();
+        ids.sort_unstable();
+        ids.dedup();
+        let outlier_tracks = ids.into_iter().filter(|id| mixed(*id)).count();
+        println!(
+            "SfM with {corrupted} corrupted observations: {} points ({kept_outliers} of \
+             {outlier_tracks} outlier tracks kept), rms {:.3} px, rotation error {rot_err:.4} deg, position error {:.3} %, {:.1} ms \
+             (debug-info release build, machine under load)",
+            sol.points_c0.len(),
+            sol.reprojection_rms_px,
+            100.0 * pos_err / extent,
+            elapsed.as_secs_f64() * 1e3
+        );
+        // A jump along the epipolar lines of a short track is absorbed by its depth and cannot be
+        // detected by the reprojection error (as in VINS-Mono): a few such tracks may stay.
+        assert!(
+            kept_outliers * 4 <= outlier_tracks,
+            "{kept_outliers} of {outlier_tracks} outlier tracks kept"
+        );
+        assert!(rot_err < 0.3, "rotation error {rot_err} deg");
+        assert!(pos_err < 0.01 * extent, "position error {pos_err}");
+    }
+
+    #[test]
     fn sfm_reports_not_enough_parallax_on_a_static_window() {
         let data = simulate(&SimConfig {
             duration: 1.0,
