@@ -12,7 +12,37 @@
 //! ```
 //!
 //! [`EstimatorConfig`] holds every setting, with EuRoC defaults.
+//!
+//! The initialiser's parts are pure functions (inputs → result, no state): [`solve_sfm`]
+//! (vision-only SfM of the window), [`align_visual_inertial`] (gyroscope bias, velocities,
+//! gravity, scale), [`initialize_window`] (both, in a world frame with gravity on `−z`),
+//! [`ExtrinsicRotationEstimator`] / [`relative_rotation`] (online `q_bc`), [`imu_excitation`] /
+//! [`static_initialization`] (stationary start); they fail with an [`InitializationError`].
 
 mod config;
 
 pub use config::{EstimatorConfig, ExtrinsicMode, VisualLoss};
+
+mod alignment;
+mod extrinsic_rotation;
+mod initial_sfm;
+mod initialization_error;
+mod initializer;
+mod static_init;
+
+pub use alignment::{
+    align_visual_inertial, solve_gyroscope_bias, tangent_basis, AlignmentOptions,
+    VisualInertialAlignment,
+};
+pub use extrinsic_rotation::{
+    relative_rotation, ExtrinsicRotationEstimator, ExtrinsicRotationOptions,
+};
+pub use initial_sfm::{solve_sfm, SfmOptions, SfmReprojectionCost, SfmSolution};
+pub use initialization_error::InitializationError;
+pub use initializer::{
+    initialize_window, window_from_alignment, world_from_gravity, InitialWindow,
+};
+pub use static_init::{
+    gyro_excitation, imu_excitation, static_initialization, static_initialization_with,
+    StaticInitialization, StaticOptions, EXCITATION_BLOCK,
+};
