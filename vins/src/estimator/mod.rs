@@ -14,5 +14,12 @@
 //! [`EstimatorConfig`] holds every setting, with EuRoC defaults.
 
 mod config;
+mod config_yaml;
+mod input;
 
 pub use config::{EstimatorConfig, ExtrinsicMode, VisualLoss};
+pub use config_yaml::{
+    parse_vins_mono_config, read_vins_mono_config, read_vins_mono_config_full, ConfigError,
+    ConfigKey, ConfigPart, VinsMonoConfig,
+};
+pub use input::{InputCounts, InputGuard, InputGuardOptions, InputIssue};
