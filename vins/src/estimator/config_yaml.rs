@@ -191,11 +191,7 @@ fn positive(file: &str, key: &str, node: &YamlNode) -> Result<f64, ConfigError> 
     if v > 0.0 {
         Ok(v)
     } else {
-        Err(at(
-            file,
-            node.line,
-            format!("`{key}` must be > 0, got {v}"),
-        ))
+        Err(at(file, node.line, format!("`{key}` must be > 0, got {v}")))
     }
 }
 
@@ -514,7 +510,13 @@ mod tests {
             assert!(used.contains(&k), "{k} not used");
         }
         let not_used: Vec<&str> = r.not_used.iter().map(|(k, _)| k.key.as_str()).collect();
-        for k in ["imu_topic", "max_cnt", "loop_closure", "rolling_shutter", "model_type"] {
+        for k in [
+            "imu_topic",
+            "max_cnt",
+            "loop_closure",
+            "rolling_shutter",
+            "model_type",
+        ] {
             assert!(not_used.contains(&k), "{k} not listed as not used");
         }
         assert_eq!(
@@ -567,7 +569,11 @@ mod tests {
 
     #[test]
     fn config_yaml_errors_name_file_and_line() {
-        let bad = |text: &str| parse_vins_mono_config(text, "c.yaml").unwrap_err().to_string();
+        let bad = |text: &str| {
+            parse_vins_mono_config(text, "c.yaml")
+                .unwrap_err()
+                .to_string()
+        };
         let e = bad(&format!("{MINIMAL}g_norm: -9.8\n"));
         assert!(e.starts_with("c.yaml:5:") && e.contains("g_norm"), "{e}");
         let e = bad(&format!("{MINIMAL}td: abc\n"));
@@ -582,7 +588,10 @@ mod tests {
              !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n   data: [0,0,0]\n",
         );
         // A block value reports the line of its first entry (`rows:`).
-        assert!(e.starts_with("c.yaml:4:") && e.contains("not a rotation"), "{e}");
+        assert!(
+            e.starts_with("c.yaml:4:") && e.contains("not a rotation"),
+            "{e}"
+        );
         let e = bad(&format!("{MINIMAL}estimate_td: 2\n"));
         assert!(e.contains("0 or 1"), "{e}");
         let e = bad(&format!("{MINIMAL}  bad indent: 1\n"));
@@ -595,8 +604,8 @@ mod tests {
 
     #[test]
     fn config_yaml_warns_about_rolling_shutter() {
-        let r = parse_vins_mono_config(&format!("{MINIMAL}rolling_shutter: 1\n"), "r.yaml")
-            .unwrap();
+        let r =
+            parse_vins_mono_config(&format!("{MINIMAL}rolling_shutter: 1\n"), "r.yaml").unwrap();
         assert_eq!(r.warnings.len(), 1);
         assert!(r.warnings[0].starts_with("r.yaml:5:"));
     }

@@ -133,7 +133,10 @@ pub enum InputIssue {
 impl InputIssue {
     /// Whether the input that caused the issue must be discarded (everything but the gaps).
     pub fn drops_input(&self) -> bool {
-        !matches!(self, InputIssue::ImuGap { .. } | InputIssue::FrameGap { .. })
+        !matches!(
+            self,
+            InputIssue::ImuGap { .. } | InputIssue::FrameGap { .. }
+        )
     }
 
     /// A short stable name of the kind, for counters and JSON.
@@ -272,7 +275,11 @@ impl InputGuard {
     }
 
     fn imu_issue(&self, sample: &ImuSample, t: f64) -> Result<(), InputIssue> {
-        let finite = sample.accel.iter().chain(sample.gyro.iter()).all(|v| v.is_finite());
+        let finite = sample
+            .accel
+            .iter()
+            .chain(sample.gyro.iter())
+            .all(|v| v.is_finite());
         if !finite {
             return Err(InputIssue::ImuNonFinite { t });
         }
@@ -425,7 +432,10 @@ mod tests {
             g.check_frame(&frame(0.05 * k as f64, 3)).unwrap();
         }
         let c = g.counts();
-        assert_eq!((c.imu_accepted, c.imu_dropped, c.frames_accepted), (100, 0, 10));
+        assert_eq!(
+            (c.imu_accepted, c.imu_dropped, c.frames_accepted),
+            (100, 0, 10)
+        );
     }
 
     #[test]
@@ -440,18 +450,30 @@ mod tests {
         assert!(e.to_string().contains("out of order"), "{e}");
         let mut nan = imu(10);
         nan.gyro.y = f64::NAN;
-        assert!(matches!(g.check_imu(&nan), Err(InputIssue::ImuNonFinite { .. })));
+        assert!(matches!(
+            g.check_imu(&nan),
+            Err(InputIssue::ImuNonFinite { .. })
+        ));
         let mut inf = imu(10);
         inf.accel.x = f64::INFINITY;
-        assert!(matches!(g.check_imu(&inf), Err(InputIssue::ImuNonFinite { .. })));
+        assert!(matches!(
+            g.check_imu(&inf),
+            Err(InputIssue::ImuNonFinite { .. })
+        ));
         let mut big = imu(10);
         big.accel.x = 1e4;
-        assert!(matches!(g.check_imu(&big), Err(InputIssue::ImuOutOfRange { .. })));
+        assert!(matches!(
+            g.check_imu(&big),
+            Err(InputIssue::ImuOutOfRange { .. })
+        ));
         // The dropped samples did not advance the clock: 10 ms follows 5 ms cleanly.
         g.check_imu(&imu(10)).unwrap();
         let e = g.check_imu(&imu(110)).unwrap_err();
         assert!(!e.drops_input());
-        assert_eq!(e.to_string(), "t=0.110 s: IMU gap of 100.0 ms since 0.010 s (sample kept)");
+        assert_eq!(
+            e.to_string(),
+            "t=0.110 s: IMU gap of 100.0 ms since 0.010 s (sample kept)"
+        );
         g.check_imu(&imu(115)).unwrap();
         let c = g.counts();
         assert_eq!((c.imu_accepted, c.imu_dropped, c.imu_gaps), (5, 5, 1));
@@ -466,17 +488,26 @@ mod tests {
         ));
         g.check_frame(&frame(0.0, 5)).unwrap();
         g.check_frame(&frame(0.05, 5)).unwrap();
-        assert!(matches!(g.check_frame(&frame(0.05, 5)), Err(InputIssue::FrameDuplicate { .. })));
+        assert!(matches!(
+            g.check_frame(&frame(0.05, 5)),
+            Err(InputIssue::FrameDuplicate { .. })
+        ));
         assert!(matches!(
             g.check_frame(&frame(0.01, 5)),
             Err(InputIssue::FrameOutOfOrder { .. })
         ));
-        assert!(matches!(g.check_frame(&frame(f64::NAN, 5)), Err(InputIssue::FrameNonFiniteTime)));
+        assert!(matches!(
+            g.check_frame(&frame(f64::NAN, 5)),
+            Err(InputIssue::FrameNonFiniteTime)
+        ));
         let e = g.check_frame(&frame(2.0, 5)).unwrap_err();
         assert!(matches!(e, InputIssue::FrameGap { .. }) && !e.drops_input());
         g.check_frame(&frame(2.05, 5)).unwrap();
         let c = g.counts();
-        assert_eq!((c.frames_accepted, c.frames_dropped, c.frame_gaps), (4, 4, 1));
+        assert_eq!(
+            (c.frames_accepted, c.frames_dropped, c.frame_gaps),
+            (4, 4, 1)
+        );
     }
 
     #[test]
@@ -488,7 +519,10 @@ mod tests {
         let (clean, issues) = g.clean_frame(&f);
         assert_eq!(clean.observations.len(), 2);
         assert_eq!(issues.len(), 2);
-        assert!(matches!(issues[0], InputIssue::ObservationInvalid { feature_id: 1, .. }));
+        assert!(matches!(
+            issues[0],
+            InputIssue::ObservationInvalid { feature_id: 1, .. }
+        ));
         g.check_frame(&clean).unwrap();
         // Only NaN features: empty after cleaning, and check_frame alone counts them invalid.
         let mut all_nan = frame(2.0, 2);

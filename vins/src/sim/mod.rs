@@ -10,8 +10,12 @@
 //! assert_eq!(data.sequence.frames.len(), 21);
 //! ```
 
+mod replay;
 mod trajectory;
 
+pub use replay::{
+    interpolate_ground_truth, replay_euroc, ReplayConfig, ReplayData, ReplayError, ReplayTrack,
+};
 pub use trajectory::{FigureEight, TrajectoryPoint};
 
 use std::collections::HashMap;
