@@ -6,3 +6,4 @@ pub mod cli;
 pub mod demos;
 pub mod pose_graph_support;
 pub mod traj_eval_support;
+pub mod vio_support;

@@ -1,0 +1,15 @@
+//! Support of the `vio` runner: the driver that feeds a sequence to an estimator in time order
+//! ([`run_sequence`] over the [`Odometry`] trait), and the report (evaluation with
+//! [`vins::eval`], JSON, TUM trajectory, SVG plots).
+
+pub mod driver;
+pub mod report;
+
+pub use driver::{
+    run_sequence, Odometry, OdometryOutput, OdometryState, Progress, RunPose, StageTiming, VioRun,
+};
+pub use report::{
+    build_report, evaluate_estimate, format_report, ground_truth_trajectory, longest_segment,
+    motion_start, run_trajectory, write_plots, write_tum, RunEvaluation, VioReport,
+    MOTION_SPEED_THRESHOLD,
+};
