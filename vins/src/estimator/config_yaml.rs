@@ -549,7 +549,7 @@ mod tests {
         assert_eq!(r.config.g_norm, 9.80766);
         assert_eq!(r.config.image_size, [512, 512]);
         assert_eq!(r.config.extrinsic_mode, ExtrinsicMode::Fixed);
-        assert!((r.config.t_bc.translation.x - 4.4511917113940799e-02).abs() < 1e-15);
+        assert!((r.config.t_bc.translation.x - 4.451_191_711_394_08e-2).abs() < 1e-15);
         assert_eq!(r.camera.unwrap().model_name(), "KANNALA_BRANDT");
         assert!(r.unknown.is_empty());
     }
