@@ -16,3 +16,15 @@
 mod config;
 
 pub use config::{EstimatorConfig, ExtrinsicMode, VisualLoss};
+
+mod feature_manager;
+mod window;
+
+pub use feature_manager::{
+    DepthStatus, Feature, FeatureManager, FeatureManagerOptions, TrackObservation,
+};
+pub use window::{SlidingWindow, WindowError, WindowSolveReport, MAX_IMU_SPAN_S};
+mod marginalization_policy;
+pub use marginalization_policy::{
+    merge_preintegrations, MarginalizationKind, MarginalizationReport,
+};

@@ -1,0 +1,608 @@
+//! The sliding window: states of the window frames, the camera–IMU extrinsic and time offset,
+//! and the one [`Problem`] that holds them with the IMU factors and the marginal prior
+//! (VINS-Mono's `optimization()` without its `double` arrays).
+//!
+//! Blocks: per frame `k` a pose `T_wbk = [p_wb, q_wb]` (7, [`Se3Manifold::decoupled`]) and a
+//! speed-bias `[v_wb, b_a, b_g]` (9); the extrinsic `T_bc` (7, constant unless
+//! [`ExtrinsicMode`] says otherwise); `t_d` (1, constant unless `estimate_td`); per usable
+//! feature its inverse depth `λ` (1) in its anchor frame.
+//!
+//! Residuals: the [`ImuFactor`] between consecutive frames (skipped when the preintegration
+//! spans more than [`MAX_IMU_SPAN_S`], as VINS-Mono), one [`UnitSphereFactor`] (or
+//! [`UnitSphereTdFactor`]) per observation of a usable feature other than its anchor, under the
+//! configured loss, and the [`MarginalPrior`](solvers::MarginalPrior).
+//!
+//! **Why one problem kept alive.** A marginal prior names its blocks by [`ParameterBlockId`];
+//! those ids stay valid only inside the problem they came from. Keeping the problem (frame blocks,
+//! IMU factors, prior) alive for the window's life lets [`solvers::marginalize_in_place`] work
+//! directly and keeps the state in one place (no `vector2double`/`double2vector`). The visual
+//! part (inverse-depth blocks and their residuals) is cheap and follows the feature manager's
+//! bookkeeping (tracks grow, are re-anchored, removed), so it is rebuilt before every solve.
+//!
+//! Gauge: until the first prior exists the oldest pose is held constant (its yaw and position
+//! are unobservable); afterwards the prior fixes the gauge.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::time::Instant;
+
+use factorgraph::lie::Se3;
+use factorgraph::loss::{CauchyLoss, HuberLoss};
+use factorgraph::manifold::Se3Manifold;
+use factorgraph::{LossFunction, ParameterBlockId, Problem, ProblemError, ResidualBlockId};
+use factors::imu::{
+    ImuError, ImuFactor, ImuPreintegration, ImuRelinearization, ImuState,
+    RelinearizationThresholds, SharedPreintegration,
+};
+use factors::vision::{sqrt_information_from_pixel_sigma, UnitSphereFactor, UnitSphereTdFactor};
+use nalgebra::Vector3;
+use thiserror::Error;
+
+use super::feature_manager::FeatureManager;
+use super::{EstimatorConfig, ExtrinsicMode, VisualLoss};
+
+/// IMU factors over a longer span (s) are not added (VINS-Mono: 10 s).
+pub const MAX_IMU_SPAN_S: f64 = 10.0;
+
+/// Errors of the window.
+#[derive(Debug, Error)]
+pub enum WindowError {
+    /// A problem operation failed (a bug in the window's bookkeeping).
+    #[error("window problem: {0}")]
+    Problem(#[from] ProblemError),
+    /// The solver could not start.
+    #[error("window solve could not start: {0}")]
+    Solve(#[from] solvers::SolveError),
+    /// Marginalisation failed.
+    #[error("marginalisation failed: {0}")]
+    Marginalization(#[from] solvers::MarginalizationError),
+    /// An IMU preintegration could not be built or merged.
+    #[error("IMU preintegration: {0}")]
+    Imu(#[from] ImuError),
+    /// A frame index out of the window.
+    #[error("frame {index} is not in the window of {len} frames")]
+    NoSuchFrame {
+        /// The index asked for.
+        index: usize,
+        /// Frames in the window.
+        len: usize,
+    },
+    /// A block read back from the problem did not decode as a state.
+    #[error("frame {index}: the pose/speed-bias blocks do not decode (non-finite values)")]
+    BadState {
+        /// The frame.
+        index: usize,
+    },
+}
+
+/// The IMU factor from the previous frame into a frame.
+#[derive(Debug, Clone)]
+pub(crate) struct ImuLink {
+    pub(crate) shared: SharedPreintegration,
+    /// `None` when the span exceeds [`MAX_IMU_SPAN_S`].
+    pub(crate) residual: Option<ResidualBlockId>,
+}
+
+/// One frame of the window.
+#[derive(Debug, Clone)]
+pub(crate) struct WindowFrame {
+    pub(crate) t: f64,
+    pub(crate) pose: ParameterBlockId,
+    pub(crate) speed_bias: ParameterBlockId,
+    /// The IMU factor from the previous frame (`None` for the oldest frame).
+    pub(crate) imu: Option<ImuLink>,
+}
+
+/// What one window solve did.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct WindowSolveReport {
+    /// Features in the optimisation.
+    pub num_features: usize,
+    /// Visual residual blocks.
+    pub num_visual_residuals: usize,
+    /// Iterations (Ceres' count).
+    pub iterations: usize,
+    /// Cost before and after.
+    pub initial_cost: f64,
+    /// Cost after.
+    pub final_cost: f64,
+    /// Whether the solver's result is usable.
+    pub usable: bool,
+    /// Wall time (ms) of building the visual part.
+    pub build_ms: f64,
+    /// Wall time (ms) of the solver.
+    pub solve_ms: f64,
+}
+
+/// The window settings taken from [`EstimatorConfig`].
+#[derive(Debug, Clone)]
+pub(crate) struct WindowSettings {
+    pub(crate) sqrt_information: f64,
+    pub(crate) loss: Option<Arc<dyn LossFunction>>,
+    pub(crate) estimate_td: bool,
+    pub(crate) extrinsic_variable: bool,
+    pub(crate) outlier_threshold: f64,
+    pub(crate) solver: solvers::Options,
+}
+
+impl WindowSettings {
+    fn from_config(config: &EstimatorConfig) -> Self {
+        let loss: Option<Arc<dyn LossFunction>> = match config.visual_loss {
+            VisualLoss::Cauchy(a) => Some(Arc::new(CauchyLoss::new(a))),
+            VisualLoss::Huber(a) => Some(Arc::new(HuberLoss::new(a))),
+            VisualLoss::None => None,
+        };
+        Self {
+            sqrt_information: sqrt_information_from_pixel_sigma(
+                config.focal_length,
+                config.pixel_sigma,
+            ),
+            loss,
+            estimate_td: config.estimate_td,
+            extrinsic_variable: config.extrinsic_mode != ExtrinsicMode::Fixed,
+            outlier_threshold: config.outlier_reprojection_px / config.focal_length,
+            solver: solvers::Options {
+                linear_solver: solvers::LinearSolverKind::DenseSchur,
+                max_iterations: config.max_num_iterations,
+                max_solver_time_s: config.max_solver_time,
+                num_threads: config.num_threads,
+                ..Default::default()
+            },
+        }
+    }
+}
+
+/// The sliding window and its problem (see the module docs).
+pub struct SlidingWindow {
+    pub(crate) problem: Problem,
+    pub(crate) frames: VecDeque<WindowFrame>,
+    pub(crate) extrinsic: ParameterBlockId,
+    pub(crate) td: ParameterBlockId,
+    /// `(feature id, inverse-depth block)` of the features in the problem now.
+    pub(crate) visual: Vec<(u64, ParameterBlockId)>,
+    pub(crate) relinearization: ImuRelinearization,
+    pub(crate) prior: Option<ResidualBlockId>,
+    pub(crate) settings: WindowSettings,
+    /// Scratch: the elimination groups.
+    groups: Vec<Vec<ParameterBlockId>>,
+}
+
+impl std::fmt::Debug for SlidingWindow {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SlidingWindow")
+            .field("frames", &self.frames.len())
+            .field("features", &self.visual.len())
+            .field("has_prior", &self.prior.is_some())
+            .finish()
+    }
+}
+
+fn pose_values(pose: &Se3) -> [f64; 7] {
+    let q = pose.rotation.quaternion();
+    let p = pose.translation;
+    [p.x, p.y, p.z, q.i, q.j, q.k, q.w]
+}
+
+impl SlidingWindow {
+    /// An empty window with the extrinsic `config.t_bc` and offset `config.td`.
+    pub fn new(config: &EstimatorConfig) -> Result<Self, WindowError> {
+        let settings = WindowSettings::from_config(config);
+        let mut problem = Problem::new();
+        let extrinsic =
+            problem.add_parameter_block_on(&pose_values(&config.t_bc), Se3Manifold::decoupled())?;
+        if !settings.extrinsic_variable {
+            problem.set_constant(extrinsic)?;
+        }
+        let td = problem.add_parameter_block(&[config.td]);
+        if !settings.estimate_td {
+            problem.set_constant(td)?;
+        }
+        let relinearization = ImuRelinearization::new(RelinearizationThresholds::default());
+        problem.add_evaluation_callback(Box::new(relinearization.clone()));
+        Ok(Self {
+            problem,
+            frames: VecDeque::with_capacity(config.window_size + 2),
+            extrinsic,
+            td,
+            visual: Vec::new(),
+            relinearization,
+            prior: None,
+            settings,
+            groups: vec![Vec::new(), Vec::new()],
+        })
+    }
+
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// Whether the window has no frame.
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// Whether a marginal prior is in the problem.
+    pub fn has_prior(&self) -> bool {
+        self.prior.is_some()
+    }
+
+    /// The problem (read-only: for inspection and tests).
+    pub fn problem(&self) -> &Problem {
+        &self.problem
+    }
+
+    /// Appends a frame at time `t` with the initial guess `state` and the preintegration from
+    /// the previous frame (`None` for the first frame).
+    pub fn push_frame(
+        &mut self,
+        t: f64,
+        state: &ImuState,
+        preintegration: Option<ImuPreintegration>,
+    ) -> Result<(), WindowError> {
+        let pose = self
+            .problem
+            .add_parameter_block_on(&state.pose_block(), Se3Manifold::decoupled())?;
+        let speed_bias = self.problem.add_parameter_block(&state.speed_bias_block());
+        let imu = match (preintegration, self.frames.back()) {
+            (Some(pre), Some(prev)) => Some(self.add_imu_link(pre, prev.pose, prev.speed_bias, pose, speed_bias)?),
+            _ => None,
+        };
+        if self.frames.is_empty() && self.prior.is_none() {
+            self.problem.set_constant(pose)?;
+        }
+        self.frames.push_back(WindowFrame {
+            t,
+            pose,
+            speed_bias,
+            imu,
+        });
+        Ok(())
+    }
+
+    /// Adds the IMU factor `pre` between `(pose_i, sb_i)` and `(pose_j, sb_j)`.
+    pub(crate) fn add_imu_link(
+        &mut self,
+        pre: ImuPreintegration,
+        pose_i: ParameterBlockId,
+        sb_i: ParameterBlockId,
+        pose_j: ParameterBlockId,
+        sb_j: ParameterBlockId,
+    ) -> Result<ImuLink, WindowError> {
+        let span = pre.sum_dt();
+        let shared = SharedPreintegration::new(pre)?;
+        let residual = if span <= MAX_IMU_SPAN_S {
+            self.relinearization.link(shared.clone(), sb_i);
+            Some(self.problem.add_residual_block(
+                ImuFactor::from_shared(shared.clone()),
+                None,
+                &[pose_i, sb_i, pose_j, sb_j],
+            )?)
+        } else {
+            None
+        };
+        Ok(ImuLink { shared, residual })
+    }
+
+    fn frame(&self, index: usize) -> Result<&WindowFrame, WindowError> {
+        self.frames.get(index).ok_or(WindowError::NoSuchFrame {
+            index,
+            len: self.frames.len(),
+        })
+    }
+
+    /// Time (s, image clock) of frame `index`.
+    pub fn time(&self, index: usize) -> Result<f64, WindowError> {
+        Ok(self.frame(index)?.t)
+    }
+
+    /// The state of frame `index`, read from the problem.
+    pub fn state(&self, index: usize) -> Result<ImuState, WindowError> {
+        let f = self.frame(index)?;
+        ImuState::from_blocks(
+            self.problem.parameter_values(f.pose)?,
+            self.problem.parameter_values(f.speed_bias)?,
+        )
+        .ok_or(WindowError::BadState { index })
+    }
+
+    /// Every frame's `(t, state)`.
+    pub fn states(&self) -> Result<Vec<(f64, ImuState)>, WindowError> {
+        (0..self.frames.len())
+            .map(|k| Ok((self.frames[k].t, self.state(k)?)))
+            .collect()
+    }
+
+    /// Overwrites the state of frame `index` (initialisation, tests).
+    pub fn set_state(&mut self, index: usize, state: &ImuState) -> Result<(), WindowError> {
+        let f = self.frame(index)?.clone();
+        self.problem
+            .set_parameter_values(f.pose, &state.pose_block())?;
+        self.problem
+            .set_parameter_values(f.speed_bias, &state.speed_bias_block())?;
+        Ok(())
+    }
+
+    /// The preintegration from frame `index − 1` into frame `index`.
+    pub fn preintegration(&self, index: usize) -> Result<Option<ImuPreintegration>, WindowError> {
+        Ok(self.frame(index)?.imu.as_ref().map(|l| l.shared.preintegration()))
+    }
+
+    /// The camera–IMU extrinsic `T_bc`.
+    pub fn extrinsic(&self) -> Se3 {
+        self.problem
+            .parameter_values(self.extrinsic)
+            .ok()
+            .and_then(|v| ImuState::from_blocks(v, &[0.0; 9]))
+            .map_or_else(Se3::identity, |s| s.pose())
+    }
+
+    /// The time offset `t_d` (s).
+    pub fn td(&self) -> f64 {
+        self.problem
+            .parameter_values(self.td)
+            .ok()
+            .and_then(|v| v.first().copied())
+            .unwrap_or(0.0)
+    }
+
+    /// Camera poses `T_wc = T_wb · T_bc` of every frame.
+    pub fn camera_poses(&self) -> Result<Vec<Se3>, WindowError> {
+        let t_bc = self.extrinsic();
+        (0..self.frames.len())
+            .map(|k| Ok(self.state(k)?.pose() * t_bc))
+            .collect()
+    }
+
+    /// Removes every inverse-depth block (and with it every visual residual).
+    pub(crate) fn clear_visual(&mut self) -> Result<(), WindowError> {
+        for (_, block) in self.visual.drain(..) {
+            if self.problem.has_parameter_block(block) {
+                self.problem.remove_parameter_block(block)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Rebuilds the visual part from the feature manager: one inverse-depth block per usable
+    /// feature and one projection factor per non-anchor observation. Returns the number of
+    /// visual residual blocks.
+    pub(crate) fn build_visual(&mut self, features: &FeatureManager) -> Result<usize, WindowError> {
+        self.clear_visual()?;
+        let newest = self.frames.len().saturating_sub(1);
+        let s = self.settings.sqrt_information;
+        let mut count = 0;
+        for f in features.features() {
+            if !features.is_usable(f, newest) || f.end_frame() > newest {
+                continue;
+            }
+            let depth = self.problem.add_parameter_block(&[f.inverse_depth]);
+            self.visual.push((f.id, depth));
+            let anchor = &f.observations[0];
+            let pose_i = self.frames[f.start_frame].pose;
+            for (k, o) in f.observations.iter().enumerate().skip(1) {
+                let pose_j = self.frames[f.start_frame + k].pose;
+                let loss = self.settings.loss.clone();
+                if self.settings.estimate_td {
+                    let factor = UnitSphereTdFactor::new(
+                        anchor.point,
+                        o.point,
+                        Vector3::new(anchor.velocity.x, anchor.velocity.y, 0.0),
+                        Vector3::new(o.velocity.x, o.velocity.y, 0.0),
+                        anchor.td,
+                        o.td,
+                        s,
+                    );
+                    self.problem.add_residual_block_arc(
+                        Arc::new(factor),
+                        loss,
+                        &[pose_i, pose_j, self.extrinsic, depth, self.td],
+                    )?;
+                } else {
+                    let factor = UnitSphereFactor::new(anchor.point, o.point, s);
+                    self.problem.add_residual_block_arc(
+                        Arc::new(factor),
+                        loss,
+                        &[pose_i, pose_j, self.extrinsic, depth],
+                    )?;
+                }
+                count += 1;
+            }
+        }
+        Ok(count)
+    }
+
+    /// Builds the visual part, solves the window (Schur LM, inverse depths eliminated first,
+    /// iteration and time budget) and writes the inverse depths back to `features`.
+    pub fn solve(&mut self, features: &mut FeatureManager) -> Result<WindowSolveReport, WindowError> {
+        let start = Instant::now();
+        let num_visual = self.build_visual(features)?;
+        let build_ms = start.elapsed().as_secs_f64() * 1e3;
+        // Elimination groups: inverse depths, then every other variable block.
+        for g in &mut self.groups {
+            g.clear();
+        }
+        self.groups[0].extend(self.visual.iter().map(|(_, b)| *b));
+        for f in &self.frames {
+            for b in [f.pose, f.speed_bias] {
+                if !self.problem.is_constant(b)? {
+                    self.groups[1].push(b);
+                }
+            }
+        }
+        for b in [self.extrinsic, self.td] {
+            if !self.problem.is_constant(b)? {
+                self.groups[1].push(b);
+            }
+        }
+        let mut options = self.settings.solver.clone();
+        if self.groups[0].is_empty() {
+            options.linear_solver = solvers::LinearSolverKind::DenseNormalCholesky;
+        } else {
+            options.linear_solver_ordering = Some(std::mem::take(&mut self.groups));
+        }
+        let solve_start = Instant::now();
+        let summary = solvers::solve(&mut self.problem, &options)?;
+        let solve_ms = solve_start.elapsed().as_secs_f64() * 1e3;
+        if let Some(groups) = options.linear_solver_ordering.take() {
+            self.groups = groups;
+        }
+        for (id, block) in &self.visual {
+            let lambda = self.problem.parameter_values(*block)?[0];
+            features.set_inverse_depth(*id, lambda);
+        }
+        Ok(WindowSolveReport {
+            num_features: self.visual.len(),
+            num_visual_residuals: num_visual,
+            iterations: summary.num_iterations(),
+            initial_cost: summary.initial_cost,
+            final_cost: summary.final_cost,
+            usable: summary.is_solution_usable(),
+            build_ms,
+            solve_ms,
+        })
+    }
+
+    /// Removes from the problem and from `features` the features whose average reprojection
+    /// error over their non-anchor observations exceeds `outlier_reprojection_px` (VINS-Mono
+    /// `outliersRejection`), and those whose depth failed. Returns the removed ids.
+    pub fn reject_outliers(&mut self, features: &mut FeatureManager) -> Result<Vec<u64>, WindowError> {
+        let poses = self.camera_poses()?;
+        let mut outliers = Vec::new();
+        let threshold = self.settings.outlier_threshold;
+        let mut kept = Vec::with_capacity(self.visual.len());
+        for &(id, block) in &self.visual {
+            let Some(f) = features.feature(id) else {
+                continue;
+            };
+            let mut bad = f.inverse_depth <= 0.0 || !f.inverse_depth.is_finite();
+            if !bad {
+                let p_w = poses[f.start_frame].transform_point(&(f.observations[0].point / f.inverse_depth));
+                let (mut sum, mut n) = (0.0, 0usize);
+                for (k, o) in f.observations.iter().enumerate().skip(1) {
+                    let p_c = poses[f.start_frame + k].inverse_transform_point(&p_w);
+                    sum += if p_c.z > 0.0 {
+                        (p_c.xy() / p_c.z - o.point.xy()).norm()
+                    } else {
+                        f64::INFINITY
+                    };
+                    n += 1;
+                }
+                bad = n > 0 && sum / n as f64 > threshold;
+            }
+            if bad {
+                outliers.push(id);
+                self.problem.remove_parameter_block(block)?;
+            } else {
+                kept.push((id, block));
+            }
+        }
+        self.visual = kept;
+        features.remove_features(&outliers);
+        features.remove_failures();
+        Ok(outliers)
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::estimator::feature_manager::FeatureManagerOptions;
+    use crate::sim::{simulate, SimConfig, SimData};
+    use factors::imu::{ImuNoise, PreintegrationParams, Timestamp};
+
+    /// The estimator config matching the simulator.
+    pub(crate) fn sim_config(sim: &SimConfig) -> EstimatorConfig {
+        let dt = 1.0 / sim.imu_rate;
+        let n = sim.imu_noise;
+        EstimatorConfig {
+            t_bc: sim.t_bc,
+            focal_length: sim.camera.focal_length(),
+            pixel_sigma: sim.pixel_sigma.max(0.5),
+            // The simulator's densities expressed as VINS-Mono values, inflated ×2 as usual.
+            acc_n: 2.0 * n.accel_noise_density * (2.0 / dt).sqrt(),
+            gyr_n: 2.0 * n.gyro_noise_density * (2.0 / dt).sqrt(),
+            acc_w: 2.0 * n.accel_random_walk / dt.sqrt(),
+            gyr_w: 2.0 * n.gyro_random_walk / dt.sqrt(),
+            g_norm: -sim.gravity.z,
+            max_solver_time: 1.0,
+            ..Default::default()
+        }
+    }
+
+    pub(crate) fn params(config: &EstimatorConfig, dt: f64) -> PreintegrationParams {
+        PreintegrationParams {
+            gravity: config.gravity(),
+            ..PreintegrationParams::with_noise(ImuNoise::from_vins_mono(
+                config.acc_n,
+                config.gyr_n,
+                config.acc_w,
+                config.gyr_w,
+                dt,
+            ))
+        }
+    }
+
+    /// A window of `frames` consecutive camera frames from the truth (states perturbed).
+    pub(crate) fn truth_window(
+        data: &SimData,
+        config: &EstimatorConfig,
+        frames: std::ops::Range<usize>,
+    ) -> (SlidingWindow, FeatureManager) {
+        let seq = &data.sequence;
+        let mut window = SlidingWindow::new(config).unwrap();
+        let mut fm = FeatureManager::new(FeatureManagerOptions::default());
+        let p = params(config, 0.005);
+        let mut prev_t: Option<f64> = None;
+        for (k, f) in frames.clone().enumerate() {
+            let frame = &seq.frames[f];
+            let gt = data.ground_truth_at(frame.t).unwrap().state;
+            let pre = prev_t.map(|t0| {
+                ImuPreintegration::between(
+                    &seq.imu,
+                    Timestamp::from_seconds(t0),
+                    Timestamp::from_seconds(frame.t),
+                    gt.bias(),
+                    p,
+                )
+                .unwrap()
+            });
+            window.push_frame(frame.t, &gt, pre).unwrap();
+            fm.add_frame(k, frame, 0.0);
+            prev_t = Some(frame.t);
+        }
+        (window, fm)
+    }
+
+    #[test]
+    fn window_solve_from_the_truth_stays_at_the_truth_and_rejects_outliers() {
+        let sim = SimConfig {
+            duration: 2.0,
+            ..Default::default()
+        };
+        let mut data = simulate(&sim);
+        // Corrupt one feature in frames 5..: an outlier track.
+        let victim = data.sequence.frames[0].observations[0].feature_id;
+        for f in &mut data.sequence.frames[5..] {
+            for o in &mut f.observations {
+                if o.feature_id == victim {
+                    o.point.x += 0.05;
+                }
+            }
+        }
+        let config = sim_config(&sim);
+        let (mut window, mut fm) = truth_window(&data, &config, 0..11);
+        let poses = window.camera_poses().unwrap();
+        fm.triangulate(&poses);
+        let report = window.solve(&mut fm).unwrap();
+        assert!(report.usable && report.num_features > 50, "{report:?}");
+        let outliers = window.reject_outliers(&mut fm).unwrap();
+        assert!(outliers.contains(&victim), "{outliers:?}");
+        for (k, (t, x)) in window.states().unwrap().iter().enumerate() {
+            let gt = data.ground_truth_at(*t).unwrap().state;
+            assert!((x.p_wb - gt.p_wb).norm() < 0.05, "frame {k}: {}", (x.p_wb - gt.p_wb).norm());
+            assert!(x.q_wb.angle_to(&gt.q_wb).to_degrees() < 0.5);
+        }
+    }
+}
