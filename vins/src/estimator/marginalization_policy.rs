@@ -234,8 +234,9 @@ mod tests {
     fn run_window(config: &EstimatorConfig, data: &crate::sim::SimData, frames: usize) -> (Vec<(f64, ImuState)>, usize, f64, f64) {
         let seq = &data.sequence;
         let p = params(config, 0.005);
-        let n0 = config.window_size + 1;
-        let (mut window, mut fm) = truth_window(data, config, 0..n0.min(frames));
+        // Both runs start from the same 11 frames at the truth.
+        let n0 = 11;
+        let (mut window, mut fm) = truth_window(data, config, 0..n0);
         fm.triangulate(&window.camera_poses().unwrap());
         let opts = solvers::MarginalizationOptions::default();
         let (mut solve_ms, mut marg_ms, mut solves) = (0.0, 0.0, 0usize);

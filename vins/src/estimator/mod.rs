@@ -28,3 +28,16 @@ mod marginalization_policy;
 pub use marginalization_policy::{
     merge_preintegrations, MarginalizationKind, MarginalizationReport,
 };
+#[allow(clippy::module_inception)]
+mod estimator;
+mod events;
+mod failure;
+mod propagator;
+mod timing;
+pub use estimator::{
+    Estimator, EstimatorError, FrameResult, VisualInertialInitializer, WindowInitializer,
+};
+pub use events::{EstimatorEvent, EstimatorStatus, EventKind, WaitReason};
+pub use failure::{detect_failure, FailureCheck, FailureReason};
+pub use propagator::OutputPropagator;
+pub use timing::{StageStats, StageTimings};

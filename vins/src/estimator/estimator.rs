@@ -1,0 +1,893 @@
+//! The [`Estimator`]: a thin orchestrator over the feature manager, the initialiser, the sliding
+//! window, the marginalisation policy, the failure detector and the IMU-rate propagator.
+//!
+//! Per image (`push_frame`): preintegrate the IMU from the previous frame to this one (at image
+//! time + `t_d`, end points interpolated), add the tracks to the feature manager (keyframe
+//! decision), then
+//! - before initialisation: fill the window; when full, wait if the IMU shows no motion
+//!   (stationary start, logged), else try the initialiser every `init_retry_interval`; slide
+//!   (drop the oldest or the second-newest frame) while it fails;
+//! - when tracking: triangulate new features, solve the window, remove outliers, check for
+//!   failure (→ reset, new segment), marginalise, and re-propagate the IMU-rate output.
+
+use std::collections::VecDeque;
+use std::time::Instant;
+
+use factorgraph::lie::Se3;
+use factors::imu::{
+    ImuBias, ImuNoise, ImuPreintegration, ImuSample, ImuState, PreintegrationParams, Timestamp,
+};
+use nalgebra::Vector3;
+use thiserror::Error;
+
+use super::events::{EstimatorEvent, EstimatorStatus, EventKind, WaitReason};
+use super::failure::{detect_failure, FailureCheck, FailureReason};
+use super::feature_manager::{FeatureManager, FeatureManagerOptions};
+use super::marginalization_policy::{merge_preintegrations, MarginalizationKind};
+use super::propagator::OutputPropagator;
+use super::timing::StageTimings;
+use super::window::{SlidingWindow, WindowError};
+use super::EstimatorConfig;
+use crate::dataset::CameraFrame;
+
+/// Errors of [`Estimator::new`].
+#[derive(Debug, Error)]
+pub enum EstimatorError {
+    /// A configuration value is unusable.
+    #[error("invalid estimator configuration: {0}")]
+    InvalidConfig(String),
+    /// The window could not be set up.
+    #[error(transparent)]
+    Window(#[from] WindowError),
+}
+
+/// Turns a full window of frames into initial states (world frame, gravity along −z).
+///
+/// `preintegrations[k]` is frame `k → k+1`; an initialiser that estimates the gyroscope bias
+/// re-propagates them with it. The returned states are one per frame.
+pub trait WindowInitializer: Send {
+    /// Initialises, or says why not.
+    fn initialize(
+        &mut self,
+        frames: &[CameraFrame],
+        preintegrations: &mut [ImuPreintegration],
+        config: &EstimatorConfig,
+    ) -> Result<Vec<ImuState>, String>;
+}
+
+impl<F> WindowInitializer for F
+where
+    F: FnMut(&[CameraFrame], &mut [ImuPreintegration], &EstimatorConfig) -> Result<Vec<ImuState>, String>
+        + Send,
+{
+    fn initialize(
+        &mut self,
+        frames: &[CameraFrame],
+        preintegrations: &mut [ImuPreintegration],
+        config: &EstimatorConfig,
+    ) -> Result<Vec<ImuState>, String> {
+        self(frames, preintegrations, config)
+    }
+}
+
+/// The visual-inertial initialiser (vision-only SfM + visual-inertial alignment).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct VisualInertialInitializer;
+
+impl WindowInitializer for VisualInertialInitializer {
+    fn initialize(
+        &mut self,
+        _frames: &[CameraFrame],
+        _preintegrations: &mut [ImuPreintegration],
+        _config: &EstimatorConfig,
+    ) -> Result<Vec<ImuState>, String> {
+        Err("visual-inertial initialisation (h-init) is not available in this build".into())
+    }
+}
+
+/// What `push_frame` returns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameResult {
+    /// Image time (s).
+    pub t: f64,
+    /// Status after the frame.
+    pub status: EstimatorStatus,
+    /// The latest frame's optimised state (world), when tracking.
+    pub state: Option<ImuState>,
+    /// Whether the second-newest frame was a keyframe.
+    pub is_keyframe: bool,
+    /// Trajectory segment.
+    pub segment: u32,
+}
+
+/// A frame waiting for initialisation.
+#[derive(Debug, Clone)]
+struct PendingFrame {
+    frame: CameraFrame,
+    /// From the previous pending frame.
+    preintegration: Option<ImuPreintegration>,
+}
+
+enum Mode {
+    Initializing {
+        pending: VecDeque<PendingFrame>,
+        last_attempt: Option<f64>,
+        stationary: bool,
+        attempted: bool,
+    },
+    Tracking {
+        window: Box<SlidingWindow>,
+        previous_latest: ImuState,
+    },
+}
+
+/// The monocular visual-inertial estimator (see the module docs).
+pub struct Estimator {
+    config: EstimatorConfig,
+    params: PreintegrationParams,
+    initializer: Box<dyn WindowInitializer>,
+    features: FeatureManager,
+    mode: Mode,
+    imu: Vec<ImuSample>,
+    /// Time (IMU clock) of the last accepted frame.
+    last_frame_time: Option<Timestamp>,
+    last_frame_t: Option<f64>,
+    /// Gyroscope bias from a static start, used as the linearisation bias before initialisation.
+    static_bias_gyro: Option<Vector3<f64>>,
+    propagator: OutputPropagator,
+    events: Vec<EstimatorEvent>,
+    timings: StageTimings,
+    segment: u32,
+    last_keyframe: bool,
+    marginalization: solvers::MarginalizationOptions,
+}
+
+impl std::fmt::Debug for Estimator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Estimator")
+            .field("status", &self.status())
+            .field("segment", &self.segment)
+            .field("features", &self.features.len())
+            .finish()
+    }
+}
+
+fn ms_since(start: Instant) -> f64 {
+    start.elapsed().as_secs_f64() * 1e3
+}
+
+/// VINS-Mono's IMU excitation: the standard deviation (m/s²) of the per-frame average specific
+/// force `Δv_k / Δt_k` over the window's preintegrations (0 for fewer than 2).
+fn average_accel_std<'a>(preintegrations: impl Iterator<Item = &'a ImuPreintegration>) -> f64 {
+    let averages: Vec<Vector3<f64>> = preintegrations
+        .filter(|p| p.sum_dt() > 0.0)
+        .map(|p| p.delta_velocity() / p.sum_dt())
+        .collect();
+    if averages.len() < 2 {
+        return 0.0;
+    }
+    let n = averages.len() as f64;
+    let mean = averages.iter().sum::<Vector3<f64>>() / n;
+    let var = averages.iter().map(|a| (a - mean).norm_squared()).sum::<f64>() / (n - 1.0);
+    var.sqrt()
+}
+
+impl Estimator {
+    /// An estimator with the [`VisualInertialInitializer`].
+    pub fn new(config: EstimatorConfig) -> Result<Self, EstimatorError> {
+        Self::with_initializer(config, Box::new(VisualInertialInitializer))
+    }
+
+    /// An estimator with another initialiser (e.g. one reading the simulator's truth in tests).
+    pub fn with_initializer(
+        config: EstimatorConfig,
+        initializer: Box<dyn WindowInitializer>,
+    ) -> Result<Self, EstimatorError> {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if config.window_size < 2 {
+            return Err(EstimatorError::InvalidConfig(format!(
+                "window_size must be at least 2, got {}",
+                config.window_size
+            )));
+        }
+        for (name, v) in [
+            ("focal_length", config.focal_length),
+            ("pixel_sigma", config.pixel_sigma),
+            ("acc_n", config.acc_n),
+            ("gyr_n", config.gyr_n),
+            ("acc_w", config.acc_w),
+            ("gyr_w", config.gyr_w),
+            ("g_norm", config.g_norm),
+            ("initial_depth", config.initial_depth),
+            ("max_solver_time", config.max_solver_time),
+        ] {
+            if !positive(v) {
+                return Err(EstimatorError::InvalidConfig(format!(
+                    "{name} must be finite and positive, got {v}"
+                )));
+            }
+        }
+        // VINS-Mono's noise values are per sample at 200 Hz (EuRoC); the preintegration
+        // re-scales them to densities at that period.
+        let params = PreintegrationParams {
+            gravity: config.gravity(),
+            ..PreintegrationParams::with_noise(ImuNoise::from_vins_mono(
+                config.acc_n,
+                config.gyr_n,
+                config.acc_w,
+                config.gyr_w,
+                0.005,
+            ))
+        };
+        params
+            .validate()
+            .map_err(|e| EstimatorError::InvalidConfig(e.to_string()))?;
+        let features = FeatureManager::new(FeatureManagerOptions {
+            focal_length: config.focal_length,
+            keyframe_parallax: config.keyframe_parallax,
+            min_track_length: config.min_track_length,
+            initial_depth: config.initial_depth,
+            ..Default::default()
+        });
+        Ok(Self {
+            params,
+            initializer,
+            features,
+            mode: Self::initializing(),
+            imu: Vec::new(),
+            last_frame_time: None,
+            last_frame_t: None,
+            static_bias_gyro: None,
+            propagator: OutputPropagator::new(params),
+            events: Vec::new(),
+            timings: StageTimings::default(),
+            segment: 0,
+            last_keyframe: true,
+            marginalization: solvers::MarginalizationOptions::default(),
+            config,
+        })
+    }
+
+    fn initializing() -> Mode {
+        Mode::Initializing {
+            pending: VecDeque::new(),
+            last_attempt: None,
+            stationary: false,
+            attempted: false,
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EstimatorConfig {
+        &self.config
+    }
+
+    /// What the estimator is doing.
+    pub fn status(&self) -> EstimatorStatus {
+        match &self.mode {
+            Mode::Tracking { .. } => EstimatorStatus::Tracking,
+            Mode::Initializing {
+                stationary: true, ..
+            } => EstimatorStatus::Waiting(WaitReason::Stationary),
+            Mode::Initializing {
+                attempted: true, ..
+            } => EstimatorStatus::Initializing,
+            Mode::Initializing { .. } => EstimatorStatus::Waiting(WaitReason::FillingWindow),
+        }
+    }
+
+    /// The events since the last call.
+    pub fn drain_events(&mut self) -> Vec<EstimatorEvent> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// Per-stage timings.
+    pub fn timings(&self) -> &StageTimings {
+        &self.timings
+    }
+
+    /// Trajectory segment (+1 at every reset).
+    pub fn segment(&self) -> u32 {
+        self.segment
+    }
+
+    /// `(t, state)` of every window frame when tracking (empty otherwise).
+    pub fn window_states(&self) -> Vec<(f64, ImuState)> {
+        match &self.mode {
+            Mode::Tracking { window, .. } => window.states().unwrap_or_default(),
+            Mode::Initializing { .. } => Vec::new(),
+        }
+    }
+
+    /// The camera–IMU extrinsic `T_bc` in use.
+    pub fn extrinsic(&self) -> Se3 {
+        match &self.mode {
+            Mode::Tracking { window, .. } => window.extrinsic(),
+            Mode::Initializing { .. } => self.config.t_bc,
+        }
+    }
+
+    /// The camera–IMU time offset (s) in use.
+    pub fn td(&self) -> f64 {
+        match &self.mode {
+            Mode::Tracking { window, .. } => window.td(),
+            Mode::Initializing { .. } => self.config.td,
+        }
+    }
+
+    fn log(&mut self, t: f64, kind: EventKind) {
+        self.events.push(EstimatorEvent {
+            t,
+            segment: self.segment,
+            kind,
+        });
+    }
+
+    /// Buffers an IMU sample; returns the IMU-rate propagated state when tracking. Samples
+    /// with non-finite values or not after the previous one are rejected (logged).
+    pub fn push_imu(&mut self, sample: ImuSample) -> Option<ImuState> {
+        let start = Instant::now();
+        let finite = sample.accel.iter().chain(sample.gyro.iter()).all(|v| v.is_finite());
+        let t = sample.time.as_seconds();
+        if !finite {
+            self.log(t, EventKind::InputRejected {
+                what: "IMU sample with non-finite values".into(),
+            });
+            return None;
+        }
+        if let Some(last) = self.imu.last() {
+            if sample.time <= last.time {
+                self.log(t, EventKind::InputRejected {
+                    what: format!(
+                        "IMU sample at {t:.6} s not after the previous one ({:.6} s)",
+                        last.time.as_seconds()
+                    ),
+                });
+                return None;
+            }
+        }
+        self.imu.push(sample);
+        let out = self.propagator.push(&sample);
+        self.timings.input.record(ms_since(start));
+        out
+    }
+
+    /// The frame time on the IMU clock.
+    fn imu_time(&self, t: f64) -> Timestamp {
+        Timestamp::from_seconds(t + self.td())
+    }
+
+    fn linearization_bias(&self) -> ImuBias {
+        match &self.mode {
+            Mode::Tracking { window, .. } => window
+                .state(window.len() - 1)
+                .map(|s| s.bias())
+                .unwrap_or_else(|_| ImuBias::zero()),
+            Mode::Initializing { .. } => ImuBias {
+                accel: Vector3::zeros(),
+                gyro: self.static_bias_gyro.unwrap_or_else(Vector3::zeros),
+            },
+        }
+    }
+
+    /// Processes one image's feature tracks.
+    pub fn push_frame(&mut self, frame: &CameraFrame) -> FrameResult {
+        let start = Instant::now();
+        let result = self.process_frame(frame);
+        self.timings.frame_total.record(ms_since(start));
+        result
+    }
+
+    fn result(&self, t: f64, is_keyframe: bool) -> FrameResult {
+        let state = match &self.mode {
+            Mode::Tracking { window, .. } => window.state(window.len() - 1).ok(),
+            Mode::Initializing { .. } => None,
+        };
+        FrameResult {
+            t,
+            status: self.status(),
+            state,
+            is_keyframe,
+            segment: self.segment,
+        }
+    }
+
+    fn process_frame(&mut self, frame: &CameraFrame) -> FrameResult {
+        let t = frame.t;
+        let input_start = Instant::now();
+        if !t.is_finite() || self.last_frame_t.is_some_and(|last| t <= last) {
+            self.log(t, EventKind::InputRejected {
+                what: format!("image at {t:.6} s not after the previous one"),
+            });
+            return self.result(t, false);
+        }
+        let time = self.imu_time(t);
+        // Preintegration from the previous frame.
+        let preintegration = match self.last_frame_time {
+            None => None,
+            Some(prev) => {
+                match ImuPreintegration::between(
+                    &self.imu,
+                    prev,
+                    time,
+                    self.linearization_bias(),
+                    self.params,
+                ) {
+                    Ok(p) => Some(p),
+                    Err(e) => {
+                        self.log(t, EventKind::InputRejected {
+                            what: format!("image at {t:.3} s: no IMU to reach it ({e})"),
+                        });
+                        return self.result(t, false);
+                    }
+                }
+            }
+        };
+        if self.last_frame_time.is_none() && self.imu.first().is_none_or(|s| s.time > time) {
+            self.log(t, EventKind::InputRejected {
+                what: format!("image at {t:.3} s before the first IMU sample"),
+            });
+            return self.result(t, false);
+        }
+        self.last_frame_time = Some(time);
+        self.last_frame_t = Some(t);
+        // Keep the IMU samples from the one at or before this frame on.
+        let keep = self.imu.partition_point(|s| s.time <= time).saturating_sub(1);
+        self.imu.drain(..keep);
+        self.timings.input.record(ms_since(input_start));
+
+        let fm_start = Instant::now();
+        let td = self.td();
+        let index = match &self.mode {
+            Mode::Tracking { window, .. } => window.len(),
+            Mode::Initializing { pending, .. } => pending.len(),
+        };
+        let keyframe = self.features.add_frame(index, frame, td);
+        self.last_keyframe = keyframe;
+        self.timings.feature_manager.record(ms_since(fm_start));
+
+        let tracking = matches!(self.mode, Mode::Tracking { .. });
+        if tracking {
+            if let Err(reason) = self.track(frame, preintegration, keyframe) {
+                self.reset(t, reason);
+            }
+        } else {
+            self.initialize_step(frame, preintegration, keyframe);
+        }
+        self.result(t, keyframe)
+    }
+
+    /// Before initialisation: add the frame, try to initialise, slide.
+    fn initialize_step(
+        &mut self,
+        frame: &CameraFrame,
+        preintegration: Option<ImuPreintegration>,
+        keyframe: bool,
+    ) {
+        let t = frame.t;
+        let full = self.config.window_size + 1;
+        let (pending_len, due, was_stationary) = {
+            let Mode::Initializing {
+                pending,
+                last_attempt,
+                stationary,
+                ..
+            } = &mut self.mode
+            else {
+                return;
+            };
+            pending.push_back(PendingFrame {
+                frame: frame.clone(),
+                preintegration,
+            });
+            let due = last_attempt.is_none_or(|last| t - last >= self.config.init_retry_interval);
+            (pending.len(), due, *stationary)
+        };
+        if pending_len < full {
+            return;
+        }
+        // Stationary start: wait instead of trying SfM.
+        let excitation = self.window_excitation();
+        if excitation < self.config.min_excitation {
+            if !was_stationary {
+                let bias = self.static_gyro_bias();
+                self.static_bias_gyro = bias.or(self.static_bias_gyro);
+                self.log(t, EventKind::StationaryStart {
+                    excitation,
+                    static_bias_gyro: bias.map(|b| b.norm()),
+                });
+            }
+            self.set_stationary(true);
+        } else {
+            if was_stationary {
+                self.log(t, EventKind::MotionDetected { excitation });
+                self.set_stationary(false);
+            }
+            if due && self.try_initialize(t) {
+                return;
+            }
+        }
+        self.slide_pending(keyframe);
+    }
+
+    fn set_stationary(&mut self, value: bool) {
+        if let Mode::Initializing { stationary, .. } = &mut self.mode {
+            *stationary = value;
+        }
+    }
+
+    fn pending_samples(&self) -> Vec<ImuSample> {
+        let Mode::Initializing { pending, .. } = &self.mode else {
+            return Vec::new();
+        };
+        pending
+            .iter()
+            .filter_map(|p| p.preintegration.as_ref())
+            .flat_map(|p| p.samples().iter().copied())
+            .collect()
+    }
+
+    fn window_excitation(&self) -> f64 {
+        let Mode::Initializing { pending, .. } = &self.mode else {
+            return 0.0;
+        };
+        average_accel_std(pending.iter().filter_map(|p| p.preintegration.as_ref()))
+    }
+
+    /// Mean gyroscope rate over the pending window (the bias when static).
+    fn static_gyro_bias(&self) -> Option<Vector3<f64>> {
+        if !self.config.static_initialization {
+            return None;
+        }
+        let samples = self.pending_samples();
+        if samples.is_empty() {
+            return None;
+        }
+        let sum: Vector3<f64> = samples.iter().map(|s| s.gyro).sum();
+        Some(sum / samples.len() as f64)
+    }
+
+    /// Drops the oldest (keyframe) or second-newest pending frame.
+    fn slide_pending(&mut self, keyframe: bool) {
+        let Mode::Initializing { pending, .. } = &mut self.mode else {
+            return;
+        };
+        if pending.len() <= self.config.window_size {
+            return;
+        }
+        if keyframe {
+            pending.pop_front();
+            if let Some(first) = pending.front_mut() {
+                first.preintegration = None;
+            }
+            self.features.remove_back();
+        } else {
+            let n = pending.len();
+            let dropped = pending.remove(n - 2);
+            if let (Some(d), Some(newest)) = (dropped, pending.back_mut()) {
+                newest.preintegration = match (&d.preintegration, &newest.preintegration) {
+                    (Some(a), Some(b)) => merge_preintegrations(a, b).ok(),
+                    _ => None,
+                };
+            }
+            self.features.remove_front(n - 1);
+        }
+    }
+
+    /// One attempt; on success the window is built and solved once. Returns success.
+    fn try_initialize(&mut self, t: f64) -> bool {
+        let start = Instant::now();
+        let Mode::Initializing {
+            pending,
+            last_attempt,
+            attempted,
+            ..
+        } = &mut self.mode
+        else {
+            return false;
+        };
+        *last_attempt = Some(t);
+        *attempted = true;
+        let frames: Vec<CameraFrame> = pending.iter().map(|p| p.frame.clone()).collect();
+        let mut preintegrations: Vec<ImuPreintegration> = pending
+            .iter()
+            .skip(1)
+            .filter_map(|p| p.preintegration.clone())
+            .collect();
+        if preintegrations.len() + 1 != frames.len() {
+            self.timings.initialization.record(ms_since(start));
+            return false;
+        }
+        let outcome = self
+            .initializer
+            .initialize(&frames, &mut preintegrations, &self.config);
+        let result = match outcome {
+            Ok(states) if states.len() == frames.len() => self.start_tracking(&frames, &states, preintegrations),
+            Ok(states) => Err(format!(
+                "initialiser returned {} states for {} frames",
+                states.len(),
+                frames.len()
+            )),
+            Err(e) => Err(e),
+        };
+        self.timings.initialization.record(ms_since(start));
+        match result {
+            Ok(()) => {
+                self.log(t, EventKind::Initialized {
+                    frames: frames.len(),
+                });
+                true
+            }
+            Err(reason) => {
+                self.log(t, EventKind::InitializationFailed { reason });
+                false
+            }
+        }
+    }
+
+    fn start_tracking(
+        &mut self,
+        frames: &[CameraFrame],
+        states: &[ImuState],
+        preintegrations: Vec<ImuPreintegration>,
+    ) -> Result<(), String> {
+        let mut window = SlidingWindow::new(&self.config).map_err(|e| e.to_string())?;
+        let mut pre = preintegrations.into_iter();
+        for (k, (f, x)) in frames.iter().zip(states).enumerate() {
+            let p = if k == 0 { None } else { pre.next() };
+            window.push_frame(f.t, x, p).map_err(|e| e.to_string())?;
+        }
+        let poses = window.camera_poses().map_err(|e| e.to_string())?;
+        self.features.triangulate(&poses);
+        let latest = states[states.len() - 1];
+        self.mode = Mode::Tracking {
+            window: Box::new(window),
+            previous_latest: latest,
+        };
+        // The first solve and marginalisation of the initialised window.
+        let t = frames[frames.len() - 1].t;
+        self.optimize_and_slide(t, self.last_keyframe)
+            .map_err(|r| r.to_string())
+    }
+
+    /// Tracking: add the frame, solve, check, marginalise.
+    fn track(
+        &mut self,
+        frame: &CameraFrame,
+        preintegration: Option<ImuPreintegration>,
+        keyframe: bool,
+    ) -> Result<(), FailureReason> {
+        let Mode::Tracking { window, .. } = &mut self.mode else {
+            return Ok(());
+        };
+        let numerical = |e: WindowError| FailureReason::Numerical(e.to_string());
+        let latest = window.state(window.len() - 1).map_err(numerical)?;
+        let guess = preintegration
+            .as_ref()
+            .map_or(latest, |p| p.predict(&latest));
+        window
+            .push_frame(frame.t, &guess, preintegration)
+            .map_err(numerical)?;
+        self.optimize_and_slide(frame.t, keyframe)
+    }
+
+    fn optimize_and_slide(&mut self, t: f64, keyframe: bool) -> Result<(), FailureReason> {
+        let numerical = |e: WindowError| FailureReason::Numerical(e.to_string());
+        let Mode::Tracking {
+            window,
+            previous_latest,
+        } = &mut self.mode
+        else {
+            return Ok(());
+        };
+        let fm_start = Instant::now();
+        let poses = window.camera_poses().map_err(numerical)?;
+        self.features.triangulate(&poses);
+        self.timings.feature_manager.record(ms_since(fm_start));
+
+        let solve_start = Instant::now();
+        let report = window.solve(&mut self.features).map_err(numerical)?;
+        self.timings.solve.record(ms_since(solve_start));
+        if !report.usable {
+            return Err(FailureReason::Numerical(format!(
+                "window solve unusable (cost {:.3e} → {:.3e})",
+                report.initial_cost, report.final_cost
+            )));
+        }
+        let fm_start = Instant::now();
+        let outliers = window.reject_outliers(&mut self.features).map_err(numerical)?;
+        self.timings.feature_manager.record(ms_since(fm_start));
+
+        let latest = window.state(window.len() - 1).map_err(numerical)?;
+        let extrinsic = window.extrinsic();
+        let failure = detect_failure(
+            &self.config,
+            &FailureCheck {
+                tracked_features: self.features.last_track_count(),
+                previous_latest: Some(previous_latest),
+                latest: &latest,
+                extrinsic: (&self.config.t_bc, &extrinsic),
+            },
+        );
+        if let Some(reason) = failure {
+            return Err(reason);
+        }
+        *previous_latest = latest;
+        let latest_t = window.time(window.len() - 1).map_err(numerical)?;
+
+        if window.len() > self.config.window_size {
+            let marg_start = Instant::now();
+            window
+                .marginalize(
+                    MarginalizationKind::for_keyframe(keyframe),
+                    &mut self.features,
+                    &self.marginalization,
+                )
+                .map_err(numerical)?;
+            self.timings.marginalization.record(ms_since(marg_start));
+        }
+        if !outliers.is_empty() {
+            self.log(t, EventKind::OutliersRemoved {
+                count: outliers.len(),
+            });
+        }
+        let prop_start = Instant::now();
+        let time = self.imu_time(latest_t);
+        self.propagator.restart(latest, time, &self.imu);
+        self.timings.propagation.record(ms_since(prop_start));
+        Ok(())
+    }
+
+    /// Back to initialisation after a failure; a new segment starts.
+    fn reset(&mut self, t: f64, reason: FailureReason) {
+        self.log(t, EventKind::Reset { reason });
+        self.segment += 1;
+        self.mode = Self::initializing();
+        self.features.clear();
+        self.propagator.clear();
+        self.last_frame_time = None;
+        self.last_frame_t = None;
+    }
+
+    /// Test hook: moves every window state by `offset` (a corrupted window).
+    #[doc(hidden)]
+    pub fn corrupt_window(&mut self, offset: Vector3<f64>) {
+        if let Mode::Tracking { window, .. } = &mut self.mode {
+            for k in 0..window.len() {
+                if let Ok(mut x) = window.state(k) {
+                    x.p_wb += offset;
+                    let _ = window.set_state(k, &x);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use crate::estimator::window::tests::sim_config;
+    use crate::eval::{evaluate, AlignmentMethod, EvaluationOptions, Trajectory};
+    use crate::sim::{simulate, SimConfig, SimData};
+    use std::sync::Arc;
+
+    /// An initialiser reading the simulator's truth at the frame times (biases zeroed, as an
+    /// initialiser that ignores the accelerometer bias would).
+    fn truth_initializer(data: Arc<SimData>) -> Box<dyn WindowInitializer> {
+        Box::new(
+            move |frames: &[CameraFrame], _: &mut [ImuPreintegration], _: &EstimatorConfig| {
+                frames
+                    .iter()
+                    .map(|f| {
+                        data.ground_truth_at(f.t)
+                            .map(|g| ImuState {
+                                bias_accel: Vector3::zeros(),
+                                ..g.state
+                            })
+                            .ok_or_else(|| "no truth".to_string())
+                    })
+                    .collect()
+            },
+        )
+    }
+
+    struct Run {
+        estimate: Trajectory,
+        reference: Trajectory,
+        events: Vec<EstimatorEvent>,
+        estimator: Estimator,
+        wall_s: f64,
+    }
+
+    fn run(data: &Arc<SimData>, sim: &SimConfig, corrupt_at: Option<f64>) -> Run {
+        let config = sim_config(sim);
+        let mut est = Estimator::with_initializer(config, truth_initializer(data.clone())).unwrap();
+        let seq = &data.sequence;
+        let mut imu = seq.imu.iter().peekable();
+        let (mut times, mut poses, mut gt_times, mut gt_poses) = (vec![], vec![], vec![], vec![]);
+        let mut events = Vec::new();
+        let start = Instant::now();
+        let mut corrupted = false;
+        for frame in &seq.frames {
+            while let Some(s) = imu.next_if(|s| s.time <= Timestamp::from_seconds(frame.t)) {
+                est.push_imu(*s);
+            }
+            if let Some(s) = imu.peek() {
+                // The sample after the frame, as a real driver would have before processing.
+                est.push_imu(**s);
+                imu.next();
+            }
+            if corrupt_at.is_some_and(|t| frame.t >= t) && !corrupted {
+                est.corrupt_window(Vector3::new(20.0, -5.0, 3.0));
+                corrupted = true;
+            }
+            let r = est.push_frame(frame);
+            events.extend(est.drain_events());
+            if let (Some(x), 0) = (r.state, r.segment) {
+                times.push(frame.t);
+                poses.push(x.pose());
+                let g = data.ground_truth_at(frame.t).unwrap();
+                gt_times.push(frame.t);
+                gt_poses.push(g.state.pose());
+            }
+        }
+        Run {
+            estimate: Trajectory::new(times, poses).unwrap(),
+            reference: Trajectory::new(gt_times, gt_poses).unwrap(),
+            events,
+            estimator: est,
+            wall_s: start.elapsed().as_secs_f64(),
+        }
+    }
+
+    #[test]
+    fn estimator_tracks_the_simulated_figure_eight() {
+        let sim = SimConfig::default();
+        let data = Arc::new(simulate(&sim));
+        let r = run(&data, &sim, None);
+        for e in &r.events {
+            println!("{e}");
+        }
+        assert!(r.events.iter().any(|e| matches!(e.kind, EventKind::Initialized { .. })));
+        assert!(!r.events.iter().any(|e| matches!(e.kind, EventKind::Reset { .. })));
+        assert_eq!(r.estimator.segment(), 0);
+        let mut options = EvaluationOptions::default();
+        options.alignment.method = AlignmentMethod::Se3;
+        let eval = evaluate(&r.reference, &r.estimate, &options).unwrap();
+        let length = r.reference.path_length();
+        let ate = eval.ate.translation.rmse;
+        println!(
+            "ATE SE(3) {ate:.4} m over {length:.1} m = {:.3} %, {} poses; {:.2} s wall for {:.1} s of data ({:.1}× real time)\n{}",
+            100.0 * ate / length,
+            r.estimate.len(),
+            r.wall_s,
+            sim.duration,
+            sim.duration / r.wall_s,
+            r.estimator.timings()
+        );
+        assert!(ate < 0.005 * length, "ATE {ate} m over {length} m");
+    }
+
+    #[test]
+    fn a_corrupted_window_triggers_a_reset_and_tracking_resumes() {
+        let sim = SimConfig {
+            duration: 8.0,
+            ..Default::default()
+        };
+        let data = Arc::new(simulate(&sim));
+        let r = run(&data, &sim, Some(4.0));
+        for e in &r.events {
+            println!("{e}");
+        }
+        let resets: Vec<_> = r
+            .events
+            .iter()
+            .filter(|e| matches!(e.kind, EventKind::Reset { .. }))
+            .collect();
+        assert_eq!(resets.len(), 1, "{resets:?}");
+        assert!(resets[0].t >= 4.0 && resets[0].t < 4.2);
+        assert_eq!(r.estimator.segment(), 1);
+        assert_eq!(r.estimator.status(), EstimatorStatus::Tracking);
+    }
+}
