@@ -23,3 +23,28 @@ pub use config_yaml::{
     ConfigKey, ConfigPart, VinsMonoConfig,
 };
 pub use input::{InputCounts, InputGuard, InputGuardOptions, InputIssue};
+
+mod feature_manager;
+mod window;
+
+pub use feature_manager::{
+    DepthStatus, Feature, FeatureManager, FeatureManagerOptions, TrackObservation,
+};
+pub use window::{SlidingWindow, WindowError, WindowSolveReport, MAX_IMU_SPAN_S};
+mod marginalization_policy;
+pub use marginalization_policy::{
+    merge_preintegrations, MarginalizationKind, MarginalizationReport,
+};
+#[allow(clippy::module_inception)]
+mod estimator;
+mod events;
+mod failure;
+mod propagator;
+mod timing;
+pub use estimator::{
+    Estimator, EstimatorError, FrameResult, VisualInertialInitializer, WindowInitializer,
+};
+pub use events::{EstimatorEvent, EstimatorStatus, EventKind, WaitReason};
+pub use failure::{detect_failure, FailureCheck, FailureReason};
+pub use propagator::OutputPropagator;
+pub use timing::{StageStats, StageTimings};
