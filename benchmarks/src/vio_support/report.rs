@@ -28,6 +28,9 @@ pub struct VioReport {
     pub sequence: String,
     /// Whether the feature tracks were simulated (`--simulate-tracks`).
     pub simulated_tracks: bool,
+    /// Whether the window was initialised from the ground truth (`--truth-init`: the back end
+    /// alone, not a VIO result).
+    pub truth_initialization: bool,
     /// Frames pushed.
     pub frames: usize,
     /// IMU samples pushed.
@@ -228,6 +231,7 @@ pub fn build_report(
     let report = VioReport {
         sequence: name.to_string(),
         simulated_tracks,
+        truth_initialization: false,
         frames: run.frames,
         imu_samples: run.imu_samples,
         frames_waiting: run.state_frames[0],

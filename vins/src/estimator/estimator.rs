@@ -23,6 +23,7 @@ use thiserror::Error;
 use super::events::{EstimatorEvent, EstimatorStatus, EventKind, WaitReason};
 use super::failure::{detect_failure, FailureCheck, FailureReason};
 use super::feature_manager::{FeatureManager, FeatureManagerOptions};
+use super::input::InputGuard;
 use super::marginalization_policy::{merge_preintegrations, MarginalizationKind};
 use super::propagator::OutputPropagator;
 use super::timing::StageTimings;
@@ -57,7 +58,11 @@ pub trait WindowInitializer: Send {
 
 impl<F> WindowInitializer for F
 where
-    F: FnMut(&[CameraFrame], &mut [ImuPreintegration], &EstimatorConfig) -> Result<Vec<ImuState>, String>
+    F: FnMut(
+            &[CameraFrame],
+            &mut [ImuPreintegration],
+            &EstimatorConfig,
+        ) -> Result<Vec<ImuState>, String>
         + Send,
 {
     fn initialize(
@@ -140,6 +145,8 @@ pub struct Estimator {
     segment: u32,
     last_keyframe: bool,
     marginalization: solvers::MarginalizationOptions,
+    /// Checks of the IMU and frame streams (gaps, duplicates, order, NaN, empty frames).
+    input_guard: InputGuard,
 }
 
 impl std::fmt::Debug for Estimator {
@@ -168,7 +175,11 @@ fn average_accel_std<'a>(preintegrations: impl Iterator<Item = &'a ImuPreintegra
     }
     let n = averages.len() as f64;
     let mean = averages.iter().sum::<Vector3<f64>>() / n;
-    let var = averages.iter().map(|a| (a - mean).norm_squared()).sum::<f64>() / (n - 1.0);
+    let var = averages
+        .iter()
+        .map(|a| (a - mean).norm_squared())
+        .sum::<f64>()
+        / (n - 1.0);
     var.sqrt()
 }
 
@@ -244,6 +255,7 @@ impl Estimator {
             segment: 0,
             last_keyframe: true,
             marginalization: solvers::MarginalizationOptions::default(),
+            input_guard: InputGuard::default(),
             config,
         })
     }
@@ -327,22 +339,43 @@ impl Estimator {
     /// with non-finite values or not after the previous one are rejected (logged).
     pub fn push_imu(&mut self, sample: ImuSample) -> Option<ImuState> {
         let start = Instant::now();
-        let finite = sample.accel.iter().chain(sample.gyro.iter()).all(|v| v.is_finite());
+        if let Err(issue) = self.input_guard.check_imu(&sample) {
+            self.log(
+                sample.time.as_seconds(),
+                EventKind::InputRejected {
+                    what: issue.to_string(),
+                },
+            );
+            if issue.drops_input() {
+                return None;
+            }
+        }
+        let finite = sample
+            .accel
+            .iter()
+            .chain(sample.gyro.iter())
+            .all(|v| v.is_finite());
         let t = sample.time.as_seconds();
         if !finite {
-            self.log(t, EventKind::InputRejected {
-                what: "IMU sample with non-finite values".into(),
-            });
+            self.log(
+                t,
+                EventKind::InputRejected {
+                    what: "IMU sample with non-finite values".into(),
+                },
+            );
             return None;
         }
         if let Some(last) = self.imu.last() {
             if sample.time <= last.time {
-                self.log(t, EventKind::InputRejected {
-                    what: format!(
-                        "IMU sample at {t:.6} s not after the previous one ({:.6} s)",
-                        last.time.as_seconds()
-                    ),
-                });
+                self.log(
+                    t,
+                    EventKind::InputRejected {
+                        what: format!(
+                            "IMU sample at {t:.6} s not after the previous one ({:.6} s)",
+                            last.time.as_seconds()
+                        ),
+                    },
+                );
                 return None;
             }
         }
@@ -394,11 +427,35 @@ impl Estimator {
 
     fn process_frame(&mut self, frame: &CameraFrame) -> FrameResult {
         let t = frame.t;
+        let (cleaned, issues) = self.input_guard.clean_frame(frame);
+        for issue in issues {
+            self.log(
+                t,
+                EventKind::InputRejected {
+                    what: issue.to_string(),
+                },
+            );
+        }
+        if let Err(issue) = self.input_guard.check_frame(&cleaned) {
+            self.log(
+                t,
+                EventKind::InputRejected {
+                    what: issue.to_string(),
+                },
+            );
+            if issue.drops_input() {
+                return self.result(t, false);
+            }
+        }
+        let frame = &cleaned;
         let input_start = Instant::now();
         if !t.is_finite() || self.last_frame_t.is_some_and(|last| t <= last) {
-            self.log(t, EventKind::InputRejected {
-                what: format!("image at {t:.6} s not after the previous one"),
-            });
+            self.log(
+                t,
+                EventKind::InputRejected {
+                    what: format!("image at {t:.6} s not after the previous one"),
+                },
+            );
             return self.result(t, false);
         }
         let time = self.imu_time(t);
@@ -415,24 +472,33 @@ impl Estimator {
                 ) {
                     Ok(p) => Some(p),
                     Err(e) => {
-                        self.log(t, EventKind::InputRejected {
-                            what: format!("image at {t:.3} s: no IMU to reach it ({e})"),
-                        });
+                        self.log(
+                            t,
+                            EventKind::InputRejected {
+                                what: format!("image at {t:.3} s: no IMU to reach it ({e})"),
+                            },
+                        );
                         return self.result(t, false);
                     }
                 }
             }
         };
         if self.last_frame_time.is_none() && self.imu.first().is_none_or(|s| s.time > time) {
-            self.log(t, EventKind::InputRejected {
-                what: format!("image at {t:.3} s before the first IMU sample"),
-            });
+            self.log(
+                t,
+                EventKind::InputRejected {
+                    what: format!("image at {t:.3} s before the first IMU sample"),
+                },
+            );
             return self.result(t, false);
         }
         self.last_frame_time = Some(time);
         self.last_frame_t = Some(t);
         // Keep the IMU samples from the one at or before this frame on.
-        let keep = self.imu.partition_point(|s| s.time <= time).saturating_sub(1);
+        let keep = self
+            .imu
+            .partition_point(|s| s.time <= time)
+            .saturating_sub(1);
         self.imu.drain(..keep);
         self.timings.input.record(ms_since(input_start));
 
@@ -492,10 +558,13 @@ impl Estimator {
             if !was_stationary {
                 let bias = self.static_gyro_bias();
                 self.static_bias_gyro = bias.or(self.static_bias_gyro);
-                self.log(t, EventKind::StationaryStart {
-                    excitation,
-                    static_bias_gyro: bias.map(|b| b.norm()),
-                });
+                self.log(
+                    t,
+                    EventKind::StationaryStart {
+                        excitation,
+                        static_bias_gyro: bias.map(|b| b.norm()),
+                    },
+                );
             }
             self.set_stationary(true);
         } else {
@@ -602,7 +671,9 @@ impl Estimator {
             .initializer
             .initialize(&frames, &mut preintegrations, &self.config);
         let result = match outcome {
-            Ok(states) if states.len() == frames.len() => self.start_tracking(&frames, &states, preintegrations),
+            Ok(states) if states.len() == frames.len() => {
+                self.start_tracking(&frames, &states, preintegrations)
+            }
             Ok(states) => Err(format!(
                 "initialiser returned {} states for {} frames",
                 states.len(),
@@ -613,9 +684,12 @@ impl Estimator {
         self.timings.initialization.record(ms_since(start));
         match result {
             Ok(()) => {
-                self.log(t, EventKind::Initialized {
-                    frames: frames.len(),
-                });
+                self.log(
+                    t,
+                    EventKind::Initialized {
+                        frames: frames.len(),
+                    },
+                );
                 true
             }
             Err(reason) => {
@@ -695,7 +769,9 @@ impl Estimator {
             )));
         }
         let fm_start = Instant::now();
-        let outliers = window.reject_outliers(&mut self.features).map_err(numerical)?;
+        let outliers = window
+            .reject_outliers(&mut self.features)
+            .map_err(numerical)?;
         self.timings.feature_manager.record(ms_since(fm_start));
 
         let latest = window.state(window.len() - 1).map_err(numerical)?;
@@ -727,9 +803,12 @@ impl Estimator {
             self.timings.marginalization.record(ms_since(marg_start));
         }
         if !outliers.is_empty() {
-            self.log(t, EventKind::OutliersRemoved {
-                count: outliers.len(),
-            });
+            self.log(
+                t,
+                EventKind::OutliersRemoved {
+                    count: outliers.len(),
+                },
+            );
         }
         let prop_start = Instant::now();
         let time = self.imu_time(latest_t);
@@ -849,8 +928,14 @@ mod tests {
         for e in &r.events {
             println!("{e}");
         }
-        assert!(r.events.iter().any(|e| matches!(e.kind, EventKind::Initialized { .. })));
-        assert!(!r.events.iter().any(|e| matches!(e.kind, EventKind::Reset { .. })));
+        assert!(r
+            .events
+            .iter()
+            .any(|e| matches!(e.kind, EventKind::Initialized { .. })));
+        assert!(!r
+            .events
+            .iter()
+            .any(|e| matches!(e.kind, EventKind::Reset { .. })));
         assert_eq!(r.estimator.segment(), 0);
         let mut options = EvaluationOptions::default();
         options.alignment.method = AlignmentMethod::Se3;

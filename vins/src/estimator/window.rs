@@ -245,7 +245,9 @@ impl SlidingWindow {
             .add_parameter_block_on(&state.pose_block(), Se3Manifold::decoupled())?;
         let speed_bias = self.problem.add_parameter_block(&state.speed_bias_block());
         let imu = match (preintegration, self.frames.back()) {
-            (Some(pre), Some(prev)) => Some(self.add_imu_link(pre, prev.pose, prev.speed_bias, pose, speed_bias)?),
+            (Some(pre), Some(prev)) => {
+                Some(self.add_imu_link(pre, prev.pose, prev.speed_bias, pose, speed_bias)?)
+            }
             _ => None,
         };
         if self.frames.is_empty() && self.prior.is_none() {
@@ -325,7 +327,11 @@ impl SlidingWindow {
 
     /// The preintegration from frame `index − 1` into frame `index`.
     pub fn preintegration(&self, index: usize) -> Result<Option<ImuPreintegration>, WindowError> {
-        Ok(self.frame(index)?.imu.as_ref().map(|l| l.shared.preintegration()))
+        Ok(self
+            .frame(index)?
+            .imu
+            .as_ref()
+            .map(|l| l.shared.preintegration()))
     }
 
     /// The camera–IMU extrinsic `T_bc`.
@@ -414,7 +420,10 @@ impl SlidingWindow {
 
     /// Builds the visual part, solves the window (Schur LM, inverse depths eliminated first,
     /// iteration and time budget) and writes the inverse depths back to `features`.
-    pub fn solve(&mut self, features: &mut FeatureManager) -> Result<WindowSolveReport, WindowError> {
+    pub fn solve(
+        &mut self,
+        features: &mut FeatureManager,
+    ) -> Result<WindowSolveReport, WindowError> {
         let start = Instant::now();
         let num_visual = self.build_visual(features)?;
         let build_ms = start.elapsed().as_secs_f64() * 1e3;
@@ -466,7 +475,10 @@ impl SlidingWindow {
     /// Removes from the problem and from `features` the features whose average reprojection
     /// error over their non-anchor observations exceeds `outlier_reprojection_px` (VINS-Mono
     /// `outliersRejection`), and those whose depth failed. Returns the removed ids.
-    pub fn reject_outliers(&mut self, features: &mut FeatureManager) -> Result<Vec<u64>, WindowError> {
+    pub fn reject_outliers(
+        &mut self,
+        features: &mut FeatureManager,
+    ) -> Result<Vec<u64>, WindowError> {
         let poses = self.camera_poses()?;
         let mut outliers = Vec::new();
         let threshold = self.settings.outlier_threshold;
@@ -477,7 +489,8 @@ impl SlidingWindow {
             };
             let mut bad = f.inverse_depth <= 0.0 || !f.inverse_depth.is_finite();
             if !bad {
-                let p_w = poses[f.start_frame].transform_point(&(f.observations[0].point / f.inverse_depth));
+                let p_w = poses[f.start_frame]
+                    .transform_point(&(f.observations[0].point / f.inverse_depth));
                 let (mut sum, mut n) = (0.0, 0usize);
                 for (k, o) in f.observations.iter().enumerate().skip(1) {
                     let p_c = poses[f.start_frame + k].inverse_transform_point(&p_w);
@@ -601,7 +614,11 @@ pub(crate) mod tests {
         assert!(outliers.contains(&victim), "{outliers:?}");
         for (k, (t, x)) in window.states().unwrap().iter().enumerate() {
             let gt = data.ground_truth_at(*t).unwrap().state;
-            assert!((x.p_wb - gt.p_wb).norm() < 0.05, "frame {k}: {}", (x.p_wb - gt.p_wb).norm());
+            assert!(
+                (x.p_wb - gt.p_wb).norm() < 0.05,
+                "frame {k}: {}",
+                (x.p_wb - gt.p_wb).norm()
+            );
             assert!(x.q_wb.angle_to(&gt.q_wb).to_degrees() < 0.5);
         }
     }

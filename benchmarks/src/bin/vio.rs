@@ -1,0 +1,396 @@
+//! `vio`: run the visual-inertial estimator on a EuRoC folder (IMU + feature tracks), write the
+//! trajectory, and evaluate it against the ground truth.
+//!
+//! ```text
+//! cargo run --release -p benchmarks --bin vio -- <EuRoC folder> [--config FILE] [--out traj.txt]
+//!     [--json FILE] [--plot DIR] [--simulate-tracks [--seed N] [--write-tracks DIR]
+//!     [--outlier-fraction F] [--pixel-noise PX]]
+//!     [--time-range A,B] [--threads N] [--truth-init] [--quiet]
+//! ```
+//!
+//! The folder is read with `vins::dataset::read_euroc` (`mav0/imu0`, `mav0/features0`, ground
+//! truth, `cam0/sensor.yaml`). `--simulate-tracks` replaces the feature tracks by
+//! `vins::sim::replay_euroc`: the recorded IMU and ground truth, with tracks simulated through
+//! the folder's cam0 calibration (1 px noise, 5 % outlier tracks, 5–40 frame tracks, 150
+//! features). Without `--config` the estimator uses its EuRoC defaults with the folder's
+//! `T_bc`; `--config` reads VINS-Mono's own YAML (its unknown keys are listed).
+
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use benchmarks::vio_support::{
+    build_report, format_report, run_sequence, write_plots, write_tum, Odometry, OdometryOutput,
+    OdometryState, StageTiming,
+};
+use clap::Parser;
+use factors::imu::{ImuPreintegration, ImuSample, ImuState};
+use nalgebra::Vector3;
+use vins::dataset::{read_euroc, write_euroc, CameraFrame, GroundTruthState, Sequence};
+use vins::estimator::{
+    read_vins_mono_config_full, Estimator, EstimatorConfig, EstimatorStatus, WindowInitializer,
+};
+use vins::sim::{interpolate_ground_truth, replay_euroc, ReplayConfig};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "vio",
+    about = "Run the sliding-window visual-inertial estimator on a EuRoC folder (IMU + feature \
+             tracks in mav0/features0, or simulated tracks along the ground truth with \
+             --simulate-tracks); print progress, write the trajectory (TUM), and evaluate it \
+             against the ground truth (ATE SE(3) / 4-DoF, Sim(3) scale, RPE) with JSON and SVG \
+             plots."
+)]
+struct Args {
+    /// The EuRoC folder (the one containing `mav0/`).
+    folder: PathBuf,
+    /// VINS-Mono configuration file (OpenCV YAML, e.g. VINS-Mono's euroc_config.yaml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Write the trajectory (TUM: t x y z qx qy qz qw; all segments) here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Write the JSON report here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write SVG plots (top view, ATE over time) into this folder.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Simulate the feature tracks from the ground truth and cam0 calibration (real IMU).
+    #[arg(long)]
+    simulate_tracks: bool,
+    /// Seed of the simulated tracks.
+    #[arg(long, default_value_t = 13)]
+    seed: u64,
+    /// Write the sequence with the simulated tracks (EuRoC layout) into this folder.
+    #[arg(long)]
+    write_tracks: Option<PathBuf>,
+    /// Only use the data in `[A, B]` seconds since the first IMU sample.
+    #[arg(long, value_delimiter = ',')]
+    time_range: Vec<f64>,
+    /// Fraction of outlier tracks of the simulated tracks.
+    #[arg(long, default_value_t = 0.05)]
+    outlier_fraction: f64,
+    /// Pixel noise of the simulated tracks (px).
+    #[arg(long, default_value_t = 1.0)]
+    pixel_noise: f64,
+    /// Solver threads (1: deterministic).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Initialise the window from the ground truth instead of SfM + visual-inertial alignment
+    /// (measures the back end alone; not a VIO result).
+    #[arg(long)]
+    truth_init: bool,
+    /// Print only the summary (no progress or log lines).
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// The estimator behind the runner's [`Odometry`] interface.
+struct EstimatorOdometry(Estimator);
+
+impl Odometry for EstimatorOdometry {
+    fn push_imu(&mut self, sample: ImuSample) {
+        // The IMU-rate propagated state is not needed by the runner.
+        let _ = self.0.push_imu(sample);
+    }
+
+    fn push_frame(&mut self, frame: &CameraFrame) -> OdometryOutput {
+        let r = self.0.push_frame(frame);
+        let state = match r.status {
+            EstimatorStatus::Waiting(_) => OdometryState::Waiting,
+            EstimatorStatus::Initializing => OdometryState::Initializing,
+            EstimatorStatus::Tracking => OdometryState::Tracking,
+        };
+        OdometryOutput {
+            state,
+            pose: r.state.map(|s| s.pose()),
+            segment: r.segment,
+        }
+    }
+
+    fn drain_log(&mut self) -> Vec<String> {
+        self.0
+            .drain_events()
+            .into_iter()
+            .map(|e| e.to_string())
+            .collect()
+    }
+
+    fn stage_timings(&self) -> Vec<StageTiming> {
+        let t = self.0.timings();
+        [
+            ("input", &t.input),
+            ("feature_manager", &t.feature_manager),
+            ("initialization", &t.initialization),
+            ("solve", &t.solve),
+            ("marginalization", &t.marginalization),
+            ("propagation", &t.propagation),
+            ("frame_total", &t.frame_total),
+        ]
+        .into_iter()
+        .map(|(name, s)| StageTiming {
+            stage: name.to_string(),
+            count: s.count as usize,
+            total_ms: s.total_ms,
+            mean_ms: s.mean_ms(),
+            max_ms: s.max_ms,
+        })
+        .collect()
+    }
+}
+
+/// An initialiser that reads the ground truth at the frame times (`--truth-init`: the back end
+/// alone, not a VIO result). The accelerometer bias starts at zero, as VINS-Mono's
+/// initialisation ignores it; the gyroscope bias and velocity are the ground truth's.
+fn truth_initializer(ground_truth: Vec<GroundTruthState>) -> Box<dyn WindowInitializer> {
+    Box::new(
+        move |frames: &[CameraFrame], _: &mut [ImuPreintegration], _: &EstimatorConfig| {
+            frames
+                .iter()
+                .map(|f| {
+                    let pose = interpolate_ground_truth(&ground_truth, f.t)
+                        .ok_or_else(|| "no ground truth".to_string())?;
+                    let i = ground_truth
+                        .partition_point(|g| g.t < f.t)
+                        .min(ground_truth.len() - 1);
+                    let g = &ground_truth[i];
+                    if (g.t - f.t).abs() > 0.1 {
+                        return Err(format!("no ground truth near {:.3} s", f.t));
+                    }
+                    Ok(ImuState {
+                        p_wb: pose.translation,
+                        q_wb: pose.rotation,
+                        v_wb: g.state.v_wb,
+                        bias_accel: Vector3::zeros(),
+                        bias_gyro: g.state.bias_gyro,
+                    })
+                })
+                .collect()
+        },
+    )
+}
+
+fn crop(sequence: &Sequence, range: [f64; 2]) -> Sequence {
+    let inside = |t: f64| t >= range[0] && t <= range[1];
+    Sequence {
+        imu: sequence
+            .imu
+            .iter()
+            .filter(|s| inside(s.time.as_seconds()))
+            .copied()
+            .collect(),
+        ground_truth: sequence
+            .ground_truth
+            .iter()
+            .filter(|g| inside(g.t))
+            .copied()
+            .collect(),
+        frame_times: sequence
+            .frame_times
+            .iter()
+            .filter(|t| inside(**t))
+            .copied()
+            .collect(),
+        frames: sequence
+            .frames
+            .iter()
+            .filter(|f| inside(f.t))
+            .cloned()
+            .collect(),
+        ..sequence.clone()
+    }
+}
+
+fn emit(quiet: bool, text: &str) {
+    if !quiet {
+        let _ = writeln!(std::io::stdout().lock(), "{text}");
+    }
+}
+
+fn load(args: &Args) -> Result<(Sequence, bool), String> {
+    let mut sequence = read_euroc(&args.folder).map_err(|e| e.to_string())?;
+    let range = match args.time_range.as_slice() {
+        [a, b] if a < b => Some([*a, *b]),
+        [] => None,
+        _ => return Err("--time-range needs A,B with A < B".into()),
+    };
+    if args.simulate_tracks {
+        if !sequence.frames.is_empty() {
+            emit(
+                args.quiet,
+                "note: the folder has feature tracks; --simulate-tracks replaces them",
+            );
+        }
+        let config = ReplayConfig {
+            seed: args.seed,
+            time_range: range,
+            outlier_fraction: args.outlier_fraction,
+            pixel_sigma: args.pixel_noise,
+            ..ReplayConfig::default()
+        };
+        let data = replay_euroc(&sequence, &config).map_err(|e| e.to_string())?;
+        let outliers = data.tracks.iter().filter(|t| t.outlier).count();
+        let mean_len = data.tracks.iter().map(|t| t.length).sum::<usize>() as f64
+            / data.tracks.len().max(1) as f64;
+        let mean_features = data
+            .sequence
+            .frames
+            .iter()
+            .map(|f| f.observations.len())
+            .sum::<usize>() as f64
+            / data.sequence.frames.len().max(1) as f64;
+        emit(
+            args.quiet,
+            &format!(
+                "simulated tracks: {} frames at {} Hz, {:.1} features/frame, {} tracks (mean length {:.1} frames, {} outlier tracks = {:.1} %), seed {}",
+                data.sequence.frames.len(),
+                config.camera_rate,
+                mean_features,
+                data.tracks.len(),
+                mean_len,
+                outliers,
+                100.0 * outliers as f64 / data.tracks.len().max(1) as f64,
+                args.seed
+            ),
+        );
+        if let Some(dir) = &args.write_tracks {
+            write_euroc(dir, &data.sequence).map_err(|e| e.to_string())?;
+            emit(args.quiet, &format!("wrote {}", dir.display()));
+        }
+        sequence = data.sequence;
+    } else {
+        if sequence.frames.is_empty() {
+            return Err(format!(
+                "{}: no feature tracks (mav0/features0/data.csv); pass --simulate-tracks to replay \
+                 the recorded IMU and ground truth with simulated tracks",
+                args.folder.display()
+            ));
+        }
+        if let Some(r) = range {
+            sequence = crop(&sequence, r);
+        }
+    }
+    Ok((sequence, args.simulate_tracks))
+}
+
+fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, String> {
+    let mut config = match &args.config {
+        Some(path) => {
+            let full = read_vins_mono_config_full(path).map_err(|e| e.to_string())?;
+            let parts: Vec<String> = full
+                .not_used
+                .iter()
+                .map(|(k, p)| format!("{} ({})", k.key, p.name()))
+                .collect();
+            emit(
+                args.quiet,
+                &format!(
+                    "config {}: {} keys used; not used by the estimator: {}",
+                    path.display(),
+                    full.used.len(),
+                    if parts.is_empty() {
+                        "none".into()
+                    } else {
+                        parts.join(", ")
+                    }
+                ),
+            );
+            for w in &full.warnings {
+                eprintln!("warning: {w}");
+            }
+            if !full.unknown.is_empty() {
+                let keys: Vec<String> = full
+                    .unknown
+                    .iter()
+                    .map(|k| format!("{} (line {})", k.key, k.line))
+                    .collect();
+                eprintln!(
+                    "warning: {}: unknown keys, ignored: {}",
+                    path.display(),
+                    keys.join(", ")
+                );
+            }
+            full.config
+        }
+        None => {
+            let mut c = EstimatorConfig::default();
+            if let Some(cam) = &sequence.camera {
+                c.t_bc = cam.t_bc;
+                emit(
+                    args.quiet,
+                    "config: EuRoC defaults, T_bc from mav0/cam0/sensor.yaml",
+                );
+            }
+            c
+        }
+    };
+    if let Some(n) = args.threads {
+        config.num_threads = n.max(1);
+    }
+    Ok(config)
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let (sequence, simulated) = load(args)?;
+    let config = configuration(args, &sequence)?;
+    let estimator = if args.truth_init {
+        if sequence.ground_truth.is_empty() {
+            return Err("--truth-init needs ground truth".into());
+        }
+        emit(
+            args.quiet,
+            "note: --truth-init: the window is initialised from the ground truth (back end only)",
+        );
+        Estimator::with_initializer(config, truth_initializer(sequence.ground_truth.clone()))
+    } else {
+        Estimator::new(config)
+    }
+    .map_err(|e| e.to_string())?;
+    let mut odometry = EstimatorOdometry(estimator);
+    let quiet = args.quiet;
+    let run = run_sequence(
+        &mut odometry,
+        &sequence,
+        1.0,
+        &mut |p| emit(quiet, &p.to_string()),
+        &mut |line| emit(quiet, &format!("  | {line}")),
+    );
+    let name = args.folder.display().to_string();
+    let (mut report, evaluation) = build_report(&run, &sequence, &name, simulated);
+    report.truth_initialization = args.truth_init;
+    let _ = write!(std::io::stdout().lock(), "{}", format_report(&report));
+    if let Some(path) = &args.out {
+        write_tum(path, &run).map_err(|e| e.to_string())?;
+        println!("wrote {}", path.display());
+    }
+    if let Some(path) = &args.json {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        }
+        let text = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
+        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    if let Some(dir) = &args.plot {
+        match &evaluation {
+            Some(e) => {
+                for f in write_plots(dir, e, &name).map_err(|e| e.to_string())? {
+                    println!("wrote {}", f.display());
+                }
+            }
+            None => eprintln!("warning: no evaluation, no plots written"),
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(&Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
