@@ -82,11 +82,13 @@ pub struct VisualInertialInitializer;
 impl WindowInitializer for VisualInertialInitializer {
     fn initialize(
         &mut self,
-        _frames: &[CameraFrame],
-        _preintegrations: &mut [ImuPreintegration],
-        _config: &EstimatorConfig,
+        frames: &[CameraFrame],
+        preintegrations: &mut [ImuPreintegration],
+        config: &EstimatorConfig,
     ) -> Result<Vec<ImuState>, String> {
-        Err("visual-inertial initialisation (h-init) is not available in this build".into())
+        super::initializer::initialize_window(frames, preintegrations, config)
+            .map(|w| w.states)
+            .map_err(|e| e.to_string())
     }
 }
 
