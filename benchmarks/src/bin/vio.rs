@@ -4,7 +4,7 @@
 //! ```text
 //! cargo run --release -p benchmarks --bin vio -- <EuRoC folder> [--config FILE] [--out traj.txt]
 //!     [--json FILE] [--plot DIR] [--simulate-tracks [--seed N] [--write-tracks DIR]
-//!     [--outlier-fraction F] [--pixel-noise PX]]
+//!     [--outlier-fraction F] [--pixel-noise PX] [--track-length MIN,MAX] [--features N]]
 //!     [--time-range A,B] [--threads N] [--truth-init] [--quiet]
 //! ```
 //!
@@ -71,6 +71,12 @@ struct Args {
     /// Fraction of outlier tracks of the simulated tracks.
     #[arg(long, default_value_t = 0.05)]
     outlier_fraction: f64,
+    /// Track lengths `MIN,MAX` (frames) of the simulated tracks.
+    #[arg(long, value_delimiter = ',', default_values_t = [5, 40])]
+    track_length: Vec<usize>,
+    /// Features per frame of the simulated tracks.
+    #[arg(long, default_value_t = 150)]
+    features: usize,
     /// Pixel noise of the simulated tracks (px).
     #[arg(long, default_value_t = 1.0)]
     pixel_noise: f64,
@@ -227,6 +233,11 @@ fn load(args: &Args) -> Result<(Sequence, bool), String> {
             time_range: range,
             outlier_fraction: args.outlier_fraction,
             pixel_sigma: args.pixel_noise,
+            features_per_frame: args.features,
+            track_length: match args.track_length.as_slice() {
+                [a, b] => [*a, *b],
+                _ => return Err("--track-length needs MIN,MAX".into()),
+            },
             ..ReplayConfig::default()
         };
         let data = replay_euroc(&sequence, &config).map_err(|e| e.to_string())?;
