@@ -10,6 +10,8 @@
 //!
 //! Rerun: `cargo test --release -p vins --test vio_replay -- --include-ignored --nocapture`.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use factorgraph::lie::Se3;
 use factorgraph::testing::shared_data;
 use vins::dataset::{read_euroc, Sequence};
@@ -39,7 +41,7 @@ struct Outcome {
 /// frame, then the frame), as the `vio` runner does.
 fn run(sequence: &Sequence, config: EstimatorConfig) -> Outcome {
     let mut estimator = Estimator::new(config).expect("estimator");
-    let mut imu = sequence.imu.iter().peekable();
+    let mut imu = sequence.imu.iter();
     let mut out = Outcome {
         initialized_at: None,
         resets: 0,
@@ -50,7 +52,7 @@ fn run(sequence: &Sequence, config: EstimatorConfig) -> Outcome {
     let start = std::time::Instant::now();
     let mut segment = 0;
     for frame in &sequence.frames {
-        while let Some(s) = imu.next() {
+        for s in imu.by_ref() {
             let _ = estimator.push_imu(*s);
             if s.time.as_seconds() >= frame.t {
                 break;
@@ -61,7 +63,7 @@ fn run(sequence: &Sequence, config: EstimatorConfig) -> Outcome {
             out.resets += r.segment - segment;
             segment = r.segment;
         }
-        if matches!(r.status, EstimatorStatus::Tracking { .. }) {
+        if matches!(r.status, EstimatorStatus::Tracking) {
             out.initialized_at.get_or_insert(frame.t);
             if let Some(s) = r.state {
                 assert!(

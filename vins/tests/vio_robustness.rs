@@ -7,6 +7,8 @@
 //! the simulator's truth (the subject here is the input handling and the failure recovery, not
 //! the initialiser).
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::sync::Arc;
 
 use factors::imu::{ImuPreintegration, ImuSample, ImuState};
@@ -88,7 +90,7 @@ fn feed(
             out.max_position = out.max_position.max(s.p_wb.norm());
             out.last_pose = Some((frame.t, s.p_wb));
         }
-        if matches!(r.status, EstimatorStatus::Tracking { .. }) {
+        if matches!(r.status, EstimatorStatus::Tracking) {
             out.tracking_frames += 1;
             out.initialized_at.get_or_insert(frame.t);
         }
