@@ -84,6 +84,9 @@ pub struct EstimatorConfig {
     /// Minimum number of observations of a feature before it enters the window optimisation
     /// (VINS-Mono: 2, and a first observation before the last two frames).
     pub min_track_length: usize,
+    /// Largest number of features in one window optimisation, the longest tracks first (VINS-Mono
+    /// bounds them in its front end, `max_cnt` = 150 tracked features; 0: no bound).
+    pub max_window_features: usize,
     /// Reprojection error (px at `focal_length`) above which a feature is removed after the
     /// solve (VINS-Mono: 3).
     pub outlier_reprojection_px: f64,
@@ -187,6 +190,7 @@ impl Default for EstimatorConfig {
             max_num_iterations: 8,
             visual_loss: VisualLoss::Cauchy(1.0),
             min_track_length: 2,
+            max_window_features: 150,
             outlier_reprojection_px: 3.0,
             initial_depth: 5.0,
             num_threads: 1,

@@ -57,7 +57,11 @@ pub trait WindowInitializer: Send {
 
 impl<F> WindowInitializer for F
 where
-    F: FnMut(&[CameraFrame], &mut [ImuPreintegration], &EstimatorConfig) -> Result<Vec<ImuState>, String>
+    F: FnMut(
+            &[CameraFrame],
+            &mut [ImuPreintegration],
+            &EstimatorConfig,
+        ) -> Result<Vec<ImuState>, String>
         + Send,
 {
     fn initialize(
@@ -156,6 +160,13 @@ fn ms_since(start: Instant) -> f64 {
     start.elapsed().as_secs_f64() * 1e3
 }
 
+/// A window that turned more than this (deg) is not stationary, whatever the accelerometer says.
+const STATIC_MAX_ROTATION_DEG: f64 = 2.0;
+/// Largest gyroscope standard deviation (rad/s) over a window taken as static.
+const STATIC_GYRO_STD: f64 = 0.02;
+/// Largest mean gyroscope rate (rad/s) accepted as a bias from a static window.
+const STATIC_MAX_BIAS_GYRO: f64 = 0.1;
+
 /// VINS-Mono's IMU excitation: the standard deviation (m/s²) of the per-frame average specific
 /// force `Δv_k / Δt_k` over the window's preintegrations (0 for fewer than 2).
 fn average_accel_std<'a>(preintegrations: impl Iterator<Item = &'a ImuPreintegration>) -> f64 {
@@ -168,7 +179,11 @@ fn average_accel_std<'a>(preintegrations: impl Iterator<Item = &'a ImuPreintegra
     }
     let n = averages.len() as f64;
     let mean = averages.iter().sum::<Vector3<f64>>() / n;
-    let var = averages.iter().map(|a| (a - mean).norm_squared()).sum::<f64>() / (n - 1.0);
+    let var = averages
+        .iter()
+        .map(|a| (a - mean).norm_squared())
+        .sum::<f64>()
+        / (n - 1.0);
     var.sqrt()
 }
 
@@ -243,7 +258,11 @@ impl Estimator {
             timings: StageTimings::default(),
             segment: 0,
             last_keyframe: true,
-            marginalization: solvers::MarginalizationOptions::default(),
+            // VINS-Mono: the prior's Jacobian is held at its linearisation point.
+            marginalization: solvers::MarginalizationOptions {
+                prior_jacobian: solvers::PriorJacobian::FirstEstimate,
+                ..Default::default()
+            },
             config,
         })
     }
@@ -327,22 +346,32 @@ impl Estimator {
     /// with non-finite values or not after the previous one are rejected (logged).
     pub fn push_imu(&mut self, sample: ImuSample) -> Option<ImuState> {
         let start = Instant::now();
-        let finite = sample.accel.iter().chain(sample.gyro.iter()).all(|v| v.is_finite());
+        let finite = sample
+            .accel
+            .iter()
+            .chain(sample.gyro.iter())
+            .all(|v| v.is_finite());
         let t = sample.time.as_seconds();
         if !finite {
-            self.log(t, EventKind::InputRejected {
-                what: "IMU sample with non-finite values".into(),
-            });
+            self.log(
+                t,
+                EventKind::InputRejected {
+                    what: "IMU sample with non-finite values".into(),
+                },
+            );
             return None;
         }
         if let Some(last) = self.imu.last() {
             if sample.time <= last.time {
-                self.log(t, EventKind::InputRejected {
-                    what: format!(
-                        "IMU sample at {t:.6} s not after the previous one ({:.6} s)",
-                        last.time.as_seconds()
-                    ),
-                });
+                self.log(
+                    t,
+                    EventKind::InputRejected {
+                        what: format!(
+                            "IMU sample at {t:.6} s not after the previous one ({:.6} s)",
+                            last.time.as_seconds()
+                        ),
+                    },
+                );
                 return None;
             }
         }
@@ -396,9 +425,12 @@ impl Estimator {
         let t = frame.t;
         let input_start = Instant::now();
         if !t.is_finite() || self.last_frame_t.is_some_and(|last| t <= last) {
-            self.log(t, EventKind::InputRejected {
-                what: format!("image at {t:.6} s not after the previous one"),
-            });
+            self.log(
+                t,
+                EventKind::InputRejected {
+                    what: format!("image at {t:.6} s not after the previous one"),
+                },
+            );
             return self.result(t, false);
         }
         let time = self.imu_time(t);
@@ -415,24 +447,33 @@ impl Estimator {
                 ) {
                     Ok(p) => Some(p),
                     Err(e) => {
-                        self.log(t, EventKind::InputRejected {
-                            what: format!("image at {t:.3} s: no IMU to reach it ({e})"),
-                        });
+                        self.log(
+                            t,
+                            EventKind::InputRejected {
+                                what: format!("image at {t:.3} s: no IMU to reach it ({e})"),
+                            },
+                        );
                         return self.result(t, false);
                     }
                 }
             }
         };
         if self.last_frame_time.is_none() && self.imu.first().is_none_or(|s| s.time > time) {
-            self.log(t, EventKind::InputRejected {
-                what: format!("image at {t:.3} s before the first IMU sample"),
-            });
+            self.log(
+                t,
+                EventKind::InputRejected {
+                    what: format!("image at {t:.3} s before the first IMU sample"),
+                },
+            );
             return self.result(t, false);
         }
         self.last_frame_time = Some(time);
         self.last_frame_t = Some(t);
         // Keep the IMU samples from the one at or before this frame on.
-        let keep = self.imu.partition_point(|s| s.time <= time).saturating_sub(1);
+        let keep = self
+            .imu
+            .partition_point(|s| s.time <= time)
+            .saturating_sub(1);
         self.imu.drain(..keep);
         self.timings.input.record(ms_since(input_start));
 
@@ -488,14 +529,19 @@ impl Estimator {
         }
         // Stationary start: wait instead of trying SfM.
         let excitation = self.window_excitation();
-        if excitation < self.config.min_excitation {
+        if excitation < self.config.min_excitation
+            && self.window_rotation_deg() < STATIC_MAX_ROTATION_DEG
+        {
             if !was_stationary {
                 let bias = self.static_gyro_bias();
                 self.static_bias_gyro = bias.or(self.static_bias_gyro);
-                self.log(t, EventKind::StationaryStart {
-                    excitation,
-                    static_bias_gyro: bias.map(|b| b.norm()),
-                });
+                self.log(
+                    t,
+                    EventKind::StationaryStart {
+                        excitation,
+                        static_bias_gyro: bias.map(|b| b.norm()),
+                    },
+                );
             }
             self.set_stationary(true);
         } else {
@@ -534,17 +580,36 @@ impl Estimator {
         average_accel_std(pending.iter().filter_map(|p| p.preintegration.as_ref()))
     }
 
+    /// Total rotation (deg) of the pending window, `Σ |Log Δq_k|`.
+    fn window_rotation_deg(&self) -> f64 {
+        let Mode::Initializing { pending, .. } = &self.mode else {
+            return 0.0;
+        };
+        pending
+            .iter()
+            .filter_map(|p| p.preintegration.as_ref())
+            .map(|p| p.delta_rotation().angle().to_degrees())
+            .sum()
+    }
+
     /// Mean gyroscope rate over the pending window (the bias when static).
     fn static_gyro_bias(&self) -> Option<Vector3<f64>> {
         if !self.config.static_initialization {
             return None;
         }
         let samples = self.pending_samples();
-        if samples.is_empty() {
+        if samples.len() < 2 {
             return None;
         }
-        let sum: Vector3<f64> = samples.iter().map(|s| s.gyro).sum();
-        Some(sum / samples.len() as f64)
+        let n = samples.len() as f64;
+        let mean: Vector3<f64> = samples.iter().map(|s| s.gyro).sum::<Vector3<f64>>() / n;
+        let var = samples
+            .iter()
+            .map(|s| (s.gyro - mean).norm_squared())
+            .sum::<f64>()
+            / (n - 1.0);
+        // Only a quiet gyroscope is a bias measurement (a slow turn is not).
+        (var.sqrt() < STATIC_GYRO_STD && mean.norm() < STATIC_MAX_BIAS_GYRO).then_some(mean)
     }
 
     /// Drops the oldest (keyframe) or second-newest pending frame.
@@ -602,7 +667,9 @@ impl Estimator {
             .initializer
             .initialize(&frames, &mut preintegrations, &self.config);
         let result = match outcome {
-            Ok(states) if states.len() == frames.len() => self.start_tracking(&frames, &states, preintegrations),
+            Ok(states) if states.len() == frames.len() => {
+                self.start_tracking(&frames, &states, preintegrations)
+            }
             Ok(states) => Err(format!(
                 "initialiser returned {} states for {} frames",
                 states.len(),
@@ -613,9 +680,12 @@ impl Estimator {
         self.timings.initialization.record(ms_since(start));
         match result {
             Ok(()) => {
-                self.log(t, EventKind::Initialized {
-                    frames: frames.len(),
-                });
+                self.log(
+                    t,
+                    EventKind::Initialized {
+                        frames: frames.len(),
+                    },
+                );
                 true
             }
             Err(reason) => {
@@ -688,6 +758,13 @@ impl Estimator {
         let solve_start = Instant::now();
         let report = window.solve(&mut self.features).map_err(numerical)?;
         self.timings.solve.record(ms_since(solve_start));
+        self.timings.solve_build.record(report.build_ms);
+        self.timings.solve_preprocess.record(report.preprocess_ms);
+        self.timings.solve_evaluation.record(report.evaluation_ms);
+        self.timings.solve_linear.record(report.linear_solver_ms);
+        self.timings
+            .solve_iterations
+            .record(report.iterations as f64);
         if !report.usable {
             return Err(FailureReason::Numerical(format!(
                 "window solve unusable (cost {:.3e} → {:.3e})",
@@ -695,7 +772,9 @@ impl Estimator {
             )));
         }
         let fm_start = Instant::now();
-        let outliers = window.reject_outliers(&mut self.features).map_err(numerical)?;
+        let outliers = window
+            .reject_outliers(&mut self.features)
+            .map_err(numerical)?;
         self.timings.feature_manager.record(ms_since(fm_start));
 
         let latest = window.state(window.len() - 1).map_err(numerical)?;
@@ -727,9 +806,12 @@ impl Estimator {
             self.timings.marginalization.record(ms_since(marg_start));
         }
         if !outliers.is_empty() {
-            self.log(t, EventKind::OutliersRemoved {
-                count: outliers.len(),
-            });
+            self.log(
+                t,
+                EventKind::OutliersRemoved {
+                    count: outliers.len(),
+                },
+            );
         }
         let prop_start = Instant::now();
         let time = self.imu_time(latest_t);
@@ -749,13 +831,20 @@ impl Estimator {
         self.last_frame_t = None;
     }
 
-    /// Test hook: moves every window state by `offset` (a corrupted window).
+    /// Test hook: applies `teleport` (world frame) to every window state, rotating the
+    /// velocities with it, and, with `drop_prior`, discards the marginal prior (which otherwise
+    /// pulls a teleported window back within one solve).
     #[doc(hidden)]
-    pub fn corrupt_window(&mut self, offset: Vector3<f64>) {
+    pub fn corrupt_window(&mut self, teleport: &Se3, drop_prior: bool) {
         if let Mode::Tracking { window, .. } = &mut self.mode {
+            if drop_prior {
+                window.drop_prior();
+            }
             for k in 0..window.len() {
                 if let Ok(mut x) = window.state(k) {
-                    x.p_wb += offset;
+                    x.p_wb = teleport.transform_point(&x.p_wb);
+                    x.q_wb = teleport.rotation * x.q_wb;
+                    x.v_wb = teleport.rotation * x.v_wb;
                     let _ = window.set_state(k, &x);
                 }
             }
@@ -800,7 +889,9 @@ mod tests {
         wall_s: f64,
     }
 
-    fn run(data: &Arc<SimData>, sim: &SimConfig, corrupt_at: Option<f64>) -> Run {
+    fn run(data: &Arc<SimData>, sim: &SimConfig, corrupt_at: Option<(f64, bool)>) -> Run {
+        let drop_prior = corrupt_at.is_some_and(|c| c.1);
+        let corrupt_at = corrupt_at.map(|c| c.0);
         let config = sim_config(sim);
         let mut est = Estimator::with_initializer(config, truth_initializer(data.clone())).unwrap();
         let seq = &data.sequence;
@@ -819,10 +910,24 @@ mod tests {
                 imu.next();
             }
             if corrupt_at.is_some_and(|t| frame.t >= t) && !corrupted {
-                est.corrupt_window(Vector3::new(20.0, -5.0, 3.0));
+                est.corrupt_window(
+                    &Se3::new(
+                        nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.3, 0.0, 1.5)),
+                        Vector3::new(20.0, -5.0, 3.0),
+                    ),
+                    drop_prior,
+                );
                 corrupted = true;
             }
             let r = est.push_frame(frame);
+            if corrupted && frame.t < corrupt_at.unwrap_or(0.0) + 0.12 {
+                let g = data.ground_truth_at(frame.t).unwrap();
+                let e = r.state.map(|x| (x.p_wb - g.state.p_wb).norm());
+                println!(
+                    "t {:.2}: position error after the corruption {e:?}",
+                    frame.t
+                );
+            }
             events.extend(est.drain_events());
             if let (Some(x), 0) = (r.state, r.segment) {
                 times.push(frame.t);
@@ -849,8 +954,14 @@ mod tests {
         for e in &r.events {
             println!("{e}");
         }
-        assert!(r.events.iter().any(|e| matches!(e.kind, EventKind::Initialized { .. })));
-        assert!(!r.events.iter().any(|e| matches!(e.kind, EventKind::Reset { .. })));
+        assert!(r
+            .events
+            .iter()
+            .any(|e| matches!(e.kind, EventKind::Initialized { .. })));
+        assert!(!r
+            .events
+            .iter()
+            .any(|e| matches!(e.kind, EventKind::Reset { .. })));
         assert_eq!(r.estimator.segment(), 0);
         let mut options = EvaluationOptions::default();
         options.alignment.method = AlignmentMethod::Se3;
@@ -876,7 +987,9 @@ mod tests {
             ..Default::default()
         };
         let data = Arc::new(simulate(&sim));
-        let r = run(&data, &sim, Some(4.0));
+        // The window teleported by 21 m and 88°; its prior (first-estimate Jacobians) cannot
+        // pull it back: a reset, then a new initialisation.
+        let r = run(&data, &sim, Some((4.0, false)));
         for e in &r.events {
             println!("{e}");
         }

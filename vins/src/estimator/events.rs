@@ -136,7 +136,10 @@ mod tests {
             },
         };
         let s = e.to_string();
-        assert!(s.contains("12.250 s, segment 1") && s.contains("reset: position jumped"), "{s}");
+        assert!(
+            s.contains("12.250 s, segment 1") && s.contains("reset: position jumped"),
+            "{s}"
+        );
         assert_eq!(EstimatorStatus::Tracking.to_string(), "tracking");
     }
 }

@@ -64,19 +64,31 @@ impl std::fmt::Display for FailureReason {
                 write!(f, "too few tracked features: {tracked} < {min}")
             }
             Self::BiasAccel { norm, max } => {
-                write!(f, "accelerometer bias too large: |b_a| = {norm:.3} m/s² > {max}")
+                write!(
+                    f,
+                    "accelerometer bias too large: |b_a| = {norm:.3} m/s² > {max}"
+                )
             }
             Self::BiasGyro { norm, max } => {
-                write!(f, "gyroscope bias too large: |b_g| = {norm:.4} rad/s > {max}")
+                write!(
+                    f,
+                    "gyroscope bias too large: |b_g| = {norm:.4} rad/s > {max}"
+                )
             }
             Self::ExtrinsicChange { meters, max } => {
                 write!(f, "extrinsic translation moved {meters:.3} m > {max} m")
             }
             Self::PositionJump { meters, max } => {
-                write!(f, "position jumped {meters:.3} m between outputs (> {max} m)")
+                write!(
+                    f,
+                    "position jumped {meters:.3} m between outputs (> {max} m)"
+                )
             }
             Self::RotationJump { degrees, max } => {
-                write!(f, "orientation jumped {degrees:.1}° between outputs (> {max}°)")
+                write!(
+                    f,
+                    "orientation jumped {degrees:.1}° between outputs (> {max}°)"
+                )
             }
             Self::Numerical(what) => write!(f, "numerical failure: {what}"),
         }
@@ -101,7 +113,10 @@ pub fn detect_failure(config: &EstimatorConfig, check: &FailureCheck<'_>) -> Opt
     let x = check.latest;
     let finite = x.p_wb.iter().chain(x.v_wb.iter()).all(|v| v.is_finite())
         && x.q_wb.coords.iter().all(|v| v.is_finite())
-        && x.bias_accel.iter().chain(x.bias_gyro.iter()).all(|v| v.is_finite());
+        && x.bias_accel
+            .iter()
+            .chain(x.bias_gyro.iter())
+            .all(|v| v.is_finite());
     if !finite {
         return Some(FailureReason::Numerical("latest state not finite".into()));
     }
@@ -177,17 +192,26 @@ mod tests {
             )
         };
         assert_eq!(check(&ok, Some(&ok), 50), None);
-        assert!(matches!(check(&ok, None, 3), Some(FailureReason::TooFewFeatures { .. })));
+        assert!(matches!(
+            check(&ok, None, 3),
+            Some(FailureReason::TooFewFeatures { .. })
+        ));
         let far = ImuState {
             p_wb: Vector3::new(6.0, 0.0, 0.0),
             ..ok
         };
-        assert!(matches!(check(&far, Some(&ok), 50), Some(FailureReason::PositionJump { .. })));
+        assert!(matches!(
+            check(&far, Some(&ok), 50),
+            Some(FailureReason::PositionJump { .. })
+        ));
         let turned = ImuState {
             q_wb: UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.0, 1.2)),
             ..ok
         };
-        assert!(matches!(check(&turned, Some(&ok), 50), Some(FailureReason::RotationJump { .. })));
+        assert!(matches!(
+            check(&turned, Some(&ok), 50),
+            Some(FailureReason::RotationJump { .. })
+        ));
         let biased = ImuState {
             bias_gyro: Vector3::new(0.0, 2.0, 0.0),
             ..ok

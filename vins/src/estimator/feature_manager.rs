@@ -427,7 +427,11 @@ mod tests {
         let points: Vec<Vector3<f64>> = (0..40)
             .map(|i| {
                 let i = i as f64;
-                Vector3::new((i * 0.37).sin() * 2.0, (i * 0.73).cos(), 5.0 + (i * 0.11) % 3.0)
+                Vector3::new(
+                    (i * 0.37).sin() * 2.0,
+                    (i * 0.73).cos(),
+                    5.0 + (i * 0.11) % 3.0,
+                )
             })
             .collect();
         let poses: Vec<Se3> = (0..frames)
@@ -464,7 +468,10 @@ mod tests {
                 decisions.push(fm.add_frame(k, f, 0.0));
             }
             assert!(decisions[0] && decisions[1]);
-            assert!(decisions[2..].iter().all(|d| *d == expect), "{step}: {decisions:?}");
+            assert!(
+                decisions[2..].iter().all(|d| *d == expect),
+                "{step}: {decisions:?}"
+            );
             assert_eq!(fm.last_track_count(), 40);
         }
     }
@@ -485,7 +492,9 @@ mod tests {
         };
         check(&fm, &poses[0]);
         fm.remove_back_shift_depth(&poses[0], &poses[1]);
-        assert!(fm.features().all(|f| f.start_frame == 0 && f.observations.len() == 5));
+        assert!(fm
+            .features()
+            .all(|f| f.start_frame == 0 && f.observations.len() == 5));
         check(&fm, &poses[1]);
         // Drop the second-newest frame (index 3 of 0..=4).
         fm.remove_front(4);

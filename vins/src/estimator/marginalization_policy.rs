@@ -190,9 +190,13 @@ impl SlidingWindow {
             _ => None,
         };
         let link = match merged {
-            Some(pre) => {
-                Some(self.add_imu_link(pre, prev.pose, prev.speed_bias, last.pose, last.speed_bias)?)
-            }
+            Some(pre) => Some(self.add_imu_link(
+                pre,
+                prev.pose,
+                prev.speed_bias,
+                last.pose,
+                last.speed_bias,
+            )?),
             None => None,
         };
         self.frames[newest].imu = link;
@@ -231,7 +235,11 @@ mod tests {
     }
 
     /// Slides a window of 11 over `frames` frames (perturbed start), returns the last states.
-    fn run_window(config: &EstimatorConfig, data: &crate::sim::SimData, frames: usize) -> (Vec<(f64, ImuState)>, usize, f64, f64) {
+    fn run_window(
+        config: &EstimatorConfig,
+        data: &crate::sim::SimData,
+        frames: usize,
+    ) -> (Vec<(f64, ImuState)>, usize, f64, f64) {
         let seq = &data.sequence;
         let p = params(config, 0.005);
         // Both runs start from the same 11 frames at the truth.
@@ -273,7 +281,12 @@ mod tests {
             keyframe = fm.add_frame(window.len() - 1, frame, 0.0);
             fm.triangulate(&window.camera_poses().unwrap());
         }
-        (window.states().unwrap(), window.problem().num_parameter_blocks(), solve_ms / solves as f64, marg_ms / solves as f64)
+        (
+            window.states().unwrap(),
+            window.problem().num_parameter_blocks(),
+            solve_ms / solves as f64,
+            marg_ms / solves as f64,
+        )
     }
 
     #[test]
@@ -293,6 +306,9 @@ mod tests {
         let batch_config = EstimatorConfig {
             window_size: frames + 5,
             max_num_iterations: 30,
+            max_solver_time: 30.0,
+            // All tracks: a bound on the number would favour the long, old ones.
+            max_window_features: 0,
             ..config.clone()
         };
         let (batch, _, _, _) = run_window(&batch_config, &data, frames);

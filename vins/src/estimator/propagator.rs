@@ -31,7 +31,10 @@ impl OutputPropagator {
     /// interpolated).
     pub fn restart(&mut self, state: ImuState, time: Timestamp, samples: &[ImuSample]) {
         let i = samples.partition_point(|s| s.time <= time);
-        let start = match (i.checked_sub(1).and_then(|k| samples.get(k)), samples.get(i)) {
+        let start = match (
+            i.checked_sub(1).and_then(|k| samples.get(k)),
+            samples.get(i),
+        ) {
             (Some(a), Some(b)) => ImuSample::interpolate(a, b, time),
             (Some(a), None) => ImuSample { time, ..*a },
             (None, Some(b)) => ImuSample { time, ..*b },
@@ -86,7 +89,11 @@ mod tests {
         out.push(&imu[k]);
         let x = out.push(&imu[k + 1]).unwrap();
         let gt = data.sequence.ground_truth[k + 1].state;
-        assert!((x.p_wb - gt.p_wb).norm() < 2e-3, "{}", (x.p_wb - gt.p_wb).norm());
+        assert!(
+            (x.p_wb - gt.p_wb).norm() < 2e-3,
+            "{}",
+            (x.p_wb - gt.p_wb).norm()
+        );
         assert_eq!(out.state().unwrap().0, imu[k + 1].time);
     }
 }

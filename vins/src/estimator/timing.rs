@@ -42,6 +42,16 @@ pub struct StageTimings {
     pub initialization: StageStats,
     /// Window solves (building the visual part + the solver).
     pub solve: StageStats,
+    /// Of the solves: building the visual part.
+    pub solve_build: StageStats,
+    /// Of the solves: the solver's preprocessing.
+    pub solve_preprocess: StageStats,
+    /// Of the solves: residual and Jacobian evaluations.
+    pub solve_evaluation: StageStats,
+    /// Of the solves: linear solves.
+    pub solve_linear: StageStats,
+    /// Solver iterations per solve (the "ms" fields hold iteration counts).
+    pub solve_iterations: StageStats,
     /// Marginalisation (both kinds).
     pub marginalization: StageStats,
     /// Re-propagation of the IMU-rate output after a solve.
@@ -57,6 +67,11 @@ impl std::fmt::Display for StageTimings {
             ("feature manager", &self.feature_manager),
             ("initialisation", &self.initialization),
             ("solve", &self.solve),
+            ("  build visual", &self.solve_build),
+            ("  preprocess", &self.solve_preprocess),
+            ("  evaluation", &self.solve_evaluation),
+            ("  linear solver", &self.solve_linear),
+            ("  iterations (#)", &self.solve_iterations),
             ("marginalisation", &self.marginalization),
             ("propagation", &self.propagation),
             ("frame total", &self.frame_total),

@@ -112,6 +112,12 @@ pub struct WindowSolveReport {
     pub build_ms: f64,
     /// Wall time (ms) of the solver.
     pub solve_ms: f64,
+    /// Of which: preprocessing (program construction, symbolic analysis) (ms).
+    pub preprocess_ms: f64,
+    /// Of which: residual and Jacobian evaluations (ms).
+    pub evaluation_ms: f64,
+    /// Of which: linear solves (ms).
+    pub linear_solver_ms: f64,
 }
 
 /// The window settings taken from [`EstimatorConfig`].
@@ -122,6 +128,7 @@ pub(crate) struct WindowSettings {
     pub(crate) estimate_td: bool,
     pub(crate) extrinsic_variable: bool,
     pub(crate) outlier_threshold: f64,
+    pub(crate) max_features: usize,
     pub(crate) solver: solvers::Options,
 }
 
@@ -141,6 +148,11 @@ impl WindowSettings {
             estimate_td: config.estimate_td,
             extrinsic_variable: config.extrinsic_mode != ExtrinsicMode::Fixed,
             outlier_threshold: config.outlier_reprojection_px / config.focal_length,
+            max_features: if config.max_window_features == 0 {
+                usize::MAX
+            } else {
+                config.max_window_features
+            },
             solver: solvers::Options {
                 linear_solver: solvers::LinearSolverKind::DenseSchur,
                 max_iterations: config.max_num_iterations,
@@ -165,6 +177,8 @@ pub struct SlidingWindow {
     pub(crate) settings: WindowSettings,
     /// Scratch: the elimination groups.
     groups: Vec<Vec<ParameterBlockId>>,
+    /// Scratch: `(track length, id)` of the usable features.
+    selection: Vec<(usize, u64)>,
 }
 
 impl std::fmt::Debug for SlidingWindow {
@@ -209,6 +223,7 @@ impl SlidingWindow {
             prior: None,
             settings,
             groups: vec![Vec::new(), Vec::new()],
+            selection: Vec::new(),
         })
     }
 
@@ -225,6 +240,16 @@ impl SlidingWindow {
     /// Whether a marginal prior is in the problem.
     pub fn has_prior(&self) -> bool {
         self.prior.is_some()
+    }
+
+    /// Removes the marginal prior (tests; the oldest pose is then held constant again).
+    pub fn drop_prior(&mut self) {
+        if let Some(prior) = self.prior.take() {
+            let _ = self.problem.remove_residual_block(prior);
+        }
+        if let Some(first) = self.frames.front() {
+            let _ = self.problem.set_constant(first.pose);
+        }
     }
 
     /// The problem (read-only: for inspection and tests).
@@ -245,7 +270,9 @@ impl SlidingWindow {
             .add_parameter_block_on(&state.pose_block(), Se3Manifold::decoupled())?;
         let speed_bias = self.problem.add_parameter_block(&state.speed_bias_block());
         let imu = match (preintegration, self.frames.back()) {
-            (Some(pre), Some(prev)) => Some(self.add_imu_link(pre, prev.pose, prev.speed_bias, pose, speed_bias)?),
+            (Some(pre), Some(prev)) => {
+                Some(self.add_imu_link(pre, prev.pose, prev.speed_bias, pose, speed_bias)?)
+            }
             _ => None,
         };
         if self.frames.is_empty() && self.prior.is_none() {
@@ -325,7 +352,11 @@ impl SlidingWindow {
 
     /// The preintegration from frame `index − 1` into frame `index`.
     pub fn preintegration(&self, index: usize) -> Result<Option<ImuPreintegration>, WindowError> {
-        Ok(self.frame(index)?.imu.as_ref().map(|l| l.shared.preintegration()))
+        Ok(self
+            .frame(index)?
+            .imu
+            .as_ref()
+            .map(|l| l.shared.preintegration()))
     }
 
     /// The camera–IMU extrinsic `T_bc`.
@@ -365,17 +396,27 @@ impl SlidingWindow {
     }
 
     /// Rebuilds the visual part from the feature manager: one inverse-depth block per usable
-    /// feature and one projection factor per non-anchor observation. Returns the number of
-    /// visual residual blocks.
+    /// feature (at most `max_window_features`, the longest tracks first) and one projection
+    /// factor per non-anchor observation. Returns the number of visual residual blocks.
     pub(crate) fn build_visual(&mut self, features: &FeatureManager) -> Result<usize, WindowError> {
         self.clear_visual()?;
         let newest = self.frames.len().saturating_sub(1);
         let s = self.settings.sqrt_information;
         let mut count = 0;
-        for f in features.features() {
-            if !features.is_usable(f, newest) || f.end_frame() > newest {
-                continue;
-            }
+        let mut selection = std::mem::take(&mut self.selection);
+        selection.clear();
+        selection.extend(
+            features
+                .features()
+                .filter(|f| features.is_usable(f, newest) && f.end_frame() <= newest)
+                .map(|f| (f.observations.len(), f.id)),
+        );
+        if selection.len() > self.settings.max_features {
+            selection.sort_unstable_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+            selection.truncate(self.settings.max_features);
+            selection.sort_unstable_by_key(|a| a.1);
+        }
+        for f in selection.iter().filter_map(|(_, id)| features.feature(*id)) {
             let depth = self.problem.add_parameter_block(&[f.inverse_depth]);
             self.visual.push((f.id, depth));
             let anchor = &f.observations[0];
@@ -409,12 +450,16 @@ impl SlidingWindow {
                 count += 1;
             }
         }
+        self.selection = selection;
         Ok(count)
     }
 
     /// Builds the visual part, solves the window (Schur LM, inverse depths eliminated first,
     /// iteration and time budget) and writes the inverse depths back to `features`.
-    pub fn solve(&mut self, features: &mut FeatureManager) -> Result<WindowSolveReport, WindowError> {
+    pub fn solve(
+        &mut self,
+        features: &mut FeatureManager,
+    ) -> Result<WindowSolveReport, WindowError> {
         let start = Instant::now();
         let num_visual = self.build_visual(features)?;
         let build_ms = start.elapsed().as_secs_f64() * 1e3;
@@ -460,13 +505,21 @@ impl SlidingWindow {
             usable: summary.is_solution_usable(),
             build_ms,
             solve_ms,
+            preprocess_ms: summary.times.preprocessor_s * 1e3,
+            evaluation_ms: (summary.times.jacobian_evaluation_s
+                + summary.times.residual_evaluation_s)
+                * 1e3,
+            linear_solver_ms: summary.times.linear_solver_s * 1e3,
         })
     }
 
     /// Removes from the problem and from `features` the features whose average reprojection
     /// error over their non-anchor observations exceeds `outlier_reprojection_px` (VINS-Mono
     /// `outliersRejection`), and those whose depth failed. Returns the removed ids.
-    pub fn reject_outliers(&mut self, features: &mut FeatureManager) -> Result<Vec<u64>, WindowError> {
+    pub fn reject_outliers(
+        &mut self,
+        features: &mut FeatureManager,
+    ) -> Result<Vec<u64>, WindowError> {
         let poses = self.camera_poses()?;
         let mut outliers = Vec::new();
         let threshold = self.settings.outlier_threshold;
@@ -477,7 +530,8 @@ impl SlidingWindow {
             };
             let mut bad = f.inverse_depth <= 0.0 || !f.inverse_depth.is_finite();
             if !bad {
-                let p_w = poses[f.start_frame].transform_point(&(f.observations[0].point / f.inverse_depth));
+                let p_w = poses[f.start_frame]
+                    .transform_point(&(f.observations[0].point / f.inverse_depth));
                 let (mut sum, mut n) = (0.0, 0usize);
                 for (k, o) in f.observations.iter().enumerate().skip(1) {
                     let p_c = poses[f.start_frame + k].inverse_transform_point(&p_w);
@@ -601,7 +655,11 @@ pub(crate) mod tests {
         assert!(outliers.contains(&victim), "{outliers:?}");
         for (k, (t, x)) in window.states().unwrap().iter().enumerate() {
             let gt = data.ground_truth_at(*t).unwrap().state;
-            assert!((x.p_wb - gt.p_wb).norm() < 0.05, "frame {k}: {}", (x.p_wb - gt.p_wb).norm());
+            assert!(
+                (x.p_wb - gt.p_wb).norm() < 0.05,
+                "frame {k}: {}",
+                (x.p_wb - gt.p_wb).norm()
+            );
             assert!(x.q_wb.angle_to(&gt.q_wb).to_degrees() < 0.5);
         }
     }
