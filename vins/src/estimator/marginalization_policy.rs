@@ -306,6 +306,9 @@ mod tests {
         let batch_config = EstimatorConfig {
             window_size: frames + 5,
             max_num_iterations: 30,
+            max_solver_time: 30.0,
+            // All tracks: a bound on the number would favour the long, old ones.
+            max_window_features: 0,
             ..config.clone()
         };
         let (batch, _, _, _) = run_window(&batch_config, &data, frames);

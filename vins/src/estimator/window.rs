@@ -112,6 +112,12 @@ pub struct WindowSolveReport {
     pub build_ms: f64,
     /// Wall time (ms) of the solver.
     pub solve_ms: f64,
+    /// Of which: preprocessing (program construction, symbolic analysis) (ms).
+    pub preprocess_ms: f64,
+    /// Of which: residual and Jacobian evaluations (ms).
+    pub evaluation_ms: f64,
+    /// Of which: linear solves (ms).
+    pub linear_solver_ms: f64,
 }
 
 /// The window settings taken from [`EstimatorConfig`].
@@ -122,6 +128,7 @@ pub(crate) struct WindowSettings {
     pub(crate) estimate_td: bool,
     pub(crate) extrinsic_variable: bool,
     pub(crate) outlier_threshold: f64,
+    pub(crate) max_features: usize,
     pub(crate) solver: solvers::Options,
 }
 
@@ -141,6 +148,11 @@ impl WindowSettings {
             estimate_td: config.estimate_td,
             extrinsic_variable: config.extrinsic_mode != ExtrinsicMode::Fixed,
             outlier_threshold: config.outlier_reprojection_px / config.focal_length,
+            max_features: if config.max_window_features == 0 {
+                usize::MAX
+            } else {
+                config.max_window_features
+            },
             solver: solvers::Options {
                 linear_solver: solvers::LinearSolverKind::DenseSchur,
                 max_iterations: config.max_num_iterations,
@@ -165,6 +177,8 @@ pub struct SlidingWindow {
     pub(crate) settings: WindowSettings,
     /// Scratch: the elimination groups.
     groups: Vec<Vec<ParameterBlockId>>,
+    /// Scratch: `(track length, id)` of the usable features.
+    selection: Vec<(usize, u64)>,
 }
 
 impl std::fmt::Debug for SlidingWindow {
@@ -209,6 +223,7 @@ impl SlidingWindow {
             prior: None,
             settings,
             groups: vec![Vec::new(), Vec::new()],
+            selection: Vec::new(),
         })
     }
 
@@ -225,6 +240,16 @@ impl SlidingWindow {
     /// Whether a marginal prior is in the problem.
     pub fn has_prior(&self) -> bool {
         self.prior.is_some()
+    }
+
+    /// Removes the marginal prior (tests; the oldest pose is then held constant again).
+    pub fn drop_prior(&mut self) {
+        if let Some(prior) = self.prior.take() {
+            let _ = self.problem.remove_residual_block(prior);
+        }
+        if let Some(first) = self.frames.front() {
+            let _ = self.problem.set_constant(first.pose);
+        }
     }
 
     /// The problem (read-only: for inspection and tests).
@@ -371,17 +396,27 @@ impl SlidingWindow {
     }
 
     /// Rebuilds the visual part from the feature manager: one inverse-depth block per usable
-    /// feature and one projection factor per non-anchor observation. Returns the number of
-    /// visual residual blocks.
+    /// feature (at most `max_window_features`, the longest tracks first) and one projection
+    /// factor per non-anchor observation. Returns the number of visual residual blocks.
     pub(crate) fn build_visual(&mut self, features: &FeatureManager) -> Result<usize, WindowError> {
         self.clear_visual()?;
         let newest = self.frames.len().saturating_sub(1);
         let s = self.settings.sqrt_information;
         let mut count = 0;
-        for f in features.features() {
-            if !features.is_usable(f, newest) || f.end_frame() > newest {
-                continue;
-            }
+        let mut selection = std::mem::take(&mut self.selection);
+        selection.clear();
+        selection.extend(
+            features
+                .features()
+                .filter(|f| features.is_usable(f, newest) && f.end_frame() <= newest)
+                .map(|f| (f.observations.len(), f.id)),
+        );
+        if selection.len() > self.settings.max_features {
+            selection.sort_unstable_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+            selection.truncate(self.settings.max_features);
+            selection.sort_unstable_by_key(|a| a.1);
+        }
+        for f in selection.iter().filter_map(|(_, id)| features.feature(*id)) {
             let depth = self.problem.add_parameter_block(&[f.inverse_depth]);
             self.visual.push((f.id, depth));
             let anchor = &f.observations[0];
@@ -415,6 +450,7 @@ impl SlidingWindow {
                 count += 1;
             }
         }
+        self.selection = selection;
         Ok(count)
     }
 
@@ -469,6 +505,11 @@ impl SlidingWindow {
             usable: summary.is_solution_usable(),
             build_ms,
             solve_ms,
+            preprocess_ms: summary.times.preprocessor_s * 1e3,
+            evaluation_ms: (summary.times.jacobian_evaluation_s
+                + summary.times.residual_evaluation_s)
+                * 1e3,
+            linear_solver_ms: summary.times.linear_solver_s * 1e3,
         })
     }
 
