@@ -447,6 +447,7 @@ fn project_key(
         "window_size" => c.window_size = count(f, k, node)?.max(1),
         "pixel_sigma" => c.pixel_sigma = positive(f, k, node)?,
         "min_track_length" => c.min_track_length = count(f, k, node)?,
+        "max_window_features" => c.max_window_features = count(f, k, node)?,
         "outlier_reprojection_px" => c.outlier_reprojection_px = positive(f, k, node)?,
         "initial_depth" => c.initial_depth = positive(f, k, node)?,
         "num_threads" => c.num_threads = count(f, k, node)?.max(1),
