@@ -125,6 +125,11 @@ pub struct EstimatorConfig {
     /// Extrinsic change (m) that counts as a failure when the extrinsic is estimated.
     pub failure_max_extrinsic_change: f64,
 
+    /// Fraction of the window's features removed as outliers after one solve above which the
+    /// window counts as inconsistent, a failure (beyond VINS-Mono, which keeps tracking;
+    /// 0 disables). Needs at least 20 features in the solve.
+    pub failure_max_outlier_fraction: f64,
+
     // --- outputs ---------------------------------------------------------------------------
     /// Run the lean motion-only visual-inertial BA of the latest states at camera rate.
     pub motion_only_ba: bool,
@@ -205,6 +210,7 @@ impl Default for EstimatorConfig {
             failure_max_bias_accel: 2.5,
             failure_max_bias_gyro: 1.0,
             failure_max_extrinsic_change: 0.5,
+            failure_max_outlier_fraction: 0.3,
             motion_only_ba: false,
         }
     }
