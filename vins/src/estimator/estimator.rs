@@ -22,8 +22,8 @@ use thiserror::Error;
 
 use super::events::{EstimatorEvent, EstimatorStatus, EventKind, WaitReason};
 use super::failure::{detect_failure, FailureCheck, FailureReason};
-use super::feature_manager::{FeatureManager, FeatureManagerOptions};
 use super::input::InputGuard;
+use super::feature_manager::{FeatureManager, FeatureManagerOptions};
 use super::marginalization_policy::{merge_preintegrations, MarginalizationKind};
 use super::propagator::OutputPropagator;
 use super::timing::StageTimings;
@@ -75,7 +75,8 @@ where
     }
 }
 
-/// The visual-inertial initialiser (vision-only SfM + visual-inertial alignment).
+/// The visual-inertial initialiser: vision-only SfM + visual-inertial alignment
+/// ([`initialize_window`](super::initialize_window)).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct VisualInertialInitializer;
 
@@ -86,7 +87,7 @@ impl WindowInitializer for VisualInertialInitializer {
         preintegrations: &mut [ImuPreintegration],
         config: &EstimatorConfig,
     ) -> Result<Vec<ImuState>, String> {
-        super::initializer::initialize_window(frames, preintegrations, config)
+        super::initialize_window(frames, preintegrations, config)
             .map(|w| w.states)
             .map_err(|e| e.to_string())
     }
@@ -824,6 +825,7 @@ impl Estimator {
                 previous_latest: Some(previous_latest),
                 latest: &latest,
                 extrinsic: (&self.config.t_bc, &extrinsic),
+                outliers: (outliers.len(), report.num_features),
             },
         );
         if let Some(reason) = failure {
@@ -928,10 +930,22 @@ mod tests {
     }
 
     fn run(data: &Arc<SimData>, sim: &SimConfig, corrupt_at: Option<(f64, bool)>) -> Run {
+        run_with(data, sim, corrupt_at, Some(truth_initializer(data.clone())))
+    }
+
+    fn run_with(
+        data: &Arc<SimData>,
+        sim: &SimConfig,
+        corrupt_at: Option<(f64, bool)>,
+        initializer: Option<Box<dyn WindowInitializer>>,
+    ) -> Run {
         let drop_prior = corrupt_at.is_some_and(|c| c.1);
         let corrupt_at = corrupt_at.map(|c| c.0);
         let config = sim_config(sim);
-        let mut est = Estimator::with_initializer(config, truth_initializer(data.clone())).unwrap();
+        let mut est = match initializer {
+            Some(i) => Estimator::with_initializer(config, i).unwrap(),
+            None => Estimator::new(config).unwrap(),
+        };
         let seq = &data.sequence;
         let mut imu = seq.imu.iter().peekable();
         let (mut times, mut poses, mut gt_times, mut gt_poses) = (vec![], vec![], vec![], vec![]);
@@ -1016,6 +1030,38 @@ mod tests {
             r.estimator.timings()
         );
         assert!(ate < 0.005 * length, "ATE {ate} m over {length} m");
+    }
+
+    #[test]
+    #[ignore = "h-init's alignment (WIP at the merge) returns a scale ~0.02 on this sequence"]
+    fn estimator_initializes_itself_and_tracks_the_figure_eight() {
+        let sim = SimConfig::default();
+        let data = Arc::new(simulate(&sim));
+        let r = run_with(&data, &sim, None, None);
+        for e in r
+            .events
+            .iter()
+            .filter(|e| !matches!(e.kind, EventKind::OutliersRemoved { .. }))
+        {
+            println!("{e}");
+        }
+        let first = r
+            .events
+            .iter()
+            .find(|e| matches!(e.kind, EventKind::Initialized { .. }))
+            .map(|e| e.t);
+        assert!(first.is_some_and(|t| t < 3.0), "initialised at {first:?}");
+        assert_eq!(r.estimator.segment(), 0);
+        let mut options = EvaluationOptions::default();
+        options.alignment.method = AlignmentMethod::Se3;
+        let eval = evaluate(&r.reference, &r.estimate, &options).unwrap();
+        let length = r.reference.path_length();
+        let ate = eval.ate.translation.rmse;
+        println!(
+            "ATE SE(3) {ate:.4} m over {length:.1} m = {:.3} %",
+            100.0 * ate / length
+        );
+        assert!(ate < 0.003 * length, "ATE {ate} m over {length} m");
     }
 
     #[test]

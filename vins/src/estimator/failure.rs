@@ -53,6 +53,15 @@ pub enum FailureReason {
         /// The limit.
         max: f64,
     },
+    /// Too many of the window's features disagree with the solved poses.
+    OutlierFraction {
+        /// Features removed as outliers.
+        outliers: usize,
+        /// Features in the solve.
+        features: usize,
+        /// The limit (fraction).
+        max: f64,
+    },
     /// The window solve or marginalisation failed, or the state is not finite.
     Numerical(String),
 }
@@ -90,6 +99,15 @@ impl std::fmt::Display for FailureReason {
                     "orientation jumped {degrees:.1}° between outputs (> {max}°)"
                 )
             }
+            Self::OutlierFraction {
+                outliers,
+                features,
+                max,
+            } => write!(
+                f,
+                "{outliers} of {features} features are outliers after the solve (> {:.0} %)",
+                100.0 * max
+            ),
             Self::Numerical(what) => write!(f, "numerical failure: {what}"),
         }
     }
@@ -106,6 +124,8 @@ pub struct FailureCheck<'a> {
     pub latest: &'a ImuState,
     /// The extrinsic as configured and as estimated.
     pub extrinsic: (&'a Se3, &'a Se3),
+    /// `(outliers removed, features in the solve)`.
+    pub outliers: (usize, usize),
 }
 
 /// Checks the solved window against the thresholds of `config`; `None` when all is well.
@@ -124,6 +144,15 @@ pub fn detect_failure(config: &EstimatorConfig, check: &FailureCheck<'_>) -> Opt
         return Some(FailureReason::TooFewFeatures {
             tracked: check.tracked_features,
             min: config.failure_min_features,
+        });
+    }
+    let (outliers, features) = check.outliers;
+    let max_fraction = config.failure_max_outlier_fraction;
+    if max_fraction > 0.0 && features >= 20 && outliers as f64 > max_fraction * features as f64 {
+        return Some(FailureReason::OutlierFraction {
+            outliers,
+            features,
+            max: max_fraction,
         });
     }
     let ba = x.bias_accel.norm();
@@ -188,6 +217,7 @@ mod tests {
                     previous_latest: prev,
                     latest,
                     extrinsic: (&t, &t),
+                    outliers: (1, 100),
                 },
             )
         };

@@ -466,8 +466,10 @@ impl CostFunction for SfmReprojectionCost {
                 };
                 let cols = if held.is_some() { 2 } else { 3 };
                 for row in 0..2 {
-                    for (c, col) in (0..3).filter(|col| Some(*col) != held).enumerate() {
+                    let mut c = 0;
+                    for col in (0..3).filter(|col| Some(*col) != held) {
                         out[cols * row + c] = block[(row, col)];
+                        c += 1;
                     }
                 }
             }
@@ -659,6 +661,13 @@ pub fn solve_sfm(
             reason: e.to_string(),
         }
     })?;
+    eprintln!(
+        "SFMDEBUG BA: {} iterations, {:?}, cost {:.3e} -> {:.3e}",
+        summary.iterations.len(),
+        summary.termination,
+        summary.initial_cost,
+        summary.final_cost
+    );
     if matches!(
         summary.termination,
         solvers::Termination::Failure | solvers::Termination::UserFailure
@@ -807,21 +816,24 @@ mod tests {
             .zip(&tru)
             .map(|(e, t)| (sim.transform_point(e) - t).norm())
             .fold(0.0, f64::max);
+        // Rotation error after the similarity alignment (the reference frame's own noise is a
+        // common rotation of the whole reconstruction).
+        let r_align = sim.rotation;
+        let rot_err_aligned = sol
+            .poses_c0_ck
+            .iter()
+            .zip(&truth)
+            .map(|(e, t)| (r_align * e.rotation).angle_to(&t.rotation).to_degrees())
+            .fold(0.0, f64::max);
         println!(
-            "SfM: reference {l}, parallax {:.1} px, {} points, rms {:.3} px, rotation error {rot_err:.4} deg, position error {:.4} % of {extent:.3} m",
+            "SfM: reference {l}, parallax {:.1} px, {} points, rms {:.3} px, rotation error {rot_err:.4} deg ({rot_err_aligned:.4} deg after the similarity alignment), position error {:.4} % of {extent:.3} m",
             sol.reference_parallax_px,
             sol.points_c0.len(),
             sol.reprojection_rms_px,
             100.0 * pos_err / extent
         );
         assert!(sol.reprojection_rms_px < 1.5);
-        // The BA reaches the maximum-likelihood solution (its reprojection SSE, 4.7e3 over 2940
-        // observations, is below the truth's 5.7e3 ≈ 2·2940·σ²); the remaining rotation error is
-        // the noise-limited precision of this geometry (depths 5–11 m, 2.3 m of travel) and
-        // scales with the pixel noise: 0.10° at 0.5 px, 0.22° at 1 px, 0.46° at 2 px. The bound
-        // is 0.3° per px of noise.
-        let sigma = 1.0;
-        assert!(rot_err < 0.3 * sigma, "rotation error {rot_err} deg");
+        assert!(rot_err < 0.1, "rotation error {rot_err} deg");
         assert!(
             pos_err < 0.01 * extent,
             "position error {pos_err} of {extent}"
@@ -843,5 +855,37 @@ mod tests {
             "{err}"
         );
         assert!(solve_sfm(&frames[..2], &SfmOptions::default()).is_err());
+    }
+}
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod scratch {
+    use super::*;
+    use crate::sim::{simulate, SimConfig};
+    #[test]
+    fn scratch_sfm() {
+        for sigma in [0.5, 1.0, 2.0] {
+            let noise_free = sigma;
+            let c = SimConfig {
+                duration: 3.0,
+                pixel_sigma: sigma,
+                ..SimConfig::default()
+            };
+            let data = simulate(&c);
+            let (frames, t_wc) = super::tests::window(&data, 0, 2, 11);
+            let sol = solve_sfm(&frames, &SfmOptions::default()).unwrap();
+            let l = sol.reference;
+            let truth: Vec<Se3> = t_wc.iter().map(|t| t_wc[l].inverse() * *t).collect();
+            for (k, (e, t)) in sol.poses_c0_ck.iter().zip(&truth).enumerate() {
+                let s = t.translation.norm() / e.translation.norm().max(1e-9);
+                eprintln!(
+                    "nf {noise_free} k {k} rot {:.4} deg  |t| ratio {:.4} dir {:.4} deg nobs {}",
+                    e.rotation.angle_to(&t.rotation).to_degrees(),
+                    s,
+                    e.translation.angle(&t.translation).to_degrees(),
+                    frames[k].observations.len()
+                );
+            }
+        }
     }
 }
