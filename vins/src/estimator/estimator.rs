@@ -22,8 +22,8 @@ use thiserror::Error;
 
 use super::events::{EstimatorEvent, EstimatorStatus, EventKind, WaitReason};
 use super::failure::{detect_failure, FailureCheck, FailureReason};
-use super::input::InputGuard;
 use super::feature_manager::{FeatureManager, FeatureManagerOptions};
+use super::input::InputGuard;
 use super::marginalization_policy::{merge_preintegrations, MarginalizationKind};
 use super::propagator::OutputPropagator;
 use super::timing::StageTimings;
