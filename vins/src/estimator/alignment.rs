@@ -44,6 +44,18 @@
 //! (2 unknowns instead of 3); the same system with `w` is solved and
 //! `ĝ₀ ← normalise(g ĝ₀ + B w)`, `refine_iterations` times (VINS-Mono: 4). The velocities and the
 //! scale of the last solve are returned with the refined gravity.
+//!
+//! # Accuracy (measured on the simulator's figure-eight, see the tests)
+//!
+//! The scale is observed only through the accelerations, i.e. through second differences of the
+//! SfM positions over one interval (signal `½ a T²`). With exact poses: gravity 0.02°, scale 0.5 %
+//! (no accelerometer bias); the simulator's ignored 0.11 m/s² accelerometer bias costs about 1°
+//! of gravity and 10 % of scale over 1–2 s windows, recovered by
+//! [`AlignmentOptions::estimate_accel_bias`] (0.05°, 0.4 %). With SfM poses from 1 px tracks
+//! (~1 cm, ~0.2° errors) the intervals must be long: 11 frames 0.1 s apart give −47 % of scale,
+//! 0.2 s apart −14 % to −18 %; estimating the accelerometer bias then makes it worse. Re-weighting
+//! the velocity rows or a prior on the accelerometer bias did not help (tried). The window
+//! optimisation is expected to refine the result.
 
 use factorgraph::lie::log_so3;
 use factors::imu::{ImuBias, ImuPreintegration};
@@ -339,7 +351,7 @@ pub fn align_visual_inertial(
             preintegrations.len()
         )));
     }
-    if !(g_norm > 0.0 && g_norm.is_finite()) || !poses_c0_ck.iter().all(Se3::is_finite) {
+    if !(g_norm > 0.0 && g_norm.is_finite() && poses_c0_ck.iter().all(Se3::is_finite)) {
         return Err(InitializationError::InvalidInput(
             "non-finite pose or non-positive gravity norm".into(),
         ));
@@ -620,45 +632,5 @@ pub(crate) mod tests {
         )
         .unwrap_err();
         assert!(matches!(err, InitializationError::InvalidInput(_)), "{err}");
-    }
-}
-#[cfg(test)]
-#[allow(clippy::unwrap_used)]
-mod scratch {
-    use super::tests::*;
-    use super::*;
-    use crate::sim::{simulate, SimConfig};
-    #[test]
-    fn scratch_align() {
-        for stride in [2usize, 3, 4] {
-            for ba in [false, true] {
-                let config = SimConfig {
-                    duration: 6.0,
-                    ..SimConfig::default()
-                };
-                let data = simulate(&config);
-                let indices: Vec<usize> = (0..11).map(|k| stride * k).collect();
-                let mut w = window(&data, &config, &indices, 3.7);
-                let r = align_visual_inertial(
-                    &w.poses_c0_ck,
-                    &mut w.preintegrations,
-                    &config.t_bc,
-                    config.gravity.norm(),
-                    &AlignmentOptions {
-                        estimate_accel_bias: ba,
-                        ..Default::default()
-                    },
-                )
-                .unwrap();
-                let g_true_c0 = w.t_w_c0.rotation.inverse() * config.gravity;
-                eprintln!(
-                    "stride {stride} ba {ba}: g err {:.4} deg scale {:.4} |g|lin {:.4} ba {:?}",
-                    r.gravity_c0.angle(&g_true_c0).to_degrees(),
-                    r.scale,
-                    r.gravity_norm_linear,
-                    r.bias_accel.as_slice()
-                );
-            }
-        }
     }
 }
