@@ -351,7 +351,7 @@ pub fn align_visual_inertial(
             preintegrations.len()
         )));
     }
-    if !(g_norm > 0.0 && g_norm.is_finite()) || !poses_c0_ck.iter().all(Se3::is_finite) {
+    if !(g_norm > 0.0 && g_norm.is_finite() && poses_c0_ck.iter().all(Se3::is_finite)) {
         return Err(InitializationError::InvalidInput(
             "non-finite pose or non-positive gravity norm".into(),
         ));
@@ -632,45 +632,5 @@ pub(crate) mod tests {
         )
         .unwrap_err();
         assert!(matches!(err, InitializationError::InvalidInput(_)), "{err}");
-    }
-}
-#[cfg(test)]
-#[allow(clippy::unwrap_used)]
-mod scratch {
-    use super::tests::*;
-    use super::*;
-    use crate::sim::{simulate, SimConfig};
-    #[test]
-    fn scratch_align() {
-        for stride in [2usize, 3, 4] {
-            for ba in [false, true] {
-                let config = SimConfig {
-                    duration: 6.0,
-                    ..SimConfig::default()
-                };
-                let data = simulate(&config);
-                let indices: Vec<usize> = (0..11).map(|k| stride * k).collect();
-                let mut w = window(&data, &config, &indices, 3.7);
-                let r = align_visual_inertial(
-                    &w.poses_c0_ck,
-                    &mut w.preintegrations,
-                    &config.t_bc,
-                    config.gravity.norm(),
-                    &AlignmentOptions {
-                        estimate_accel_bias: ba,
-                        ..Default::default()
-                    },
-                )
-                .unwrap();
-                let g_true_c0 = w.t_w_c0.rotation.inverse() * config.gravity;
-                eprintln!(
-                    "stride {stride} ba {ba}: g err {:.4} deg scale {:.4} |g|lin {:.4} ba {:?}",
-                    r.gravity_c0.angle(&g_true_c0).to_degrees(),
-                    r.scale,
-                    r.gravity_norm_linear,
-                    r.bias_accel.as_slice()
-                );
-            }
-        }
     }
 }
