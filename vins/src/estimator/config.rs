@@ -84,6 +84,9 @@ pub struct EstimatorConfig {
     /// Minimum number of observations of a feature before it enters the window optimisation
     /// (VINS-Mono: 2, and a first observation before the last two frames).
     pub min_track_length: usize,
+    /// Largest number of features in one window optimisation, the longest tracks first (VINS-Mono
+    /// bounds them in its front end, `max_cnt` = 150 tracked features; 0: no bound).
+    pub max_window_features: usize,
     /// Reprojection error (px at `focal_length`) above which a feature is removed after the
     /// solve (VINS-Mono: 3).
     pub outlier_reprojection_px: f64,
@@ -121,6 +124,11 @@ pub struct EstimatorConfig {
     pub failure_max_bias_gyro: f64,
     /// Extrinsic change (m) that counts as a failure when the extrinsic is estimated.
     pub failure_max_extrinsic_change: f64,
+
+    /// Fraction of the window's features removed as outliers after one solve above which the
+    /// window counts as inconsistent, a failure (beyond VINS-Mono, which keeps tracking;
+    /// 0 disables). Needs at least 20 features in the solve.
+    pub failure_max_outlier_fraction: f64,
 
     // --- outputs ---------------------------------------------------------------------------
     /// Run the lean motion-only visual-inertial BA of the latest states at camera rate.
@@ -187,6 +195,7 @@ impl Default for EstimatorConfig {
             max_num_iterations: 8,
             visual_loss: VisualLoss::Cauchy(1.0),
             min_track_length: 2,
+            max_window_features: 150,
             outlier_reprojection_px: 3.0,
             initial_depth: 5.0,
             num_threads: 1,
@@ -201,6 +210,7 @@ impl Default for EstimatorConfig {
             failure_max_bias_accel: 2.5,
             failure_max_bias_gyro: 1.0,
             failure_max_extrinsic_change: 0.5,
+            failure_max_outlier_fraction: 0.3,
             motion_only_ba: false,
         }
     }
