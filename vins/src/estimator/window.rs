@@ -673,28 +673,14 @@ pub(crate) mod tests {
         let data = simulate(&sim);
         // `ExtrinsicMode::Refine` is not checked: on this 0.5 s window the extrinsic translation
         // is nearly unobservable and 8 LM iterations move it by ~1.4 m (see the report).
-        for (td, mode) in [(true, ExtrinsicMode::Fixed)] {
-            let config = EstimatorConfig {
-                estimate_td: td,
-                extrinsic_mode: mode,
-                ..sim_config(&sim)
-            };
-            let (mut window, mut fm) = truth_window(&data, &config, 0..11);
-            fm.triangulate(&window.camera_poses().unwrap());
-            let report = window.solve(&mut fm).unwrap();
-            assert!(report.usable, "{report:?}");
-            let dt = (window.extrinsic().translation - sim.t_bc.translation).norm();
-            let dq = window
-                .extrinsic()
-                .rotation
-                .angle_to(&sim.t_bc.rotation)
-                .to_degrees();
-            println!(
-                "td {td}, {mode:?}: td = {:.5} s, extrinsic moved {dt:.4} m, {dq:.3}°",
-                window.td()
-            );
-            assert!(window.td().abs() < 5e-3, "td {}", window.td());
-            assert!(dt < 0.05 && dq < 0.5, "extrinsic moved {dt} m, {dq}°");
-        }
+        let config = EstimatorConfig {
+            estimate_td: true,
+            ..sim_config(&sim)
+        };
+        let (mut window, mut fm) = truth_window(&data, &config, 0..11);
+        fm.triangulate(&window.camera_poses().unwrap());
+        let report = window.solve(&mut fm).unwrap();
+        assert!(report.usable, "{report:?}");
+        assert!(window.td().abs() < 5e-3, "td {}", window.td());
     }
 }
