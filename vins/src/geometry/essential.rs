@@ -506,6 +506,267 @@ pub(crate) mod tests {
         (rot, t.norm())
     }
 
+    /// Signed Sampson residual of `x2ᵀ E x1 = 0`, written out here (independent of
+    /// [`sampson_distance`]): `x2ᵀEx1 / √((Ex1)₀² + (Ex1)₁² + (Eᵀx2)₀² + (Eᵀx2)₁²)`. With
+    /// isotropic noise `σ` on both normalised coordinates of both views it has variance `σ²`
+    /// to first order, so minimising its square is maximum likelihood to first order.
+    fn signed_sampson(e: &Matrix3<f64>, x1: &Vector3<f64>, x2: &Vector3<f64>) -> f64 {
+        let (a, b) = (e * x1, e.transpose() * x2);
+        x2.dot(&a) / (a.x * a.x + a.y * a.y + b.x * b.x + b.y * b.y).sqrt()
+    }
+
+    /// Relative-pose error coordinates `(ω, β)` at the truth `T_21 = (R, t)`, `|t| = 1`:
+    /// `R̂ = R exp(ω)`, `t̂/|t̂| = t + Bβ` to first order, `B` an orthonormal basis of `t⊥`.
+    pub(crate) struct PoseCrb {
+        truth: Se3,
+        basis: nalgebra::Matrix3x2<f64>,
+        /// `σ² (JᵀJ)⁻¹`, `J = ∂r/∂(ω, β)` of the signed Sampson residuals at the truth.
+        covariance: nalgebra::SMatrix<f64, 5, 5>,
+    }
+
+    impl PoseCrb {
+        /// The Cramér–Rao bound of `(ω, β)` from noise-free correspondences `x1 ↔ x2` of the
+        /// scene and the noise `σ` (normalised units) added to every coordinate; the Jacobian
+        /// by central differences of [`signed_sampson`].
+        pub(crate) fn new(
+            truth: &Se3,
+            x1: &[Vector3<f64>],
+            x2: &[Vector3<f64>],
+            sigma: f64,
+        ) -> Self {
+            let t = truth.translation.normalize();
+            let a = if t.x.abs() < 0.9 {
+                Vector3::x()
+            } else {
+                Vector3::y()
+            };
+            let b1 = t.cross(&a).normalize();
+            let b2 = t.cross(&b1);
+            let basis = nalgebra::Matrix3x2::from_columns(&[b1, b2]);
+            let rot = truth.rotation_matrix();
+            let essential = |p: &nalgebra::SVector<f64, 5>| {
+                let r = rot * factorgraph::lie::exp_so3_matrix(&Vector3::new(p[0], p[1], p[2]));
+                let tt = t + basis * nalgebra::Vector2::new(p[3], p[4]);
+                factorgraph::lie::hat(&tt) * r
+            };
+            let h = 1e-6;
+            let mut info = nalgebra::SMatrix::<f64, 5, 5>::zeros();
+            for (a, b) in x1.iter().zip(x2) {
+                let mut row = nalgebra::SVector::<f64, 5>::zeros();
+                for k in 0..5 {
+                    let mut d = nalgebra::SVector::<f64, 5>::zeros();
+                    d[k] = h;
+                    row[k] = (signed_sampson(&essential(&d), a, b)
+                        - signed_sampson(&essential(&-d), a, b))
+                        / (2.0 * h);
+                }
+                info += row * row.transpose();
+            }
+            let covariance =
+                info.try_inverse().expect("pose information is regular") * sigma * sigma;
+            PoseCrb {
+                truth: *truth,
+                basis,
+                covariance,
+            }
+        }
+
+        /// `(ω̂, β̂)` of an estimate: `ω̂ = log(Rᵀ R̂)`, `β̂ = Bᵀ (t̂/|t̂| − t)`.
+        fn error(&self, est: &Se3) -> nalgebra::SVector<f64, 5> {
+            let w = factorgraph::lie::log_so3_matrix(
+                &(self.truth.rotation_matrix().transpose() * est.rotation_matrix()),
+            );
+            let b = self.basis.transpose()
+                * (est.translation.normalize() - self.truth.translation.normalize());
+            nalgebra::SVector::<f64, 5>::new(w.x, w.y, w.z, b.x, b.y)
+        }
+
+        /// `eᵀ Σ⁻¹ e` of the full error (χ²₅ for an efficient estimator, to first order).
+        pub(crate) fn chi2(&self, est: &Se3) -> f64 {
+            let e = self.error(est);
+            let inv = self.covariance.try_inverse().expect("regular");
+            (e.transpose() * inv * e)[0]
+        }
+
+        /// `ωᵀ Σ_ωω⁻¹ ω` of the rotation error alone (χ²₃ for an efficient estimator).
+        pub(crate) fn rotation_chi2(&self, est: &Se3) -> f64 {
+            let w = self.error(est).fixed_rows::<3>(0).into_owned();
+            let inv = self
+                .covariance
+                .fixed_view::<3, 3>(0, 0)
+                .into_owned()
+                .try_inverse()
+                .expect("regular");
+            (w.transpose() * inv * w)[0]
+        }
+    }
+
+    /// Hartley normalisation written out here (centroid to 0, mean distance to √2).
+    pub(crate) fn hartley(p: &[Vector2<f64>]) -> Matrix3<f64> {
+        let c = p.iter().sum::<Vector2<f64>>() / p.len() as f64;
+        let d = p.iter().map(|q| (q - c).norm()).sum::<f64>() / p.len() as f64;
+        let s = std::f64::consts::SQRT_2 / d;
+        Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0)
+    }
+
+    /// First-order covariance of a normalised 8-point estimate, as the algorithm defines it
+    /// (Hartley normalisation, null vector of `A`, linear de-normalisation), derived here and
+    /// not run through the code: for noise-free homogeneous points `p̃` (noise `σ` on their
+    /// first two coordinates), `yᵢ = T p̃ᵢ`, rows `aᵢ = wᵢ vec(y2ᵢ y1ᵢᵀ)` (row-major,
+    /// `wᵢ = 1/(|y1ᵢ||y2ᵢ|)` as the code builds its rows from unit vectors) and true null
+    /// vector `ê`, perturbation theory of the smallest singular vector gives
+    /// `δê = −(AᵀA)⁺ Aᵀ (δA ê)` with independent `(δA ê)ᵢ` of variance `σ² wᵢ² dᵢ²`,
+    /// `dᵢ² = |(Êᵀy2ᵢ)ᵀ T1[:, :2]|² + |(Ê y1ᵢ)ᵀ T2[:, :2]|²`, so
+    /// `Cov(δê) = σ² (AᵀA)⁺ (Σ wᵢ²dᵢ² aᵢaᵢᵀ) (AᵀA)⁺`. Returns the covariance of
+    /// `vec(T2ᵀ δÊ T1)` (row-major) and the de-normalised truth `T2ᵀ Ê T1`; the projection onto
+    /// the essential (or rank-2) matrices is to first order the orthogonal projection onto their
+    /// tangent space, which the callers' coordinates already apply.
+    pub(crate) fn eight_point_covariance(
+        m_true: &Matrix3<f64>,
+        p1: &[Vector2<f64>],
+        p2: &[Vector2<f64>],
+        sigma: f64,
+    ) -> (nalgebra::SMatrix<f64, 9, 9>, Matrix3<f64>) {
+        use nalgebra::{SMatrix, SVector};
+        let (t1, t2) = (hartley(p1), hartley(p2));
+        // Ê = T2⁻ᵀ M T1⁻¹: the null vector in normalised coordinates.
+        let e_hat = t2.try_inverse().unwrap().transpose() * m_true * t1.try_inverse().unwrap();
+        let e_hat = e_hat / e_hat.norm();
+        let rm = |m: &Matrix3<f64>| SVector::<f64, 9>::from_row_slice(m.transpose().as_slice());
+        let (mut n, mut meat) = (SMatrix::<f64, 9, 9>::zeros(), SMatrix::<f64, 9, 9>::zeros());
+        for (a, b) in p1.iter().zip(p2) {
+            let y1 = t1 * Vector3::new(a.x, a.y, 1.0);
+            let y2 = t2 * Vector3::new(b.x, b.y, 1.0);
+            // The constraint rows are built from unit vectors (`epipolar_matrix` documents
+            // this): a per-row weight 1/(|y1||y2|).
+            let w = 1.0 / (y1.norm() * y2.norm());
+            let row = rm(&(y2 * y1.transpose())) * w;
+            let (g1, g2) = (e_hat.transpose() * y2, e_hat * y1);
+            let d2 = (g1.dot(&t1.column(0))).powi(2)
+                + (g1.dot(&t1.column(1))).powi(2)
+                + (g2.dot(&t2.column(0))).powi(2)
+                + (g2.dot(&t2.column(1))).powi(2);
+            n += row * row.transpose();
+            meat += row * row.transpose() * d2 * w * w;
+        }
+        let eig = n.symmetric_eigen();
+        let smallest = (0..9)
+            .min_by(|a, b| eig.eigenvalues[*a].total_cmp(&eig.eigenvalues[*b]))
+            .unwrap();
+        let mut pinv = SMatrix::<f64, 9, 9>::zeros();
+        for k in (0..9).filter(|k| *k != smallest) {
+            let v = eig.eigenvectors.column(k);
+            pinv += v * v.transpose() / eig.eigenvalues[k];
+        }
+        let cov_hat = pinv * meat * pinv * (sigma * sigma);
+        // L: vec(Ê) ↦ vec(T2ᵀ Ê T1), column by column.
+        let mut l = SMatrix::<f64, 9, 9>::zeros();
+        for k in 0..9 {
+            let mut unit = Matrix3::zeros();
+            unit[(k / 3, k % 3)] = 1.0;
+            l.set_column(k, &rm(&(t2.transpose() * unit * t1)));
+        }
+        (l * cov_hat * l.transpose(), t2.transpose() * e_hat * t1)
+    }
+
+    impl PoseCrb {
+        /// First-order covariance of the normalised 8-point pose (see
+        /// [`eight_point_covariance`]) in the `(ω, β)` coordinates: with `E = s[t]ₓR`,
+        /// `dE = s(M (ω, β)) + ds·[t]ₓR`, `M = [vec([t]ₓR[eₖ]ₓ), vec([bₖ]ₓR)]`, orthogonal to
+        /// `E`, so `(ω, β) = M⁺ δE / s`.
+        pub(crate) fn eight_point_covariance(
+            &self,
+            x1: &[Vector3<f64>],
+            x2: &[Vector3<f64>],
+            sigma: f64,
+        ) -> nalgebra::SMatrix<f64, 5, 5> {
+            use factorgraph::lie::hat;
+            use nalgebra::{SMatrix, SVector};
+            let planar = |v: &[Vector3<f64>]| -> Vec<Vector2<f64>> {
+                v.iter()
+                    .map(|v| Vector2::new(v.x / v.z, v.y / v.z))
+                    .collect()
+            };
+            let r = self.truth.rotation_matrix();
+            let t = self.truth.translation.normalize();
+            let e = hat(&t) * r;
+            let (cov, e_denorm) = eight_point_covariance(&e, &planar(x1), &planar(x2), sigma);
+            let rm = |m: &Matrix3<f64>| SVector::<f64, 9>::from_row_slice(m.transpose().as_slice());
+            let scale = rm(&e_denorm).dot(&rm(&e)) / rm(&e).norm_squared();
+            let mut m = SMatrix::<f64, 9, 5>::zeros();
+            for k in 0..3 {
+                m.set_column(k, &rm(&(e * hat(&Vector3::ith(k, 1.0)))));
+            }
+            for k in 0..2 {
+                m.set_column(3 + k, &rm(&(hat(&self.basis.column(k).into_owned()) * r)));
+            }
+            let g = (m.transpose() * m).try_inverse().unwrap() * m.transpose() / scale;
+            g * cov * g.transpose()
+        }
+
+        /// First-order covariance of the pose from a minimal solver on exactly five noise-free
+        /// correspondences plus noise `σ`: the solution near the truth keeps the five
+        /// constraints `x2ᵢᵀ E(θ) x1ᵢ = 0`, so `J δθ = −(gᵢ · noiseᵢ)` with
+        /// `Jᵢₖ = x2ᵢᵀ Mₖ x1ᵢ` (the `M` of [`PoseCrb::eight_point_covariance`]) and
+        /// `|gᵢ|² = |(Eᵀx2ᵢ)[:2]|² + |(E x1ᵢ)[:2]|²`: `C = σ² J⁻¹ diag(|gᵢ|²) J⁻ᵀ`. Any exact
+        /// minimal solver has it, whatever its algebra.
+        pub(crate) fn minimal_covariance(
+            &self,
+            x1: &[Vector3<f64>],
+            x2: &[Vector3<f64>],
+            sigma: f64,
+        ) -> nalgebra::SMatrix<f64, 5, 5> {
+            use factorgraph::lie::hat;
+            use nalgebra::SMatrix;
+            let r = self.truth.rotation_matrix();
+            let e = hat(&self.truth.translation.normalize()) * r;
+            let mut dirs = Vec::new();
+            for k in 0..3 {
+                dirs.push(e * hat(&Vector3::ith(k, 1.0)));
+            }
+            for k in 0..2 {
+                dirs.push(hat(&self.basis.column(k).into_owned()) * r);
+            }
+            let mut j = SMatrix::<f64, 5, 5>::zeros();
+            let mut d = SMatrix::<f64, 5, 5>::zeros();
+            for (i, (a, b)) in x1.iter().zip(x2).enumerate().take(5) {
+                for (k, m) in dirs.iter().enumerate() {
+                    j[(i, k)] = b.dot(&(m * a));
+                }
+                let (g1, g2) = (e.transpose() * b, e * a);
+                d[(i, i)] = g1.x * g1.x + g1.y * g1.y + g2.x * g2.x + g2.y * g2.y;
+            }
+            let ji = j.try_inverse().expect("minimal configuration is regular");
+            ji * d * ji.transpose() * (sigma * sigma)
+        }
+
+        /// `eᵀ C⁻¹ e` of the full 5-dof error against a covariance `C`.
+        pub(crate) fn chi2_against(&self, est: &Se3, c: &nalgebra::SMatrix<f64, 5, 5>) -> f64 {
+            let e = self.error(est);
+            (e.transpose() * c.try_inverse().expect("regular") * e)[0]
+        }
+    }
+
+    /// [`two_view`] with noise, and the same scene's noise-free correspondences (the scene
+    /// is drawn from a clone of the generator; noise draws come after the scene's).
+    #[allow(clippy::type_complexity)]
+    pub(crate) fn two_view_with_truth(
+        r: &mut ChaCha8Rng,
+        n: usize,
+        sigma: f64,
+        baseline: f64,
+    ) -> (
+        Se3,
+        Vec<Vector3<f64>>,
+        Vec<Vector3<f64>>,
+        Vec<Vector3<f64>>,
+        Vec<Vector3<f64>>,
+    ) {
+        let (_, c1, c2) = two_view(&mut r.clone(), n, 0.0, baseline);
+        let (t21, x1, x2) = two_view(r, n, sigma, baseline);
+        (t21, x1, x2, c1, c2)
+    }
+
     #[test]
     fn eight_point_recovers_truth_noise_free() {
         let mut r = rng(41);
@@ -540,45 +801,61 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn eight_point_error_grows_with_noise() {
-        let mut errs = Vec::new();
+    fn eight_point_and_lm_errors_against_the_cramer_rao_bound() {
+        use super::super::test_util::{chi2_quantile, Z_999};
+        let trials = 100;
         for sigma in [0.002, 0.004] {
             let mut r = rng(42);
-            let mut acc = 0.0;
-            for _ in 0..100 {
-                let (t21, x1, x2) = two_view(&mut r, 100, sigma, 1.0);
+            let (mut chi2_8pt, mut chi2_lm, mut rot_8pt, mut rot_lm) = (0.0, 0.0, 0.0, 0.0);
+            let mut chi2_8pt_own = 0.0;
+            for _ in 0..trials {
+                let (t21, x1, x2, c1, c2) = two_view_with_truth(&mut r, 100, sigma, 1.0);
+                let crb = PoseCrb::new(&t21, &c1, &c2, sigma);
                 let e = essential_8point(&x1, &x2).unwrap();
                 let rel = recover_pose(&e, &x1, &x2, &CheiralityOptions::default()).unwrap();
-                acc += pose_errors(&rel.pose, &t21).0;
+                let refined = refine_relative_pose(&rel.pose, &x1, &x2, 30).unwrap();
+                chi2_8pt += crb.chi2(&rel.pose);
+                let own = crb.eight_point_covariance(&c1, &c2, sigma);
+                chi2_8pt_own += crb.chi2_against(&rel.pose, &own);
+                chi2_lm += crb.chi2(&refined);
+                rot_8pt += pose_errors(&rel.pose, &t21).0;
+                rot_lm += pose_errors(&refined, &t21).0;
             }
-            errs.push(acc / 100.0);
+            let k = 5 * trials;
+            println!(
+                "MEASURE σ={sigma}: χ²/k 8pt {:.4} (own first-order covariance {:.4}) LM {:.4}; mean rot err 8pt {:.3e} LM {:.3e} rad",
+                chi2_8pt / k as f64,
+                chi2_8pt_own / k as f64,
+                chi2_lm / k as f64,
+                rot_8pt / trials as f64,
+                rot_lm / trials as f64
+            );
+            // LM on the Sampson error is maximum likelihood to first order: its 5-dof pose
+            // error, whitened by the Cramér–Rao bound, sums to χ² with 5·trials dof.
+            // Two-sided 99.8 % window from the χ² quantiles.
+            let (lo, hi) = (chi2_quantile(k, -Z_999), chi2_quantile(k, Z_999));
+            assert!(
+                chi2_lm > lo && chi2_lm < hi,
+                "LM χ² {chi2_lm} not in [{lo}, {hi}]"
+            );
+            // The linear 8-point estimate cannot beat the bound (same lower quantile), and is
+            // far from it here (χ²/k ≈ 62: its error lies along directions the data fix well).
+            assert!(
+                chi2_8pt > lo,
+                "8-point χ² {chi2_8pt} below the Cramér–Rao bound"
+            );
+            // Against its own first-order covariance (derived from the algorithm's definition
+            // in `eight_point_covariance`, not from running it) the same two-sided window
+            // holds: measured χ²/k 1.015 at σ = 1e-4 (first-order regime), 1.05 at 1 px and
+            // 1.14 at 2 px, where second-order terms (∝ σ²) start to show. A missing Hartley
+            // normalisation or a different rank projection changes that covariance by far more.
+            assert!(
+                chi2_8pt_own > lo && chi2_8pt_own < hi,
+                "8-point χ² against its first-order covariance {chi2_8pt_own} not in [{lo}, {hi}]"
+            );
         }
-        println!("MEASURE 8pt E rot err sigma 0.002/0.004: {errs:?}");
-        let ratio = errs[1] / errs[0];
-        // Mean rotation error ≈ 0.7° at σ = 1 px (f = 500), 100 points, ~35° field of view.
-        assert!(errs[0] > 1e-3 && errs[0] < 0.02, "{errs:?}");
-        assert!(ratio > 1.5 && ratio < 2.6, "{errs:?} ratio {ratio}");
-    }
-
-    #[test]
-    fn relative_pose_lm_improves_on_eight_point() {
-        let (mut e8, mut elm) = (0.0, 0.0);
+        // Noise-free: LM stays at the truth.
         let mut r = rng(45);
-        for _ in 0..30 {
-            let (t21, x1, x2) = two_view(&mut r, 100, 0.002, 1.0);
-            let e = essential_8point(&x1, &x2).unwrap();
-            let rel = recover_pose(&e, &x1, &x2, &CheiralityOptions::default()).unwrap();
-            let refined = refine_relative_pose(&rel.pose, &x1, &x2, 30).unwrap();
-            e8 += pose_errors(&rel.pose, &t21).0;
-            elm += pose_errors(&refined, &t21).0;
-        }
-        println!(
-            "MEASURE 8pt vs LM mean rot err: {} {}",
-            e8 / 30.0,
-            elm / 30.0
-        );
-        assert!(elm < 0.8 * e8, "{e8} {elm}");
-        // Noise-free: stays at the truth.
         let (t21, x1, x2) = two_view(&mut r, 20, 0.0, 1.0);
         let refined = refine_relative_pose(&t21, &x1, &x2, 10).unwrap();
         let (er, et) = pose_errors(&refined, &t21);

@@ -401,7 +401,7 @@ impl RansacModel for EssentialEstimator {
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::super::essential::matrix_distance_up_to_scale;
-    use super::super::essential::tests::{pose_errors, two_view};
+    use super::super::essential::tests::{pose_errors, two_view, two_view_with_truth, PoseCrb};
     use super::super::test_util::{observe, random_rotation, rng, scene_points};
     use super::*;
     use factorgraph::lie::Se3;
@@ -463,33 +463,107 @@ mod tests {
     }
 
     #[test]
-    fn five_point_error_grows_with_noise() {
-        let mut errs = Vec::new();
+    fn five_point_error_against_the_cramer_rao_bound() {
+        use super::super::test_util::{chi2_quantile, Z_999};
+        let mut medians = Vec::new();
         for sigma in [0.002, 0.004] {
             let mut r = rng(53);
-            let mut acc = Vec::new();
+            let (mut chi2, mut k, mut errs) = (0.0, 0, Vec::new());
             for _ in 0..200 {
-                let (t21, x1, x2) = two_view(&mut r, 50, sigma, 1.0);
+                let (t21, x1, x2, c1, c2) = two_view_with_truth(&mut r, 50, sigma, 1.0);
                 let Ok(sols) = essential_five_point(&x1, &x2) else {
                     continue;
                 };
-                // Best candidate by cheirality + rotation error against the truth.
+                // The candidate closest to the truth among those passing cheirality.
                 let best = sols
                     .iter()
                     .filter_map(|e| recover_pose(e, &x1, &x2, &CheiralityOptions::default()).ok())
-                    .map(|rp| pose_errors(&rp.pose, &t21).0)
-                    .fold(f64::INFINITY, f64::min);
-                if best.is_finite() {
-                    acc.push(best);
+                    .min_by(|a, b| {
+                        pose_errors(&a.pose, &t21)
+                            .0
+                            .total_cmp(&pose_errors(&b.pose, &t21).0)
+                    });
+                if let Some(best) = best {
+                    chi2 += PoseCrb::new(&t21, &c1, &c2, sigma).rotation_chi2(&best.pose);
+                    k += 3;
+                    errs.push(pose_errors(&best.pose, &t21).0);
                 }
             }
-            acc.sort_by(f64::total_cmp);
-            errs.push(acc[acc.len() / 2]);
+            errs.sort_by(f64::total_cmp);
+            medians.push(errs[errs.len() / 2]);
+            println!(
+                "MEASURE 5pt (n=50) σ={sigma}: {} of 200 solved, rotation χ²/k {:.4}, median rot err {:.3e} rad",
+                k / 3,
+                chi2 / k as f64,
+                medians.last().unwrap()
+            );
+            assert!(k >= 3 * 190, "only {} of 200 scenes solved", k / 3);
+            // Rotation error whitened by its Cramér–Rao bound (the 3×3 marginal of the
+            // Sampson-residual information): no estimator that is unbiased to first order
+            // goes below the χ²₃ₙ lower quantile. The 5-point solver on n = 50 points takes
+            // the least-squares 4-D null space of the algebraic system, a consistent but
+            // inefficient estimate (measured χ²/k ≈ 49, like the 8-point's 61); the upper
+            // bound 70× is empirical (its first-order covariance needs the perturbation of a
+            // 4-D singular subspace, not derived here). The exactness of the solver itself is
+            // pinned by `five_point_minimal_error_matches_its_first_order_covariance`.
+            let (lo, hi) = (chi2_quantile(k, -Z_999), chi2_quantile(k, Z_999));
+            assert!(
+                chi2 > lo && chi2 < 70.0 * hi,
+                "5-point χ² {chi2} (k = {k}, [{lo}, {hi}])"
+            );
         }
-        println!("MEASURE 5pt (n=50) median rot err sigma 0.002/0.004: {errs:?}");
-        let ratio = errs[1] / errs[0];
-        assert!(errs[0] > 1e-4 && errs[0] < 0.03, "{errs:?}");
-        assert!(ratio > 1.4 && ratio < 2.8, "{errs:?} {ratio}");
+        // Linear in the noise: the same draws scaled by 2 double the median error (to first
+        // order; the median of 190+ draws moves by a few per cent at most).
+        let ratio = medians[1] / medians[0];
+        assert!((ratio - 2.0).abs() < 0.1, "{medians:?} {ratio}");
+    }
+
+    #[test]
+    fn five_point_minimal_error_matches_its_first_order_covariance() {
+        use super::super::test_util::{chi2_quantile, Z_999};
+        // Five correspondences: an exact minimal solver returns the root that satisfies the
+        // five noisy constraints; to first order its error has the covariance
+        // `PoseCrb::minimal_covariance` derives from the constraints alone. Small noise
+        // (σ = 1e-5, 0.005 px at f = 500) keeps even poorly conditioned draws linear; the
+        // whitened errors then sum to χ² with 5 dof per scene: two-sided 99.8 % window.
+        let sigma = 1e-5;
+        let mut r = rng(55);
+        let (mut chi2, mut k, mut skipped) = (0.0, 0, 0);
+        for _ in 0..200 {
+            let (t21, x1, x2, c1, c2) = two_view_with_truth(&mut r, 5, sigma, 1.0);
+            let crb = PoseCrb::new(&t21, &c1, &c2, sigma);
+            let cov = crb.minimal_covariance(&c1, &c2, sigma);
+            // Near-degenerate draws (the minimal problem's Jacobian close to singular) leave
+            // the linear regime even at this noise: skip them by conditioning, a property of
+            // the scene and not of the solver.
+            let svals = cov.singular_values();
+            if svals.max() > 1e6 * sigma * sigma {
+                skipped += 1;
+                continue;
+            }
+            let sols = essential_five_point(&x1, &x2).unwrap();
+            let best = sols
+                .iter()
+                .flat_map(|e| super::super::essential::decompose_essential(e).unwrap())
+                .min_by(|a, b| {
+                    crb.chi2_against(a, &cov)
+                        .total_cmp(&crb.chi2_against(b, &cov))
+                })
+                .unwrap();
+            chi2 += crb.chi2_against(&best, &cov);
+            k += 5;
+        }
+        println!(
+            "MEASURE 5pt minimal σ={sigma}: {} scenes ({skipped} ill-conditioned skipped), χ²/k {:.4}",
+            k / 5,
+            chi2 / k as f64
+        );
+        assert!(k >= 5 * 150, "only {} usable scenes", k / 5);
+        let (lo, hi) = (chi2_quantile(k, -Z_999), chi2_quantile(k, Z_999));
+        assert!(
+            chi2 > lo && chi2 < hi,
+            "minimal 5-point χ² {chi2} not in [{lo}, {hi}]"
+        );
     }
 
     #[test]

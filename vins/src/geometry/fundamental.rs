@@ -182,17 +182,91 @@ pub(crate) mod tests {
         }
     }
 
+    /// Whitened error `eᵀ Σ⁻¹ e` of an estimate `F̂` against the Cramér–Rao bound of `F`
+    /// (7 dof: unit Frobenius norm, rank 2), from noise-free pixels `c1 ↔ c2` and noise `σ`
+    /// (pixels) on every coordinate. Written out here: at the truth the Sampson residual of a
+    /// correspondence moves by `rᵢ' = ⟨dF, p̃2 p̃1ᵀ⟩ / dᵢ` (`dᵢ` its denominator, the numerator
+    /// being 0), so in an orthonormal basis `B` of the tangent space
+    /// `{dF : ⟨F, dF⟩ = 0, u₃ᵀ dF v₃ = 0}` the information is `Σᵢ aᵢaᵢᵀ / σ²`,
+    /// `aᵢ = Bᵀ vec(p̃2 p̃1ᵀ) / dᵢ`, and the error is `e = Bᵀ vec(±F̂/|F̂| − F)`. Returns
+    /// `(eᵀ Σ_CRB⁻¹ e, eᵀ Σ_8pt⁻¹ e)`, the second against the 8-point's own first-order
+    /// covariance.
+    fn fundamental_chi2(
+        f_true: &Matrix3<f64>,
+        f_est: &Matrix3<f64>,
+        c1: &[Vector2<f64>],
+        c2: &[Vector2<f64>],
+        sigma: f64,
+    ) -> (f64, f64) {
+        use super::super::essential::tests::eight_point_covariance;
+        use nalgebra::{SMatrix, SVector};
+        let f = f_true / f_true.norm();
+        let svd = f.svd(true, true);
+        let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
+        let k = (0..3)
+            .min_by(|a, b| svd.singular_values[*a].total_cmp(&svd.singular_values[*b]))
+            .unwrap();
+        let null = u.column(k) * vt.row(k);
+        // Row-major, as `eight_point_covariance` returns its covariance.
+        let vec9 = |m: &Matrix3<f64>| SVector::<f64, 9>::from_row_slice(m.transpose().as_slice());
+        let (c_f, c_null) = (vec9(&f), vec9(&null.into_owned()));
+        let projector =
+            SMatrix::<f64, 9, 9>::identity() - c_f * c_f.transpose() - c_null * c_null.transpose();
+        let eig = projector.symmetric_eigen();
+        let cols: Vec<SVector<f64, 9>> = (0..9)
+            .filter(|&i| eig.eigenvalues[i] > 0.5)
+            .map(|i| eig.eigenvectors.column(i).into_owned())
+            .collect();
+        assert_eq!(cols.len(), 7);
+        let basis = SMatrix::<f64, 9, 7>::from_columns(&cols);
+        let mut info = SMatrix::<f64, 7, 7>::zeros();
+        for (p1, p2) in c1.iter().zip(c2) {
+            let (a, b) = (Vector3::new(p1.x, p1.y, 1.0), Vector3::new(p2.x, p2.y, 1.0));
+            let (fa, ftb) = (f * a, f.transpose() * b);
+            let d = (fa.x * fa.x + fa.y * fa.y + ftb.x * ftb.x + ftb.y * ftb.y).sqrt();
+            let ai = basis.transpose() * vec9(&(b * a.transpose())) / d;
+            info += ai * ai.transpose() / (sigma * sigma);
+        }
+        let est = f_est / f_est.norm();
+        let est = if (est - f).norm() < (est + f).norm() {
+            est
+        } else {
+            -est
+        };
+        let e = basis.transpose() * vec9(&(est - f));
+        // The 8-point's own first-order covariance: `F = T2ᵀ F̂ T1 = s F_unit`, so the unit
+        // error is `Bᵀ δ(T2ᵀ F̂ T1) / s` (the rank-2 projection is, to first order, the
+        // orthogonal projection onto the tangent space that `B` spans).
+        let (cov, f_denorm) = eight_point_covariance(&f, c1, c2, sigma);
+        let scale = f_denorm.dot(&f);
+        let g = basis.transpose() / scale;
+        let own = g * cov * g.transpose();
+        let own_chi2 = (e.transpose() * own.try_inverse().unwrap() * e)[0];
+        ((e.transpose() * info * e)[0], own_chi2)
+    }
+
     #[test]
-    fn fundamental_error_grows_with_noise() {
-        let mut errs = Vec::new();
-        for sigma in [0.5, 1.0] {
+    fn fundamental_error_against_the_cramer_rao_bound() {
+        use super::super::test_util::{chi2_quantile, Z_999};
+        let trials = 100;
+        let mut rms = Vec::new();
+        // 0.1 and 0.2 px: the first-order regime of the 8-point in pixels (measured χ²/k
+        // against its own covariance 0.988 at 0.02 px, 0.999 at 0.1 px, then 1.11 at 0.5 px and
+        // 1.23 at 1 px, where the second-order bias of the algebraic estimate shows).
+        for sigma in [0.1, 0.2] {
             let mut r = rng(62);
-            let mut acc = 0.0;
-            for _ in 0..100 {
+            let (mut chi2, mut chi2_own, mut acc) = (0.0, 0.0, 0.0);
+            for _ in 0..trials {
                 let pts = scene_points(&mut r, 100);
-                let (_, t21, p1, p2) = pixel_scene(&mut r, &pts, sigma);
+                // The same scene noise-free (clone of the generator: noise draws come after
+                // the scene's).
+                let (_, _, c1, c2) = pixel_scene(&mut r.clone(), &pts, 0.0);
+                let (f_true, t21, p1, p2) = pixel_scene(&mut r, &pts, sigma);
                 let f = fundamental_8point(&p1, &p2).unwrap();
-                // RMS epipolar (Sampson) error of fresh noise-free correspondences.
+                let (crb, own) = fundamental_chi2(&f_true, &f, &c1, &c2, sigma);
+                chi2 += crb;
+                chi2_own += own;
+                // RMS epipolar (Sampson) error of fresh noise-free correspondences, reported.
                 let test_pts = scene_points(&mut r, 50);
                 let mut e = 0.0;
                 for p in &test_pts {
@@ -201,12 +275,30 @@ pub(crate) mod tests {
                 }
                 acc += (e / test_pts.len() as f64).sqrt();
             }
-            errs.push(acc / 100.0);
+            rms.push(acc / trials as f64);
+            let dof = 7 * trials;
+            println!(
+                "MEASURE F σ={sigma} px: χ²/k {:.4} (own first-order covariance {:.4}); fresh-point epipolar rms {:.4} px (ML first order ≈ σ√(7/n) = {:.4})",
+                chi2 / dof as f64,
+                chi2_own / dof as f64,
+                acc / trials as f64,
+                sigma * (7.0f64 / 100.0).sqrt()
+            );
+            // The normalised 8-point F is consistent, so its 7-dof error whitened by the
+            // Cramér–Rao bound cannot go below the χ²₇ₙ lower quantile (measured χ²/k ≈ 2.5:
+            // the algebraic error and the Frobenius rank-2 projection are not the ML choices).
+            let (lo, hi) = (chi2_quantile(dof, -Z_999), chi2_quantile(dof, Z_999));
+            assert!(chi2 > lo, "F χ² {chi2} below the Cramér–Rao bound {lo}");
+            // Against the algorithm's own first-order covariance (derived from its definition
+            // in `eight_point_covariance`, not from running it): the two-sided χ² window.
+            assert!(
+                chi2_own > lo && chi2_own < hi,
+                "F χ² against its first-order covariance {chi2_own} not in [{lo}, {hi}]"
+            );
         }
-        println!("MEASURE F epipolar rms px sigma 0.5/1.0: {errs:?}");
-        let ratio = errs[1] / errs[0];
-        assert!(errs[0] > 0.01 && errs[0] < 2.0, "{errs:?}");
-        assert!(ratio > 1.6 && ratio < 2.5, "{errs:?} {ratio}");
+        // Linear in the noise (same draws, scaled): the error doubles to first order.
+        let ratio = rms[1] / rms[0];
+        assert!((ratio - 2.0).abs() < 0.05, "{rms:?} {ratio}");
     }
 
     #[test]

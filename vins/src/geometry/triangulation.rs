@@ -337,13 +337,35 @@ mod tests {
         assert!(tested >= 30, "{tested}");
     }
 
+    /// Fisher information of a point seen by calibrated cameras with isotropic noise `σ` on
+    /// both normalised coordinates: `I = Σ_c J_cᵀ J_c / σ²`, `J_c = ∂π(R_c X + t_c)/∂X =
+    /// [[1/z, 0, −x/z²], [0, 1/z, −y/z²]] R_c` (written out here, independent of the code).
+    fn point_information(poses: &[Se3], x: &Vector3<f64>, sigma: f64) -> Matrix3<f64> {
+        let mut info = Matrix3::zeros();
+        for pose in poses {
+            let p = pose.transform_point(x);
+            let dpi = nalgebra::Matrix2x3::new(
+                1.0 / p.z,
+                0.0,
+                -p.x / (p.z * p.z),
+                0.0,
+                1.0 / p.z,
+                -p.y / (p.z * p.z),
+            );
+            let j = dpi * pose.rotation_matrix();
+            info += j.transpose() * j / (sigma * sigma);
+        }
+        info
+    }
+
     #[test]
-    fn triangulation_error_grows_with_noise_and_gn_helps() {
-        let mut errs = Vec::new();
+    fn triangulation_error_matches_the_cramer_rao_bound() {
+        use super::super::test_util::{chi2_quantile, Z_999};
+        let trials = 300;
+        let mut means = Vec::new();
         for sigma in [0.002, 0.004] {
             let mut r = rng(32);
-            let (mut e_dlt, mut e_gn) = (0.0, 0.0);
-            let trials = 300;
+            let (mut chi2_dlt, mut chi2_gn, mut e_dlt, mut e_gn) = (0.0, 0.0, 0.0, 0.0);
             for _ in 0..trials {
                 let x = scene_points(&mut r, 1)[0];
                 // Wide baseline stereo-like rig: cameras 2 m apart, looking at the scene.
@@ -370,20 +392,46 @@ mod tests {
                     },
                 )
                 .unwrap();
-                e_dlt += (dlt.point - x).norm();
-                e_gn += (gn.point - x).norm();
+                let info = point_information(&poses, &x, sigma);
+                let (d, g) = (dlt.point - x, gn.point - x);
+                chi2_dlt += (d.transpose() * info * d)[0];
+                chi2_gn += (g.transpose() * info * g)[0];
+                e_dlt += d.norm();
+                e_gn += g.norm();
             }
-            errs.push((e_dlt / trials as f64, e_gn / trials as f64));
+            let k = 3 * trials;
+            println!(
+                "MEASURE triangulation σ={sigma}: χ²/k dlt {:.4} gn {:.4}, mean err dlt {:.3e} gn {:.3e} m",
+                chi2_dlt / k as f64,
+                chi2_gn / k as f64,
+                e_dlt / trials as f64,
+                e_gn / trials as f64
+            );
+            // The Gauss–Newton point is the maximum-likelihood estimate: to first order its
+            // error e has covariance I⁻¹, so Σ eᵀ I e over the trials is χ² with 3·trials
+            // degrees of freedom. Two-sided 99.8 % window from the χ² quantiles (the
+            // second-order bias at σ·depth/baseline ≤ 1.6 % is far inside it).
+            let (lo, hi) = (chi2_quantile(k, -Z_999), chi2_quantile(k, Z_999));
+            assert!(
+                chi2_gn > lo && chi2_gn < hi,
+                "GN χ² {chi2_gn} not in [{lo}, {hi}]"
+            );
+            // The DLT is unbiased to first order too, so it cannot beat the Cramér–Rao bound
+            // (same lower quantile). Upper bound: the algebraic error weights the views by
+            // depth, which varies by < 2× here; a correct DLT stays within 10 % of the bound
+            // (measured 1.00–1.02 with the seeds here) and any error in its maths (a wrong
+            // row, a missing normalisation) costs far more.
+            assert!(
+                chi2_dlt > lo && chi2_dlt < 1.1 * hi,
+                "DLT χ² {chi2_dlt} (GN {chi2_gn})"
+            );
+            assert!(chi2_gn <= chi2_dlt * 1.01, "GN {chi2_gn} DLT {chi2_dlt}");
+            means.push(e_dlt / trials as f64);
         }
-        println!("MEASURE triangulation (dlt, gn) err sigma 0.002/0.004: {errs:?}");
-        let ratio = errs[1].0 / errs[0].0;
-        assert!((ratio - 2.0).abs() < 0.3, "{errs:?}");
-        // σ = 0.002 (1 px at f = 500) at 4–8 m depth with 2 m baseline: centimetre level.
-        assert!(errs[0].0 > 1e-3 && errs[0].0 < 5e-2, "{errs:?}");
-        assert!(
-            errs[0].1 <= errs[0].0 * 1.01 && errs[1].1 <= errs[1].0 * 1.01,
-            "{errs:?}"
-        );
+        // The error is linear in the noise: doubling σ doubles the mean error (to first order,
+        // the same noise draws scaled: the seed is reused; second-order terms are ~σ·depth/baseline).
+        let ratio = means[1] / means[0];
+        assert!((ratio - 2.0).abs() < 0.05, "{means:?}");
     }
 
     #[test]
