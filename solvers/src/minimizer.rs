@@ -39,6 +39,47 @@ fn max_norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |m, x| m.max(x.abs()))
 }
 
+/// `−(m(step) − m(0))` of the Gauss-Newton model `m(s) = ½‖J s + r‖²`: positive when the
+/// step reduces the model.
+fn model_decrease(
+    jacobian: &BlockSparseMatrix,
+    step: &[f64],
+    residuals: &[f64],
+    model: &mut [f64],
+) -> f64 {
+    jacobian.multiply(step, model);
+    -model
+        .iter()
+        .zip(residuals)
+        .map(|(mr, r)| mr * (r + 0.5 * mr))
+        .sum::<f64>()
+}
+
+/// Zeroes the (already scaled) Jacobian columns, scales and column norms of newly held
+/// coordinates (`held` and a non-zero scale).
+fn hold_columns(
+    held: &[bool],
+    jacobian: &mut BlockSparseMatrix,
+    scale: &mut [f64],
+    column_norms: &mut [f64],
+    mask: &mut [f64],
+) {
+    for (((h, s), c), m) in held
+        .iter()
+        .zip(scale.iter_mut())
+        .zip(column_norms.iter_mut())
+        .zip(mask.iter_mut())
+    {
+        *m = 1.0;
+        if *h && *s != 0.0 {
+            *m = 0.0;
+            *s = 0.0;
+            *c = 0.0;
+        }
+    }
+    jacobian.scale_columns(mask);
+}
+
 /// The end of a solve: why, and a sentence.
 struct Stop(Termination, String);
 
@@ -60,6 +101,9 @@ impl Minimizer<'_, '_> {
         let mut model = vec![0.0; m];
         let mut x_new = vec![0.0; x.len()];
         let mut work = vec![0.0; x.len()];
+        let mut held = vec![false; if program.has_bounds() { n } else { 0 }];
+        let mut mask = vec![1.0; held.len()];
+        let mut trial_step = vec![0.0; held.len()];
 
         let t = Instant::now();
         let mut cost = self
@@ -74,6 +118,7 @@ impl Minimizer<'_, '_> {
         let mut gradient_max_norm =
             self.projected_gradient_max_norm(x, &gradient, &mut work, &mut delta);
         self.compute_scale(&jacobian, &mut scale, &mut column_norms);
+        self.hold_active_bounds(x, &gradient, &mut held, &mut scale, &mut column_norms);
 
         let mut iteration = IterationSummary {
             iteration: 0,
@@ -120,13 +165,37 @@ impl Minimizer<'_, '_> {
                 ..Default::default()
             };
             let t = Instant::now();
-            let outcome = self.strategy.compute_step(
-                &jacobian,
-                &residuals,
-                &column_norms,
-                self.linear_solver.as_mut(),
-                &mut step,
-            );
+            let outcome = loop {
+                let outcome = self.strategy.compute_step(
+                    &jacobian,
+                    &residuals,
+                    &column_norms,
+                    self.linear_solver.as_mut(),
+                    &mut step,
+                );
+                // Coordinates on a bound that this step would push out of the box join the
+                // active set, and the step is recomputed on the remaining free coordinates.
+                if held.is_empty() || !matches!(outcome, StepOutcome::Ok { .. }) {
+                    break outcome;
+                }
+                for ((d, s), sc) in delta.iter_mut().zip(&step).zip(&scale) {
+                    *d = s * sc;
+                }
+                if !program.plus_unprojected(x, &delta, &mut x_new)
+                    || program.hold_blocked(x, &x_new, &mut held) == 0
+                {
+                    break outcome;
+                }
+                summary.num_linear_solves += 1;
+                hold_columns(
+                    &held,
+                    &mut jacobian,
+                    &mut scale,
+                    &mut column_norms,
+                    &mut mask,
+                );
+                self.strategy.structure_changed();
+            };
             let solve_time = t.elapsed().as_secs_f64();
             summary.times.linear_solver_s += solve_time;
             summary.num_linear_solves += 1;
@@ -160,18 +229,30 @@ impl Minimizer<'_, '_> {
                 valid = program.plus(x, &delta, &mut x_new);
                 if valid && program.has_bounds() {
                     // The projected step is what is actually taken: measure the model on it.
-                    valid = program.minus(&x_new, x, &mut delta);
-                    for ((s, d), sc) in step.iter_mut().zip(&delta).zip(&scale) {
-                        *s = d / sc;
+                    trial_step.copy_from_slice(&step);
+                    valid = self.project_step(x, &x_new, &scale, &mut delta, &mut step);
+                    if valid {
+                        if !(model_decrease(&jacobian, &step, &residuals, &mut model) > 0.0) {
+                            // Clipping turned the step into a model increase (the bound is
+                            // coupled to free coordinates): take the step back to where it
+                            // first meets a bound instead. Along the segment the quadratic
+                            // model decreases, since it is convex and the full step reduced it.
+                            for ((d, s), sc) in delta.iter_mut().zip(&trial_step).zip(&scale) {
+                                *d = s * sc;
+                            }
+                            valid = program.plus_unprojected(x, &delta, &mut work);
+                            let alpha = program.feasible_fraction(x, &work);
+                            valid &= alpha > 0.0;
+                            if valid {
+                                delta.iter_mut().for_each(|d| *d *= alpha);
+                                valid = program.plus(x, &delta, &mut x_new)
+                                    && self.project_step(x, &x_new, &scale, &mut delta, &mut step);
+                            }
+                        }
                     }
                 }
                 if valid {
-                    jacobian.multiply(&step, &mut model);
-                    model_cost_change = -model
-                        .iter()
-                        .zip(&residuals)
-                        .map(|(mr, r)| mr * (r + 0.5 * mr))
-                        .sum::<f64>();
+                    model_cost_change = model_decrease(&jacobian, &step, &residuals, &mut model);
                     valid = model_cost_change > 0.0 && model_cost_change.is_finite();
                 }
             }
@@ -272,6 +353,7 @@ impl Minimizer<'_, '_> {
                 jacobian_scaled = false;
                 jacobian.transpose_multiply(&residuals, &mut gradient);
                 self.compute_scale(&jacobian, &mut scale, &mut column_norms);
+                self.hold_active_bounds(x, &gradient, &mut held, &mut scale, &mut column_norms);
                 gradient_max_norm =
                     self.projected_gradient_max_norm(x, &gradient, &mut work, &mut delta);
                 self.strategy.step_accepted(quality);
@@ -343,6 +425,56 @@ impl Minimizer<'_, '_> {
             max_norm(delta)
         } else {
             max_norm(gradient)
+        }
+    }
+
+    /// `δ = x_new ⊟ x` and the scaled step `δ / s` it corresponds to (0 where a coordinate is
+    /// held: its column of the scaled Jacobian is zero, so it does not enter the model).
+    fn project_step(
+        &self,
+        x: &[f64],
+        x_new: &[f64],
+        scale: &[f64],
+        delta: &mut [f64],
+        step: &mut [f64],
+    ) -> bool {
+        if !self.program.minus(x_new, x, delta) {
+            return false;
+        }
+        for ((s, d), sc) in step.iter_mut().zip(delta.iter()).zip(scale) {
+            *s = if *sc == 0.0 { 0.0 } else { d / sc };
+        }
+        true
+    }
+
+    /// Active set for bounds (a projected Newton step, Bertsekas 1982): the tangent coordinates
+    /// sitting on a bound that the gradient pushes outward ([`Program::held_by_bounds`]) get a
+    /// zero column scale, so the scaled Jacobian has zero columns there and the step is computed
+    /// on the free coordinates only (LM's and dogleg's diagonal keep the system regular, and the
+    /// held step is exactly 0). The step is still projected onto the box afterwards for the
+    /// coordinates that are free. Without this, a bound coupled to free coordinates makes every
+    /// step try to cross it; the clipped steps creep along the face and the solver stops short
+    /// of the constrained minimum.
+    fn hold_active_bounds(
+        &self,
+        x: &[f64],
+        gradient: &[f64],
+        held: &mut [bool],
+        scale: &mut [f64],
+        column_norms: &mut [f64],
+    ) {
+        if held.is_empty() || self.program.held_by_bounds(x, gradient, held) == 0 {
+            return;
+        }
+        for ((h, s), c) in held
+            .iter()
+            .zip(scale.iter_mut())
+            .zip(column_norms.iter_mut())
+        {
+            if *h {
+                *s = 0.0;
+                *c = 0.0;
+            }
         }
     }
 

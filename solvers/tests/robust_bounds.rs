@@ -314,44 +314,66 @@ fn bounds_hold_with_manifolds_dogleg_and_schur() {
     }
 }
 
+/// All variable values of the bounded problem, block by block.
+fn values(b: &Bounded) -> Vec<f64> {
+    b.problem
+        .variable_parameter_blocks()
+        .into_iter()
+        .flat_map(|id| b.problem.parameter_values(id).unwrap().to_vec())
+        .collect()
+}
+
+/// The active-set steps (coordinates on a bound that the gradient or the step pushes outward
+/// are held, clipped steps that would increase the model are shortened to the bound) reach the
+/// constrained minimum with every strategy and every linear solver, Schur solvers included.
 #[test]
-#[ignore = "known limitation: projected trust-region steps (Ceres' approach: clamp x ⊞ δ onto the \
-            bounds) stall at a non-KKT point when an active bound is coupled to free coordinates"]
 fn bounded_solution_satisfies_kkt() {
+    let (reference, _) = solve_bounded(
+        LinearSolverKind::DenseQr,
+        TrustRegionStrategy::LevenbergMarquardt,
+        DoglegKind::Traditional,
+    );
+    let reference = values(&reference);
     for (strategy, dogleg_kind) in STRATEGIES {
-        let (b, summary) = solve_bounded(LinearSolverKind::DenseQr, strategy, dogleg_kind);
-        let what = format!("{strategy:?}/{dogleg_kind:?}");
-        // KKT: the gradient (tangent space; the decoupled translation step is in the world
-        // frame, so its components are the bounded coordinates) pushes against each active
-        // bound and vanishes elsewhere.
-        let eval = b
-            .problem
-            .evaluate(&EvaluateOptions {
-                apply_loss: true,
-                residuals: false,
-                gradient: true,
-                jacobian: false,
-                num_threads: 1,
-            })
-            .unwrap();
-        let mut offset = 0;
-        for id in b.problem.variable_parameter_blocks() {
-            let t = b.problem.parameter_block_tangent_size(id).unwrap();
-            for k in 0..t {
-                let g = eval.gradient[offset + k];
-                if id == b.pose && k == 2 {
-                    assert!(g > 1e-3, "{what}: ∂f/∂t_z = {g} should push below 0");
-                } else if id == b.points[0] && k == 0 {
-                    assert!(g < -1e-3, "{what}: ∂f/∂p0x = {g} should push above 1.5");
-                } else {
-                    assert!(
-                        g.abs() < 1e-6,
-                        "{what}: gradient {g} at {id:?}[{k}]\n{}",
-                        summary.full_report()
-                    );
-                }
+        for linear_solver in LinearSolverKind::ALL {
+            let (b, summary) = solve_bounded(linear_solver, strategy, dogleg_kind);
+            let what = format!("{linear_solver:?}/{strategy:?}/{dogleg_kind:?}");
+            // The same constrained minimum as the dense LM reference.
+            for (v, r) in values(&b).iter().zip(&reference) {
+                assert!((v - r).abs() < 1e-7 * (1.0 + r.abs()), "{what}: {v} vs {r}");
             }
-            offset += t;
+            // KKT: the gradient (tangent space; the decoupled translation step is in the world
+            // frame, so its components are the bounded coordinates) pushes against each active
+            // bound and vanishes elsewhere.
+            let eval = b
+                .problem
+                .evaluate(&EvaluateOptions {
+                    apply_loss: true,
+                    residuals: false,
+                    gradient: true,
+                    jacobian: false,
+                    num_threads: 1,
+                })
+                .unwrap();
+            let mut offset = 0;
+            for id in b.problem.variable_parameter_blocks() {
+                let t = b.problem.parameter_block_tangent_size(id).unwrap();
+                for k in 0..t {
+                    let g = eval.gradient[offset + k];
+                    if id == b.pose && k == 2 {
+                        assert!(g > 1e-3, "{what}: ∂f/∂t_z = {g} should push below 0");
+                    } else if id == b.points[0] && k == 0 {
+                        assert!(g < -1e-3, "{what}: ∂f/∂p0x = {g} should push above 1.5");
+                    } else {
+                        assert!(
+                            g.abs() < 1e-6,
+                            "{what}: gradient {g} at {id:?}[{k}]\n{}",
+                            summary.full_report()
+                        );
+                    }
+                }
+                offset += t;
+            }
         }
     }
 }
@@ -470,8 +492,6 @@ impl CostFunctor for Coupled {
 }
 
 #[test]
-#[ignore = "known limitation: projected trust-region steps stall at a non-KKT point when an \
-            active bound is coupled to free coordinates (minimal reproduction)"]
 fn coupled_euclidean_bound_reaches_the_constrained_minimum() {
     for (strategy, dogleg_kind) in STRATEGIES {
         let mut problem = Problem::new();
@@ -491,8 +511,12 @@ fn coupled_euclidean_bound_reaches_the_constrained_minimum() {
         )
         .unwrap();
         let v = problem.parameter_values(x).unwrap();
+        // The first step (Gauss-Newton to (1, 1)) clipped to (1, 2) would increase the model;
+        // it is shortened to the bound instead of being rejected as invalid.
+        assert_eq!(summary.num_invalid_steps, 0, "{strategy:?}/{dogleg_kind:?}");
+        assert_eq!(summary.termination, Termination::Convergence);
         assert!(
-            (v[0] - 201.0 / 101.0).abs() < 1e-6 && (v[1] - 2.0).abs() < 1e-9,
+            (v[0] - 201.0 / 101.0).abs() < 1e-9 && (v[1] - 2.0).abs() < 1e-12,
             "{strategy:?}/{dogleg_kind:?}: {v:?}\n{}",
             summary.full_report()
         );

@@ -423,6 +423,16 @@ impl Program {
     /// `x_new = x ⊞ δ` block by block, projected onto the bounds. Constant blocks are copied.
     /// Returns `false` if a manifold could not apply the step.
     pub fn plus(&self, x: &[f64], delta: &[f64], x_new: &mut [f64]) -> bool {
+        self.plus_with(x, delta, x_new, true)
+    }
+
+    /// `x_new = x ⊞ δ` block by block, not projected onto the bounds (to see where a step
+    /// leaves the box).
+    pub fn plus_unprojected(&self, x: &[f64], delta: &[f64], x_new: &mut [f64]) -> bool {
+        self.plus_with(x, delta, x_new, false)
+    }
+
+    fn plus_with(&self, x: &[f64], delta: &[f64], x_new: &mut [f64], project: bool) -> bool {
         x_new.copy_from_slice(x);
         for b in &self.blocks {
             let xs = &x[b.state_offset..b.state_offset + b.size];
@@ -440,13 +450,118 @@ impl Program {
                     }
                 }
             }
-            if let Some(bounds) = &b.bounds {
+            if let (true, Some(bounds)) = (project, &b.bounds) {
                 for (v, (lo, hi)) in out.iter_mut().zip(bounds.iter()) {
                     *v = v.clamp(*lo, *hi);
                 }
             }
         }
         true
+    }
+
+    /// The tangent coordinates held by an active bound (the active set of a projected
+    /// Newton method, Bertsekas 1982): `held[j]` is set when an ambient coordinate `xᵢ` sits on
+    /// its bound (`xᵢ ≤ lᵢ` or `xᵢ ≥ uᵢ`, as [`Program::plus`] leaves it after clamping) and the
+    /// steepest-descent direction `−∂xᵢ/∂δ · g` points out of the box, for every tangent
+    /// coordinate `j` that moves `xᵢ` to first order (`(∂x/∂δ)ᵢⱼ ≠ 0`, from the manifold's
+    /// `plus_jacobian`; the identity for Euclidean blocks and for the translation of a decoupled
+    /// SE(3) block). Holding those coordinates fixed for a step lets the free ones reach the
+    /// minimum on the face of the box instead of creeping along the bound with clipped steps.
+    /// Clears `held` first; returns how many coordinates are held.
+    pub fn held_by_bounds(&self, x: &[f64], gradient: &[f64], held: &mut [bool]) -> usize {
+        held.fill(false);
+        self.hold_where(x, held, |b, i, row| {
+            let g = &gradient[b.tangent_offset..b.tangent_offset + b.tangent_size];
+            // First-order change of xᵢ along the descent direction −g.
+            match row {
+                Some(row) => -row.iter().zip(g).map(|(a, g)| a * g).sum::<f64>(),
+                None => -g[i],
+            }
+        })
+    }
+
+    /// Adds to `held` the tangent coordinates of every ambient coordinate that sits on its
+    /// bound while the trial point `x_trial = x ⊞ δ` (unprojected, see
+    /// [`Program::plus_unprojected`]) leaves the box through it: the step has to be recomputed
+    /// with them held. Returns how many were added.
+    pub fn hold_blocked(&self, x: &[f64], x_trial: &[f64], held: &mut [bool]) -> usize {
+        self.hold_where(x, held, |b, i, _| {
+            x_trial[b.state_offset + i] - x[b.state_offset + i]
+        })
+    }
+
+    /// Marks, for every bounded ambient coordinate `xᵢ` on its bound whose `motion(block, i,
+    /// plus_jacobian row)` points out of the box, the tangent coordinates that move it.
+    fn hold_where(
+        &self,
+        x: &[f64],
+        held: &mut [bool],
+        motion: impl Fn(&ProgramBlock, usize, Option<&[f64]>) -> f64,
+    ) -> usize {
+        let mut count = 0;
+        let mut plus_jacobian = Vec::new();
+        for b in &self.blocks {
+            let Some(bounds) = &b.bounds else { continue };
+            let xs = &x[b.state_offset..b.state_offset + b.size];
+            let t = b.tangent_size;
+            if let Some(m) = &b.manifold {
+                plus_jacobian.clear();
+                plus_jacobian.resize(b.size * t, 0.0);
+                if !m.plus_jacobian(xs, &mut plus_jacobian) {
+                    continue;
+                }
+            }
+            for (i, (&v, &(lo, hi))) in xs.iter().zip(bounds.iter()).enumerate() {
+                let (at_lower, at_upper) = (v <= lo, v >= hi);
+                if !(at_lower || at_upper) {
+                    continue;
+                }
+                let row = b
+                    .manifold
+                    .as_ref()
+                    .map(|_| &plus_jacobian[i * t..(i + 1) * t]);
+                let d = motion(b, i, row);
+                if !((at_lower && d < 0.0) || (at_upper && d > 0.0)) {
+                    continue;
+                }
+                let mut flag = |j: usize| {
+                    let h = &mut held[b.tangent_offset + j];
+                    if !*h {
+                        *h = true;
+                        count += 1;
+                    }
+                };
+                match row {
+                    Some(row) => row
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, a)| **a != 0.0)
+                        .for_each(|(j, _)| flag(j)),
+                    None => flag(i),
+                }
+            }
+        }
+        count
+    }
+
+    /// The largest `α ∈ [0, 1]` for which the segment from `x` to the unprojected trial point
+    /// `x_trial` stays inside the bounds, coordinate by coordinate in the ambient space
+    /// (`αᵢ = (bound − xᵢ) / (x_trialᵢ − xᵢ)`): exact along the step for Euclidean blocks and
+    /// decoupled translations, the chord of the retraction otherwise.
+    pub fn feasible_fraction(&self, x: &[f64], x_trial: &[f64]) -> f64 {
+        let mut alpha: f64 = 1.0;
+        for b in &self.blocks {
+            let Some(bounds) = &b.bounds else { continue };
+            for (i, &(lo, hi)) in bounds.iter().enumerate() {
+                let (a, y) = (x[b.state_offset + i], x_trial[b.state_offset + i]);
+                if y < lo && y < a {
+                    alpha = alpha.min(((lo - a) / (y - a)).max(0.0));
+                } else if y > hi && y > a {
+                    alpha = alpha.min(((hi - a) / (y - a)).max(0.0));
+                }
+            }
+        }
+        alpha
     }
 
     /// `δ = y ⊟ x` block by block (tangent vector). Returns `false` if a manifold failed.

@@ -198,6 +198,10 @@ impl Strategy for DoglegStrategy {
         self.reuse = true;
     }
 
+    fn structure_changed(&mut self) {
+        self.reuse = false;
+    }
+
     fn radius(&self) -> f64 {
         self.radius
     }

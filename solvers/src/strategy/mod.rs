@@ -42,6 +42,9 @@ pub(crate) trait Strategy: Send {
     fn step_rejected(&mut self, quality: f64);
     /// The step could not be evaluated (or the linear solver failed).
     fn step_is_invalid(&mut self);
+    /// The Jacobian's columns changed without a new linearisation (bound constraints joined
+    /// the active set): drop anything cached from the previous step computation.
+    fn structure_changed(&mut self) {}
     /// Current radius.
     fn radius(&self) -> f64;
 }
