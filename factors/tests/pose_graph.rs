@@ -69,6 +69,7 @@ fn pose_graph_se3_edge_jacobians_both_retractions() {
             let b = random_pose3(&mut rng);
             let meas = random_pose3(&mut rng);
             let info = random_info(&mut rng, 6);
+            let meas = pose3_to_se3(&meas);
             let edge = RelativePose3Edge::with_retraction(&meas, &info, retraction).unwrap();
             check(&edge, &[Some(&m), Some(&m)], &[&a, &b]);
             let prior = PosePrior3::new(&meas, &info, retraction).unwrap();
@@ -147,7 +148,7 @@ fn pose_graph_edge_zero_at_exact_measurement() {
     let b = random_pose3(&mut rng);
     let meas = se3_pose(&pose3_to_se3(&a).inverse().compose(&pose3_to_se3(&b)));
     let info = random_info(&mut rng, 6);
-    let edge = RelativePose3Edge::new(&meas, &info).unwrap();
+    let edge = RelativePose3Edge::new(&pose3_to_se3(&meas), &info).unwrap();
     let e = edge.error(&a, &b).unwrap();
     assert!(e.iter().all(|v| v.abs() < 1e-12), "{e:?}");
     // g2o convention: the error is expressed in the measurement frame. A pure translation
@@ -627,4 +628,32 @@ fn pose_graph_intel_reaches_sesync_optimum() {
     );
     let f = sesync_objective(&graph, &solved).unwrap();
     assert!((f - 52.3482).abs() / 52.3482 < 1e-3, "F = {f}");
+}
+
+#[test]
+fn se3_edges_and_priors_take_typed_poses_and_reject_non_finite_ones() {
+    let info: Vec<f64> = (0..36)
+        .map(|k| if k % 7 == 0 { 1.0 } else { 0.0 })
+        .collect();
+    let bad = Se3::new(
+        nalgebra::UnitQuaternion::identity(),
+        nalgebra::Vector3::new(f64::NAN, 0.0, 0.0),
+    );
+    assert!(matches!(
+        RelativePose3Edge::new(&bad, &info),
+        Err(factors::pose_graph::PoseGraphError::InvalidMeasurement)
+    ));
+    assert!(matches!(
+        PosePrior3::new(&bad, &info, Se3Retraction::Decoupled),
+        Err(factors::pose_graph::PoseGraphError::InvalidMeasurement)
+    ));
+    let w = IsotropicWeights {
+        kappa: 1.0,
+        tau: 1.0,
+    };
+    assert!(matches!(
+        IsotropicPose3Edge::new(&bad, w, Se3Retraction::Decoupled),
+        Err(factors::pose_graph::PoseGraphError::InvalidMeasurement)
+    ));
+    assert!(RelativePose3Edge::new(&Se3::identity(), &info).is_ok());
 }

@@ -203,7 +203,7 @@ impl LinearSolver for DenseNormal {
         let rhs = j.transpose() * DVector::from_column_slice(b);
         let chol = h
             .cholesky()
-            .ok_or_else(|| LinearSolverError::Failure("not positive definite".into()))?;
+            .ok_or_else(|| LinearSolverError::Custom("not positive definite".into()))?;
         x.copy_from_slice(chol.solve(&rhs).as_slice());
         Ok(LinearSolverSummary::default())
     }

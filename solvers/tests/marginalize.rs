@@ -4,9 +4,11 @@
 
 use std::collections::VecDeque;
 
+use factorgraph::lie::Se3;
 use factorgraph::loss::HuberLoss;
 use factorgraph::manifold::Se3Manifold;
 use factorgraph::testing::check_cost_function_jacobians;
+use factorgraph::value::BlockValue;
 use factorgraph::{
     AutoDiffCostFunction, CostFunction, CostFunctor, Jacobians, Manifold, ParameterBlockId,
     Problem, Scalar,
@@ -289,52 +291,21 @@ impl CostFunctor for PosePrior {
     }
 }
 
-#[derive(Clone, Copy)]
-struct Pose {
-    q: UnitQuaternion<f64>,
-    p: Vector3<f64>,
-}
-
-impl Pose {
-    fn to_vec(self) -> [f64; 7] {
-        let c = self.q.coords;
-        [self.p.x, self.p.y, self.p.z, c[0], c[1], c[2], c[3]]
-    }
-    fn from_slice(x: &[f64]) -> Self {
-        Self {
-            q: UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(x[6], x[3], x[4], x[5])),
-            p: Vector3::new(x[0], x[1], x[2]),
-        }
-    }
-    fn compose(&self, o: &Pose) -> Pose {
-        Pose {
-            q: self.q * o.q,
-            p: self.p + self.q * o.p,
-        }
-    }
-    fn between(&self, o: &Pose) -> Pose {
-        Pose {
-            q: self.q.inverse() * o.q,
-            p: self.q.inverse() * (o.p - self.p),
-        }
-    }
-}
-
-fn ground_truth(n: usize) -> Vec<Pose> {
+fn ground_truth(n: usize) -> Vec<Se3> {
     (0..n)
         .map(|k| {
             let t = k as f64;
-            Pose {
-                q: UnitQuaternion::from_euler_angles(0.1 * (0.05 * t).sin(), 0.05, 0.03 * t),
-                p: Vector3::new(t * 0.5, (0.1 * t).sin(), 0.02 * t),
-            }
+            Se3::new(
+                UnitQuaternion::from_euler_angles(0.1 * (0.05 * t).sin(), 0.05, 0.03 * t),
+                Vector3::new(t * 0.5, (0.1 * t).sin(), 0.02 * t),
+            )
         })
         .collect()
 }
 
 /// A noisy relative measurement from `a` to `b`.
-fn measure(rng: &mut ChaCha8Rng, a: &Pose, b: &Pose, sigma_p: f64, sigma_q: f64) -> Between {
-    let rel = a.between(b);
+fn measure(rng: &mut ChaCha8Rng, a: &Se3, b: &Se3, sigma_p: f64, sigma_q: f64) -> Between {
+    let rel = a.inverse().compose(b);
     let np = Normal::new(0.0, sigma_p).unwrap();
     let nq = Normal::new(0.0, sigma_q).unwrap();
     let noise = UnitQuaternion::from_scaled_axis(Vector3::new(
@@ -342,12 +313,12 @@ fn measure(rng: &mut ChaCha8Rng, a: &Pose, b: &Pose, sigma_p: f64, sigma_q: f64)
         nq.sample(rng),
         nq.sample(rng),
     ));
-    let q = (rel.q * noise).coords;
+    let q = (rel.rotation * noise).coords;
     Between {
         dp: [
-            rel.p.x + np.sample(rng),
-            rel.p.y + np.sample(rng),
-            rel.p.z + np.sample(rng),
+            rel.translation.x + np.sample(rng),
+            rel.translation.y + np.sample(rng),
+            rel.translation.z + np.sample(rng),
         ],
         dq: [q[0], q[1], q[2], q[3]],
         sigma_p,
@@ -355,20 +326,21 @@ fn measure(rng: &mut ChaCha8Rng, a: &Pose, b: &Pose, sigma_p: f64, sigma_q: f64)
     }
 }
 
-fn measurement_pose(m: &Between) -> Pose {
-    Pose::from_slice(&[
+fn measurement_pose(m: &Between) -> Se3 {
+    Se3::read(&[
         m.dp[0], m.dp[1], m.dp[2], m.dq[0], m.dq[1], m.dq[2], m.dq[3],
     ])
+    .unwrap()
 }
 
-fn add_pose(problem: &mut Problem, pose: &Pose) -> ParameterBlockId {
+fn add_pose(problem: &mut Problem, pose: &Se3) -> ParameterBlockId {
     problem
-        .add_parameter_block_on(&pose.to_vec(), Se3Manifold::decoupled())
+        .add_parameter_block_on(&pose.to_storage(), Se3Manifold::decoupled())
         .unwrap()
 }
 
-fn anchor(problem: &mut Problem, id: ParameterBlockId, pose: &Pose) {
-    let v = pose.to_vec();
+fn anchor(problem: &mut Problem, id: ParameterBlockId, pose: &Se3) {
+    let v = pose.to_storage();
     let prior = PosePrior {
         p: [v[0], v[1], v[2]],
         q: [v[3], v[4], v[5], v[6]],
@@ -677,7 +649,8 @@ fn sliding_window_keeps_error_bounded_and_prior_dimension_fixed() {
             .find(|(a, b, _)| *a == k - 1 && *b == k)
             .unwrap()
             .2;
-        let guess = Pose::from_slice(problem.parameter_values(newest).unwrap())
+        let guess = Se3::read(problem.parameter_values(newest).unwrap())
+            .unwrap()
             .compose(&measurement_pose(odom));
         let id = add_pose(&mut problem, &guess);
         window.push_back((k, id));
@@ -733,7 +706,7 @@ fn sliding_window_keeps_error_bounded_and_prior_dimension_fixed() {
     max_error = max_error.max(err);
     let drift = translation_error(
         batch.parameter_values(batch_ids[n - 1]).unwrap(),
-        &truth[n - 1].to_vec(),
+        &truth[n - 1].to_storage(),
     );
     let max_d2 = normalized.iter().fold(0.0f64, |a, &b| a.max(b));
     let mean_d2 = normalized.iter().sum::<f64>() / normalized.len() as f64;

@@ -14,7 +14,9 @@
 //! start is perturbed by rotation, translation and point noise. Everything is deterministic for
 //! a given seed.
 
+use factorgraph::lie::Se3;
 use factors::bal::{angle_axis_to_matrix, project, BalObservation, BalProblem};
+use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, StandardNormal};
@@ -111,12 +113,6 @@ fn matrix_to_angle_axis(r: &[[f64; 3]; 3]) -> [f64; 3] {
     [v[0], v[1], v[2]]
 }
 
-/// A camera pose: world-to-camera rotation (row-major) and the centre.
-struct Pose {
-    r_cw: [[f64; 3]; 3],
-    center: [f64; 3],
-}
-
 /// Generates a problem; see the [module documentation](self).
 ///
 /// ```
@@ -202,7 +198,9 @@ pub fn generate(options: &SyntheticOptions) -> Result<SyntheticBal, SyntheticErr
         let k1 = rng.random_range(-0.08..-0.02);
         let k2 = rng.random_range(0.0..0.01);
         cameras.push([w[0], w[1], w[2], t[0], t[1], t[2], f, k1, k2]);
-        poses.push(Pose { r_cw: r, center });
+        // T_cw (world to camera): x_c = R_cw x_w + t.
+        let r_cw = nalgebra::Matrix3::from_fn(|i, j| r[i][j]);
+        poses.push(Se3::from_matrix_parts(r_cw, Vector3::from(t)));
     }
 
     // Cameras farther apart in index than `window` cannot both see a point.
@@ -227,8 +225,9 @@ pub fn generate(options: &SyntheticOptions) -> Result<SyntheticBal, SyntheticErr
         let Some(pc) = unproject(cam, [u, v], depth) else {
             continue;
         };
-        let pose = &poses[home];
-        let x = add(transpose_mul(&pose.r_cw, &pc), pose.center);
+        let x: [f64; 3] = poses[home]
+            .inverse_transform_point(&Vector3::from(pc))
+            .into();
 
         seen.clear();
         let candidates: Box<dyn Iterator<Item = usize>> = if 2 * window + 1 >= n {
@@ -238,9 +237,8 @@ pub fn generate(options: &SyntheticOptions) -> Result<SyntheticBal, SyntheticErr
         };
         for j in candidates {
             let pose = &poses[j];
-            let d = sub(x, pose.center);
-            let dist2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-            let pc = mat_mul_vec(&pose.r_cw, &d);
+            let dist2 = (Vector3::from(x) - pose.center()).norm_squared();
+            let pc = pose.transform_point(&Vector3::from(x));
             if pc[2] > -0.5 || dist2 > o.max_distance * o.max_distance {
                 continue;
             }
@@ -347,10 +345,6 @@ fn scale(a: &[f64; 3], s: f64) -> [f64; 3] {
 
 fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
 fn mat_mul_vec(r: &[[f64; 3]; 3], v: &[f64; 3]) -> [f64; 3] {

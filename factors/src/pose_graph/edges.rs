@@ -10,6 +10,22 @@ use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use super::linalg::{mat_vec, put3, sqrt_information, whiten_into};
 use super::PoseGraphError;
 
+/// `pose` if every entry is finite, else [`PoseGraphError::InvalidMeasurement`] (the rule
+/// `Se3::read` applies to stored values; a typed `Se3` already has a unit quaternion).
+pub(crate) fn finite_se3(pose: &Se3) -> Result<Se3, PoseGraphError> {
+    let q = pose.rotation.as_ref().coords;
+    if pose
+        .translation
+        .iter()
+        .chain(q.iter())
+        .all(|v| v.is_finite())
+    {
+        Ok(*pose)
+    } else {
+        Err(PoseGraphError::InvalidMeasurement)
+    }
+}
+
 /// A relative-pose measurement `T_ab` between two SE(3) poses stored
 /// `[x, y, z, qx, qy, qz, qw]` (blocks on [`Se3Manifold`](factorgraph::manifold::Se3Manifold)).
 ///
@@ -38,22 +54,23 @@ pub struct RelativePose3Edge {
 }
 
 impl RelativePose3Edge {
-    /// An edge with measurement `[x, y, z, qx, qy, qz, qw]` and the 6×6 row-major information
-    /// matrix (order `x y z qx qy qz`, as g2o's), for blocks with the decoupled retraction.
-    pub fn new(measurement: &[f64; 7], information: &[f64]) -> Result<Self, PoseGraphError> {
+    /// An edge with measurement `T̃_ab` and the 6×6 row-major information matrix (order
+    /// `x y z qx qy qz`, as g2o's), for blocks with the decoupled retraction. A measurement
+    /// with a non-finite entry is [`PoseGraphError::InvalidMeasurement`].
+    pub fn new(measurement: &Se3, information: &[f64]) -> Result<Self, PoseGraphError> {
         Self::with_retraction(measurement, information, Se3Retraction::Decoupled)
     }
 
     /// [`RelativePose3Edge::new`] for blocks with the given retraction.
     pub fn with_retraction(
-        measurement: &[f64; 7],
+        measurement: &Se3,
         information: &[f64],
         retraction: Se3Retraction,
     ) -> Result<Self, PoseGraphError> {
         let Se3 {
             translation: p_meas,
             rotation: q_meas,
-        } = Se3::read(measurement).map_err(|_| PoseGraphError::InvalidMeasurement)?;
+        } = finite_se3(measurement)?;
         let sqrt_info = sqrt_information::<6>(information)
             .ok_or(PoseGraphError::InvalidInformation { expected: 36 })?;
         Ok(Self {

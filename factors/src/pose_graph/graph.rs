@@ -241,7 +241,7 @@ fn edge_cost(edge: &Edge, options: &BuildOptions) -> Result<Arc<dyn CostFunction
             options.se2_retraction,
         )?),
         (Pose::Se3(m), Objective::G2o) => Arc::new(RelativePose3Edge::with_retraction(
-            &m.to_storage(),
+            m,
             &edge.information,
             options.se3_retraction,
         )?),
@@ -251,7 +251,7 @@ fn edge_cost(edge: &Edge, options: &BuildOptions) -> Result<Arc<dyn CostFunction
             options.se2_retraction,
         )?),
         (Pose::Se3(m), Objective::SeSync) => Arc::new(IsotropicPose3Edge::new(
-            &m.to_storage(),
+            m,
             IsotropicWeights::from_information_3d(&edge.information)?,
             options.se3_retraction,
         )?),

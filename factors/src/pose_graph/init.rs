@@ -24,10 +24,6 @@ pub enum Initialization {
     Chordal,
 }
 
-/// Old spelling of [`Initialization`].
-#[deprecated(note = "renamed to `Initialization` (one spelling: -ize)")]
-pub type Initialisation = Initialization;
-
 /// The file's values, if every node of the graph has a vertex.
 pub fn values_from_file(graph: &PoseGraph) -> Option<PoseValues> {
     let values: PoseValues = graph.vertices.iter().map(|v| (v.id, v.pose)).collect();

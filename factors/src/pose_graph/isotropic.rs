@@ -88,17 +88,16 @@ pub struct IsotropicPose3Edge {
 }
 
 impl IsotropicPose3Edge {
-    /// An edge with measurement `[x, y, z, qx, qy, qz, qw]` and weights, for blocks with the
-    /// given retraction.
+    /// An edge with measurement `T̃_ab` and weights, for blocks with the given retraction.
     pub fn new(
-        measurement: &[f64; 7],
+        measurement: &Se3,
         weights: IsotropicWeights,
         retraction: Se3Retraction,
     ) -> Result<Self, PoseGraphError> {
         let Se3 {
             translation: t_meas,
             rotation: q,
-        } = Se3::read(measurement).map_err(|_| PoseGraphError::InvalidMeasurement)?;
+        } = super::edges::finite_se3(measurement)?;
         Ok(Self {
             t_meas,
             r_meas: q.to_rotation_matrix().into_inner(),

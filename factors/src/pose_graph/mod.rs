@@ -34,8 +34,6 @@ pub use graph::{
     build_problem, g2o_chi2, gauge_ids, sesync_objective, BuildOptions, Dimension, Edge, Objective,
     Pose, PoseGraph, PoseGraphProblem, PoseValues, Vertex,
 };
-#[allow(deprecated)]
-pub use init::Initialisation;
 pub use init::{chordal_initialization, odometry_initialization, values_from_file, Initialization};
 pub use isotropic::{IsotropicPose2Edge, IsotropicPose3Edge, IsotropicWeights};
 pub use prior::{EuclideanPrior, PosePrior2, PosePrior3};

@@ -23,14 +23,14 @@ pub struct PosePrior3 {
 impl PosePrior3 {
     /// A prior at `pose` with 6×6 row-major information, for a block with `retraction`.
     pub fn new(
-        pose: &[f64; 7],
+        pose: &Se3,
         information: &[f64],
         retraction: Se3Retraction,
     ) -> Result<Self, PoseGraphError> {
         let Se3 {
             translation: p_prior,
             rotation: q,
-        } = Se3::read(pose).map_err(|_| PoseGraphError::InvalidMeasurement)?;
+        } = super::edges::finite_se3(pose)?;
         let sqrt_info = sqrt_information::<6>(information)
             .ok_or(PoseGraphError::InvalidInformation { expected: 36 })?;
         Ok(Self {

@@ -139,7 +139,10 @@ impl SparseCholesky {
                 MemStack::new(&mut self.buffer),
                 Default::default(),
             )
-            .map_err(|e| LinearSolverError::Failure(format!("sparse Cholesky failed: {e:?}")))?;
+            .map_err(|e| LinearSolverError::NotPositiveDefinite {
+                solver: "sparse Cholesky",
+                pivot: dense_pivot(e),
+            })?;
         let x = MatMut::from_column_major_slice_mut(rhs, n, 1);
         llt.solve_in_place_with_conj(Conj::No, x, self.par, MemStack::new(&mut self.buffer));
         finite(rhs, "sparse Cholesky")
@@ -168,19 +171,27 @@ pub(crate) fn dense_solve(
     let h = Mat::<f64>::from_fn(n, n, |i, j| a[i * n + j]);
     let llt = h
         .llt(Side::Lower)
-        .map_err(|e| LinearSolverError::Failure(format!("dense Cholesky failed: {e:?}")))?;
+        .map_err(|e| LinearSolverError::NotPositiveDefinite {
+            solver: "dense Cholesky",
+            pivot: dense_pivot(e),
+        })?;
     let _ = par;
     let x = MatMut::from_column_major_slice_mut(rhs, n, 1);
     llt.solve_in_place(x);
     finite(rhs, "dense Cholesky")
 }
 
-fn finite(x: &[f64], what: &str) -> Result<(), LinearSolverError> {
+fn finite(x: &[f64], solver: &'static str) -> Result<(), LinearSolverError> {
     if x.iter().all(|v| v.is_finite()) {
         Ok(())
     } else {
-        Err(LinearSolverError::Failure(format!(
-            "{what} produced a non-finite solution"
-        )))
+        Err(LinearSolverError::NonFiniteSolution { solver })
+    }
+}
+
+/// The failing pivot of a dense (or supernodal) LLᵀ factorisation.
+pub(crate) fn dense_pivot(e: faer::linalg::cholesky::llt::factor::LltError) -> Option<usize> {
+    match e {
+        faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => Some(index),
     }
 }

@@ -4,6 +4,7 @@ use factorgraph::program::BlockSparseMatrix;
 use faer::prelude::*;
 use faer::{Mat, Side};
 
+use super::cholesky::dense_pivot;
 use super::{LinearSolver, LinearSolverError, LinearSolverSummary};
 
 /// `(JᵀJ + D²) = LLᵀ`, dense.
@@ -31,7 +32,10 @@ impl LinearSolver for DenseNormalCholeskySolver {
         let mut rhs = Mat::<f64>::from_fn(n, 1, |i, _| g[i]);
         let llt = h
             .llt(Side::Lower)
-            .map_err(|e| LinearSolverError::Failure(format!("dense Cholesky failed: {e:?}")))?;
+            .map_err(|e| LinearSolverError::NotPositiveDefinite {
+                solver: "dense normal Cholesky",
+                pivot: dense_pivot(e),
+            })?;
         llt.solve_in_place(rhs.as_mut());
         for (j, xj) in x.iter_mut().enumerate() {
             *xj = rhs[(j, 0)];
@@ -39,9 +43,9 @@ impl LinearSolver for DenseNormalCholeskySolver {
         if x.iter().all(|v| v.is_finite()) {
             Ok(LinearSolverSummary { iterations: 1 })
         } else {
-            Err(LinearSolverError::Failure(
-                "dense Cholesky produced a non-finite solution".into(),
-            ))
+            Err(LinearSolverError::NonFiniteSolution {
+                solver: "dense normal Cholesky",
+            })
         }
     }
 }

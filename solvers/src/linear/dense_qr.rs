@@ -39,9 +39,7 @@ impl LinearSolver for DenseQrSolver {
         if x.iter().all(|v| v.is_finite()) {
             Ok(LinearSolverSummary { iterations: 1 })
         } else {
-            Err(LinearSolverError::Failure(
-                "dense QR produced a non-finite solution".into(),
-            ))
+            Err(LinearSolverError::NonFiniteSolution { solver: "dense QR" })
         }
     }
 }

@@ -24,15 +24,68 @@ pub(crate) use sparse_cholesky::SparseNormalCholeskySolver;
 use crate::options::{LinearSolverKind, Options};
 
 /// Why a linear solve did not succeed.
-#[derive(Debug, Clone, PartialEq, Error)]
+///
+/// Every variant but [`LinearSolverError::Fatal`] is recoverable
+/// ([`LinearSolverError::is_recoverable`]): the system could not be solved at this
+/// regularisation, so the strategy shrinks the trust region (raising the diagonal `D`) and
+/// retries.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum LinearSolverError {
-    /// The system could not be solved at this regularisation (e.g. not positive definite);
-    /// the strategy shrinks the trust region and retries.
-    #[error("linear solver failed: {0}")]
-    Failure(String),
+    /// A Cholesky factorisation met a non-positive pivot: `JᵀJ + D²` is not numerically
+    /// positive definite (rank-deficient Jacobian, too small a diagonal).
+    #[error(
+        "{solver}: the normal equations are not positive definite{}; the trust region shrinks \
+         and the step is retried (a rank-deficient Jacobian: fix a gauge or add a prior)",
+        pivot.map(|p| format!(" (pivot {p})")).unwrap_or_default()
+    )]
+    NotPositiveDefinite {
+        /// The solver or factorisation that failed.
+        solver: &'static str,
+        /// The failing pivot (column of the factorised matrix), when the factorisation says.
+        pivot: Option<usize>,
+    },
+    /// The Schur complement could not be formed: the eliminated block `H_ee` of one chunk is
+    /// singular (a point seen too few times, or a zero diagonal).
+    #[error(
+        "Schur elimination: the eliminated block H_ee of chunk {chunk} is singular; the trust \
+         region shrinks and the step is retried (check that every eliminated block is observed)"
+    )]
+    SingularEliminatedBlock {
+        /// The elimination chunk.
+        chunk: usize,
+    },
+    /// A block of the block-Jacobi preconditioner of the iterative Schur solver is not
+    /// positive definite.
+    #[error(
+        "iterative Schur: preconditioner block {block} is not positive definite; the trust \
+         region shrinks and the step is retried"
+    )]
+    SingularPreconditionerBlock {
+        /// The f-block.
+        block: usize,
+    },
+    /// The solve finished but its solution has a NaN or infinite entry.
+    #[error(
+        "{solver} produced a non-finite solution; the trust region shrinks and the step is retried"
+    )]
+    NonFiniteSolution {
+        /// The solver that produced it.
+        solver: &'static str,
+    },
+    /// A user linear solver's own recoverable failure.
+    #[error("custom linear solver failed: {0}; the trust region shrinks and the step is retried")]
+    Custom(String),
     /// An unrecoverable error; the solve terminates.
     #[error("linear solver failed fatally: {0}")]
     Fatal(String),
+}
+
+impl LinearSolverError {
+    /// Whether a retry with a larger regularisation may succeed (every variant but
+    /// [`LinearSolverError::Fatal`]).
+    pub fn is_recoverable(&self) -> bool {
+        !matches!(self, LinearSolverError::Fatal(_))
+    }
 }
 
 /// Statistics of a successful solve.

@@ -82,10 +82,10 @@ impl DoglegStrategy {
                     }
                 }
                 Err(LinearSolverError::Fatal(m)) => return StepOutcome::Fatal(m),
-                Err(LinearSolverError::Failure(m)) => {
+                Err(e) => {
                     self.mu *= 10.0;
                     if self.mu > self.max_mu {
-                        return StepOutcome::Failure(m);
+                        return StepOutcome::Failure(e.to_string());
                     }
                 }
             }
@@ -553,7 +553,10 @@ mod tests {
         let mut out = vec![0.0; 2];
         let mut solver = Counting {
             solves: 0,
-            fail: Some(LinearSolverError::Failure("not positive definite".into())),
+            fail: Some(LinearSolverError::NotPositiveDefinite {
+                solver: "test",
+                pivot: None,
+            }),
         };
         let mut s = strategy(DoglegKind::Traditional, 1.0);
         let outcome = s.compute_step(&j, &r, &norms, &mut solver, &mut out);

@@ -55,8 +55,8 @@ impl Strategy for LevenbergMarquardtStrategy {
             Ok(s) => StepOutcome::Ok {
                 linear_solver_iterations: s.iterations,
             },
-            Err(LinearSolverError::Failure(m)) => StepOutcome::Failure(m),
             Err(LinearSolverError::Fatal(m)) => StepOutcome::Fatal(m),
+            Err(e) => StepOutcome::Failure(e.to_string()),
         }
     }
 

@@ -208,9 +208,7 @@ impl SchurEliminator {
             .find_first(|f| f.is_some())
             .flatten();
         if let Some(c) = failed {
-            return Err(LinearSolverError::Failure(format!(
-                "the eliminated block of chunk {c} has a singular H_ee"
-            )));
+            return Err(LinearSolverError::SingularEliminatedBlock { chunk: c });
         }
         self.reduce(d, &target, s_values, rhs);
         Ok(())

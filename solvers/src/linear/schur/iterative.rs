@@ -175,9 +175,9 @@ impl LinearSolver for IterativeSchurSolver {
         if x.iter().all(|v| v.is_finite()) {
             Ok(LinearSolverSummary { iterations })
         } else {
-            Err(LinearSolverError::Failure(
-                "iterative Schur produced a non-finite step".into(),
-            ))
+            Err(LinearSolverError::NonFiniteSolution {
+                solver: "iterative Schur",
+            })
         }
     }
 }
@@ -283,9 +283,7 @@ fn invert_blocks(
     for (f, &size) in st.pattern.sizes.iter().enumerate() {
         let block = &mut diag[offsets[f]..offsets[f] + size * size];
         if !with_table_dim!(size, |n| invert_spd(block, n)) {
-            return Err(LinearSolverError::Failure(format!(
-                "preconditioner block {f} is not positive definite"
-            )));
+            return Err(LinearSolverError::SingularPreconditionerBlock { block: f });
         }
     }
     Ok(())

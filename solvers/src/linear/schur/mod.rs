@@ -152,9 +152,9 @@ impl LinearSolver for SchurSolver {
         if x.iter().all(|v| v.is_finite()) {
             Ok(LinearSolverSummary { iterations: 1 })
         } else {
-            Err(LinearSolverError::Failure(
-                "Schur solve produced a non-finite step".into(),
-            ))
+            Err(LinearSolverError::NonFiniteSolution {
+                solver: "Schur complement",
+            })
         }
     }
 

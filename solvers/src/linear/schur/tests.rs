@@ -266,7 +266,10 @@ fn a_singular_eliminated_block_is_a_recoverable_failure() {
             let mut x = vec![0.0; jacobian.num_cols()];
             let result = solver.solve(&jacobian, &b, &d, &mut x);
             assert!(
-                matches!(result, Err(crate::linear::LinearSolverError::Failure(_))),
+                matches!(
+                    result,
+                    Err(crate::linear::LinearSolverError::SingularEliminatedBlock { .. })
+                ),
                 "{name} {kernels:?}: {result:?}"
             );
         }
