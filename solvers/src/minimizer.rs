@@ -231,23 +231,21 @@ impl Minimizer<'_, '_> {
                     // The projected step is what is actually taken: measure the model on it.
                     trial_step.copy_from_slice(&step);
                     valid = self.project_step(x, &x_new, &scale, &mut delta, &mut step);
-                    if valid {
-                        if !(model_decrease(&jacobian, &step, &residuals, &mut model) > 0.0) {
-                            // Clipping turned the step into a model increase (the bound is
-                            // coupled to free coordinates): take the step back to where it
-                            // first meets a bound instead. Along the segment the quadratic
-                            // model decreases, since it is convex and the full step reduced it.
-                            for ((d, s), sc) in delta.iter_mut().zip(&trial_step).zip(&scale) {
-                                *d = s * sc;
-                            }
-                            valid = program.plus_unprojected(x, &delta, &mut work);
-                            let alpha = program.feasible_fraction(x, &work);
-                            valid &= alpha > 0.0;
-                            if valid {
-                                delta.iter_mut().for_each(|d| *d *= alpha);
-                                valid = program.plus(x, &delta, &mut x_new)
-                                    && self.project_step(x, &x_new, &scale, &mut delta, &mut step);
-                            }
+                    if valid && !(model_decrease(&jacobian, &step, &residuals, &mut model) > 0.0) {
+                        // Clipping turned the step into a model increase (the bound is
+                        // coupled to free coordinates): take the step back to where it
+                        // first meets a bound instead. Along the segment the quadratic
+                        // model decreases, since it is convex and the full step reduced it.
+                        for ((d, s), sc) in delta.iter_mut().zip(&trial_step).zip(&scale) {
+                            *d = s * sc;
+                        }
+                        valid = program.plus_unprojected(x, &delta, &mut work);
+                        let alpha = program.feasible_fraction(x, &work);
+                        valid &= alpha > 0.0;
+                        if valid {
+                            delta.iter_mut().for_each(|d| *d *= alpha);
+                            valid = program.plus(x, &delta, &mut x_new)
+                                && self.project_step(x, &x_new, &scale, &mut delta, &mut step);
                         }
                     }
                 }
