@@ -2,7 +2,9 @@
 
 use std::sync::Arc;
 
+use factorgraph::lie::Se3;
 use factorgraph::testing::check_cost_function_jacobians;
+use factorgraph::value::BlockValue;
 use factorgraph::{CostFunction, Jacobians, Manifold, NumericDiffCostFunction, NumericDiffMethod};
 use factors::bal::SnavelyReprojection;
 use factors::imu::{
@@ -349,8 +351,9 @@ pub(crate) fn snavely_reprojection(observed: &Bound<'_, PyAny>) -> PyResult<PyCo
 
 /// The one conversion of a pose measurement `[p, q_xyzw]` for the SE(3) constructors (the
 /// single place to change if they take a typed `Se3`).
-fn se3_measurement(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<[f64; 7]> {
-    array_f64::<7>(obj, what)
+fn se3_measurement(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Se3> {
+    let stored = array_f64::<7>(obj, what)?;
+    <Se3 as BlockValue>::read(&stored).map_err(err)
 }
 
 /// The relative SE(3) pose edge `T_a⁻¹ T_b ⊖ T_ab` weighted by the 6 × 6 `information`

@@ -52,7 +52,7 @@ struct Args {
     /// A plain folder of images (sorted by name) instead of a EuRoC folder.
     #[arg(long)]
     images: Option<PathBuf>,
-    /// Pinhole intrinsics for `--images`: fx,fy,cx,cy[,k1,k2,p1,p2[,k3]].
+    /// Pinhole intrinsics for `--images`: `fx,fy,cx,cy[,k1,k2,p1,p2[,k3]]`.
     #[arg(long)]
     intrinsics: Option<String>,
     /// Frame rate for `--images` when the names are not nanosecond stamps (Hz).

@@ -12,12 +12,14 @@
 //! truth, `cam0/sensor.yaml`). `--simulate-tracks` replaces the feature tracks by
 //! `vins::sim::replay_euroc`: the recorded IMU and ground truth, with tracks simulated through
 //! the folder's cam0 calibration (1 px noise, 5 % outlier tracks, 5–40 frame tracks, 150
-//! features). Without `--config` the estimator uses its EuRoC defaults with the folder's
+//! features). A folder with cam0 images but no `features0/` is tracked first by the image front
+//! end (`vins::frontend::track_euroc_camera`, VINS-Mono's feature tracker). Without `--config` the estimator uses its EuRoC defaults with the folder's
 //! `T_bc`; `--config` reads VINS-Mono's own YAML (its unknown keys are listed).
 
 use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Instant;
 
 use benchmarks::vio_support::{
     build_report, format_report, run_sequence, write_plots, write_tum, Odometry, OdometryOutput,
@@ -30,13 +32,14 @@ use vins::dataset::{read_euroc, write_euroc, CameraFrame, GroundTruthState, Sequ
 use vins::estimator::{
     read_vins_mono_config_full, Estimator, EstimatorConfig, EstimatorStatus, WindowInitializer,
 };
+use vins::frontend::{track_euroc_camera, TrackerOptions};
 use vins::sim::{interpolate_ground_truth, replay_euroc, ReplayConfig};
 
 #[derive(Parser, Debug)]
 #[command(
     name = "vio",
     about = "Run the sliding-window visual-inertial estimator on a EuRoC folder (IMU + feature \
-             tracks in mav0/features0, or simulated tracks along the ground truth with \
+             tracks in mav0/features0, or the image front end on mav0/cam0 when there are none, or simulated tracks along the ground truth with \
              --simulate-tracks); print progress, write the trajectory (TUM), and evaluate it \
              against the ground truth (ATE SE(3) / 4-DoF, Sim(3) scale, RPE) with JSON and SVG \
              plots."
@@ -277,11 +280,32 @@ fn load(args: &Args) -> Result<(Sequence, bool), String> {
         sequence = data.sequence;
     } else {
         if sequence.frames.is_empty() {
-            return Err(format!(
-                "{}: no feature tracks (mav0/features0/data.csv); pass --simulate-tracks to replay \
-                 the recorded IMU and ground truth with simulated tracks",
-                args.folder.display()
-            ));
+            let has_images = args.folder.join("mav0/cam0/data").is_dir();
+            if !has_images {
+                return Err(format!(
+                    "{}: no feature tracks (mav0/features0/data.csv) and no images (mav0/cam0/data); \
+                     pass --simulate-tracks to replay the recorded IMU and ground truth with \
+                     simulated tracks",
+                    args.folder.display()
+                ));
+            }
+            // No tracks on disk: run the image front end (VINS-Mono's feature tracker) on cam0.
+            let started = Instant::now();
+            sequence.frames = track_euroc_camera(
+                &args.folder,
+                "cam0",
+                sequence.time_origin_ns,
+                TrackerOptions::default(),
+            )
+            .map_err(|e| e.to_string())?;
+            emit(
+                args.quiet,
+                &format!(
+                    "front end: tracked {} cam0 images in {:.2} s",
+                    sequence.frames.len(),
+                    started.elapsed().as_secs_f64()
+                ),
+            );
         }
         if let Some(r) = range {
             sequence = crop(&sequence, r);
