@@ -25,7 +25,7 @@ use crate::convert::{
     array_f64, err, matrix_f64, merge_kwargs, np1, np2, np_mat, record_callback_error, to_py,
     vec_f64,
 };
-use crate::problem::{se2_retraction, se3_retraction, PyManifold};
+use crate::manifold::{se2_retraction, se3_retraction, PyManifold};
 use crate::FactorGraphError;
 
 /// A residual `r(x₁, …, x_k)` with its Jacobians: a built-in factor or a Python callable.

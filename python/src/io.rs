@@ -18,7 +18,9 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::convert::{err, np1, np2, vec_f64};
-use crate::problem::{se2_retraction, se3_retraction, PyBlockId, PyLoss, PyProblem};
+use crate::loss::PyLoss;
+use crate::manifold::{se2_retraction, se3_retraction};
+use crate::problem::{PyBlockId, PyProblem};
 use crate::FactorGraphError;
 
 /// A bundle-adjustment problem in the BAL format (cameras `[ω, t, f, k1, k2]`, points,

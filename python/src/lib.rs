@@ -15,6 +15,8 @@ mod convert;
 mod cost;
 mod geometry;
 mod io;
+mod loss;
+mod manifold;
 mod problem;
 mod solve;
 
@@ -35,8 +37,8 @@ fn factorgraph_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<problem::PyBlockId>()?;
     m.add_class::<problem::PyResidualId>()?;
-    m.add_class::<problem::PyManifold>()?;
-    m.add_class::<problem::PyLoss>()?;
+    m.add_class::<manifold::PyManifold>()?;
+    m.add_class::<loss::PyLoss>()?;
     m.add_class::<problem::PyProblem>()?;
     m.add_class::<cost::PyCostFunction>()?;
     m.add_class::<cost::PyImuPreintegration>()?;
