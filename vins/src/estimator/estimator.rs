@@ -1033,7 +1033,7 @@ mod tests {
     }
 
     #[test]
-    #[ignore = "h-init's alignment (WIP at the merge) returns a scale ~0.02 on this sequence"]
+    #[ignore = "open (issue 13): the visual-inertial alignment on noisy 0.5 s SfM windows returns a scale of ~0.02 or negative here"]
     fn estimator_initializes_itself_and_tracks_the_figure_eight() {
         let sim = SimConfig::default();
         let data = Arc::new(simulate(&sim));
