@@ -568,8 +568,15 @@ impl Estimator {
         }
         // Stationary start: wait instead of trying SfM.
         let excitation = self.window_excitation();
+        // The rotation test is made on the raw preintegrations, which carry the gyroscope bias
+        // (EuRoC's 0.08 rad/s turns a static 0.5 s window by 2.3°): a mean rate small enough
+        // to be a bias also counts as not turning (the real EuRoC start vibrates the gyroscope
+        // by 0.05–0.1 rad/s per sample, so its spread cannot be the test).
+        let plausible_bias = self
+            .mean_gyro()
+            .is_some_and(|m| m.norm() < STATIC_MAX_BIAS_GYRO);
         if excitation < self.config.min_excitation
-            && self.window_rotation_deg() < STATIC_MAX_ROTATION_DEG
+            && (self.window_rotation_deg() < STATIC_MAX_ROTATION_DEG || plausible_bias)
         {
             if !was_stationary {
                 let bias = self.static_gyro_bias();
@@ -631,11 +638,27 @@ impl Estimator {
             .sum()
     }
 
-    /// Mean gyroscope rate over the pending window (the bias when static).
+    /// Mean gyroscope rate over the pending window (the bias when static), if static
+    /// initialisation is enabled.
     fn static_gyro_bias(&self) -> Option<Vector3<f64>> {
         if !self.config.static_initialization {
             return None;
         }
+        self.quiet_gyro_mean()
+    }
+
+    /// Mean gyroscope rate over the pending window.
+    fn mean_gyro(&self) -> Option<Vector3<f64>> {
+        let samples = self.pending_samples();
+        if samples.is_empty() {
+            return None;
+        }
+        Some(samples.iter().map(|s| s.gyro).sum::<Vector3<f64>>() / samples.len() as f64)
+    }
+
+    /// Mean gyroscope rate over the pending window when the gyroscope is quiet (standard
+    /// deviation below `STATIC_GYRO_STD`) and the mean is small enough to be a bias.
+    fn quiet_gyro_mean(&self) -> Option<Vector3<f64>> {
         let samples = self.pending_samples();
         if samples.len() < 2 {
             return None;
