@@ -23,7 +23,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use factorgraph::lie::Se3;
-use nalgebra::{UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use vins::camera::{Camera, PinholeRadtan};
 use vins::dataset::CameraCalibration;
@@ -113,21 +113,8 @@ fn euroc_cam0() -> Result<(Camera, CameraCalibration), String> {
         )
         .map_err(err)?,
     );
-    let r = nalgebra::Matrix3::new(
-        0.0148655429818,
-        -0.999880929698,
-        0.00414029679422,
-        0.999557249008,
-        0.0149672133247,
-        0.025715529948,
-        -0.0257744366974,
-        0.00375618835797,
-        0.999660727178,
-    );
-    let t_bc = Se3::new(
-        UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix(&r)),
-        Vector3::new(-0.0216401454975, -0.064676986768, 0.00981073058949),
-    );
+    // EuRoC cam0's extrinsic as in VINS-Mono's euroc_config.yaml (the estimator's default).
+    let t_bc = vins::estimator::EstimatorConfig::default().t_bc;
     let calib = CameraCalibration {
         camera: factors::vision::PinholeCamera::new(fx, fy, cx, cy),
         distortion: dist,
