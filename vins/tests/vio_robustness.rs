@@ -11,32 +11,22 @@
 
 use std::sync::Arc;
 
-use factors::imu::{ImuPreintegration, ImuSample, ImuState};
+use factors::imu::ImuSample;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use vins::dataset::{CameraFrame, Sequence};
-use vins::estimator::{Estimator, EstimatorConfig, EstimatorStatus, WindowInitializer};
+use vins::estimator::{
+    Estimator, EstimatorConfig, EstimatorStatus, TruthInitializer, WindowInitializer,
+};
 use vins::sim::{simulate, SimConfig, SimData};
 
 /// Initial states from the simulator's truth at the frame times (accelerometer bias zero, as
 /// VINS-Mono's initialisation ignores it).
 fn truth_initializer(data: Arc<SimData>) -> Box<dyn WindowInitializer> {
-    Box::new(
-        move |frames: &[CameraFrame], _: &mut [ImuPreintegration], _: &EstimatorConfig| {
-            frames
-                .iter()
-                .map(|f| {
-                    data.ground_truth_at(f.t)
-                        .map(|g| ImuState {
-                            bias_accel: Vector3::zeros(),
-                            ..g.state
-                        })
-                        .ok_or_else(|| "no truth".to_string())
-                })
-                .collect()
-        },
-    )
+    Box::new(TruthInitializer(move |t| {
+        data.ground_truth_at(t).map(|g| g.state)
+    }))
 }
 
 struct Outcome {

@@ -26,11 +26,11 @@ use benchmarks::vio_support::{
     OdometryState, StageTiming,
 };
 use clap::Parser;
-use factors::imu::{ImuPreintegration, ImuSample, ImuState};
-use nalgebra::Vector3;
+use factors::imu::{ImuSample, ImuState};
 use vins::dataset::{read_euroc, write_euroc, CameraFrame, GroundTruthState, Sequence};
 use vins::estimator::{
-    read_vins_mono_config_full, Estimator, EstimatorConfig, EstimatorStatus, WindowInitializer,
+    read_vins_mono_config_full, Estimator, EstimatorConfig, EstimatorStatus, TruthInitializer,
+    WindowInitializer,
 };
 use vins::frontend::{track_euroc_camera, TrackerOptions};
 use vins::sim::{interpolate_ground_truth, replay_euroc, ReplayConfig};
@@ -158,31 +158,18 @@ impl Odometry for EstimatorOdometry {
 /// alone, not a VIO result). The accelerometer bias starts at zero, as VINS-Mono's
 /// initialisation ignores it; the gyroscope bias and velocity are the ground truth's.
 fn truth_initializer(ground_truth: Vec<GroundTruthState>) -> Box<dyn WindowInitializer> {
-    Box::new(
-        move |frames: &[CameraFrame], _: &mut [ImuPreintegration], _: &EstimatorConfig| {
-            frames
-                .iter()
-                .map(|f| {
-                    let pose = interpolate_ground_truth(&ground_truth, f.t)
-                        .ok_or_else(|| "no ground truth".to_string())?;
-                    let i = ground_truth
-                        .partition_point(|g| g.t < f.t)
-                        .min(ground_truth.len() - 1);
-                    let g = &ground_truth[i];
-                    if (g.t - f.t).abs() > 0.1 {
-                        return Err(format!("no ground truth near {:.3} s", f.t));
-                    }
-                    Ok(ImuState {
-                        p_wb: pose.translation,
-                        q_wb: pose.rotation,
-                        v_wb: g.state.v_wb,
-                        bias_accel: Vector3::zeros(),
-                        bias_gyro: g.state.bias_gyro,
-                    })
-                })
-                .collect()
-        },
-    )
+    Box::new(TruthInitializer(move |t| {
+        let pose = interpolate_ground_truth(&ground_truth, t)?;
+        let i = ground_truth
+            .partition_point(|g| g.t < t)
+            .min(ground_truth.len().checked_sub(1)?);
+        let g = &ground_truth[i];
+        ((g.t - t).abs() <= 0.1).then_some(ImuState {
+            p_wb: pose.translation,
+            q_wb: pose.rotation,
+            ..g.state
+        })
+    }))
 }
 
 fn crop(sequence: &Sequence, range: [f64; 2]) -> Sequence {

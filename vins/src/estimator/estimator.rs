@@ -93,6 +93,36 @@ impl WindowInitializer for VisualInertialInitializer {
     }
 }
 
+/// An initialiser that reads known states at the frame times from `truth(t)` (a simulator's
+/// ground truth, or a recording's), for measuring the back end alone. The accelerometer bias
+/// starts at zero, as an initialiser that ignores it (VINS-Mono's) would leave it; everything
+/// else is taken as given. Fails, naming the time, where `truth` has no state.
+pub struct TruthInitializer<F>(pub F);
+
+impl<F> WindowInitializer for TruthInitializer<F>
+where
+    F: FnMut(f64) -> Option<ImuState> + Send,
+{
+    fn initialize(
+        &mut self,
+        frames: &[CameraFrame],
+        _: &mut [ImuPreintegration],
+        _: &EstimatorConfig,
+    ) -> Result<Vec<ImuState>, String> {
+        frames
+            .iter()
+            .map(|f| {
+                (self.0)(f.t)
+                    .map(|state| ImuState {
+                        bias_accel: Vector3::zeros(),
+                        ..state
+                    })
+                    .ok_or_else(|| format!("no ground truth at {:.3} s", f.t))
+            })
+            .collect()
+    }
+}
+
 /// What `push_frame` returns.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameResult {
@@ -924,24 +954,11 @@ mod tests {
     use crate::sim::{simulate, SimConfig, SimData};
     use std::sync::Arc;
 
-    /// An initialiser reading the simulator's truth at the frame times (biases zeroed, as an
-    /// initialiser that ignores the accelerometer bias would).
+    /// An initialiser reading the simulator's truth at the frame times.
     fn truth_initializer(data: Arc<SimData>) -> Box<dyn WindowInitializer> {
-        Box::new(
-            move |frames: &[CameraFrame], _: &mut [ImuPreintegration], _: &EstimatorConfig| {
-                frames
-                    .iter()
-                    .map(|f| {
-                        data.ground_truth_at(f.t)
-                            .map(|g| ImuState {
-                                bias_accel: Vector3::zeros(),
-                                ..g.state
-                            })
-                            .ok_or_else(|| "no truth".to_string())
-                    })
-                    .collect()
-            },
-        )
+        Box::new(TruthInitializer(move |t| {
+            data.ground_truth_at(t).map(|g| g.state)
+        }))
     }
 
     struct Run {

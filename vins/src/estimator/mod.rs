@@ -48,7 +48,8 @@ mod failure;
 mod propagator;
 mod timing;
 pub use estimator::{
-    Estimator, EstimatorError, FrameResult, VisualInertialInitializer, WindowInitializer,
+    Estimator, EstimatorError, FrameResult, TruthInitializer, VisualInertialInitializer,
+    WindowInitializer,
 };
 pub use events::{EstimatorEvent, EstimatorStatus, EventKind, WaitReason};
 pub use failure::{detect_failure, FailureCheck, FailureReason};
