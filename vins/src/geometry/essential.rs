@@ -740,6 +740,66 @@ pub(crate) mod tests {
             ji * d * ji.transpose() * (sigma * sigma)
         }
 
+        /// First-order covariance of the five-point pose on `n > 5` correspondences, as the
+        /// algorithm defines it (the root on the essential manifold inside the least-squares
+        /// 4-D null space of the unit-row system `A`), derived here and not run through the
+        /// code. With `N = AᵀA` at the noise-free points, `ê = vec(E)/|E|` its null vector,
+        /// `S` the span of its four smallest eigenvectors and `V⊥, Λ⊥` the other five
+        /// eigenpairs: the perturbed subspace moves `ê` by `δP_S ê = −V⊥Λ⊥⁻¹V⊥ᵀ Aᵀ r`,
+        /// `r = δA ê` (independent entries of variance `σ² wᵢ² dᵢ²`, as in
+        /// [`eight_point_covariance`]). The root `ê + Mθ/|E|` (tangent directions `M` of
+        /// [`PoseCrb::eight_point_covariance`], orthogonal to `E`) must lie in the perturbed
+        /// subspace: `V⊥ᵀ M θ/|E| = −Λ⊥⁻¹ V⊥ᵀ Aᵀ r`, so `θ = −|E| (V⊥ᵀM)⁻¹ Λ⊥⁻¹ V⊥ᵀ Aᵀ r` and
+        /// `C = σ² K (Σ wᵢ²dᵢ² aᵢaᵢᵀ) Kᵀ`. For `n = 5` the subspace is the exact null space
+        /// and this reduces to [`PoseCrb::minimal_covariance`].
+        pub(crate) fn five_point_covariance(
+            &self,
+            x1: &[Vector3<f64>],
+            x2: &[Vector3<f64>],
+            sigma: f64,
+        ) -> nalgebra::SMatrix<f64, 5, 5> {
+            use factorgraph::lie::hat;
+            use nalgebra::{SMatrix, SVector};
+            let rm = |m: &Matrix3<f64>| SVector::<f64, 9>::from_row_slice(m.transpose().as_slice());
+            let r = self.truth.rotation_matrix();
+            let e = hat(&self.truth.translation.normalize()) * r;
+            let e_norm = e.norm();
+            let e_hat = e / e_norm;
+            let (mut n, mut meat) = (SMatrix::<f64, 9, 9>::zeros(), SMatrix::<f64, 9, 9>::zeros());
+            for (a, b) in x1.iter().zip(x2) {
+                // Rows from unit vectors (`epipolar_matrix`): weight 1/(|x1||x2|).
+                let w = 1.0 / (a.norm() * b.norm());
+                let row = rm(&(b * a.transpose())) * w;
+                let (g1, g2) = (e_hat.transpose() * b, e_hat * a);
+                let d2 = g1.x * g1.x + g1.y * g1.y + g2.x * g2.x + g2.y * g2.y;
+                n += row * row.transpose();
+                meat += row * row.transpose() * d2 * w * w;
+            }
+            let eig = n.symmetric_eigen();
+            let mut order: Vec<usize> = (0..9).collect();
+            order.sort_by(|a, b| eig.eigenvalues[*a].total_cmp(&eig.eigenvalues[*b]));
+            let mut m = SMatrix::<f64, 9, 5>::zeros();
+            for k in 0..3 {
+                m.set_column(k, &rm(&(e * hat(&Vector3::ith(k, 1.0)))));
+            }
+            for k in 0..2 {
+                m.set_column(3 + k, &rm(&(hat(&self.basis.column(k).into_owned()) * r)));
+            }
+            // Rows of `Λ⊥⁻¹ V⊥ᵀ` and of `V⊥ᵀ M` over the five largest eigenpairs.
+            let (mut lv, mut vm) = (SMatrix::<f64, 5, 9>::zeros(), SMatrix::<f64, 5, 5>::zeros());
+            for (row, &k) in order[4..].iter().enumerate() {
+                let v = eig.eigenvectors.column(k);
+                lv.set_row(row, &(v.transpose() / eig.eigenvalues[k]));
+                vm.set_row(row, &(v.transpose() * m));
+            }
+            let k = vm
+                .try_inverse()
+                .expect("tangent transversal to the subspace")
+                * lv
+                * e_norm;
+            k * meat * k.transpose() * (sigma * sigma)
+        }
+
         /// `eᵀ C⁻¹ e` of the full 5-dof error against a covariance `C`.
         pub(crate) fn chi2_against(&self, est: &Se3, c: &nalgebra::SMatrix<f64, 5, 5>) -> f64 {
             let e = self.error(est);

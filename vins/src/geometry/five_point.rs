@@ -466,9 +466,10 @@ mod tests {
     fn five_point_error_against_the_cramer_rao_bound() {
         use super::super::test_util::{chi2_quantile, Z_999};
         let mut medians = Vec::new();
-        for sigma in [0.002, 0.004] {
+        for sigma in [1e-5, 0.002, 0.004] {
             let mut r = rng(53);
-            let (mut chi2, mut k, mut errs) = (0.0, 0, Vec::new());
+            let (mut chi2, mut chi2_own, mut k, mut errs) = (0.0, 0.0, 0, Vec::new());
+            let mut below_median = 0;
             for _ in 0..200 {
                 let (t21, x1, x2, c1, c2) = two_view_with_truth(&mut r, 50, sigma, 1.0);
                 let Ok(sols) = essential_five_point(&x1, &x2) else {
@@ -484,37 +485,60 @@ mod tests {
                             .total_cmp(&pose_errors(&b.pose, &t21).0)
                     });
                 if let Some(best) = best {
-                    chi2 += PoseCrb::new(&t21, &c1, &c2, sigma).rotation_chi2(&best.pose);
-                    k += 3;
+                    let crb = PoseCrb::new(&t21, &c1, &c2, sigma);
+                    chi2 += crb.rotation_chi2(&best.pose);
+                    let own = crb.five_point_covariance(&c1, &c2, sigma);
+                    let c = crb.chi2_against(&best.pose, &own);
+                    chi2_own += c;
+                    below_median += usize::from(c < 4.3515);
+                    k += 1;
                     errs.push(pose_errors(&best.pose, &t21).0);
                 }
             }
             errs.sort_by(f64::total_cmp);
             medians.push(errs[errs.len() / 2]);
             println!(
-                "MEASURE 5pt (n=50) σ={sigma}: {} of 200 solved, rotation χ²/k {:.4}, median rot err {:.3e} rad",
-                k / 3,
-                chi2 / k as f64,
+                "MEASURE 5pt (n=50) σ={sigma}: {k} of 200 solved, rotation χ²/k against the Cramér–Rao bound {:.4}, full χ²/k against its own first-order covariance {:.4}, median rot err {:.3e} rad, {below_median} below the χ²₅ median",
+                chi2 / (3 * k) as f64,
+                chi2_own / (5 * k) as f64,
                 medians.last().unwrap()
             );
-            assert!(k >= 3 * 190, "only {} of 200 scenes solved", k / 3);
+            assert!(k >= 190, "only {k} of 200 scenes solved");
             // Rotation error whitened by its Cramér–Rao bound (the 3×3 marginal of the
             // Sampson-residual information): no estimator that is unbiased to first order
-            // goes below the χ²₃ₙ lower quantile. The 5-point solver on n = 50 points takes
+            // goes below the χ²₃ₖ lower quantile; the 5-point solver on n = 50 points takes
             // the least-squares 4-D null space of the algebraic system, a consistent but
-            // inefficient estimate (measured χ²/k ≈ 49, like the 8-point's 61); the upper
-            // bound 70× is empirical (its first-order covariance needs the perturbation of a
-            // 4-D singular subspace, not derived here). The exactness of the solver itself is
-            // pinned by `five_point_minimal_error_matches_its_first_order_covariance`.
-            let (lo, hi) = (chi2_quantile(k, -Z_999), chi2_quantile(k, Z_999));
+            // inefficient estimate, far above it.
+            let lo3 = chi2_quantile(3 * k, -Z_999);
             assert!(
-                chi2 > lo && chi2 < 70.0 * hi,
-                "5-point χ² {chi2} (k = {k}, [{lo}, {hi}])"
+                chi2 > lo3,
+                "5-point χ² {chi2} below the Cramér–Rao bound {lo3}"
             );
+            // Against its own first-order covariance (derived from the algorithm's
+            // definition in `PoseCrb::five_point_covariance`, not from running it), in the
+            // first-order regime (σ = 1e-5, 0.005 px at f = 500, as the minimal test): the
+            // full 5-dof errors sum to χ² with 5k dof (two-sided 99.8 % window), and the number
+            // of scenes below the χ²₅ median is Binomial(k, ½) (±3.09 σ). Measured: χ²/k 1.058,
+            // 104 of 200 below (1.005 and 106 at σ = 1e-6). At 1–2 px the solver leaves the
+            // linear regime (77 and 65 of 200 below the median; a few scenes whose root
+            // changes branch dominate the sum), so there only the Cramér–Rao bound holds.
+            if sigma < 1e-4 {
+                let (lo, hi) = (chi2_quantile(5 * k, -Z_999), chi2_quantile(5 * k, Z_999));
+                assert!(
+                    chi2_own > lo && chi2_own < hi,
+                    "5-point χ² against its first-order covariance {chi2_own} not in [{lo}, {hi}] (k = {k})"
+                );
+                let half = k as f64 / 2.0;
+                let spread = Z_999 * (k as f64).sqrt() / 2.0;
+                assert!(
+                    (below_median as f64 - half).abs() < spread,
+                    "{below_median} of {k} scenes below the χ²₅ median"
+                );
+            }
         }
         // Linear in the noise: the same draws scaled by 2 double the median error (to first
         // order; the median of 190+ draws moves by a few per cent at most).
-        let ratio = medians[1] / medians[0];
+        let ratio = medians[2] / medians[1];
         assert!((ratio - 2.0).abs() < 0.1, "{medians:?} {ratio}");
     }
 
