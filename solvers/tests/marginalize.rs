@@ -82,6 +82,17 @@ fn tight() -> Options {
     }
 }
 
+/// [`tight`] starting at the largest radius: on a linear problem the first step is the
+/// Gauss–Newton step, exact to round-off. (From a small radius the damping leaves an error of
+/// order `1/Δ` in the weak directions until the cost change is below round-off and steps are
+/// rejected: about 1e-8 relative here, so two such solves agree only to that.)
+fn exact_linear() -> Options {
+    Options {
+        initial_trust_region_radius: 1e16,
+        ..tight()
+    }
+}
+
 fn dense_cov() -> CovarianceOptions {
     CovarianceOptions {
         algorithm: CovarianceAlgorithm::DenseSvd,
@@ -176,7 +187,7 @@ fn linear_repeated_marginalization_composes_priors_exactly() {
     let n = 12;
     let (problem, ids) = linear_chain(&mut rng, n);
     let mut full = problem.clone();
-    solvers::solve(&mut full, &tight()).unwrap();
+    solvers::solve(&mut full, &exact_linear()).unwrap();
     let mut window = problem.clone();
     for k in 0..n - 3 {
         let step = marginalize_in_place(&mut window, &[ids[k]], &MarginalizationOptions::default())
@@ -186,7 +197,7 @@ fn linear_repeated_marginalization_composes_priors_exactly() {
         // Only one prior is alive at a time: the previous one was marginalised into it.
         assert_eq!(window.num_parameter_blocks(), n - k - 1);
     }
-    solvers::solve(&mut window, &tight()).unwrap();
+    solvers::solve(&mut window, &exact_linear()).unwrap();
     for &id in &ids[n - 3..] {
         assert_close(
             window.parameter_values(id).unwrap(),

@@ -2,7 +2,8 @@
 //!
 //! Step: `(JᵀJ + D²) δ = −Jᵀr` with `D² = diag(JᵀJ) / Δ`, the diagonal clamped to
 //! `[min_lm_diagonal, max_lm_diagonal]`. Radius update on acceptance with gain ratio ρ:
-//! `Δ ← Δ / max(⅓, 1 − (2ρ − 1)³)`; on rejection `Δ ← Δ / ν`, `ν ← 2ν` (Nielsen).
+//! `Δ ← Δ / max(1/κ, 1 − (2ρ − 1)³)` (`κ` = [`Options::max_radius_increase`]; Ceres' ⅓ is
+//! `κ = 3`); on rejection `Δ ← Δ / ν`, `ν ← 2ν` (Nielsen).
 
 use factorgraph::program::BlockSparseMatrix;
 
@@ -13,6 +14,7 @@ use crate::options::Options;
 pub(crate) struct LevenbergMarquardtStrategy {
     radius: f64,
     max_radius: f64,
+    min_factor: f64,
     decrease_factor: f64,
     min_diagonal: f64,
     max_diagonal: f64,
@@ -25,6 +27,7 @@ impl LevenbergMarquardtStrategy {
         Self {
             radius: options.initial_trust_region_radius,
             max_radius: options.max_trust_region_radius,
+            min_factor: 1.0 / options.max_radius_increase,
             decrease_factor: 2.0,
             min_diagonal: options.min_lm_diagonal,
             max_diagonal: options.max_lm_diagonal,
@@ -61,7 +64,7 @@ impl Strategy for LevenbergMarquardtStrategy {
     }
 
     fn step_accepted(&mut self, quality: f64) {
-        let factor = (1.0 - (2.0 * quality - 1.0).powi(3)).max(1.0 / 3.0);
+        let factor = (1.0 - (2.0 * quality - 1.0).powi(3)).max(self.min_factor);
         self.radius = (self.radius / factor).min(self.max_radius);
         self.decrease_factor = 2.0;
     }
@@ -205,9 +208,11 @@ mod tests {
 
     #[test]
     fn radius_follows_the_gain_ratio_and_nielsen_rejections() {
+        // Ceres' rule (κ = 3).
         let mut lm = LevenbergMarquardtStrategy::new(&Options {
             initial_trust_region_radius: 1.0,
             max_trust_region_radius: 100.0,
+            max_radius_increase: 3.0,
             ..Default::default()
         });
         // Δ ← Δ / max(⅓, 1 − (2ρ − 1)³).
@@ -236,5 +241,21 @@ mod tests {
             lm.step_accepted(1.0);
         }
         assert_eq!(lm.radius(), 100.0, "capped at max_trust_region_radius");
+        // The default grows by at most 10 per step, and as Ceres' rule below ρ ≈ 0.78.
+        let mut lm = LevenbergMarquardtStrategy::new(&Options {
+            initial_trust_region_radius: 1.0,
+            ..Default::default()
+        });
+        lm.step_accepted(1.0);
+        assert!((lm.radius() - 10.0).abs() < 1e-12);
+        lm.step_accepted(0.75); // 1 − (½)³ = 7/8
+        assert!((lm.radius() - 10.0 / 0.875).abs() < 1e-12);
+        for bad in [0.0, 0.5, f64::NAN] {
+            let options = Options {
+                max_radius_increase: bad,
+                ..Default::default()
+            };
+            assert!(options.validate().is_err(), "{bad}");
+        }
     }
 }
