@@ -4,7 +4,8 @@
 use factorgraph::lie::Se3;
 use nalgebra::{Matrix3, Vector3};
 use vins::geometry::{
-    p3p, sampson_distance, triangulate, triangulate_dlt, GeometryError, TriangulationOptions,
+    essential_8point, essential_five_point, p3p, recover_pose, sampson_distance, triangulate,
+    triangulate_dlt, CheiralityOptions, GeometryError, TriangulationOptions,
 };
 
 #[test]
@@ -63,4 +64,59 @@ fn sampson_distance_of_a_zero_matrix_is_infinite() {
         &Vector3::new(0.0, 0.1, 1.0),
     );
     assert_eq!(d, f64::INFINITY);
+}
+
+/// Bearings whose squared norm overflows (finite components, `|f|² = ∞`) normalise to the zero
+/// vector: they must be rejected as invalid input, not read as a pure rotation or a zero ray.
+#[test]
+fn bearings_near_overflow_are_invalid_input() {
+    let huge = Vector3::new(1e200, 1e200, 1e200);
+    let tiny = Vector3::new(1e-170, 1e-170, 1e-170);
+    let x1: Vec<Vector3<f64>> = (0..8)
+        .map(|k| Vector3::new(0.05 * k as f64, -0.03 * k as f64, 1.0))
+        .collect();
+    for bad in [huge, tiny] {
+        let mut x2 = x1.clone();
+        x2[3] = bad;
+        assert!(
+            matches!(
+                essential_five_point(&x1, &x2),
+                Err(GeometryError::InvalidInput(_))
+            ),
+            "{bad}"
+        );
+        assert!(matches!(
+            essential_8point(&x1, &x2),
+            Err(GeometryError::InvalidInput(_))
+        ));
+        let e = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        assert!(matches!(
+            recover_pose(&e, &x1, &x2, &CheiralityOptions::default()),
+            Err(GeometryError::InvalidInput(_))
+        ));
+        let poses = [
+            Se3::identity(),
+            Se3::from_matrix_parts(Matrix3::identity(), Vector3::new(-1.0, 0.0, 0.0)),
+        ];
+        assert!(matches!(
+            triangulate(&poses, &[x1[0], bad], &TriangulationOptions::default()),
+            Err(GeometryError::InvalidInput(_))
+        ));
+        let pw = [
+            Vector3::new(0.0, 0.0, 5.0),
+            Vector3::new(1.0, 0.0, 5.0),
+            Vector3::new(0.0, 1.0, 5.0),
+        ];
+        assert!(matches!(
+            p3p(&pw, &[x1[0], x1[1], bad]),
+            Err(GeometryError::InvalidInput(_))
+        ));
+    }
+    // The same directions at unit scale are accepted.
+    let mut x2 = x1.clone();
+    x2[3] = huge / huge.x;
+    assert!(!matches!(
+        essential_8point(&x1, &x2),
+        Err(GeometryError::InvalidInput(_))
+    ));
 }

@@ -25,7 +25,7 @@
 use super::error::{GeometryError, Result};
 use super::least_squares::{self, Tolerances};
 use super::linalg::{right_singular, svd3};
-use super::pose::is_finite3;
+use super::pose::{is_finite3, is_valid_bearing};
 use super::triangulation::{depth_along_ray, triangulate_dlt};
 use factorgraph::lie::{hat, quaternion_to_rotation_matrix, Se3};
 use factorgraph::manifold::{QuaternionManifold, SphereManifold};
@@ -50,9 +50,9 @@ pub(crate) fn check_pairs(x1: &[Vector3<f64>], x2: &[Vector3<f64>], needed: usiz
             got: x1.len(),
         });
     }
-    if !x1.iter().chain(x2).all(|v| is_finite3(v) && v.norm() > 0.0) {
+    if !x1.iter().chain(x2).all(is_valid_bearing) {
         return Err(GeometryError::InvalidInput(
-            "non-finite or zero observation",
+            "non-finite, zero or out-of-range observation (|f|² must be a normal float: scale bearings to unit length)",
         ));
     }
     Ok(())

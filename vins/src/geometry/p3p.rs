@@ -24,9 +24,9 @@
 use super::error::{GeometryError, Result};
 use super::linalg::nearest_rotation;
 use super::polynomial::{solve_cubic, solve_quadratic};
-use super::pose::is_finite3;
+use super::pose::{is_finite3, is_valid_bearing};
 use super::pose_refinement::{refine_pose, reprojection_error, RefineOptions};
-use super::ransac::RansacModel;
+use super::ransac::{RansacModel, ResidualUnits};
 use factorgraph::lie::Se3;
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
@@ -86,10 +86,9 @@ pub fn p3p(points_w: &[Vector3<f64>], bearings: &[Vector3<f64>]) -> Result<Vec<S
             "P3P needs exactly 3 points and 3 bearings",
         ));
     }
-    if !points_w.iter().chain(bearings).all(is_finite3) || bearings.iter().any(|b| b.norm() == 0.0)
-    {
+    if !points_w.iter().all(is_finite3) || !bearings.iter().all(is_valid_bearing) {
         return Err(GeometryError::InvalidInput(
-            "non-finite point or zero bearing",
+            "non-finite point, or zero, non-finite or out-of-range bearing (scale bearings to unit length)",
         ));
     }
     let y = [

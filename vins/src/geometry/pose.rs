@@ -31,3 +31,11 @@ pub fn project(p: &Vector3<f64>) -> Option<Vector2<f64>> {
 pub(crate) fn is_finite3(v: &Vector3<f64>) -> bool {
     v.x.is_finite() && v.y.is_finite() && v.z.is_finite()
 }
+
+/// `true` for a usable bearing: finite, and `|f|²` a normal float (neither zero, subnormal nor
+/// overflowing), so that `f / |f|` is a unit vector. A bearing like `(1e200, 1e200, 1e200)` is
+/// finite but its norm overflows: normalising it gives the zero vector, which the solvers
+/// would otherwise read as "no motion" (a pure rotation).
+pub(crate) fn is_valid_bearing(v: &Vector3<f64>) -> bool {
+    is_finite3(v) && v.norm_squared().is_normal()
+}

@@ -26,7 +26,7 @@
 use super::error::{GeometryError, Result};
 use super::least_squares::{self, project_with_jacobian, Tolerances};
 use super::linalg::right_singular;
-use super::pose::is_finite3;
+use super::pose::{is_finite3, is_valid_bearing};
 use factorgraph::lie::{hat, Se3};
 use factorgraph::{CostFunction, Jacobians, Problem};
 use nalgebra::{DMatrix, Vector2, Vector3};
@@ -80,11 +80,11 @@ fn check_views(poses: &[Se3], observations: &[Vector3<f64>]) -> Result<()> {
             got: poses.len(),
         });
     }
-    if !observations.iter().all(|f| is_finite3(f) && f.norm() > 0.0)
+    if !observations.iter().all(is_valid_bearing)
         || !poses.iter().all(Se3::is_finite)
     {
         return Err(GeometryError::InvalidInput(
-            "non-finite pose or zero/non-finite observation",
+            "non-finite pose, or zero, non-finite or out-of-range observation (scale bearings to unit length)",
         ));
     }
     Ok(())
