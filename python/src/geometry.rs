@@ -45,7 +45,7 @@ fn ransac_options(
     seed: u64,
 ) -> RansacOptions {
     RansacOptions {
-        threshold,
+        threshold: vins::geometry::InlierThreshold::Residual(threshold),
         confidence,
         max_iterations,
         seed,

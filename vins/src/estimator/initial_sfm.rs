@@ -234,7 +234,10 @@ pub(crate) fn relative_pose_from_matches(
 ) -> Result<(Se3, Vec<bool>), String> {
     let data: Vec<(Vector3<f64>, Vector3<f64>)> = matches.iter().map(|m| (m.1, m.2)).collect();
     let ransac_options = RansacOptions {
-        threshold: options.ransac_threshold_px / options.focal_length,
+        threshold: crate::geometry::InlierThreshold::Pixels {
+            px: options.ransac_threshold_px,
+            focal: options.focal_length,
+        },
         confidence: options.ransac_confidence,
         max_iterations: 1000,
         seed: options.seed,
@@ -356,7 +359,10 @@ impl Reconstruction<'_> {
             },
         };
         let ransac_options = RansacOptions {
-            threshold: self.options.max_reprojection_px / self.options.focal_length,
+            threshold: crate::geometry::InlierThreshold::Pixels {
+                px: self.options.max_reprojection_px,
+                focal: self.options.focal_length,
+            },
             confidence: self.options.ransac_confidence,
             max_iterations: 1000,
             seed: self.options.seed.wrapping_add(k as u64 + 1),

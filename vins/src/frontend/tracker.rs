@@ -329,7 +329,7 @@ impl FeatureTracker {
             }
         }
         let options = RansacOptions {
-            threshold: self.options.f_threshold,
+            threshold: crate::geometry::InlierThreshold::Residual(self.options.f_threshold),
             confidence: 0.99,
             max_iterations: 1000,
             ..RansacOptions::default()

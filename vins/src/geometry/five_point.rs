@@ -27,10 +27,12 @@
 use super::error::{GeometryError, Result};
 use super::essential::{
     check_pairs, epipolar_matrix, essential_8point, essential_from_pose, mat_from_row_major,
-    recover_pose, refine_relative_pose, sampson_distance, CheiralityOptions,
+    recover_pose, refine_relative_pose_robust, sampson_distance, CheiralityOptions,
+    RobustRefitOptions,
 };
 use super::linalg::{right_singular, svd3};
-use super::ransac::RansacModel;
+use super::ransac::{RansacModel, ResidualUnits};
+use factorgraph::lie::Se3;
 use nalgebra::{DMatrix, Matrix3, SMatrix, Schur, Vector3};
 
 /// Number of monomials of degree ≤ 3 in three variables.

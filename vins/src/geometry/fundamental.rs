@@ -13,7 +13,7 @@
 use super::error::{GeometryError, Result};
 use super::essential::{epipolar_matrix, hartley_normalization, mat_from_row_major, RANK_TOL};
 use super::linalg::{right_singular, svd3};
-use super::ransac::RansacModel;
+use super::ransac::{RansacModel, ResidualUnits};
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 /// Closest rank-2 matrix (Frobenius): `U diag(σ₁, σ₂, 0) Vᵀ`.
@@ -112,6 +112,10 @@ impl RansacModel for FundamentalEstimator {
 
     fn residual(&self, model: &Self::Model, datum: &Self::Datum) -> f64 {
         sampson_distance_fundamental(model, &datum.0, &datum.1)
+    }
+
+    fn residual_units(&self) -> ResidualUnits {
+        ResidualUnits::Pixels
     }
 
     fn refit(&self, inliers: &[Self::Datum], _model: &Self::Model) -> Option<Self::Model> {

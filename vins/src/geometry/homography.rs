@@ -527,10 +527,7 @@ mod tests {
                 huber_scale: threshold,
             },
             &data,
-            &RansacOptions {
-                threshold,
-                ..RansacOptions::default()
-            },
+            &RansacOptions::residual(threshold),
         )
         .unwrap();
         for (i, &o) in outlier.iter().enumerate() {

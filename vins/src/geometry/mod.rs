@@ -112,7 +112,10 @@ pub use range_localization::{
     trilaterate_3d, PoseHypothesis2d, PoseHypothesis3d, RangeCost, RangeFix,
     RangeLocalizationOptions,
 };
-pub use ransac::{ransac, required_iterations, RansacModel, RansacOptions, RansacResult};
+pub use ransac::{
+    ransac, required_iterations, InlierThreshold, RansacModel, RansacOptions, RansacResult,
+    ResidualUnits,
+};
 pub use relative_position_localization::{
     localize_relative_positions_3d, localize_relative_positions_kabsch,
 };

@@ -247,6 +247,10 @@ impl RansacModel for PnPEstimator {
         reprojection_error(model, &datum.0, &datum.1)
     }
 
+    fn residual_units(&self) -> ResidualUnits {
+        ResidualUnits::NormalizedImagePlane
+    }
+
     fn refit(&self, inliers: &[Self::Datum], model: &Self::Model) -> Option<Self::Model> {
         let pw: Vec<_> = inliers.iter().map(|d| d.0).collect();
         let f: Vec<_> = inliers.iter().map(|d| d.1).collect();

@@ -42,6 +42,13 @@ pub trait RansacModel {
     /// Non-negative residual of one datum under a model (compared with the threshold).
     fn residual(&self, model: &Self::Model, datum: &Self::Datum) -> f64;
 
+    /// Units of [`RansacModel::residual`], used to convert an [`InlierThreshold::Pixels`]
+    /// threshold. The default, [`ResidualUnits::Unspecified`], accepts only
+    /// [`InlierThreshold::Residual`].
+    fn residual_units(&self) -> ResidualUnits {
+        ResidualUnits::Unspecified
+    }
+
     /// Optional non-minimal re-estimation from all inliers, starting from `model`.
     /// The default keeps the model (`None`).
     fn refit(&self, _inliers: &[Self::Datum], _model: &Self::Model) -> Option<Self::Model> {
@@ -69,12 +76,31 @@ pub struct RansacOptions {
 impl Default for RansacOptions {
     fn default() -> Self {
         Self {
-            threshold: 1.0,
+            threshold: InlierThreshold::Unset,
             confidence: 0.99,
             max_iterations: 10_000,
             min_iterations: 0,
             seed: 0,
             refit: true,
+        }
+    }
+}
+
+impl RansacOptions {
+    /// Default options with a threshold of `px` pixels on an image of focal length `focal`
+    /// (px): `px / focal` on the normalised image plane (e.g. 1 px at `f = 460` is `0.0022`).
+    pub fn pixels(px: f64, focal: f64) -> Self {
+        Self {
+            threshold: InlierThreshold::Pixels { px, focal },
+            ..Self::default()
+        }
+    }
+
+    /// Default options with a threshold `tau` in the residual's own units.
+    pub fn residual(tau: f64) -> Self {
+        Self {
+            threshold: InlierThreshold::Residual(tau),
+            ..Self::default()
         }
     }
 }
@@ -97,6 +123,9 @@ pub struct RansacResult<M> {
     pub sample_inlier_ratio: f64,
     /// `N(w)` for `w = sample_inlier_ratio` (see [`required_iterations`]).
     pub required_iterations: usize,
+    /// The threshold that was applied, in the residual's units
+    /// ([`InlierThreshold::resolve`]).
+    pub threshold: f64,
 }
 
 /// Adaptive iteration bound `N = ⌈log(1 − p) / log(1 − wˢ)⌉`, clamped to
@@ -153,8 +182,9 @@ fn score<E: RansacModel>(
 
 /// Runs RANSAC (see the module docs).
 ///
-/// Errors: fewer data than the sample size ([`GeometryError::NotEnoughData`]), an invalid
-/// threshold / confidence / sample size ([`GeometryError::InvalidInput`]), and
+/// Errors: fewer data than the sample size ([`GeometryError::NotEnoughData`]), an unset or
+/// invalid threshold ([`InlierThreshold::resolve`]), an invalid confidence / sample size
+/// ([`GeometryError::InvalidInput`]), and
 /// [`GeometryError::NoSolution`] if no sample produced any model.
 pub fn ransac<E: RansacModel>(
     estimator: &E,
@@ -169,11 +199,9 @@ pub fn ransac<E: RansacModel>(
     if n < s {
         return Err(GeometryError::NotEnoughData { needed: s, got: n });
     }
-    let valid = options.threshold >= 0.0 && options.confidence > 0.0 && options.confidence < 1.0;
-    if !valid {
-        return Err(GeometryError::InvalidInput(
-            "threshold must be >= 0 and confidence in (0, 1)",
-        ));
+    let threshold = options.threshold.resolve(estimator.residual_units())?;
+    if !(options.confidence > 0.0 && options.confidence < 1.0) {
+        return Err(GeometryError::InvalidInput("confidence must be in (0, 1)"));
     }
     let max_it = options.max_iterations.max(1);
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
@@ -189,7 +217,7 @@ pub fn ransac<E: RansacModel>(
             sample.push(data[i].clone());
         }
         for model in estimator.fit(&sample) {
-            let (flags, count, sum) = score(estimator, &model, data, options.threshold);
+            let (flags, count, sum) = score(estimator, &model, data, threshold);
             let better = match &best {
                 None => true,
                 Some((_, _, c, rs)) => count > *c || (count == *c && sum < *rs),
@@ -222,7 +250,7 @@ pub fn ransac<E: RansacModel>(
             let Some(refined) = estimator.refit(&inl, &model) else {
                 break;
             };
-            let (rflags, rcount, _) = score(estimator, &refined, data, options.threshold);
+            let (rflags, rcount, _) = score(estimator, &refined, data, threshold);
             if rcount < count {
                 break;
             }
@@ -248,6 +276,7 @@ pub fn ransac<E: RansacModel>(
             s,
             max_it,
         ),
+        threshold,
     })
 }
 
@@ -332,6 +361,59 @@ mod tests {
     }
 
     #[test]
+    fn thresholds_carry_their_units() {
+        use super::super::essential::tests::two_view;
+        let px = InlierThreshold::Pixels {
+            px: 2.0,
+            focal: 460.0,
+        };
+        assert_eq!(
+            px.resolve(ResidualUnits::NormalizedImagePlane).unwrap(),
+            2.0 / 460.0
+        );
+        assert_eq!(px.resolve(ResidualUnits::Pixels).unwrap(), 2.0);
+        assert!(matches!(
+            px.resolve(ResidualUnits::Unspecified),
+            Err(GeometryError::InvalidInput(_))
+        ));
+        assert_eq!(
+            InlierThreshold::Residual(0.5)
+                .resolve(ResidualUnits::Unspecified)
+                .unwrap(),
+            0.5
+        );
+        for bad in [
+            InlierThreshold::Unset,
+            InlierThreshold::Residual(-1.0),
+            InlierThreshold::Residual(f64::NAN),
+            InlierThreshold::Pixels {
+                px: 1.0,
+                focal: 0.0,
+            },
+        ] {
+            assert!(matches!(
+                bad.resolve(ResidualUnits::Pixels),
+                Err(GeometryError::InvalidInput(_))
+            ));
+        }
+        // No silent default: RansacOptions::default() does not run.
+        let mut r = rng(105);
+        let (_, x1, x2) = two_view(&mut r, 20, 0.0, 1.0);
+        let data: Vec<_> = x1.into_iter().zip(x2).collect();
+        assert!(matches!(
+            ransac(&EssentialEstimator, &data, &RansacOptions::default()),
+            Err(GeometryError::InvalidInput(_))
+        ));
+        let res = ransac(&EssentialEstimator, &data, &RansacOptions::pixels(1.0, 460.0)).unwrap();
+        assert_eq!(res.threshold, 1.0 / 460.0);
+        assert_eq!(res.num_inliers, 20);
+        // Options round-trip through serde with their units.
+        let json = serde_json::to_string(&RansacOptions::pixels(1.5, 458.0)).unwrap();
+        let back: RansacOptions = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, RansacOptions::pixels(1.5, 458.0));
+    }
+
+    #[test]
     fn required_iterations_formula() {
         // w = 0.5, s = 5, p = 0.99: log(0.01)/log(1 − 1/32) = 145.07 → 146
         assert_eq!(required_iterations(0.99, 0.5, 5, 10_000), 146);
@@ -360,7 +442,7 @@ mod tests {
             }
         }
         let opts = RansacOptions {
-            threshold: 0.05,
+            threshold: InlierThreshold::Residual(0.05),
             seed: 7,
             ..Default::default()
         };
@@ -402,7 +484,10 @@ mod tests {
             truth.push(false);
         }
         let opts = RansacOptions {
-            threshold: 0.004,
+            threshold: InlierThreshold::Pixels {
+                px: 2.0,
+                focal: 500.0,
+            },
             seed: 1,
             ..Default::default()
         };
@@ -446,7 +531,10 @@ mod tests {
             truth.push(false);
         }
         let opts = RansacOptions {
-            threshold: 2.0,
+            threshold: InlierThreshold::Pixels {
+                px: 2.0,
+                focal: 460.0,
+            },
             seed: 3,
             max_iterations: 20_000,
             ..Default::default()
@@ -481,9 +569,8 @@ mod tests {
             truth.push(false);
         }
         let opts = RansacOptions {
-            threshold: 0.004,
             seed: 9,
-            ..Default::default()
+            ..RansacOptions::pixels(2.0, 500.0)
         };
         let res = ransac(&PnPEstimator::default(), &data, &opts).unwrap();
         let (recall, false_pos) = recall_and_false(&res.inliers, &truth);
