@@ -94,7 +94,7 @@ fn essential_ransac<'py>(
         .detach(|| ransac(&EssentialEstimator, &data, &opts))
         .map_err(err)?;
     let d = PyDict::new(py);
-    d.set_item("E", np_mat(py, &r.model)?)?;
+    d.set_item("E", np_mat(py, &r.model.essential)?)?;
     d.set_item("inliers", numpy::IntoPyArray::into_pyarray(r.inliers, py))?;
     d.set_item("num_inliers", r.num_inliers)?;
     d.set_item("iterations", r.iterations)?;

@@ -27,16 +27,19 @@ use super::least_squares::{self, Tolerances};
 use super::linalg::{right_singular, svd3};
 use super::pose::{is_finite3, is_valid_bearing};
 use super::triangulation::{depth_along_ray, triangulate_dlt};
-use factorgraph::lie::{hat, quaternion_to_rotation_matrix, Se3};
+use factorgraph::lie::{hat, quaternion_to_rotation_matrix, rotation_angle, Se3};
 use factorgraph::manifold::{QuaternionManifold, SphereManifold};
+use factorgraph::loss::{LossSpec, TukeyLoss};
 use factorgraph::value::BlockValue;
 use factorgraph::{AutoDiffCostFunction, CostFunctor, Problem, Scalar};
 use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector2, Vector3};
+use std::sync::Arc;
 
 /// Relative singular-value threshold for the rank tests of the linear solvers.
 pub(crate) const RANK_TOL: f64 = 1e-10;
 
-/// Checks two parallel observation slices (`n ≥ needed`, finite, non-zero).
+/// Checks two parallel observation slices (`n ≥ needed`, finite, with a norm that neither
+/// vanishes nor overflows: see `is_valid_bearing`).
 pub(crate) fn check_pairs(x1: &[Vector3<f64>], x2: &[Vector3<f64>], needed: usize) -> Result<()> {
     if x1.len() != x2.len() {
         return Err(GeometryError::LengthMismatch {
@@ -184,12 +187,29 @@ pub fn decompose_essential(e: &Matrix3<f64>) -> Result<[Se3; 4]> {
 }
 
 /// Options of [`recover_pose`].
+///
+/// # Why the parallax bound is relative to the noise
+///
+/// Whether the baseline is observable depends on how the rotation-compensated parallax
+/// `pᵢ = ∠(x1ᵢ, Rᵀx2ᵢ)` compares with the measurement noise, not on its absolute size: a
+/// noise-free scene with 0.1° of parallax (a 3 cm baseline at 10 m) gives its pose to
+/// 1e-9, while 2 px of noise hides 0.5°. The noise is estimated from the data themselves:
+/// `σ̂ = 1.4826 · median sampson(E, x1ᵢ, x2ᵢ)` (robust standard deviation of the epipolar
+/// residuals, normalised units ≈ radians near the image centre). For a pure rotation with
+/// noise `σ` the parallax is noise alone, `|pᵢ| ~ Rayleigh(√2 σ)` with median `1.67 σ`, so
+/// the default requires `median pᵢ ≥ 4 σ̂` — more than twice what noise alone produces —
+/// and no absolute bound (the former default of 0.5° rejected small-baseline and far
+/// scenes that are solved to machine precision).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CheiralityOptions {
-    /// Minimum median rotation-compensated parallax `∠(x1, Rᵀx2)` in degrees (default 0.5°).
-    /// Below it the baseline is unobservable (pure rotation) and
-    /// [`GeometryError::InsufficientParallax`] is returned.
+    /// Absolute minimum median rotation-compensated parallax `∠(x1, Rᵀx2)` in degrees
+    /// (default 0: none). Below it [`GeometryError::InsufficientParallax`] is returned.
     pub min_median_parallax_deg: f64,
+    /// Minimum ratio of the median parallax (rad) to the noise level `σ̂` of the epipolar
+    /// residuals (default 4, see the type's docs; 0 disables the test). Below it the
+    /// baseline is not observable above the noise (pure rotation) and
+    /// [`GeometryError::InsufficientParallax`] is returned.
+    pub min_parallax_to_noise: f64,
     /// Points farther than `max_depth · |t|` (with `|t| = 1`) are not counted as in front
     /// (default 1000): they carry no information about the sign of `t`.
     pub max_depth: f64,
@@ -198,8 +218,21 @@ pub struct CheiralityOptions {
 impl Default for CheiralityOptions {
     fn default() -> Self {
         Self {
-            min_median_parallax_deg: 0.5,
+            min_median_parallax_deg: 0.0,
+            min_parallax_to_noise: 4.0,
             max_depth: 1000.0,
+        }
+    }
+}
+
+impl CheiralityOptions {
+    /// The default options without any parallax requirement (for callers that have already
+    /// chosen views with enough parallax, e.g. a RANSAC refit).
+    pub fn without_parallax_check() -> Self {
+        Self {
+            min_median_parallax_deg: 0.0,
+            min_parallax_to_noise: 0.0,
+            ..Self::default()
         }
     }
 }
@@ -217,6 +250,9 @@ pub struct RelativePose {
     pub points: Vec<Option<Vector3<f64>>>,
     /// Median rotation-compensated parallax `∠(x1, Rᵀ x2)`, degrees.
     pub median_parallax_deg: f64,
+    /// Robust noise level of the epipolar residuals, `σ̂ = 1.4826 · median sampson(E, x1, x2)`
+    /// (normalised image units).
+    pub residual_sigma: f64,
 }
 
 /// Counts the correspondences in front of both cameras for one candidate `T_21`.
@@ -249,9 +285,10 @@ fn cheirality(
 /// Decomposes `E` ([`decompose_essential`]) and selects the candidate with the most
 /// correspondences triangulated in front of both cameras.
 ///
-/// Errors: [`GeometryError::InsufficientParallax`] (pure rotation / too small baseline, see
-/// [`CheiralityOptions`]), [`GeometryError::NoSolution`] if no candidate puts any point in
-/// front, plus input errors.
+/// Errors: [`GeometryError::InsufficientParallax`] (pure rotation / too small a baseline
+/// for the noise, see [`CheiralityOptions`]; `min_parallax_deg` reports the effective bound
+/// `max(min_median_parallax_deg, min_parallax_to_noise · σ̂)` in degrees),
+/// [`GeometryError::NoSolution`] if no candidate puts any point in front, plus input errors.
 pub fn recover_pose(
     e: &Matrix3<f64>,
     x1: &[Vector3<f64>],
@@ -280,10 +317,23 @@ pub fn recover_pose(
         .collect();
     parallax.sort_by(f64::total_cmp);
     let median = parallax[parallax.len() / 2];
-    if median < options.min_median_parallax_deg {
+    let mut sampson: Vec<f64> = x1
+        .iter()
+        .zip(x2)
+        .map(|(p, q)| sampson_distance(e, p, q))
+        .collect();
+    sampson.sort_by(f64::total_cmp);
+    let residual_sigma = 1.4826 * sampson[sampson.len() / 2];
+    let noise_bound_deg = if options.min_parallax_to_noise > 0.0 {
+        (options.min_parallax_to_noise * residual_sigma).to_degrees()
+    } else {
+        0.0
+    };
+    let bound = options.min_median_parallax_deg.max(noise_bound_deg);
+    if median < bound {
         return Err(GeometryError::InsufficientParallax {
             parallax_deg: median,
-            min_parallax_deg: options.min_median_parallax_deg,
+            min_parallax_deg: bound,
         });
     }
     if num_in_front == 0 {
@@ -295,6 +345,7 @@ pub fn recover_pose(
         in_front,
         points,
         median_parallax_deg: median,
+        residual_sigma,
     })
 }
 
@@ -386,13 +437,35 @@ impl CostFunctor for SampsonCost {
     }
 }
 
-/// Refinement of a relative pose `T_21` (`|t| = 1`) minimising the sum of squared Sampson
-/// distances `Σ sampson(E(R, t), x1_i, x2_i)²` over its 5 degrees of freedom, with the
-/// project's solver: a `factorgraph::Problem` with a rotation block on
+/// Options of [`refine_relative_pose`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RelativePoseOptions {
+    /// Maximum number of solver iterations (default 20).
+    pub max_iterations: usize,
+    /// Robust kernel `ρ` on each squared Sampson residual (normalised image units, e.g.
+    /// `LossSpec::Huber(HuberLoss::new(2.0 / f))` for 2 px), or `None` (default) for plain
+    /// least squares. A redescending kernel (Tukey) gives correspondences beyond its scale no
+    /// influence at all; Huber and Cauchy bound it.
+    pub loss: Option<LossSpec>,
+}
+
+impl Default for RelativePoseOptions {
+    fn default() -> Self {
+        Self {
+            max_iterations: 20,
+            loss: None,
+        }
+    }
+}
+
+/// Refinement of a relative pose `T_21` (`|t| = 1`) minimising
+/// `½ Σ ρ(sampson(E(R, t), x1_i, x2_i)²)` (`ρ(s) = s` without a loss) over its 5 degrees of
+/// freedom, with the project's solver: a `factorgraph::Problem` with a rotation block on
 /// `QuaternionManifold::vins()` (right perturbation `R Exp(φ)`), a translation-direction
 /// block on `SphereManifold::new(3)` and one [`SampsonCost`] (automatic differentiation) per
-/// correspondence, minimised by [`solvers::solve`] (Levenberg–Marquardt, dense QR) in at most
-/// `max_iterations` iterations.
+/// correspondence with the optional kernel of [`RelativePoseOptions::loss`], minimised by
+/// [`solvers::solve`] (Levenberg–Marquardt, dense QR) in at most
+/// [`RelativePoseOptions::max_iterations`] iterations.
 ///
 /// Errors: fewer than 5 pairs, invalid input, zero translation
 /// ([`GeometryError::InvalidInput`]), a Sampson residual that cannot be evaluated at `initial`
@@ -401,7 +474,7 @@ pub fn refine_relative_pose(
     initial: &Se3,
     x1: &[Vector3<f64>],
     x2: &[Vector3<f64>],
-    max_iterations: usize,
+    options: &RelativePoseOptions,
 ) -> Result<Se3> {
     check_pairs(x1, x2, 5)?;
     if !(initial.translation.norm() > 0.0 && is_finite3(&initial.translation)) {
@@ -422,20 +495,21 @@ pub fn refine_relative_pose(
             SphereManifold::new(3),
         )
         .map_err(|_| GeometryError::Numerical("translation block"))?;
+    let loss = options.loss.map(|l| l.build_arc());
     for (a, b) in x1.iter().zip(x2) {
         let cost = SampsonCost {
             x1: to_image_plane(a),
             x2: to_image_plane(b),
         };
         problem
-            .add_residual_block(
-                AutoDiffCostFunction::<_, 7>::new(cost),
-                None,
+            .add_residual_block_arc(
+                Arc::new(AutoDiffCostFunction::<_, 7>::new(cost)),
+                loss.clone(),
                 &[rotation, direction],
             )
             .map_err(|_| GeometryError::Numerical("Sampson residual block"))?;
     }
-    let options = least_squares::dense_options(&Tolerances::tight(max_iterations));
+    let options = least_squares::dense_options(&Tolerances::tight(options.max_iterations));
     let summary = least_squares::solve(&mut problem, &options)?;
     if !summary.is_solution_usable() {
         return Err(GeometryError::Numerical("relative pose refinement failed"));
@@ -456,6 +530,96 @@ pub fn refine_relative_pose(
     }
 }
 
+/// Options of [`refine_relative_pose_robust`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobustRefitOptions {
+    /// Maximum number of re-scaling rounds (default 5).
+    pub max_rounds: usize,
+    /// Solver iterations per round (default 20).
+    pub max_iterations: usize,
+    /// Tukey scale in units of the robust standard deviation, `c = k σ̂` (default 4.685: 95 %
+    /// asymptotic efficiency for Gaussian residuals).
+    pub tukey_k: f64,
+    /// Lower bound of the Tukey scale `c` in normalised image units (default 1e-12, about
+    /// 5e-10 px): keeps the kernel defined when the inliers fit exactly.
+    pub min_scale: f64,
+}
+
+impl Default for RobustRefitOptions {
+    fn default() -> Self {
+        Self {
+            max_rounds: 5,
+            max_iterations: 20,
+            tukey_k: 4.685,
+            min_scale: 1e-12,
+        }
+    }
+}
+
+/// Robust refinement of `T_21` on correspondences that may still hold outliers — e.g. the
+/// inliers of a RANSAC threshold, among which wrong matches lie *inside* the threshold — by
+/// M-estimation with a re-estimated scale (iteratively re-scaled Tukey biweight). Each round:
+///
+/// ```text
+/// rᵢ = sampson(E(R, t), x1ᵢ, x2ᵢ),    σ̂ = 1.4826 · median |rᵢ|    (MAD: σ for Gaussian rᵢ)
+/// c  = max(k σ̂, c_min),               (R, t) ← argmin ½ Σ ρ_Tukey,c(rᵢ²)  (refine_relative_pose)
+/// ```
+///
+/// until the pose stops moving (1e-14) or [`RobustRefitOptions::max_rounds`]. Tukey's kernel
+/// is redescending: a correspondence with `|r| > c` has no influence at all, so with a majority
+/// of noise-free inliers `σ̂ → 0` and the answer is their exact pose, whatever the outliers
+/// (a least-squares or Huber fit is pulled by every one of them). With Gaussian noise it is
+/// 95 % efficient. Needs more than half of the correspondences to be inliers (the median).
+///
+/// Errors: those of [`refine_relative_pose`], and [`GeometryError::InvalidInput`] for
+/// invalid options.
+pub fn refine_relative_pose_robust(
+    initial: &Se3,
+    x1: &[Vector3<f64>],
+    x2: &[Vector3<f64>],
+    options: &RobustRefitOptions,
+) -> Result<Se3> {
+    check_pairs(x1, x2, 5)?;
+    let valid = options.tukey_k.is_finite()
+        && options.tukey_k > 0.0
+        && options.min_scale.is_finite()
+        && options.min_scale > 0.0;
+    if !valid {
+        return Err(GeometryError::InvalidInput(
+            "robust refit: tukey_k and min_scale must be finite and > 0",
+        ));
+    }
+    let mut pose = *initial;
+    let mut residuals = Vec::with_capacity(x1.len());
+    for _ in 0..options.max_rounds.max(1) {
+        let e = essential_from_pose(&pose);
+        residuals.clear();
+        residuals.extend(x1.iter().zip(x2).map(|(a, b)| sampson_distance(&e, a, b)));
+        residuals.sort_by(f64::total_cmp);
+        let sigma = 1.4826 * residuals[residuals.len() / 2];
+        let scale = (options.tukey_k * sigma).max(options.min_scale);
+        let loss = TukeyLoss::try_new(scale).ok_or(GeometryError::Numerical(
+            "robust refit: no finite residual scale (most correspondences unexplained)",
+        ))?;
+        let next = refine_relative_pose(
+            &pose,
+            x1,
+            x2,
+            &RelativePoseOptions {
+                max_iterations: options.max_iterations,
+                loss: Some(LossSpec::Tukey(loss)),
+            },
+        )?;
+        let moved = rotation_angle(&(pose.rotation_matrix().transpose() * next.rotation_matrix()))
+            + (next.translation - pose.translation).norm();
+        pose = next;
+        if moved <= 1e-14 {
+            break;
+        }
+    }
+    Ok(pose)
+}
+
 /// Distance between two essential (or fundamental) matrices up to scale and sign:
 /// `min(|A/|A| − B/|B||, |A/|A| + B/|B||)` (Frobenius norms).
 pub fn matrix_distance_up_to_scale(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
@@ -472,7 +636,6 @@ pub fn matrix_distance_up_to_scale(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
 pub(crate) mod tests {
     use super::super::test_util::{observe, random_rotation, rng, scene_points};
     use super::*;
-    use factorgraph::lie::rotation_angle;
     use rand_chacha::ChaCha8Rng;
 
     /// Two-view scene: `T_21` and correspondences with noise `sigma` (normalised units).
@@ -498,6 +661,14 @@ pub(crate) mod tests {
             .collect();
         let x2 = pts.iter().map(|p| observe(r, &t21, p, sigma)).collect();
         (t21, x1, x2)
+    }
+
+    /// Plain least-squares refinement options with `max_iterations`.
+    fn opts(max_iterations: usize) -> RelativePoseOptions {
+        RelativePoseOptions {
+            max_iterations,
+            ..RelativePoseOptions::default()
+        }
     }
 
     pub(crate) fn pose_errors(est: &Se3, truth: &Se3) -> (f64, f64) {
@@ -813,7 +984,7 @@ pub(crate) mod tests {
                 let crb = PoseCrb::new(&t21, &c1, &c2, sigma);
                 let e = essential_8point(&x1, &x2).unwrap();
                 let rel = recover_pose(&e, &x1, &x2, &CheiralityOptions::default()).unwrap();
-                let refined = refine_relative_pose(&rel.pose, &x1, &x2, 30).unwrap();
+                let refined = refine_relative_pose(&rel.pose, &x1, &x2, &opts(30)).unwrap();
                 chi2_8pt += crb.chi2(&rel.pose);
                 let own = crb.eight_point_covariance(&c1, &c2, sigma);
                 chi2_8pt_own += crb.chi2_against(&rel.pose, &own);
@@ -857,9 +1028,142 @@ pub(crate) mod tests {
         // Noise-free: LM stays at the truth.
         let mut r = rng(45);
         let (t21, x1, x2) = two_view(&mut r, 20, 0.0, 1.0);
-        let refined = refine_relative_pose(&t21, &x1, &x2, 10).unwrap();
+        let refined = refine_relative_pose(&t21, &x1, &x2, &opts(10)).unwrap();
         let (er, et) = pose_errors(&refined, &t21);
         assert!(er < 1e-9 && et < 1e-9, "{er} {et}");
+    }
+
+    #[test]
+    fn refine_relative_pose_with_a_robust_loss_ignores_gross_outliers() {
+        use factorgraph::loss::{CauchyLoss, HuberLoss};
+        let mut r = rng(47);
+        let (t21, mut x1, mut x2) = two_view(&mut r, 40, 0.0, 1.0);
+        let e = essential_from_pose(&t21);
+        // Ten wrong matches, each at least 0.05 (23 px at f = 460) from its epipolar line.
+        let (_, y1, y2) = two_view(&mut r, 200, 0.0, 1.0);
+        let mut added = 0;
+        for k in 0..200 {
+            let (a, b) = (y1[k], y2[(k + 7) % 200]);
+            if added < 10 && sampson_distance(&e, &a, &b) > 0.05 {
+                x1.push(a);
+                x2.push(b);
+                added += 1;
+            }
+        }
+        assert_eq!(added, 10);
+        let start = Se3::from_matrix_parts(
+            t21.rotation_matrix() * factorgraph::lie::exp_so3_matrix(&Vector3::new(0.01, -0.01, 0.005)),
+            (t21.translation + Vector3::new(0.02, 0.0, -0.01)).normalize(),
+        );
+        let error = |loss: Option<LossSpec>| {
+            let options = RelativePoseOptions {
+                max_iterations: 50,
+                loss,
+            };
+            let p = refine_relative_pose(&start, &x1, &x2, &options).unwrap();
+            let (er, et) = pose_errors(&p, &t21);
+            er.max(et)
+        };
+        let plain = error(None);
+        let huber = error(Some(LossSpec::Huber(HuberLoss::new(0.005))));
+        let cauchy = error(Some(LossSpec::Cauchy(CauchyLoss::new(0.005))));
+        let tukey = error(Some(LossSpec::Tukey(TukeyLoss::new(0.01))));
+        println!("MEASURE relative pose with 10/50 gross outliers: plain {plain:e} huber {huber:e} cauchy {cauchy:e} tukey {tukey:e}");
+        // 20 % of gross outliers: least squares and Huber (bounded but non-vanishing
+        // influence, measured 0.60 and 0.64 rad) are dragged away, Cauchy's decaying influence
+        // leaves a small bias (measured 1.2e-2), and the redescending Tukey kernel none.
+        assert!(plain > 0.1, "{plain}");
+        assert!(cauchy < 0.1 * plain, "{cauchy} {plain}");
+        assert!(tukey < 1e-9, "{tukey}");
+    }
+
+    #[test]
+    fn small_baseline_and_far_scenes_are_solved_and_pure_rotation_is_not() {
+        let old_default = CheiralityOptions {
+            min_median_parallax_deg: 0.5,
+            min_parallax_to_noise: 0.0,
+            ..CheiralityOptions::default()
+        };
+        let mut r = rng(48);
+        // 3 cm baseline sideways at 4–8 m, and 25 cm mostly forward at 40–80 m: both well
+        // under 0.5° of median parallax.
+        for (c2, depth_scale) in [
+            (Vector3::new(0.03, 0.005, 0.0), 1.0),
+            (Vector3::new(0.1, 0.0, 0.23), 10.0),
+        ] {
+            for sigma in [0.0, 1e-4] {
+                let rot = random_rotation(&mut r, 0.3);
+                let t21 = Se3::from_matrix_parts(rot, -(rot * c2));
+                let pts: Vec<Vector3<f64>> = scene_points(&mut r, 100)
+                    .iter()
+                    .map(|p| p * depth_scale)
+                    .collect();
+                let x1: Vec<_> = pts
+                    .iter()
+                    .map(|p| observe(&mut r, &Se3::identity(), p, sigma))
+                    .collect();
+                let x2: Vec<_> = pts.iter().map(|p| observe(&mut r, &t21, p, sigma)).collect();
+                let c1: Vec<_> = pts.iter().map(|p| p / p.z).collect();
+                let c2s: Vec<_> = pts
+                    .iter()
+                    .map(|p| {
+                        let q = t21.transform_point(p);
+                        q / q.z
+                    })
+                    .collect();
+                let baseline = c2.norm();
+                let e = if sigma == 0.0 {
+                    essential_from_pose(&t21)
+                } else {
+                    let start = recover_pose(
+                        &essential_8point(&x1, &x2).unwrap(),
+                        &x1,
+                        &x2,
+                        &CheiralityOptions::without_parallax_check(),
+                    )
+                    .unwrap();
+                    essential_from_pose(
+                        &refine_relative_pose(&start.pose, &x1, &x2, &opts(20)).unwrap(),
+                    )
+                };
+                let rel = recover_pose(&e, &x1, &x2, &CheiralityOptions::default()).unwrap();
+                let (er, et) = pose_errors(&rel.pose, &t21);
+                println!(
+                    "MEASURE baseline {baseline} depth ×{depth_scale} σ {sigma}: median parallax {:.3}°, σ̂ {:.2e}, rot err {er:.2e}, t err {et:.2e}",
+                    rel.median_parallax_deg, rel.residual_sigma
+                );
+                assert!(rel.median_parallax_deg < 0.5);
+                assert!(matches!(
+                    recover_pose(&e, &x1, &x2, &old_default),
+                    Err(GeometryError::InsufficientParallax { .. })
+                ));
+                if sigma == 0.0 {
+                    assert!(er < 1e-9 && et < 1e-9, "{er} {et}");
+                } else {
+                    // As accurate as the data allow: the 5-dof error whitened by the
+                    // Cramér–Rao bound is χ²₅ (measured 2.4–6.4 on such scenes); 99.9 %
+                    // quantile 20.5.
+                    let chi2 = PoseCrb::new(&t21, &c1, &c2s, sigma).chi2(&rel.pose);
+                    println!("MEASURE   χ²₅ against the Cramér–Rao bound {chi2:.2}");
+                    assert!(chi2 < 20.5, "{chi2}");
+                }
+            }
+        }
+        // Pure rotation with 1 px of noise: the parallax is noise alone, rejected.
+        let mut rejected = 0;
+        for _ in 0..20 {
+            let (_, x1, x2) = two_view(&mut r, 100, 0.002, 0.0);
+            let e = essential_8point(&x1, &x2).unwrap();
+            match recover_pose(&e, &x1, &x2, &CheiralityOptions::default()) {
+                Err(GeometryError::InsufficientParallax { .. }) => rejected += 1,
+                Ok(rel) => println!(
+                    "MEASURE pure rotation accepted: parallax {:.4}° σ̂ {:.2e}",
+                    rel.median_parallax_deg, rel.residual_sigma
+                ),
+                Err(e) => panic!("{e}"),
+            }
+        }
+        assert_eq!(rejected, 20);
     }
 
     #[test]
@@ -959,7 +1263,7 @@ pub(crate) mod tests {
         assert!(!cost.evaluate(&[&[0.0, 0.0, 0.0, 1.0], &[0.0; 3]], &mut [0.0], None));
         let (_, x1, x2) = two_view(&mut r, 10, 0.0, 1.0);
         assert!(matches!(
-            refine_relative_pose(&Se3::identity(), &x1, &x2, 5),
+            refine_relative_pose(&Se3::identity(), &x1, &x2, &opts(5)),
             Err(GeometryError::InvalidInput(_))
         ));
     }

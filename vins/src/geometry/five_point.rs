@@ -353,18 +353,47 @@ pub fn essential_five_point(x1: &[Vector3<f64>], x2: &[Vector3<f64>]) -> Result<
     Ok(out)
 }
 
+/// Model of [`EssentialEstimator`]: the essential matrix and, once refit on the inliers, the
+/// relative pose it was computed from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EssentialModel {
+    /// `E` with unit Frobenius norm (`x2ᵀ E x1 = 0`).
+    pub essential: Matrix3<f64>,
+    /// `T_21` (`|t| = 1`, `E = [t]ₓ R`) selected by cheirality and refined robustly on the
+    /// inliers ([`refine_relative_pose_robust`]) or, when no refit was kept
+    /// (`RansacOptions::refit == false`, or every refit lost inliers), the cheirality choice
+    /// among the decompositions of `E` on the final inliers. `None` only for a hypothesis
+    /// inside RANSAC or when no decomposition puts an inlier in front of both cameras.
+    pub pose: Option<Se3>,
+}
+
+impl EssentialModel {
+    /// The model of a relative pose `T_21`: `E = [t]ₓ R / |[t]ₓ R|`, with the pose kept.
+    pub fn from_pose(t_21: &Se3) -> Self {
+        let e = essential_from_pose(t_21);
+        Self {
+            essential: e / e.norm(),
+            pose: Some(*t_21),
+        }
+    }
+}
+
 /// RANSAC estimator for the essential matrix with the five-point minimal solver.
 ///
-/// Datum: a correspondence `(x1, x2)` of bearings / normalised coordinates; model: `E`;
-/// residual: [`sampson_distance`] (normalised image units, e.g. threshold `1/f` for 1 px);
-/// refit: the pose selected by cheirality ([`recover_pose`]) refined by LM on the Sampson
-/// error of all inliers ([`refine_relative_pose`]); falls back to the normalised 8-point
-/// solution. RANSAC keeps the refit only if it has at least as many inliers.
+/// Datum: a correspondence `(x1, x2)` of bearings / normalised coordinates; model:
+/// [`EssentialModel`]; residual: [`sampson_distance`] (normalised image units: give the
+/// threshold as `RansacOptions::pixels(px, f)`); refit: the pose selected by cheirality
+/// ([`recover_pose`], no parallax requirement) — or the pose of the previous refit — refined
+/// on the Sampson error of all inliers by [`refine_relative_pose_robust`] (Tukey's biweight
+/// with a scale re-estimated from the residuals, so that outliers inside the RANSAC threshold
+/// do not bias a noise-free answer); falls back to the normalised 8-point solution. RANSAC
+/// keeps the refit only if it has at least as many inliers. The refit pose is returned in
+/// [`EssentialModel::pose`]: no second [`recover_pose`] is needed for it.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct EssentialEstimator;
 
 impl RansacModel for EssentialEstimator {
-    type Model = Matrix3<f64>;
+    type Model = EssentialModel;
     type Datum = (Vector3<f64>, Vector3<f64>);
 
     fn sample_size(&self) -> usize {
@@ -374,28 +403,56 @@ impl RansacModel for EssentialEstimator {
     fn fit(&self, sample: &[Self::Datum]) -> Vec<Self::Model> {
         let x1: Vec<_> = sample.iter().map(|d| d.0).collect();
         let x2: Vec<_> = sample.iter().map(|d| d.1).collect();
-        essential_five_point(&x1, &x2).unwrap_or_default()
+        essential_five_point(&x1, &x2)
+            .unwrap_or_default()
+            .into_iter()
+            .map(|essential| EssentialModel {
+                essential,
+                pose: None,
+            })
+            .collect()
     }
 
     fn residual(&self, model: &Self::Model, datum: &Self::Datum) -> f64 {
-        sampson_distance(model, &datum.0, &datum.1)
+        sampson_distance(&model.essential, &datum.0, &datum.1)
+    }
+
+    fn residual_units(&self) -> ResidualUnits {
+        ResidualUnits::NormalizedImagePlane
     }
 
     fn refit(&self, inliers: &[Self::Datum], model: &Self::Model) -> Option<Self::Model> {
         let x1: Vec<_> = inliers.iter().map(|d| d.0).collect();
         let x2: Vec<_> = inliers.iter().map(|d| d.1).collect();
-        let opts = CheiralityOptions {
-            min_median_parallax_deg: 0.0,
-            ..CheiralityOptions::default()
+        let refit_from = |e: &Matrix3<f64>, pose: Option<Se3>| -> Result<EssentialModel> {
+            let start = match pose {
+                Some(pose) => pose,
+                None => recover_pose(e, &x1, &x2, &CheiralityOptions::without_parallax_check())?.pose,
+            };
+            let pose = refine_relative_pose_robust(&start, &x1, &x2, &RobustRefitOptions::default())?;
+            Ok(EssentialModel::from_pose(&pose))
         };
-        recover_pose(model, &x1, &x2, &opts)
-            .and_then(|rel| refine_relative_pose(&rel.pose, &x1, &x2, 20))
-            .map(|pose| {
-                let e = essential_from_pose(&pose);
-                e / e.norm()
-            })
+        refit_from(&model.essential, model.pose)
+            .or_else(|_| refit_from(&essential_8point(&x1, &x2)?, None))
             .ok()
-            .or_else(|| essential_8point(&x1, &x2).ok())
+    }
+
+    /// A hypothesis that no refit replaced gets the pose of its `E` selected by cheirality
+    /// on the final inliers ([`recover_pose`], no parallax requirement); `E` is unchanged.
+    fn finalize(&self, inliers: &[Self::Datum], model: Self::Model) -> Self::Model {
+        if model.pose.is_some() {
+            return model;
+        }
+        let (x1, x2): (Vec<_>, Vec<_>) = inliers.iter().copied().unzip();
+        let pose = recover_pose(
+            &model.essential,
+            &x1,
+            &x2,
+            &CheiralityOptions::without_parallax_check(),
+        )
+        .ok()
+        .map(|rel| rel.pose);
+        EssentialModel { pose, ..model }
     }
 }
 
@@ -406,7 +463,6 @@ mod tests {
     use super::super::essential::tests::{pose_errors, two_view, two_view_with_truth, PoseCrb};
     use super::super::test_util::{observe, random_rotation, rng, scene_points};
     use super::*;
-    use factorgraph::lie::Se3;
 
     #[test]
     fn five_point_true_solution_among_candidates_noise_free() {
@@ -477,9 +533,13 @@ mod tests {
                     continue;
                 };
                 // The candidate closest to the truth among those passing cheirality.
+                // Without a parallax requirement: the test is about the solver's candidates,
+                // not about rejecting poor ones.
                 let best = sols
                     .iter()
-                    .filter_map(|e| recover_pose(e, &x1, &x2, &CheiralityOptions::default()).ok())
+                    .filter_map(|e| {
+                        recover_pose(e, &x1, &x2, &CheiralityOptions::without_parallax_check()).ok()
+                    })
                     .min_by(|a, b| {
                         pose_errors(&a.pose, &t21)
                             .0
@@ -566,6 +626,86 @@ mod tests {
             chi2 > lo && chi2 < hi,
             "minimal 5-point χ² {chi2} not in [{lo}, {hi}]"
         );
+    }
+
+    /// Noise-free inliers plus wrong matches whose Sampson distance to the true geometry is
+    /// 0.6–0.95 of the RANSAC threshold, all on the same side of their epipolar lines: they are
+    /// RANSAC inliers of the true model, so a least-squares refit over the inlier set is pulled
+    /// towards them. Returns `(T_21, data, in-band outlier flags)`.
+    fn scene_with_in_band_outliers(
+        r: &mut rand_chacha::ChaCha8Rng,
+        n_in: usize,
+        n_out: usize,
+        tau: f64,
+    ) -> (Se3, Vec<(Vector3<f64>, Vector3<f64>)>, Vec<bool>) {
+        use rand::Rng;
+        let (t21, x1, x2) = two_view(r, n_in + n_out, 0.0, 1.0);
+        let e = essential_from_pose(&t21);
+        let mut data = Vec::new();
+        let mut outlier = Vec::new();
+        for (i, (a, b)) in x1.iter().zip(&x2).enumerate() {
+            if i < n_out {
+                // Move x2 along the normal of its epipolar line l = E x1 to a Sampson
+                // distance f·τ (the distance is linear in the move to first order: one
+                // secant step, then checked).
+                let l = e * a;
+                let nrm = Vector3::new(l.x, l.y, 0.0).normalize();
+                let want = r.random_range(0.6..0.95) * tau;
+                let s1 = sampson_distance(&e, a, &(b + nrm * tau));
+                let moved = b + nrm * (tau * want / s1);
+                let d = sampson_distance(&e, a, &moved);
+                assert!(d < tau && d > 0.5 * tau, "{d} {tau}");
+                data.push((*a, moved));
+                outlier.push(true);
+            } else {
+                data.push((*a, *b));
+                outlier.push(false);
+            }
+        }
+        (t21, data, outlier)
+    }
+
+    #[test]
+    fn ransac_refit_is_exact_despite_in_band_outliers() {
+        use super::super::essential::{refine_relative_pose, RelativePoseOptions};
+        use super::super::ransac::{ransac, RansacOptions};
+        let mut r = rng(56);
+        let (focal, px) = (460.0, 2.0);
+        let tau = px / focal;
+        let mut worst_robust: f64 = 0.0;
+        let mut best_plain = f64::INFINITY;
+        for _ in 0..5 {
+            let (t21, data, outlier) = scene_with_in_band_outliers(&mut r, 40, 10, tau);
+            let res = ransac(
+                &EssentialEstimator,
+                &data,
+                &RansacOptions {
+                    seed: 3,
+                    ..RansacOptions::pixels(px, focal)
+                },
+            )
+            .unwrap();
+            // Every datum is an inlier of the true model, the in-band outliers included.
+            assert_eq!(res.num_inliers, data.len());
+            let pose = res.model.pose.expect("the refit returns its pose");
+            let (er, et) = pose_errors(&pose, &t21);
+            worst_robust = worst_robust.max(er.max(et));
+            // The essential matrix is the one of the returned pose.
+            let e = essential_from_pose(&pose);
+            assert!((res.model.essential - e / e.norm()).norm() < 1e-12);
+            // A plain least-squares fit over the same inliers, started at the truth, is biased.
+            let (x1, x2): (Vec<_>, Vec<_>) = data.iter().copied().unzip();
+            let plain =
+                refine_relative_pose(&t21, &x1, &x2, &RelativePoseOptions::default()).unwrap();
+            let (pr, pt) = pose_errors(&plain, &t21);
+            best_plain = best_plain.min(pr.max(pt));
+            assert_eq!(outlier.iter().filter(|o| **o).count(), 10);
+        }
+        println!(
+            "MEASURE in-band outliers: robust refit worst pose error {worst_robust:e}, plain least squares best {best_plain:e}"
+        );
+        assert!(worst_robust < 1e-8, "{worst_robust}");
+        assert!(best_plain > 1e-5, "{best_plain}");
     }
 
     #[test]

@@ -83,10 +83,11 @@ pub use dls_pnp::{
 pub use epnp::{epnp, epnp_refined};
 pub use error::{GeometryError, Result};
 pub use essential::{
-    decompose_essential, essential_8point, essential_from_pose, recover_pose, sampson_distance,
-    CheiralityOptions, RelativePose,
+    decompose_essential, essential_8point, essential_from_pose, recover_pose,
+    refine_relative_pose, refine_relative_pose_robust, sampson_distance, CheiralityOptions,
+    RelativePose, RelativePoseOptions, RobustRefitOptions,
 };
-pub use five_point::{essential_five_point, EssentialEstimator};
+pub use five_point::{essential_five_point, EssentialEstimator, EssentialModel};
 pub use fundamental::{fundamental_8point, sampson_distance_fundamental, FundamentalEstimator};
 pub use homography::{
     decompose_homography, homography_dlt, homography_transfer_error, refine_homography,

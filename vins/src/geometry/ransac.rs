@@ -20,10 +20,95 @@
 //! 4. Refit ([`RansacModel::refit`], optional): the model is re-estimated from all inliers
 //!    and kept if it has at least as many inliers; repeated while the inlier set grows
 //!    (at most 5 rounds).
+//! 5. [`RansacModel::finalize`] completes the model from its inliers (same predictions).
+//!
+//! # Threshold units
+//!
+//! There is no default threshold: a number that is right for one estimator is wrong by a
+//! factor `f` (≈ 460 for EuRoC) for another. [`RansacOptions::threshold`] is an
+//! [`InlierThreshold`]: either in pixels with the focal length
+//! ([`RansacOptions::pixels`]`(px, focal)`, converted to `τ = px / focal` for estimators whose
+//! residuals live on the normalised image plane, used as is for pixel-space estimators,
+//! according to [`RansacModel::residual_units`]), or explicitly in the residual's own units
+//! ([`InlierThreshold::Residual`]). Left [`InlierThreshold::Unset`], [`ransac`] returns
+//! [`GeometryError::InvalidInput`].
 
 use super::error::{GeometryError, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Units of the residual of a [`RansacModel`], which decide how an
+/// [`InlierThreshold::Pixels`] threshold is converted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ResidualUnits {
+    /// Normalised image plane (`K⁻¹ (u, v, 1)`, so `1 px ≈ 1/f`): bearing-based estimators
+    /// (essential matrix, PnP).
+    NormalizedImagePlane,
+    /// Pixels: estimators on raw pixel coordinates (fundamental matrix).
+    Pixels,
+    /// Not declared (the trait's default): only [`InlierThreshold::Residual`] is accepted.
+    Unspecified,
+}
+
+/// The RANSAC inlier threshold together with its units (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub enum InlierThreshold {
+    /// No threshold (the default): [`ransac`] refuses to run, since no single number suits
+    /// every estimator and camera.
+    #[default]
+    Unset,
+    /// A threshold `τ ≥ 0` in the units of [`RansacModel::residual`] itself.
+    Residual(f64),
+    /// `px ≥ 0` pixels on an image of focal length `focal > 0` (px): `τ = px / focal` for
+    /// [`ResidualUnits::NormalizedImagePlane`], `τ = px` for [`ResidualUnits::Pixels`].
+    Pixels {
+        /// Threshold in pixels.
+        px: f64,
+        /// Focal length in pixels (for a non-square pixel, e.g. the mean of `fx` and `fy`).
+        focal: f64,
+    },
+}
+
+impl InlierThreshold {
+    /// The threshold in the residual's units for an estimator with residuals in `units`.
+    ///
+    /// Errors ([`GeometryError::InvalidInput`]): [`InlierThreshold::Unset`], a negative or
+    /// non-finite value, a focal length that is not finite and `> 0`, or pixels for an
+    /// estimator of [`ResidualUnits::Unspecified`] units.
+    pub fn resolve(&self, units: ResidualUnits) -> Result<f64> {
+        let tau = match *self {
+            InlierThreshold::Unset => {
+                return Err(GeometryError::InvalidInput(
+                    "RANSAC threshold not set: use RansacOptions::pixels(px, focal) or InlierThreshold::Residual(τ)",
+                ))
+            }
+            InlierThreshold::Residual(tau) => tau,
+            InlierThreshold::Pixels { px, focal } => {
+                if !(focal.is_finite() && focal > 0.0) {
+                    return Err(GeometryError::InvalidInput(
+                        "focal length of a pixel threshold must be finite and > 0",
+                    ));
+                }
+                match units {
+                    ResidualUnits::NormalizedImagePlane => px / focal,
+                    ResidualUnits::Pixels => px,
+                    ResidualUnits::Unspecified => {
+                        return Err(GeometryError::InvalidInput(
+                            "this estimator does not declare its residual units: give the threshold as InlierThreshold::Residual(τ)",
+                        ))
+                    }
+                }
+            }
+        };
+        if !(tau.is_finite() && tau >= 0.0) {
+            return Err(GeometryError::InvalidInput(
+                "RANSAC threshold must be finite and >= 0",
+            ));
+        }
+        Ok(tau)
+    }
+}
 
 /// A model that RANSAC can estimate from minimal samples.
 pub trait RansacModel {
@@ -54,13 +139,21 @@ pub trait RansacModel {
     fn refit(&self, _inliers: &[Self::Datum], _model: &Self::Model) -> Option<Self::Model> {
         None
     }
+
+    /// Completes the returned model from its final inliers, without changing what it
+    /// predicts (e.g. the pose of an essential matrix that no refit replaced). Called once,
+    /// after the refit; the default returns the model unchanged.
+    fn finalize(&self, _inliers: &[Self::Datum], model: Self::Model) -> Self::Model {
+        model
+    }
 }
 
 /// Options of [`ransac`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RansacOptions {
-    /// Inlier threshold on [`RansacModel::residual`] (inclusive).
-    pub threshold: f64,
+    /// Inlier threshold on [`RansacModel::residual`] (inclusive), with its units. The default
+    /// is [`InlierThreshold::Unset`]: it must be given (see [`RansacOptions::pixels`]).
+    pub threshold: InlierThreshold,
     /// Probability `p` of drawing at least one all-inlier sample (default 0.99).
     pub confidence: f64,
     /// Hard cap on the number of iterations (default 10 000).
@@ -263,6 +356,13 @@ pub fn ransac<E: RansacModel>(
             }
         }
     }
+    let inl: Vec<E::Datum> = data
+        .iter()
+        .zip(&flags)
+        .filter(|(_, f)| **f)
+        .map(|(d, _)| d.clone())
+        .collect();
+    let model = estimator.finalize(&inl, model);
     Ok(RansacResult {
         model,
         inliers: flags,
@@ -502,7 +602,11 @@ mod tests {
             .filter(|(_, f)| **f)
             .map(|(d, _)| *d)
             .unzip();
-        let rel = recover_pose(&res.model, &x1, &x2, &CheiralityOptions::default()).unwrap();
+        let rel = recover_pose(&res.model.essential, &x1, &x2, &CheiralityOptions::default()).unwrap();
+        // The refit pose is returned with the model and is the one recover_pose selects.
+        let pose = res.model.pose.unwrap();
+        assert!(pose.rotation_angle_to(&rel.pose) < 1e-12);
+        assert!((pose.translation - rel.pose.translation).norm() < 1e-12);
         let rot_err =
             rotation_angle(&(rel.pose.rotation_matrix().transpose() * t21.rotation_matrix()));
         let t_err = (rel.pose.translation - t21.translation.normalize()).norm();
