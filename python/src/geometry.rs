@@ -38,6 +38,23 @@ fn matrix3(obj: &Bound<'_, PyAny>) -> PyResult<Matrix3<f64>> {
     Ok(Matrix3::from_row_slice(&v))
 }
 
+/// Correspondences `(x1[i], x2[i])` of two `n × 3` arrays (a length mismatch is reported by
+/// the solver's own check on the shorter input).
+fn pairs3(
+    x1: &Bound<'_, PyAny>,
+    x2: &Bound<'_, PyAny>,
+) -> PyResult<Vec<(Vector3<f64>, Vector3<f64>)>> {
+    let (a, b) = (rows3(x1, "x1")?, rows3(x2, "x2")?);
+    if a.len() != b.len() {
+        return Err(FactorGraphError::new_err(format!(
+            "x1 and x2 differ in length: {} vs {}",
+            a.len(),
+            b.len()
+        )));
+    }
+    Ok(a.into_iter().zip(b).collect())
+}
+
 fn ransac_options(
     threshold: f64,
     confidence: f64,
@@ -60,7 +77,7 @@ fn essential_five_point<'py>(
     x1: &Bound<'py, PyAny>,
     x2: &Bound<'py, PyAny>,
 ) -> PyResult<Vec<Bound<'py, PyArray2<f64>>>> {
-    let es = geo::essential_five_point(&rows3(x1, "x1")?, &rows3(x2, "x2")?).map_err(err)?;
+    let es = geo::essential_five_point(&pairs3(x1, x2)?).map_err(err)?;
     es.iter().map(|e| np_mat(py, e)).collect()
 }
 
@@ -71,7 +88,7 @@ fn essential_8point<'py>(
     x1: &Bound<'py, PyAny>,
     x2: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let e = geo::essential_8point(&rows3(x1, "x1")?, &rows3(x2, "x2")?).map_err(err)?;
+    let e = geo::essential_8point(&pairs3(x1, x2)?).map_err(err)?;
     np_mat(py, &e)
 }
 
@@ -155,8 +172,7 @@ fn recover_pose<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let r = geo::recover_pose(
         &matrix3(e)?,
-        &rows3(x1, "x1")?,
-        &rows3(x2, "x2")?,
+        &pairs3(x1, x2)?,
         &CheiralityOptions::default(),
     )
     .map_err(err)?;

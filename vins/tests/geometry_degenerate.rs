@@ -8,6 +8,11 @@ use vins::geometry::{
     triangulate_dlt, CheiralityOptions, GeometryError, TriangulationOptions,
 };
 
+/// The correspondences `(a[i], b[i])`.
+fn zip(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+    a.iter().copied().zip(b.iter().copied()).collect()
+}
+
 #[test]
 fn dlt_with_identical_cameras_is_degenerate() {
     let pose = Se3::from_matrix_parts(Matrix3::identity(), Vector3::new(0.1, 0.2, 0.3));
@@ -80,18 +85,18 @@ fn bearings_near_overflow_are_invalid_input() {
         x2[3] = bad;
         assert!(
             matches!(
-                essential_five_point(&x1, &x2),
+                essential_five_point(&zip(&x1, &x2)),
                 Err(GeometryError::InvalidInput(_))
             ),
             "{bad}"
         );
         assert!(matches!(
-            essential_8point(&x1, &x2),
+            essential_8point(&zip(&x1, &x2)),
             Err(GeometryError::InvalidInput(_))
         ));
         let e = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0);
         assert!(matches!(
-            recover_pose(&e, &x1, &x2, &CheiralityOptions::default()),
+            recover_pose(&e, &zip(&x1, &x2), &CheiralityOptions::default()),
             Err(GeometryError::InvalidInput(_))
         ));
         let poses = [
@@ -116,7 +121,7 @@ fn bearings_near_overflow_are_invalid_input() {
     let mut x2 = x1.clone();
     x2[3] = huge / huge.x;
     assert!(!matches!(
-        essential_8point(&x1, &x2),
+        essential_8point(&zip(&x1, &x2)),
         Err(GeometryError::InvalidInput(_))
     ));
 }

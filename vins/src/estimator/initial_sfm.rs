@@ -244,18 +244,19 @@ pub(crate) fn relative_pose_from_matches(
         ..RansacOptions::default()
     };
     let result = ransac(&EssentialEstimator, &data, &ransac_options).map_err(|e| e.to_string())?;
-    let (x1, x2): (Vec<_>, Vec<_>) = data
+    let inliers: Vec<_> = data
         .iter()
         .zip(&result.inliers)
         .filter(|(_, inlier)| **inlier)
         .map(|(d, _)| *d)
-        .unzip();
+        .collect();
     let cheirality = CheiralityOptions {
         min_median_parallax_deg: 0.0,
         min_parallax_to_noise: 0.0,
         ..CheiralityOptions::default()
     };
-    let rel = recover_pose(&result.model.essential, &x1, &x2, &cheirality).map_err(|e| e.to_string())?;
+    let rel =
+        recover_pose(&result.model.essential, &inliers, &cheirality).map_err(|e| e.to_string())?;
     if rel.num_in_front < options.min_relative_pose_inliers {
         return Err(format!(
             "{} inliers in front of both cameras, need {}",

@@ -3,8 +3,10 @@
 //!
 //! # Conventions
 //!
-//! Observations `x1_i`, `x2_i` are bearings in cameras 1 and 2 — unit vectors or
-//! normalised homogeneous image coordinates `K⁻¹(u, v, 1)` (only the direction matters).
+//! Observations are correspondences [`BearingPair`] `(x1_i, x2_i)` of bearings in cameras 1
+//! and 2 — unit vectors or normalised homogeneous image coordinates `K⁻¹(u, v, 1)` (only the
+//! direction matters) — the same slice for the solvers here and for
+//! [`EssentialEstimator`](super::EssentialEstimator).
 //! The relative pose is `T_21 = (R, t)`: `X_2 = R X_1 + t`, and
 //!
 //! ```text
@@ -28,8 +30,8 @@ use super::linalg::{right_singular, svd3};
 use super::pose::{is_finite3, is_valid_bearing};
 use super::triangulation::{depth_along_ray, triangulate_dlt};
 use factorgraph::lie::{hat, quaternion_to_rotation_matrix, rotation_angle, Se3};
-use factorgraph::manifold::{QuaternionManifold, SphereManifold};
 use factorgraph::loss::{LossSpec, TukeyLoss};
+use factorgraph::manifold::{QuaternionManifold, SphereManifold};
 use factorgraph::value::BlockValue;
 use factorgraph::{AutoDiffCostFunction, CostFunctor, Problem, Scalar};
 use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector2, Vector3};
@@ -37,6 +39,16 @@ use std::sync::Arc;
 
 /// Relative singular-value threshold for the rank tests of the linear solvers.
 pub(crate) const RANK_TOL: f64 = 1e-10;
+
+/// One two-view correspondence `(x1, x2)`: the bearings (or normalised homogeneous image
+/// coordinates) of one point in camera 1 and camera 2 — the data shape of the two-view
+/// solvers and of their RANSAC estimator alike.
+pub type BearingPair = (Vector3<f64>, Vector3<f64>);
+
+/// The two sides of a correspondence slice.
+pub(crate) fn split(correspondences: &[BearingPair]) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+    correspondences.iter().copied().unzip()
+}
 
 /// Checks two parallel observation slices (`n ≥ needed`, finite, with a norm that neither
 /// vanishes nor overflows: see `is_valid_bearing`).
@@ -130,7 +142,9 @@ pub fn project_to_essential(m: &Matrix3<f64>) -> Result<Matrix3<f64>> {
 ///
 /// Errors: fewer than 8 pairs, invalid input, and [`GeometryError::Degenerate`] when the
 /// null space is more than one-dimensional (pure rotation, planar scene, repeated points).
-pub fn essential_8point(x1: &[Vector3<f64>], x2: &[Vector3<f64>]) -> Result<Matrix3<f64>> {
+pub fn essential_8point(correspondences: &[BearingPair]) -> Result<Matrix3<f64>> {
+    let (x1, x2) = split(correspondences);
+    let (x1, x2) = (x1.as_slice(), x2.as_slice());
     check_pairs(x1, x2, 8)?;
     let in_front = x1.iter().chain(x2).all(|v| v.z > 1e-12 * v.norm());
     let (t1, t2) = if in_front {
@@ -291,10 +305,11 @@ fn cheirality(
 /// [`GeometryError::NoSolution`] if no candidate puts any point in front, plus input errors.
 pub fn recover_pose(
     e: &Matrix3<f64>,
-    x1: &[Vector3<f64>],
-    x2: &[Vector3<f64>],
+    correspondences: &[BearingPair],
     options: &CheiralityOptions,
 ) -> Result<RelativePose> {
+    let (x1, x2) = split(correspondences);
+    let (x1, x2) = (x1.as_slice(), x2.as_slice());
     check_pairs(x1, x2, 1)?;
     let candidates = decompose_essential(e)?;
     type Candidate = (Se3, usize, Vec<bool>, Vec<Option<Vector3<f64>>>);
@@ -472,10 +487,11 @@ impl Default for RelativePoseOptions {
 /// or a solver failure ([`GeometryError::Numerical`]).
 pub fn refine_relative_pose(
     initial: &Se3,
-    x1: &[Vector3<f64>],
-    x2: &[Vector3<f64>],
+    correspondences: &[BearingPair],
     options: &RelativePoseOptions,
 ) -> Result<Se3> {
+    let (x1, x2) = split(correspondences);
+    let (x1, x2) = (x1.as_slice(), x2.as_slice());
     check_pairs(x1, x2, 5)?;
     if !(initial.translation.norm() > 0.0 && is_finite3(&initial.translation)) {
         return Err(GeometryError::InvalidInput(
@@ -575,10 +591,11 @@ impl Default for RobustRefitOptions {
 /// invalid options.
 pub fn refine_relative_pose_robust(
     initial: &Se3,
-    x1: &[Vector3<f64>],
-    x2: &[Vector3<f64>],
+    correspondences: &[BearingPair],
     options: &RobustRefitOptions,
 ) -> Result<Se3> {
+    let (x1, x2) = split(correspondences);
+    let (x1, x2) = (x1.as_slice(), x2.as_slice());
     check_pairs(x1, x2, 5)?;
     let valid = options.tukey_k.is_finite()
         && options.tukey_k > 0.0
@@ -603,8 +620,7 @@ pub fn refine_relative_pose_robust(
         ))?;
         let next = refine_relative_pose(
             &pose,
-            x1,
-            x2,
+            correspondences,
             &RelativePoseOptions {
                 max_iterations: options.max_iterations,
                 loss: Some(LossSpec::Tukey(loss)),
@@ -634,7 +650,7 @@ pub fn matrix_distance_up_to_scale(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 pub(crate) mod tests {
-    use super::super::test_util::{observe, random_rotation, rng, scene_points};
+    use super::super::test_util::{observe, random_rotation, rng, scene_points, zip};
     use super::*;
     use rand_chacha::ChaCha8Rng;
 
@@ -943,7 +959,7 @@ pub(crate) mod tests {
         let mut r = rng(41);
         for _ in 0..10 {
             let (t21, x1, x2) = two_view(&mut r, 20, 0.0, 1.0);
-            let e = essential_8point(&x1, &x2).unwrap();
+            let e = essential_8point(&zip(&x1, &x2)).unwrap();
             let dist = matrix_distance_up_to_scale(&e, &essential_from_pose(&t21));
             println!("MEASURE 8pt E dist {dist:e}");
             assert!(dist < 1e-9, "{dist}");
@@ -958,7 +974,7 @@ pub(crate) mod tests {
                 .abs()
                     < 1e-12
             );
-            let rel = recover_pose(&e, &x1, &x2, &CheiralityOptions::default()).unwrap();
+            let rel = recover_pose(&e, &zip(&x1, &x2), &CheiralityOptions::default()).unwrap();
             assert_eq!(rel.num_in_front, 20);
             let (er, et) = pose_errors(&rel.pose, &t21);
             assert!(er < 1e-9 && et < 1e-9, "{er} {et}");
@@ -982,9 +998,9 @@ pub(crate) mod tests {
             for _ in 0..trials {
                 let (t21, x1, x2, c1, c2) = two_view_with_truth(&mut r, 100, sigma, 1.0);
                 let crb = PoseCrb::new(&t21, &c1, &c2, sigma);
-                let e = essential_8point(&x1, &x2).unwrap();
-                let rel = recover_pose(&e, &x1, &x2, &CheiralityOptions::default()).unwrap();
-                let refined = refine_relative_pose(&rel.pose, &x1, &x2, &opts(30)).unwrap();
+                let e = essential_8point(&zip(&x1, &x2)).unwrap();
+                let rel = recover_pose(&e, &zip(&x1, &x2), &CheiralityOptions::default()).unwrap();
+                let refined = refine_relative_pose(&rel.pose, &zip(&x1, &x2), &opts(30)).unwrap();
                 chi2_8pt += crb.chi2(&rel.pose);
                 let own = crb.eight_point_covariance(&c1, &c2, sigma);
                 chi2_8pt_own += crb.chi2_against(&rel.pose, &own);
@@ -1028,7 +1044,7 @@ pub(crate) mod tests {
         // Noise-free: LM stays at the truth.
         let mut r = rng(45);
         let (t21, x1, x2) = two_view(&mut r, 20, 0.0, 1.0);
-        let refined = refine_relative_pose(&t21, &x1, &x2, &opts(10)).unwrap();
+        let refined = refine_relative_pose(&t21, &zip(&x1, &x2), &opts(10)).unwrap();
         let (er, et) = pose_errors(&refined, &t21);
         assert!(er < 1e-9 && et < 1e-9, "{er} {et}");
     }
@@ -1052,7 +1068,8 @@ pub(crate) mod tests {
         }
         assert_eq!(added, 10);
         let start = Se3::from_matrix_parts(
-            t21.rotation_matrix() * factorgraph::lie::exp_so3_matrix(&Vector3::new(0.01, -0.01, 0.005)),
+            t21.rotation_matrix()
+                * factorgraph::lie::exp_so3_matrix(&Vector3::new(0.01, -0.01, 0.005)),
             (t21.translation + Vector3::new(0.02, 0.0, -0.01)).normalize(),
         );
         let error = |loss: Option<LossSpec>| {
@@ -1060,7 +1077,7 @@ pub(crate) mod tests {
                 max_iterations: 50,
                 loss,
             };
-            let p = refine_relative_pose(&start, &x1, &x2, &options).unwrap();
+            let p = refine_relative_pose(&start, &zip(&x1, &x2), &options).unwrap();
             let (er, et) = pose_errors(&p, &t21);
             er.max(et)
         };
@@ -1102,7 +1119,10 @@ pub(crate) mod tests {
                     .iter()
                     .map(|p| observe(&mut r, &Se3::identity(), p, sigma))
                     .collect();
-                let x2: Vec<_> = pts.iter().map(|p| observe(&mut r, &t21, p, sigma)).collect();
+                let x2: Vec<_> = pts
+                    .iter()
+                    .map(|p| observe(&mut r, &t21, p, sigma))
+                    .collect();
                 let c1: Vec<_> = pts.iter().map(|p| p / p.z).collect();
                 let c2s: Vec<_> = pts
                     .iter()
@@ -1116,17 +1136,16 @@ pub(crate) mod tests {
                     essential_from_pose(&t21)
                 } else {
                     let start = recover_pose(
-                        &essential_8point(&x1, &x2).unwrap(),
-                        &x1,
-                        &x2,
+                        &essential_8point(&zip(&x1, &x2)).unwrap(),
+                        &zip(&x1, &x2),
                         &CheiralityOptions::without_parallax_check(),
                     )
                     .unwrap();
                     essential_from_pose(
-                        &refine_relative_pose(&start.pose, &x1, &x2, &opts(20)).unwrap(),
+                        &refine_relative_pose(&start.pose, &zip(&x1, &x2), &opts(20)).unwrap(),
                     )
                 };
-                let rel = recover_pose(&e, &x1, &x2, &CheiralityOptions::default()).unwrap();
+                let rel = recover_pose(&e, &zip(&x1, &x2), &CheiralityOptions::default()).unwrap();
                 let (er, et) = pose_errors(&rel.pose, &t21);
                 println!(
                     "MEASURE baseline {baseline} depth ×{depth_scale} σ {sigma}: median parallax {:.3}°, σ̂ {:.2e}, rot err {er:.2e}, t err {et:.2e}",
@@ -1134,7 +1153,7 @@ pub(crate) mod tests {
                 );
                 assert!(rel.median_parallax_deg < 0.5);
                 assert!(matches!(
-                    recover_pose(&e, &x1, &x2, &old_default),
+                    recover_pose(&e, &zip(&x1, &x2), &old_default),
                     Err(GeometryError::InsufficientParallax { .. })
                 ));
                 if sigma == 0.0 {
@@ -1153,8 +1172,8 @@ pub(crate) mod tests {
         let mut rejected = 0;
         for _ in 0..20 {
             let (_, x1, x2) = two_view(&mut r, 100, 0.002, 0.0);
-            let e = essential_8point(&x1, &x2).unwrap();
-            match recover_pose(&e, &x1, &x2, &CheiralityOptions::default()) {
+            let e = essential_8point(&zip(&x1, &x2)).unwrap();
+            match recover_pose(&e, &zip(&x1, &x2), &CheiralityOptions::default()) {
                 Err(GeometryError::InsufficientParallax { .. }) => rejected += 1,
                 Ok(rel) => println!(
                     "MEASURE pure rotation accepted: parallax {:.4}° σ̂ {:.2e}",
@@ -1192,14 +1211,14 @@ pub(crate) mod tests {
         // Zero baseline, noise-free: the 8-point null space is 3-dimensional.
         let (_, x1, x2) = two_view(&mut r, 30, 0.0, 0.0);
         assert!(matches!(
-            essential_8point(&x1, &x2),
+            essential_8point(&zip(&x1, &x2)),
             Err(GeometryError::Degenerate(_))
         ));
         // Tiny baseline with noise: E is garbage but recover_pose reports low parallax.
         let (_, x1, x2) = two_view(&mut r, 50, 0.002, 1e-4);
-        let e = essential_8point(&x1, &x2).unwrap();
+        let e = essential_8point(&zip(&x1, &x2)).unwrap();
         assert!(matches!(
-            recover_pose(&e, &x1, &x2, &CheiralityOptions::default()),
+            recover_pose(&e, &zip(&x1, &x2), &CheiralityOptions::default()),
             Err(GeometryError::InsufficientParallax { .. })
         ));
         // Planar scene: the linear 8-point system is rank deficient too.
@@ -1215,11 +1234,11 @@ pub(crate) mod tests {
             .map(|p| observe(&mut r, &t21, p, 0.0))
             .collect();
         assert!(matches!(
-            essential_8point(&y1, &y2),
+            essential_8point(&zip(&y1, &y2)),
             Err(GeometryError::Degenerate(_))
         ));
         assert!(matches!(
-            essential_8point(&y1[..7], &y2[..7]),
+            essential_8point(&zip(&y1[..7], &y2[..7])),
             Err(GeometryError::NotEnoughData { needed: 8, got: 7 })
         ));
     }
@@ -1263,7 +1282,7 @@ pub(crate) mod tests {
         assert!(!cost.evaluate(&[&[0.0, 0.0, 0.0, 1.0], &[0.0; 3]], &mut [0.0], None));
         let (_, x1, x2) = two_view(&mut r, 10, 0.0, 1.0);
         assert!(matches!(
-            refine_relative_pose(&Se3::identity(), &x1, &x2, &opts(5)),
+            refine_relative_pose(&Se3::identity(), &zip(&x1, &x2), &opts(5)),
             Err(GeometryError::InvalidInput(_))
         ));
     }

@@ -27,8 +27,8 @@
 use super::error::{GeometryError, Result};
 use super::essential::{
     check_pairs, epipolar_matrix, essential_8point, essential_from_pose, mat_from_row_major,
-    recover_pose, refine_relative_pose_robust, sampson_distance, CheiralityOptions,
-    RobustRefitOptions,
+    recover_pose, refine_relative_pose_robust, sampson_distance, split, BearingPair,
+    CheiralityOptions, RobustRefitOptions,
 };
 use super::linalg::{right_singular, svd3};
 use super::ransac::{RansacModel, ResidualUnits};
@@ -224,7 +224,9 @@ pub(crate) fn pure_rotation_residual(x1: &[Vector3<f64>], x2: &[Vector3<f64>]) -
 /// Errors: fewer than 5 pairs, invalid input, pure rotation ([`GeometryError::Degenerate`]),
 /// a rank-deficient constraint system or elimination template
 /// ([`GeometryError::Degenerate`] / [`GeometryError::Numerical`]).
-pub fn essential_five_point(x1: &[Vector3<f64>], x2: &[Vector3<f64>]) -> Result<Vec<Matrix3<f64>>> {
+pub fn essential_five_point(correspondences: &[BearingPair]) -> Result<Vec<Matrix3<f64>>> {
+    let (x1, x2) = split(correspondences);
+    let (x1, x2) = (x1.as_slice(), x2.as_slice());
     check_pairs(x1, x2, 5)?;
     if pure_rotation_residual(x1, x2)? < 1e-9 {
         return Err(GeometryError::Degenerate(
@@ -401,9 +403,7 @@ impl RansacModel for EssentialEstimator {
     }
 
     fn fit(&self, sample: &[Self::Datum]) -> Vec<Self::Model> {
-        let x1: Vec<_> = sample.iter().map(|d| d.0).collect();
-        let x2: Vec<_> = sample.iter().map(|d| d.1).collect();
-        essential_five_point(&x1, &x2)
+        essential_five_point(sample)
             .unwrap_or_default()
             .into_iter()
             .map(|essential| EssentialModel {
@@ -422,18 +422,19 @@ impl RansacModel for EssentialEstimator {
     }
 
     fn refit(&self, inliers: &[Self::Datum], model: &Self::Model) -> Option<Self::Model> {
-        let x1: Vec<_> = inliers.iter().map(|d| d.0).collect();
-        let x2: Vec<_> = inliers.iter().map(|d| d.1).collect();
         let refit_from = |e: &Matrix3<f64>, pose: Option<Se3>| -> Result<EssentialModel> {
             let start = match pose {
                 Some(pose) => pose,
-                None => recover_pose(e, &x1, &x2, &CheiralityOptions::without_parallax_check())?.pose,
+                None => {
+                    recover_pose(e, inliers, &CheiralityOptions::without_parallax_check())?.pose
+                }
             };
-            let pose = refine_relative_pose_robust(&start, &x1, &x2, &RobustRefitOptions::default())?;
+            let pose =
+                refine_relative_pose_robust(&start, inliers, &RobustRefitOptions::default())?;
             Ok(EssentialModel::from_pose(&pose))
         };
         refit_from(&model.essential, model.pose)
-            .or_else(|_| refit_from(&essential_8point(&x1, &x2)?, None))
+            .or_else(|_| refit_from(&essential_8point(inliers)?, None))
             .ok()
     }
 
@@ -443,11 +444,9 @@ impl RansacModel for EssentialEstimator {
         if model.pose.is_some() {
             return model;
         }
-        let (x1, x2): (Vec<_>, Vec<_>) = inliers.iter().copied().unzip();
         let pose = recover_pose(
             &model.essential,
-            &x1,
-            &x2,
+            inliers,
             &CheiralityOptions::without_parallax_check(),
         )
         .ok()
@@ -461,7 +460,7 @@ impl RansacModel for EssentialEstimator {
 mod tests {
     use super::super::essential::matrix_distance_up_to_scale;
     use super::super::essential::tests::{pose_errors, two_view, two_view_with_truth, PoseCrb};
-    use super::super::test_util::{observe, random_rotation, rng, scene_points};
+    use super::super::test_util::{observe, random_rotation, rng, scene_points, zip};
     use super::*;
 
     #[test]
@@ -470,7 +469,7 @@ mod tests {
         let mut worst: f64 = 0.0;
         for _ in 0..50 {
             let (t21, x1, x2) = two_view(&mut r, 5, 0.0, 1.0);
-            let sols = essential_five_point(&x1, &x2).unwrap();
+            let sols = essential_five_point(&zip(&x1, &x2)).unwrap();
             assert!(!sols.is_empty() && sols.len() <= 10);
             let truth = essential_from_pose(&t21);
             let best = sols
@@ -503,7 +502,7 @@ mod tests {
             .iter()
             .map(|p| observe(&mut r, &t21, p, 0.0))
             .collect();
-        let sols = essential_five_point(&y1, &y2).unwrap();
+        let sols = essential_five_point(&zip(&y1, &y2)).unwrap();
         let truth = essential_from_pose(&t21);
         let best = sols
             .iter()
@@ -512,7 +511,7 @@ mod tests {
         assert!(best < 1e-9, "planar {best}");
         // n = 12 noise-free: least-squares null space, still exact.
         let (t21, x1, x2) = two_view(&mut r, 12, 0.0, 1.0);
-        let sols = essential_five_point(&x1, &x2).unwrap();
+        let sols = essential_five_point(&zip(&x1, &x2)).unwrap();
         let best = sols
             .iter()
             .map(|e| matrix_distance_up_to_scale(e, &essential_from_pose(&t21)))
@@ -529,7 +528,7 @@ mod tests {
             let (mut chi2, mut k, mut errs) = (0.0, 0, Vec::new());
             for _ in 0..200 {
                 let (t21, x1, x2, c1, c2) = two_view_with_truth(&mut r, 50, sigma, 1.0);
-                let Ok(sols) = essential_five_point(&x1, &x2) else {
+                let Ok(sols) = essential_five_point(&zip(&x1, &x2)) else {
                     continue;
                 };
                 // The candidate closest to the truth among those passing cheirality.
@@ -538,7 +537,12 @@ mod tests {
                 let best = sols
                     .iter()
                     .filter_map(|e| {
-                        recover_pose(e, &x1, &x2, &CheiralityOptions::without_parallax_check()).ok()
+                        recover_pose(
+                            e,
+                            &zip(&x1, &x2),
+                            &CheiralityOptions::without_parallax_check(),
+                        )
+                        .ok()
                     })
                     .min_by(|a, b| {
                         pose_errors(&a.pose, &t21)
@@ -603,7 +607,7 @@ mod tests {
                 skipped += 1;
                 continue;
             }
-            let sols = essential_five_point(&x1, &x2).unwrap();
+            let sols = essential_five_point(&zip(&x1, &x2)).unwrap();
             let best = sols
                 .iter()
                 .flat_map(|e| super::super::essential::decompose_essential(e).unwrap())
@@ -695,8 +699,8 @@ mod tests {
             assert!((res.model.essential - e / e.norm()).norm() < 1e-12);
             // A plain least-squares fit over the same inliers, started at the truth, is biased.
             let (x1, x2): (Vec<_>, Vec<_>) = data.iter().copied().unzip();
-            let plain =
-                refine_relative_pose(&t21, &x1, &x2, &RelativePoseOptions::default()).unwrap();
+            let plain = refine_relative_pose(&t21, &zip(&x1, &x2), &RelativePoseOptions::default())
+                .unwrap();
             let (pr, pt) = pose_errors(&plain, &t21);
             best_plain = best_plain.min(pr.max(pt));
             assert_eq!(outlier.iter().filter(|o| **o).count(), 10);
@@ -713,11 +717,11 @@ mod tests {
         let mut r = rng(54);
         let (_, x1, x2) = two_view(&mut r, 5, 0.0, 0.0);
         assert!(matches!(
-            essential_five_point(&x1, &x2),
+            essential_five_point(&zip(&x1, &x2)),
             Err(GeometryError::Degenerate(_))
         ));
         assert!(matches!(
-            essential_five_point(&x1[..4], &x2[..4]),
+            essential_five_point(&zip(&x1[..4], &x2[..4])),
             Err(GeometryError::NotEnoughData { needed: 5, got: 4 })
         ));
     }

@@ -9,7 +9,9 @@
 //! * Relative poses (essential matrix) are `T_21`: `X_2 = R_21 X_1 + t_21`, and
 //!   `E = [t_21]ₓ R_21` with `x2ᵀ E x1 = 0`.
 //! * Observations are bearings `f` in the camera frame: unit vectors or normalised
-//!   homogeneous image coordinates `K⁻¹ (u, v, 1)ᵀ`. Reprojection errors are measured on the
+//!   homogeneous image coordinates `K⁻¹ (u, v, 1)ᵀ` ([`bearing_pairs()`] lifts matched
+//!   pixels through a camera model). Two-view data are one shape for the direct solvers and
+//!   their RANSAC estimator alike: a slice of correspondences [`BearingPair`] `(x1, x2)`. Reprojection errors are measured on the
 //!   normalised image plane (`1 px ≈ 1/f`), the fundamental matrix works in pixels.
 //!
 //! # Modules
@@ -20,13 +22,14 @@
 //! | [`kdtree`] | static 3-D k-d tree (nearest neighbour) |
 //! | [`icp`] | point-to-point ICP |
 //! | [`localization2d`] | 2-D localisation from landmarks: range+bearing, trilateration, resection |
-//! | [`essential`] | normalised 8-point `E`, decomposition, cheirality, Sampson distance |
+//! | [`essential`] | normalised 8-point `E`, decomposition, cheirality (noise-relative parallax test), Sampson distance, (robust) relative-pose refinement |
 //! | [`five_point`] | five-point `E` (action matrix, ≤ 10 solutions), RANSAC estimator |
 //! | [`fundamental`] | normalised 8-point `F`, RANSAC estimator |
 //! | [`homography`] | normalised DLT `H`, RANSAC estimator, refinement, decomposition |
 //! | [`model_selection`] | homography-vs-essential choice for initialisation (ORB-SLAM's score) |
 //! | [`planar_pnp`](mod@planar_pnp) | pose from a planar target (homography start + refinement) |
 //! | [`batch_triangulation`] | triangulation of many tracks against a pose list |
+//! | [`bearing_pairs`](mod@bearing_pairs) | matched pixels → bearing correspondences through camera models; pixel thresholds |
 //! | [`triangulation`] | DLT triangulation, parallax / depth checks, reprojection refinement |
 //! | [`p3p`](mod@p3p) | Lambda Twist P3P (≤ 4 solutions), PnP RANSAC estimator |
 //! | [`epnp`](mod@epnp) | EPnP (n ≥ 4, non-planar) |
@@ -35,7 +38,7 @@
 //! | [`relative_position_localization`] | 3-D localisation from relative positions (closed form, Kabsch) |
 //! | [`probabilistic_icp`](mod@probabilistic_icp) | EM registration to a Gaussian mixture (annealing, outliers, robust kernel) |
 //! | [`pose_refinement`] | refinement of `T_cw` on SE(3) (reprojection error, optional Huber loss) |
-//! | [`ransac`](mod@ransac) | generic adaptive RANSAC ([`RansacModel`]) |
+//! | [`ransac`](mod@ransac) | generic adaptive RANSAC ([`RansacModel`]), thresholds with units ([`InlierThreshold`]) |
 //! | [`pose`], [`polynomial`], [`error`] | frame conventions, projection, root finders, errors |
 //!
 //! The nonlinear refinements ([`refine_pose`], [`refine_point`],
@@ -48,6 +51,7 @@
 //! [`GeometryError`].
 
 pub mod batch_triangulation;
+pub mod bearing_pairs;
 pub mod dls_pnp;
 pub mod epnp;
 pub mod error;
@@ -77,15 +81,16 @@ mod test_util;
 pub mod triangulation;
 
 pub use batch_triangulation::{triangulate_tracks, TrackObservation};
+pub use bearing_pairs::{bearing_pairs, pixel_threshold};
 pub use dls_pnp::{
     dls_pnp, dls_pnp_refined, DlsFrames, DlsMinimum, DlsOptions, DlsRefinement, DlsSolution,
 };
 pub use epnp::{epnp, epnp_refined};
 pub use error::{GeometryError, Result};
 pub use essential::{
-    decompose_essential, essential_8point, essential_from_pose, recover_pose,
-    refine_relative_pose, refine_relative_pose_robust, sampson_distance, CheiralityOptions,
-    RelativePose, RelativePoseOptions, RobustRefitOptions,
+    decompose_essential, essential_8point, essential_from_pose, recover_pose, refine_relative_pose,
+    refine_relative_pose_robust, sampson_distance, BearingPair, CheiralityOptions, RelativePose,
+    RelativePoseOptions, RobustRefitOptions,
 };
 pub use five_point::{essential_five_point, EssentialEstimator, EssentialModel};
 pub use fundamental::{fundamental_8point, sampson_distance_fundamental, FundamentalEstimator};

@@ -181,7 +181,8 @@ mod tests {
 
             let (x1, x2, _) = views(false, seed + 100);
             let h = homography_dlt(&x1, &x2).unwrap();
-            let e = essential_8point(&hom(&x1), &hom(&x2)).unwrap();
+            let e =
+                essential_8point(&hom(&x1).into_iter().zip(hom(&x2)).collect::<Vec<_>>()).unwrap();
             let sel = select_two_view_model(&x1, &x2, &h, &e, sigma).unwrap();
             assert_eq!(sel.model, TwoViewModel::Essential, "{sel:?}");
         }

@@ -504,7 +504,12 @@ mod tests {
             ransac(&EssentialEstimator, &data, &RansacOptions::default()),
             Err(GeometryError::InvalidInput(_))
         ));
-        let res = ransac(&EssentialEstimator, &data, &RansacOptions::pixels(1.0, 460.0)).unwrap();
+        let res = ransac(
+            &EssentialEstimator,
+            &data,
+            &RansacOptions::pixels(1.0, 460.0),
+        )
+        .unwrap();
         assert_eq!(res.threshold, 1.0 / 460.0);
         assert_eq!(res.num_inliers, 20);
         // Options round-trip through serde with their units.
@@ -596,13 +601,18 @@ mod tests {
         println!("MEASURE E recall {recall} false {false_pos}");
         assert!(recall >= 0.95 && false_pos <= 5, "{recall} {false_pos}");
         check_iterations(&res, &opts, 5);
-        let (x1, x2): (Vec<_>, Vec<_>) = data
+        let inliers: Vec<_> = data
             .iter()
             .zip(&res.inliers)
             .filter(|(_, f)| **f)
             .map(|(d, _)| *d)
-            .unzip();
-        let rel = recover_pose(&res.model.essential, &x1, &x2, &CheiralityOptions::default()).unwrap();
+            .collect();
+        let rel = recover_pose(
+            &res.model.essential,
+            &inliers,
+            &CheiralityOptions::default(),
+        )
+        .unwrap();
         // The refit pose is returned with the model and is the one recover_pose selects.
         let pose = res.model.pose.unwrap();
         assert!(pose.rotation_angle_to(&rel.pose) < 1e-12);

@@ -6,6 +6,11 @@ use nalgebra::{Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// The correspondences `(a[i], b[i])` of two parallel slices.
+pub fn zip(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+    a.iter().copied().zip(b.iter().copied()).collect()
+}
+
 /// Seeded generator.
 pub fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)

@@ -80,9 +80,7 @@ fn check_views(poses: &[Se3], observations: &[Vector3<f64>]) -> Result<()> {
             got: poses.len(),
         });
     }
-    if !observations.iter().all(is_valid_bearing)
-        || !poses.iter().all(Se3::is_finite)
-    {
+    if !observations.iter().all(is_valid_bearing) || !poses.iter().all(Se3::is_finite) {
         return Err(GeometryError::InvalidInput(
             "non-finite pose, or zero, non-finite or out-of-range observation (scale bearings to unit length)",
         ));
