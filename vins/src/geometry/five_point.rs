@@ -641,7 +641,7 @@ mod tests {
         n_in: usize,
         n_out: usize,
         tau: f64,
-    ) -> (Se3, Vec<(Vector3<f64>, Vector3<f64>)>, Vec<bool>) {
+    ) -> (Se3, Vec<BearingPair>, Vec<bool>) {
         use rand::Rng;
         let (t21, x1, x2) = two_view(r, n_in + n_out, 0.0, 1.0);
         let e = essential_from_pose(&t21);
