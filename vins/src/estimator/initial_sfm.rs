@@ -234,24 +234,29 @@ pub(crate) fn relative_pose_from_matches(
 ) -> Result<(Se3, Vec<bool>), String> {
     let data: Vec<(Vector3<f64>, Vector3<f64>)> = matches.iter().map(|m| (m.1, m.2)).collect();
     let ransac_options = RansacOptions {
-        threshold: options.ransac_threshold_px / options.focal_length,
+        threshold: crate::geometry::InlierThreshold::Pixels {
+            px: options.ransac_threshold_px,
+            focal: options.focal_length,
+        },
         confidence: options.ransac_confidence,
         max_iterations: 1000,
         seed: options.seed,
         ..RansacOptions::default()
     };
     let result = ransac(&EssentialEstimator, &data, &ransac_options).map_err(|e| e.to_string())?;
-    let (x1, x2): (Vec<_>, Vec<_>) = data
+    let inliers: Vec<_> = data
         .iter()
         .zip(&result.inliers)
         .filter(|(_, inlier)| **inlier)
         .map(|(d, _)| *d)
-        .unzip();
+        .collect();
     let cheirality = CheiralityOptions {
         min_median_parallax_deg: 0.0,
+        min_parallax_to_noise: 0.0,
         ..CheiralityOptions::default()
     };
-    let rel = recover_pose(&result.model, &x1, &x2, &cheirality).map_err(|e| e.to_string())?;
+    let rel =
+        recover_pose(&result.model.essential, &inliers, &cheirality).map_err(|e| e.to_string())?;
     if rel.num_in_front < options.min_relative_pose_inliers {
         return Err(format!(
             "{} inliers in front of both cameras, need {}",
@@ -356,7 +361,10 @@ impl Reconstruction<'_> {
             },
         };
         let ransac_options = RansacOptions {
-            threshold: self.options.max_reprojection_px / self.options.focal_length,
+            threshold: crate::geometry::InlierThreshold::Pixels {
+                px: self.options.max_reprojection_px,
+                focal: self.options.focal_length,
+            },
             confidence: self.options.ransac_confidence,
             max_iterations: 1000,
             seed: self.options.seed.wrapping_add(k as u64 + 1),

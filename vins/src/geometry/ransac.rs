@@ -20,10 +20,95 @@
 //! 4. Refit ([`RansacModel::refit`], optional): the model is re-estimated from all inliers
 //!    and kept if it has at least as many inliers; repeated while the inlier set grows
 //!    (at most 5 rounds).
+//! 5. [`RansacModel::finalize`] completes the model from its inliers (same predictions).
+//!
+//! # Threshold units
+//!
+//! There is no default threshold: a number that is right for one estimator is wrong by a
+//! factor `f` (≈ 460 for EuRoC) for another. [`RansacOptions::threshold`] is an
+//! [`InlierThreshold`]: either in pixels with the focal length
+//! ([`RansacOptions::pixels`]`(px, focal)`, converted to `τ = px / focal` for estimators whose
+//! residuals live on the normalised image plane, used as is for pixel-space estimators,
+//! according to [`RansacModel::residual_units`]), or explicitly in the residual's own units
+//! ([`InlierThreshold::Residual`]). Left [`InlierThreshold::Unset`], [`ransac`] returns
+//! [`GeometryError::InvalidInput`].
 
 use super::error::{GeometryError, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Units of the residual of a [`RansacModel`], which decide how an
+/// [`InlierThreshold::Pixels`] threshold is converted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ResidualUnits {
+    /// Normalised image plane (`K⁻¹ (u, v, 1)`, so `1 px ≈ 1/f`): bearing-based estimators
+    /// (essential matrix, PnP).
+    NormalizedImagePlane,
+    /// Pixels: estimators on raw pixel coordinates (fundamental matrix).
+    Pixels,
+    /// Not declared (the trait's default): only [`InlierThreshold::Residual`] is accepted.
+    Unspecified,
+}
+
+/// The RANSAC inlier threshold together with its units (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub enum InlierThreshold {
+    /// No threshold (the default): [`ransac`] refuses to run, since no single number suits
+    /// every estimator and camera.
+    #[default]
+    Unset,
+    /// A threshold `τ ≥ 0` in the units of [`RansacModel::residual`] itself.
+    Residual(f64),
+    /// `px ≥ 0` pixels on an image of focal length `focal > 0` (px): `τ = px / focal` for
+    /// [`ResidualUnits::NormalizedImagePlane`], `τ = px` for [`ResidualUnits::Pixels`].
+    Pixels {
+        /// Threshold in pixels.
+        px: f64,
+        /// Focal length in pixels (for a non-square pixel, e.g. the mean of `fx` and `fy`).
+        focal: f64,
+    },
+}
+
+impl InlierThreshold {
+    /// The threshold in the residual's units for an estimator with residuals in `units`.
+    ///
+    /// Errors ([`GeometryError::InvalidInput`]): [`InlierThreshold::Unset`], a negative or
+    /// non-finite value, a focal length that is not finite and `> 0`, or pixels for an
+    /// estimator of [`ResidualUnits::Unspecified`] units.
+    pub fn resolve(&self, units: ResidualUnits) -> Result<f64> {
+        let tau = match *self {
+            InlierThreshold::Unset => {
+                return Err(GeometryError::InvalidInput(
+                    "RANSAC threshold not set: use RansacOptions::pixels(px, focal) or InlierThreshold::Residual(τ)",
+                ))
+            }
+            InlierThreshold::Residual(tau) => tau,
+            InlierThreshold::Pixels { px, focal } => {
+                if !(focal.is_finite() && focal > 0.0) {
+                    return Err(GeometryError::InvalidInput(
+                        "focal length of a pixel threshold must be finite and > 0",
+                    ));
+                }
+                match units {
+                    ResidualUnits::NormalizedImagePlane => px / focal,
+                    ResidualUnits::Pixels => px,
+                    ResidualUnits::Unspecified => {
+                        return Err(GeometryError::InvalidInput(
+                            "this estimator does not declare its residual units: give the threshold as InlierThreshold::Residual(τ)",
+                        ))
+                    }
+                }
+            }
+        };
+        if !(tau.is_finite() && tau >= 0.0) {
+            return Err(GeometryError::InvalidInput(
+                "RANSAC threshold must be finite and >= 0",
+            ));
+        }
+        Ok(tau)
+    }
+}
 
 /// A model that RANSAC can estimate from minimal samples.
 pub trait RansacModel {
@@ -42,18 +127,33 @@ pub trait RansacModel {
     /// Non-negative residual of one datum under a model (compared with the threshold).
     fn residual(&self, model: &Self::Model, datum: &Self::Datum) -> f64;
 
+    /// Units of [`RansacModel::residual`], used to convert an [`InlierThreshold::Pixels`]
+    /// threshold. The default, [`ResidualUnits::Unspecified`], accepts only
+    /// [`InlierThreshold::Residual`].
+    fn residual_units(&self) -> ResidualUnits {
+        ResidualUnits::Unspecified
+    }
+
     /// Optional non-minimal re-estimation from all inliers, starting from `model`.
     /// The default keeps the model (`None`).
     fn refit(&self, _inliers: &[Self::Datum], _model: &Self::Model) -> Option<Self::Model> {
         None
     }
+
+    /// Completes the returned model from its final inliers, without changing what it
+    /// predicts (e.g. the pose of an essential matrix that no refit replaced). Called once,
+    /// after the refit; the default returns the model unchanged.
+    fn finalize(&self, _inliers: &[Self::Datum], model: Self::Model) -> Self::Model {
+        model
+    }
 }
 
 /// Options of [`ransac`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RansacOptions {
-    /// Inlier threshold on [`RansacModel::residual`] (inclusive).
-    pub threshold: f64,
+    /// Inlier threshold on [`RansacModel::residual`] (inclusive), with its units. The default
+    /// is [`InlierThreshold::Unset`]: it must be given (see [`RansacOptions::pixels`]).
+    pub threshold: InlierThreshold,
     /// Probability `p` of drawing at least one all-inlier sample (default 0.99).
     pub confidence: f64,
     /// Hard cap on the number of iterations (default 10 000).
@@ -69,12 +169,31 @@ pub struct RansacOptions {
 impl Default for RansacOptions {
     fn default() -> Self {
         Self {
-            threshold: 1.0,
+            threshold: InlierThreshold::Unset,
             confidence: 0.99,
             max_iterations: 10_000,
             min_iterations: 0,
             seed: 0,
             refit: true,
+        }
+    }
+}
+
+impl RansacOptions {
+    /// Default options with a threshold of `px` pixels on an image of focal length `focal`
+    /// (px): `px / focal` on the normalised image plane (e.g. 1 px at `f = 460` is `0.0022`).
+    pub fn pixels(px: f64, focal: f64) -> Self {
+        Self {
+            threshold: InlierThreshold::Pixels { px, focal },
+            ..Self::default()
+        }
+    }
+
+    /// Default options with a threshold `tau` in the residual's own units.
+    pub fn residual(tau: f64) -> Self {
+        Self {
+            threshold: InlierThreshold::Residual(tau),
+            ..Self::default()
         }
     }
 }
@@ -97,6 +216,9 @@ pub struct RansacResult<M> {
     pub sample_inlier_ratio: f64,
     /// `N(w)` for `w = sample_inlier_ratio` (see [`required_iterations`]).
     pub required_iterations: usize,
+    /// The threshold that was applied, in the residual's units
+    /// ([`InlierThreshold::resolve`]).
+    pub threshold: f64,
 }
 
 /// Adaptive iteration bound `N = ⌈log(1 − p) / log(1 − wˢ)⌉`, clamped to
@@ -153,8 +275,9 @@ fn score<E: RansacModel>(
 
 /// Runs RANSAC (see the module docs).
 ///
-/// Errors: fewer data than the sample size ([`GeometryError::NotEnoughData`]), an invalid
-/// threshold / confidence / sample size ([`GeometryError::InvalidInput`]), and
+/// Errors: fewer data than the sample size ([`GeometryError::NotEnoughData`]), an unset or
+/// invalid threshold ([`InlierThreshold::resolve`]), an invalid confidence / sample size
+/// ([`GeometryError::InvalidInput`]), and
 /// [`GeometryError::NoSolution`] if no sample produced any model.
 pub fn ransac<E: RansacModel>(
     estimator: &E,
@@ -169,11 +292,9 @@ pub fn ransac<E: RansacModel>(
     if n < s {
         return Err(GeometryError::NotEnoughData { needed: s, got: n });
     }
-    let valid = options.threshold >= 0.0 && options.confidence > 0.0 && options.confidence < 1.0;
-    if !valid {
-        return Err(GeometryError::InvalidInput(
-            "threshold must be >= 0 and confidence in (0, 1)",
-        ));
+    let threshold = options.threshold.resolve(estimator.residual_units())?;
+    if !(options.confidence > 0.0 && options.confidence < 1.0) {
+        return Err(GeometryError::InvalidInput("confidence must be in (0, 1)"));
     }
     let max_it = options.max_iterations.max(1);
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
@@ -189,7 +310,7 @@ pub fn ransac<E: RansacModel>(
             sample.push(data[i].clone());
         }
         for model in estimator.fit(&sample) {
-            let (flags, count, sum) = score(estimator, &model, data, options.threshold);
+            let (flags, count, sum) = score(estimator, &model, data, threshold);
             let better = match &best {
                 None => true,
                 Some((_, _, c, rs)) => count > *c || (count == *c && sum < *rs),
@@ -222,7 +343,7 @@ pub fn ransac<E: RansacModel>(
             let Some(refined) = estimator.refit(&inl, &model) else {
                 break;
             };
-            let (rflags, rcount, _) = score(estimator, &refined, data, options.threshold);
+            let (rflags, rcount, _) = score(estimator, &refined, data, threshold);
             if rcount < count {
                 break;
             }
@@ -235,6 +356,13 @@ pub fn ransac<E: RansacModel>(
             }
         }
     }
+    let inl: Vec<E::Datum> = data
+        .iter()
+        .zip(&flags)
+        .filter(|(_, f)| **f)
+        .map(|(d, _)| d.clone())
+        .collect();
+    let model = estimator.finalize(&inl, model);
     Ok(RansacResult {
         model,
         inliers: flags,
@@ -248,6 +376,7 @@ pub fn ransac<E: RansacModel>(
             s,
             max_it,
         ),
+        threshold,
     })
 }
 
@@ -332,6 +461,64 @@ mod tests {
     }
 
     #[test]
+    fn thresholds_carry_their_units() {
+        use super::super::essential::tests::two_view;
+        let px = InlierThreshold::Pixels {
+            px: 2.0,
+            focal: 460.0,
+        };
+        assert_eq!(
+            px.resolve(ResidualUnits::NormalizedImagePlane).unwrap(),
+            2.0 / 460.0
+        );
+        assert_eq!(px.resolve(ResidualUnits::Pixels).unwrap(), 2.0);
+        assert!(matches!(
+            px.resolve(ResidualUnits::Unspecified),
+            Err(GeometryError::InvalidInput(_))
+        ));
+        assert_eq!(
+            InlierThreshold::Residual(0.5)
+                .resolve(ResidualUnits::Unspecified)
+                .unwrap(),
+            0.5
+        );
+        for bad in [
+            InlierThreshold::Unset,
+            InlierThreshold::Residual(-1.0),
+            InlierThreshold::Residual(f64::NAN),
+            InlierThreshold::Pixels {
+                px: 1.0,
+                focal: 0.0,
+            },
+        ] {
+            assert!(matches!(
+                bad.resolve(ResidualUnits::Pixels),
+                Err(GeometryError::InvalidInput(_))
+            ));
+        }
+        // No silent default: RansacOptions::default() does not run.
+        let mut r = rng(105);
+        let (_, x1, x2) = two_view(&mut r, 20, 0.0, 1.0);
+        let data: Vec<_> = x1.into_iter().zip(x2).collect();
+        assert!(matches!(
+            ransac(&EssentialEstimator, &data, &RansacOptions::default()),
+            Err(GeometryError::InvalidInput(_))
+        ));
+        let res = ransac(
+            &EssentialEstimator,
+            &data,
+            &RansacOptions::pixels(1.0, 460.0),
+        )
+        .unwrap();
+        assert_eq!(res.threshold, 1.0 / 460.0);
+        assert_eq!(res.num_inliers, 20);
+        // Options round-trip through serde with their units.
+        let json = serde_json::to_string(&RansacOptions::pixels(1.5, 458.0)).unwrap();
+        let back: RansacOptions = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, RansacOptions::pixels(1.5, 458.0));
+    }
+
+    #[test]
     fn required_iterations_formula() {
         // w = 0.5, s = 5, p = 0.99: log(0.01)/log(1 − 1/32) = 145.07 → 146
         assert_eq!(required_iterations(0.99, 0.5, 5, 10_000), 146);
@@ -360,7 +547,7 @@ mod tests {
             }
         }
         let opts = RansacOptions {
-            threshold: 0.05,
+            threshold: InlierThreshold::Residual(0.05),
             seed: 7,
             ..Default::default()
         };
@@ -402,7 +589,10 @@ mod tests {
             truth.push(false);
         }
         let opts = RansacOptions {
-            threshold: 0.004,
+            threshold: InlierThreshold::Pixels {
+                px: 2.0,
+                focal: 500.0,
+            },
             seed: 1,
             ..Default::default()
         };
@@ -411,13 +601,22 @@ mod tests {
         println!("MEASURE E recall {recall} false {false_pos}");
         assert!(recall >= 0.95 && false_pos <= 5, "{recall} {false_pos}");
         check_iterations(&res, &opts, 5);
-        let (x1, x2): (Vec<_>, Vec<_>) = data
+        let inliers: Vec<_> = data
             .iter()
             .zip(&res.inliers)
             .filter(|(_, f)| **f)
             .map(|(d, _)| *d)
-            .unzip();
-        let rel = recover_pose(&res.model, &x1, &x2, &CheiralityOptions::default()).unwrap();
+            .collect();
+        let rel = recover_pose(
+            &res.model.essential,
+            &inliers,
+            &CheiralityOptions::default(),
+        )
+        .unwrap();
+        // The refit pose is returned with the model and is the one recover_pose selects.
+        let pose = res.model.pose.unwrap();
+        assert!(pose.rotation_angle_to(&rel.pose) < 1e-12);
+        assert!((pose.translation - rel.pose.translation).norm() < 1e-12);
         let rot_err =
             rotation_angle(&(rel.pose.rotation_matrix().transpose() * t21.rotation_matrix()));
         let t_err = (rel.pose.translation - t21.translation.normalize()).norm();
@@ -446,7 +645,10 @@ mod tests {
             truth.push(false);
         }
         let opts = RansacOptions {
-            threshold: 2.0,
+            threshold: InlierThreshold::Pixels {
+                px: 2.0,
+                focal: 460.0,
+            },
             seed: 3,
             max_iterations: 20_000,
             ..Default::default()
@@ -481,9 +683,8 @@ mod tests {
             truth.push(false);
         }
         let opts = RansacOptions {
-            threshold: 0.004,
             seed: 9,
-            ..Default::default()
+            ..RansacOptions::pixels(2.0, 500.0)
         };
         let res = ransac(&PnPEstimator::default(), &data, &opts).unwrap();
         let (recall, false_pos) = recall_and_false(&res.inliers, &truth);
