@@ -10,5 +10,6 @@ pub mod eval;
 pub mod frontend;
 pub mod geometry;
 pub mod image;
+pub mod loop_closure;
 pub mod render;
 pub mod sim;
