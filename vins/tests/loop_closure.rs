@@ -1,0 +1,435 @@
+//! Loop closure on rendered sequences (`vins::render`, textures cut from real EuRoC, TUM and
+//! KITTI frames) and BRIEF on real EuRoC frames.
+//!
+//! * Two laps of the same circle in a textured room: loops at the revisits, none false, the
+//!   database ranks the true revisit first, and the pose graph fed with drifted odometry
+//!   (ground truth + yaw/position random walk) has ATE ≤ 0.5× that of the odometry.
+//! * One pass along a wall (no revisit): no loop.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::sync::Arc;
+
+use factorgraph::lie::Se3;
+use factorgraph::testing::shared_data;
+use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use vins::camera::{Camera, CameraModel, PinholeRadtan};
+use vins::frontend::{good_features_to_track, CornerOptions};
+use vins::image::{warp_affine, GrayImage};
+use vins::loop_closure::{
+    fast9, BriefExtractor, BriefPattern, FastOptions, KeyframeInput, LoopDetector,
+    LoopDetectorOptions, PoseGraphOptions, TrackedCorner, Vocabulary, VocabularyOptions,
+};
+use vins::render::{render_image, RayTable, RenderOptions, Scene};
+
+fn crop(img: &GrayImage, x0: usize, w: usize) -> GrayImage {
+    let w = w.min(img.width() - x0);
+    let data = (0..img.height())
+        .flat_map(|y| img.row(y)[x0..x0 + w].to_vec())
+        .collect();
+    GrayImage::from_raw(w, img.height(), data).unwrap()
+}
+
+/// Texture images: crops of real frames (different places, so no wall repeats another).
+fn real_images() -> Vec<GrayImage> {
+    let euroc = shared_data("vio/euroc_V1_01_easy_micro/mav0/cam0/data");
+    let mut euroc_files: Vec<_> = std::fs::read_dir(&euroc)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    euroc_files.sort();
+    let e = GrayImage::load(&euroc_files[0]).unwrap();
+    let tum = shared_data("vio/tum_rgbd_fr1_desk_excerpt/rgb");
+    let mut tum_files: Vec<_> = std::fs::read_dir(&tum)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    tum_files.sort();
+    let kitti = shared_data("vio/kitti_odometry_00_excerpt/sequences/00/image_0");
+    let kitti_dir = if kitti.is_dir() {
+        kitti
+    } else {
+        shared_data("vio/kitti_odometry_00_excerpt/sequences/00")
+    };
+    let mut kitti_files: Vec<_> = std::fs::read_dir(&kitti_dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "png"))
+        .collect();
+    kitti_files.sort();
+    let k0 = GrayImage::load(&kitti_files[0]).unwrap();
+    let k4 = GrayImage::load(&kitti_files[kitti_files.len() - 1]).unwrap();
+    let t0 = GrayImage::load(&tum_files[0]).unwrap();
+    let t8 = GrayImage::load(&tum_files[tum_files.len() - 1]).unwrap();
+    vec![
+        crop(&e, 0, 376),
+        crop(&e, 376, 376),
+        crop(&k0, 0, 620),
+        crop(&k0, 620, 620),
+        crop(&t0, 0, 640),
+        crop(&k4, 300, 600),
+        crop(&t8, 0, 640),
+    ]
+}
+
+fn camera() -> Camera {
+    Camera::PinholeRadtan(
+        PinholeRadtan::new(
+            380.0,
+            380.0,
+            320.0,
+            240.0,
+            [-0.05, 0.01, 0.0, 0.0, 0.0],
+            (640, 480),
+        )
+        .unwrap(),
+    )
+}
+
+/// Camera to body: the camera looks along body x (camera z = body x, x = −y, y = −z).
+fn t_bc() -> Se3 {
+    Se3::from_matrix_parts(
+        Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0),
+        Vector3::new(0.05, -0.02, 0.01),
+    )
+}
+
+/// Keyframes per lap.
+const PER_LAP: usize = 24;
+
+/// Body poses on a circle of radius `r` facing outwards, one every 15°, `laps` laps; the
+/// second lap is 0.12 m further out, 5 cm higher and turned by 3°.
+fn laps(laps: usize) -> Vec<Se3> {
+    let mut out = Vec::new();
+    for lap in 0..laps {
+        for k in 0..PER_LAP {
+            let a = (k as f64 * 360.0 / PER_LAP as f64).to_radians();
+            let r = 1.0 + 0.12 * lap as f64;
+            let p = Vector3::new(r * a.cos(), r * a.sin(), 1.0 + 0.05 * lap as f64);
+            let q = UnitQuaternion::from_euler_angles(
+                0.02 * (3.0 * a).sin(),
+                0.03 * a.cos(),
+                a + (3.0 * lap as f64).to_radians(),
+            );
+            out.push(Se3::new(q, p));
+        }
+    }
+    out
+}
+
+/// Odometry with drift: true increments, a yaw random walk with bias and a position random
+/// walk. Roll and pitch stay true (VIO observes them).
+fn drifted(truth: &[Se3], seed: u64) -> Vec<Se3> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = vec![truth[0]];
+    for k in 1..truth.len() {
+        let d = truth[k - 1].inverse().compose(&truth[k]);
+        let prev = out[k - 1];
+        let dyaw = (0.3 + 0.4 * (rng.random::<f64>() - 0.5)).to_radians();
+        let dp = Vector3::new(
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+        ) * 0.03;
+        let q = UnitQuaternion::from_euler_angles(0.0, 0.0, dyaw) * prev.rotation * d.rotation;
+        out.push(Se3::new(
+            q,
+            prev.translation + prev.rotation * d.translation + dp,
+        ));
+    }
+    out
+}
+
+fn vocabulary(extractor: &BriefExtractor, images: &[GrayImage]) -> Vocabulary {
+    let descs: Vec<_> = images
+        .iter()
+        .map(|img| {
+            let kps: Vec<[f32; 2]> = fast9(img, &FastOptions::default())
+                .iter()
+                .map(|k| [k.x as f32, k.y as f32])
+                .collect();
+            extractor.compute(img, &kps)
+        })
+        .collect();
+    let voc = Vocabulary::train(
+        &descs,
+        &VocabularyOptions {
+            branching: 8,
+            depth: 4,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    // The file form round-trips.
+    Vocabulary::from_bytes(&voc.to_bytes().unwrap()).unwrap()
+}
+
+struct Run {
+    truth: Vec<Se3>,
+    odometry: Vec<Se3>,
+    loops: Vec<(usize, usize, Se3)>,
+    corrected: Vec<Se3>,
+    ranks_first: (usize, usize),
+}
+
+/// Renders the keyframes, runs the detector on drifted odometry.
+fn run(truth: Vec<Se3>, revisit_offset: Option<usize>, texel_size: f64) -> Run {
+    let images = real_images();
+    let positions: Vec<_> = truth.iter().map(|t| t.translation).collect();
+    let mut scene = Scene::room_around(&positions, &images, 2.2, 5, 11);
+    scene.texel_size = texel_size;
+    let cam = camera();
+    let rays = RayTable::new(&cam);
+    let extractor = BriefExtractor::new(BriefPattern::generated(0));
+    let voc = Arc::new(vocabulary(&extractor, &images));
+    let options = LoopDetectorOptions {
+        pose_graph: PoseGraphOptions {
+            max_iterations: 10,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut det = LoopDetector::new(cam.clone(), t_bc(), voc, extractor, options);
+    let odometry = drifted(&truth, 7);
+    let start = std::time::Instant::now();
+    let mut loops = Vec::new();
+    for (k, (t_true, t_odo)) in truth.iter().zip(&odometry).enumerate() {
+        let t_wc = t_true.compose(&t_bc());
+        let img = render_image(
+            &scene,
+            &rays,
+            std::slice::from_ref(&t_wc),
+            &RenderOptions {
+                noise_sigma: 1.0,
+                seed: k as u64,
+                ..Default::default()
+            },
+        );
+        // Front-end corners with their 3-D points (exact: the scene point behind the pixel),
+        // given in the drifted odometry frame as an estimator would.
+        let t_wc_odo = t_odo.compose(&t_bc());
+        let corners: Vec<TrackedCorner> =
+            good_features_to_track(&img, &CornerOptions::default(), None)
+                .iter()
+                .map(|c| {
+                    let uv = Vector2::new(c.x as f64, c.y as f64);
+                    let p_w = cam
+                        .lift(&uv)
+                        .ok()
+                        .and_then(|b| scene.raycast(&t_wc.translation, &(t_wc.rotation * b)))
+                        .map(|h| {
+                            t_wc_odo
+                                .transform_point(&t_wc.inverse_transform_point(&h.point))
+                                .into()
+                        });
+                    TrackedCorner {
+                        uv: [c.x, c.y],
+                        p_w,
+                    }
+                })
+                .collect();
+        let report = det
+            .add_keyframe(&KeyframeInput {
+                time: k as f64 * 0.5,
+                image: &img,
+                corners: &corners,
+                p_wb: t_odo.translation,
+                q_wb: t_odo.rotation,
+                segment: 0,
+            })
+            .unwrap();
+        if let Some(e) = report.loop_edge {
+            loops.push((e.i, e.j, e.t_ij));
+        } else if report.candidate.is_some() {
+            eprintln!(
+                "keyframe {k}: candidate {:?} rejected: {:?}",
+                report.candidate.map(|c| c.image),
+                report.rejection
+            );
+        }
+    }
+    eprintln!(
+        "MEASURE {} keyframes rendered + processed in {:.2} s",
+        truth.len(),
+        start.elapsed().as_secs_f64()
+    );
+    // The database ranks the true revisit first (±1 keyframe: neighbours overlap by 80 %).
+    let mut ranks_first = (0, 0);
+    if let Some(off) = revisit_offset {
+        let db = det.database();
+        let below = |j: usize| j - db.options().exclude_recent;
+        for j in off..truth.len() {
+            let r = db.query(db.bow(j).unwrap(), 3, below(j));
+            ranks_first.1 += 1;
+            if r.first().is_some_and(|r| r.image.abs_diff(j - off) <= 1) {
+                ranks_first.0 += 1;
+            }
+        }
+    }
+    let u = det.pose_graph().flush().unwrap();
+    assert!(u.error.is_none(), "{:?}", u.error);
+    let corrected = u
+        .poses
+        .iter()
+        .map(|(p, q)| {
+            Se3::new(
+                UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2])),
+                Vector3::from(*p),
+            )
+        })
+        .collect();
+    Run {
+        truth,
+        odometry,
+        loops,
+        corrected,
+        ranks_first,
+    }
+}
+
+/// Position RMSE (m); both trajectories start at the true first pose (no alignment).
+fn ate(est: &[Se3], truth: &[Se3]) -> f64 {
+    let s: f64 = est
+        .iter()
+        .zip(truth)
+        .map(|(a, b)| (a.translation - b.translation).norm_squared())
+        .sum();
+    (s / truth.len() as f64).sqrt()
+}
+
+#[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
+fn two_laps_close_loops_without_false_ones_and_halve_the_ate() {
+    let r = run(laps(2), Some(PER_LAP), 0.005);
+    let mut false_loops = Vec::new();
+    let mut worst = (0.0f64, 0.0f64);
+    let mut lap2 = std::collections::BTreeSet::new();
+    for &(i, j, t_ij) in &r.loops {
+        let truth = r.truth[i].inverse().compose(&r.truth[j]);
+        let e = truth.inverse().compose(&t_ij);
+        let (et, er) = (e.translation.norm(), e.rotation.angle().to_degrees());
+        worst = (worst.0.max(et), worst.1.max(er));
+        // A loop is true when its measured relative pose is right and the two keyframes see
+        // the same place (headings within 60°, the field of view is 81°; the end of the
+        // first lap legitimately closes on its start).
+        let (_, _, dyaw) = factorgraph::lie::rpy_from_quaternion(&truth.rotation);
+        if dyaw.abs().to_degrees() > 60.0 || et > 0.1 || er > 2.0 {
+            false_loops.push((i, j, et, er));
+        } else if j >= PER_LAP && i.abs_diff(j - PER_LAP) <= 1 {
+            lap2.insert(j);
+        }
+    }
+    let revisits = PER_LAP;
+    let e_odo = ate(&r.odometry, &r.truth);
+    let e_loop = ate(&r.corrected, &r.truth);
+    eprintln!(
+        "MEASURE loops {} (lap-2 keyframes with a loop {}/{revisits}), false {}, worst loop error {:.3} m / {:.2} deg; \
+         database ranks the true revisit first {}/{}; ATE odometry {e_odo:.3} m, with loop closure {e_loop:.3} m ({:.2}x)",
+        r.loops.len(),
+        lap2.len(),
+        false_loops.len(),
+        worst.0,
+        worst.1,
+        r.ranks_first.0,
+        r.ranks_first.1,
+        e_loop / e_odo
+    );
+    assert!(false_loops.is_empty(), "false loops {false_loops:?}");
+    // Every revisit keyframe past the temporal-consistency warm-up (2 queries) gets a loop.
+    assert!(lap2.len() >= revisits - 3, "{} of {revisits}", lap2.len());
+    assert!(
+        r.ranks_first.0 >= r.ranks_first.1 * 9 / 10,
+        "{:?}",
+        r.ranks_first
+    );
+    assert!(e_loop <= 0.5 * e_odo, "ATE {e_loop} vs odometry {e_odo}");
+}
+
+#[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
+fn a_pass_without_revisit_closes_no_loop() {
+    // 10.5 m along a long room, looking sideways at one wall (views 3.5 m wide; a keyframe
+    // every 0.3 m, so the 20 keyframes the database skips span 6 m): no place twice, only
+    // the same textures repeating along the wall.
+    let truth: Vec<Se3> = (0..36)
+        .map(|k| {
+            let s = k as f64 * 0.3;
+            Se3::new(
+                UnitQuaternion::from_euler_angles(0.0, 0.02 * s.sin(), 1.5708 + 0.02 * s.cos()),
+                Vector3::new(-5.0 + s, 0.0, 1.0),
+            )
+        })
+        .collect();
+    // Texels of 1 cm: the wall texture (621 px, mirrored repeat) comes back unchanged only
+    // every 12.4 m, beyond the path. With 5 mm texels it repeats every 6.2 m, an exact copy
+    // of the wall that the detector (rightly, by appearance and geometry) took for a loop.
+    let r = run(truth, None, 0.01);
+    eprintln!("MEASURE no-revisit sequence: {} loops", r.loops.len());
+    assert!(r.loops.is_empty(), "{:?}", r.loops);
+}
+
+/// BRIEF is stable under small warps: ≥ 90 % of nearest-neighbour matches correct on real
+/// EuRoC frames rotated by up to 3°, scaled by up to 3 % and shifted.
+#[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
+fn brief_matches_survive_small_warps_of_real_frames() {
+    let dir = shared_data("vio/euroc_V1_01_easy_micro/mav0/cam0/data");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    let ex = BriefExtractor::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let (mut correct, mut total) = (0usize, 0usize);
+    for f in files.iter().step_by(30) {
+        let img = GrayImage::load(f).unwrap();
+        let angle: f64 = rng.random_range(-3.0f64..3.0).to_radians();
+        let s = rng.random_range(0.97..1.03);
+        let a = [
+            [s * angle.cos(), -s * angle.sin()],
+            [s * angle.sin(), s * angle.cos()],
+        ];
+        let t = [rng.random_range(-8.0..8.0), rng.random_range(-8.0..8.0)];
+        let warped = warp_affine(&img, a, t).unwrap();
+        let mut corners = fast9(&img, &FastOptions::default());
+        corners.sort_by(|a, b| b.score.cmp(&a.score));
+        let (w, h) = (img.width() as f64, img.height() as f64);
+        let pts: Vec<([f32; 2], [f32; 2])> = corners
+            .iter()
+            .map(|k| {
+                let (x, y) = (k.x as f64, k.y as f64);
+                let wx = a[0][0] * x + a[0][1] * y + t[0];
+                let wy = a[1][0] * x + a[1][1] * y + t[1];
+                ([x as f32, y as f32], [wx as f32, wy as f32])
+            })
+            .filter(|(p, q)| {
+                let inside = |v: &[f32; 2]| {
+                    v[0] as f64 > 40.0
+                        && (v[0] as f64) < w - 40.0
+                        && v[1] as f64 > 40.0
+                        && (v[1] as f64) < h - 40.0
+                };
+                inside(p) && inside(q)
+            })
+            .take(300)
+            .collect();
+        let da = ex.compute(&img, &pts.iter().map(|p| p.0).collect::<Vec<_>>());
+        let db = ex.compute(&warped, &pts.iter().map(|p| p.1).collect::<Vec<_>>());
+        for (i, d) in da.iter().enumerate() {
+            let nn = (0..db.len()).min_by_key(|&j| d.distance(&db[j])).unwrap();
+            // Correct: the nearest neighbour is the warped point itself (or a corner within
+            // 2 px of it).
+            let (p, q) = (pts[i].1, pts[nn].1);
+            if ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt() <= 2.0 {
+                correct += 1;
+            }
+            total += 1;
+        }
+    }
+    let rate = correct as f64 / total as f64;
+    eprintln!("MEASURE BRIEF nearest-neighbour matches correct under small warps: {correct}/{total} = {:.1} %", 100.0 * rate);
+    assert!(total > 500);
+    assert!(rate >= 0.9, "{rate}");
+}
