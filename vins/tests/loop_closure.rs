@@ -356,7 +356,11 @@ fn a_pass_without_revisit_closes_no_loop() {
         .map(|k| {
             let s = k as f64 * 0.3;
             Se3::new(
-                UnitQuaternion::from_euler_angles(0.0, 0.02 * s.sin(), 1.5708 + 0.02 * s.cos()),
+                UnitQuaternion::from_euler_angles(
+                    0.0,
+                    0.02 * s.sin(),
+                    std::f64::consts::FRAC_PI_2 + 0.02 * s.cos(),
+                ),
                 Vector3::new(-5.0 + s, 0.0, 1.0),
             )
         })
@@ -394,7 +398,7 @@ fn brief_matches_survive_small_warps_of_real_frames() {
         let t = [rng.random_range(-8.0..8.0), rng.random_range(-8.0..8.0)];
         let warped = warp_affine(&img, a, t).unwrap();
         let mut corners = fast9(&img, &FastOptions::default());
-        corners.sort_by(|a, b| b.score.cmp(&a.score));
+        corners.sort_by_key(|k| std::cmp::Reverse(k.score));
         let (w, h) = (img.width() as f64, img.height() as f64);
         let pts: Vec<([f32; 2], [f32; 2])> = corners
             .iter()

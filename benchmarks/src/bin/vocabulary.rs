@@ -99,7 +99,7 @@ fn run(args: &Args) -> Result<(), String> {
         let img = GrayImage::load(f).map_err(|e| e.to_string())?;
         let mut corners = fast9(&img, &fast);
         if args.max_per_image > 0 && corners.len() > args.max_per_image {
-            corners.sort_by(|a, b| b.score.cmp(&a.score));
+            corners.sort_by_key(|k| std::cmp::Reverse(k.score));
             corners.truncate(args.max_per_image);
         }
         let kps: Vec<[f32; 2]> = corners.iter().map(|k| [k.x as f32, k.y as f32]).collect();

@@ -281,7 +281,8 @@ mod tests {
     fn hamming_distance_is_popcount_of_xor() {
         let a = Descriptor([0, u64::MAX, 0b1011, 1 << 63]);
         let b = Descriptor([1, u64::MAX, 0b0001, 0]);
-        assert_eq!(a.distance(&b), 1 + 0 + 2 + 1);
+        // Words: 1 + 0 + 2 + 1 differing bits.
+        assert_eq!(a.distance(&b), 4);
         assert_eq!(a.distance(&a), 0);
         let mut c = Descriptor::default();
         c.set_bit(200);

@@ -197,8 +197,9 @@ impl Database {
             return None;
         }
         kept.sort_by_key(|r| r.0);
-        // Islands: (first, last, Σ η, best member).
-        let mut islands: Vec<(usize, usize, f64, (usize, f64, f64))> = Vec::new();
+        // Islands: (first, last, Σ η, best member (image, score, η)).
+        type Island = (usize, usize, f64, (usize, f64, f64));
+        let mut islands: Vec<Island> = Vec::new();
         for r in kept {
             match islands.last_mut() {
                 Some(is) if r.0 - is.1 <= o.island_gap => {

@@ -195,7 +195,7 @@ impl LoopDetector {
     ) -> KeyframeFeatures {
         let mut fast = fast9(image, &self.options.fast);
         if self.options.max_fast_corners > 0 && fast.len() > self.options.max_fast_corners {
-            fast.sort_by(|a, b| b.score.cmp(&a.score));
+            fast.sort_by_key(|k| std::cmp::Reverse(k.score));
             fast.truncate(self.options.max_fast_corners);
         }
         let mut keypoints: Vec<[f32; 2]> = corners.iter().map(|c| c.uv).collect();
