@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use super::brief::Descriptor;
 use super::vocabulary::FeatureVector;
 use crate::camera::{Camera, CameraModel};
-use crate::geometry::{ransac, FundamentalEstimator, PnPEstimator, RansacOptions};
+use crate::geometry::{ransac, FundamentalEstimator, InlierThreshold, PnPEstimator, RansacOptions};
 
 /// Options of [`verify_loop`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -239,7 +239,10 @@ pub fn verify_loop(
     let data: Vec<(Vector2<f64>, Vector2<f64>)> =
         pairs.iter().map(|p| (virt(&p.2), virt(&p.3))).collect();
     let ropts = RansacOptions {
-        threshold: options.fundamental_threshold,
+        threshold: InlierThreshold::Pixels {
+            px: options.fundamental_threshold,
+            focal: options.virtual_focal,
+        },
         max_iterations: options.max_iterations,
         seed: options.seed,
         ..Default::default()
@@ -264,7 +267,10 @@ pub fn verify_loop(
         .collect();
     let pnp_data: Vec<(Vector3<f64>, Vector3<f64>)> = kept.iter().map(|p| (p.4, p.3)).collect();
     let popts = RansacOptions {
-        threshold: options.pnp_threshold / options.virtual_focal,
+        threshold: InlierThreshold::Pixels {
+            px: options.pnp_threshold,
+            focal: options.virtual_focal,
+        },
         ..ropts
     };
     let pnp = ransac(&PnPEstimator::default(), &pnp_data, &popts).map_err(|_| {
