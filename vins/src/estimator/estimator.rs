@@ -75,10 +75,22 @@ where
     }
 }
 
-/// The visual-inertial initialiser: vision-only SfM + visual-inertial alignment
-/// ([`initialize_window`](super::initialize_window)).
-#[derive(Debug, Clone, Copy, Default)]
-pub struct VisualInertialInitializer;
+/// The visual-inertial initialiser: vision-only SfM + visual-inertial alignment over the
+/// window and the frames that left it since the previous attempt
+/// ([`MotionInitializer`](super::MotionInitializer)).
+#[derive(Debug, Clone, Default)]
+pub struct VisualInertialInitializer {
+    initializer: super::MotionInitializer,
+}
+
+impl VisualInertialInitializer {
+    /// An initialiser with `options`.
+    pub fn new(options: super::MotionInitializerOptions) -> Self {
+        Self {
+            initializer: super::MotionInitializer::new(options),
+        }
+    }
+}
 
 impl WindowInitializer for VisualInertialInitializer {
     fn initialize(
@@ -87,8 +99,9 @@ impl WindowInitializer for VisualInertialInitializer {
         preintegrations: &mut [ImuPreintegration],
         config: &EstimatorConfig,
     ) -> Result<Vec<ImuState>, String> {
-        super::initialize_window(frames, preintegrations, config)
-            .map(|w| w.states)
+        self.initializer
+            .initialize(frames, preintegrations, config)
+            .map(|w| w.window_states)
             .map_err(|e| e.to_string())
     }
 }
@@ -226,7 +239,7 @@ fn average_accel_std<'a>(preintegrations: impl Iterator<Item = &'a ImuPreintegra
 impl Estimator {
     /// An estimator with the [`VisualInertialInitializer`].
     pub fn new(config: EstimatorConfig) -> Result<Self, EstimatorError> {
-        Self::with_initializer(config, Box::new(VisualInertialInitializer))
+        Self::with_initializer(config, Box::<VisualInertialInitializer>::default())
     }
 
     /// An estimator with another initialiser (e.g. one reading the simulator's truth in tests).

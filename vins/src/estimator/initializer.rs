@@ -26,12 +26,13 @@ use std::collections::HashMap;
 use factorgraph::lie::rpy_from_quaternion;
 use factors::imu::{ImuPreintegration, ImuState};
 use nalgebra::{UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
 
 use crate::dataset::CameraFrame;
 
 use super::{
-    align_visual_inertial, solve_sfm, AlignmentOptions, EstimatorConfig, InitializationError,
-    SfmOptions, SfmSolution, VisualInertialAlignment,
+    align_visual_inertial, refine_initial_window, solve_sfm, AlignmentOptions, EstimatorConfig,
+    InitialBaOptions, InitializationError, SfmOptions, SfmSolution, VisualInertialAlignment,
 };
 
 /// The initialised window (frames in the module docs).
@@ -152,6 +153,198 @@ pub fn initialize_window(
         preintegrations,
         config,
     ))
+}
+
+/// Options of [`MotionInitializer`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MotionInitializerOptions {
+    /// Time (s) of earlier frames, before the estimator's window, kept and used with the window
+    /// (0: the window only). The scale is observed through changes of acceleration: a window of
+    /// 0.5 s (10 keyframes at 20 Hz) does not carry enough of them.
+    pub history_s: f64,
+    /// Largest number of earlier frames kept.
+    pub max_history_frames: usize,
+    /// Shortest time span (s) of an attempted initialisation window.
+    pub min_span_s: f64,
+    /// The visual-inertial bundle adjustment of the initialised span
+    /// ([`refine_initial_window`]; `max_iterations = 0` skips it).
+    pub refinement: InitialBaOptions,
+}
+
+impl Default for MotionInitializerOptions {
+    fn default() -> Self {
+        Self {
+            history_s: 1.5,
+            max_history_frames: 40,
+            min_span_s: 0.0,
+            refinement: InitialBaOptions::default(),
+        }
+    }
+}
+
+/// The motion initialiser with memory: the estimator hands it its (short) window at every
+/// attempt; it keeps the frames that left the window since the previous attempt, with the
+/// preintegrations between them, and initialises on the longer span `history + window`
+/// ([`initialize_window`]), falling back to shorter spans when the SfM cannot reach the oldest
+/// frames. The window's states are returned, in the world frame of the whole span.
+///
+/// Frames are matched by time: the window of an attempt must start with a frame of the previous
+/// attempt's window (the estimator drops frames at the front or the second-newest); otherwise
+/// (a reset, a first attempt) the history is cleared.
+#[derive(Debug, Clone, Default)]
+pub struct MotionInitializer {
+    options: MotionInitializerOptions,
+    /// Earlier frames, oldest first; `history_pre[k]` goes from `history[k]` to the next frame
+    /// (`history[k+1]`, or the first frame of `last_window`).
+    history: Vec<CameraFrame>,
+    history_pre: Vec<ImuPreintegration>,
+    /// The previous attempt's window and preintegrations.
+    last_window: Vec<CameraFrame>,
+    last_pre: Vec<ImuPreintegration>,
+}
+
+/// What one [`MotionInitializer::initialize`] produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MotionInitialization {
+    /// The initialised span (history + window); its last `window_states.len()` states are the
+    /// window's.
+    pub span: InitialWindow,
+    /// Number of earlier frames used before the window.
+    pub history_frames: usize,
+    /// Time (s) of the span's first frame.
+    pub span_start_t: f64,
+    /// One state per window frame.
+    pub window_states: Vec<ImuState>,
+}
+
+impl MotionInitializer {
+    /// An initialiser with `options` and no history.
+    pub fn new(options: MotionInitializerOptions) -> Self {
+        Self {
+            options,
+            ..Self::default()
+        }
+    }
+
+    /// The options.
+    pub fn options(&self) -> &MotionInitializerOptions {
+        &self.options
+    }
+
+    /// Number of earlier frames currently kept.
+    pub fn history_len(&self) -> usize {
+        self.history.len()
+    }
+
+    /// Forgets the earlier frames.
+    pub fn clear(&mut self) {
+        self.history.clear();
+        self.history_pre.clear();
+        self.last_window.clear();
+        self.last_pre.clear();
+    }
+
+    /// Moves the frames of the previous window that are before `frames[0]` into the history.
+    fn update_history(&mut self, frames: &[CameraFrame], preintegrations: &[ImuPreintegration]) {
+        let first_t = frames.first().map(|f| f.t);
+        let k = self
+            .last_window
+            .iter()
+            .position(|f| Some(f.t) == first_t);
+        match k {
+            Some(k) if self.last_pre.len() + 1 == self.last_window.len() => {
+                self.history.extend(self.last_window.drain(..k));
+                self.history_pre.extend(self.last_pre.drain(..k));
+            }
+            _ => {
+                self.history.clear();
+                self.history_pre.clear();
+            }
+        }
+        // Bound the history by time and count.
+        if let Some(t0) = first_t {
+            let old = self
+                .history
+                .iter()
+                .take_while(|f| t0 - f.t > self.options.history_s)
+                .count()
+                .max(self.history.len().saturating_sub(self.options.max_history_frames));
+            self.history.drain(..old);
+            self.history_pre.drain(..old);
+        }
+        self.last_window = frames.to_vec();
+        self.last_pre = preintegrations.to_vec();
+    }
+
+    /// Initialises the window `frames` (oldest first) with `preintegrations[k]` (frame `k → k+1`,
+    /// re-propagated in place with the estimated gyroscope bias), using the earlier frames kept
+    /// from previous calls (see the type docs). Errors: those of [`initialize_window`] on the
+    /// window alone when every longer span failed too.
+    pub fn initialize(
+        &mut self,
+        frames: &[CameraFrame],
+        preintegrations: &mut [ImuPreintegration],
+        config: &EstimatorConfig,
+    ) -> Result<MotionInitialization, InitializationError> {
+        if preintegrations.len() + 1 != frames.len() || frames.is_empty() {
+            return Err(InitializationError::InvalidInput(format!(
+                "{} frames need {} preintegrations, got {}",
+                frames.len(),
+                frames.len().saturating_sub(1),
+                preintegrations.len()
+            )));
+        }
+        self.update_history(frames, preintegrations);
+        let n = frames.len();
+        let h = self.history.len();
+        let all_frames: Vec<CameraFrame> = self.history.iter().chain(frames).cloned().collect();
+        let all_pre: Vec<ImuPreintegration> = self
+            .history_pre
+            .iter()
+            .chain(preintegrations.iter())
+            .cloned()
+            .collect();
+        // Start candidates: the whole history, then shorter spans, finally the window alone.
+        let mut starts: Vec<usize> = vec![0, h / 2, h];
+        starts.dedup();
+        let mut last_error = None;
+        for start in starts {
+            let span = all_frames[all_frames.len() - 1].t - all_frames[start].t;
+            if span < self.options.min_span_s {
+                continue;
+            }
+            let mut pre = all_pre[start..].to_vec();
+            match initialize_window(&all_frames[start..], &mut pre, config) {
+                Ok(mut window) => {
+                    // A failed refinement leaves the aligned window as it is.
+                    let _ = refine_initial_window(
+                        &all_frames[start..],
+                        &pre,
+                        &mut window,
+                        config,
+                        &self.options.refinement,
+                    );
+                    let offset = h - start;
+                    for (dst, src) in preintegrations.iter_mut().zip(&pre[offset..]) {
+                        *dst = src.clone();
+                    }
+                    let window_states = window.states[offset..].to_vec();
+                    debug_assert_eq!(window_states.len(), n);
+                    return Ok(MotionInitialization {
+                        span: window,
+                        history_frames: offset,
+                        span_start_t: all_frames[start].t,
+                        window_states,
+                    });
+                }
+                Err(e) => last_error = Some(e),
+            }
+        }
+        Err(last_error.unwrap_or_else(|| {
+            InitializationError::InvalidInput("no initialisation span long enough".into())
+        }))
+    }
 }
 
 #[cfg(test)]

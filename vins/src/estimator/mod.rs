@@ -58,6 +58,7 @@ pub use timing::{StageStats, StageTimings};
 
 mod alignment;
 mod extrinsic_rotation;
+mod initial_ba;
 mod initial_sfm;
 mod initialization_error;
 mod initializer;
@@ -70,10 +71,12 @@ pub use alignment::{
 pub use extrinsic_rotation::{
     relative_rotation, ExtrinsicRotationEstimator, ExtrinsicRotationOptions,
 };
+pub use initial_ba::{refine_initial_window, InitialBaOptions, InitialBaReport};
 pub use initial_sfm::{solve_sfm, SfmOptions, SfmReprojectionCost, SfmSolution};
 pub use initialization_error::InitializationError;
 pub use initializer::{
     initialize_window, window_from_alignment, world_from_gravity, InitialWindow,
+    MotionInitialization, MotionInitializer, MotionInitializerOptions,
 };
 pub use static_init::{
     gyro_excitation, imu_excitation, static_initialization, static_initialization_with,
