@@ -193,7 +193,11 @@ fn measure(
                     w.frames[n].t - init.span_start_t,
                     100.0 * (est / tru - 1.0),
                     tilt,
-                    format!("h={}", init.history_frames),
+                    format!(
+                        "h={} σ={:.1}%",
+                        init.history_frames,
+                        100.0 * init.span.scale_relative_std
+                    ),
                 )
             }
             Err(e) => (nan, nan, nan, format!("{e}").chars().take(30).collect()),
@@ -286,7 +290,7 @@ fn print_table(name: &str, rows: &[Row]) {
             r.init_scale_pct,
             r.variants
                 .iter()
-                .map(|v| format!("{:4.2} {:6.1} {:5.2} {:>5}", v.0, v.1, v.2, v.3))
+                .map(|v| format!("{:4.2} {:6.1} {:5.2} {:>12}", v.0, v.1, v.2, v.3))
                 .collect::<Vec<_>>()
                 .join(" | "),
             if r.sfm.starts_with("ok") { &r.init } else { &r.sfm }
@@ -294,28 +298,33 @@ fn print_table(name: &str, rows: &[Row]) {
     }
 }
 
-/// The [`MotionInitializer`] variants of the tables: the window alone without refinement, with
-/// 1.5 s of history without refinement, with history and the visual-inertial refinement.
+/// The [`MotionInitializer`] variants of the tables (all with 1.5 s of history, no scale gate):
+/// alignment only; alignment with the accelerometer bias; each followed by the visual-inertial
+/// refinement.
 fn variants() -> Vec<MotionInitializer> {
     let plain = MotionInitializerOptions {
-        history_s: 0.0,
         refinement: InitialBaOptions {
             max_iterations: 0,
             ..InitialBaOptions::default()
         },
+        max_scale_relative_std: f64::INFINITY,
         ..MotionInitializerOptions::default()
     };
     vec![
         MotionInitializer::new(plain),
         MotionInitializer::new(MotionInitializerOptions {
-            history_s: 1.5,
+            estimate_accel_bias: true,
             ..plain
         }),
         MotionInitializer::new(MotionInitializerOptions {
-            refinement: InitialBaOptions::default(),
-            ..plain
+            max_scale_relative_std: f64::INFINITY,
+            ..MotionInitializerOptions::default()
         }),
-        MotionInitializer::new(MotionInitializerOptions::default()),
+        MotionInitializer::new(MotionInitializerOptions {
+            estimate_accel_bias: true,
+            max_scale_relative_std: f64::INFINITY,
+            ..MotionInitializerOptions::default()
+        }),
     ]
 }
 

@@ -125,6 +125,9 @@ pub struct VisualInertialAlignment {
     /// [`AlignmentOptions::estimate_accel_bias`], else the preintegrations' linearisation value.
     /// The preintegrations are **not** re-propagated with it.
     pub bias_accel: Vector3<f64>,
+    /// Relative standard deviation `σ_s / s` of the scale (least-squares covariance of the last
+    /// solve, noise level from its residual): how well the window observes the scale.
+    pub scale_relative_std: f64,
 }
 
 /// The body rotations `R_{c0 bk} = R_{c0 ck} q_bc⁻¹`.
@@ -194,12 +197,10 @@ pub fn tangent_basis(g: &Vector3<f64>) -> Matrix3x2<f64> {
     Matrix3x2::from_columns(&[b1, b2])
 }
 
-/// Column scaling of the scale unknown (VINS-Mono divides by 100).
-const SCALE_COLUMN: f64 = 100.0;
-
-/// Solves the linear alignment; with `gravity_basis = Some((g0, B))` gravity is `g0 + B w` (2
-/// unknowns), otherwise `g_c0` (3 unknowns). Returns the body-frame velocities, the gravity and
-/// the scale.
+/// Solves the linear alignment in the inverse-scale unknowns of the module docs; with
+/// `gravity_basis = Some((g0, B))` gravity is `g0 + B δ` (2 unknowns), otherwise `g_c0`
+/// (3 unknowns). Returns the body-frame velocities, the gravity, the scale and its relative
+/// standard deviation.
 fn linear_alignment(
     poses_c0_ck: &[Se3],
     q_c0_bk: &[UnitQuaternion<f64>],
@@ -211,11 +212,17 @@ fn linear_alignment(
     let n = poses_c0_ck.len();
     let ng = if gravity_basis.is_some() { 2 } else { 3 };
     let cols = 3 * n + ng + 1 + if accel_bias { 3 } else { 0 };
-    let ba_col = 3 * n + ng + 1;
+    let (g_col, u_col) = (3 * n, 3 * n + ng);
+    let ba_col = u_col + 1;
     let rows = 6 * (n - 1);
+    let degenerate = InitializationError::DegenerateAlignment {
+        what: "velocities, gravity and scale",
+    };
+    if rows < cols {
+        return Err(degenerate);
+    }
     let mut a = DMatrix::<f64>::zeros(rows, cols);
     let mut b = DVector::<f64>::zeros(rows);
-    let (g_col, s_col) = (3 * n, 3 * n + ng);
     for (i, pre) in preintegrations.iter().enumerate() {
         let j = i + 1;
         let t = pre.sum_dt();
@@ -223,91 +230,87 @@ fn linear_alignment(
         let r_c0_bj = q_c0_bk[j].to_rotation_matrix().into_inner();
         let r_ij = r_bi_c0 * r_c0_bj;
         let dp = poses_c0_ck[j].translation - poses_c0_ck[i].translation;
+        let row = 6 * i;
         // Gravity coefficient blocks (3×3) of the α and β rows.
         let g_alpha = -0.5 * t * t * r_bi_c0;
         let g_beta = -t * r_bi_c0;
-        let row = 6 * i;
-        let mut b_alpha = pre.delta_position() + r_ij * p_bc - p_bc;
-        let mut b_beta = pre.delta_velocity();
-        for r in 0..3 {
-            for c in 0..3 {
-                let id = if r == c { 1.0 } else { 0.0 };
-                a[(row + r, 3 * i + c)] = -t * id;
-                a[(row + 3 + r, 3 * i + c)] = -id;
-                a[(row + 3 + r, 3 * j + c)] = r_ij[(r, c)];
-            }
-        }
+        // The inverse-scale column: −(α + lever arm) and −β (plus the fixed part of gravity on
+        // the sphere).
+        let mut u_alpha = -(pre.delta_position() + r_ij * p_bc - p_bc);
+        let mut u_beta = -pre.delta_velocity();
+        a.fixed_view_mut::<3, 3>(row, 3 * i)
+            .copy_from(&(-t * Matrix3::identity()));
+        a.fixed_view_mut::<3, 3>(row + 3, 3 * i)
+            .copy_from(&(-Matrix3::identity()));
+        a.fixed_view_mut::<3, 3>(row + 3, 3 * j).copy_from(&r_ij);
         match &gravity_basis {
             None => {
-                for r in 0..3 {
-                    for c in 0..3 {
-                        a[(row + r, g_col + c)] = g_alpha[(r, c)];
-                        a[(row + 3 + r, g_col + c)] = g_beta[(r, c)];
-                    }
-                }
+                a.fixed_view_mut::<3, 3>(row, g_col).copy_from(&g_alpha);
+                a.fixed_view_mut::<3, 3>(row + 3, g_col).copy_from(&g_beta);
             }
             Some((g0, basis)) => {
-                b_alpha -= g_alpha * g0;
-                b_beta -= g_beta * g0;
-                let (ga, gb) = (g_alpha * basis, g_beta * basis);
-                for r in 0..3 {
-                    for c in 0..2 {
-                        a[(row + r, g_col + c)] = ga[(r, c)];
-                        a[(row + 3 + r, g_col + c)] = gb[(r, c)];
-                    }
-                }
+                u_alpha += g_alpha * g0;
+                u_beta += g_beta * g0;
+                a.fixed_view_mut::<3, 2>(row, g_col)
+                    .copy_from(&(g_alpha * basis));
+                a.fixed_view_mut::<3, 2>(row + 3, g_col)
+                    .copy_from(&(g_beta * basis));
             }
         }
+        a.fixed_view_mut::<3, 1>(row, u_col).copy_from(&u_alpha);
+        a.fixed_view_mut::<3, 1>(row + 3, u_col).copy_from(&u_beta);
         if accel_bias {
             let jac = pre.delta().jacobians;
-            for r in 0..3 {
-                for c in 0..3 {
-                    a[(row + r, ba_col + c)] = -jac.alpha_accel[(r, c)];
-                    a[(row + 3 + r, ba_col + c)] = -jac.beta_accel[(r, c)];
-                }
-            }
+            a.fixed_view_mut::<3, 3>(row, ba_col)
+                .copy_from(&(-jac.alpha_accel));
+            a.fixed_view_mut::<3, 3>(row + 3, ba_col)
+                .copy_from(&(-jac.beta_accel));
         }
-        let s_alpha = r_bi_c0 * dp / SCALE_COLUMN;
-        for r in 0..3 {
-            a[(row + r, s_col)] = s_alpha[r];
-            b[row + r] = b_alpha[r];
-            b[row + 3 + r] = b_beta[r];
-        }
+        b.fixed_rows_mut::<3>(row).copy_from(&(-(r_bi_c0 * dp)));
     }
-    let svd = a.svd(true, true);
+    let svd = a.clone().svd(true, true);
     let smax = svd.singular_values.max();
     let smin = svd.singular_values.min();
     if !(smin > 1e-10 * smax) {
-        return Err(InitializationError::DegenerateAlignment {
-            what: "velocities, gravity and scale",
-        });
+        return Err(degenerate);
     }
-    let x = svd
-        .solve(&b, 0.0)
-        .map_err(|_| InitializationError::DegenerateAlignment {
-            what: "velocities, gravity and scale",
-        })?;
+    let x = svd.solve(&b, 0.0).map_err(|_| degenerate.clone())?;
     if !x.iter().all(|v| v.is_finite()) {
-        return Err(InitializationError::DegenerateAlignment {
-            what: "velocities, gravity and scale",
+        return Err(degenerate);
+    }
+    let u = x[u_col];
+    if !(u > 0.0) {
+        return Err(InitializationError::NegativeScale {
+            scale: if u == 0.0 { 0.0 } else { 1.0 / u },
         });
     }
+    // Relative standard deviation of s = 1/u: σ_u / u, cov(x) = σ² V Σ⁻² Vᵀ with σ² from the
+    // residual.
+    let dof = (rows - cols).max(1) as f64;
+    let sigma2 = (&a * &x - &b).norm_squared() / dof;
+    let scale_relative_std = svd.v_t.as_ref().map_or(f64::INFINITY, |v_t| {
+        let var: f64 = (0..svd.singular_values.len())
+            .map(|k| (v_t[(k, u_col)] / svd.singular_values[k]).powi(2))
+            .sum();
+        (sigma2 * var).sqrt() / u
+    });
     let velocities = (0..n)
-        .map(|k| Vector3::new(x[3 * k], x[3 * k + 1], x[3 * k + 2]))
+        .map(|k| Vector3::new(x[3 * k], x[3 * k + 1], x[3 * k + 2]) / u)
         .collect();
     let gravity = match &gravity_basis {
-        None => Vector3::new(x[g_col], x[g_col + 1], x[g_col + 2]),
-        Some((g0, basis)) => g0 + basis * nalgebra::Vector2::new(x[g_col], x[g_col + 1]),
+        None => Vector3::new(x[g_col], x[g_col + 1], x[g_col + 2]) / u,
+        Some((g0, basis)) => g0 + basis * nalgebra::Vector2::new(x[g_col], x[g_col + 1]) / u,
     };
     let delta_bias_accel = if accel_bias {
-        Vector3::new(x[ba_col], x[ba_col + 1], x[ba_col + 2])
+        Vector3::new(x[ba_col], x[ba_col + 1], x[ba_col + 2]) / u
     } else {
         Vector3::zeros()
     };
     Ok(LinearSolution {
         velocities_b: velocities,
         gravity,
-        scale: x[s_col] / SCALE_COLUMN,
+        scale: 1.0 / u,
+        scale_relative_std,
         delta_bias_accel,
     })
 }
@@ -317,6 +320,8 @@ struct LinearSolution {
     velocities_b: Vec<Vector3<f64>>,
     gravity: Vector3<f64>,
     scale: f64,
+    /// `σ_s / s` from the least-squares covariance.
+    scale_relative_std: f64,
     /// Accelerometer-bias change from the linearisation value (zero unless estimated).
     delta_bias_accel: Vector3<f64>,
 }
@@ -386,6 +391,7 @@ pub fn align_visual_inertial(
     let mut velocities_b = Vec::new();
     let mut scale = s_linear;
     let mut delta_bias_accel = Vector3::zeros();
+    let mut scale_relative_std = linear.scale_relative_std;
     for _ in 0..options.refine_iterations.max(1) {
         let basis = tangent_basis(&g0);
         let sol = linear_alignment(
@@ -399,6 +405,7 @@ pub fn align_visual_inertial(
         g0 = sol.gravity.normalize() * g_norm;
         velocities_b = sol.velocities_b;
         scale = sol.scale;
+        scale_relative_std = sol.scale_relative_std;
         delta_bias_accel = sol.delta_bias_accel;
     }
     let bias_accel = preintegrations
@@ -420,6 +427,7 @@ pub fn align_visual_inertial(
         velocities_c0,
         gravity_norm_linear,
         bias_accel,
+        scale_relative_std,
     })
 }
 

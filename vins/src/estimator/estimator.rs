@@ -1086,7 +1086,6 @@ mod tests {
     }
 
     #[test]
-    #[ignore = "open (issue 13): the visual-inertial alignment on noisy 0.5 s SfM windows returns a scale of ~0.02 or negative here"]
     fn estimator_initializes_itself_and_tracks_the_figure_eight() {
         let sim = SimConfig::default();
         let data = Arc::new(simulate(&sim));

@@ -93,6 +93,19 @@ pub enum InitializationError {
         /// The estimated scale.
         scale: f64,
     },
+    /// The alignment's scale is too uncertain to be trusted.
+    #[error(
+        "the window does not observe the metric scale yet (relative standard deviation \
+         {:.1} %, need at most {:.1} %): keep moving, with changes of acceleration",
+        100.0 * relative_std,
+        100.0 * max_relative_std
+    )]
+    ScaleNotObservable {
+        /// `σ_s / s` of the alignment.
+        relative_std: f64,
+        /// The accepted maximum.
+        max_relative_std: f64,
+    },
     /// The gravity estimated before refinement is far from the configured norm.
     #[error(
         "visual-inertial alignment gave |g| = {norm:.3} m/s², expected {expected:.3} ± \

@@ -52,6 +52,9 @@ pub struct InitialWindow {
     pub reference: usize,
     /// RMS reprojection error (px) of the SfM.
     pub sfm_reprojection_rms_px: f64,
+    /// Relative standard deviation of the alignment's scale
+    /// ([`VisualInertialAlignment::scale_relative_std`]).
+    pub scale_relative_std: f64,
 }
 
 /// `q_{w c0}`: takes `gravity_c0` to `−z` and zeroes the yaw of `q_{w c0} q_{c0 b0}` (see the
@@ -117,6 +120,7 @@ pub fn window_from_alignment(
         q_w_c0,
         reference: sfm.reference,
         sfm_reprojection_rms_px: sfm.reprojection_rms_px,
+        scale_relative_std: alignment.scale_relative_std,
     }
 }
 
@@ -131,6 +135,23 @@ pub fn initialize_window(
     preintegrations: &mut [ImuPreintegration],
     config: &EstimatorConfig,
 ) -> Result<InitialWindow, InitializationError> {
+    initialize_window_with(
+        frames,
+        preintegrations,
+        config,
+        &SfmOptions::from(config),
+        &AlignmentOptions::from(config),
+    )
+}
+
+/// [`initialize_window`] with explicit SfM and alignment options.
+pub fn initialize_window_with(
+    frames: &[CameraFrame],
+    preintegrations: &mut [ImuPreintegration],
+    config: &EstimatorConfig,
+    sfm_options: &SfmOptions,
+    alignment_options: &AlignmentOptions,
+) -> Result<InitialWindow, InitializationError> {
     if preintegrations.len() + 1 != frames.len() {
         return Err(InitializationError::InvalidInput(format!(
             "{} frames need {} preintegrations, got {}",
@@ -139,13 +160,13 @@ pub fn initialize_window(
             preintegrations.len()
         )));
     }
-    let sfm = solve_sfm(frames, &SfmOptions::from(config))?;
+    let sfm = solve_sfm(frames, sfm_options)?;
     let alignment = align_visual_inertial(
         &sfm.poses_c0_ck,
         preintegrations,
         &config.t_bc,
         config.g_norm,
-        &AlignmentOptions::from(config),
+        alignment_options,
     )?;
     Ok(window_from_alignment(
         &sfm,
@@ -170,6 +191,13 @@ pub struct MotionInitializerOptions {
     /// The visual-inertial bundle adjustment of the initialised span
     /// ([`refine_initial_window`]; `max_iterations = 0` skips it).
     pub refinement: InitialBaOptions,
+    /// An alignment whose scale has a larger relative standard deviation than this
+    /// ([`VisualInertialAlignment::scale_relative_std`]) is refused (the window does not observe
+    /// the scale yet; VINS-Mono accepts any positive scale).
+    pub max_scale_relative_std: f64,
+    /// Estimate the accelerometer bias in the alignment
+    /// ([`AlignmentOptions::estimate_accel_bias`]).
+    pub estimate_accel_bias: bool,
 }
 
 impl Default for MotionInitializerOptions {
@@ -179,6 +207,8 @@ impl Default for MotionInitializerOptions {
             max_history_frames: 40,
             min_span_s: 0.0,
             refinement: InitialBaOptions::default(),
+            max_scale_relative_std: 0.05,
+            estimate_accel_bias: false,
         }
     }
 }
@@ -315,7 +345,28 @@ impl MotionInitializer {
                 continue;
             }
             let mut pre = all_pre[start..].to_vec();
-            match initialize_window(&all_frames[start..], &mut pre, config) {
+            let alignment_options = AlignmentOptions {
+                estimate_accel_bias: self.options.estimate_accel_bias,
+                ..AlignmentOptions::from(config)
+            };
+            let attempt = initialize_window_with(
+                &all_frames[start..],
+                &mut pre,
+                config,
+                &SfmOptions::from(config),
+                &alignment_options,
+            )
+            .and_then(|w| {
+                if w.scale_relative_std <= self.options.max_scale_relative_std {
+                    Ok(w)
+                } else {
+                    Err(InitializationError::ScaleNotObservable {
+                        relative_std: w.scale_relative_std,
+                        max_relative_std: self.options.max_scale_relative_std,
+                    })
+                }
+            });
+            match attempt {
                 Ok(mut window) => {
                     // A failed refinement leaves the aligned window as it is.
                     let _ = refine_initial_window(
@@ -338,7 +389,10 @@ impl MotionInitializer {
                         window_states,
                     });
                 }
-                Err(e) => last_error = Some(e),
+                // The longest span's reason is the one that matters.
+                Err(e) => {
+                    last_error.get_or_insert(e);
+                }
             }
         }
         Err(last_error.unwrap_or_else(|| {

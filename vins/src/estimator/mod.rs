@@ -75,7 +75,8 @@ pub use initial_ba::{refine_initial_window, InitialBaOptions, InitialBaReport};
 pub use initial_sfm::{solve_sfm, SfmOptions, SfmReprojectionCost, SfmSolution};
 pub use initialization_error::InitializationError;
 pub use initializer::{
-    initialize_window, window_from_alignment, world_from_gravity, InitialWindow,
+    initialize_window, initialize_window_with, window_from_alignment, world_from_gravity,
+    InitialWindow,
     MotionInitialization, MotionInitializer, MotionInitializerOptions,
 };
 pub use static_init::{
