@@ -29,7 +29,7 @@ use vins::dataset::{read_euroc, CameraFrame, Sequence};
 use vins::estimator::{
     align_visual_inertial, initialize_window, solve_sfm, AlignmentOptions, Estimator,
     EstimatorConfig, EstimatorStatus, EventKind, InitialBaOptions, MotionInitializer,
-    MotionInitializerOptions, SfmOptions, WindowInitializer,
+    MotionInitializerOptions, SfmOptions, VisualInertialInitializer, WindowInitializer,
 };
 use vins::geometry::umeyama;
 use vins::sim::{interpolate_ground_truth, replay_euroc, simulate, ReplayConfig, SimConfig};
@@ -95,12 +95,7 @@ fn feed(
 /// The windows the estimator hands its initialiser until `t_end`.
 fn recorded_windows(sequence: &Sequence, config: &EstimatorConfig, t_end: f64) -> Vec<Window> {
     let store = Arc::new(Mutex::new(Vec::new()));
-    let _ = feed(
-        sequence,
-        config,
-        Box::new(Recorder(store.clone())),
-        t_end,
-    );
+    let _ = feed(sequence, config, Box::new(Recorder(store.clone())), t_end);
     let windows = store.lock().unwrap().clone();
     windows
 }
@@ -180,28 +175,29 @@ fn measure(
     };
     for m in motion.iter_mut() {
         let mut pre = w.preintegrations.clone();
-        row.variants.push(match m.initialize(&w.frames, &mut pre, config) {
-            Ok(init) => {
-                let n = init.window_states.len() - 1;
-                let est = (init.window_states[n].p_wb - init.window_states[0].p_wb).norm();
-                let tru = (states[n].p_wb - states[0].p_wb).norm();
-                // Gravity: the world z of the estimate against the truth, through body 0's
-                // attitude (the yaw difference rotates about z).
-                let q_err = init.window_states[0].q_wb * states[0].q_wb.inverse();
-                let tilt = (q_err * Vector3::z()).angle(&Vector3::z()).to_degrees();
-                (
-                    w.frames[n].t - init.span_start_t,
-                    100.0 * (est / tru - 1.0),
-                    tilt,
-                    format!(
-                        "h={} σ={:.1}%",
-                        init.history_frames,
-                        100.0 * init.span.scale_relative_std
-                    ),
-                )
-            }
-            Err(e) => (nan, nan, nan, format!("{e}").chars().take(30).collect()),
-        });
+        row.variants
+            .push(match m.initialize(&w.frames, &mut pre, config) {
+                Ok(init) => {
+                    let n = init.window_states.len() - 1;
+                    let est = (init.window_states[n].p_wb - init.window_states[0].p_wb).norm();
+                    let tru = (states[n].p_wb - states[0].p_wb).norm();
+                    // Gravity: the world z of the estimate against the truth, through body 0's
+                    // attitude (the yaw difference rotates about z).
+                    let q_err = init.window_states[0].q_wb * states[0].q_wb.inverse();
+                    let tilt = (q_err * Vector3::z()).angle(&Vector3::z()).to_degrees();
+                    (
+                        w.frames[n].t - init.span_start_t,
+                        100.0 * (est / tru - 1.0),
+                        tilt,
+                        format!(
+                            "h={} σ={:.1}%",
+                            init.history_frames,
+                            100.0 * init.span.scale_relative_std
+                        ),
+                    )
+                }
+                Err(e) => (nan, nan, nan, format!("{e}").chars().take(30).collect()),
+            });
     }
     // Exact poses in the frame of camera 0, unit scale.
     let exact: Vec<Se3> = t_wc.iter().map(|t| t_wc[0].inverse() * *t).collect();
@@ -268,6 +264,20 @@ fn measure(
 
 fn print_table(name: &str, rows: &[Row]) {
     println!("{name}: {} windows", rows.len());
+    if let Some(first) = rows
+        .iter()
+        .find(|r| r.variants.last().is_some_and(|v| v.1.is_finite()))
+    {
+        let v = first.variants.last().unwrap();
+        println!(
+            "first window accepted by the default initialiser: ends at {:.2} s, span {:.2} s, \
+             scale error {:.2} %, gravity error {:.2} deg",
+            first.t0 + first.span,
+            v.0,
+            v.1,
+            v.2
+        );
+    }
     println!(
         "{:>6} {:>5} | {:>9} {:>6} {:>6} | {:>8} | {:>8} {:>6} {:>6} | {:>8} {:>6} | {:>8} | variants (span s, scale %, gravity deg) | note",
         "t0", "span", "sfm", "rot°", "pos%", "bg err", "scale%", "g°", "v m/s", "exact s%", "g°",
@@ -298,15 +308,11 @@ fn print_table(name: &str, rows: &[Row]) {
     }
 }
 
-/// The [`MotionInitializer`] variants of the tables (all with 1.5 s of history, no scale gate):
-/// alignment only; alignment with the accelerometer bias; each followed by the visual-inertial
-/// refinement.
+/// The [`MotionInitializer`] variants of the tables (all with 1.5 s of history): alignment only;
+/// alignment with the accelerometer bias; alignment and visual-inertial refinement without the
+/// scale gate; the defaults (with the gate; the last variant is summarised).
 fn variants() -> Vec<MotionInitializer> {
     let plain = MotionInitializerOptions {
-        refinement: InitialBaOptions {
-            max_iterations: 0,
-            ..InitialBaOptions::default()
-        },
         max_scale_relative_std: f64::INFINITY,
         ..MotionInitializerOptions::default()
     };
@@ -317,14 +323,10 @@ fn variants() -> Vec<MotionInitializer> {
             ..plain
         }),
         MotionInitializer::new(MotionInitializerOptions {
-            max_scale_relative_std: f64::INFINITY,
-            ..MotionInitializerOptions::default()
+            refinement: InitialBaOptions::default(),
+            ..plain
         }),
-        MotionInitializer::new(MotionInitializerOptions {
-            estimate_accel_bias: true,
-            max_scale_relative_std: f64::INFINITY,
-            ..MotionInitializerOptions::default()
-        }),
+        MotionInitializer::new(MotionInitializerOptions::default()),
     ]
 }
 
@@ -412,4 +414,137 @@ fn initializer_stages_on_the_v1_01_replay() {
         .map(|w| measure(w, &config, &truth, &mut motion))
         .collect();
     print_table("V1_01 replay 3-21 s (real IMU, 1 px, 5 % outliers)", &rows);
+}
+
+/// Initialiser settings compared end to end: the defaults, with the visual-inertial refinement,
+/// with a stricter scale gate.
+fn option_variants() -> Vec<(&'static str, MotionInitializerOptions)> {
+    let default = MotionInitializerOptions::default();
+    vec![
+        ("defaults", default),
+        (
+            "with refinement",
+            MotionInitializerOptions {
+                refinement: InitialBaOptions::default(),
+                ..default
+            },
+        ),
+        (
+            "gate 5 %",
+            MotionInitializerOptions {
+                max_scale_relative_std: 0.05,
+                ..default
+            },
+        ),
+    ]
+}
+
+/// The estimator with its own initialiser on `sequence`: the time of the first initialisation,
+/// the scale error (%) of the window it produced against `truth` (ratio of the window's path
+/// lengths), the resets, and the events (outlier removals left out).
+fn self_initialization(
+    sequence: &Sequence,
+    config: &EstimatorConfig,
+    options: MotionInitializerOptions,
+    truth: &dyn Fn(f64) -> Option<ImuState>,
+    t_end: f64,
+) -> (Option<f64>, f64, u32, Vec<String>) {
+    let mut estimator = Estimator::with_initializer(
+        config.clone(),
+        Box::new(VisualInertialInitializer::new(options)),
+    )
+    .unwrap();
+    let mut imu = sequence.imu.iter();
+    let (mut initialized, mut scale_pct) = (None, f64::NAN);
+    let mut events = Vec::new();
+    for frame in sequence.frames.iter().filter(|f| f.t <= t_end) {
+        for s in imu.by_ref() {
+            let _ = estimator.push_imu(*s);
+            if s.time.as_seconds() >= frame.t {
+                break;
+            }
+        }
+        let r = estimator.push_frame(frame);
+        if matches!(r.status, EstimatorStatus::Tracking) && initialized.is_none() {
+            initialized = Some(frame.t);
+            let states = estimator.window_states();
+            let path = |p: &[Vector3<f64>]| p.windows(2).map(|w| (w[1] - w[0]).norm()).sum::<f64>();
+            let est: Vec<Vector3<f64>> = states.iter().map(|(_, s)| s.p_wb).collect();
+            let tru: Vec<Vector3<f64>> = states
+                .iter()
+                .map(|(t, _)| truth(*t).unwrap().p_wb)
+                .collect();
+            scale_pct = 100.0 * (path(&est) / path(&tru) - 1.0);
+        }
+        for e in estimator.drain_events() {
+            if !matches!(e.kind, EventKind::OutliersRemoved { .. }) {
+                events.push(e.to_string());
+            }
+        }
+    }
+    (initialized, scale_pct, estimator.segment(), events)
+}
+
+#[test]
+#[ignore = "measurement: the estimator's own initialisation on the V1_01 replay"]
+fn self_initialization_on_the_v1_01_replay() {
+    if !shared_data_available() {
+        println!("skipped: ../shared/data is absent");
+        return;
+    }
+    let recorded = read_euroc(&shared_data("vio/euroc_V1_01_easy_micro")).unwrap();
+    let data = replay_euroc(
+        &recorded,
+        &ReplayConfig {
+            time_range: Some([3.0, 21.0]),
+            ..ReplayConfig::default()
+        },
+    )
+    .unwrap();
+    let sequence = data.sequence;
+    let config = EstimatorConfig {
+        t_bc: sequence.camera.unwrap().t_bc,
+        ..EstimatorConfig::default()
+    };
+    let truth = |t: f64| sequence_truth(&sequence, t);
+    for (name, options) in option_variants() {
+        let (init, scale, resets, events) =
+            self_initialization(&sequence, &config, options, &truth, 21.0);
+        println!(
+            "V1_01 replay 3-21 s, {name}: initialised at {init:?} s, initial window scale error \
+             {scale:.2} %, resets {resets}"
+        );
+        for e in events
+            .iter()
+            .filter(|e| !e.contains("initialisation failed"))
+        {
+            println!("  | {e}");
+        }
+    }
+}
+
+#[test]
+#[ignore = "measurement: the estimator's own initialisation on the simulator's figure-eight"]
+fn self_initialization_on_the_simulated_figure_eight() {
+    let sim = SimConfig {
+        duration: 6.0,
+        ..SimConfig::default()
+    };
+    let data = simulate(&sim);
+    let config = sim_estimator_config(&sim);
+    let truth = |t: f64| data.ground_truth_at(t).map(|g| g.state);
+    for (name, options) in option_variants() {
+        let (init, scale, resets, events) =
+            self_initialization(&data.sequence, &config, options, &truth, 6.0);
+        println!(
+            "figure-eight, {name}: initialised at {init:?} s, initial window scale error \
+             {scale:.2} %, resets {resets}"
+        );
+        for e in events
+            .iter()
+            .filter(|e| !e.contains("initialisation failed"))
+        {
+            println!("  | {e}");
+        }
+    }
 }

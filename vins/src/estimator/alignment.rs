@@ -35,27 +35,45 @@
 //! −v_i + R_{bi c0} R_{c0 bj} v_j − T R_{bi c0} g_c0       = β
 //! ```
 //!
-//! solved in the least-squares sense (SVD; the scale column divided by 100 as in VINS-Mono). The
-//! solution is rejected if `s ≤ min_scale` or `||g_c0| − g| > gravity_norm_tolerance`.
+//! **Solved in the inverse-scale unknowns** `u = 1/s`, `w_k = v_k / s`, `γ = g_c0 / s` (and
+//! `η = δb_a / s`), i.e. each row divided by `s`:
+//!
+//! ```text
+//! −T w_i − ½T² R_{bi c0} γ − u (α + R_{bi c0} R_{c0 bj} p_bc − p_bc) = −R_{bi c0}(p̄_cj − p̄_ci)
+//! −w_i + R_{bi c0} R_{c0 bj} w_j − T R_{bi c0} γ − u β             = 0
+//! ```
+//!
+//! (least squares by SVD). VINS-Mono keeps `s` as the unknown, which makes the noisy SfM
+//! positions a *regressor*: once the velocities are profiled out the scale is fitted to second
+//! differences of the positions, whose noise (≈1 cm from 1 px tracks) dwarfs their signal
+//! `½ a T²` (≈1 mm at T = 0.05 s), and least squares with noise in the regressor shrinks the
+//! estimate towards zero (regression dilution: −90 % to −99 % of scale on the simulator's
+//! 0.5–1 s windows, `tests/vio_initialization.rs`). In the inverse form the positions are on the
+//! right-hand side, where noise does not bias the solution (same windows: errors of both signs,
+//! ±5–25 %, consistent with the reported standard deviation). The solution is rejected if
+//! `u ≤ 0`, `s ≤ min_scale` or `||g_c0| − g| > gravity_norm_tolerance`.
+//!
+//! The relative standard deviation of the scale, `σ_u / u` from `σ² (AᵀA)⁻¹` with `σ²` the
+//! residual variance, is returned ([`VisualInertialAlignment::scale_relative_std`]): it says
+//! whether the window observes the scale at all.
 //!
 //! # Gravity refinement (`RefineGravity`)
 //!
-//! `g_c0 = g ĝ₀ + B w` with `B = [b₁ b₂]` a basis of the tangent plane of the sphere at `ĝ₀`
-//! (2 unknowns instead of 3); the same system with `w` is solved and
-//! `ĝ₀ ← normalise(g ĝ₀ + B w)`, `refine_iterations` times (VINS-Mono: 4). The velocities and the
-//! scale of the last solve are returned with the refined gravity.
+//! `g_c0 = g ĝ₀ + B δ` with `B = [b₁ b₂]` a basis of the tangent plane of the sphere at `ĝ₀`
+//! (2 unknowns instead of 3); in the inverse unknowns `γ = u g ĝ₀ + B δ'` (`δ' = u δ`, still
+//! linear, the known part `g ĝ₀` goes into the `u` column); the system is solved and
+//! `ĝ₀ ← normalise(g ĝ₀ + B δ'/u)`, `refine_iterations` times (VINS-Mono: 4). The velocities and
+//! the scale of the last solve are returned with the refined gravity.
 //!
 //! # Accuracy (measured on the simulator's figure-eight, see the tests)
 //!
-//! The scale is observed only through the accelerations, i.e. through second differences of the
-//! SfM positions over one interval (signal `½ a T²`). With exact poses: gravity 0.02°, scale 0.5 %
-//! (no accelerometer bias); the simulator's ignored 0.11 m/s² accelerometer bias costs about 1°
-//! of gravity and 10 % of scale over 1–2 s windows, recovered by
-//! [`AlignmentOptions::estimate_accel_bias`] (0.05°, 0.4 %). With SfM poses from 1 px tracks
-//! (~1 cm, ~0.2° errors) the intervals must be long: 11 frames 0.1 s apart give −47 % of scale,
-//! 0.2 s apart −14 % to −18 %; estimating the accelerometer bias then makes it worse. Re-weighting
-//! the velocity rows or a prior on the accelerometer bias did not help (tried). The window
-//! optimisation is expected to refine the result.
+//! The scale is observed only through changes of acceleration over the window (a constant
+//! acceleration trades off against the gravity direction). With exact poses: gravity 0.02°,
+//! scale 0.5 % (no accelerometer bias); the simulator's ignored 0.11 m/s² accelerometer bias
+//! costs about 1° of gravity and 10–30 % of scale over 0.5–2 s windows, recovered by
+//! [`AlignmentOptions::estimate_accel_bias`] on exact poses (0.05°, 0.4 %). With SfM poses from
+//! 1 px tracks over the estimator's 0.5–1 s windows the scale's standard deviation is 10–100 %;
+//! over 2–2.5 s (the [`MotionInitializer`](super::MotionInitializer) with its history) 3–10 %.
 
 use factorgraph::lie::log_so3;
 use factors::imu::{ImuBias, ImuPreintegration};

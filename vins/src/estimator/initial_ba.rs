@@ -33,7 +33,9 @@ use serde::{Deserialize, Serialize};
 use super::{EstimatorConfig, InitialWindow, InitializationError, VisualLoss};
 use crate::dataset::CameraFrame;
 
-/// Options of [`refine_initial_window`].
+/// Options of [`refine_initial_window`]. `Default` runs 20 iterations; the
+/// [`MotionInitializer`](super::MotionInitializer) does not refine by default (see
+/// [`MotionInitializerOptions::refinement`](super::MotionInitializerOptions::refinement)).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct InitialBaOptions {

@@ -189,7 +189,10 @@ pub struct MotionInitializerOptions {
     /// Shortest time span (s) of an attempted initialisation window.
     pub min_span_s: f64,
     /// The visual-inertial bundle adjustment of the initialised span
-    /// ([`refine_initial_window`]; `max_iterations = 0` skips it).
+    /// ([`refine_initial_window`]; `max_iterations = 0` skips it). Off by default: on the
+    /// simulator it brings the scale of long spans within 1–2 % (`tests/vio_initialization.rs`),
+    /// but on the V1_01 replay (real IMU) the window it hands over led to outlier resets 4–5 s
+    /// later, which the aligned window does not.
     pub refinement: InitialBaOptions,
     /// An alignment whose scale has a larger relative standard deviation than this
     /// ([`VisualInertialAlignment::scale_relative_std`]) is refused (the window does not observe
@@ -206,8 +209,11 @@ impl Default for MotionInitializerOptions {
             history_s: 1.5,
             max_history_frames: 40,
             min_span_s: 0.0,
-            refinement: InitialBaOptions::default(),
-            max_scale_relative_std: 0.05,
+            refinement: InitialBaOptions {
+                max_iterations: 0,
+                ..InitialBaOptions::default()
+            },
+            max_scale_relative_std: 0.1,
             estimate_accel_bias: false,
         }
     }
@@ -216,8 +222,10 @@ impl Default for MotionInitializerOptions {
 /// The motion initialiser with memory: the estimator hands it its (short) window at every
 /// attempt; it keeps the frames that left the window since the previous attempt, with the
 /// preintegrations between them, and initialises on the longer span `history + window`
-/// ([`initialize_window`]), falling back to shorter spans when the SfM cannot reach the oldest
-/// frames. The window's states are returned, in the world frame of the whole span.
+/// ([`initialize_window`]), falling back to the window alone when the SfM cannot reach the oldest
+/// frames. An alignment whose scale is too uncertain is refused
+/// ([`InitializationError::ScaleNotObservable`]). The window's states are returned, in the world
+/// frame of the whole span.
 ///
 /// Frames are matched by time: the window of an attempt must start with a frame of the previous
 /// attempt's window (the estimator drops frames at the front or the second-newest); otherwise
@@ -278,10 +286,7 @@ impl MotionInitializer {
     /// Moves the frames of the previous window that are before `frames[0]` into the history.
     fn update_history(&mut self, frames: &[CameraFrame], preintegrations: &[ImuPreintegration]) {
         let first_t = frames.first().map(|f| f.t);
-        let k = self
-            .last_window
-            .iter()
-            .position(|f| Some(f.t) == first_t);
+        let k = self.last_window.iter().position(|f| Some(f.t) == first_t);
         match k {
             Some(k) if self.last_pre.len() + 1 == self.last_window.len() => {
                 self.history.extend(self.last_window.drain(..k));
@@ -299,7 +304,11 @@ impl MotionInitializer {
                 .iter()
                 .take_while(|f| t0 - f.t > self.options.history_s)
                 .count()
-                .max(self.history.len().saturating_sub(self.options.max_history_frames));
+                .max(
+                    self.history
+                        .len()
+                        .saturating_sub(self.options.max_history_frames),
+                );
             self.history.drain(..old);
             self.history_pre.drain(..old);
         }
@@ -335,8 +344,8 @@ impl MotionInitializer {
             .chain(preintegrations.iter())
             .cloned()
             .collect();
-        // Start candidates: the whole history, then shorter spans, finally the window alone.
-        let mut starts: Vec<usize> = vec![0, h / 2, h];
+        // Start candidates: the whole history, then the window alone.
+        let mut starts: Vec<usize> = vec![0, h];
         starts.dedup();
         let mut last_error = None;
         for start in starts {
@@ -539,5 +548,78 @@ mod tests {
         assert!(vel < 0.8, "velocity {vel}");
         assert!(bg < 3e-3, "b_g {bg}");
         assert!(lm < 1.5, "landmarks {lm}");
+    }
+
+    #[test]
+    fn motion_initializer_uses_the_frames_that_left_the_window() {
+        // The estimator's pattern: 11-frame windows sliding by 2 frames between attempts (all
+        // frames keyframes). After 10 slides the history holds the 20 frames before the window
+        // (1 s at 20 Hz, inside `history_s`).
+        let sim = SimConfig {
+            duration: 2.0,
+            ..SimConfig::default()
+        };
+        let data = simulate(&sim);
+        let config = EstimatorConfig {
+            t_bc: sim.t_bc,
+            g_norm: sim.gravity.norm(),
+            focal_length: sim.camera.focal_length(),
+            pixel_sigma: sim.pixel_sigma.max(0.5),
+            ..EstimatorConfig::default()
+        };
+        let mut initializer = MotionInitializer::new(MotionInitializerOptions {
+            max_scale_relative_std: f64::INFINITY,
+            ..MotionInitializerOptions::default()
+        });
+        let mut last = None;
+        for k in 0..=10 {
+            let indices: Vec<usize> = (2 * k..2 * k + 11).collect();
+            let frames: Vec<CameraFrame> = indices
+                .iter()
+                .map(|&f| data.sequence.frames[f].clone())
+                .collect();
+            let mut pre = preintegrations_for(&data, &sim, &indices);
+            last = Some((
+                initializer.initialize(&frames, &mut pre, &config),
+                indices,
+                pre,
+            ));
+        }
+        let (result, indices, pre) = last.unwrap();
+        let init = result.unwrap();
+        assert_eq!(initializer.history_len(), 20);
+        assert_eq!(init.history_frames, 20);
+        assert_eq!(init.span_start_t, data.sequence.frames[0].t);
+        assert_eq!(init.window_states.len(), 11);
+        // The window's preintegrations were re-propagated at the estimated gyroscope bias.
+        assert_eq!(
+            pre[0].linearization_bias().gyro,
+            init.window_states[0].bias_gyro
+        );
+        let truth: Vec<ImuState> = indices
+            .iter()
+            .map(|&f| {
+                data.ground_truth_at(data.sequence.frames[f].t)
+                    .unwrap()
+                    .state
+            })
+            .collect();
+        let est = (init.window_states[10].p_wb - init.window_states[0].p_wb).norm();
+        let tru = (truth[10].p_wb - truth[0].p_wb).norm();
+        println!(
+            "MotionInitializer over 1.5 s (window 0.5 s): scale error {:.2} %, σ_s/s {:.1} %",
+            100.0 * (est / tru - 1.0),
+            100.0 * init.span.scale_relative_std
+        );
+        assert!((est / tru - 1.0).abs() < 0.3, "scale {}", est / tru);
+        // A window that does not continue the previous one clears the history.
+        let indices: Vec<usize> = (31..41).collect();
+        let frames: Vec<CameraFrame> = indices
+            .iter()
+            .map(|&f| data.sequence.frames[f].clone())
+            .collect();
+        let mut pre = preintegrations_for(&data, &sim, &indices);
+        let _ = initializer.initialize(&frames, &mut pre, &config);
+        assert_eq!(initializer.history_len(), 0);
     }
 }

@@ -16,8 +16,11 @@
 //! The initialiser's parts are pure functions (inputs → result, no state): [`solve_sfm`]
 //! (vision-only SfM of the window), [`align_visual_inertial`] (gyroscope bias, velocities,
 //! gravity, scale), [`initialize_window`] (both, in a world frame with gravity on `−z`),
+//! [`refine_initial_window`] (visual-inertial BA of an initialised span),
 //! [`ExtrinsicRotationEstimator`] / [`relative_rotation`] (online `q_bc`), [`imu_excitation`] /
 //! [`static_initialization`] (stationary start); they fail with an [`InitializationError`].
+//! [`MotionInitializer`] is the one part with state: it keeps the frames that left the
+//! estimator's window so that the alignment sees a longer span.
 
 mod config;
 mod config_yaml;
@@ -76,8 +79,7 @@ pub use initial_sfm::{solve_sfm, SfmOptions, SfmReprojectionCost, SfmSolution};
 pub use initialization_error::InitializationError;
 pub use initializer::{
     initialize_window, initialize_window_with, window_from_alignment, world_from_gravity,
-    InitialWindow,
-    MotionInitialization, MotionInitializer, MotionInitializerOptions,
+    InitialWindow, MotionInitialization, MotionInitializer, MotionInitializerOptions,
 };
 pub use static_init::{
     gyro_excitation, imu_excitation, static_initialization, static_initialization_with,
