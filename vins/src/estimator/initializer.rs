@@ -26,12 +26,13 @@ use std::collections::HashMap;
 use factorgraph::lie::rpy_from_quaternion;
 use factors::imu::{ImuPreintegration, ImuState};
 use nalgebra::{UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
 
 use crate::dataset::CameraFrame;
 
 use super::{
-    align_visual_inertial, solve_sfm, AlignmentOptions, EstimatorConfig, InitializationError,
-    SfmOptions, SfmSolution, VisualInertialAlignment,
+    align_visual_inertial, refine_initial_window, solve_sfm, AlignmentOptions, EstimatorConfig,
+    InitialBaOptions, InitializationError, SfmOptions, SfmSolution, VisualInertialAlignment,
 };
 
 /// The initialised window (frames in the module docs).
@@ -51,6 +52,9 @@ pub struct InitialWindow {
     pub reference: usize,
     /// RMS reprojection error (px) of the SfM.
     pub sfm_reprojection_rms_px: f64,
+    /// Relative standard deviation of the alignment's scale
+    /// ([`VisualInertialAlignment::scale_relative_std`]).
+    pub scale_relative_std: f64,
 }
 
 /// `q_{w c0}`: takes `gravity_c0` to `−z` and zeroes the yaw of `q_{w c0} q_{c0 b0}` (see the
@@ -116,6 +120,7 @@ pub fn window_from_alignment(
         q_w_c0,
         reference: sfm.reference,
         sfm_reprojection_rms_px: sfm.reprojection_rms_px,
+        scale_relative_std: alignment.scale_relative_std,
     }
 }
 
@@ -130,6 +135,23 @@ pub fn initialize_window(
     preintegrations: &mut [ImuPreintegration],
     config: &EstimatorConfig,
 ) -> Result<InitialWindow, InitializationError> {
+    initialize_window_with(
+        frames,
+        preintegrations,
+        config,
+        &SfmOptions::from(config),
+        &AlignmentOptions::from(config),
+    )
+}
+
+/// [`initialize_window`] with explicit SfM and alignment options.
+pub fn initialize_window_with(
+    frames: &[CameraFrame],
+    preintegrations: &mut [ImuPreintegration],
+    config: &EstimatorConfig,
+    sfm_options: &SfmOptions,
+    alignment_options: &AlignmentOptions,
+) -> Result<InitialWindow, InitializationError> {
     if preintegrations.len() + 1 != frames.len() {
         return Err(InitializationError::InvalidInput(format!(
             "{} frames need {} preintegrations, got {}",
@@ -138,13 +160,13 @@ pub fn initialize_window(
             preintegrations.len()
         )));
     }
-    let sfm = solve_sfm(frames, &SfmOptions::from(config))?;
+    let sfm = solve_sfm(frames, sfm_options)?;
     let alignment = align_visual_inertial(
         &sfm.poses_c0_ck,
         preintegrations,
         &config.t_bc,
         config.g_norm,
-        &AlignmentOptions::from(config),
+        alignment_options,
     )?;
     Ok(window_from_alignment(
         &sfm,
@@ -152,6 +174,240 @@ pub fn initialize_window(
         preintegrations,
         config,
     ))
+}
+
+/// Options of [`MotionInitializer`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MotionInitializerOptions {
+    /// Time (s) of earlier frames, before the estimator's window, kept and used with the window
+    /// (0: the window only). The scale is observed through changes of acceleration: a window of
+    /// 0.5 s (10 keyframes at 20 Hz) does not carry enough of them.
+    pub history_s: f64,
+    /// Largest number of earlier frames kept.
+    pub max_history_frames: usize,
+    /// Shortest time span (s) of an attempted initialisation window.
+    pub min_span_s: f64,
+    /// The visual-inertial bundle adjustment of the initialised span
+    /// ([`refine_initial_window`]; `max_iterations = 0` skips it). Off by default: on the
+    /// simulator it brings the scale of long spans within 1–2 % (`tests/vio_initialization.rs`),
+    /// but on the V1_01 replay (real IMU) the window it hands over led to outlier resets 4–5 s
+    /// later, which the aligned window does not.
+    pub refinement: InitialBaOptions,
+    /// An alignment whose scale has a larger relative standard deviation than this
+    /// ([`VisualInertialAlignment::scale_relative_std`]) is refused (the window does not observe
+    /// the scale yet; VINS-Mono accepts any positive scale).
+    pub max_scale_relative_std: f64,
+    /// Estimate the accelerometer bias in the alignment
+    /// ([`AlignmentOptions::estimate_accel_bias`]).
+    pub estimate_accel_bias: bool,
+}
+
+impl Default for MotionInitializerOptions {
+    fn default() -> Self {
+        Self {
+            history_s: 1.5,
+            max_history_frames: 40,
+            min_span_s: 0.0,
+            refinement: InitialBaOptions {
+                max_iterations: 0,
+                ..InitialBaOptions::default()
+            },
+            max_scale_relative_std: 0.1,
+            estimate_accel_bias: false,
+        }
+    }
+}
+
+/// The motion initialiser with memory: the estimator hands it its (short) window at every
+/// attempt; it keeps the frames that left the window since the previous attempt, with the
+/// preintegrations between them, and initialises on the longer span `history + window`
+/// ([`initialize_window`]), falling back to the window alone when the SfM cannot reach the oldest
+/// frames. An alignment whose scale is too uncertain is refused
+/// ([`InitializationError::ScaleNotObservable`]). The window's states are returned, in the world
+/// frame of the whole span.
+///
+/// Frames are matched by time: the window of an attempt must start with a frame of the previous
+/// attempt's window (the estimator drops frames at the front or the second-newest); otherwise
+/// (a reset, a first attempt) the history is cleared.
+#[derive(Debug, Clone, Default)]
+pub struct MotionInitializer {
+    options: MotionInitializerOptions,
+    /// Earlier frames, oldest first; `history_pre[k]` goes from `history[k]` to the next frame
+    /// (`history[k+1]`, or the first frame of `last_window`).
+    history: Vec<CameraFrame>,
+    history_pre: Vec<ImuPreintegration>,
+    /// The previous attempt's window and preintegrations.
+    last_window: Vec<CameraFrame>,
+    last_pre: Vec<ImuPreintegration>,
+}
+
+/// What one [`MotionInitializer::initialize`] produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MotionInitialization {
+    /// The initialised span (history + window); its last `window_states.len()` states are the
+    /// window's.
+    pub span: InitialWindow,
+    /// Number of earlier frames used before the window.
+    pub history_frames: usize,
+    /// Time (s) of the span's first frame.
+    pub span_start_t: f64,
+    /// One state per window frame.
+    pub window_states: Vec<ImuState>,
+}
+
+impl MotionInitializer {
+    /// An initialiser with `options` and no history.
+    pub fn new(options: MotionInitializerOptions) -> Self {
+        Self {
+            options,
+            ..Self::default()
+        }
+    }
+
+    /// The options.
+    pub fn options(&self) -> &MotionInitializerOptions {
+        &self.options
+    }
+
+    /// Number of earlier frames currently kept.
+    pub fn history_len(&self) -> usize {
+        self.history.len()
+    }
+
+    /// Forgets the earlier frames.
+    pub fn clear(&mut self) {
+        self.history.clear();
+        self.history_pre.clear();
+        self.last_window.clear();
+        self.last_pre.clear();
+    }
+
+    /// Moves the frames of the previous window that are before `frames[0]` into the history.
+    fn update_history(&mut self, frames: &[CameraFrame], preintegrations: &[ImuPreintegration]) {
+        let first_t = frames.first().map(|f| f.t);
+        let k = self.last_window.iter().position(|f| Some(f.t) == first_t);
+        match k {
+            Some(k) if self.last_pre.len() + 1 == self.last_window.len() => {
+                self.history.extend(self.last_window.drain(..k));
+                self.history_pre.extend(self.last_pre.drain(..k));
+            }
+            _ => {
+                self.history.clear();
+                self.history_pre.clear();
+            }
+        }
+        // Bound the history by time and count.
+        if let Some(t0) = first_t {
+            let old = self
+                .history
+                .iter()
+                .take_while(|f| t0 - f.t > self.options.history_s)
+                .count()
+                .max(
+                    self.history
+                        .len()
+                        .saturating_sub(self.options.max_history_frames),
+                );
+            self.history.drain(..old);
+            self.history_pre.drain(..old);
+        }
+        self.last_window = frames.to_vec();
+        self.last_pre = preintegrations.to_vec();
+    }
+
+    /// Initialises the window `frames` (oldest first) with `preintegrations[k]` (frame `k → k+1`,
+    /// re-propagated in place with the estimated gyroscope bias), using the earlier frames kept
+    /// from previous calls (see the type docs). Errors: those of [`initialize_window`] on the
+    /// window alone when every longer span failed too.
+    pub fn initialize(
+        &mut self,
+        frames: &[CameraFrame],
+        preintegrations: &mut [ImuPreintegration],
+        config: &EstimatorConfig,
+    ) -> Result<MotionInitialization, InitializationError> {
+        if preintegrations.len() + 1 != frames.len() || frames.is_empty() {
+            return Err(InitializationError::InvalidInput(format!(
+                "{} frames need {} preintegrations, got {}",
+                frames.len(),
+                frames.len().saturating_sub(1),
+                preintegrations.len()
+            )));
+        }
+        self.update_history(frames, preintegrations);
+        let n = frames.len();
+        let h = self.history.len();
+        let all_frames: Vec<CameraFrame> = self.history.iter().chain(frames).cloned().collect();
+        let all_pre: Vec<ImuPreintegration> = self
+            .history_pre
+            .iter()
+            .chain(preintegrations.iter())
+            .cloned()
+            .collect();
+        // Start candidates: the whole history, then the window alone.
+        let mut starts: Vec<usize> = vec![0, h];
+        starts.dedup();
+        let mut last_error = None;
+        for start in starts {
+            let span = all_frames[all_frames.len() - 1].t - all_frames[start].t;
+            if span < self.options.min_span_s {
+                continue;
+            }
+            let mut pre = all_pre[start..].to_vec();
+            let alignment_options = AlignmentOptions {
+                estimate_accel_bias: self.options.estimate_accel_bias,
+                ..AlignmentOptions::from(config)
+            };
+            let attempt = initialize_window_with(
+                &all_frames[start..],
+                &mut pre,
+                config,
+                &SfmOptions::from(config),
+                &alignment_options,
+            )
+            .and_then(|w| {
+                if w.scale_relative_std <= self.options.max_scale_relative_std {
+                    Ok(w)
+                } else {
+                    Err(InitializationError::ScaleNotObservable {
+                        relative_std: w.scale_relative_std,
+                        max_relative_std: self.options.max_scale_relative_std,
+                    })
+                }
+            });
+            match attempt {
+                Ok(mut window) => {
+                    // A failed refinement leaves the aligned window as it is.
+                    let _ = refine_initial_window(
+                        &all_frames[start..],
+                        &pre,
+                        &mut window,
+                        config,
+                        &self.options.refinement,
+                    );
+                    let offset = h - start;
+                    for (dst, src) in preintegrations.iter_mut().zip(&pre[offset..]) {
+                        *dst = src.clone();
+                    }
+                    let window_states = window.states[offset..].to_vec();
+                    debug_assert_eq!(window_states.len(), n);
+                    return Ok(MotionInitialization {
+                        span: window,
+                        history_frames: offset,
+                        span_start_t: all_frames[start].t,
+                        window_states,
+                    });
+                }
+                // The longest span's reason is the one that matters.
+                Err(e) => {
+                    last_error.get_or_insert(e);
+                }
+            }
+        }
+        Err(last_error.unwrap_or_else(|| {
+            InitializationError::InvalidInput("no initialisation span long enough".into())
+        }))
+    }
 }
 
 #[cfg(test)]
@@ -292,5 +548,78 @@ mod tests {
         assert!(vel < 0.8, "velocity {vel}");
         assert!(bg < 3e-3, "b_g {bg}");
         assert!(lm < 1.5, "landmarks {lm}");
+    }
+
+    #[test]
+    fn motion_initializer_uses_the_frames_that_left_the_window() {
+        // The estimator's pattern: 11-frame windows sliding by 2 frames between attempts (all
+        // frames keyframes). After 10 slides the history holds the 20 frames before the window
+        // (1 s at 20 Hz, inside `history_s`).
+        let sim = SimConfig {
+            duration: 2.0,
+            ..SimConfig::default()
+        };
+        let data = simulate(&sim);
+        let config = EstimatorConfig {
+            t_bc: sim.t_bc,
+            g_norm: sim.gravity.norm(),
+            focal_length: sim.camera.focal_length(),
+            pixel_sigma: sim.pixel_sigma.max(0.5),
+            ..EstimatorConfig::default()
+        };
+        let mut initializer = MotionInitializer::new(MotionInitializerOptions {
+            max_scale_relative_std: f64::INFINITY,
+            ..MotionInitializerOptions::default()
+        });
+        let mut last = None;
+        for k in 0..=10 {
+            let indices: Vec<usize> = (2 * k..2 * k + 11).collect();
+            let frames: Vec<CameraFrame> = indices
+                .iter()
+                .map(|&f| data.sequence.frames[f].clone())
+                .collect();
+            let mut pre = preintegrations_for(&data, &sim, &indices);
+            last = Some((
+                initializer.initialize(&frames, &mut pre, &config),
+                indices,
+                pre,
+            ));
+        }
+        let (result, indices, pre) = last.unwrap();
+        let init = result.unwrap();
+        assert_eq!(initializer.history_len(), 20);
+        assert_eq!(init.history_frames, 20);
+        assert_eq!(init.span_start_t, data.sequence.frames[0].t);
+        assert_eq!(init.window_states.len(), 11);
+        // The window's preintegrations were re-propagated at the estimated gyroscope bias.
+        assert_eq!(
+            pre[0].linearization_bias().gyro,
+            init.window_states[0].bias_gyro
+        );
+        let truth: Vec<ImuState> = indices
+            .iter()
+            .map(|&f| {
+                data.ground_truth_at(data.sequence.frames[f].t)
+                    .unwrap()
+                    .state
+            })
+            .collect();
+        let est = (init.window_states[10].p_wb - init.window_states[0].p_wb).norm();
+        let tru = (truth[10].p_wb - truth[0].p_wb).norm();
+        println!(
+            "MotionInitializer over 1.5 s (window 0.5 s): scale error {:.2} %, σ_s/s {:.1} %",
+            100.0 * (est / tru - 1.0),
+            100.0 * init.span.scale_relative_std
+        );
+        assert!((est / tru - 1.0).abs() < 0.3, "scale {}", est / tru);
+        // A window that does not continue the previous one clears the history.
+        let indices: Vec<usize> = (31..41).collect();
+        let frames: Vec<CameraFrame> = indices
+            .iter()
+            .map(|&f| data.sequence.frames[f].clone())
+            .collect();
+        let mut pre = preintegrations_for(&data, &sim, &indices);
+        let _ = initializer.initialize(&frames, &mut pre, &config);
+        assert_eq!(initializer.history_len(), 0);
     }
 }
