@@ -125,9 +125,11 @@ fn replay(range: Option<[f64; 2]>) -> (Sequence, f64) {
     (data.sequence, motion)
 }
 
+/// EuRoC defaults with the sequence's `T_bc` and IMU noise densities (`imu0/sensor.yaml`).
 fn config_for(sequence: &Sequence) -> EstimatorConfig {
     EstimatorConfig {
         t_bc: sequence.camera.unwrap().t_bc,
+        imu_noise: sequence.imu_noise,
         ..EstimatorConfig::default()
     }
 }
@@ -187,4 +189,67 @@ fn vio_replay_full_v1_01_meets_issue_targets() {
     assert_eq!(o.resets, 0);
     assert!(ate <= 0.05, "ATE {ate} m");
     assert!(scale <= 0.01, "scale error {scale}");
+}
+
+/// Diagnostic: is the V1_01 ground truth consistent with the recorded IMU? Integrates the IMU
+/// between consecutive ground-truth states (20 Hz) with the ground truth's biases and prints the
+/// prediction errors, for several camera–IMU time shifts.
+#[test]
+#[ignore = "diagnostic: prints numbers"]
+fn diagnostic_ground_truth_agrees_with_the_imu() {
+    use factors::imu::{ImuBias, ImuNoise, ImuPreintegration, PreintegrationParams, Timestamp};
+    let recorded = read_euroc(&shared_data("vio/euroc_V1_01_easy_micro")).unwrap();
+    let config = EstimatorConfig::default();
+    for g_norm in [9.81007, 9.80665, 9.81, 9.8] {
+        for step in [1usize, 20] {
+            for shift_ms in [0.0, -5.0, 5.0] {
+                let params = PreintegrationParams {
+                    gravity: nalgebra::Vector3::new(0.0, 0.0, -g_norm),
+                    ..PreintegrationParams::with_noise(ImuNoise::from_vins_mono(
+                        config.acc_n,
+                        config.gyr_n,
+                        config.acc_w,
+                        config.gyr_w,
+                        0.005,
+                    ))
+                };
+                let gt = &recorded.ground_truth;
+                let (mut ep, mut ev, mut eq, mut n) = (0.0, 0.0, 0.0, 0usize);
+                let mut k = 0;
+                while k + step < gt.len() {
+                    let (a, b) = (&gt[k], &gt[k + step]);
+                    k += step;
+                    if a.t < 6.0 || b.t > 140.0 {
+                        continue;
+                    }
+                    let s = shift_ms * 1e-3;
+                    let bias = ImuBias {
+                        accel: a.state.bias_accel,
+                        gyro: a.state.bias_gyro,
+                    };
+                    let pre = ImuPreintegration::between(
+                        &recorded.imu,
+                        Timestamp::from_seconds(a.t + s),
+                        Timestamp::from_seconds(b.t + s),
+                        bias,
+                        params,
+                    )
+                    .unwrap();
+                    let x = pre.predict(&a.state);
+                    ep += (x.p_wb - b.state.p_wb).norm_squared();
+                    ev += (x.v_wb - b.state.v_wb).norm_squared();
+                    eq += x.q_wb.angle_to(&b.state.q_wb).to_degrees().powi(2);
+                    n += 1;
+                }
+                let n = n as f64;
+                println!(
+                    "g {g_norm} span {:.2} s shift {shift_ms:+.0} ms: RMS error p {:.5} m, v {:.5} m/s, q {:.4} deg ({n} spans)",
+                    step as f64 * 0.05,
+                    (ep / n).sqrt(),
+                    (ev / n).sqrt(),
+                    (eq / n).sqrt()
+                );
+            }
+        }
+    }
 }

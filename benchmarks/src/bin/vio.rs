@@ -5,7 +5,7 @@
 //! cargo run --release -p benchmarks --bin vio -- <EuRoC folder> [--config FILE] [--out traj.txt]
 //!     [--json FILE] [--plot DIR] [--simulate-tracks [--seed N] [--write-tracks DIR]
 //!     [--outlier-fraction F] [--pixel-noise PX] [--track-length MIN,MAX] [--features N]]
-//!     [--time-range A,B] [--threads N] [--truth-init] [--quiet]
+//!     [--time-range A,B] [--threads N] [--truth-init] [--vins-mono-noise] [--quiet]
 //! ```
 //!
 //! The folder is read with `vins::dataset::read_euroc` (`mav0/imu0`, `mav0/features0`, ground
@@ -14,7 +14,8 @@
 //! the folder's cam0 calibration (1 px noise, 5 % outlier tracks, 5–40 frame tracks, 150
 //! features). A folder with cam0 images but no `features0/` is tracked first by the image front
 //! end (`vins::frontend::track_euroc_camera`, VINS-Mono's feature tracker). Without `--config` the estimator uses its EuRoC defaults with the folder's
-//! `T_bc`; `--config` reads VINS-Mono's own YAML (its unknown keys are listed).
+//! `T_bc` and the IMU noise densities of its `imu0/sensor.yaml` (`--vins-mono-noise`: VINS-Mono's
+//! per-sample values instead); `--config` reads VINS-Mono's own YAML (its unknown keys are listed).
 
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -93,6 +94,10 @@ struct Args {
     /// Print only the summary (no progress or log lines).
     #[arg(long)]
     quiet: bool,
+    /// Without `--config`: weight the IMU with VINS-Mono's `acc_n, gyr_n, acc_w, gyr_w` of the
+    /// defaults instead of the noise densities of the folder's `imu0/sensor.yaml`.
+    #[arg(long)]
+    vins_mono_noise: bool,
 }
 
 /// The estimator behind the runner's [`Odometry`] interface.
@@ -348,6 +353,25 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
                     args.quiet,
                     "config: EuRoC defaults, T_bc from mav0/cam0/sensor.yaml",
                 );
+            }
+            match (&sequence.imu_noise, args.vins_mono_noise) {
+                (Some(n), false) => {
+                    c.imu_noise = Some(*n);
+                    emit(
+                        args.quiet,
+                        &format!(
+                            "config: IMU noise densities from mav0/imu0/sensor.yaml (σ_a {:.3e} m/s²/√Hz, σ_g {:.3e} rad/s/√Hz, σ_ba {:.3e} m/s³/√Hz, σ_bg {:.3e} rad/s²/√Hz)",
+                            n.accel_noise_density,
+                            n.gyro_noise_density,
+                            n.accel_random_walk,
+                            n.gyro_random_walk
+                        ),
+                    );
+                }
+                _ => emit(
+                    args.quiet,
+                    "config: IMU noise from VINS-Mono's acc_n, gyr_n, acc_w, gyr_w",
+                ),
             }
             c
         }

@@ -5,6 +5,7 @@
 //! VINS-Mono's own YAML files lives next to this file.
 
 use factorgraph::lie::Se3;
+use factors::imu::ImuNoise;
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -67,6 +68,18 @@ pub struct EstimatorConfig {
     pub gyr_w: f64,
     /// Gravity magnitude (m/s²) (`g_norm`).
     pub g_norm: f64,
+    /// The IMU's continuous-time noise densities (Kalibr's `imu.yaml`, EuRoC's
+    /// `imu0/sensor.yaml`: `accelerometer_noise_density` σ_a (m/s²/√Hz), … `gyroscope_random_walk`
+    /// σ_bg (rad/s²/√Hz)). When set they define the preintegration covariance (discretised with
+    /// each sample's Δt) and `acc_n`, `gyr_n`, `acc_w`, `gyr_w` are not used.
+    ///
+    /// VINS-Mono's values are per-sample standard deviations at 200 Hz (see
+    /// [`ImuNoise::from_vins_mono`]); its `acc_w = 4e-5`, `gyr_w = 2e-6` amount to bias random
+    /// walks of σ_ba = 2.8e-6 m/s³/√Hz and σ_bg = 1.4e-7 rad/s²/√Hz, about 1000× and 140× below the
+    /// ADIS16448's calibrated 3e-3 and 1.9e-5: the window and its prior then hold the biases
+    /// almost constant for the whole run and cannot follow the real accelerometer bias, which
+    /// drifts by ~0.1 m/s² over tens of seconds on V1_01 (its ground truth's `b_a`).
+    pub imu_noise: Option<ImuNoise>,
 
     // --- window and solver ------------------------------------------------------------------
     /// Number of keyframes in the sliding window, the latest frame not counted (VINS-Mono:
@@ -125,9 +138,10 @@ pub struct EstimatorConfig {
     /// Extrinsic change (m) that counts as a failure when the extrinsic is estimated.
     pub failure_max_extrinsic_change: f64,
 
-    /// Fraction of the window's features removed as outliers after one solve above which the
-    /// window counts as inconsistent, a failure (beyond VINS-Mono, which keeps tracking;
-    /// 0 disables). Needs at least 20 features in the solve.
+    /// Fraction of the window's established features (those already consistent with an earlier
+    /// solved window) removed as outliers after one solve above which the window counts as
+    /// inconsistent, a failure (beyond VINS-Mono, which keeps tracking; 0 disables). Needs at
+    /// least 20 established features in the solve.
     pub failure_max_outlier_fraction: f64,
 
     // --- outputs ---------------------------------------------------------------------------
@@ -149,6 +163,15 @@ impl EstimatorConfig {
     /// The gravity vector in the world frame, `[0, 0, −g_norm]` (z up).
     pub fn gravity(&self) -> Vector3<f64> {
         Vector3::new(0.0, 0.0, -self.g_norm)
+    }
+
+    /// The continuous-time noise densities the preintegration uses: [`imu_noise`](Self::imu_noise)
+    /// when set, else VINS-Mono's `acc_n, gyr_n, acc_w, gyr_w` converted at the sample period
+    /// `imu_dt` (s) ([`ImuNoise::from_vins_mono`]).
+    pub fn imu_noise_densities(&self, imu_dt: f64) -> ImuNoise {
+        self.imu_noise.unwrap_or_else(|| {
+            ImuNoise::from_vins_mono(self.acc_n, self.gyr_n, self.acc_w, self.gyr_w, imu_dt)
+        })
     }
 
     /// The standard deviation of a feature on the normalised image plane (`pixel_sigma /
@@ -189,6 +212,7 @@ impl Default for EstimatorConfig {
             acc_w: 0.00004,
             gyr_w: 2.0e-6,
             g_norm: 9.81007,
+            imu_noise: None,
             window_size: 10,
             keyframe_parallax: 10.0,
             max_solver_time: 0.04,

@@ -15,7 +15,7 @@ use std::time::Instant;
 
 use factorgraph::lie::Se3;
 use factors::imu::{
-    ImuBias, ImuNoise, ImuPreintegration, ImuSample, ImuState, PreintegrationParams, Timestamp,
+    ImuBias, ImuPreintegration, ImuSample, ImuState, PreintegrationParams, Timestamp,
 };
 use nalgebra::Vector3;
 use thiserror::Error;
@@ -258,17 +258,25 @@ impl Estimator {
                 )));
             }
         }
-        // VINS-Mono's noise values are per sample at 200 Hz (EuRoC); the preintegration
-        // re-scales them to densities at that period.
+        // The IMU's densities when given; else VINS-Mono's noise values, per sample at 200 Hz
+        // (EuRoC), re-scaled to densities at that period.
+        if let Some(n) = &config.imu_noise {
+            for (name, v) in [
+                ("imu_noise.accel_noise_density", n.accel_noise_density),
+                ("imu_noise.gyro_noise_density", n.gyro_noise_density),
+                ("imu_noise.accel_random_walk", n.accel_random_walk),
+                ("imu_noise.gyro_random_walk", n.gyro_random_walk),
+            ] {
+                if !positive(v) {
+                    return Err(EstimatorError::InvalidConfig(format!(
+                        "{name} must be finite and positive, got {v}"
+                    )));
+                }
+            }
+        }
         let params = PreintegrationParams {
             gravity: config.gravity(),
-            ..PreintegrationParams::with_noise(ImuNoise::from_vins_mono(
-                config.acc_n,
-                config.gyr_n,
-                config.acc_w,
-                config.gyr_w,
-                0.005,
-            ))
+            ..PreintegrationParams::with_noise(config.imu_noise_densities(0.005))
         };
         params
             .validate()
@@ -802,14 +810,25 @@ impl Estimator {
         let poses = window.camera_poses().map_err(|e| e.to_string())?;
         self.features.triangulate(&poses);
         let latest = states[states.len() - 1];
-        self.mode = Mode::Tracking {
-            window: Box::new(window),
-            previous_latest: latest,
-        };
-        // The first solve and marginalisation of the initialised window.
+        let pending = std::mem::replace(
+            &mut self.mode,
+            Mode::Tracking {
+                window: Box::new(window),
+                previous_latest: latest,
+            },
+        );
+        // The first solve and marginalisation of the initialised window. If it fails the
+        // window is discarded and the estimator keeps initialising over its pending frames
+        // (the failure test runs before the marginalisation, so the feature manager's frame
+        // indices still match them).
         let t = frames[frames.len() - 1].t;
-        self.optimize_and_slide(t, self.last_keyframe)
-            .map_err(|r| r.to_string())
+        let result = self
+            .optimize_and_slide(t, self.last_keyframe)
+            .map_err(|r| r.to_string());
+        if result.is_err() {
+            self.mode = pending;
+        }
+        result
     }
 
     /// Tracking: add the frame, solve, check, marginalise.
@@ -864,9 +883,24 @@ impl Estimator {
             )));
         }
         let fm_start = Instant::now();
+        // The failure test counts only established features (already consistent with an
+        // earlier solved window): a feature triangulated now from a short baseline (the
+        // first frames of motion after a stationary start) can miss the outlier threshold
+        // without the window being wrong.
+        let mut established: Vec<u64> = window
+            .visual
+            .iter()
+            .map(|(id, _)| *id)
+            .filter(|id| self.features.is_established(*id))
+            .collect();
+        established.sort_unstable();
         let outliers = window
             .reject_outliers(&mut self.features)
             .map_err(numerical)?;
+        let established_outliers = outliers
+            .iter()
+            .filter(|id| established.binary_search(id).is_ok())
+            .count();
         self.timings.feature_manager.record(ms_since(fm_start));
 
         let latest = window.state(window.len() - 1).map_err(numerical)?;
@@ -878,7 +912,7 @@ impl Estimator {
                 previous_latest: Some(previous_latest),
                 latest: &latest,
                 extrinsic: (&self.config.t_bc, &extrinsic),
-                outliers: (outliers.len(), report.num_features),
+                outliers: (established_outliers, established.len()),
             },
         );
         if let Some(reason) = failure {

@@ -53,7 +53,8 @@ pub enum FailureReason {
         /// The limit.
         max: f64,
     },
-    /// Too many of the window's features disagree with the solved poses.
+    /// Too many of the window's established features (consistent with the previous solve)
+    /// disagree with the solved poses.
     OutlierFraction {
         /// Features removed as outliers.
         outliers: usize,
@@ -105,7 +106,7 @@ impl std::fmt::Display for FailureReason {
                 max,
             } => write!(
                 f,
-                "{outliers} of {features} features are outliers after the solve (> {:.0} %)",
+                "{outliers} of {features} established features are outliers after the solve (> {:.0} %)",
                 100.0 * max
             ),
             Self::Numerical(what) => write!(f, "numerical failure: {what}"),
@@ -124,7 +125,10 @@ pub struct FailureCheck<'a> {
     pub latest: &'a ImuState,
     /// The extrinsic as configured and as estimated.
     pub extrinsic: (&'a Se3, &'a Se3),
-    /// `(outliers removed, features in the solve)`.
+    /// `(outliers removed, features in the solve)`, both counted over the *established*
+    /// features only ([`FeatureManager::is_established`](super::FeatureManager::is_established)):
+    /// those already consistent with an earlier solved window, whose rejection means the window
+    /// moved away from them, not that their depth was still unknown.
     pub outliers: (usize, usize),
 }
 

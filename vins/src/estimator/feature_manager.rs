@@ -95,6 +95,10 @@ pub struct Feature {
     pub inverse_depth: f64,
     /// Whether `inverse_depth` is known.
     pub status: DepthStatus,
+    /// Window solves whose result was written into `inverse_depth` since it was last
+    /// (re-)initialised: a feature with at least two has been consistent with one solved window
+    /// already (an *established* feature, see [`FeatureManager::is_established`]).
+    pub solves: u32,
 }
 
 impl Feature {
@@ -185,6 +189,14 @@ impl FeatureManager {
             && f.status != DepthStatus::Failed
     }
 
+    /// Whether feature `id` is *established*: its depth went through at least one window solve
+    /// before the latest (`solves ≥ 2`), so its track was consistent with an earlier solved
+    /// window. A feature triangulated just now, possibly from a short baseline (a stationary
+    /// start), is not.
+    pub fn is_established(&self, id: u64) -> bool {
+        self.features.get(&id).is_some_and(|f| f.solves >= 2)
+    }
+
     /// Number of usable features.
     pub fn usable_count(&self, newest: usize) -> usize {
         self.features
@@ -222,6 +234,7 @@ impl FeatureManager {
                             observations: vec![obs],
                             inverse_depth: 1.0 / self.options.initial_depth,
                             status: DepthStatus::Unknown,
+                            solves: 0,
                         },
                     );
                 }
@@ -283,6 +296,7 @@ impl FeatureManager {
     pub fn set_inverse_depth(&mut self, id: u64, inverse_depth: f64) {
         if let Some(f) = self.features.get_mut(&id) {
             f.inverse_depth = inverse_depth;
+            f.solves = f.solves.saturating_add(1);
             f.status = if inverse_depth > 0.0 && inverse_depth.is_finite() {
                 DepthStatus::Solved
             } else {
@@ -315,6 +329,7 @@ impl FeatureManager {
             }
             f.observations.remove(0);
             f.status = DepthStatus::Unknown;
+            f.solves = 0;
             !f.observations.is_empty()
         });
     }
@@ -346,6 +361,7 @@ impl FeatureManager {
                 } else {
                     f.inverse_depth = 1.0 / initial_depth;
                     f.status = DepthStatus::Unknown;
+                    f.solves = 0;
                 }
             }
             true
@@ -372,6 +388,7 @@ impl FeatureManager {
             if j == 0 {
                 // Anchored in the removed frame: the anchor ray changed, the depth is stale.
                 f.status = DepthStatus::Unknown;
+                f.solves = 0;
                 f.inverse_depth = 1.0 / self.options.initial_depth;
             }
             !f.observations.is_empty()

@@ -564,7 +564,7 @@ pub(crate) mod tests {
     use super::*;
     use crate::estimator::feature_manager::FeatureManagerOptions;
     use crate::sim::{simulate, SimConfig, SimData};
-    use factors::imu::{ImuNoise, PreintegrationParams, Timestamp};
+    use factors::imu::{PreintegrationParams, Timestamp};
 
     /// The estimator config matching the simulator.
     pub(crate) fn sim_config(sim: &SimConfig) -> EstimatorConfig {
@@ -588,13 +588,7 @@ pub(crate) mod tests {
     pub(crate) fn params(config: &EstimatorConfig, dt: f64) -> PreintegrationParams {
         PreintegrationParams {
             gravity: config.gravity(),
-            ..PreintegrationParams::with_noise(ImuNoise::from_vins_mono(
-                config.acc_n,
-                config.gyr_n,
-                config.acc_w,
-                config.gyr_w,
-                dt,
-            ))
+            ..PreintegrationParams::with_noise(config.imu_noise_densities(dt))
         }
     }
 
