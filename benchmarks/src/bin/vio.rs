@@ -91,6 +91,10 @@ struct Args {
     /// (measures the back end alone; not a VIO result).
     #[arg(long)]
     truth_init: bool,
+    /// With `--truth-init`: also take the accelerometer bias from the ground truth (by default
+    /// it starts at zero, as VINS-Mono's initialiser leaves it).
+    #[arg(long)]
+    truth_accel_bias: bool,
     /// Print only the summary (no progress or log lines).
     #[arg(long)]
     quiet: bool,
@@ -162,8 +166,11 @@ impl Odometry for EstimatorOdometry {
 /// An initialiser that reads the ground truth at the frame times (`--truth-init`: the back end
 /// alone, not a VIO result). The accelerometer bias starts at zero, as VINS-Mono's
 /// initialisation ignores it; the gyroscope bias and velocity are the ground truth's.
-fn truth_initializer(ground_truth: Vec<GroundTruthState>) -> Box<dyn WindowInitializer> {
-    Box::new(TruthInitializer(move |t| {
+fn truth_initializer(
+    ground_truth: Vec<GroundTruthState>,
+    accel_bias: bool,
+) -> Box<dyn WindowInitializer> {
+    let truth = move |t: f64| {
         let pose = interpolate_ground_truth(&ground_truth, t)?;
         let i = ground_truth
             .partition_point(|g| g.t < t)
@@ -174,7 +181,20 @@ fn truth_initializer(ground_truth: Vec<GroundTruthState>) -> Box<dyn WindowIniti
             q_wb: pose.rotation,
             ..g.state
         })
-    }))
+    };
+    if !accel_bias {
+        return Box::new(TruthInitializer(truth));
+    }
+    Box::new(
+        move |frames: &[CameraFrame],
+              _: &mut [factors::imu::ImuPreintegration],
+              _: &EstimatorConfig| {
+            frames
+                .iter()
+                .map(|f| truth(f.t).ok_or_else(|| format!("no ground truth at {:.3} s", f.t)))
+                .collect::<Result<Vec<ImuState>, String>>()
+        },
+    )
 }
 
 fn crop(sequence: &Sequence, range: [f64; 2]) -> Sequence {
@@ -393,7 +413,7 @@ fn run(args: &Args) -> Result<(), String> {
             args.quiet,
             "note: --truth-init: the window is initialised from the ground truth (back end only)",
         );
-        Estimator::with_initializer(config, truth_initializer(sequence.ground_truth.clone()))
+        Estimator::with_initializer(config, truth_initializer(sequence.ground_truth.clone(), args.truth_accel_bias))
     } else {
         Estimator::new(config)
     }

@@ -633,11 +633,54 @@ impl Estimator {
                 self.log(t, EventKind::MotionDetected { excitation });
                 self.set_stationary(false);
             }
-            if due && self.try_initialize(t) {
-                return;
+            if due {
+                if let Err(reason) = self.window_parallax_check() {
+                    if let Mode::Initializing { last_attempt, .. } = &mut self.mode {
+                        *last_attempt = Some(t);
+                    }
+                    self.log(t, EventKind::InitializationFailed { reason });
+                } else if self.try_initialize(t) {
+                    return;
+                }
             }
         }
         self.slide_pending(keyframe);
+    }
+
+    /// VINS-Mono's condition for starting on a window (`relativePose`): some pending frame shares
+    /// at least `init_min_correspondences` features with the newest one at an average parallax
+    /// of at least `init_min_parallax` px. Without it the features' depths, and with them the
+    /// positions of the window (and the accelerometer bias against gravity), are left to the
+    /// IMU alone: a window that has just left a stationary start has none, whatever the
+    /// initialiser. Checked for every initialiser, before it is called.
+    fn window_parallax_check(&self) -> Result<(), String> {
+        let Mode::Initializing { pending, .. } = &self.mode else {
+            return Ok(());
+        };
+        let newest = pending.len().saturating_sub(1);
+        let (mut best_px, mut best_count) = (0.0f64, 0usize);
+        for k in 0..newest {
+            let pairs = self.features.correspondences(k, newest);
+            if pairs.len() < self.config.init_min_correspondences {
+                continue;
+            }
+            let mean = pairs
+                .iter()
+                .map(|(a, b)| (a.xy() - b.xy()).norm())
+                .sum::<f64>()
+                / pairs.len() as f64
+                * self.config.focal_length;
+            if mean >= self.config.init_min_parallax {
+                return Ok(());
+            }
+            if mean > best_px {
+                (best_px, best_count) = (mean, pairs.len());
+            }
+        }
+        Err(format!(
+            "not enough parallax in the window: best {best_px:.1} px over {best_count} features (needs {:.0} px over {})",
+            self.config.init_min_parallax, self.config.init_min_correspondences
+        ))
     }
 
     fn set_stationary(&mut self, value: bool) {

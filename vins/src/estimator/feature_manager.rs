@@ -41,6 +41,14 @@ pub struct FeatureManagerOptions {
     pub initial_depth: f64,
     /// Smallest accepted triangulated depth (m) (VINS-Mono: 0.1).
     pub min_depth: f64,
+    /// Smallest rotation-compensated parallax (px at `focal_length`) between a feature's anchor
+    /// ray and one of its other rays for it to be triangulated and enter the window solve
+    /// (beyond VINS-Mono, which triangulates every track of two or more frames). Two rays
+    /// `p` px apart with `σ` px noise fix the depth to a relative error of about `√2 σ / p`:
+    /// below a few `σ` the depth is noise, and a track seen from a (nearly) static camera
+    /// (a stationary start) would enter the solve with an arbitrary depth that the first
+    /// motion turns into gross reprojection errors. 0 disables.
+    pub min_triangulation_parallax: f64,
 }
 
 impl Default for FeatureManagerOptions {
@@ -52,6 +60,7 @@ impl Default for FeatureManagerOptions {
             min_track_length: 2,
             initial_depth: 5.0,
             min_depth: 0.1,
+            min_triangulation_parallax: 5.0,
         }
     }
 }
@@ -182,11 +191,12 @@ impl FeatureManager {
 
     /// Whether feature `f` enters the optimisation of a window whose newest frame is `newest`:
     /// at least `min_track_length` observations, anchored before the last two frames
-    /// (VINS-Mono: `used_num >= 2 && start_frame < WINDOW_SIZE - 2`), depth not failed.
+    /// (VINS-Mono: `used_num >= 2 && start_frame < WINDOW_SIZE - 2`), depth solved (triangulated
+    /// or optimised: not failed, nor still waiting for parallax).
     pub fn is_usable(&self, f: &Feature, newest: usize) -> bool {
         f.observations.len() >= self.options.min_track_length.max(2)
             && f.start_frame + 2 < newest
-            && f.status != DepthStatus::Failed
+            && f.status == DepthStatus::Solved
     }
 
     /// Whether feature `id` is *established*: its depth went through at least one window solve
@@ -260,7 +270,9 @@ impl FeatureManager {
 
     /// Triangulates every usable feature whose depth is unknown from the camera poses
     /// `T_wc` of the window frames (index = window index), DLT over all its observations
-    /// (VINS-Mono `triangulate`). A failed or too close triangulation gets `initial_depth`.
+    /// (VINS-Mono `triangulate`), once its rotation-compensated parallax reaches
+    /// `min_triangulation_parallax` (until then it stays [`DepthStatus::Unknown`] and out of
+    /// the solve). A failed or too close triangulation gets `initial_depth`.
     /// Returns the number of features triangulated.
     pub fn triangulate(&mut self, poses_wc: &[Se3]) -> usize {
         let newest = poses_wc.len().saturating_sub(1);
@@ -273,6 +285,25 @@ impl FeatureManager {
                 && f.start_frame + 2 < newest.max(2);
             if f.status != DepthStatus::Unknown || !usable || f.end_frame() > newest {
                 continue;
+            }
+            if options.min_triangulation_parallax > 0.0 {
+                // Rotation-compensated parallax: the angle between the anchor ray and each
+                // other ray, both in the world frame.
+                let anchor =
+                    (poses_wc[f.start_frame].rotation * f.observations[0].point).normalize();
+                let max_angle = f
+                    .observations
+                    .iter()
+                    .enumerate()
+                    .skip(1)
+                    .map(|(k, o)| {
+                        let ray = (poses_wc[f.start_frame + k].rotation * o.point).normalize();
+                        anchor.cross(&ray).norm().atan2(anchor.dot(&ray))
+                    })
+                    .fold(0.0, f64::max);
+                if max_angle * options.focal_length < options.min_triangulation_parallax {
+                    continue;
+                }
             }
             cams.clear();
             rays.clear();
