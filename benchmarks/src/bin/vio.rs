@@ -413,7 +413,10 @@ fn run(args: &Args) -> Result<(), String> {
             args.quiet,
             "note: --truth-init: the window is initialised from the ground truth (back end only)",
         );
-        Estimator::with_initializer(config, truth_initializer(sequence.ground_truth.clone(), args.truth_accel_bias))
+        Estimator::with_initializer(
+            config,
+            truth_initializer(sequence.ground_truth.clone(), args.truth_accel_bias),
+        )
     } else {
         Estimator::new(config)
     }
