@@ -156,6 +156,24 @@ fn vio_robustness_bad_imu_and_frames_are_logged_not_fatal() {
             .any(|e| words.iter().all(|w| e.to_lowercase().contains(w)))
     };
     assert!(said(&["imu", "gap"]), "no IMU-gap line");
+    // The 0.3 s gap is bridged (interpolated samples, the covariance of the span): no reset.
+    let reset_at = |e: &String| {
+        e.contains("reset")
+            .then(|| {
+                e.trim_start_matches('[')
+                    .split_whitespace()
+                    .next()?
+                    .parse::<f64>()
+                    .ok()
+            })
+            .flatten()
+    };
+    let gap_resets: Vec<&String> = o
+        .events
+        .iter()
+        .filter(|e| reset_at(e).is_some_and(|t| (5.0..5.6).contains(&t)))
+        .collect();
+    assert!(gap_resets.is_empty(), "the IMU gap reset: {gap_resets:?}");
     assert!(said(&["duplicated imu"]), "no duplicated-IMU line");
     assert!(said(&["imu", "out of order"]), "no IMU out-of-order line");
     assert!(said(&["nan"]), "no NaN line");

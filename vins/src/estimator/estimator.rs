@@ -196,6 +196,10 @@ fn ms_since(start: Instant) -> f64 {
     start.elapsed().as_secs_f64() * 1e3
 }
 
+/// An interval between IMU samples of more than this many sample periods is bridged by
+/// interpolated samples ([`Estimator::push_imu`]).
+const IMU_GAP_PERIODS: i64 = 4;
+
 /// A window that turned more than this (deg) is not stationary, whatever the accelerometer says.
 const STATIC_MAX_ROTATION_DEG: f64 = 2.0;
 /// Largest gyroscope standard deviation (rad/s) over a window taken as static.
@@ -431,10 +435,55 @@ impl Estimator {
                 return None;
             }
         }
+        self.bridge_imu_gap(&sample);
         self.imu.push(sample);
         let out = self.propagator.push(&sample);
         self.timings.input.record(ms_since(start));
         out
+    }
+
+    /// An interval of more than [`IMU_GAP_PERIODS`] sample periods before `sample` (a dropped
+    /// stretch of the IMU stream) is bridged with samples at the period of the last two,
+    /// linearly interpolated between the samples around the gap, and logged. The
+    /// preintegration across it then grows its covariance as `σ²·Δt` per step over the whole
+    /// gap, the white-noise density the IMU model implies for that span; a single midpoint
+    /// step of the gap's length would instead weigh one interpolated measurement as if it were
+    /// `Δt/period` independent ones and can leave the covariance numerically indefinite.
+    fn bridge_imu_gap(&mut self, sample: &ImuSample) {
+        let n = self.imu.len();
+        if n < 2 {
+            return;
+        }
+        let (prev, last) = (self.imu[n - 2], self.imu[n - 1]);
+        let period = last.time.as_nanos() - prev.time.as_nanos();
+        let gap = sample.time.as_nanos() - last.time.as_nanos();
+        if period <= 0 || gap <= IMU_GAP_PERIODS * period {
+            return;
+        }
+        let steps = gap / period;
+        let mut added = 0;
+        for k in 1..steps {
+            let time = Timestamp::from_nanos(last.time.as_nanos() + k * period);
+            if time >= sample.time {
+                break;
+            }
+            let s = (k * period) as f64 / gap as f64;
+            self.imu.push(ImuSample {
+                time,
+                accel: last.accel * (1.0 - s) + sample.accel * s,
+                gyro: last.gyro * (1.0 - s) + sample.gyro * s,
+            });
+            added += 1;
+        }
+        self.log(
+            sample.time.as_seconds(),
+            EventKind::InputRejected {
+                what: format!(
+                    "IMU gap of {:.1} ms bridged with {added} interpolated samples",
+                    gap as f64 * 1e-6
+                ),
+            },
+        );
     }
 
     /// The frame time on the IMU clock.
