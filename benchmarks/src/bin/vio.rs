@@ -5,7 +5,7 @@
 //! cargo run --release -p benchmarks --bin vio -- <EuRoC folder> [--config FILE] [--out traj.txt]
 //!     [--json FILE] [--plot DIR] [--simulate-tracks [--seed N] [--write-tracks DIR]
 //!     [--outlier-fraction F] [--pixel-noise PX] [--track-length MIN,MAX] [--features N]]
-//!     [--time-range A,B] [--threads N] [--truth-init] [--quiet]
+//!     [--time-range A,B] [--threads N] [--truth-init] [--vins-mono-noise] [--quiet]
 //! ```
 //!
 //! The folder is read with `vins::dataset::read_euroc` (`mav0/imu0`, `mav0/features0`, ground
@@ -14,7 +14,8 @@
 //! the folder's cam0 calibration (1 px noise, 5 % outlier tracks, 5–40 frame tracks, 150
 //! features). A folder with cam0 images but no `features0/` is tracked first by the image front
 //! end (`vins::frontend::track_euroc_camera`, VINS-Mono's feature tracker). Without `--config` the estimator uses its EuRoC defaults with the folder's
-//! `T_bc`; `--config` reads VINS-Mono's own YAML (its unknown keys are listed).
+//! `T_bc` and the IMU noise densities of its `imu0/sensor.yaml` (`--vins-mono-noise`: VINS-Mono's
+//! per-sample values instead); `--config` reads VINS-Mono's own YAML (its unknown keys are listed).
 
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -90,9 +91,17 @@ struct Args {
     /// (measures the back end alone; not a VIO result).
     #[arg(long)]
     truth_init: bool,
+    /// With `--truth-init`: also take the accelerometer bias from the ground truth (by default
+    /// it starts at zero, as VINS-Mono's initialiser leaves it).
+    #[arg(long)]
+    truth_accel_bias: bool,
     /// Print only the summary (no progress or log lines).
     #[arg(long)]
     quiet: bool,
+    /// Without `--config`: weight the IMU with VINS-Mono's `acc_n, gyr_n, acc_w, gyr_w` of the
+    /// defaults instead of the noise densities of the folder's `imu0/sensor.yaml`.
+    #[arg(long)]
+    vins_mono_noise: bool,
 }
 
 /// The estimator behind the runner's [`Odometry`] interface.
@@ -157,8 +166,11 @@ impl Odometry for EstimatorOdometry {
 /// An initialiser that reads the ground truth at the frame times (`--truth-init`: the back end
 /// alone, not a VIO result). The accelerometer bias starts at zero, as VINS-Mono's
 /// initialisation ignores it; the gyroscope bias and velocity are the ground truth's.
-fn truth_initializer(ground_truth: Vec<GroundTruthState>) -> Box<dyn WindowInitializer> {
-    Box::new(TruthInitializer(move |t| {
+fn truth_initializer(
+    ground_truth: Vec<GroundTruthState>,
+    accel_bias: bool,
+) -> Box<dyn WindowInitializer> {
+    let truth = move |t: f64| {
         let pose = interpolate_ground_truth(&ground_truth, t)?;
         let i = ground_truth
             .partition_point(|g| g.t < t)
@@ -169,7 +181,20 @@ fn truth_initializer(ground_truth: Vec<GroundTruthState>) -> Box<dyn WindowIniti
             q_wb: pose.rotation,
             ..g.state
         })
-    }))
+    };
+    if !accel_bias {
+        return Box::new(TruthInitializer(truth));
+    }
+    Box::new(
+        move |frames: &[CameraFrame],
+              _: &mut [factors::imu::ImuPreintegration],
+              _: &EstimatorConfig| {
+            frames
+                .iter()
+                .map(|f| truth(f.t).ok_or_else(|| format!("no ground truth at {:.3} s", f.t)))
+                .collect::<Result<Vec<ImuState>, String>>()
+        },
+    )
 }
 
 fn crop(sequence: &Sequence, range: [f64; 2]) -> Sequence {
@@ -349,6 +374,25 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
                     "config: EuRoC defaults, T_bc from mav0/cam0/sensor.yaml",
                 );
             }
+            match (&sequence.imu_noise, args.vins_mono_noise) {
+                (Some(n), false) => {
+                    c.imu_noise = Some(*n);
+                    emit(
+                        args.quiet,
+                        &format!(
+                            "config: IMU noise densities from mav0/imu0/sensor.yaml (σ_a {:.3e} m/s²/√Hz, σ_g {:.3e} rad/s/√Hz, σ_ba {:.3e} m/s³/√Hz, σ_bg {:.3e} rad/s²/√Hz)",
+                            n.accel_noise_density,
+                            n.gyro_noise_density,
+                            n.accel_random_walk,
+                            n.gyro_random_walk
+                        ),
+                    );
+                }
+                _ => emit(
+                    args.quiet,
+                    "config: IMU noise from VINS-Mono's acc_n, gyr_n, acc_w, gyr_w",
+                ),
+            }
             c
         }
     };
@@ -369,7 +413,10 @@ fn run(args: &Args) -> Result<(), String> {
             args.quiet,
             "note: --truth-init: the window is initialised from the ground truth (back end only)",
         );
-        Estimator::with_initializer(config, truth_initializer(sequence.ground_truth.clone()))
+        Estimator::with_initializer(
+            config,
+            truth_initializer(sequence.ground_truth.clone(), args.truth_accel_bias),
+        )
     } else {
         Estimator::new(config)
     }

@@ -15,7 +15,7 @@ use std::time::Instant;
 
 use factorgraph::lie::Se3;
 use factors::imu::{
-    ImuBias, ImuNoise, ImuPreintegration, ImuSample, ImuState, PreintegrationParams, Timestamp,
+    ImuBias, ImuPreintegration, ImuSample, ImuState, PreintegrationParams, Timestamp,
 };
 use nalgebra::Vector3;
 use thiserror::Error;
@@ -209,6 +209,10 @@ fn ms_since(start: Instant) -> f64 {
     start.elapsed().as_secs_f64() * 1e3
 }
 
+/// An interval between IMU samples of more than this many sample periods is bridged by
+/// interpolated samples ([`Estimator::push_imu`]).
+const IMU_GAP_PERIODS: i64 = 4;
+
 /// A window that turned more than this (deg) is not stationary, whatever the accelerometer says.
 const STATIC_MAX_ROTATION_DEG: f64 = 2.0;
 /// Largest gyroscope standard deviation (rad/s) over a window taken as static.
@@ -271,17 +275,25 @@ impl Estimator {
                 )));
             }
         }
-        // VINS-Mono's noise values are per sample at 200 Hz (EuRoC); the preintegration
-        // re-scales them to densities at that period.
+        // The IMU's densities when given; else VINS-Mono's noise values, per sample at 200 Hz
+        // (EuRoC), re-scaled to densities at that period.
+        if let Some(n) = &config.imu_noise {
+            for (name, v) in [
+                ("imu_noise.accel_noise_density", n.accel_noise_density),
+                ("imu_noise.gyro_noise_density", n.gyro_noise_density),
+                ("imu_noise.accel_random_walk", n.accel_random_walk),
+                ("imu_noise.gyro_random_walk", n.gyro_random_walk),
+            ] {
+                if !positive(v) {
+                    return Err(EstimatorError::InvalidConfig(format!(
+                        "{name} must be finite and positive, got {v}"
+                    )));
+                }
+            }
+        }
         let params = PreintegrationParams {
             gravity: config.gravity(),
-            ..PreintegrationParams::with_noise(ImuNoise::from_vins_mono(
-                config.acc_n,
-                config.gyr_n,
-                config.acc_w,
-                config.gyr_w,
-                0.005,
-            ))
+            ..PreintegrationParams::with_noise(config.imu_noise_densities(0.005))
         };
         params
             .validate()
@@ -436,10 +448,55 @@ impl Estimator {
                 return None;
             }
         }
+        self.bridge_imu_gap(&sample);
         self.imu.push(sample);
         let out = self.propagator.push(&sample);
         self.timings.input.record(ms_since(start));
         out
+    }
+
+    /// An interval of more than [`IMU_GAP_PERIODS`] sample periods before `sample` (a dropped
+    /// stretch of the IMU stream) is bridged with samples at the period of the last two,
+    /// linearly interpolated between the samples around the gap, and logged. The
+    /// preintegration across it then grows its covariance as `σ²·Δt` per step over the whole
+    /// gap, the white-noise density the IMU model implies for that span; a single midpoint
+    /// step of the gap's length would instead weigh one interpolated measurement as if it were
+    /// `Δt/period` independent ones and can leave the covariance numerically indefinite.
+    fn bridge_imu_gap(&mut self, sample: &ImuSample) {
+        let n = self.imu.len();
+        if n < 2 {
+            return;
+        }
+        let (prev, last) = (self.imu[n - 2], self.imu[n - 1]);
+        let period = last.time.as_nanos() - prev.time.as_nanos();
+        let gap = sample.time.as_nanos() - last.time.as_nanos();
+        if period <= 0 || gap <= IMU_GAP_PERIODS * period {
+            return;
+        }
+        let steps = gap / period;
+        let mut added = 0;
+        for k in 1..steps {
+            let time = Timestamp::from_nanos(last.time.as_nanos() + k * period);
+            if time >= sample.time {
+                break;
+            }
+            let s = (k * period) as f64 / gap as f64;
+            self.imu.push(ImuSample {
+                time,
+                accel: last.accel * (1.0 - s) + sample.accel * s,
+                gyro: last.gyro * (1.0 - s) + sample.gyro * s,
+            });
+            added += 1;
+        }
+        self.log(
+            sample.time.as_seconds(),
+            EventKind::InputRejected {
+                what: format!(
+                    "IMU gap of {:.1} ms bridged with {added} interpolated samples",
+                    gap as f64 * 1e-6
+                ),
+            },
+        );
     }
 
     /// The frame time on the IMU clock.
@@ -638,11 +695,54 @@ impl Estimator {
                 self.log(t, EventKind::MotionDetected { excitation });
                 self.set_stationary(false);
             }
-            if due && self.try_initialize(t) {
-                return;
+            if due {
+                if let Err(reason) = self.window_parallax_check() {
+                    if let Mode::Initializing { last_attempt, .. } = &mut self.mode {
+                        *last_attempt = Some(t);
+                    }
+                    self.log(t, EventKind::InitializationFailed { reason });
+                } else if self.try_initialize(t) {
+                    return;
+                }
             }
         }
         self.slide_pending(keyframe);
+    }
+
+    /// VINS-Mono's condition for starting on a window (`relativePose`): some pending frame shares
+    /// at least `init_min_correspondences` features with the newest one at an average parallax
+    /// of at least `init_min_parallax` px. Without it the features' depths, and with them the
+    /// positions of the window (and the accelerometer bias against gravity), are left to the
+    /// IMU alone: a window that has just left a stationary start has none, whatever the
+    /// initialiser. Checked for every initialiser, before it is called.
+    fn window_parallax_check(&self) -> Result<(), String> {
+        let Mode::Initializing { pending, .. } = &self.mode else {
+            return Ok(());
+        };
+        let newest = pending.len().saturating_sub(1);
+        let (mut best_px, mut best_count) = (0.0f64, 0usize);
+        for k in 0..newest {
+            let pairs = self.features.correspondences(k, newest);
+            if pairs.len() < self.config.init_min_correspondences {
+                continue;
+            }
+            let mean = pairs
+                .iter()
+                .map(|(a, b)| (a.xy() - b.xy()).norm())
+                .sum::<f64>()
+                / pairs.len() as f64
+                * self.config.focal_length;
+            if mean >= self.config.init_min_parallax {
+                return Ok(());
+            }
+            if mean > best_px {
+                (best_px, best_count) = (mean, pairs.len());
+            }
+        }
+        Err(format!(
+            "not enough parallax in the window: best {best_px:.1} px over {best_count} features (needs {:.0} px over {})",
+            self.config.init_min_parallax, self.config.init_min_correspondences
+        ))
     }
 
     fn set_stationary(&mut self, value: bool) {
@@ -815,14 +915,25 @@ impl Estimator {
         let poses = window.camera_poses().map_err(|e| e.to_string())?;
         self.features.triangulate(&poses);
         let latest = states[states.len() - 1];
-        self.mode = Mode::Tracking {
-            window: Box::new(window),
-            previous_latest: latest,
-        };
-        // The first solve and marginalisation of the initialised window.
+        let pending = std::mem::replace(
+            &mut self.mode,
+            Mode::Tracking {
+                window: Box::new(window),
+                previous_latest: latest,
+            },
+        );
+        // The first solve and marginalisation of the initialised window. If it fails the
+        // window is discarded and the estimator keeps initialising over its pending frames
+        // (the failure test runs before the marginalisation, so the feature manager's frame
+        // indices still match them).
         let t = frames[frames.len() - 1].t;
-        self.optimize_and_slide(t, self.last_keyframe)
-            .map_err(|r| r.to_string())
+        let result = self
+            .optimize_and_slide(t, self.last_keyframe)
+            .map_err(|r| r.to_string());
+        if result.is_err() {
+            self.mode = pending;
+        }
+        result
     }
 
     /// Tracking: add the frame, solve, check, marginalise.
@@ -877,9 +988,24 @@ impl Estimator {
             )));
         }
         let fm_start = Instant::now();
+        // The failure test counts only established features (already consistent with an
+        // earlier solved window): a feature triangulated now from a short baseline (the
+        // first frames of motion after a stationary start) can miss the outlier threshold
+        // without the window being wrong.
+        let mut established: Vec<u64> = window
+            .visual
+            .iter()
+            .map(|(id, _)| *id)
+            .filter(|id| self.features.is_established(*id))
+            .collect();
+        established.sort_unstable();
         let outliers = window
             .reject_outliers(&mut self.features)
             .map_err(numerical)?;
+        let established_outliers = outliers
+            .iter()
+            .filter(|id| established.binary_search(id).is_ok())
+            .count();
         self.timings.feature_manager.record(ms_since(fm_start));
 
         let latest = window.state(window.len() - 1).map_err(numerical)?;
@@ -891,7 +1017,7 @@ impl Estimator {
                 previous_latest: Some(previous_latest),
                 latest: &latest,
                 extrinsic: (&self.config.t_bc, &extrinsic),
-                outliers: (outliers.len(), report.num_features),
+                outliers: (established_outliers, established.len()),
             },
         );
         if let Some(reason) = failure {
