@@ -12,7 +12,11 @@ Both pipelines are VINS-Mono's feature tracker: Shi-Tomasi (quality 0.01, min di
 check (0.5 px), border check, fundamental-matrix RANSAC (1 px at focal 460) and the
 longest-tracks-first mask. OpenCV runs single-threaded (cv2.setNumThreads(1)).
 
-Evaluations (each applied identically to both trackers' outputs):
+Our tracker runs in two variants (VARIANTS): "ours", the default (frame-to-frame KLT refined
+against each track's first-appearance template, vins::frontend::Template), and
+"ours_no_template" (OpenCV/VINS-Mono semantics: frame-to-frame KLT only).
+
+Evaluations (each applied identically to every tracker's output):
 * warps    - KLT alone on synthetic warps of a real EuRoC frame (shift / rotation / affine;
              bilinear warp J(x) = I(A^-1 (x - t)) computed in numpy exactly like
              vins::image::warp_affine): median error vs A p + t, fraction within 0.5 px.
@@ -44,6 +48,10 @@ except ImportError:  # pragma: no cover
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.abspath(os.path.join(HERE, "..", ".."))
 TRACK_BIN = os.path.join(ROOT, "target", "release", "track")
+
+# Our tracker's variants: the default (frame-to-frame KLT refined against each track's
+# first-appearance template) and OpenCV/VINS-Mono semantics (frame-to-frame KLT only).
+VARIANTS = {"ours": {}, "ours_no_template": {"template": None}}
 
 PARAMS = dict(max_cnt=150, min_dist=30, quality=0.01, win=21, max_level=3, iters=30, eps=0.01,
               f_threshold=1.0, focal=460.0, flow_back=True, flow_back_px=0.5)
@@ -274,16 +282,19 @@ def eval_warps(data):
         c = cv2.goodFeaturesToTrack(img, 150, 0.01, 20).reshape(-1, 2).astype(np.float32)
         p1, st, _ = cv2.calcOpticalFlowPyrLK(img, J, c, None, **lk)
         cvm = warp_metrics(c, p1, st.reshape(-1), A, t, w, h)
-        with tempfile.TemporaryDirectory() as tmp:
-            cv2.imwrite(os.path.join(tmp, "0.png"), img)
-            cv2.imwrite(os.path.join(tmp, "1.png"), J)
-            frames, _ = run_ours(tmp, intr, cfg)
-        f0 = {k: (u, v) for k, u, v in frames[0]}
-        f1 = {k: (u, v) for k, u, v in frames[1]} if len(frames) > 1 else {}
-        ids = sorted(f0)
-        ours = warp_metrics([f0[k] for k in ids], [f1.get(k, (np.nan, np.nan)) for k in ids],
-                            [k in f1 for k in ids], A, t, w, h)
-        res.append(dict(warp=name, ours=ours, opencv=cvm))
+        row = dict(warp=name, opencv=cvm)
+        for variant, vcfg in VARIANTS.items():
+            with tempfile.TemporaryDirectory() as tmp:
+                cv2.imwrite(os.path.join(tmp, "0.png"), img)
+                cv2.imwrite(os.path.join(tmp, "1.png"), J)
+                frames, _ = run_ours(tmp, intr, {**cfg, **vcfg})
+            f0 = {k: (u, v) for k, u, v in frames[0]}
+            f1 = {k: (u, v) for k, u, v in frames[1]} if len(frames) > 1 else {}
+            ids = sorted(f0)
+            row[variant] = warp_metrics([f0[k] for k in ids],
+                                        [f1.get(k, (np.nan, np.nan)) for k in ids],
+                                        [k in f1 for k in ids], A, t, w, h)
+        res.append(row)
     return res
 
 
@@ -314,24 +325,34 @@ def drift_and_lengths(frames):
 def eval_euroc(data, runs):
     root, _, files = euroc_paths(data)
     images = [cv2.imread(f, cv2.IMREAD_GRAYSCALE) for f in files]
-    ours_ms, cv_ms, cv_core = [], [], []
-    ours_frames = cv_frames = None
+    ours_ms = {v: [] for v in VARIANTS}
+    ours_frames = {}
+    cv_ms, cv_core = [], []
+    cv_frames = None
     for _ in range(runs):  # alternate
-        ours_frames, s = run_ours(None, None, euroc=root)
-        ours_ms.append(s["ms_per_frame"])
+        for variant, vcfg in VARIANTS.items():
+            ours_frames[variant], s = run_ours(None, None, config=vcfg or None, euroc=root)
+            ours_ms[variant].append(s["ms_per_frame"])
         cv_frames, ms = run_opencv(images, EUROC_K, EUROC_D)
         cv_ms.append(float(np.mean(ms)))
         cv_core.append(run_opencv.last_core_ms)
-    od, ol, of, ofull = drift_and_lengths(ours_frames)
+    out = dict(frames=len(images))
+    for variant in VARIANTS:
+        d, l, f, full = drift_and_lengths(ours_frames[variant])
+        out[variant] = dict(ms_per_frame_median=statistics.median(ours_ms[variant]),
+                            runs=ours_ms[variant], drift_px=d, mean_track_length=l,
+                            mean_features=f, full_tracks=full,
+                            time_ratio_over_opencv=statistics.median(ours_ms[variant])
+                            / statistics.median(cv_ms))
     cd, cl, cf, cfull = drift_and_lengths(cv_frames)
-    return dict(frames=len(images),
-                ours=dict(ms_per_frame_median=statistics.median(ours_ms), runs=ours_ms,
-                          drift_px=od, mean_track_length=ol, mean_features=of, full_tracks=ofull),
-                opencv=dict(ms_per_frame_median=statistics.median(cv_ms), runs=cv_ms,
-                            cv2_calls_only_ms_per_frame_median=statistics.median(cv_core),
-                            drift_px=cd, mean_track_length=cl, mean_features=cf, full_tracks=cfull),
-                time_ratio_ours_over_opencv=statistics.median(ours_ms) / statistics.median(cv_ms),
-                time_ratio_ours_over_opencv_cv2_calls_only=statistics.median(ours_ms) / statistics.median(cv_core))
+    out["opencv"] = dict(ms_per_frame_median=statistics.median(cv_ms), runs=cv_ms,
+                         cv2_calls_only_ms_per_frame_median=statistics.median(cv_core),
+                         drift_px=cd, mean_track_length=cl, mean_features=cf, full_tracks=cfull)
+    try:
+        out["load_average"] = os.getloadavg()
+    except OSError:
+        pass
+    return out
 
 
 def quat_to_rot(q):  # x y z w
@@ -378,10 +399,13 @@ def eval_tum(data, runs):
     depths = [cv2.imread(os.path.join(root, p[3]), cv2.IMREAD_UNCHANGED).astype(np.float64) / 5000.0
               for p in pairs]
     poses = [pose(p[0]) for p in pairs]
+    ours = {}
     with tempfile.TemporaryDirectory() as tmp:
         for k, g in enumerate(grays):
             cv2.imwrite(os.path.join(tmp, f"{k:03d}.png"), g)
-        ours, s = run_ours(tmp, [517.3, 516.5, 318.6, 255.3, *D.tolist()], {"max_features": 150})
+        for variant, vcfg in VARIANTS.items():
+            ours[variant], _ = run_ours(tmp, [517.3, 516.5, 318.6, 255.3, *D.tolist()],
+                                        {"max_features": 150, **vcfg})
     cvf, ms = run_opencv(grays, K, D)
 
     def gt_flow(i, u, v):
@@ -417,7 +441,9 @@ def eval_tum(data, runs):
         out["centred"] = stats(centred)
         return out
 
-    return dict(ours=evaluate(ours), opencv=evaluate(cvf))
+    out = {v: evaluate(f) for v, f in ours.items()}
+    out["opencv"] = evaluate(cvf)
+    return out
 
 
 def eval_kitti(data, runs):
@@ -435,7 +461,8 @@ def eval_kitti(data, runs):
         tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
         F.append(Ki.T @ tx @ R @ Ki)
     images = [cv2.imread(f, cv2.IMREAD_GRAYSCALE) for f in files]
-    ours, _ = run_ours(d, [718.856, 718.856, 607.1928, 185.2157], {"max_features": 150}, )
+    ours = {v: run_ours(d, [718.856, 718.856, 607.1928, 185.2157], {"max_features": 150, **c})[0]
+            for v, c in VARIANTS.items()}
     cvf, _ = run_opencv(images, K, np.zeros(5))
 
     def sampson(Fm, a, b):
@@ -447,8 +474,9 @@ def eval_kitti(data, runs):
     def evaluate(frames):
         return stats([sampson(F[i], a, b) for i, k, a, b in steps(frames)])
 
-    return dict(ours=evaluate(ours), opencv=evaluate(cvf),
-                ours_steps=len(steps(ours)), opencv_steps=len(steps(cvf)))
+    out = {v: dict(evaluate(f), steps=len(steps(f))) for v, f in ours.items()}
+    out["opencv"] = dict(evaluate(cvf), steps=len(steps(cvf)))
+    return out
 
 
 RENDER_BIN = os.path.join(ROOT, "target", "release", "render")
@@ -461,18 +489,22 @@ def eval_rendered(folder, runs):
     cam = os.path.join(folder, "mav0", "cam0", "data")
     files = sorted(os.path.join(cam, f) for f in os.listdir(cam) if f.endswith(".png"))
     images = [cv2.imread(f, cv2.IMREAD_GRAYSCALE) for f in files]
-    ours_ms, cv_ms, cv_core, ours, cvf = [], [], [], None, None
+    ours_ms = {v: [] for v in VARIANTS}
+    ours = {}
+    cv_ms, cv_core, cvf = [], [], None
     for _ in range(runs):
-        ours, s = run_ours(None, None, euroc=folder)
-        ours_ms.append(s["ms_per_frame"])
+        for variant, vcfg in VARIANTS.items():
+            ours[variant], s = run_ours(None, None, config=vcfg or None, euroc=folder)
+            ours_ms[variant].append(s["ms_per_frame"])
         cvf, ms = run_opencv(images, EUROC_K, EUROC_D)
         cv_ms.append(float(np.mean(ms)))
         cv_core.append(run_opencv.last_core_ms)
-    out = dict(frames=len(images), ours_ms_per_frame=statistics.median(ours_ms),
-               opencv_ms_per_frame=statistics.median(cv_ms),
+    out = dict(frames=len(images), opencv_ms_per_frame=statistics.median(cv_ms),
                opencv_cv2_calls_only_ms_per_frame=statistics.median(cv_core))
+    for variant in VARIANTS:
+        out[f"{variant}_ms_per_frame"] = statistics.median(ours_ms[variant])
     with tempfile.TemporaryDirectory() as tmp:
-        for name, frames in (("ours", ours), ("opencv", cvf)):
+        for name, frames in [*ours.items(), ("opencv", cvf)]:
             path = os.path.join(tmp, f"tracks_{name}.csv")
             with open(path, "w") as f:
                 for i, fr in enumerate(frames):

@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! cargo run --release -p benchmarks --bin track -- <EuRoC folder> [--camera cam0|cam1]
-//!     [--config FILE] [--out features.csv] [--debug-images DIR] [--json FILE]
+//!     [--config FILE] [--out features.csv] [--debug-images DIR] [--json FILE] [--no-template]
 //! cargo run --release -p benchmarks --bin track -- --images DIR --intrinsics fx,fy,cx,cy[,k1,k2,p1,p2[,k3]]
 //!     [--rate HZ] [--out features.csv] [--json FILE]
 //! ```
@@ -65,6 +65,10 @@ struct Args {
     /// last run are written).
     #[arg(long, default_value_t = 1)]
     repeat: usize,
+    /// Frame-to-frame KLT only (OpenCV/VINS-Mono semantics): no refinement against each
+    /// track's first-appearance template.
+    #[arg(long)]
+    no_template: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -179,10 +183,13 @@ fn camera_from_intrinsics(s: &str, size: (u32, u32)) -> Result<Camera, TrackErro
 }
 
 fn run(args: &Args) -> Result<Summary, TrackError> {
-    let options = match &args.config {
+    let mut options = match &args.config {
         Some(p) => read_options(p)?,
         None => TrackerOptions::default(),
     };
+    if args.no_template {
+        options.template = None;
+    }
     let (mut images, camera): (Vec<(i64, PathBuf)>, Option<Camera>) =
         match (&args.folder, &args.images) {
             (Some(root), None) => {

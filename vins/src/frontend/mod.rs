@@ -1,15 +1,18 @@
 //! The visual front end of VINS-Mono: Shi–Tomasi corners ([`good_features_to_track`]),
-//! pyramidal Lucas–Kanade tracking ([`track_klt`]) and the per-camera [`FeatureTracker`]
+//! pyramidal Lucas–Kanade tracking ([`track_klt`]), drift-free refinement against each
+//! track's first-appearance patch ([`Template`]) and the per-camera [`FeatureTracker`]
 //! that turns images into the [`crate::dataset::CameraFrame`] tracks the estimator reads.
 
 mod corners;
 mod folder;
 mod klt;
+mod template;
 mod tracker;
 
 pub use corners::{good_features_to_track, min_eigenvalue_image, Corner, CornerOptions};
 pub use folder::{euroc_image_files, track_euroc_camera, FrontendError};
 pub use klt::{klt_pyramid, track_klt, KltOptions, KltResult, KltWorkspace};
+pub use template::{Template, TemplateFit, TemplateOptions};
 pub use tracker::{FeatureTracker, TrackStats, TrackerOptions};
 
 #[cfg(test)]

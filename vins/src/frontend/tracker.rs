@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::corners::{good_features_to_track, CornerOptions};
 use super::klt::{track_klt, KltOptions, KltWorkspace};
+use super::template::{Template, TemplateOptions};
 use crate::camera::{Camera, CameraModel};
 use crate::dataset::{CameraFrame, FeatureObservation};
 use crate::geometry::ransac::{ransac, RansacModel, RansacOptions};
@@ -41,6 +42,10 @@ pub struct TrackerOptions {
     pub clahe: Option<ClaheOptions>,
     /// Lucas–Kanade parameters.
     pub klt: KltOptions,
+    /// Drift-free refinement of every track against the patch of its first image
+    /// ([`Template`]) after the frame-to-frame KLT; tracks whose template no longer matches
+    /// are dropped. `None` gives OpenCV/VINS-Mono semantics (frame-to-frame KLT only).
+    pub template: Option<TemplateOptions>,
 }
 
 impl Default for TrackerOptions {
@@ -56,17 +61,22 @@ impl Default for TrackerOptions {
             border: 1.0,
             clahe: None,
             klt: KltOptions::default(),
+            template: Some(TemplateOptions::default()),
         }
     }
 }
 
 /// Counters of one [`FeatureTracker::track`] call.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default)]
 pub struct TrackStats {
     /// Tracks carried over from the previous image.
     pub tracked: usize,
     /// Tracks lost by KLT status, the border or the forward–backward check.
     pub lost_flow: usize,
+    /// Tracks whose first-appearance template no longer matched
+    /// ([`TrackerOptions::template`]).
+    pub lost_template: usize,
     /// Tracks rejected by the fundamental-matrix RANSAC.
     pub lost_ransac: usize,
     /// Tracks dropped by the minimum-distance mask.
@@ -127,6 +137,7 @@ pub struct FeatureTracker {
     ids: Vec<u64>,
     counts: Vec<u32>,
     points: Vec<[f32; 2]>,
+    templates: Vec<Option<Template>>,
     next_id: u64,
     previous: Option<Previous>,
     spare: Option<ImagePyramid>,
@@ -143,6 +154,7 @@ impl FeatureTracker {
             ids: Vec::new(),
             counts: Vec::new(),
             points: Vec::new(),
+            templates: Vec::new(),
             next_id: 0,
             previous: None,
             spare: None,
@@ -215,25 +227,37 @@ impl FeatureTracker {
                         keep[k] &= b.status && d <= opts.flow_back_threshold;
                     }
                 }
-                let b = opts.border;
-                for (k, r) in fwd.iter().enumerate() {
-                    let [x, y] = [r.point[0].round(), r.point[1].round()];
-                    keep[k] &= x >= b && y >= b && x < w - b && y < h - b;
-                }
-                let mut j = 0;
-                for k in 0..self.points.len() {
-                    if keep[k] {
-                        prev_points.push(self.points[k]);
-                        self.points[j] = fwd[k].point;
-                        self.ids[j] = self.ids[k];
-                        self.counts[j] = self.counts[k];
-                        j += 1;
+                let mut next: Vec<[f32; 2]> = fwd.iter().map(|r| r.point).collect();
+                stats.lost_flow = keep.iter().filter(|&&k| !k).count();
+                // Drift-free positions: each survivor aligned with its first-appearance patch.
+                if let (Some(topts), Some(level)) = (&opts.template, pyramid.levels.first()) {
+                    for (k, tpl) in self.templates.iter_mut().enumerate() {
+                        let Some(tpl) = tpl.as_mut().filter(|_| keep[k]) else {
+                            continue;
+                        };
+                        let fit = tpl.refine(&level.image, next[k], topts);
+                        if fit.ok {
+                            next[k] = fit.point;
+                        } else {
+                            keep[k] = false;
+                            stats.lost_template += 1;
+                        }
                     }
                 }
-                stats.lost_flow = self.points.len() - j;
-                self.points.truncate(j);
-                self.ids.truncate(j);
-                self.counts.truncate(j);
+                let b = opts.border;
+                for (k, p) in next.iter().enumerate() {
+                    let [x, y] = [p[0].round(), p[1].round()];
+                    if keep[k] && !(x >= b && y >= b && x < w - b && y < h - b) {
+                        keep[k] = false;
+                        stats.lost_flow += 1;
+                    }
+                }
+                prev_points = (0..next.len())
+                    .filter(|&k| keep[k])
+                    .map(|k| self.points[k])
+                    .collect();
+                self.points = next;
+                self.retain(&keep);
             }
         }
         for c in &mut self.counts {
@@ -261,7 +285,13 @@ impl FeatureTracker {
                 Some(&mask),
             );
             stats.new = corners.len();
+            let level = pyramid.levels.first();
             for c in corners {
+                let template = match (&opts.template, level) {
+                    (Some(t), Some(l)) => Template::new(&l.image, &l.gx, &l.gy, [c.x, c.y], t),
+                    _ => None,
+                };
+                self.templates.push(template);
                 self.points.push([c.x, c.y]);
                 self.ids.push(self.next_id);
                 self.counts.push(1);
@@ -351,12 +381,14 @@ impl FeatureTracker {
                 self.points[j] = self.points[k];
                 self.ids[j] = self.ids[k];
                 self.counts[j] = self.counts[k];
+                self.templates.swap(j, k);
                 j += 1;
             }
         }
         self.points.truncate(j);
         self.ids.truncate(j);
         self.counts.truncate(j);
+        self.templates.truncate(j);
     }
 
     /// VINS-Mono `setMask`: longest tracks first (stable), a track survives when its pixel is

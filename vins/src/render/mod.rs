@@ -231,6 +231,18 @@ impl Scene {
 
     #[inline]
     fn cast<T: Float>(&self, o: [T; 3], d: [T; 3]) -> Option<(T, usize)> {
+        self.cast_among(o, d, 0..self.boxes.len())
+    }
+
+    /// [`Scene::cast`] against the room and the boxes `candidates` only (the renderer passes
+    /// the boxes its tile cannot rule out).
+    #[inline]
+    fn cast_among<T: Float>(
+        &self,
+        o: [T; 3],
+        d: [T; 3],
+        candidates: impl IntoIterator<Item = usize>,
+    ) -> Option<(T, usize)> {
         // Room exit.
         let mut best = T::INF;
         let mut face = usize::MAX;
@@ -257,7 +269,10 @@ impl Scene {
             return None;
         }
         let inv_d = [T::ONE / d[0], T::ONE / d[1], T::ONE / d[2]];
-        for (k, b) in self.boxes.iter().enumerate() {
+        for k in candidates {
+            let Some(b) = self.boxes.get(k) else {
+                continue;
+            };
             let mut t_near = T::NEG_INF;
             let mut t_far = T::INF;
             let mut near_face = 0;
@@ -324,9 +339,11 @@ impl Scene {
 
     /// The scene's intensity along a ray (0–255 scale): `shade · texture` at the hit with a
     /// level of detail from the hit distance, the pixel's angular size and the incidence.
+    /// Only the boxes `candidates` are intersected.
     #[inline]
-    fn shade_ray(&self, o: [f32; 3], d: [f32; 3], pixel_angle: f32) -> f32 {
-        let Some((t, surface)) = self.cast(o, d) else {
+    fn shade_ray(&self, o: [f32; 3], d: [f32; 3], pixel_angle: f32, candidates: &[u16]) -> f32 {
+        let Some((t, surface)) = self.cast_among(o, d, candidates.iter().map(|&k| k as usize))
+        else {
             return 0.0;
         };
         let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
@@ -340,6 +357,18 @@ impl Scene {
         // Faces differ slightly in brightness so that box silhouettes show.
         let shade = 0.85 + 0.05 * (surface % 5) as f32;
         shade * texture.sample(u, v, lod)
+    }
+
+    /// The 8 corners of box `k` (world).
+    fn box_corners(&self, k: usize) -> Option<[[f64; 3]; 8]> {
+        let b = self.boxes.get(k)?;
+        Some(std::array::from_fn(|i| {
+            [
+                if i & 1 == 0 { b.min[0] } else { b.max[0] },
+                if i & 2 == 0 { b.min[1] } else { b.max[1] },
+                if i & 4 == 0 { b.min[2] } else { b.max[2] },
+            ]
+        }))
     }
 }
 
@@ -379,14 +408,65 @@ impl Float for f64 {
     }
 }
 
+/// Side of the square pixel tiles over which the renderer culls boxes (px).
+const TILE: usize = 16;
+
+/// Margin by which a tile's bounding cone is widened (px), so that it contains every pixel
+/// ray of the tile also under lens distortion (the rays bend by far less over a tile).
+const TILE_MARGIN: f64 = 2.0;
+
 /// The unit bearing of every pixel of a camera (`lift`), row-major; `[0, 0, 0]` where the
-/// model cannot lift the pixel. Computed once per camera.
+/// model cannot lift the pixel. Computed once per camera, with the bounding cone of every
+/// `16 × 16` tile (four planes through the centre, inward normals, camera frame) that the
+/// renderer uses to skip the boxes a tile cannot see.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RayTable {
     width: usize,
     height: usize,
     rays: Vec<[f32; 3]>,
     pixel_angle: f32,
+    tiles_x: usize,
+    /// Per tile, the inward normals of its cone's side planes; `None` when a corner could not
+    /// be lifted (every box is then intersected).
+    cones: Vec<Option<[[f64; 3]; 4]>>,
+}
+
+fn lift_unit(camera: &Camera, x: f64, y: f64) -> Option<Vector3<f64>> {
+    camera
+        .lift(&Vector2::new(x, y))
+        .map(|b| b.normalize())
+        .ok()
+        .filter(|b| b.iter().all(|v| v.is_finite()))
+}
+
+/// The inward side-plane normals of the cone through the rays of the corners of a pixel
+/// rectangle, `None` when a corner cannot be lifted or the cone is degenerate.
+fn tile_cone(camera: &Camera, x0: f64, y0: f64, x1: f64, y1: f64) -> Option<[[f64; 3]; 4]> {
+    let c = [
+        lift_unit(camera, x0, y0)?,
+        lift_unit(camera, x1, y0)?,
+        lift_unit(camera, x1, y1)?,
+        lift_unit(camera, x0, y1)?,
+    ];
+    let centre = lift_unit(camera, 0.5 * (x0 + x1), 0.5 * (y0 + y1))?;
+    let mut planes = [[0.0; 3]; 4];
+    for i in 0..4 {
+        let mut n = c[i].cross(&c[(i + 1) % 4]);
+        let len = n.norm();
+        if !(len > 1e-12) {
+            return None;
+        }
+        n /= len;
+        if n.dot(&centre) < 0.0 {
+            n = -n;
+        }
+        // Every corner must be inside the other planes (a convex cone).
+        if c.iter().any(|ci| n.dot(ci) < -1e-9) {
+            return None;
+        }
+        planes[i] = [n.x, n.y, n.z];
+    }
+    Some(planes)
 }
 
 impl RayTable {
@@ -397,12 +477,19 @@ impl RayTable {
         let mut rays = Vec::with_capacity(w * h);
         for y in 0..h {
             for x in 0..w {
-                let b = camera
-                    .lift(&Vector2::new(x as f64, y as f64))
-                    .map(|b| b.normalize())
-                    .ok()
-                    .filter(|b| b.iter().all(|v| v.is_finite()));
+                let b = lift_unit(camera, x as f64, y as f64);
                 rays.push(b.map_or([0.0; 3], |b| [b.x as f32, b.y as f32, b.z as f32]));
+            }
+        }
+        let (tiles_x, tiles_y) = (w.div_ceil(TILE), h.div_ceil(TILE));
+        let mut cones = Vec::with_capacity(tiles_x * tiles_y);
+        for ty in 0..tiles_y {
+            for tx in 0..tiles_x {
+                let x0 = (tx * TILE) as f64 - TILE_MARGIN;
+                let y0 = (ty * TILE) as f64 - TILE_MARGIN;
+                let x1 = ((tx * TILE + TILE).min(w) - 1) as f64 + TILE_MARGIN;
+                let y1 = ((ty * TILE + TILE).min(h) - 1) as f64 + TILE_MARGIN;
+                cones.push(tile_cone(camera, x0, y0, x1, y1));
             }
         }
         Self {
@@ -410,6 +497,8 @@ impl RayTable {
             height: h,
             rays,
             pixel_angle: (1.0 / camera.mean_focal_length()) as f32,
+            tiles_x,
+            cones,
         }
     }
 }
@@ -424,6 +513,8 @@ pub struct RenderOptions {
     pub noise_sigma: f64,
     /// Seed of the noise.
     pub seed: u64,
+    /// Render the tile rows in parallel (rayon); the image is the same either way.
+    pub parallel: bool,
 }
 
 impl Default for RenderOptions {
@@ -432,6 +523,99 @@ impl Default for RenderOptions {
             gain: 1.0,
             noise_sigma: 0.0,
             seed: 0,
+            parallel: false,
+        }
+    }
+}
+
+/// Reusable buffers of [`render_image_into`] (no allocation per frame once sized).
+#[derive(Debug, Clone, Default)]
+pub struct RenderWorkspace {
+    acc: Vec<f32>,
+}
+
+/// One camera pose prepared for the tile loop: `R_wc` and the origin in `f32`, and the box
+/// corners in the camera frame (for the tile cones).
+struct PreparedPose {
+    r: [[f32; 3]; 3],
+    o: [f32; 3],
+    corners_c: Vec<[[f64; 3]; 8]>,
+}
+
+fn prepare(scene: &Scene, pose: &Se3) -> PreparedPose {
+    let rm = pose.rotation_matrix();
+    let r: [[f32; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| rm[(i, j)] as f32));
+    let o = [
+        pose.translation.x as f32,
+        pose.translation.y as f32,
+        pose.translation.z as f32,
+    ];
+    let corners_c = (0..scene.boxes.len())
+        .filter_map(|k| scene.box_corners(k))
+        .map(|cs| {
+            cs.map(|c| {
+                let p = pose.inverse_transform_point(&Vector3::new(c[0], c[1], c[2]));
+                [p.x, p.y, p.z]
+            })
+        })
+        .collect();
+    PreparedPose { r, o, corners_c }
+}
+
+/// The boxes that the tile's cone may see: a box is skipped when all its corners are outside
+/// one of the cone's side planes (the cone is convex, so no ray of the tile can reach it).
+fn tile_candidates(cone: Option<&[[f64; 3]; 4]>, pose: &PreparedPose, out: &mut Vec<u16>) {
+    out.clear();
+    for (k, cs) in pose.corners_c.iter().enumerate() {
+        let visible = match cone {
+            None => true,
+            Some(planes) => planes.iter().all(|n| {
+                cs.iter()
+                    .any(|p| n[0] * p[0] + n[1] * p[1] + n[2] * p[2] >= 0.0)
+            }),
+        };
+        if visible {
+            out.push(k as u16);
+        }
+    }
+}
+
+/// Adds the scene seen from `pose` to the rows `y0..` of `acc` (whole tile rows).
+fn render_tile_rows(
+    scene: &Scene,
+    rays: &RayTable,
+    pose: &PreparedPose,
+    tile_row: usize,
+    acc: &mut [f32],
+) {
+    let w = rays.width;
+    let y0 = tile_row * TILE;
+    let rows = acc.len() / w.max(1);
+    let mut candidates = Vec::with_capacity(scene.boxes.len());
+    let r = &pose.r;
+    for tx in 0..rays.tiles_x {
+        let cone = rays
+            .cones
+            .get(tile_row * rays.tiles_x + tx)
+            .and_then(|c| c.as_ref());
+        tile_candidates(cone, pose, &mut candidates);
+        let x0 = tx * TILE;
+        let x1 = (x0 + TILE).min(w);
+        for dy in 0..rows {
+            let y = y0 + dy;
+            let out = &mut acc[dy * w + x0..dy * w + x1];
+            let src = &rays.rays[y * w + x0..y * w + x1];
+            for (a, b) in out.iter_mut().zip(src) {
+                if b[2] == 0.0 && b[0] == 0.0 && b[1] == 0.0 {
+                    continue;
+                }
+                let d = [
+                    r[0][0] * b[0] + r[0][1] * b[1] + r[0][2] * b[2],
+                    r[1][0] * b[0] + r[1][1] * b[1] + r[1][2] * b[2],
+                    r[2][0] * b[0] + r[2][1] * b[1] + r[2][2] * b[2],
+                ];
+                *a += scene.shade_ray(pose.o, d, rays.pixel_angle, &candidates);
+            }
         }
     }
 }
@@ -444,42 +628,70 @@ pub fn render_image(
     t_wc: &[Se3],
     options: &RenderOptions,
 ) -> GrayImage {
-    let n = rays.width * rays.height;
-    let mut acc = vec![0.0f32; n];
+    let mut out = GrayImage::default();
+    render_image_into(
+        scene,
+        rays,
+        t_wc,
+        options,
+        &mut RenderWorkspace::default(),
+        &mut out,
+    );
+    out
+}
+
+/// [`render_image`] into `out`, reusing `workspace` and `out`'s buffers.
+///
+/// Per pose, every `16 × 16` tile first culls the boxes outside its bounding cone, then each
+/// pixel casts its ray (`R_wc · bearing`) against the room and the remaining boxes and
+/// samples the hit face's texture trilinearly.
+pub fn render_image_into(
+    scene: &Scene,
+    rays: &RayTable,
+    t_wc: &[Se3],
+    options: &RenderOptions,
+    workspace: &mut RenderWorkspace,
+    out: &mut GrayImage,
+) {
+    let (w, h) = (rays.width, rays.height);
+    let acc = &mut workspace.acc;
+    acc.clear();
+    acc.resize(w * h, 0.0);
     for pose in t_wc {
-        let r = pose.rotation_matrix();
-        let r: [[f32; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| r[(i, j)] as f32));
-        let o = [
-            pose.translation.x as f32,
-            pose.translation.y as f32,
-            pose.translation.z as f32,
-        ];
-        for (a, b) in acc.iter_mut().zip(&rays.rays) {
-            if b[2] == 0.0 && b[0] == 0.0 && b[1] == 0.0 {
-                continue;
+        let prepared = prepare(scene, pose);
+        let chunk = TILE * w.max(1);
+        if options.parallel {
+            use rayon::prelude::*;
+            acc.par_chunks_mut(chunk)
+                .enumerate()
+                .for_each(|(ty, rows)| render_tile_rows(scene, rays, &prepared, ty, rows));
+        } else {
+            for (ty, rows) in acc.chunks_mut(chunk).enumerate() {
+                render_tile_rows(scene, rays, &prepared, ty, rows);
             }
-            let d = [
-                r[0][0] * b[0] + r[0][1] * b[1] + r[0][2] * b[2],
-                r[1][0] * b[0] + r[1][1] * b[1] + r[1][2] * b[2],
-                r[2][0] * b[0] + r[2][1] * b[1] + r[2][2] * b[2],
-            ];
-            *a += scene.shade_ray(o, d, rays.pixel_angle);
         }
     }
     let scale = options.gain as f32 / t_wc.len().max(1) as f32;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(options.seed);
-    let noise = Normal::new(0.0f32, options.noise_sigma.max(0.0) as f32).ok();
-    let data = acc
-        .iter()
-        .map(|&v| {
-            let e = match (&noise, options.noise_sigma > 0.0) {
-                (Some(nd), true) => nd.sample(&mut rng),
-                _ => 0.0,
-            };
-            (v * scale + e).round().clamp(0.0, 255.0) as u8
-        })
-        .collect();
-    GrayImage::from_raw(rays.width, rays.height, data).unwrap_or_default()
+    if out.width() != w || out.height() != h {
+        *out = GrayImage::new(w, h);
+    }
+    let noise = Normal::new(0.0f32, options.noise_sigma.max(0.0) as f32)
+        .ok()
+        .filter(|_| options.noise_sigma > 0.0);
+    match noise {
+        None => {
+            for (o, &v) in out.data_mut().iter_mut().zip(acc.iter()) {
+                *o = (v * scale).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        Some(nd) => {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(options.seed);
+            for (o, &v) in out.data_mut().iter_mut().zip(acc.iter()) {
+                let e: f32 = nd.sample(&mut rng);
+                *o = (v * scale + e).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
 }
 
 /// The exact pixel in the camera at `t_wc_to` of the scene point seen at pixel `uv` from

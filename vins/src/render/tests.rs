@@ -121,3 +121,65 @@ fn rendered_sequence_tracks_match_exact_projections() {
     assert!(errors.len() > 300);
     assert!(median <= 0.2, "median {median}");
 }
+
+/// The renderer's own consistency: the same view rendered at sub-pixel-shifted poses
+/// (rotations of 0.1–0.6 px and a small translation) is tracked by plain two-frame KLT to
+/// within a few hundredths of a pixel of the exact projections, so the texture sampling
+/// (bilinear, trilinear mip blending) adds no bias of its own at that scale.
+#[test]
+fn subpixel_shifted_renders_agree_with_exact_projections() {
+    use crate::frontend::{good_features_to_track, klt_pyramid, track_klt, CornerOptions};
+    use crate::frontend::{KltOptions, KltWorkspace};
+    let p0 = pose(Vector3::new(-0.2, 0.1, 0.0), 0.15);
+    let scene = Scene::room_around(&[p0.translation], &textures(), 2.5, 3, 7);
+    let cam = small_camera();
+    let rays = RayTable::new(&cam);
+    let img0 = render_image(&scene, &rays, &[p0], &RenderOptions::default());
+    let corners = good_features_to_track(
+        &img0,
+        &CornerOptions {
+            max_corners: 120,
+            min_distance: 12.0,
+            ..CornerOptions::default()
+        },
+        None,
+    );
+    let pts: Vec<[f32; 2]> = corners.iter().map(|c| [c.x, c.y]).collect();
+    let opts = KltOptions::default();
+    let pyr0 = klt_pyramid(&img0, &opts);
+    let mut ws = KltWorkspace::default();
+    let mut all = Vec::new();
+    for (k, &(ax, ay)) in [(0.1, 0.0), (0.0, 0.25), (0.4, -0.3), (-0.6, 0.2)]
+        .iter()
+        .enumerate()
+    {
+        // A rotation of `a` pixels about the camera axes (f = 200 px) and 1 cm of translation.
+        let d = UnitQuaternion::from_scaled_axis(Vector3::new(ay / 200.0, -ax / 200.0, 0.0));
+        let p1 = Se3::new(
+            p0.rotation * d,
+            p0.translation + Vector3::new(0.004, -0.003, 0.002) * k as f64,
+        );
+        let img1 = render_image(&scene, &rays, &[p1], &RenderOptions::default());
+        let pyr1 = klt_pyramid(&img1, &opts);
+        let res = track_klt(&pyr0, &pyr1, &pts, None, &opts, &mut ws);
+        for (p, r) in pts.iter().zip(&res) {
+            let uv = Vector2::new(p[0] as f64, p[1] as f64);
+            let Some(truth) = exact_track(&scene, &cam, &p0, &uv, &p1) else {
+                continue;
+            };
+            if r.status && truth.x > 12.0 && truth.y > 12.0 && truth.x < 308.0 && truth.y < 228.0
+            {
+                all.push((Vector2::new(r.point[0] as f64, r.point[1] as f64) - truth).norm());
+            }
+        }
+    }
+    all.sort_by(f64::total_cmp);
+    let median = all[all.len() / 2];
+    let p90 = all[all.len() * 9 / 10];
+    eprintln!(
+        "sub-pixel re-renders: {} points, median {median:.4} px, p90 {p90:.4} px",
+        all.len()
+    );
+    assert!(all.len() > 200);
+    assert!(median < 0.05, "median {median}");
+}

@@ -1,15 +1,14 @@
 //! Smooth trajectories through ground-truth poses, and IMU synthesis along them.
 
 use factorgraph::lie::{exp_so3, log_so3, right_jacobian_inverse_so3, right_jacobian_so3, Se3};
-use factors::imu::{ImuNoise, ImuSample, ImuState, Timestamp, DEFAULT_GRAVITY};
+use factors::imu::{ImuNoise, DEFAULT_GRAVITY};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::{CameraCalibration, GroundTruthState, Sequence};
-use crate::sim::TrajectoryPoint;
+use crate::dataset::{CameraCalibration, Sequence};
+use crate::sim::{ImuSynthesizer, TrajectoryPoint};
 
 /// A C² position / C¹ orientation trajectory through stamped poses `T_wb`:
 ///
@@ -170,68 +169,35 @@ impl Default for SynthesisOptions {
     }
 }
 
-fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
-    Vector3::new(
-        StandardNormal.sample(rng),
-        StandardNormal.sample(rng),
-        StandardNormal.sample(rng),
-    )
-}
-
 /// IMU samples and ground truth along `trajectory(start + t)` for `t ∈ [0, duration]` (the
-/// simulator's model: `a = R_wbᵀ(a_w − g) + b_a + n_a`, `ω = ω_b + b_g + n_g`, random-walk
-/// biases), image times every `imu_rate/camera_rate` samples, no feature tracks (the
-/// front end makes them from rendered images).
+/// simulator's sensor model, [`ImuSynthesizer`]), image times every `imu_rate/camera_rate`
+/// samples, no feature tracks (the front end makes them from rendered images).
 pub fn synthesize_sequence(
     trajectory: impl Fn(f64) -> TrajectoryPoint,
     options: &SynthesisOptions,
     camera: Option<CameraCalibration>,
 ) -> Sequence {
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
-    let dt = 1.0 / options.imu_rate;
+    let mut imu = ImuSynthesizer::new(
+        &options.noise,
+        options.imu_rate,
+        Vector3::from(options.initial_bias_accel),
+        Vector3::from(options.initial_bias_gyro),
+        DEFAULT_GRAVITY,
+    );
     let n = (options.duration * options.imu_rate).round() as usize;
     let stride = ((options.imu_rate / options.camera_rate).round() as usize).max(1);
-    let noise = &options.noise;
-    let (sa, sg) = (
-        noise.discrete_accel_sigma(dt),
-        noise.discrete_gyro_sigma(dt),
-    );
-    let (wa, wg) = (
-        noise.discrete_accel_bias_step(dt),
-        noise.discrete_gyro_bias_step(dt),
-    );
-    let mut ba = Vector3::from(options.initial_bias_accel);
-    let mut bg = Vector3::from(options.initial_bias_gyro);
     let mut seq = Sequence {
         time_origin_ns: options.time_origin_ns,
         camera,
-        imu_noise: Some(*noise),
+        imu_noise: Some(options.noise),
         ..Sequence::default()
     };
     for k in 0..=n {
-        let t = k as f64 * dt;
-        if k > 0 {
-            ba += normal3(&mut rng) * wa;
-            bg += normal3(&mut rng) * wg;
-        }
-        let x = trajectory(options.start + t);
-        let accel = x.q_wb.inverse() * (x.a_w - DEFAULT_GRAVITY) + ba + normal3(&mut rng) * sa;
-        let gyro = x.omega_b + bg + normal3(&mut rng) * sg;
-        seq.imu.push(ImuSample {
-            time: Timestamp::from_seconds(t),
-            accel,
-            gyro,
-        });
-        seq.ground_truth.push(GroundTruthState {
-            t,
-            state: ImuState {
-                p_wb: x.p_wb,
-                q_wb: x.q_wb,
-                v_wb: x.v_wb,
-                bias_accel: ba,
-                bias_gyro: bg,
-            },
-        });
+        let t = k as f64 * imu.dt();
+        let (sample, truth) = imu.sample(k, &trajectory(options.start + t), &mut rng);
+        seq.imu.push(sample);
+        seq.ground_truth.push(truth);
         if k % stride == 0 {
             seq.frame_times.push(t);
         }

@@ -10,18 +10,20 @@
 //! assert_eq!(data.sequence.frames.len(), 21);
 //! ```
 
+mod imu;
 mod replay;
 mod trajectory;
 
 pub use replay::{
     interpolate_ground_truth, replay_euroc, ReplayConfig, ReplayData, ReplayError, ReplayTrack,
 };
+pub use imu::ImuSynthesizer;
 pub use trajectory::{FigureEight, TrajectoryPoint};
 
 use std::collections::HashMap;
 
 use factorgraph::lie::Se3;
-use factors::imu::{ImuNoise, ImuSample, ImuState, Timestamp, DEFAULT_GRAVITY};
+use factors::imu::{ImuNoise, DEFAULT_GRAVITY};
 use factors::vision::PinholeCamera;
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
@@ -141,37 +143,24 @@ impl SimData {
     }
 }
 
-fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
-    Vector3::new(
-        StandardNormal.sample(rng),
-        StandardNormal.sample(rng),
-        StandardNormal.sample(rng),
-    )
-}
-
 /// Runs the simulation (deterministic for `config.seed`).
 ///
-/// IMU model at sample `k` (`Δt = 1/imu_rate`): `a_k = R_wbᵀ(a_w − g_w) + b_a,k + n_a`,
+/// IMU model at sample `k` ([`ImuSynthesizer`], `Δt = 1/imu_rate`): `a_k = R_wbᵀ(a_w − g_w) + b_a,k + n_a`,
 /// `ω_k = ω_b + b_g,k + n_g`, `n ~ N(0, σ²/Δt)`, `b_{k+1} = b_k + N(0, σ_w² Δt)`.
 /// Images at every `imu_rate/camera_rate`-th sample: each landmark in front of the camera, inside
 /// the image and within `max_range` is observed at its projection plus `N(0, σ_px²)` noise.
 pub fn simulate(config: &SimConfig) -> SimData {
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let landmarks = make_landmarks(config, &mut rng);
-    let dt = 1.0 / config.imu_rate;
+    let mut imu_model = ImuSynthesizer::new(
+        &config.imu_noise,
+        config.imu_rate,
+        config.initial_bias_accel,
+        config.initial_bias_gyro,
+        config.gravity,
+    );
     let n = (config.duration * config.imu_rate).round() as usize;
     let stride = ((config.imu_rate / config.camera_rate).round() as usize).max(1);
-    let noise = &config.imu_noise;
-    let (sa, sg) = (
-        noise.discrete_accel_sigma(dt),
-        noise.discrete_gyro_sigma(dt),
-    );
-    let (wa, wg) = (
-        noise.discrete_accel_bias_step(dt),
-        noise.discrete_gyro_bias_step(dt),
-    );
-    let mut ba = config.initial_bias_accel;
-    let mut bg = config.initial_bias_gyro;
     let mut imu = Vec::with_capacity(n + 1);
     let mut ground_truth = Vec::with_capacity(n + 1);
     let mut frames = Vec::new();
@@ -179,29 +168,11 @@ pub fn simulate(config: &SimConfig) -> SimData {
     let mut previous: HashMap<u64, Vector3<f64>> = HashMap::new();
     let mut previous_t = 0.0;
     for k in 0..=n {
-        let t = k as f64 * dt;
-        if k > 0 {
-            ba += normal3(&mut rng) * wa;
-            bg += normal3(&mut rng) * wg;
-        }
+        let t = k as f64 * imu_model.dt();
         let x = config.trajectory.at(t);
-        let accel = x.q_wb.inverse() * (x.a_w - config.gravity) + ba + normal3(&mut rng) * sa;
-        let gyro = x.omega_b + bg + normal3(&mut rng) * sg;
-        imu.push(ImuSample {
-            time: Timestamp::from_seconds(t),
-            accel,
-            gyro,
-        });
-        ground_truth.push(GroundTruthState {
-            t,
-            state: ImuState {
-                p_wb: x.p_wb,
-                q_wb: x.q_wb,
-                v_wb: x.v_wb,
-                bias_accel: ba,
-                bias_gyro: bg,
-            },
-        });
+        let (sample, truth) = imu_model.sample(k, &x, &mut rng);
+        imu.push(sample);
+        ground_truth.push(truth);
         if k % stride == 0 {
             let frame = observe(
                 config,

@@ -1,0 +1,251 @@
+//! Images in, states out, on rendered sequences (issue 15): a textured room (real EuRoC frames
+//! as textures) rendered at 752×480, 20 Hz through EuRoC cam0 along the real V1_01 / MH_01
+//! ground-truth trajectories, the IMU synthesised along the same curve (EuRoC noise and bias
+//! walk); the front end tracks the images and the estimator runs on tracks + IMU. Prints the
+//! initialisation time, resets, ATE and the speed of front end and estimator.
+//!
+//! Issue targets: initialises, no reset, ATE ≤ 0.1 m, front end + estimator ≥ 5× real time.
+//! Long (rendering and tracking 25 s of images), hence ignored:
+//! `cargo test --release -p vins --test vio_rendered -- --ignored --nocapture`.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::time::Instant;
+
+use factorgraph::lie::Se3;
+use factorgraph::testing::shared_data;
+use vins::camera::{Camera, PinholeRadtan};
+use vins::dataset::{CameraCalibration, Sequence};
+use vins::estimator::{Estimator, EstimatorConfig, EstimatorStatus, TruthInitializer};
+use vins::eval::{evaluate, read_trajectory, AlignmentMethod, EvaluationOptions, Trajectory};
+use vins::frontend::{FeatureTracker, TrackerOptions};
+use vins::image::GrayImage;
+use vins::render::{
+    render_image_into, synthesize_sequence, PoseSpline, RayTable, RenderOptions, RenderWorkspace,
+    Scene, SynthesisOptions,
+};
+
+/// EuRoC cam0 (V1_01 calibration) and the estimator's default `T_bc`.
+fn euroc_cam0() -> (Camera, CameraCalibration) {
+    let (fx, fy, cx, cy) = (458.654, 457.296, 367.215, 248.375);
+    let dist = [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05];
+    let camera = Camera::PinholeRadtan(
+        PinholeRadtan::new(
+            fx,
+            fy,
+            cx,
+            cy,
+            [dist[0], dist[1], dist[2], dist[3], 0.0],
+            (752, 480),
+        )
+        .unwrap(),
+    );
+    let calib = CameraCalibration {
+        camera: factors::vision::PinholeCamera::new(fx, fy, cx, cy),
+        distortion: dist,
+        resolution: [752, 480],
+        t_bc: EstimatorConfig::default().t_bc,
+        rate_hz: 20.0,
+    };
+    (camera, calib)
+}
+
+/// Three frames of the static excerpt and their mirror images (as the `render` runner).
+fn textures() -> Vec<GrayImage> {
+    let dir = shared_data("vio/euroc_V1_01_easy_micro/mav0/cam0/data");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    files.sort();
+    let mut out = Vec::new();
+    for k in [0, files.len() / 2, files.len() - 1] {
+        let img = GrayImage::load(&files[k]).unwrap();
+        let (w, h) = (img.width(), img.height());
+        let mirrored: Vec<u8> = (0..h)
+            .flat_map(|y| img.row(y).iter().rev().copied().collect::<Vec<_>>())
+            .collect();
+        out.push(img);
+        out.push(GrayImage::from_raw(w, h, mirrored).unwrap());
+    }
+    out
+}
+
+struct Outcome {
+    initialized_at: Option<f64>,
+    resets: u32,
+    ate: f64,
+    path: f64,
+    render_ms: f64,
+    frontend_ms: f64,
+    estimator_ms: f64,
+    duration: f64,
+}
+
+/// Renders `duration` s of `file` from `offset` s after its first pose, tracks and estimates.
+fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
+    let gt = read_trajectory(
+        &shared_data("vio/euroc_groundtruth_openvins/ov_data/euroc_mav").join(file),
+        None,
+    )
+    .unwrap();
+    let spline = PoseSpline::from_trajectory(&gt).unwrap();
+    let start = spline.start() + offset;
+    let (camera, calib) = euroc_cam0();
+    let t_bc = calib.t_bc;
+    let sequence: Sequence = synthesize_sequence(
+        |t| spline.at(t),
+        &SynthesisOptions {
+            start,
+            duration,
+            ..SynthesisOptions::default()
+        },
+        Some(calib),
+    );
+    let positions: Vec<_> = sequence.ground_truth.iter().map(|g| g.state.p_wb).collect();
+    let scene = Scene::room_around(&positions, &textures(), 2.5, 6, 1);
+    let rays = RayTable::new(&camera);
+    let mut tracker = FeatureTracker::new(camera, TrackerOptions::default());
+    let config = EstimatorConfig {
+        t_bc,
+        ..EstimatorConfig::default()
+    };
+    let mut estimator = if truth_init {
+        // The frame times are IMU sample times: the nearest ground-truth state is exact.
+        let gt = sequence.ground_truth.clone();
+        let truth = move |t: f64| {
+            let i = gt.partition_point(|g| g.t < t - 1e-6);
+            gt.get(i)
+                .filter(|g| (g.t - t).abs() < 1e-6)
+                .map(|g| g.state)
+        };
+        Estimator::with_initializer(config, Box::new(TruthInitializer(truth)))
+    } else {
+        Estimator::new(config)
+    }
+    .unwrap();
+    let (mut render_s, mut frontend_s, mut estimator_s) = (0.0, 0.0, 0.0);
+    let mut workspace = RenderWorkspace::default();
+    let mut image = GrayImage::default();
+    let mut imu = sequence.imu.iter();
+    let mut out = Outcome {
+        initialized_at: None,
+        resets: 0,
+        ate: f64::NAN,
+        path: 0.0,
+        render_ms: 0.0,
+        frontend_ms: 0.0,
+        estimator_ms: 0.0,
+        duration,
+    };
+    let (mut segment, mut poses) = (0, Vec::new());
+    for &t in &sequence.frame_times {
+        let clock = Instant::now();
+        let t_wc = spline.pose(start + t).compose(&t_bc);
+        render_image_into(
+            &scene,
+            &rays,
+            std::slice::from_ref(&t_wc),
+            &RenderOptions::default(),
+            &mut workspace,
+            &mut image,
+        );
+        render_s += clock.elapsed().as_secs_f64();
+        let clock = Instant::now();
+        let frame = tracker.track(t, &image);
+        frontend_s += clock.elapsed().as_secs_f64();
+        let clock = Instant::now();
+        for s in imu.by_ref() {
+            let _ = estimator.push_imu(*s);
+            if s.time.as_seconds() >= t {
+                break;
+            }
+        }
+        let r = estimator.push_frame(&frame);
+        estimator_s += clock.elapsed().as_secs_f64();
+        if r.segment != segment {
+            out.resets += r.segment - segment;
+            segment = r.segment;
+        }
+        if matches!(r.status, EstimatorStatus::Tracking) {
+            out.initialized_at.get_or_insert(t);
+            if let Some(s) = r.state {
+                assert!(s.p_wb.iter().all(|v| v.is_finite()), "non-finite at {t}");
+                poses.push((t, Se3::new(s.q_wb, s.p_wb), r.segment));
+            }
+        }
+        let _ = estimator.drain_events();
+    }
+    let n = sequence.frame_times.len().max(1) as f64;
+    out.render_ms = render_s * 1e3 / n;
+    out.frontend_ms = frontend_s * 1e3 / n;
+    out.estimator_ms = estimator_s * 1e3 / n;
+    if poses.len() >= 3 {
+        let (t, p): (Vec<f64>, Vec<Se3>) = sequence
+            .ground_truth
+            .iter()
+            .map(|g| (g.t, Se3::new(g.state.q_wb, g.state.p_wb)))
+            .unzip();
+        let reference = Trajectory::new(t, p).unwrap();
+        let first = poses[0].2;
+        let (t, p): (Vec<f64>, Vec<Se3>) = poses
+            .iter()
+            .filter(|x| x.2 == first)
+            .map(|x| (x.0, x.1))
+            .unzip();
+        let estimate = Trajectory::new(t, p).unwrap();
+        let mut o = EvaluationOptions::default();
+        o.association.interpolate = true;
+        o.association.max_time_difference = 0.02;
+        o.alignment.method = AlignmentMethod::Se3;
+        let e = evaluate(&reference, &estimate, &o).unwrap();
+        out.ate = e.ate.translation.rmse;
+        out.path = e.path_length_m;
+    }
+    println!(
+        "{file} {duration:.0} s from {start:.1} s (truth init {truth_init}): initialised at {:?} s, \
+         resets {}, ATE SE(3) {:.3} m over {:.1} m; render {:.1} ms, front end {:.1} ms, \
+         estimator {:.1} ms per frame; front end + estimator {:.1}x real time",
+        out.initialized_at,
+        out.resets,
+        out.ate,
+        out.path,
+        out.render_ms,
+        out.frontend_ms,
+        out.estimator_ms,
+        50.0 / (out.frontend_ms + out.estimator_ms),
+    );
+    out
+}
+
+/// V1_01 stands still for its first ~5 s; the excerpt starts 1 s before the motion.
+const V1_01_START: f64 = 4.0;
+/// MH_01 is carried by hand for 20 s, stands still from 21 s to 44 s, then flies; the excerpt
+/// starts 1 s before the flight.
+const MH_01_START: f64 = 43.0;
+
+fn check(o: &Outcome) {
+    assert!(o.initialized_at.is_some(), "never initialised");
+    assert_eq!(o.resets, 0, "resets");
+    assert!(o.ate <= 0.1, "ATE {} m", o.ate);
+    assert!(o.duration > 0.0);
+}
+
+#[test]
+#[ignore = "long: renders, tracks and estimates 25 s of images"]
+fn vio_on_rendered_v1_01() {
+    let a = run("V1_01_easy.txt", V1_01_START, 25.0, true);
+    let b = run("V1_01_easy.txt", V1_01_START, 25.0, false);
+    check(&a);
+    check(&b);
+}
+
+#[test]
+#[ignore = "long: renders, tracks and estimates 25 s of images"]
+fn vio_on_rendered_mh_01() {
+    let a = run("MH_01_easy.txt", MH_01_START, 25.0, true);
+    let b = run("MH_01_easy.txt", MH_01_START, 25.0, false);
+    check(&a);
+    check(&b);
+}
