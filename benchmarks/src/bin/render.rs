@@ -3,7 +3,7 @@
 //! ```text
 //! cargo run --release -p benchmarks --bin render -- --out DIR
 //!     [--trajectory sim | GROUND_TRUTH_FILE] [--start S] [--duration S] [--textures EUROC_FOLDER]
-//!     [--noise SIGMA] [--blur N] [--exposure AMPLITUDE] [--boxes N] [--seed N]
+//!     [--noise SIGMA] [--blur N] [--exposure AMPLITUDE] [--boxes N] [--seed N] [--parallel]
 //! cargo run --release -p benchmarks --bin render -- --score DIR --tracks TRACKS.csv [--json FILE]
 //! ```
 //!
@@ -29,8 +29,8 @@ use vins::camera::{Camera, PinholeRadtan};
 use vins::dataset::CameraCalibration;
 use vins::image::GrayImage;
 use vins::render::{
-    exact_track, render_image, synthesize_sequence, write_rendered_euroc, PoseSpline, RayTable,
-    RenderOptions, Scene, SynthesisOptions,
+    exact_track, render_image_into, synthesize_sequence, write_rendered_euroc, PoseSpline,
+    RayTable, RenderOptions, RenderWorkspace, Scene, SynthesisOptions,
 };
 
 #[derive(Parser, Debug)]
@@ -69,6 +69,9 @@ struct Args {
     /// Seed (scene and IMU noise).
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Render the tile rows of each image in parallel (rayon; same images).
+    #[arg(long)]
+    parallel: bool,
     /// Score a rendered folder instead of rendering.
     #[arg(long)]
     score: Option<PathBuf>,
@@ -231,6 +234,7 @@ fn render(args: &Args, out: &Path) -> Result<RenderSummary, String> {
     let rays = RayTable::new(&s.camera);
     let t_bc = s.sequence.camera.map(|c| c.t_bc).unwrap_or_default();
     let start = Instant::now();
+    let mut workspace = RenderWorkspace::default();
     let mut images = Vec::with_capacity(s.t_wc.len());
     for (k, &t) in s.sequence.frame_times.iter().enumerate() {
         let poses: Vec<Se3> = if c.blur <= 1 {
@@ -247,8 +251,18 @@ fn render(args: &Args, out: &Path) -> Result<RenderSummary, String> {
             gain: 1.0 + c.exposure * (std::f64::consts::TAU * t / 4.0).sin(),
             noise_sigma: c.noise,
             seed: c.seed.wrapping_mul(1_000_003).wrapping_add(k as u64),
+            parallel: args.parallel,
         };
-        images.push(render_image(&s.scene, &rays, &poses, &options));
+        let mut image = GrayImage::default();
+        render_image_into(
+            &s.scene,
+            &rays,
+            &poses,
+            &options,
+            &mut workspace,
+            &mut image,
+        );
+        images.push(image);
     }
     let ms = start.elapsed().as_secs_f64() * 1e3 / images.len().max(1) as f64;
     write_rendered_euroc(out, &s.sequence, &images).map_err(err)?;

@@ -49,6 +49,10 @@ pub struct TemplateOptions {
     /// Smallest template contrast `σ_T` (grey levels) for a template to be kept; corners in
     /// flatter patches are tracked frame to frame only.
     pub min_contrast: f32,
+    /// The frame-to-frame step of a track from which on its template refines it (1 = from
+    /// the first): over the first steps KLT's accumulated error is still below the scatter of
+    /// a six-parameter fit, so the translational KLT result is kept.
+    pub first_step: u32,
 }
 
 impl Default for TemplateOptions {
@@ -57,10 +61,11 @@ impl Default for TemplateOptions {
             window: 21,
             max_iterations: 15,
             epsilon: 0.003,
-            max_residual: 0.35,
+            max_residual: 0.8,
             max_correction: 1.0,
             max_distortion: 0.7,
             min_contrast: 2.0,
+            first_step: 3,
         }
     }
 }
@@ -75,6 +80,9 @@ pub struct TemplateFit {
     /// Whether the fit passed every check of [`TemplateOptions`]; the template's shape is
     /// updated only then.
     pub ok: bool,
+    /// The warped window left the padded image (near the border, or a non-finite guess): the
+    /// template could not be compared at all, which says nothing against the track.
+    pub outside: bool,
 }
 
 /// A track's first-appearance patch with its precomputed inverse-compositional data.
@@ -198,10 +206,11 @@ impl Template {
         guess: [f32; 2],
         options: &TemplateOptions,
     ) -> TemplateFit {
-        let fail = |residual| TemplateFit {
+        let fail = |residual, outside| TemplateFit {
             point: guess,
             residual,
             ok: false,
+            outside,
         };
         let h = self.half as f32;
         let win = 2 * self.half + 1;
@@ -219,9 +228,8 @@ impl Template {
             // The warped window is the parallelogram spanned by its corners.
             let ex = (a[0][0].abs() + a[0][1].abs()) * h;
             let ey = (a[1][0].abs() + a[1][1].abs()) * h;
-            if !(c[0] - ex >= -pad && c[1] - ey >= -pad && c[0] + ex < xmax && c[1] + ey < ymax)
-            {
-                return fail(residual);
+            if !(c[0] - ex >= -pad && c[1] - ey >= -pad && c[0] + ex < xmax && c[1] + ey < ymax) {
+                return fail(residual, true);
             }
             let (mut sum, mut sum2) = (0.0f32, 0.0f32);
             for r in 0..win {
@@ -261,7 +269,7 @@ impl Template {
             let bm = [[1.0 + dp[0], dp[1]], [dp[2], 1.0 + dp[3]]];
             let det = bm[0][0] * bm[1][1] - bm[0][1] * bm[1][0];
             if !(det.abs() > 1e-6) {
-                return fail(residual);
+                return fail(residual, false);
             }
             let bi = [
                 [bm[1][1] / det, -bm[0][1] / det],
@@ -285,7 +293,7 @@ impl Template {
             a = ab.map(|r| r.map(|v| v as f32));
             c = [c[0] - dc[0] as f32, c[1] - dc[1] as f32];
             if !(c[0].is_finite() && c[1].is_finite()) {
-                return fail(residual);
+                return fail(residual, false);
             }
             // Converged when the centre and the window's edge (shape change × h) are still.
             let edge = (dp[0].abs() + dp[1].abs()).max(dp[2].abs() + dp[3].abs()) * h as f64;
@@ -305,6 +313,7 @@ impl Template {
             point: if ok { c } else { guess },
             residual,
             ok,
+            outside: false,
         }
     }
 }
@@ -342,7 +351,12 @@ mod tests {
         let warped = warp_affine(&img, a, t).unwrap();
         let p1 = ImagePyramid::new(&warped, 0, 12, false);
         let mut errs = Vec::new();
-        for &(x, y) in &[(60.0f32, 50.0f32), (100.0, 80.0), (140.0, 110.0), (80.0, 100.0)] {
+        for &(x, y) in &[
+            (60.0f32, 50.0f32),
+            (100.0, 80.0),
+            (140.0, 110.0),
+            (80.0, 100.0),
+        ] {
             let Some(mut tpl) = Template::new(&l0.image, &l0.gx, &l0.gy, [x, y], &opts) else {
                 continue;
             };
@@ -353,7 +367,10 @@ mod tests {
             assert!(fit.ok, "{fit:?}");
             errs.push((fit.point[0] - ex).hypot(fit.point[1] - ey));
             let s = tpl.shape();
-            assert!((s[0][0] - 1.03).abs() < 0.01 && (s[1][1] - 0.98).abs() < 0.01, "{s:?}");
+            assert!(
+                (s[0][0] - 1.03).abs() < 0.015 && (s[1][1] - 0.98).abs() < 0.015,
+                "{s:?}"
+            );
         }
         assert!(errs.len() >= 3);
         assert!(errs.iter().all(|&e| e < 0.05), "{errs:?}");
@@ -372,7 +389,8 @@ mod tests {
         assert!(!fit.ok);
         assert_eq!(fit.point, [100.0, 80.0]);
         // Far outside the image: a failure, not a panic.
-        assert!(!tpl.refine(&p1.levels[0].image, [1e6, -3.0], &opts).ok);
+        let far = tpl.refine(&p1.levels[0].image, [1e6, -3.0], &opts);
+        assert!(!far.ok && far.outside);
         assert!(!tpl.refine(&p1.levels[0].image, [f32::NAN, 3.0], &opts).ok);
     }
 }

@@ -44,7 +44,7 @@ pub struct TrackerOptions {
     pub klt: KltOptions,
     /// Drift-free refinement of every track against the patch of its first image
     /// ([`Template`]) after the frame-to-frame KLT; tracks whose template no longer matches
-    /// are dropped. `None` gives OpenCV/VINS-Mono semantics (frame-to-frame KLT only).
+    /// are dropped (a track whose template window leaves the image keeps its KLT position). `None` gives OpenCV/VINS-Mono semantics (frame-to-frame KLT only).
     pub template: Option<TemplateOptions>,
 }
 
@@ -232,13 +232,14 @@ impl FeatureTracker {
                 // Drift-free positions: each survivor aligned with its first-appearance patch.
                 if let (Some(topts), Some(level)) = (&opts.template, pyramid.levels.first()) {
                     for (k, tpl) in self.templates.iter_mut().enumerate() {
-                        let Some(tpl) = tpl.as_mut().filter(|_| keep[k]) else {
+                        let due = keep[k] && self.counts[k] >= topts.first_step;
+                        let Some(tpl) = tpl.as_mut().filter(|_| due) else {
                             continue;
                         };
                         let fit = tpl.refine(&level.image, next[k], topts);
                         if fit.ok {
                             next[k] = fit.point;
-                        } else {
+                        } else if !fit.outside {
                             keep[k] = false;
                             stats.lost_template += 1;
                         }

@@ -167,8 +167,7 @@ fn subpixel_shifted_renders_agree_with_exact_projections() {
             let Some(truth) = exact_track(&scene, &cam, &p0, &uv, &p1) else {
                 continue;
             };
-            if r.status && truth.x > 12.0 && truth.y > 12.0 && truth.x < 308.0 && truth.y < 228.0
-            {
+            if r.status && truth.x > 12.0 && truth.y > 12.0 && truth.x < 308.0 && truth.y < 228.0 {
                 all.push((Vector2::new(r.point[0] as f64, r.point[1] as f64) - truth).norm());
             }
         }

@@ -14,10 +14,10 @@ mod imu;
 mod replay;
 mod trajectory;
 
+pub use imu::ImuSynthesizer;
 pub use replay::{
     interpolate_ground_truth, replay_euroc, ReplayConfig, ReplayData, ReplayError, ReplayTrack,
 };
-pub use imu::ImuSynthesizer;
 pub use trajectory::{FigureEight, TrajectoryPoint};
 
 use std::collections::HashMap;
