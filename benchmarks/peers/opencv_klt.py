@@ -12,9 +12,9 @@ Both pipelines are VINS-Mono's feature tracker: Shi-Tomasi (quality 0.01, min di
 check (0.5 px), border check, fundamental-matrix RANSAC (1 px at focal 460) and the
 longest-tracks-first mask. OpenCV runs single-threaded (cv2.setNumThreads(1)).
 
-Our tracker runs in two variants (VARIANTS): "ours", the default (frame-to-frame KLT refined
-against each track's first-appearance template, vins::frontend::Template), and
-"ours_no_template" (OpenCV/VINS-Mono semantics: frame-to-frame KLT only).
+Our tracker runs in two variants (VARIANTS): "ours", the default (OpenCV/VINS-Mono semantics:
+frame-to-frame KLT only), and "ours_template" (frame-to-frame KLT refined against each
+track's first-appearance template, vins::frontend::TemplateOptions).
 
 Evaluations (each applied identically to every tracker's output):
 * warps    - KLT alone on synthetic warps of a real EuRoC frame (shift / rotation / affine;
@@ -49,9 +49,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.abspath(os.path.join(HERE, "..", ".."))
 TRACK_BIN = os.path.join(ROOT, "target", "release", "track")
 
-# Our tracker's variants: the default (frame-to-frame KLT refined against each track's
-# first-appearance template) and OpenCV/VINS-Mono semantics (frame-to-frame KLT only).
-VARIANTS = {"ours": {}, "ours_no_template": {"template": None}}
+# Our tracker's variants: the default (OpenCV/VINS-Mono semantics: frame-to-frame KLT only)
+# and frame-to-frame KLT refined against each track's first-appearance template.
+VARIANTS = {"ours": {}, "ours_template": {"template": {}}}
 
 PARAMS = dict(max_cnt=150, min_dist=30, quality=0.01, win=21, max_level=3, iters=30, eps=0.01,
               f_threshold=1.0, focal=460.0, flow_back=True, flow_back_px=0.5)

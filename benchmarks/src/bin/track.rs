@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! cargo run --release -p benchmarks --bin track -- <EuRoC folder> [--camera cam0|cam1]
-//!     [--config FILE] [--out features.csv] [--debug-images DIR] [--json FILE] [--no-template]
+//!     [--config FILE] [--out features.csv] [--debug-images DIR] [--json FILE] [--template]
 //! cargo run --release -p benchmarks --bin track -- --images DIR --intrinsics fx,fy,cx,cy[,k1,k2,p1,p2[,k3]]
 //!     [--rate HZ] [--out features.csv] [--json FILE]
 //! ```
@@ -65,10 +65,10 @@ struct Args {
     /// last run are written).
     #[arg(long, default_value_t = 1)]
     repeat: usize,
-    /// Frame-to-frame KLT only (OpenCV/VINS-Mono semantics): no refinement against each
-    /// track's first-appearance template.
+    /// Refine every track against its first-appearance template (drift-free; default
+    /// `TemplateOptions`) instead of frame-to-frame KLT only (OpenCV/VINS-Mono semantics).
     #[arg(long)]
-    no_template: bool,
+    template: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -187,8 +187,8 @@ fn run(args: &Args) -> Result<Summary, TrackError> {
         Some(p) => read_options(p)?,
         None => TrackerOptions::default(),
     };
-    if args.no_template {
-        options.template = None;
+    if args.template {
+        options.template = Some(vins::frontend::TemplateOptions::default());
     }
     let (mut images, camera): (Vec<(i64, PathBuf)>, Option<Camera>) =
         match (&args.folder, &args.images) {

@@ -36,7 +36,7 @@ pub struct TemplateOptions {
     pub window: usize,
     /// Gauss–Newton iteration cap.
     pub max_iterations: usize,
-    /// Stop when the centre moves by at most this (px) and the window's edge by at most ten
+    /// Stop when the centre moves by at most this (px) and the window's edge by at most three
     /// times this.
     pub epsilon: f32,
     /// Largest normalised residual `√(E/n)/σ_T` (0 = perfect match, ≈ 1.4 = uncorrelated).
@@ -298,7 +298,7 @@ impl Template {
             // Converged when the centre and the window's edge (shape change × h) are still.
             let edge = (dp[0].abs() + dp[1].abs()).max(dp[2].abs() + dp[3].abs()) * h as f64;
             let eps = options.epsilon as f64;
-            if dc[0] * dc[0] + dc[1] * dc[1] <= eps * eps && edge <= 10.0 * eps {
+            if dc[0] * dc[0] + dc[1] * dc[1] <= eps * eps && edge <= 3.0 * eps {
                 break;
             }
         }
@@ -346,7 +346,7 @@ mod tests {
         let opts = TemplateOptions::default();
         let p0 = ImagePyramid::new(&img, 0, 12, true);
         let l0 = &p0.levels[0];
-        let a = [[1.03, 0.02], [-0.015, 0.98]];
+        let a = [[1.015, 0.01], [-0.008, 0.99]];
         let t = [2.3, -1.7];
         let warped = warp_affine(&img, a, t).unwrap();
         let p1 = ImagePyramid::new(&warped, 0, 12, false);
@@ -366,9 +366,11 @@ mod tests {
             let fit = tpl.refine(&p1.levels[0].image, [ex + 0.3, ey - 0.25], &opts);
             assert!(fit.ok, "{fit:?}");
             errs.push((fit.point[0] - ex).hypot(fit.point[1] - ey));
+            // The shape of these smooth blobs is weakly determined: it only has to come close
+            // (the centre is what must be exact).
             let s = tpl.shape();
             assert!(
-                (s[0][0] - 1.03).abs() < 0.015 && (s[1][1] - 0.98).abs() < 0.015,
+                (s[0][0] - 1.015).abs() < 0.01 && (s[1][1] - 0.99).abs() < 0.01,
                 "{s:?}"
             );
         }

@@ -61,7 +61,7 @@ impl Default for TrackerOptions {
             border: 1.0,
             clahe: None,
             klt: KltOptions::default(),
-            template: Some(TemplateOptions::default()),
+            template: None,
         }
     }
 }

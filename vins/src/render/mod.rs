@@ -3,7 +3,9 @@
 //! The scene is an axis-aligned room (seen from inside) with axis-aligned boxes in it; every
 //! face carries a real image as texture (mirrored-repeat, `texel_size` metres per texel,
 //! trilinear mip-mapping against aliasing). An image is rendered by casting the ray of every
-//! pixel (`T_wc · lift(uv)`, any [`crate::camera`] model) and sampling the texture at the hit.
+//! pixel (`T_wc · lift(uv)`, any [`crate::camera`] model) and sampling the texture at the hit;
+//! per 16 × 16 pixel tile the boxes outside the tile's bounding cone are skipped (exact: the
+//! image is the same as intersecting every box).
 //! [`Scene::raycast`] gives the exact 3-D point behind any pixel, so the true position of a
 //! tracked point in any later image is its projection ([`exact_track`]).
 //!
