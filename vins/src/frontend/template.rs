@@ -15,8 +15,9 @@
 //! the gain and offset that absorb exposure changes (zero-mean, unit-contrast residual).
 //! Gauss–Newton runs inverse-compositionally (Baker & Matthews 2004): with
 //! `p = [a₁₁, a₁₂, a₂₁, a₂₂, t_x, t_y]` (`W(x; p) = (I + [a]) x + t`), the steepest-descent
-//! images `S(x) = ∇T(x) ∂W/∂p = [T_x x, T_x y, T_y x, T_y y, T_x, T_y]` and the Hessian
-//! `H = Σ SᵀS` are computed once from the template, each iteration solves
+//! images `S(x) = ∇T(x) ∂W/∂p = [T_x x, T_x y, T_y x, T_y y, T_x, T_y]` (minus their window
+//! means, the offset's Schur complement) and the Hessian `H = Σ SᵀS` are computed once from
+//! the template, each iteration solves
 //! `Δp = H⁻¹ Σ Sᵀ e(x)` and updates `W ← W ∘ W(Δp)⁻¹`. The frame-to-frame pyramidal LK stays
 //! the predictor (it brings `c` within a fraction of a pixel); the template removes the
 //! accumulated error. A track whose normalised residual `√(E/n)/σ_T` grows beyond a bound
@@ -160,17 +161,29 @@ impl Template {
             return None;
         }
         let mut sd = Vec::with_capacity(n);
-        let mut h = Matrix6::<f64>::zeros();
+        let mut mean_sd = [0.0f64; 6];
         for r in 0..win {
             let y = r as f32 - half as f32;
             for c in 0..win {
                 let x = c as f32 - half as f32;
                 let [tx, ty] = grad[r * win + c];
                 let s = [tx * x, tx * y, ty * x, ty * y, tx, ty];
-                let v = Vector6::from_iterator(s.iter().map(|&e| e as f64));
-                h += v * v.transpose();
+                for k in 0..6 {
+                    mean_sd[k] += s[k] as f64 / n as f64;
+                }
                 sd.push(s);
             }
+        }
+        // The offset μ is estimated too: its Schur complement removes the mean of every
+        // steepest-descent image (without it `H` is too large along the means and the steps
+        // too short).
+        let mut h = Matrix6::<f64>::zeros();
+        for s in &mut sd {
+            for k in 0..6 {
+                s[k] -= mean_sd[k] as f32;
+            }
+            let v = Vector6::from_iterator(s.iter().map(|&e| e as f64));
+            h += v * v.transpose();
         }
         // A little damping of the shape block keeps nearly one-dimensional patches solvable.
         let damp = 1e-4 * (h[(0, 0)] + h[(1, 1)] + h[(2, 2)] + h[(3, 3)]) / 4.0;
