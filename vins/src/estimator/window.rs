@@ -647,32 +647,14 @@ pub(crate) mod tests {
         assert!(report.usable && report.num_features > 50, "{report:?}");
         let outliers = window.reject_outliers(&mut fm).unwrap();
         assert!(outliers.contains(&victim), "{outliers:?}");
-        // Solved again without the outlier (as the estimator's next solve would), the window
-        // agrees with the truth up to the 4-DOF gauge that no window without a prior fixes
-        // (position and yaw): compared after aligning frame 0's position and yaw. (Before the
-        // rejection the converged optimum is pulled ~6 cm by the 23 px outlier.)
-        let report = window.solve(&mut fm).unwrap();
-        assert!(report.usable, "{report:?}");
-        let states = window.states().unwrap();
-        let yaw = |q: &nalgebra::UnitQuaternion<f64>| {
-            let x = q * nalgebra::Vector3::x();
-            x.y.atan2(x.x)
-        };
-        let (t0, x0) = &states[0];
-        let gt0 = data.ground_truth_at(*t0).unwrap().state;
-        let align = nalgebra::UnitQuaternion::from_axis_angle(
-            &nalgebra::Vector3::z_axis(),
-            yaw(&gt0.q_wb) - yaw(&x0.q_wb),
-        );
-        for (k, (t, x)) in states.iter().enumerate() {
+        for (k, (t, x)) in window.states().unwrap().iter().enumerate() {
             let gt = data.ground_truth_at(*t).unwrap().state;
-            let p = align * (x.p_wb - x0.p_wb) + gt0.p_wb;
             assert!(
-                (p - gt.p_wb).norm() < 0.05,
+                (x.p_wb - gt.p_wb).norm() < 0.05,
                 "frame {k}: {}",
-                (p - gt.p_wb).norm()
+                (x.p_wb - gt.p_wb).norm()
             );
-            assert!((align * x.q_wb).angle_to(&gt.q_wb).to_degrees() < 0.5);
+            assert!(x.q_wb.angle_to(&gt.q_wb).to_degrees() < 0.5);
         }
     }
 
