@@ -103,7 +103,7 @@ pub enum Preconditioner {
 }
 
 /// Options of [`solve`](crate::solve). Defaults are Ceres' except the thread count, which
-/// defaults to all available cores, and [`Options::max_radius_increase`].
+/// defaults to all available cores.
 ///
 /// ```
 /// let options = solvers::Options { max_iterations: 100, ..Default::default() };
@@ -133,10 +133,12 @@ pub struct Options {
     /// Largest trust-region radius.
     pub max_trust_region_radius: f64,
     /// Largest factor `κ` by which Levenberg–Marquardt's radius grows after one step:
-    /// `Δ ← Δ / max(1/κ, 1 − (2ρ − 1)³)` for the gain ratio `ρ`. Ceres (after Nielsen) uses
-    /// `κ = 3`; the default 10 (GTSAM's λ factor) reaches the Gauss–Newton step sooner on
-    /// ill-conditioned problems whose model stays good (`ρ ≈ 1`): parking-garage takes 9
-    /// iterations instead of 14, sphere2500 8 instead of 10, to the same cost. Must be ≥ 1.
+    /// `Δ ← Δ / max(1/κ, 1 − (2ρ − 1)³)` for the gain ratio `ρ`. The default 3 is Ceres' (after
+    /// Nielsen). 10 (GTSAM's λ factor) reaches the Gauss–Newton step sooner on ill-conditioned
+    /// problems whose model stays good (`ρ ≈ 1`), to the same cost: parking-garage 9
+    /// iterations instead of 14, sphere2500 8/10, intel 5/7, M3500 14/16. It is not the default
+    /// because a budgeted solve (the VIO window's 8 iterations) then travels further along
+    /// weakly observable directions before it stops. Must be ≥ 1.
     pub max_radius_increase: f64,
     /// Stop when the radius falls below this.
     pub min_trust_region_radius: f64,
@@ -189,7 +191,7 @@ impl Default for Options {
             parameter_tolerance: 1e-8,
             initial_trust_region_radius: 1e4,
             max_trust_region_radius: 1e16,
-            max_radius_increase: 10.0,
+            max_radius_increase: 3.0,
             min_trust_region_radius: 1e-32,
             min_relative_decrease: 1e-3,
             min_lm_diagonal: 1e-6,

@@ -208,11 +208,10 @@ mod tests {
 
     #[test]
     fn radius_follows_the_gain_ratio_and_nielsen_rejections() {
-        // Ceres' rule (κ = 3).
+        // Ceres' rule (κ = 3, the default).
         let mut lm = LevenbergMarquardtStrategy::new(&Options {
             initial_trust_region_radius: 1.0,
             max_trust_region_radius: 100.0,
-            max_radius_increase: 3.0,
             ..Default::default()
         });
         // Δ ← Δ / max(⅓, 1 − (2ρ − 1)³).
@@ -241,9 +240,10 @@ mod tests {
             lm.step_accepted(1.0);
         }
         assert_eq!(lm.radius(), 100.0, "capped at max_trust_region_radius");
-        // The default grows by at most 10 per step, and as Ceres' rule below ρ ≈ 0.78.
+        // κ = 10 grows by at most 10 per step, and as Ceres' rule below ρ ≈ 0.78.
         let mut lm = LevenbergMarquardtStrategy::new(&Options {
             initial_trust_region_radius: 1.0,
+            max_radius_increase: 10.0,
             ..Default::default()
         });
         lm.step_accepted(1.0);
