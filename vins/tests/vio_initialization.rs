@@ -385,12 +385,11 @@ fn initializer_stages_on_the_simulated_figure_eight() {
     print_table("simulator figure-eight (1 px, EuRoC IMU, b_a 0.11)", &rows);
 }
 
-#[test]
-#[ignore = "measurement: prints the stage table of the V1_01 replay windows"]
-fn initializer_stages_on_the_v1_01_replay() {
+/// The V1_01 replay over 3–21 s (real IMU and ground truth, simulated tracks) and the EuRoC
+/// configuration with its camera extrinsic; `None` without `../shared/data`.
+fn v1_01_replay() -> Option<(Sequence, EstimatorConfig)> {
     if !shared_data_available() {
-        println!("skipped: ../shared/data is absent");
-        return;
+        return None;
     }
     let recorded = read_euroc(&shared_data("vio/euroc_V1_01_easy_micro")).unwrap();
     let data = replay_euroc(
@@ -405,6 +404,16 @@ fn initializer_stages_on_the_v1_01_replay() {
     let config = EstimatorConfig {
         t_bc: sequence.camera.unwrap().t_bc,
         ..EstimatorConfig::default()
+    };
+    Some((sequence, config))
+}
+
+#[test]
+#[ignore = "measurement: prints the stage table of the V1_01 replay windows"]
+fn initializer_stages_on_the_v1_01_replay() {
+    let Some((sequence, config)) = v1_01_replay() else {
+        println!("skipped: ../shared/data is absent");
+        return;
     };
     let windows = recorded_windows(&sequence, &config, 12.0);
     let truth = |t: f64| sequence_truth(&sequence, t);
@@ -488,23 +497,9 @@ fn self_initialization(
 #[test]
 #[ignore = "measurement: the estimator's own initialisation on the V1_01 replay"]
 fn self_initialization_on_the_v1_01_replay() {
-    if !shared_data_available() {
+    let Some((sequence, config)) = v1_01_replay() else {
         println!("skipped: ../shared/data is absent");
         return;
-    }
-    let recorded = read_euroc(&shared_data("vio/euroc_V1_01_easy_micro")).unwrap();
-    let data = replay_euroc(
-        &recorded,
-        &ReplayConfig {
-            time_range: Some([3.0, 21.0]),
-            ..ReplayConfig::default()
-        },
-    )
-    .unwrap();
-    let sequence = data.sequence;
-    let config = EstimatorConfig {
-        t_bc: sequence.camera.unwrap().t_bc,
-        ..EstimatorConfig::default()
     };
     let truth = |t: f64| sequence_truth(&sequence, t);
     for (name, options) in option_variants() {
