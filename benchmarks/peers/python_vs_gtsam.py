@@ -60,6 +60,7 @@ def ours_pose_graph(path, a):
     g = fg.read_g2o(path)
     built = g.build_problem()
     opts = fg.SolverOptions(max_iterations=a.max_iterations, function_tolerance=a.tol,
+                            max_radius_increase=a.max_radius_increase,
                             num_threads=a.threads)
     problem = built.problem
     t0 = time.perf_counter()
@@ -108,6 +109,7 @@ def ours_bal(path, a):
     bal = fg.read_bal(path)
     problem, _, _ = bal.build_problem()
     opts = fg.SolverOptions(max_iterations=a.max_iterations, function_tolerance=a.tol,
+                            max_radius_increase=a.max_radius_increase,
                             linear_solver="sparse-schur", num_threads=a.threads)
     t0 = time.perf_counter()
     s = fg.solve(problem, opts)
@@ -170,6 +172,8 @@ def main():
     ap.add_argument("--max-iterations", type=int, default=100)
     ap.add_argument("--tol", type=float, default=1e-6)
     ap.add_argument("--bal-gauge", choices=["none", "prior"], default="none")
+    ap.add_argument("--max-radius-increase", type=float, default=3.0,
+                    help="ours: LM radius growth per step (3 as Ceres; 10 as GTSAM's lambda factor)")
     ap.add_argument("--threads", type=int, default=0, help="ours (0 = all cores); GTSAM uses its own")
     a = ap.parse_args()
     files = [f for f in a.files if os.path.exists(f)]
