@@ -330,19 +330,14 @@ fn variants() -> Vec<MotionInitializer> {
     ]
 }
 
-/// The estimator's configuration for the simulator (its noise densities as VINS-Mono values,
-/// inflated ×2, as the estimator's own tests do).
+/// The estimator's configuration for the simulator (its own noise densities inflated ×2, as the
+/// estimator's own tests do).
 fn sim_estimator_config(sim: &SimConfig) -> EstimatorConfig {
-    let dt = 1.0 / sim.imu_rate;
-    let n = sim.imu_noise;
     EstimatorConfig {
         t_bc: sim.t_bc,
         focal_length: sim.camera.focal_length(),
         pixel_sigma: sim.pixel_sigma.max(0.5),
-        acc_n: 2.0 * n.accel_noise_density * (2.0 / dt).sqrt(),
-        gyr_n: 2.0 * n.gyro_noise_density * (2.0 / dt).sqrt(),
-        acc_w: 2.0 * n.accel_random_walk / dt.sqrt(),
-        gyr_w: 2.0 * n.gyro_random_walk / dt.sqrt(),
+        imu_noise: Some(sim.imu_noise.scaled(2.0)),
         g_norm: -sim.gravity.z,
         max_solver_time: 1.0,
         ..Default::default()
