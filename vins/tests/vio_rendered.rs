@@ -14,8 +14,7 @@ use std::time::Instant;
 
 use factorgraph::lie::Se3;
 use factorgraph::testing::shared_data;
-use vins::camera::{Camera, PinholeRadtan};
-use vins::dataset::{CameraCalibration, Sequence};
+use vins::dataset::Sequence;
 use vins::estimator::{Estimator, EstimatorConfig, EstimatorStatus, TruthInitializer};
 use vins::eval::{evaluate, read_trajectory, AlignmentMethod, EvaluationOptions, Trajectory};
 use vins::frontend::{FeatureTracker, TrackerOptions};
@@ -24,31 +23,6 @@ use vins::render::{
     render_image_into, synthesize_sequence, PoseSpline, RayTable, RenderOptions, RenderWorkspace,
     Scene, SynthesisOptions,
 };
-
-/// EuRoC cam0 (V1_01 calibration) and the estimator's default `T_bc`.
-fn euroc_cam0() -> (Camera, CameraCalibration) {
-    let (fx, fy, cx, cy) = (458.654, 457.296, 367.215, 248.375);
-    let dist = [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05];
-    let camera = Camera::PinholeRadtan(
-        PinholeRadtan::new(
-            fx,
-            fy,
-            cx,
-            cy,
-            [dist[0], dist[1], dist[2], dist[3], 0.0],
-            (752, 480),
-        )
-        .unwrap(),
-    );
-    let calib = CameraCalibration {
-        camera: factors::vision::PinholeCamera::new(fx, fy, cx, cy),
-        distortion: dist,
-        resolution: [752, 480],
-        t_bc: EstimatorConfig::default().t_bc,
-        rate_hz: 20.0,
-    };
-    (camera, calib)
-}
 
 /// Three frames of the static excerpt and their mirror images (as the `render` runner).
 fn textures() -> Vec<GrayImage> {
@@ -92,7 +66,7 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
     .unwrap();
     let spline = PoseSpline::from_trajectory(&gt).unwrap();
     let start = spline.start() + offset;
-    let (camera, calib) = euroc_cam0();
+    let (camera, calib) = vins::render::euroc_cam0().unwrap();
     let t_bc = calib.t_bc;
     let sequence: Sequence = synthesize_sequence(
         |t| spline.at(t),

@@ -25,8 +25,7 @@ use clap::Parser;
 use factorgraph::lie::Se3;
 use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
-use vins::camera::{Camera, PinholeRadtan};
-use vins::dataset::CameraCalibration;
+use vins::camera::Camera;
 use vins::image::GrayImage;
 use vins::render::{
     exact_track, render_image_into, synthesize_sequence, write_rendered_euroc, PoseSpline,
@@ -101,33 +100,6 @@ fn err(e: impl std::fmt::Display) -> String {
     e.to_string()
 }
 
-/// EuRoC V1_01 cam0: the camera and `T_bc`.
-fn euroc_cam0() -> Result<(Camera, CameraCalibration), String> {
-    let (fx, fy, cx, cy) = (458.654, 457.296, 367.215, 248.375);
-    let dist = [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05];
-    let camera = Camera::PinholeRadtan(
-        PinholeRadtan::new(
-            fx,
-            fy,
-            cx,
-            cy,
-            [dist[0], dist[1], dist[2], dist[3], 0.0],
-            (752, 480),
-        )
-        .map_err(err)?,
-    );
-    // EuRoC cam0's extrinsic as in VINS-Mono's euroc_config.yaml (the estimator's default).
-    let t_bc = vins::estimator::EstimatorConfig::default().t_bc;
-    let calib = CameraCalibration {
-        camera: factors::vision::PinholeCamera::new(fx, fy, cx, cy),
-        distortion: dist,
-        resolution: [752, 480],
-        t_bc,
-        rate_hz: 20.0,
-    };
-    Ok((camera, calib))
-}
-
 struct Setup {
     scene: Scene,
     camera: Camera,
@@ -138,7 +110,7 @@ struct Setup {
 }
 
 fn setup(c: &RenderConfig) -> Result<Setup, String> {
-    let (camera, calib) = euroc_cam0()?;
+    let (camera, calib) = vins::render::euroc_cam0().map_err(err)?;
     let t_bc = calib.t_bc;
     let opts = SynthesisOptions {
         duration: c.duration,

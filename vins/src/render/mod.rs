@@ -13,8 +13,10 @@
 //! velocity, acceleration and body rate, from which [`synthesize_sequence`] draws IMU samples
 //! with EuRoC noise and bias random walk; [`write_rendered_euroc`] writes an ASL folder.
 
+mod euroc_camera;
 pub mod trajectory;
 
+pub use euroc_camera::euroc_cam0;
 pub use trajectory::{synthesize_sequence, PoseSpline, SynthesisOptions};
 
 use std::path::Path;
