@@ -38,16 +38,26 @@ fn matrix3(obj: &Bound<'_, PyAny>) -> PyResult<Matrix3<f64>> {
     Ok(Matrix3::from_row_slice(&v))
 }
 
-/// Correspondences `(x1[i], x2[i])` of two `n × 3` arrays (a length mismatch is reported by
-/// the solver's own check on the shorter input).
+/// Correspondences `(x1[i], x2[i])` of two `n × 3` arrays.
 fn pairs3(
     x1: &Bound<'_, PyAny>,
     x2: &Bound<'_, PyAny>,
 ) -> PyResult<Vec<(Vector3<f64>, Vector3<f64>)>> {
-    let (a, b) = (rows3(x1, "x1")?, rows3(x2, "x2")?);
+    zip_rows3(x1, "x1", x2, "x2")
+}
+
+/// Correspondences `(a[i], b[i])` of two `n × 3` arrays named `name_a`, `name_b` (in the
+/// error of a length mismatch).
+fn zip_rows3(
+    a: &Bound<'_, PyAny>,
+    name_a: &str,
+    b: &Bound<'_, PyAny>,
+    name_b: &str,
+) -> PyResult<Vec<(Vector3<f64>, Vector3<f64>)>> {
+    let (a, b) = (rows3(a, name_a)?, rows3(b, name_b)?);
     if a.len() != b.len() {
         return Err(FactorGraphError::new_err(format!(
-            "x1 and x2 differ in length: {} vs {}",
+            "{name_a} and {name_b} differ in length: {} vs {}",
             a.len(),
             b.len()
         )));
@@ -105,7 +115,7 @@ fn essential_ransac<'py>(
     max_iterations: usize,
     seed: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let data: Vec<_> = rows3(x1, "x1")?.into_iter().zip(rows3(x2, "x2")?).collect();
+    let data = pairs3(x1, x2)?;
     let opts = ransac_options(threshold, confidence, max_iterations, seed);
     let r = py
         .detach(|| ransac(&EssentialEstimator, &data, &opts))
@@ -136,7 +146,15 @@ fn two_view_ransac<'py>(
     seed: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
     use crate::convert::rows2;
-    let data: Vec<_> = rows2(x1, "x1")?.into_iter().zip(rows2(x2, "x2")?).collect();
+    let (a, b) = (rows2(x1, "x1")?, rows2(x2, "x2")?);
+    if a.len() != b.len() {
+        return Err(FactorGraphError::new_err(format!(
+            "x1 and x2 differ in length: {} vs {}",
+            a.len(),
+            b.len()
+        )));
+    }
+    let data: Vec<geo::PointPair> = a.into_iter().zip(b).collect();
     let opts = ransac_options(threshold, confidence, max_iterations, seed);
     let r = match model {
         "fundamental" => py.detach(|| ransac(&geo::FundamentalEstimator, &data, &opts)),
@@ -192,7 +210,7 @@ fn p3p<'py>(
     bearings: &Bound<'py, PyAny>,
 ) -> PyResult<Vec<Bound<'py, PyArray1<f64>>>> {
     let poses =
-        geo::p3p(&rows3(points_w, "points_w")?, &rows3(bearings, "bearings")?).map_err(err)?;
+        geo::p3p(&zip_rows3(points_w, "points_w", bearings, "bearings")?).map_err(err)?;
     Ok(poses.iter().map(|p| pose_array(py, p)).collect())
 }
 
@@ -203,10 +221,12 @@ fn epnp<'py>(
     points_w: &Bound<'py, PyAny>,
     observations: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let p = geo::epnp(
-        &rows3(points_w, "points_w")?,
-        &rows3(observations, "observations")?,
-    )
+    let p = geo::epnp(&zip_rows3(
+        points_w,
+        "points_w",
+        observations,
+        "observations",
+    )?)
     .map_err(err)?;
     Ok(pose_array(py, &p))
 }
@@ -224,10 +244,7 @@ fn pnp_ransac<'py>(
     max_iterations: usize,
     seed: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let data: Vec<_> = rows3(points_w, "points_w")?
-        .into_iter()
-        .zip(rows3(observations, "observations")?)
-        .collect();
+    let data = zip_rows3(points_w, "points_w", observations, "observations")?;
     let opts = ransac_options(threshold, confidence, max_iterations, seed);
     let est = PnPEstimator::default();
     let r = py.detach(|| ransac(&est, &data, &opts)).map_err(err)?;

@@ -9,7 +9,9 @@ use super::{
     ViewResult,
 };
 use crate::camera::{KannalaBrandt, Mei, PinholeRadtan};
-use crate::geometry::{homography_dlt, planar_pnp, PlanarPnPOptions};
+use crate::geometry::{
+    homography_dlt, planar_pnp, PlanarPnPOptions, PointObservation, PointPair,
+};
 use factorgraph::lie::{exp_so3, log_so3, Se3};
 use factorgraph::{ParameterBlockId, Problem};
 use nalgebra::{Vector2, Vector3};
@@ -75,22 +77,25 @@ pub fn calibrate<M: CalibrationModel>(
     // 1. Homographies and Zhang's intrinsics.
     let mut homographies = Vec::with_capacity(views.len());
     for v in &views {
-        let xy: Vec<Vector2<f64>> = v.points.iter().map(|p| Vector2::new(p.x, p.y)).collect();
-        homographies.push(homography_dlt(&xy, &v.pixels)?);
+        let pairs: Vec<PointPair> = v
+            .points
+            .iter()
+            .zip(&v.pixels)
+            .map(|(p, uv)| (Vector2::new(p.x, p.y), *uv))
+            .collect();
+        homographies.push(homography_dlt(&pairs)?);
     }
     let k = zhang_intrinsics(&homographies, corners.image_size)?;
     // 2. Per-view poses.
     let mut poses = Vec::with_capacity(views.len());
     for v in &views {
-        let uv: Vec<Vector2<f64>> = v
-            .pixels
+        let observations: Vec<PointObservation> = v
+            .points
             .iter()
-            .map(|p| {
-                let n = normalize_pixel(k, p.x, p.y);
-                Vector2::new(n.x, n.y)
-            })
+            .zip(&v.pixels)
+            .map(|(x, p)| (*x, normalize_pixel(k, p.x, p.y)))
             .collect();
-        let pose = planar_pnp(&v.points, &uv, &PlanarPnPOptions::default())?.pose;
+        let pose = planar_pnp(&observations, &PlanarPnPOptions::default())?.pose;
         poses.push(pose);
     }
     // 3. Joint refinement.

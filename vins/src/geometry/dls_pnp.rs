@@ -49,6 +49,7 @@
 //! Degenerate inputs: fewer than 3 points, all bearings parallel (`H` singular), and the
 //! classical PnP ambiguities (n = 3: up to four exact solutions, all returned as minima).
 
+use super::correspondences::{split, PointObservation};
 use super::error::{GeometryError, Result};
 use super::linalg::nearest_rotation;
 use super::macaulay::{
@@ -350,12 +351,6 @@ fn check_input(
     points_w: &[Vector3<f64>],
     observations: &[Vector3<f64>],
 ) -> Result<Vec<Vector3<f64>>> {
-    if points_w.len() != observations.len() {
-        return Err(GeometryError::LengthMismatch {
-            left: points_w.len(),
-            right: observations.len(),
-        });
-    }
     if points_w.len() < 3 {
         return Err(GeometryError::NotEnoughData {
             needed: 3,
@@ -425,16 +420,14 @@ fn select_minima(
 }
 
 /// Globally optimal PnP (DLS, see the module docs): `T_cw` minimising the object-space error
-/// over all rotations, from `n ≥ 3` world points and their observations (unit bearings or
-/// normalised image coordinates `(x, y, 1)`). Errors: fewer than 3 points, mismatched
-/// lengths, non-finite or zero observations, all bearings parallel
+/// over all rotations, from `n ≥ 3` correspondences [`PointObservation`] `(X_w, f)` of world
+/// points and their observations (unit bearings or normalised image coordinates `(x, y, 1)`).
+/// Errors: fewer than 3 points, non-finite or zero observations, all bearings parallel
 /// ([`GeometryError::Degenerate`]), no critical point with the points in front of the camera
 /// ([`GeometryError::NoSolution`]), a failed eigen-decomposition.
-pub fn dls_pnp(
-    points_w: &[Vector3<f64>],
-    observations: &[Vector3<f64>],
-    options: &DlsOptions,
-) -> Result<DlsSolution> {
+pub fn dls_pnp(correspondences: &[PointObservation], options: &DlsOptions) -> Result<DlsSolution> {
+    let (points_w, observations) = split(correspondences);
+    let (points_w, observations) = (points_w.as_slice(), observations.as_slice());
     let bearings = check_input(points_w, observations)?;
     let reduced = ReducedCost::new(points_w, &bearings)?;
     let template = CubicSystemTemplate::get()?;
@@ -510,17 +503,16 @@ pub fn dls_pnp(
 /// solver; returns the lowest. Errors: those of [`dls_pnp`], and
 /// [`GeometryError::NoSolution`] if no refinement succeeds.
 pub fn dls_pnp_refined(
-    points_w: &[Vector3<f64>],
-    observations: &[Vector3<f64>],
+    correspondences: &[PointObservation],
     options: &DlsOptions,
     refine: &RefineOptions,
     max_minima: usize,
 ) -> Result<DlsRefinement> {
-    let solution = dls_pnp(points_w, observations, options)?;
+    let solution = dls_pnp(correspondences, options)?;
     let mut best: Option<DlsRefinement> = None;
     let mut refined = 0;
     for m in solution.minima.iter().take(max_minima.max(1)) {
-        let Ok(r) = refine_pose(points_w, observations, &m.pose, refine) else {
+        let Ok(r) = refine_pose(correspondences, &m.pose, refine) else {
             continue;
         };
         refined += 1;
@@ -539,6 +531,7 @@ pub fn dls_pnp_refined(
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 pub(crate) mod tests {
+    use super::super::correspondences::zip;
     use super::super::macaulay::evaluate;
     use super::super::test_util::{
         gauss3, observe, random_camera, random_rotation, rng, scene_points,
@@ -603,7 +596,7 @@ pub(crate) mod tests {
                         cam.translation,
                     );
                     let obs: Vec<_> = pw2.iter().map(|p| observe(&mut r, &cam, p, 0.0)).collect();
-                    let sol = dls_pnp(&pw2, &obs, &DlsOptions::default()).unwrap();
+                    let sol = dls_pnp(&zip(&pw2, &obs), &DlsOptions::default()).unwrap();
                     let best = sol
                         .minima
                         .iter()
@@ -613,7 +606,7 @@ pub(crate) mod tests {
                     continue;
                 }
                 let obs: Vec<_> = pw.iter().map(|p| observe(&mut r, &cam, p, 0.0)).collect();
-                let sol = dls_pnp(&pw, &obs, &DlsOptions::default()).unwrap();
+                let sol = dls_pnp(&zip(&pw, &obs), &DlsOptions::default()).unwrap();
                 let best = sol
                     .minima
                     .iter()
@@ -638,7 +631,7 @@ pub(crate) mod tests {
                 let cam = random_camera(&mut r);
                 let pw = scene_points(&mut r, 30);
                 let obs: Vec<_> = pw.iter().map(|p| observe(&mut r, &cam, p, sigma)).collect();
-                let sol = dls_pnp(&pw, &obs, &DlsOptions::default()).unwrap();
+                let sol = dls_pnp(&zip(&pw, &obs), &DlsOptions::default()).unwrap();
                 total += pose_error(&sol.pose, &cam);
             }
             assert!(total > last, "{sigma_px}: {total} vs {last}");
@@ -647,16 +640,16 @@ pub(crate) mod tests {
         let pw = scene_points(&mut r, 5);
         let same = vec![Vector3::new(0.0, 0.0, 1.0); 5];
         assert!(matches!(
-            dls_pnp(&pw, &same, &DlsOptions::default()),
+            dls_pnp(&zip(&pw, &same), &DlsOptions::default()),
             Err(GeometryError::Degenerate(_))
         ));
         assert!(matches!(
-            dls_pnp(&pw[..2], &same[..2], &DlsOptions::default()),
+            dls_pnp(&zip(&pw[..2], &same[..2]), &DlsOptions::default()),
             Err(GeometryError::NotEnoughData { .. })
         ));
         let mut bad = same.clone();
         bad[0].x = f64::NAN;
-        assert!(dls_pnp(&pw, &bad, &DlsOptions::default()).is_err());
+        assert!(dls_pnp(&zip(&pw, &bad), &DlsOptions::default()).is_err());
     }
 
     /// The DLS minimum is the global minimum of the object-space cost: no local Newton descent
@@ -673,7 +666,7 @@ pub(crate) mod tests {
                         .iter()
                         .map(|p| observe(&mut r, &cam, p, sigma_px / 500.0))
                         .collect();
-                    let sol = dls_pnp(&pw, &obs, &DlsOptions::default())
+                    let sol = dls_pnp(&zip(&pw, &obs), &DlsOptions::default())
                         .unwrap_or_else(|e| panic!("n {n} σ {sigma_px}: {e}"));
                     let b = check_input(&pw, &obs).unwrap();
                     let red = ReducedCost::new(&pw, &b).unwrap();

@@ -23,6 +23,7 @@
 //! [`GeometryError::Degenerate`]; use [`p3p`] + [`super::pose_refinement`] for
 //! planar targets.
 
+use super::correspondences::{split, PointObservation};
 use super::error::{GeometryError, Result};
 use super::kabsch::kabsch;
 use super::linalg::{lstsq, sym_eigen_ascending};
@@ -82,18 +83,15 @@ fn sub_columns(l: &DMatrix<f64>, cols: &[usize]) -> DMatrix<f64> {
     DMatrix::from_fn(6, cols.len(), |i, j| l[(i, cols[j])])
 }
 
-/// EPnP pose `T_cw` from `n ≥ 4` non-coplanar world points and their observations
-/// (bearings / normalised coordinates with `z > 0`).
+/// EPnP pose `T_cw` from `n ≥ 4` correspondences [`PointObservation`] `(X_w, f)` of
+/// non-coplanar world points and their observations (bearings / normalised coordinates with
+/// `z > 0`).
 ///
-/// Errors: fewer than 4 points, length mismatch, invalid input, coplanar or collinear world
+/// Errors: fewer than 4 points, invalid input, coplanar or collinear world
 /// points ([`GeometryError::Degenerate`]), numerical failure.
-pub fn epnp(points_w: &[Vector3<f64>], observations: &[Vector3<f64>]) -> Result<Se3> {
-    if points_w.len() != observations.len() {
-        return Err(GeometryError::LengthMismatch {
-            left: points_w.len(),
-            right: observations.len(),
-        });
-    }
+pub fn epnp(correspondences: &[PointObservation]) -> Result<Se3> {
+    let (points_w, observations) = split(correspondences);
+    let (points_w, observations) = (points_w.as_slice(), observations.as_slice());
     let n = points_w.len();
     if n < 4 {
         return Err(GeometryError::NotEnoughData { needed: 4, got: n });
@@ -238,9 +236,8 @@ pub fn epnp(points_w: &[Vector3<f64>], observations: &[Vector3<f64>]) -> Result<
         'triples: for i in 0..n {
             for j in i + 1..n {
                 for k in j + 1..n {
-                    let tri = [points_w[i], points_w[j], points_w[k]];
-                    let obs = [observations[i], observations[j], observations[k]];
-                    if let Ok(sols) = p3p(&tri, &obs) {
+                    let tri = [correspondences[i], correspondences[j], correspondences[k]];
+                    if let Ok(sols) = p3p(&tri) {
                         sols.into_iter().for_each(&mut consider);
                         break 'triples;
                     }
@@ -271,17 +268,17 @@ pub fn epnp(points_w: &[Vector3<f64>], observations: &[Vector3<f64>]) -> Result<
 /// EPnP followed by Levenberg–Marquardt refinement ([`refine_pose`]) of the reprojection
 /// error. Same errors as [`epnp`] and [`refine_pose`].
 pub fn epnp_refined(
-    points_w: &[Vector3<f64>],
-    observations: &[Vector3<f64>],
+    correspondences: &[PointObservation],
     options: &RefineOptions,
 ) -> Result<PoseRefinement> {
-    let init = epnp(points_w, observations)?;
-    refine_pose(points_w, observations, &init, options)
+    let init = epnp(correspondences)?;
+    refine_pose(correspondences, &init, options)
 }
 
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
+    use super::super::correspondences::zip;
     use super::super::test_util::{observe, random_camera, rng, scene_points};
     use super::*;
     use factorgraph::lie::rotation_angle;
@@ -300,7 +297,7 @@ mod tests {
                 let cam = random_camera(&mut r);
                 let pw = scene_points(&mut r, n);
                 let f: Vec<_> = pw.iter().map(|p| observe(&mut r, &cam, p, 0.0)).collect();
-                let pose = epnp(&pw, &f).unwrap();
+                let pose = epnp(&zip(&pw, &f)).unwrap();
                 worst = worst.max(err(&pose, &cam));
             }
         }
@@ -318,9 +315,9 @@ mod tests {
                 let cam = random_camera(&mut r);
                 let pw = scene_points(&mut r, 50);
                 let f: Vec<_> = pw.iter().map(|p| observe(&mut r, &cam, p, sigma)).collect();
-                e_epnp += err(&epnp(&pw, &f).unwrap(), &cam);
+                e_epnp += err(&epnp(&zip(&pw, &f)).unwrap(), &cam);
                 e_lm += err(
-                    &epnp_refined(&pw, &f, &RefineOptions::default())
+                    &epnp_refined(&zip(&pw, &f), &RefineOptions::default())
                         .unwrap()
                         .pose,
                     &cam,
@@ -344,9 +341,9 @@ mod tests {
             .map(|p| Vector3::new(p.x, p.y, 6.0 + 0.1 * p.x))
             .collect();
         let f: Vec<_> = pw.iter().map(|p| observe(&mut r, &cam, p, 0.0)).collect();
-        assert!(matches!(epnp(&pw, &f), Err(GeometryError::Degenerate(_))));
+        assert!(matches!(epnp(&zip(&pw, &f)), Err(GeometryError::Degenerate(_))));
         assert!(matches!(
-            epnp(&pw[..3], &f[..3]),
+            epnp(&zip(&pw[..3], &f[..3])),
             Err(GeometryError::NotEnoughData { needed: 4, got: 3 })
         ));
     }

@@ -40,15 +40,8 @@ use std::sync::Arc;
 /// Relative singular-value threshold for the rank tests of the linear solvers.
 pub(crate) const RANK_TOL: f64 = 1e-10;
 
-/// One two-view correspondence `(x1, x2)`: the bearings (or normalised homogeneous image
-/// coordinates) of one point in camera 1 and camera 2 — the data shape of the two-view
-/// solvers and of their RANSAC estimator alike.
-pub type BearingPair = (Vector3<f64>, Vector3<f64>);
-
-/// The two sides of a correspondence slice.
-pub(crate) fn split(correspondences: &[BearingPair]) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
-    correspondences.iter().copied().unzip()
-}
+pub use super::correspondences::BearingPair;
+pub(crate) use super::correspondences::split;
 
 /// Checks two parallel observation slices (`n ≥ needed`, finite, with a norm that neither
 /// vanishes nor overflows: see `is_valid_bearing`).

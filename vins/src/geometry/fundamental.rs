@@ -10,6 +10,7 @@
 //! Frobenius norm. Planar scenes (and pure rotations) give a null space of dimension ≥ 3 and
 //! are reported as [`GeometryError::Degenerate`].
 
+use super::correspondences::{split, PointPair};
 use super::error::{GeometryError, Result};
 use super::essential::{epipolar_matrix, hartley_normalization, mat_from_row_major, RANK_TOL};
 use super::linalg::{right_singular, svd3};
@@ -23,18 +24,14 @@ pub fn enforce_rank2(m: &Matrix3<f64>) -> Result<Matrix3<f64>> {
 }
 
 /// Normalised 8-point fundamental matrix from `n ≥ 8` pixel correspondences
-/// (`p̃2ᵀ F p̃1 = 0`), unit Frobenius norm, rank 2.
+/// [`PointPair`] `(p1, p2)` (`p̃2ᵀ F p̃1 = 0`), unit Frobenius norm, rank 2.
 ///
-/// Errors: fewer than 8 pairs, length mismatch, non-finite input, and
+/// Errors: fewer than 8 pairs, non-finite input, and
 /// [`GeometryError::Degenerate`] for coincident points or a null space of dimension > 1
 /// (planar scene, pure rotation, repeated points).
-pub fn fundamental_8point(p1: &[Vector2<f64>], p2: &[Vector2<f64>]) -> Result<Matrix3<f64>> {
-    if p1.len() != p2.len() {
-        return Err(GeometryError::LengthMismatch {
-            left: p1.len(),
-            right: p2.len(),
-        });
-    }
+pub fn fundamental_8point(pairs: &[PointPair]) -> Result<Matrix3<f64>> {
+    let (p1, p2) = split(pairs);
+    let (p1, p2) = (p1.as_slice(), p2.as_slice());
     if p1.len() < 8 {
         return Err(GeometryError::NotEnoughData {
             needed: 8,
@@ -91,23 +88,21 @@ pub fn sampson_distance_fundamental(f: &Matrix3<f64>, p1: &Vector2<f64>, p2: &Ve
 
 /// RANSAC estimator for `F` with the 8-point solver as minimal solver.
 ///
-/// Datum: a pixel correspondence `(p1, p2)`; model: `F`; residual:
+/// Datum: a pixel correspondence [`PointPair`] `(p1, p2)`; model: `F`; residual:
 /// [`sampson_distance_fundamental`] in pixels; refit: 8-point on all inliers.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct FundamentalEstimator;
 
 impl RansacModel for FundamentalEstimator {
     type Model = Matrix3<f64>;
-    type Datum = (Vector2<f64>, Vector2<f64>);
+    type Datum = PointPair;
 
     fn sample_size(&self) -> usize {
         8
     }
 
     fn fit(&self, sample: &[Self::Datum]) -> Vec<Self::Model> {
-        let p1: Vec<_> = sample.iter().map(|d| d.0).collect();
-        let p2: Vec<_> = sample.iter().map(|d| d.1).collect();
-        fundamental_8point(&p1, &p2).into_iter().collect()
+        fundamental_8point(sample).into_iter().collect()
     }
 
     fn residual(&self, model: &Self::Model, datum: &Self::Datum) -> f64 {
@@ -119,15 +114,14 @@ impl RansacModel for FundamentalEstimator {
     }
 
     fn refit(&self, inliers: &[Self::Datum], _model: &Self::Model) -> Option<Self::Model> {
-        let p1: Vec<_> = inliers.iter().map(|d| d.0).collect();
-        let p2: Vec<_> = inliers.iter().map(|d| d.1).collect();
-        fundamental_8point(&p1, &p2).ok()
+        fundamental_8point(inliers).ok()
     }
 }
 
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 pub(crate) mod tests {
+    use super::super::correspondences::zip;
     use super::super::essential::{essential_from_pose, matrix_distance_up_to_scale};
     use super::super::test_util::{gauss, random_rotation, rng, scene_points, uniform3};
     use super::*;
@@ -175,7 +169,7 @@ pub(crate) mod tests {
         for _ in 0..10 {
             let pts = scene_points(&mut r, 30);
             let (f_true, _, p1, p2) = pixel_scene(&mut r, &pts, 0.0);
-            let f = fundamental_8point(&p1, &p2).unwrap();
+            let f = fundamental_8point(&zip(&p1, &p2)).unwrap();
             let d = matrix_distance_up_to_scale(&f, &f_true);
             println!("MEASURE F dist {d:e}");
             assert!(d < 1e-9, "{d}");
@@ -266,7 +260,7 @@ pub(crate) mod tests {
                 // the scene's).
                 let (_, _, c1, c2) = pixel_scene(&mut r.clone(), &pts, 0.0);
                 let (f_true, t21, p1, p2) = pixel_scene(&mut r, &pts, sigma);
-                let f = fundamental_8point(&p1, &p2).unwrap();
+                let f = fundamental_8point(&zip(&p1, &p2)).unwrap();
                 let (crb, own) = fundamental_chi2(&f_true, &f, &c1, &c2, sigma);
                 chi2 += crb;
                 chi2_own += own;
@@ -314,16 +308,16 @@ pub(crate) mod tests {
             .collect();
         let (_, _, p1, p2) = pixel_scene(&mut r, &plane, 0.0);
         assert!(matches!(
-            fundamental_8point(&p1, &p2),
+            fundamental_8point(&zip(&p1, &p2)),
             Err(GeometryError::Degenerate(_))
         ));
         assert!(matches!(
-            fundamental_8point(&p1[..7], &p2[..7]),
+            fundamental_8point(&zip(&p1[..7], &p2[..7])),
             Err(GeometryError::NotEnoughData { needed: 8, got: 7 })
         ));
         let same = vec![Vector2::new(1.0, 2.0); 10];
         assert!(matches!(
-            fundamental_8point(&same, &same),
+            fundamental_8point(&zip(&same, &same)),
             Err(GeometryError::Degenerate(_))
         ));
     }

@@ -23,6 +23,7 @@
 //!   up to 8 `(R, t/d, n)`; [`select_homography_decomposition`] keeps the one that puts the
 //!   most points in front of both cameras.
 
+use super::correspondences::{split, PointPair};
 use super::error::{GeometryError, Result};
 use super::essential::hartley_normalization;
 use super::least_squares::{self, Tolerances};
@@ -35,12 +36,6 @@ use nalgebra::{DMatrix, Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
 use std::sync::Arc;
 
 fn check_pairs(x1: &[Vector2<f64>], x2: &[Vector2<f64>], needed: usize) -> Result<()> {
-    if x1.len() != x2.len() {
-        return Err(GeometryError::LengthMismatch {
-            left: x1.len(),
-            right: x2.len(),
-        });
-    }
     if x1.len() < needed {
         return Err(GeometryError::NotEnoughData {
             needed,
@@ -67,13 +62,15 @@ fn normalize_h(h: Matrix3<f64>) -> Result<Matrix3<f64>> {
     Ok(h * (s / n))
 }
 
-/// Normalised DLT homography `x2 ~ H x1` from `n ≥ 4` correspondences, scaled to unit
-/// Frobenius norm with `h33 ≥ 0`.
+/// Normalised DLT homography `x2 ~ H x1` from `n ≥ 4` correspondences [`PointPair`]
+/// `(x1, x2)`, scaled to unit Frobenius norm with `h33 ≥ 0`.
 ///
-/// Errors: fewer than 4 pairs, length mismatch, non-finite input; coincident points or a
+/// Errors: fewer than 4 pairs, non-finite input; coincident points or a
 /// configuration whose null space is not one-dimensional (three of four points collinear)
 /// is [`GeometryError::Degenerate`].
-pub fn homography_dlt(x1: &[Vector2<f64>], x2: &[Vector2<f64>]) -> Result<Matrix3<f64>> {
+pub fn homography_dlt(pairs: &[PointPair]) -> Result<Matrix3<f64>> {
+    let (x1, x2) = split(pairs);
+    let (x1, x2) = (x1.as_slice(), x2.as_slice());
     check_pairs(x1, x2, 4)?;
     let t1 = hartley_normalization(x1)?;
     let t2 = hartley_normalization(x2)?;
@@ -178,15 +175,17 @@ fn rms_transfer(h: &Matrix3<f64>, x1: &[Vector2<f64>], x2: &[Vector2<f64>]) -> f
     (s / x1.len() as f64).sqrt()
 }
 
-/// Refines `initial` on the transfer error of `n ≥ 4` correspondences, optionally with a
+/// Refines `initial` on the transfer error of `n ≥ 4` correspondences [`PointPair`]
+/// `(x1, x2)`, optionally with a
 /// Huber loss of scale `huber` (in the units of the points), with [`solvers::solve`] on
 /// `H ∈ S⁸`.
 pub fn refine_homography(
-    x1: &[Vector2<f64>],
-    x2: &[Vector2<f64>],
+    pairs: &[PointPair],
     initial: &Matrix3<f64>,
     huber: Option<f64>,
 ) -> Result<HomographyRefinement> {
+    let (x1, x2) = split(pairs);
+    let (x1, x2) = (x1.as_slice(), x2.as_slice());
     check_pairs(x1, x2, 4)?;
     let h0 = normalize_h(*initial)?;
     let loss: Option<Arc<dyn LossFunction>> = match huber {
@@ -228,7 +227,7 @@ pub fn refine_homography(
     })
 }
 
-/// RANSAC model for [`homography_dlt`]: data `(x1, x2)`, residual the transfer error (units
+/// RANSAC model for [`homography_dlt`]: data [`PointPair`] `(x1, x2)`, residual the transfer error (units
 /// of the input, so a threshold in pixels for pixel input, or `τ_px / f` for normalised
 /// input), refit = DLT on the inliers refined with a Huber loss of scale `huber_scale`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -239,15 +238,14 @@ pub struct HomographyEstimator {
 
 impl RansacModel for HomographyEstimator {
     type Model = Matrix3<f64>;
-    type Datum = (Vector2<f64>, Vector2<f64>);
+    type Datum = PointPair;
 
     fn sample_size(&self) -> usize {
         4
     }
 
     fn fit(&self, sample: &[Self::Datum]) -> Vec<Self::Model> {
-        let (a, b): (Vec<_>, Vec<_>) = sample.iter().copied().unzip();
-        homography_dlt(&a, &b).into_iter().collect()
+        homography_dlt(sample).into_iter().collect()
     }
 
     fn residual(&self, model: &Self::Model, datum: &Self::Datum) -> f64 {
@@ -255,10 +253,9 @@ impl RansacModel for HomographyEstimator {
     }
 
     fn refit(&self, inliers: &[Self::Datum], model: &Self::Model) -> Option<Self::Model> {
-        let (a, b): (Vec<_>, Vec<_>) = inliers.iter().copied().unzip();
-        let start = homography_dlt(&a, &b).unwrap_or(*model);
+        let start = homography_dlt(inliers).unwrap_or(*model);
         let scale = (self.huber_scale > 0.0).then_some(self.huber_scale);
-        refine_homography(&a, &b, &start, scale)
+        refine_homography(inliers, &start, scale)
             .ok()
             .map(|r| r.homography)
     }
@@ -392,6 +389,7 @@ pub fn select_homography_decomposition(
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
+    use super::super::correspondences::zip;
     use super::super::ransac::{ransac, RansacOptions};
     use super::*;
     use rand::{Rng, SeedableRng};
@@ -454,22 +452,21 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         for _ in 0..20 {
             let (h, _, _, _, x1, x2) = scene(&mut rng, 30);
-            let est = homography_dlt(&x1, &x2).unwrap();
+            let est = homography_dlt(&zip(&x1, &x2)).unwrap();
             assert!((est - h).norm() < 1e-10, "{}", (est - h).norm());
-            let min = homography_dlt(&x1[..4], &x2[..4]).unwrap();
+            let min = homography_dlt(&zip(&x1[..4], &x2[..4])).unwrap();
             assert!((min - h).norm() < 1e-9);
         }
         let line: Vec<_> = (0..6)
             .map(|i| Vector2::new(i as f64, 2.0 * i as f64))
             .collect();
         assert!(matches!(
-            homography_dlt(&line, &line),
+            homography_dlt(&zip(&line, &line)),
             Err(GeometryError::Degenerate(_))
         ));
         let same = vec![Vector2::new(1.0, 1.0); 5];
-        assert!(homography_dlt(&same, &same).is_err());
-        assert!(homography_dlt(&line[..3], &line[..3]).is_err());
-        assert!(homography_dlt(&line[..4], &line[..5]).is_err());
+        assert!(homography_dlt(&zip(&same, &same)).is_err());
+        assert!(homography_dlt(&zip(&line[..3], &line[..3])).is_err());
     }
 
     #[test]
@@ -483,8 +480,8 @@ mod tests {
             p.x += noise.sample(&mut rng);
             p.y += noise.sample(&mut rng);
         }
-        let dlt = homography_dlt(&x1, &x2).unwrap();
-        let refined = refine_homography(&x1, &x2, &dlt, None).unwrap();
+        let dlt = homography_dlt(&zip(&x1, &x2)).unwrap();
+        let refined = refine_homography(&zip(&x1, &x2), &dlt, None).unwrap();
         assert!(refined.rms <= refined.initial_rms + 1e-15);
         // One-sided transfer error with 8 parameters: E[rms²] = σ² (2n − 8)/n.
         let expected = sigma * ((2.0 * n as f64 - 8.0) / n as f64).sqrt();

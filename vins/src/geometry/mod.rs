@@ -10,8 +10,11 @@
 //!   `E = [t_21]ₓ R_21` with `x2ᵀ E x1 = 0`.
 //! * Observations are bearings `f` in the camera frame: unit vectors or normalised
 //!   homogeneous image coordinates `K⁻¹ (u, v, 1)ᵀ` ([`bearing_pairs()`] lifts matched
-//!   pixels through a camera model). Two-view data are one shape for the direct solvers and
-//!   their RANSAC estimator alike: a slice of correspondences [`BearingPair`] `(x1, x2)`. Reprojection errors are measured on the
+//!   pixels through a camera model). Correspondences are one shape per problem for the
+//!   direct solvers and their RANSAC estimators alike ([`correspondences`]): a slice of
+//!   [`BearingPair`] `(x1, x2)` for the essential matrix, of [`PointPair`] `(p1, p2)` for
+//!   the fundamental matrix (pixels), the homography and model selection, of
+//!   [`PointObservation`] `(X_w, f)` for PnP. Reprojection errors are measured on the
 //!   normalised image plane (`1 px ≈ 1/f`), the fundamental matrix works in pixels.
 //!
 //! # Modules
@@ -29,6 +32,7 @@
 //! | [`model_selection`] | homography-vs-essential choice for initialisation (ORB-SLAM's score) |
 //! | [`planar_pnp`](mod@planar_pnp) | pose from a planar target (homography start + refinement) |
 //! | [`batch_triangulation`] | triangulation of many tracks against a pose list |
+//! | [`correspondences`] | the correspondence shapes [`BearingPair`], [`PointPair`], [`PointObservation`] |
 //! | [`bearing_pairs`](mod@bearing_pairs) | matched pixels → bearing correspondences through camera models; pixel thresholds |
 //! | [`triangulation`] | DLT triangulation, parallax / depth checks, reprojection refinement |
 //! | [`p3p`](mod@p3p) | Lambda Twist P3P (≤ 4 solutions), PnP RANSAC estimator |
@@ -52,6 +56,7 @@
 
 pub mod batch_triangulation;
 pub mod bearing_pairs;
+pub mod correspondences;
 pub mod dls_pnp;
 pub mod epnp;
 pub mod error;
@@ -82,6 +87,7 @@ pub mod triangulation;
 
 pub use batch_triangulation::{triangulate_tracks, TrackObservation};
 pub use bearing_pairs::{bearing_pairs, pixel_threshold};
+pub use correspondences::{BearingPair, PointObservation, PointPair};
 pub use dls_pnp::{
     dls_pnp, dls_pnp_refined, DlsFrames, DlsMinimum, DlsOptions, DlsRefinement, DlsSolution,
 };
@@ -89,7 +95,7 @@ pub use epnp::{epnp, epnp_refined};
 pub use error::{GeometryError, Result};
 pub use essential::{
     decompose_essential, essential_8point, essential_from_pose, recover_pose, refine_relative_pose,
-    refine_relative_pose_robust, sampson_distance, BearingPair, CheiralityOptions, RelativePose,
+    refine_relative_pose_robust, sampson_distance, CheiralityOptions, RelativePose,
     RelativePoseOptions, RobustRefitOptions,
 };
 pub use five_point::{essential_five_point, EssentialEstimator, EssentialModel};

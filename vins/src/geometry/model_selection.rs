@@ -14,6 +14,7 @@
 //! and the homography is chosen when `R_H > 0.40` (planar or low-parallax scenes), the
 //! essential matrix otherwise.
 
+use super::correspondences::PointPair;
 use super::error::{GeometryError, Result};
 use super::homography::homography_transfer_error;
 use nalgebra::{Matrix3, Vector2, Vector3};
@@ -64,24 +65,18 @@ fn line_distance2(l: &Vector3<f64>, x: &Vector2<f64>) -> f64 {
 }
 
 /// Chooses between a homography `h` (`x2 ~ H x1`) and an essential matrix `e`
-/// (`x2ᵀ E x1 = 0`) fitted to the same normalised correspondences (see the module docs).
+/// (`x2ᵀ E x1 = 0`) fitted to the same normalised correspondences [`PointPair`] `(x1, x2)`
+/// (see the module docs).
 ///
-/// Errors: length mismatch, no correspondence, `σ ≤ 0`, a singular `h`, or both scores zero
+/// Errors: no correspondence, `σ ≤ 0`, a singular `h`, or both scores zero
 /// (neither model explains any correspondence: [`GeometryError::NoSolution`]).
 pub fn select_two_view_model(
-    x1: &[Vector2<f64>],
-    x2: &[Vector2<f64>],
+    pairs: &[PointPair],
     h: &Matrix3<f64>,
     e: &Matrix3<f64>,
     sigma: f64,
 ) -> Result<ModelSelection> {
-    if x1.len() != x2.len() {
-        return Err(GeometryError::LengthMismatch {
-            left: x1.len(),
-            right: x2.len(),
-        });
-    }
-    if x1.is_empty() {
+    if pairs.is_empty() {
         return Err(GeometryError::NotEnoughData { needed: 1, got: 0 });
     }
     if !(sigma > 0.0 && sigma.is_finite()) {
@@ -92,7 +87,7 @@ pub fn select_two_view_model(
         .ok_or(GeometryError::Degenerate("singular homography"))?;
     let inv_s2 = 1.0 / (sigma * sigma);
     let (mut s_h, mut s_e) = (0.0, 0.0);
-    for (a, b) in x1.iter().zip(x2) {
+    for (a, b) in pairs {
         s_h += score(
             homography_transfer_error(h, a, b).powi(2) * inv_s2,
             CHI2_2DOF,
@@ -125,6 +120,7 @@ pub fn select_two_view_model(
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
+    use super::super::correspondences::zip;
     use super::super::essential::{essential_8point, essential_from_pose};
     use super::super::homography::homography_dlt;
     use super::*;
@@ -173,27 +169,27 @@ mod tests {
         let sigma = 1.0 / 460.0;
         for seed in 0..5 {
             let (x1, x2, t21) = views(true, seed);
-            let h = homography_dlt(&x1, &x2).unwrap();
+            let h = homography_dlt(&zip(&x1, &x2)).unwrap();
             // The true E fits a planar scene too; the homography still wins (more constraint).
             let e = essential_from_pose(&t21);
-            let sel = select_two_view_model(&x1, &x2, &h, &e, sigma).unwrap();
+            let sel = select_two_view_model(&zip(&x1, &x2), &h, &e, sigma).unwrap();
             assert_eq!(sel.model, TwoViewModel::Homography, "{sel:?}");
 
             let (x1, x2, _) = views(false, seed + 100);
-            let h = homography_dlt(&x1, &x2).unwrap();
+            let h = homography_dlt(&zip(&x1, &x2)).unwrap();
             let e =
                 essential_8point(&hom(&x1).into_iter().zip(hom(&x2)).collect::<Vec<_>>()).unwrap();
-            let sel = select_two_view_model(&x1, &x2, &h, &e, sigma).unwrap();
+            let sel = select_two_view_model(&zip(&x1, &x2), &h, &e, sigma).unwrap();
             assert_eq!(sel.model, TwoViewModel::Essential, "{sel:?}");
         }
     }
 
     #[test]
     fn bad_input_is_an_error() {
-        let x = vec![Vector2::new(0.0, 0.0)];
+        let x = vec![(Vector2::new(0.0, 0.0), Vector2::new(0.0, 0.0))];
         let i = Matrix3::identity();
-        assert!(select_two_view_model(&x, &[], &i, &i, 1.0).is_err());
-        assert!(select_two_view_model(&x, &x, &i, &i, 0.0).is_err());
-        assert!(select_two_view_model(&x, &x, &Matrix3::zeros(), &i, 1.0).is_err());
+        assert!(select_two_view_model(&[], &i, &i, 1.0).is_err());
+        assert!(select_two_view_model(&x, &i, &i, 0.0).is_err());
+        assert!(select_two_view_model(&x, &Matrix3::zeros(), &i, 1.0).is_err());
     }
 }

@@ -21,6 +21,7 @@
 //! from `R [x₁−x₂, x₁−x₃, (x₁−x₂)×(x₁−x₃)] = [λ₁y₁−λ₂y₂, λ₁y₁−λ₃y₃, (…)×(…)]`,
 //! `t = λ₁ y₁ − R x₁`. Up to 4 solutions.
 
+use super::correspondences::{split, PointObservation};
 use super::error::{GeometryError, Result};
 use super::linalg::nearest_rotation;
 use super::polynomial::{solve_cubic, solve_quadratic};
@@ -74,18 +75,20 @@ fn refine_lambda(l: &mut Vector3<f64>, a: [f64; 3], b: [f64; 3]) {
     }
 }
 
-/// Lambda Twist P3P. `points_w` and `bearings` must have exactly 3 entries (bearings of
-/// any non-zero length). Returns up to 4 poses `T_cw` (possibly none when no real,
+/// Lambda Twist P3P from exactly 3 correspondences [`PointObservation`] `(X_w, f)` (bearings
+/// of any non-zero length). Returns up to 4 poses `T_cw` (possibly none when no real,
 /// positive-depth solution exists).
 ///
 /// Errors: wrong number of inputs, non-finite input, collinear or coincident world points
 /// ([`GeometryError::Degenerate`]).
-pub fn p3p(points_w: &[Vector3<f64>], bearings: &[Vector3<f64>]) -> Result<Vec<Se3>> {
-    if points_w.len() != 3 || bearings.len() != 3 {
+pub fn p3p(correspondences: &[PointObservation]) -> Result<Vec<Se3>> {
+    if correspondences.len() != 3 {
         return Err(GeometryError::InvalidInput(
-            "P3P needs exactly 3 points and 3 bearings",
+            "P3P needs exactly 3 point-bearing correspondences",
         ));
     }
+    let (points_w, bearings) = split(correspondences);
+    let (points_w, bearings) = (points_w.as_slice(), bearings.as_slice());
     if !points_w.iter().all(is_finite3) || !bearings.iter().all(is_valid_bearing) {
         return Err(GeometryError::InvalidInput(
             "non-finite point, or zero, non-finite or out-of-range bearing (scale bearings to unit length)",
@@ -219,7 +222,7 @@ pub fn p3p(points_w: &[Vector3<f64>], bearings: &[Vector3<f64>]) -> Result<Vec<S
 
 /// RANSAC estimator for the absolute pose `T_cw` with [`p3p`] as minimal solver.
 ///
-/// Datum: `(X_w, f)` — world point and its bearing / normalised observation (`f.z > 0`);
+/// Datum: [`PointObservation`] `(X_w, f)` — world point and its bearing / normalised observation (`f.z > 0`);
 /// model: `T_cw`; residual: [`reprojection_error`] on the normalised image plane (threshold
 /// e.g. `1/f` for 1 px; points behind the camera get `+∞`); refit: Levenberg–Marquardt
 /// ([`refine_pose`]) on all inliers from the RANSAC model.
@@ -231,16 +234,14 @@ pub struct PnPEstimator {
 
 impl RansacModel for PnPEstimator {
     type Model = Se3;
-    type Datum = (Vector3<f64>, Vector3<f64>);
+    type Datum = PointObservation;
 
     fn sample_size(&self) -> usize {
         3
     }
 
     fn fit(&self, sample: &[Self::Datum]) -> Vec<Self::Model> {
-        let pw: Vec<_> = sample.iter().map(|d| d.0).collect();
-        let f: Vec<_> = sample.iter().map(|d| d.1).collect();
-        p3p(&pw, &f).unwrap_or_default()
+        p3p(sample).unwrap_or_default()
     }
 
     fn residual(&self, model: &Self::Model, datum: &Self::Datum) -> f64 {
@@ -252,9 +253,7 @@ impl RansacModel for PnPEstimator {
     }
 
     fn refit(&self, inliers: &[Self::Datum], model: &Self::Model) -> Option<Self::Model> {
-        let pw: Vec<_> = inliers.iter().map(|d| d.0).collect();
-        let f: Vec<_> = inliers.iter().map(|d| d.1).collect();
-        refine_pose(&pw, &f, model, &self.refine)
+        refine_pose(inliers, model, &self.refine)
             .ok()
             .map(|r| r.pose)
     }
@@ -263,6 +262,7 @@ impl RansacModel for PnPEstimator {
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
+    use super::super::correspondences::zip;
     use super::super::test_util::{observe, random_camera, rng, scene_points};
     use super::*;
     use factorgraph::lie::rotation_angle;
@@ -283,7 +283,7 @@ mod tests {
             let cam = random_camera(&mut r);
             let pw = scene_points(&mut r, 3);
             let f: Vec<_> = pw.iter().map(|p| observe(&mut r, &cam, p, 0.0)).collect();
-            let sols = p3p(&pw, &f).unwrap();
+            let sols = p3p(&zip(&pw, &f)).unwrap();
             assert!(sols.len() <= 4);
             max_solutions = max_solutions.max(sols.len());
             let best = sols
@@ -315,7 +315,7 @@ mod tests {
                 let cam = random_camera(&mut r);
                 let pw = scene_points(&mut r, 3);
                 let f: Vec<_> = pw.iter().map(|p| observe(&mut r, &cam, p, sigma)).collect();
-                let best = p3p(&pw, &f)
+                let best = p3p(&zip(&pw, &f))
                     .unwrap()
                     .iter()
                     .map(|s| pose_error(s, &cam).1)
@@ -340,9 +340,9 @@ mod tests {
             Vector3::new(2.0, 2.0, 7.0),
         ];
         let f: Vec<_> = pw.iter().map(|p| p / p.z).collect();
-        assert!(matches!(p3p(&pw, &f), Err(GeometryError::Degenerate(_))));
+        assert!(matches!(p3p(&zip(&pw, &f)), Err(GeometryError::Degenerate(_))));
         assert!(matches!(
-            p3p(&pw[..2], &f[..2]),
+            p3p(&zip(&pw[..2], &f[..2])),
             Err(GeometryError::InvalidInput(_))
         ));
     }

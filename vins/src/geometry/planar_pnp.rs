@@ -16,6 +16,7 @@
 //! then `½ Σ |π(R_cw X_w + t_cw) − x|²` is minimised over `T_cw` stored as
 //! `[ω, t]` (rotation vector, translation) with [`solvers::solve`].
 
+use super::correspondences::{PointObservation, PointPair};
 use super::error::{GeometryError, Result};
 use super::homography::homography_dlt;
 use super::least_squares::{self, Tolerances};
@@ -102,10 +103,15 @@ fn rms(pose: &Se3, points: &[Vector3<f64>], uv: &[Vector2<f64>]) -> f64 {
     (s / points.len() as f64).sqrt()
 }
 
+fn zip_pairs(a: &[Vector2<f64>], b: &[Vector2<f64>]) -> Vec<PointPair> {
+    a.iter().copied().zip(b.iter().copied()).collect()
+}
+
 /// The pose `T_cp` of a camera seeing plane points `(X_p, Y_p, 0)` at normalised coordinates
-/// `uv`, from the DLT homography (see the module docs); no refinement.
-pub fn pose_from_plane_homography(plane_xy: &[Vector2<f64>], uv: &[Vector2<f64>]) -> Result<Se3> {
-    let h = homography_dlt(plane_xy, uv)?;
+/// `uv`, given as correspondences [`PointPair`] `((X_p, Y_p), uv)`, from the DLT homography
+/// (see the module docs); no refinement.
+pub fn pose_from_plane_homography(pairs: &[PointPair]) -> Result<Se3> {
+    let h = homography_dlt(pairs)?;
     pose_from_homography(&h)
 }
 
@@ -170,23 +176,30 @@ fn plane_frame(points: &[Vector3<f64>], tolerance: f64) -> Result<Se3> {
     Ok(Se3::new(rotation, c))
 }
 
-/// Pose `T_cw` of a calibrated camera from `n ≥ 4` coplanar world points and their
-/// normalised observations `uv` (`K⁻¹` applied, distortion removed).
+/// Pose `T_cw` of a calibrated camera from `n ≥ 4` correspondences [`PointObservation`]
+/// `(X_w, f)` of coplanar world points and their observations: bearings or normalised
+/// homogeneous coordinates `K⁻¹(u, v, 1)` (distortion removed) with `f_z > 0`; the
+/// reprojection error is measured at `(f_x, f_y)/f_z` on the normalised image plane.
 ///
-/// Errors: fewer than 4 points, length mismatch, non-finite input, collinear or
+/// Errors: fewer than 4 points, non-finite input or `f_z ≤ 0`
+/// ([`GeometryError::InvalidInput`]), collinear or
 /// non-coplanar points ([`GeometryError::Degenerate`]), a start that puts points behind the
 /// camera ([`GeometryError::NegativeDepth`]).
 pub fn planar_pnp(
-    points_w: &[Vector3<f64>],
-    uv: &[Vector2<f64>],
+    correspondences: &[PointObservation],
     options: &PlanarPnPOptions,
 ) -> Result<PlanarPnP> {
-    if points_w.len() != uv.len() {
-        return Err(GeometryError::LengthMismatch {
-            left: points_w.len(),
-            right: uv.len(),
-        });
+    if correspondences.iter().any(|(_, f)| !(f.z > 0.0)) {
+        return Err(GeometryError::InvalidInput(
+            "observation with f_z <= 0 (or NaN): planar PnP needs points in front of the camera",
+        ));
     }
+    let points_w: Vec<Vector3<f64>> = correspondences.iter().map(|c| c.0).collect();
+    let uv: Vec<Vector2<f64>> = correspondences
+        .iter()
+        .map(|(_, f)| Vector2::new(f.x / f.z, f.y / f.z))
+        .collect();
+    let (points_w, uv) = (points_w.as_slice(), uv.as_slice());
     if points_w.len() < 4 {
         return Err(GeometryError::NotEnoughData {
             needed: 4,
@@ -207,7 +220,7 @@ pub fn planar_pnp(
             Vector2::new(q.x, q.y)
         })
         .collect();
-    let t_cp = pose_from_plane_homography(&plane_xy, uv)?;
+    let t_cp = pose_from_plane_homography(&zip_pairs(&plane_xy, uv))?;
     let start = t_cp.compose(&t_pw);
     let initial_rms = rms(&start, points_w, uv);
     if !initial_rms.is_finite() {
@@ -266,6 +279,13 @@ pub fn planar_pnp(
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    fn observations(pts: &[Vector3<f64>], uv: &[Vector2<f64>]) -> Vec<PointObservation> {
+        pts.iter()
+            .zip(uv)
+            .map(|(p, m)| (*p, Vector3::new(m.x, m.y, 1.0)))
+            .collect()
+    }
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal};
 
@@ -314,7 +334,7 @@ mod tests {
                     Vector2::new(q.x / q.z, q.y / q.z)
                 })
                 .collect();
-            let est = planar_pnp(&pts, &uv, &PlanarPnPOptions::default()).unwrap();
+            let est = planar_pnp(&observations(&pts, &uv), &PlanarPnPOptions::default()).unwrap();
             assert!(est.pose.rotation.angle_to(&t_cw.rotation) < 1e-9);
             assert!((est.pose.translation - t_cw.translation).norm() < 1e-9);
             assert!(est.rms < 1e-12);
@@ -325,7 +345,7 @@ mod tests {
                 .iter()
                 .map(|m| m + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng)))
                 .collect();
-            let est = planar_pnp(&pts, &noisy, &PlanarPnPOptions::default()).unwrap();
+            let est = planar_pnp(&observations(&pts, &noisy), &PlanarPnPOptions::default()).unwrap();
             assert!(est.rms <= est.initial_rms + 1e-15);
             // 2n residuals, 6 parameters: E[rms²] = σ² (2n − 6)/n; a 5σ window of the χ².
             let n = pts.len() as f64;
@@ -344,15 +364,20 @@ mod tests {
         let pts = board(&mut rng, false);
         let uv: Vec<_> = pts.iter().map(|p| Vector2::new(p.x, p.y)).collect();
         let opts = PlanarPnPOptions::default();
-        assert!(planar_pnp(&pts[..3], &uv[..3], &opts).is_err());
-        assert!(planar_pnp(&pts, &uv[..10], &opts).is_err());
+        assert!(planar_pnp(&observations(&pts[..3], &uv[..3]), &opts).is_err());
+        let mut behind = observations(&pts, &uv);
+        behind[2].1.z = -1.0;
+        assert!(matches!(
+            planar_pnp(&behind, &opts),
+            Err(GeometryError::InvalidInput(_))
+        ));
         let mut bumpy = pts.clone();
         bumpy[7].z = 0.1;
         assert!(matches!(
-            planar_pnp(&bumpy, &uv, &opts),
+            planar_pnp(&observations(&bumpy, &uv), &opts),
             Err(GeometryError::Degenerate(_))
         ));
         let line: Vec<_> = (0..6).map(|i| Vector3::new(i as f64, 0.0, 0.0)).collect();
-        assert!(planar_pnp(&line, &uv[..6], &opts).is_err());
+        assert!(planar_pnp(&observations(&line, &uv[..6]), &opts).is_err());
     }
 }

@@ -17,6 +17,7 @@
 //! The problem is minimised by [`solvers::solve`] (Levenberg–Marquardt, dense QR); a step that
 //! puts a point behind the camera cannot be evaluated and is rejected by the solver.
 
+use super::correspondences::{split, PointObservation};
 use super::error::{GeometryError, Result};
 use super::least_squares::{self, project_with_jacobian, Tolerances};
 use super::pose::is_finite3;
@@ -159,25 +160,20 @@ fn total_cost(pose: &Se3, pw: &[Vector3<f64>], uv: &[Vector2<f64>]) -> Option<f6
     Some(c)
 }
 
-/// Refines `initial` (`T_cw`) on the reprojection error of `n ≥ 3` world points
-/// `points_w` observed as `observations` (bearings or normalised coordinates with `z > 0`),
-/// with [`solvers::solve`] (see the module docs).
+/// Refines `initial` (`T_cw`) on the reprojection error of `n ≥ 3` correspondences
+/// [`PointObservation`] `(X_w, f)` of world points and their observations (bearings or
+/// normalised coordinates with `z > 0`), with [`solvers::solve`] (see the module docs).
 ///
-/// Errors: fewer than 3 points, length mismatch, non-finite input, observations with
+/// Errors: fewer than 3 points, non-finite input, observations with
 /// `z ≤ 0` or an invalid option ([`GeometryError::InvalidInput`]), a point behind the initial
 /// camera ([`GeometryError::NegativeDepth`]).
 pub fn refine_pose(
-    points_w: &[Vector3<f64>],
-    observations: &[Vector3<f64>],
+    correspondences: &[PointObservation],
     initial: &Se3,
     options: &RefineOptions,
 ) -> Result<PoseRefinement> {
-    if points_w.len() != observations.len() {
-        return Err(GeometryError::LengthMismatch {
-            left: points_w.len(),
-            right: observations.len(),
-        });
-    }
+    let (points_w, observations) = split(correspondences);
+    let (points_w, observations) = (points_w.as_slice(), observations.as_slice());
     if points_w.len() < 3 {
         return Err(GeometryError::NotEnoughData {
             needed: 3,
@@ -246,6 +242,7 @@ pub fn refine_pose(
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
+    use super::super::correspondences::zip;
     use super::super::test_util::{observe, random_camera, rng, scene_points};
     use super::*;
     use factorgraph::lie::{exp_so3_matrix, rotation_angle};
@@ -266,7 +263,7 @@ mod tests {
                     exp_so3_matrix(&Vector3::new(0.05, -0.04, 0.03)) * cam.rotation_matrix(),
                     cam.translation + Vector3::new(0.2, -0.1, 0.3),
                 );
-                let res = refine_pose(&pw, &f, &init, &RefineOptions::default()).unwrap();
+                let res = refine_pose(&zip(&pw, &f), &init, &RefineOptions::default()).unwrap();
                 assert!(res.converged && res.rms <= res.initial_rms);
                 let e = rotation_angle(
                     &(res.pose.rotation_matrix().transpose() * cam.rotation_matrix()),
@@ -296,13 +293,13 @@ mod tests {
         let pw = [Vector3::new(0.0, 0.0, 5.0), Vector3::new(1.0, 0.0, 5.0)];
         let f = [Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.2, 0.0, 1.0)];
         assert!(matches!(
-            refine_pose(&pw, &f, &Se3::identity(), &RefineOptions::default()),
+            refine_pose(&zip(&pw, &f), &Se3::identity(), &RefineOptions::default()),
             Err(GeometryError::NotEnoughData { .. })
         ));
         let pw3 = [pw[0], pw[1], Vector3::new(0.0, 0.0, -5.0)];
         let f3 = [f[0], f[1], Vector3::new(0.0, 0.0, 1.0)];
         assert_eq!(
-            refine_pose(&pw3, &f3, &Se3::identity(), &RefineOptions::default()),
+            refine_pose(&zip(&pw3, &f3), &Se3::identity(), &RefineOptions::default()),
             Err(GeometryError::NegativeDepth)
         );
     }
@@ -355,10 +352,9 @@ mod tests {
                 exp_so3_matrix(&Vector3::new(0.02, -0.01, 0.01)) * cam.rotation_matrix(),
                 cam.translation + Vector3::new(0.05, -0.05, 0.1),
             );
-            let l2 = refine_pose(&pw, &f, &init, &RefineOptions::default()).unwrap();
+            let l2 = refine_pose(&zip(&pw, &f), &init, &RefineOptions::default()).unwrap();
             let huber = refine_pose(
-                &pw,
-                &f,
+                &zip(&pw, &f),
                 &init,
                 &RefineOptions {
                     loss: Some(0.004),
@@ -392,7 +388,7 @@ mod tests {
             },
         ] {
             assert!(matches!(
-                refine_pose(&pw, &f, &Se3::identity(), &bad),
+                refine_pose(&zip(&pw, &f), &Se3::identity(), &bad),
                 Err(GeometryError::InvalidInput(_))
             ));
         }
