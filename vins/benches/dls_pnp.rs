@@ -10,7 +10,9 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use vins::geometry::{dls_pnp, epnp_refined, DlsFrames, DlsOptions, RefineOptions};
+use vins::geometry::{
+    dls_pnp, epnp_refined, DlsFrames, DlsOptions, PointObservation, RefineOptions,
+};
 
 /// World points x, y ∈ [−2, 2], z ∈ [4, 8] seen by a camera with a small rotation, 1 px noise
 /// at f = 500.
@@ -50,15 +52,16 @@ fn bench_dls(c: &mut Criterion) {
     };
     for n in [3usize, 10, 100] {
         let (pw, obs) = scene(n, 7 + n as u64);
+        let data: Vec<PointObservation> = pw.into_iter().zip(obs).collect();
         c.bench_function(&format!("dls_pnp n={n}"), |b| {
-            b.iter(|| dls_pnp(black_box(&pw), black_box(&obs), &DlsOptions::default()))
+            b.iter(|| dls_pnp(black_box(&data), &DlsOptions::default()))
         });
         c.bench_function(&format!("dls_pnp four frames n={n}"), |b| {
-            b.iter(|| dls_pnp(black_box(&pw), black_box(&obs), &four))
+            b.iter(|| dls_pnp(black_box(&data), &four))
         });
         if n >= 4 {
             c.bench_function(&format!("epnp + gauss-newton n={n}"), |b| {
-                b.iter(|| epnp_refined(black_box(&pw), black_box(&obs), &RefineOptions::default()))
+                b.iter(|| epnp_refined(black_box(&data), &RefineOptions::default()))
             });
         }
     }

@@ -18,12 +18,14 @@ use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
-use vins::geometry::{dls_pnp, dls_pnp_refined, epnp_refined, DlsOptions, RefineOptions};
+use vins::geometry::{
+    dls_pnp, dls_pnp_refined, epnp_refined, DlsOptions, PointObservation, RefineOptions,
+};
 
 const FOCAL: f64 = 500.0;
 
 /// World points and their normalised observations.
-type Scene = (Vec<Vector3<f64>>, Vec<Vector3<f64>>);
+type Scene = Vec<PointObservation>;
 
 /// CPU time of this thread in microseconds (`/proc/thread-self/schedstat`, first field in ns):
 /// wall-clock timings are meaningless on a shared, overloaded machine.
@@ -36,12 +38,12 @@ fn cpu_micros() -> f64 {
 
 /// Mean CPU time (µs) per call of `f` over the scenes of a group, repeated until at least
 /// 50 ms of CPU time have been spent (the kernel's thread clock is coarse).
-fn batch_micros(scenes: &[Scene], mut f: impl FnMut(&[Vector3<f64>], &[Vector3<f64>])) -> f64 {
+fn batch_micros(scenes: &[Scene], mut f: impl FnMut(&[PointObservation])) -> f64 {
     let t0 = cpu_micros();
     let mut calls = 0usize;
     while cpu_micros() - t0 < 50_000.0 || calls == 0 {
-        for (pw, obs) in scenes {
-            f(pw, obs);
+        for correspondences in scenes {
+            f(correspondences);
             calls += 1;
         }
     }
@@ -133,11 +135,12 @@ fn main() {
                         1.0,
                     ));
                 }
-                let dls = dls_pnp(&pw, &obs, &dls_opts).ok().map(|s| s.pose);
-                let dls_ref = dls_pnp_refined(&pw, &obs, &dls_opts, &refine, 4)
+                let correspondences: Scene = pw.iter().copied().zip(obs.iter().copied()).collect();
+                let dls = dls_pnp(&correspondences, &dls_opts).ok().map(|s| s.pose);
+                let dls_ref = dls_pnp_refined(&correspondences, &dls_opts, &refine, 4)
                     .ok()
                     .map(|r| r.pose);
-                let epnp = epnp_refined(&pw, &obs, &refine).ok().map(|r| r.pose);
+                let epnp = epnp_refined(&correspondences, &refine).ok().map(|r| r.pose);
                 let q = truth.rotation;
                 scenes.push(json!({
                     "n": n, "sigma_px": sigma_px, "focal": FOCAL, "cx": 320.0, "cy": 240.0,
@@ -151,17 +154,17 @@ fn main() {
                         result("EPnP + LM (ours)", epnp, 0.0, &truth, &pw, &obs),
                     ],
                 }));
-                group.push((pw, obs));
+                group.push(correspondences);
             }
             let times = [
-                batch_micros(&group, |p, o| {
-                    let _ = dls_pnp(p, o, &dls_opts);
+                batch_micros(&group, |c| {
+                    let _ = dls_pnp(c, &dls_opts);
                 }),
-                batch_micros(&group, |p, o| {
-                    let _ = dls_pnp_refined(p, o, &dls_opts, &refine, 4);
+                batch_micros(&group, |c| {
+                    let _ = dls_pnp_refined(c, &dls_opts, &refine, 4);
                 }),
-                batch_micros(&group, |p, o| {
-                    let _ = epnp_refined(p, o, &refine);
+                batch_micros(&group, |c| {
+                    let _ = epnp_refined(c, &refine);
                 }),
             ];
             let start = scenes.len() - group.len();

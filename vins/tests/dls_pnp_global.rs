@@ -8,7 +8,13 @@ use factorgraph::lie::Se3;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use vins::geometry::{dls_pnp_refined, epnp_refined, refine_pose, DlsOptions, RefineOptions};
+use vins::geometry::{
+    dls_pnp_refined, epnp_refined, refine_pose, DlsOptions, PointObservation, RefineOptions,
+};
+
+fn zip(pw: &[Vector3<f64>], obs: &[Vector3<f64>]) -> Vec<PointObservation> {
+    pw.iter().copied().zip(obs.iter().copied()).collect()
+}
 
 const FOCAL: f64 = 500.0;
 
@@ -69,7 +75,7 @@ fn dls_refined_reaches_the_global_reprojection_minimum() {
         for sigma_px in [0.0, 0.5, 1.0, 2.0] {
             for _ in 0..3 {
                 let (_cam, pw, obs) = scene(&mut rng, n, sigma_px);
-                let ours = dls_pnp_refined(&pw, &obs, &DlsOptions::default(), &refine, 4)
+                let ours = dls_pnp_refined(&zip(&pw, &obs), &DlsOptions::default(), &refine, 4)
                     .unwrap_or_else(|e| panic!("n {n} σ {sigma_px}: {e}"));
                 let mean_b: Vector3<f64> = obs
                     .iter()
@@ -81,7 +87,7 @@ fn dls_refined_reaches_the_global_reprojection_minimum() {
                 for _ in 0..40 {
                     let r = random_rotation(&mut rng);
                     let start = Se3::from_matrix_parts(r, 6.0 * mean_b - r * centroid);
-                    if let Ok(res) = refine_pose(&pw, &obs, &start, &refine) {
+                    if let Ok(res) = refine_pose(&zip(&pw, &obs), &start, &refine) {
                         best_local = best_local.min(res.rms);
                     }
                 }
@@ -105,10 +111,10 @@ fn dls_refined_at_least_as_accurate_as_epnp_gauss_newton() {
         let (mut ours_rms, mut epnp_rms) = (0.0, 0.0);
         for _ in 0..20 {
             let (cam, pw, obs) = scene(&mut rng, n, 2.0);
-            let ours = dls_pnp_refined(&pw, &obs, &DlsOptions::default(), &refine, 4).unwrap();
+            let ours = dls_pnp_refined(&zip(&pw, &obs), &DlsOptions::default(), &refine, 4).unwrap();
             ours_err += rot_err(&se3_rotation(&ours.pose), &cam.rotation_matrix());
             ours_rms += ours.rms;
-            match epnp_refined(&pw, &obs, &refine) {
+            match epnp_refined(&zip(&pw, &obs), &refine) {
                 Ok(e) => {
                     epnp_err += rot_err(&e.pose.rotation_matrix(), &cam.rotation_matrix());
                     epnp_rms += e.rms;

@@ -58,7 +58,7 @@ fn p3p_with_identical_bearings_is_degenerate() {
         Vector3::new(0.0, 1.0, 5.0),
     ];
     let f = [Vector3::new(0.0, 0.0, 1.0); 3];
-    assert!(matches!(p3p(&pw, &f), Err(GeometryError::Degenerate(_))));
+    assert!(matches!(p3p(&pw.into_iter().zip(f).collect::<Vec<_>>()), Err(GeometryError::Degenerate(_))));
 }
 
 #[test]
@@ -113,7 +113,7 @@ fn bearings_near_overflow_are_invalid_input() {
             Vector3::new(0.0, 1.0, 5.0),
         ];
         assert!(matches!(
-            p3p(&pw, &[x1[0], x1[1], bad]),
+            p3p(&pw.into_iter().zip([x1[0], x1[1], bad]).collect::<Vec<_>>()),
             Err(GeometryError::InvalidInput(_))
         ));
     }
