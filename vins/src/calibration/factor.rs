@@ -10,7 +10,7 @@
 //! `rvec`/`tvec`; 6, Euclidean). Jacobians are forward-mode jets of the model's one generic
 //! projection ([`ProjectionModel::project_generic`]), gradient-checked in the tests.
 
-use crate::camera::{KannalaBrandt, Mei, PinholeRadtan, ProjectionModel};
+use crate::camera::{KannalaBrandt, Mei, PinholeRadtan, ProjectionModel, Scaramuzza};
 use factorgraph::lie::angle_axis_rotate_point;
 use factorgraph::{AutoDiffCostFunction, CostFunction, CostFunctor, Scalar};
 use nalgebra::{Vector2, Vector3};
@@ -93,10 +93,24 @@ impl CalibrationModel for Mei {
     }
 }
 
+/// The factor exists (25 intrinsics: affine, centre, 20 inverse-polynomial coefficients), but
+/// [`CalibrationModelKind`](super::CalibrationModelKind) does not offer the model: from a
+/// planar board the 20 coefficients in powers of `θ ∈ [−π/2, 0]` are nearly collinear, so the
+/// normal equations are rank-deficient to working precision and the standard deviations
+/// meaningless (OCamCalib fits 4–5 forward coefficients, then the inverse polynomial to them).
+impl CalibrationModel for Scaramuzza {
+    fn reprojection_cost(point_b: Vector3<f64>, uv: Vector2<f64>) -> Arc<dyn CostFunction> {
+        Arc::new(AutoDiffCostFunction::<_, 31>::new(
+            ReprojectionFactor::<Self>::new(point_b, uv),
+        ))
+    }
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
+    use crate::camera::CameraModel;
     use factorgraph::testing::check_cost_function_jacobians;
 
     fn check<M: CalibrationModel>(intrinsics: &[f64]) {
@@ -123,5 +137,10 @@ mod tests {
         ]);
         check::<KannalaBrandt>(&[380.0, 379.0, 322.0, 241.0, 0.02, -0.01, 0.004, -0.001]);
         check::<Mei>(&[300.0, 298.0, 322.0, 241.0, 0.9, -0.05, 0.01, 5e-4, -4e-4]);
+        let ocam = Scaramuzza::from_pinhole(380.0, 379.0, 322.0, 241.0, (640, 480));
+        let mut k = ocam.intrinsics().to_vec();
+        k[1] = 0.002;
+        k[2] = -0.001;
+        check::<Scaramuzza>(&k);
     }
 }

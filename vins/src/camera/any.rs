@@ -1,6 +1,6 @@
 //! [`Camera`]: one of the supported models, as read from a calibration file.
 
-use super::{CameraError, CameraModel, KannalaBrandt, Mei, PinholeRadtan, Projection};
+use super::{CameraError, CameraModel, KannalaBrandt, Mei, PinholeRadtan, Projection, Scaramuzza};
 use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -13,6 +13,8 @@ pub enum Camera {
     KannalaBrandt(KannalaBrandt),
     /// MEI unified projection.
     Mei(Mei),
+    /// Scaramuzza (OCamCalib) omnidirectional polynomial model.
+    Scaramuzza(Scaramuzza),
 }
 
 impl Camera {
@@ -21,6 +23,7 @@ impl Camera {
             Camera::PinholeRadtan(c) => c,
             Camera::KannalaBrandt(c) => c,
             Camera::Mei(c) => c,
+            Camera::Scaramuzza(c) => c,
         }
     }
 }
@@ -52,5 +55,9 @@ impl CameraModel for Camera {
 
     fn lift(&self, uv: &Vector2<f64>) -> Result<Vector3<f64>, CameraError> {
         self.inner().lift(uv)
+    }
+
+    fn mean_focal_length(&self) -> f64 {
+        self.inner().mean_focal_length()
     }
 }

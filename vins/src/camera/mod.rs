@@ -8,7 +8,8 @@
 //!   pixel (OpenCV's convention).
 //! * Intrinsics are stored as a flat vector whose first four entries are always the
 //!   "focal lengths" and the principal point `[fx, fy, cx, cy]` (for MEI `[γ1, γ2, u0, v0]`,
-//!   for Kannala–Brandt `[mu, mv, u0, v0]`), followed by the distortion coefficients. The
+//!   for Kannala–Brandt `[mu, mv, u0, v0]`), followed by the distortion coefficients — except
+//!   [`Scaramuzza`], which has no focal length (`[ac, ad, ae, cx, cy, p0 … p19]`). The
 //!   order of each model is given by [`CameraModel::intrinsic_names`].
 //! * [`CameraModel::lift`] returns the unit bearing `f` with `project(f) = uv`.
 //!
@@ -19,6 +20,7 @@
 //! | [`PinholeRadtan`] | `PINHOLE` | `fx fy cx cy k1 k2 p1 p2 k3` (OpenCV's five coefficients) |
 //! | [`KannalaBrandt`] | `KANNALA_BRANDT` | `mu mv u0 v0 k2 k3 k4 k5` (equidistant fisheye) |
 //! | [`Mei`] | `MEI` | `gamma1 gamma2 u0 v0 xi k1 k2 p1 p2` (unified projection + radtan) |
+//! | [`Scaramuzza`] | `scaramuzza` | `ac ad ae cx cy p0 … p19` (OCamCalib: affine, centre, inverse polynomial; forward polynomial `a0 … a4` kept for `lift`) |
 //!
 //! Every projection is written once, generic over [`Scalar`]
 //! ([`ProjectionModel::project_generic`]), so that the same code gives `f64` pixels, the
@@ -28,7 +30,8 @@
 //! # Readers
 //!
 //! [`read_camera_yaml`] reads VINS-Mono / CamOdoCal camera files (`model_type`,
-//! `projection_parameters`, `distortion_parameters`, `mirror_parameters`),
+//! `projection_parameters`, `distortion_parameters`, `mirror_parameters`, and for
+//! `scaramuzza` `poly_parameters`, `inv_poly_parameters`, `affine_parameters`),
 //! [`read_euroc_sensor_yaml`] EuRoC's `sensor.yaml`, [`read_kalibr_camchain`] Kalibr's
 //! `camchain.yaml`. They use the small OpenCV-YAML parser of [`yaml`] (`%YAML:1.0` headers and
 //! `!!opencv-matrix` tags, which generic YAML parsers reject or cannot map) and report
@@ -41,6 +44,7 @@ mod kannala_brandt;
 mod mei;
 mod pinhole;
 mod readers;
+mod scaramuzza;
 mod undistort;
 pub mod yaml;
 
@@ -49,6 +53,7 @@ pub use error::CameraError;
 pub use kannala_brandt::KannalaBrandt;
 pub use mei::Mei;
 pub use pinhole::PinholeRadtan;
+pub use scaramuzza::Scaramuzza;
 pub use readers::{
     parse_camera_yaml, read_camera_yaml, read_euroc_sensor_yaml, read_kalibr_camchain,
     EurocCameraSensor, KalibrCamera,
@@ -70,7 +75,7 @@ pub struct Projection {
 
 /// A camera: projection of camera-frame points to pixels and its inverse.
 pub trait CameraModel: Send + Sync {
-    /// The CamOdoCal model name (`PINHOLE`, `KANNALA_BRANDT`, `MEI`).
+    /// The CamOdoCal model name (`PINHOLE`, `KANNALA_BRANDT`, `MEI`, `SCARAMUZZA`).
     fn model_name(&self) -> &'static str;
 
     /// Image size `(width, height)` in pixels.
@@ -108,7 +113,8 @@ pub trait CameraModel: Send + Sync {
     }
 
     /// The mean focal length `(fx + fy)/2` in pixels: the scale that converts a threshold in
-    /// pixels to normalised image units (`τ_n = τ_px / f`).
+    /// pixels to normalised image units (`τ_n = τ_px / f`). Models without a focal length
+    /// ([`Scaramuzza`]) return their image scale at the centre.
     fn mean_focal_length(&self) -> f64 {
         let k = self.intrinsics();
         0.5 * (k[0] + k[1])

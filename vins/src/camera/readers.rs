@@ -3,7 +3,8 @@
 //! file and line.
 
 use super::yaml::{self, YamlError, YamlNode};
-use super::{Camera, CameraError, KannalaBrandt, Mei, PinholeRadtan};
+use super::scaramuzza::{INV_POLY_SIZE, POLY_SIZE};
+use super::{Camera, CameraError, KannalaBrandt, Mei, PinholeRadtan, Scaramuzza};
 use factorgraph::lie::Se3;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use std::path::Path;
@@ -31,9 +32,12 @@ fn at(file: &str, line: usize, message: impl Into<String>) -> CameraError {
     }
 }
 
-/// Reads a VINS-Mono / CamOdoCal camera file (`model_type: PINHOLE | KANNALA_BRANDT | MEI`,
-/// `image_width`, `image_height`, `projection_parameters`, `distortion_parameters`,
-/// `mirror_parameters`); other keys of a VINS-Mono config are ignored.
+/// Reads a VINS-Mono / CamOdoCal camera file (`model_type: PINHOLE | KANNALA_BRANDT | MEI |
+/// scaramuzza`, `image_width`, `image_height`, `projection_parameters`,
+/// `distortion_parameters`, `mirror_parameters`; for `scaramuzza` (any case)
+/// `poly_parameters: {p0 … p4}`, `inv_poly_parameters: {p0 … p19}` (missing high-order
+/// coefficients are zero, as CamOdoCal reads them) and `affine_parameters: {ac, ad, ae, cx,
+/// cy}`); other keys of a VINS-Mono config are ignored.
 pub fn read_camera_yaml(path: impl AsRef<Path>) -> Result<Camera, CameraError> {
     let path = path.as_ref();
     parse_camera_yaml(&read_text(path)?, &path.display().to_string())
@@ -99,11 +103,52 @@ pub fn parse_camera_yaml(text: &str, file: &str) -> Result<Camera, CameraError> 
                 .map_err(invalid)?,
             )
         }
+        m if m.eq_ignore_ascii_case("scaramuzza") => {
+            let keys: Vec<String> = (0..INV_POLY_SIZE).map(|i| format!("p{i}")).collect();
+            let p = values(
+                "poly_parameters",
+                &keys[..POLY_SIZE]
+                    .iter()
+                    .map(String::as_str)
+                    .collect::<Vec<_>>(),
+            )?;
+            let inv_node = doc.require("inv_poly_parameters").map_err(e)?;
+            let mut inv = [0.0; INV_POLY_SIZE];
+            for (key, value) in inv_node.entries() {
+                let Some(i) = keys.iter().position(|k| k == key) else {
+                    return Err(at(
+                        file,
+                        value.line,
+                        format!(
+                            "unexpected key `{key}` in inv_poly_parameters (p0 … p{})",
+                            INV_POLY_SIZE - 1
+                        ),
+                    ));
+                };
+                inv[i] = value.as_f64().map_err(e)?;
+            }
+            if inv_node.entries().is_empty() {
+                return Err(at(
+                    file,
+                    inv_node.line,
+                    "inv_poly_parameters needs coefficients p0 …",
+                ));
+            }
+            let a = values("affine_parameters", &["ac", "ad", "ae", "cx", "cy"])?;
+            let mut poly = [0.0; POLY_SIZE];
+            poly.copy_from_slice(&p);
+            Camera::Scaramuzza(
+                Scaramuzza::new([a[0], a[1], a[2]], (a[3], a[4]), inv, poly, size)
+                    .map_err(invalid)?,
+            )
+        }
         other => {
             return Err(at(
                 file,
                 model_node.line,
-                format!("unsupported model_type `{other}` (PINHOLE, KANNALA_BRANDT, MEI)"),
+                format!(
+                    "unsupported model_type `{other}` (PINHOLE, KANNALA_BRANDT, MEI, scaramuzza)"
+                ),
             ))
         }
     };

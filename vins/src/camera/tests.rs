@@ -48,6 +48,21 @@ fn mei_camera() -> Mei {
     .unwrap()
 }
 
+/// A synthetic OCamCalib-style fisheye (about 230° field of view over the image diagonal):
+/// `ρ(α) = 200 α + 8 α³ − 0.5 α⁵` in the angle from the axis, a slightly non-identity affine
+/// part, and a rough forward polynomial (only the start of `lift`).
+fn scaramuzza_camera() -> Scaramuzza {
+    let inv = super::scaramuzza::theta_polynomial_from_axis_angle(&[0.0, 200.0, 0.0, 8.0, 0.0, -0.5]);
+    Scaramuzza::new(
+        [1.002, 0.001, -0.0005],
+        (320.5, 240.2),
+        inv,
+        [-200.0, 0.0, 1e-3, 0.0, 0.0],
+        (640, 480),
+    )
+    .unwrap()
+}
+
 fn cameras() -> Vec<Camera> {
     vec![
         Camera::PinholeRadtan(euroc_cam0()),
@@ -64,6 +79,11 @@ fn cameras() -> Vec<Camera> {
         ),
         Camera::KannalaBrandt(tum_fisheye()),
         Camera::Mei(mei_camera()),
+        Camera::Scaramuzza(scaramuzza_camera()),
+        // Without a forward polynomial (lift starts from its bracket).
+        Camera::Scaramuzza(
+            Scaramuzza::from_intrinsics(scaramuzza_camera().intrinsics(), (640, 480)).unwrap(),
+        ),
     ]
 }
 
@@ -187,6 +207,9 @@ fn projection_jacobians_match_central_differences() {
                         Camera::Mei(_) => {
                             Camera::Mei(Mei::from_intrinsics(&t, cam.image_size()).unwrap())
                         }
+                        Camera::Scaramuzza(_) => Camera::Scaramuzza(
+                            Scaramuzza::from_intrinsics(&t, cam.image_size()).unwrap(),
+                        ),
                     };
                     c.project(&p).unwrap()
                 };
@@ -310,7 +333,23 @@ fn malformed_files_name_file_and_line() {
             "integer",
         ),
         // Unknown model.
-        ("model_type: SCARAMUZZA\nimage_width: 1\nimage_height: 1\n", 1, "unsupported"),
+        ("model_type: OCAM\nimage_width: 1\nimage_height: 1\n", 1, "unsupported"),
+        // Scaramuzza: a missing section, an unknown coefficient, a singular affine part.
+        (
+            "model_type: scaramuzza\nimage_width: 1\nimage_height: 1\npoly_parameters:\n   p0: -200\n   p1: 0\n   p2: 0\n   p3: 0\n   p4: 0\n",
+            1,
+            "inv_poly_parameters",
+        ),
+        (
+            "model_type: scaramuzza\nimage_width: 1\nimage_height: 1\npoly_parameters:\n   p0: -200\n   p1: 0\n   p2: 0\n   p3: 0\n   p4: 0\ninv_poly_parameters:\n   p0: 314\n   p20: 1\n",
+            12,
+            "p20",
+        ),
+        (
+            "model_type: scaramuzza\nimage_width: 1\nimage_height: 1\npoly_parameters:\n   p0: -200\n   p1: 0\n   p2: 0\n   p3: 0\n   p4: 0\ninv_poly_parameters:\n   p0: 314\n   p1: 200\naffine_parameters:\n   ac: 1\n   ad: 1\n   ae: 1\n   cx: 0\n   cy: 0\n",
+            1,
+            "affine",
+        ),
         // Syntax.
         ("model_type: PINHOLE\n  oops: 1\n", 2, "indentation"),
         // Zero focal length.
@@ -328,4 +367,61 @@ fn malformed_files_name_file_and_line() {
     }
     let missing = read_camera_yaml("/nonexistent/cam.yaml").unwrap_err();
     assert!(matches!(missing, CameraError::Io { .. }));
+}
+
+#[test]
+fn reads_a_camodocal_scaramuzza_file() {
+    let cam = scaramuzza_camera();
+    let mut text = String::from(
+        "%YAML:1.0\n---\nmodel_type: scaramuzza\ncamera_name: cam0\nimage_width: 640\nimage_height: 480\npoly_parameters:\n",
+    );
+    for (i, a) in cam.poly().iter().enumerate() {
+        text += &format!("   p{i}: {a:e}\n");
+    }
+    text += "inv_poly_parameters:\n";
+    for (i, p) in cam.inv_poly().iter().enumerate() {
+        text += &format!("   p{i}: {p:e}\n");
+    }
+    text += "affine_parameters:\n   ac: 1.002\n   ad: 0.001\n   ae: -0.0005\n   cx: 320.5\n   cy: 240.2\n";
+    let read = parse_camera_yaml(&text, "ocam.yaml").unwrap();
+    assert_eq!(read, Camera::Scaramuzza(cam.clone()));
+    assert_eq!(read.model_name(), "SCARAMUZZA");
+    // Centre scale ρ'(−π/2) = 200 px/rad, times (|c| + 1)/2.
+    assert!((read.mean_focal_length() - 200.0 * 1.001).abs() < 1e-9);
+    // The inverse polynomial beyond the written coefficients is zero (CamOdoCal reads
+    // missing keys as 0).
+    let short = text.replace("   p19:", "   #p19:");
+    assert!(parse_camera_yaml(&short, "ocam.yaml").is_ok());
+}
+
+#[test]
+fn scaramuzza_from_pinhole_matches_the_pinhole_near_the_axis() {
+    let pinhole = PinholeRadtan::new(460.0, 455.0, 370.0, 250.0, [0.0; 5], (752, 480)).unwrap();
+    let ocam = Scaramuzza::from_pinhole(460.0, 455.0, 370.0, 250.0, (752, 480));
+    for p in [
+        Vector3::new(0.05, -0.03, 1.0),
+        Vector3::new(-0.2, 0.1, 1.0),
+        Vector3::new(0.0, 0.0, 1.0),
+    ] {
+        let (a, b) = (pinhole.project(&p).unwrap(), ocam.project(&p).unwrap());
+        // Truncated tan series: relative error ~ α¹¹ (6e-4 px at 13°).
+        assert!((a - b).norm() < 1e-3, "{a} vs {b}");
+        let f = ocam.lift(&b).unwrap();
+        assert!((ocam.project(&f).unwrap() - b).norm() < 1e-10);
+    }
+    assert!((ocam.mean_focal_length() - 0.5 * 455.0 * (460.0 / 455.0 + 1.0)).abs() < 1e-9);
+}
+
+#[test]
+fn scaramuzza_on_axis_jacobian_is_the_centre_scale() {
+    let cam = scaramuzza_camera();
+    let j = cam
+        .project_with_jacobians(&Vector3::new(0.0, 0.0, 2.0))
+        .unwrap();
+    assert!(j.d_point.iter().all(|v| v.is_finite()));
+    // ∂u/∂X = c ρ'(−π/2) / Z, ∂v/∂Y = ρ'(−π/2) / Z.
+    assert!((j.d_point[(0, 0)] - 1.002 * 200.0 / 2.0).abs() < 1e-9, "{}", j.d_point);
+    assert!((j.d_point[(1, 1)] - 200.0 / 2.0).abs() < 1e-9, "{}", j.d_point);
+    assert!(cam.project(&Vector3::zeros()).is_err());
+    assert!(cam.lift(&Vector2::new(f64::NAN, 1.0)).is_err());
 }
