@@ -5,7 +5,12 @@
 //! cargo run --release -p benchmarks --bin calibrate -- [CORNERS.txt]
 //!     [--model pinhole-radtan|kannala-brandt|mei] [--json OUT.json] [--plot residuals.svg]
 //!     [--linear-solver dense-schur|dense-cholesky|dense-qr|sparse-cholesky] [--repeat N]
+//!     [--max-iterations N] [--function-tolerance F] [--parameter-tolerance P]
+//!     [--gradient-tolerance G]
 //! ```
+//!
+//! `benchmarks/peers/calibration_timing.py` times it against OpenCV's
+//! `calibrateCameraExtended` (alternating runs, paired ratios).
 //!
 //! The corner file has an `image_size W H` line, a `board COLS ROWS SQUARE` line (corner `k`
 //! at `(k mod COLS, k div COLS, 0)·SQUARE`) and `VIEW CORNER_ID U V` rows; `#` starts a
@@ -37,6 +42,15 @@ struct Args {
     /// Maximum Levenberg–Marquardt iterations.
     #[arg(long, default_value_t = 100)]
     max_iterations: usize,
+    /// Relative cost decrease that ends the solve (default: `CalibrationOptions`'s).
+    #[arg(long)]
+    function_tolerance: Option<f64>,
+    /// Relative step size that ends the solve (OpenCV's rule: 2.2e-16, with 30 iterations).
+    #[arg(long)]
+    parameter_tolerance: Option<f64>,
+    /// Max-norm of the gradient that ends the solve.
+    #[arg(long)]
+    gradient_tolerance: Option<f64>,
     /// Linear solver of the joint refinement.
     #[arg(long, value_enum, default_value = "dense-cholesky")]
     linear_solver: LinearSolverArg,
@@ -234,10 +248,20 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let kind: CalibrationModelKind = args.model.parse()?;
     let file = args.corners.clone().unwrap_or_else(default_corners);
     let corners = CornerFile::read(&file)?;
+    let defaults = CalibrationOptions::default();
     let options = CalibrationOptions {
         max_iterations: args.max_iterations,
         linear_solver: args.linear_solver.into(),
-        ..CalibrationOptions::default()
+        function_tolerance: args
+            .function_tolerance
+            .unwrap_or(defaults.function_tolerance),
+        parameter_tolerance: args
+            .parameter_tolerance
+            .unwrap_or(defaults.parameter_tolerance),
+        gradient_tolerance: args
+            .gradient_tolerance
+            .unwrap_or(defaults.gradient_tolerance),
+        ..defaults
     };
     let repeat = args.repeat.max(1);
     let mut times = Vec::with_capacity(repeat);
