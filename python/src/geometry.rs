@@ -209,8 +209,7 @@ fn p3p<'py>(
     points_w: &Bound<'py, PyAny>,
     bearings: &Bound<'py, PyAny>,
 ) -> PyResult<Vec<Bound<'py, PyArray1<f64>>>> {
-    let poses =
-        geo::p3p(&zip_rows3(points_w, "points_w", bearings, "bearings")?).map_err(err)?;
+    let poses = geo::p3p(&zip_rows3(points_w, "points_w", bearings, "bearings")?).map_err(err)?;
     Ok(poses.iter().map(|p| pose_array(py, p)).collect())
 }
 

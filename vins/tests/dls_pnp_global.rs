@@ -111,7 +111,8 @@ fn dls_refined_at_least_as_accurate_as_epnp_gauss_newton() {
         let (mut ours_rms, mut epnp_rms) = (0.0, 0.0);
         for _ in 0..20 {
             let (cam, pw, obs) = scene(&mut rng, n, 2.0);
-            let ours = dls_pnp_refined(&zip(&pw, &obs), &DlsOptions::default(), &refine, 4).unwrap();
+            let ours =
+                dls_pnp_refined(&zip(&pw, &obs), &DlsOptions::default(), &refine, 4).unwrap();
             ours_err += rot_err(&se3_rotation(&ours.pose), &cam.rotation_matrix());
             ours_rms += ours.rms;
             match epnp_refined(&zip(&pw, &obs), &refine) {

@@ -58,7 +58,10 @@ fn p3p_with_identical_bearings_is_degenerate() {
         Vector3::new(0.0, 1.0, 5.0),
     ];
     let f = [Vector3::new(0.0, 0.0, 1.0); 3];
-    assert!(matches!(p3p(&pw.into_iter().zip(f).collect::<Vec<_>>()), Err(GeometryError::Degenerate(_))));
+    assert!(matches!(
+        p3p(&pw.into_iter().zip(f).collect::<Vec<_>>()),
+        Err(GeometryError::Degenerate(_))
+    ));
 }
 
 #[test]

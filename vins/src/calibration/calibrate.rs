@@ -9,9 +9,7 @@ use super::{
     ViewResult,
 };
 use crate::camera::{KannalaBrandt, Mei, PinholeRadtan};
-use crate::geometry::{
-    homography_dlt, planar_pnp, PlanarPnPOptions, PointObservation, PointPair,
-};
+use crate::geometry::{homography_dlt, planar_pnp, PlanarPnPOptions, PointObservation, PointPair};
 use factorgraph::lie::{exp_so3, log_so3, Se3};
 use factorgraph::{ParameterBlockId, Problem};
 use nalgebra::{Vector2, Vector3};

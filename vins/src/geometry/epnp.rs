@@ -341,7 +341,10 @@ mod tests {
             .map(|p| Vector3::new(p.x, p.y, 6.0 + 0.1 * p.x))
             .collect();
         let f: Vec<_> = pw.iter().map(|p| observe(&mut r, &cam, p, 0.0)).collect();
-        assert!(matches!(epnp(&zip(&pw, &f)), Err(GeometryError::Degenerate(_))));
+        assert!(matches!(
+            epnp(&zip(&pw, &f)),
+            Err(GeometryError::Degenerate(_))
+        ));
         assert!(matches!(
             epnp(&zip(&pw[..3], &f[..3])),
             Err(GeometryError::NotEnoughData { needed: 4, got: 3 })

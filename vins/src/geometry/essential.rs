@@ -40,8 +40,8 @@ use std::sync::Arc;
 /// Relative singular-value threshold for the rank tests of the linear solvers.
 pub(crate) const RANK_TOL: f64 = 1e-10;
 
-pub use super::correspondences::BearingPair;
 pub(crate) use super::correspondences::split;
+pub use super::correspondences::BearingPair;
 
 /// Checks two parallel observation slices (`n ≥ needed`, finite, with a norm that neither
 /// vanishes nor overflows: see `is_valid_bearing`).

@@ -340,7 +340,10 @@ mod tests {
             Vector3::new(2.0, 2.0, 7.0),
         ];
         let f: Vec<_> = pw.iter().map(|p| p / p.z).collect();
-        assert!(matches!(p3p(&zip(&pw, &f)), Err(GeometryError::Degenerate(_))));
+        assert!(matches!(
+            p3p(&zip(&pw, &f)),
+            Err(GeometryError::Degenerate(_))
+        ));
         assert!(matches!(
             p3p(&zip(&pw[..2], &f[..2])),
             Err(GeometryError::InvalidInput(_))

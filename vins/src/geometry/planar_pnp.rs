@@ -345,7 +345,8 @@ mod tests {
                 .iter()
                 .map(|m| m + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng)))
                 .collect();
-            let est = planar_pnp(&observations(&pts, &noisy), &PlanarPnPOptions::default()).unwrap();
+            let est =
+                planar_pnp(&observations(&pts, &noisy), &PlanarPnPOptions::default()).unwrap();
             assert!(est.rms <= est.initial_rms + 1e-15);
             // 2n residuals, 6 parameters: E[rms²] = σ² (2n − 6)/n; a 5σ window of the χ².
             let n = pts.len() as f64;
