@@ -113,7 +113,7 @@ mod tests {
     use crate::camera::CameraModel;
     use factorgraph::testing::check_cost_function_jacobians;
 
-    fn check<M: CalibrationModel>(intrinsics: &[f64]) {
+    fn check<M: CalibrationModel>(intrinsics: &[f64], tolerance: f64) {
         let pose = [0.2, -0.3, 0.1, -0.05, 0.04, 0.5];
         for (p, uv) in [
             (Vector3::new(0.03, 0.06, 0.0), Vector2::new(300.0, 200.0)),
@@ -124,7 +124,7 @@ mod tests {
                 cost.as_ref(),
                 &[None, None],
                 &[intrinsics, &pose],
-                1e-6,
+                tolerance,
             );
             assert!(report.ok, "{report:?}");
         }
@@ -132,15 +132,27 @@ mod tests {
 
     #[test]
     fn jet_jacobians_match_numeric_differentiation() {
-        check::<PinholeRadtan>(&[
-            536.0, 535.0, 342.0, 235.0, -0.26, -0.05, 0.0018, -0.0003, 0.25,
-        ]);
-        check::<KannalaBrandt>(&[380.0, 379.0, 322.0, 241.0, 0.02, -0.01, 0.004, -0.001]);
-        check::<Mei>(&[300.0, 298.0, 322.0, 241.0, 0.9, -0.05, 0.01, 5e-4, -4e-4]);
+        check::<PinholeRadtan>(
+            &[
+                536.0, 535.0, 342.0, 235.0, -0.26, -0.05, 0.0018, -0.0003, 0.25,
+            ],
+            1e-6,
+        );
+        check::<KannalaBrandt>(
+            &[380.0, 379.0, 322.0, 241.0, 0.02, -0.01, 0.004, -0.001],
+            1e-6,
+        );
+        check::<Mei>(
+            &[300.0, 298.0, 322.0, 241.0, 0.9, -0.05, 0.01, 5e-4, -4e-4],
+            1e-6,
+        );
         let ocam = Scaramuzza::from_pinhole(380.0, 379.0, 322.0, 241.0, (640, 480));
         let mut k = ocam.intrinsics().to_vec();
         k[1] = 0.002;
         k[2] = -0.001;
-        check::<Scaramuzza>(&k);
+        // The 20-term polynomial in θ ≈ −1.3 (terms up to ~400 that cancel to ~1) costs the
+        // numeric differences about one more digit: measured 3.4e-6 on the pose block, 8e-8 on
+        // the intrinsics.
+        check::<Scaramuzza>(&k, 2e-5);
     }
 }

@@ -53,11 +53,11 @@ pub use error::CameraError;
 pub use kannala_brandt::KannalaBrandt;
 pub use mei::Mei;
 pub use pinhole::PinholeRadtan;
-pub use scaramuzza::Scaramuzza;
 pub use readers::{
     parse_camera_yaml, read_camera_yaml, read_euroc_sensor_yaml, read_kalibr_camchain,
     EurocCameraSensor, KalibrCamera,
 };
+pub use scaramuzza::Scaramuzza;
 
 use factorgraph::Scalar;
 use nalgebra::{DMatrix, Matrix2x3, Vector2, Vector3};

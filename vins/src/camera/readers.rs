@@ -2,8 +2,8 @@
 //! `sensor.yaml`, Kalibr `camchain.yaml`. Malformed files are [`CameraError::Parse`] with the
 //! file and line.
 
-use super::yaml::{self, YamlError, YamlNode};
 use super::scaramuzza::{INV_POLY_SIZE, POLY_SIZE};
+use super::yaml::{self, YamlError, YamlNode};
 use super::{Camera, CameraError, KannalaBrandt, Mei, PinholeRadtan, Scaramuzza};
 use factorgraph::lie::Se3;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};

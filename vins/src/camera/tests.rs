@@ -52,7 +52,8 @@ fn mei_camera() -> Mei {
 /// `ρ(α) = 200 α + 8 α³ − 0.5 α⁵` in the angle from the axis, a slightly non-identity affine
 /// part, and a rough forward polynomial (only the start of `lift`).
 fn scaramuzza_camera() -> Scaramuzza {
-    let inv = super::scaramuzza::theta_polynomial_from_axis_angle(&[0.0, 200.0, 0.0, 8.0, 0.0, -0.5]);
+    let inv =
+        super::scaramuzza::theta_polynomial_from_axis_angle(&[0.0, 200.0, 0.0, 8.0, 0.0, -0.5]);
     Scaramuzza::new(
         [1.002, 0.001, -0.0005],
         (320.5, 240.2),
@@ -420,8 +421,16 @@ fn scaramuzza_on_axis_jacobian_is_the_centre_scale() {
         .unwrap();
     assert!(j.d_point.iter().all(|v| v.is_finite()));
     // ∂u/∂X = c ρ'(−π/2) / Z, ∂v/∂Y = ρ'(−π/2) / Z.
-    assert!((j.d_point[(0, 0)] - 1.002 * 200.0 / 2.0).abs() < 1e-9, "{}", j.d_point);
-    assert!((j.d_point[(1, 1)] - 200.0 / 2.0).abs() < 1e-9, "{}", j.d_point);
+    assert!(
+        (j.d_point[(0, 0)] - 1.002 * 200.0 / 2.0).abs() < 1e-9,
+        "{}",
+        j.d_point
+    );
+    assert!(
+        (j.d_point[(1, 1)] - 200.0 / 2.0).abs() < 1e-9,
+        "{}",
+        j.d_point
+    );
     assert!(cam.project(&Vector3::zeros()).is_err());
     assert!(cam.lift(&Vector2::new(f64::NAN, 1.0)).is_err());
 }
