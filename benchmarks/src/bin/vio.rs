@@ -23,15 +23,14 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use benchmarks::vio_support::{
-    build_report, format_report, run_sequence, write_plots, write_tum, Odometry, OdometryOutput,
-    OdometryState, StageTiming,
+    build_report, crop_sequence, default_config, format_report, run_sequence, write_plots,
+    write_tum, EstimatorOdometry,
 };
 use clap::Parser;
-use factors::imu::{ImuSample, ImuState};
+use factors::imu::ImuState;
 use vins::dataset::{read_euroc, write_euroc, CameraFrame, GroundTruthState, Sequence};
 use vins::estimator::{
-    read_vins_mono_config_full, Estimator, EstimatorConfig, EstimatorStatus, TruthInitializer,
-    WindowInitializer,
+    read_vins_mono_config_full, Estimator, EstimatorConfig, TruthInitializer, WindowInitializer,
 };
 use vins::frontend::{track_euroc_camera, TrackerOptions};
 use vins::sim::{interpolate_ground_truth, replay_euroc, ReplayConfig};
@@ -104,65 +103,6 @@ struct Args {
     vins_mono_noise: bool,
 }
 
-/// The estimator behind the runner's [`Odometry`] interface.
-struct EstimatorOdometry(Estimator);
-
-impl Odometry for EstimatorOdometry {
-    fn push_imu(&mut self, sample: ImuSample) {
-        // The IMU-rate propagated state is not needed by the runner.
-        let _ = self.0.push_imu(sample);
-    }
-
-    fn push_frame(&mut self, frame: &CameraFrame) -> OdometryOutput {
-        let r = self.0.push_frame(frame);
-        let state = match r.status {
-            EstimatorStatus::Waiting(_) => OdometryState::Waiting,
-            EstimatorStatus::Initializing => OdometryState::Initializing,
-            EstimatorStatus::Tracking => OdometryState::Tracking,
-        };
-        OdometryOutput {
-            state,
-            pose: r.state.map(|s| s.pose()),
-            segment: r.segment,
-        }
-    }
-
-    fn drain_log(&mut self) -> Vec<String> {
-        self.0
-            .drain_events()
-            .into_iter()
-            .map(|e| e.to_string())
-            .collect()
-    }
-
-    fn stage_timings(&self) -> Vec<StageTiming> {
-        let t = self.0.timings();
-        [
-            ("input", &t.input),
-            ("feature_manager", &t.feature_manager),
-            ("initialization", &t.initialization),
-            ("solve", &t.solve),
-            ("solve_build", &t.solve_build),
-            ("solve_preprocess", &t.solve_preprocess),
-            ("solve_evaluation", &t.solve_evaluation),
-            ("solve_linear", &t.solve_linear),
-            ("iterations/solve", &t.solve_iterations),
-            ("marginalization", &t.marginalization),
-            ("propagation", &t.propagation),
-            ("frame_total", &t.frame_total),
-        ]
-        .into_iter()
-        .map(|(name, s)| StageTiming {
-            stage: name.to_string(),
-            count: s.count as usize,
-            total_ms: s.total_ms,
-            mean_ms: s.mean_ms(),
-            max_ms: s.max_ms,
-        })
-        .collect()
-    }
-}
-
 /// An initialiser that reads the ground truth at the frame times (`--truth-init`: the back end
 /// alone, not a VIO result). The accelerometer bias starts at zero, as VINS-Mono's
 /// initialisation ignores it; the gyroscope bias and velocity are the ground truth's.
@@ -195,37 +135,6 @@ fn truth_initializer(
                 .collect::<Result<Vec<ImuState>, String>>()
         },
     )
-}
-
-fn crop(sequence: &Sequence, range: [f64; 2]) -> Sequence {
-    let inside = |t: f64| t >= range[0] && t <= range[1];
-    Sequence {
-        imu: sequence
-            .imu
-            .iter()
-            .filter(|s| inside(s.time.as_seconds()))
-            .copied()
-            .collect(),
-        ground_truth: sequence
-            .ground_truth
-            .iter()
-            .filter(|g| inside(g.t))
-            .copied()
-            .collect(),
-        frame_times: sequence
-            .frame_times
-            .iter()
-            .filter(|t| inside(**t))
-            .copied()
-            .collect(),
-        frames: sequence
-            .frames
-            .iter()
-            .filter(|f| inside(f.t))
-            .cloned()
-            .collect(),
-        ..sequence.clone()
-    }
 }
 
 fn emit(quiet: bool, text: &str) {
@@ -320,7 +229,7 @@ fn load(args: &Args) -> Result<(Sequence, bool), String> {
             );
         }
         if let Some(r) = range {
-            sequence = crop(&sequence, r);
+            sequence = crop_sequence(&sequence, r);
         }
     }
     Ok((sequence, args.simulate_tracks))
@@ -366,32 +275,9 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
             full.config
         }
         None => {
-            let mut c = EstimatorConfig::default();
-            if let Some(cam) = &sequence.camera {
-                c.t_bc = cam.t_bc;
-                emit(
-                    args.quiet,
-                    "config: EuRoC defaults, T_bc from mav0/cam0/sensor.yaml",
-                );
-            }
-            match (&sequence.imu_noise, args.vins_mono_noise) {
-                (Some(n), false) => {
-                    c.imu_noise = Some(*n);
-                    emit(
-                        args.quiet,
-                        &format!(
-                            "config: IMU noise densities from mav0/imu0/sensor.yaml (σ_a {:.3e} m/s²/√Hz, σ_g {:.3e} rad/s/√Hz, σ_ba {:.3e} m/s³/√Hz, σ_bg {:.3e} rad/s²/√Hz)",
-                            n.accel_noise_density,
-                            n.gyro_noise_density,
-                            n.accel_random_walk,
-                            n.gyro_random_walk
-                        ),
-                    );
-                }
-                _ => emit(
-                    args.quiet,
-                    "config: IMU noise from VINS-Mono's acc_n, gyr_n, acc_w, gyr_w",
-                ),
+            let (c, notes) = default_config(sequence, args.vins_mono_noise);
+            for note in notes {
+                emit(args.quiet, &note);
             }
             c
         }

@@ -2,7 +2,7 @@
 //!
 //! The runner talks to the estimator through the small [`Odometry`] trait, so that the driver,
 //! the report and the plots are tested on their own (with a ground-truth "odometry" in the
-//! tests) and the estimator adapter is a few lines in the `vio` binary.
+//! tests) and the estimator adapter is [`EstimatorOdometry`](super::EstimatorOdometry).
 //!
 //! Order of the inputs: before a frame at `t`, every IMU sample up to and including the first
 //! sample at or after `t` is pushed (VINS-Mono waits for an IMU sample past the image time so

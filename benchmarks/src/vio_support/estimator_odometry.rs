@@ -1,0 +1,134 @@
+//! The estimator behind the runner's [`Odometry`] interface, the runner's default
+//! configuration for a EuRoC folder, and cropping a sequence to a time range: shared by the
+//! `vio` binary and the Python binding (`factorgraph.run_vio`), so that both run the same
+//! pipeline.
+
+use vins::dataset::{CameraFrame, Sequence};
+use vins::estimator::{Estimator, EstimatorConfig, EstimatorStatus};
+
+use super::driver::{Odometry, OdometryOutput, OdometryState, StageTiming};
+use factors::imu::ImuSample;
+
+/// [`Estimator`] as an [`Odometry`].
+pub struct EstimatorOdometry(pub Estimator);
+
+/// The odometry state of an estimator status.
+pub fn odometry_state(status: EstimatorStatus) -> OdometryState {
+    match status {
+        EstimatorStatus::Waiting(_) => OdometryState::Waiting,
+        EstimatorStatus::Initializing => OdometryState::Initializing,
+        EstimatorStatus::Tracking => OdometryState::Tracking,
+    }
+}
+
+impl Odometry for EstimatorOdometry {
+    fn push_imu(&mut self, sample: ImuSample) {
+        // The IMU-rate propagated state is not needed by the runner.
+        let _ = self.0.push_imu(sample);
+    }
+
+    fn push_frame(&mut self, frame: &CameraFrame) -> OdometryOutput {
+        let r = self.0.push_frame(frame);
+        OdometryOutput {
+            state: odometry_state(r.status),
+            pose: r.state.map(|s| s.pose()),
+            segment: r.segment,
+        }
+    }
+
+    fn drain_log(&mut self) -> Vec<String> {
+        self.0
+            .drain_events()
+            .into_iter()
+            .map(|e| e.to_string())
+            .collect()
+    }
+
+    fn stage_timings(&self) -> Vec<StageTiming> {
+        let t = self.0.timings();
+        [
+            ("input", &t.input),
+            ("feature_manager", &t.feature_manager),
+            ("initialization", &t.initialization),
+            ("solve", &t.solve),
+            ("solve_build", &t.solve_build),
+            ("solve_preprocess", &t.solve_preprocess),
+            ("solve_evaluation", &t.solve_evaluation),
+            ("solve_linear", &t.solve_linear),
+            ("iterations/solve", &t.solve_iterations),
+            ("marginalization", &t.marginalization),
+            ("propagation", &t.propagation),
+            ("frame_total", &t.frame_total),
+        ]
+        .into_iter()
+        .map(|(name, s)| StageTiming {
+            stage: name.to_string(),
+            count: s.count as usize,
+            total_ms: s.total_ms,
+            mean_ms: s.mean_ms(),
+            max_ms: s.max_ms,
+        })
+        .collect()
+    }
+}
+
+/// The runner's configuration without a VINS-Mono file: the estimator's EuRoC defaults with
+/// the sequence's `T_bc` (`cam0/sensor.yaml`) and, unless `vins_mono_noise`, the IMU noise
+/// densities of its `imu0/sensor.yaml`. Returns the configuration and one note per choice.
+pub fn default_config(
+    sequence: &Sequence,
+    vins_mono_noise: bool,
+) -> (EstimatorConfig, Vec<String>) {
+    let mut c = EstimatorConfig::default();
+    let mut notes = Vec::new();
+    if let Some(cam) = &sequence.camera {
+        c.t_bc = cam.t_bc;
+        notes.push("config: EuRoC defaults, T_bc from mav0/cam0/sensor.yaml".to_string());
+    }
+    match (&sequence.imu_noise, vins_mono_noise) {
+        (Some(n), false) => {
+            c.imu_noise = Some(*n);
+            notes.push(format!(
+                "config: IMU noise densities from mav0/imu0/sensor.yaml (σ_a {:.3e} m/s²/√Hz, σ_g {:.3e} rad/s/√Hz, σ_ba {:.3e} m/s³/√Hz, σ_bg {:.3e} rad/s²/√Hz)",
+                n.accel_noise_density, n.gyro_noise_density, n.accel_random_walk, n.gyro_random_walk
+            ));
+        }
+        _ => {
+            notes.push("config: IMU noise from VINS-Mono's acc_n, gyr_n, acc_w, gyr_w".to_string())
+        }
+    }
+    (c, notes)
+}
+
+/// The part of `sequence` inside `[range[0], range[1]]` seconds (IMU, ground truth, image
+/// times, feature frames).
+pub fn crop_sequence(sequence: &Sequence, range: [f64; 2]) -> Sequence {
+    let inside = |t: f64| t >= range[0] && t <= range[1];
+    Sequence {
+        imu: sequence
+            .imu
+            .iter()
+            .filter(|s| inside(s.time.as_seconds()))
+            .copied()
+            .collect(),
+        ground_truth: sequence
+            .ground_truth
+            .iter()
+            .filter(|g| inside(g.t))
+            .copied()
+            .collect(),
+        frame_times: sequence
+            .frame_times
+            .iter()
+            .filter(|t| inside(**t))
+            .copied()
+            .collect(),
+        frames: sequence
+            .frames
+            .iter()
+            .filter(|f| inside(f.t))
+            .cloned()
+            .collect(),
+        ..sequence.clone()
+    }
+}
