@@ -318,3 +318,41 @@ def icp(source: ArrayLike, target: ArrayLike, initial: Optional[ArrayLike] = Non
 def evaluate_trajectory(reference_times: ArrayLike, reference_poses: ArrayLike, estimate_times: ArrayLike,
                         estimate_poses: ArrayLike, **options: Any) -> Dict[str, Any]: ...
 def calibrate_camera(corner_file: StrPath, model: str = "PinholeRadtan", **options: Any) -> Dict[str, Any]: ...
+
+# Visual-inertial odometry (vins::estimator). IMU rows [t, ax, ay, az, gx, gy, gz]; poses
+# T_wb rows [t, px, py, pz, qx, qy, qz, qw]; states [p, q_xyzw, v, b_a, b_g] (16 values).
+
+def run_vio(folder: StrPath, config: Optional[StrPath] = None,
+            time_range: Optional[Tuple[float, float]] = None, simulate_tracks: bool = False,
+            seed: int = 13, threads: Optional[int] = None,
+            vins_mono_noise: bool = False) -> Tuple[F64Array, Dict[str, Any]]:
+    """The `vio` runner on a EuRoC folder: (trajectory (N, 8) [t, p, q_xyzw], report dict with
+    the runner's JSON keys: ate_se3_rmse_m, scale_error, resets, realtime_factor, ...)."""
+def read_euroc_sequence(folder: StrPath) -> Dict[str, Any]:
+    """imu (N, 7), ground_truth (M, 17) [t, state], frames [{t, ids, uv, points, velocity}], t_bc."""
+def simulate_euroc(folder: StrPath, duration: float = 20.0, seed: int = 1) -> int:
+    """Writes a simulated sequence (figure-eight, EuRoC noise) in the EuRoC layout; returns the frame count."""
+
+class Estimator:
+    """The monocular visual-inertial estimator, fed sample by sample: before a frame at t, push
+    the IMU samples up to and including the first one at or after t."""
+    def __init__(self, config: Optional[StrPath] = None, t_bc: Optional[ArrayLike] = None,
+                 threads: Optional[int] = None) -> None: ...
+    def push_imu(self, t: float, accel: ArrayLike, gyro: ArrayLike) -> Optional[F64Array]:
+        """The IMU-rate propagated state (16 values) once tracking, else None."""
+    def push_imu_batch(self, samples: npt.NDArray[np.float64]) -> int: ...
+    def push_frame(self, t: float, ids: Sequence[int], points: ArrayLike, uv: Optional[ArrayLike] = None,
+                   velocity: Optional[ArrayLike] = None) -> Dict[str, Any]:
+        """Dict t, status, tracking, is_keyframe, segment, state (16 values or None)."""
+    @property
+    def status(self) -> str: ...
+    @property
+    def segment(self) -> int: ...
+    @property
+    def latest_state(self) -> Optional[F64Array]: ...
+    def window_states(self) -> F64Array:
+        """(K, 17) rows [t, state] of the window's frames."""
+    @property
+    def extrinsic(self) -> F64Array:
+        """T_bc [p, q_xyzw]."""
+    def drain_events(self) -> List[str]: ...

@@ -8,7 +8,8 @@
 //! Layout: `convert` (arrays, options through serde, errors), `problem` (Problem, ids,
 //! manifolds, losses), `cost` (built-in factors, Python residuals, IMU preintegration),
 //! `solve` (solve, options, summary, covariance, marginalisation), `io` (BAL, g2o),
-//! `geometry` (two-view, PnP, triangulation, alignment, trajectory evaluation).
+//! `geometry` (two-view, PnP, triangulation, alignment, trajectory evaluation), `vio` (the
+//! estimator on a EuRoC folder and streaming, the simulator).
 #![warn(missing_docs)]
 
 mod convert;
@@ -19,6 +20,7 @@ mod loss;
 mod manifold;
 mod problem;
 mod solve;
+mod vio;
 
 use pyo3::prelude::*;
 
@@ -70,5 +72,6 @@ fn factorgraph_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(io::read_g2o, m)?)?;
     m.add_function(wrap_pyfunction!(io::parse_g2o, m)?)?;
     geometry::register(m)?;
+    vio::register(m)?;
     Ok(())
 }
