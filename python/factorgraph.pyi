@@ -325,9 +325,10 @@ def calibrate_camera(corner_file: StrPath, model: str = "PinholeRadtan", **optio
 def run_vio(folder: StrPath, config: Optional[StrPath] = None,
             time_range: Optional[Tuple[float, float]] = None, simulate_tracks: bool = False,
             seed: int = 13, threads: Optional[int] = None,
-            vins_mono_noise: bool = False) -> Tuple[F64Array, Dict[str, Any]]:
+            vins_mono_noise: bool = False, **options: Any) -> Tuple[F64Array, Dict[str, Any]]:
     """The `vio` runner on a EuRoC folder: (trajectory (N, 8) [t, p, q_xyzw], report dict with
-    the runner's JSON keys: ate_se3_rmse_m, scale_error, resets, realtime_factor, ...)."""
+    the runner's JSON keys: ate_se3_rmse_m, scale_error, resets, realtime_factor, ...).
+    `options` override EstimatorConfig fields (max_solver_time=1e9 with threads=1: deterministic)."""
 def read_euroc_sequence(folder: StrPath) -> Dict[str, Any]:
     """imu (N, 7), ground_truth (M, 17) [t, state], frames [{t, ids, uv, points, velocity}], t_bc."""
 def simulate_euroc(folder: StrPath, duration: float = 20.0, seed: int = 1) -> int:
@@ -337,7 +338,7 @@ class Estimator:
     """The monocular visual-inertial estimator, fed sample by sample: before a frame at t, push
     the IMU samples up to and including the first one at or after t."""
     def __init__(self, config: Optional[StrPath] = None, t_bc: Optional[ArrayLike] = None,
-                 threads: Optional[int] = None) -> None: ...
+                 threads: Optional[int] = None, **options: Any) -> None: ...
     def push_imu(self, t: float, accel: ArrayLike, gyro: ArrayLike) -> Optional[F64Array]:
         """The IMU-rate propagated state (16 values) once tracking, else None."""
     def push_imu_batch(self, samples: npt.NDArray[np.float64]) -> int: ...
