@@ -54,7 +54,8 @@ def test_run_vio_reports_the_vio_runner_keys(simulated, folder_run, tmp_path):
     _, report = folder_run
     assert set(report) == set(ours)
     assert report["frames"] == ours["frames"] and report["imu_samples"] == ours["imu_samples"]
-    assert report["simulated_tracks"] is False and ours["resets"] == 0
+    # (The runner keeps the 0.04 s solve budget: its numbers depend on the load, not compared.)
+    assert report["simulated_tracks"] is False and ours["simulated_tracks"] is False
 
 
 def test_streaming_estimator_gives_the_folder_run(simulated, folder_run):
