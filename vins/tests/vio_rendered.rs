@@ -81,8 +81,11 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
     let scene = Scene::room_around(&positions, &textures(), 2.5, 6, 1);
     let rays = RayTable::new(&camera);
     let mut tracker = FeatureTracker::new(camera, TrackerOptions::default());
+    // As the `vio` runner on a EuRoC folder: the IMU weighted with the noise densities the
+    // IMU was synthesised with (the folder's imu0/sensor.yaml), not VINS-Mono's stiffer values.
     let config = EstimatorConfig {
         t_bc,
+        imu_noise: sequence.imu_noise,
         ..EstimatorConfig::default()
     };
     let mut estimator = if truth_init {
