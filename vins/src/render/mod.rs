@@ -32,8 +32,13 @@ use crate::dataset::{write_euroc, DatasetError, Sequence};
 use crate::image::{pyr_down, GrayImage, PlaneF32};
 
 /// A mip-mapped texture (level 0 = the image, each level `pyrDown` of the previous).
+///
+/// Level 0 keeps the image's 8-bit grey levels (exact, a quarter of the memory traffic of
+/// `f32` for the level most samples read); the coarser levels are `f32`.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Texture {
+    base: Vec<u8>,
+    /// `(width, height, texels)` per level; level 0's texels are in `base`.
     levels: Vec<(usize, usize, Vec<f32>)>,
 }
 
@@ -50,16 +55,51 @@ fn mirror(i: i64, n: usize) -> usize {
     (if p < n { p } else { 2 * n - 1 - p }) as usize
 }
 
+/// Bilinear sample of a `w × h` texel grid `d` (mirrored repeat) at `(u, v)`.
+#[inline]
+fn bilinear<T: Copy + Into<f32>>(w: usize, h: usize, d: &[T], u: f32, v: f32) -> f32 {
+    if w == 0 || h == 0 {
+        return 0.0;
+    }
+    // Reduce to one period of the mirrored repeat (2w × 2h).
+    let (pw, ph) = (2.0 * w as f32, 2.0 * h as f32);
+    let u = u - (u * (0.5 / w as f32)).floor() * pw;
+    let v = v - (v * (0.5 / h as f32)).floor() * ph;
+    let (uf, vf) = (u.floor(), v.floor());
+    let (a, b) = (u - uf, v - vf);
+    let (x0, y0) = (uf as i64, vf as i64);
+    // Inside one copy (the common case) the mirror is the identity.
+    let (xa, xb) = if x0 >= 0 && x0 + 1 < w as i64 {
+        (x0 as usize, x0 as usize + 1)
+    } else {
+        (mirror(x0, w), mirror(x0 + 1, w))
+    };
+    let (ya, yb) = if y0 >= 0 && y0 + 1 < h as i64 {
+        (y0 as usize * w, (y0 as usize + 1) * w)
+    } else {
+        (mirror(y0, h) * w, mirror(y0 + 1, h) * w)
+    };
+    let f = |i: usize| -> f32 { d.get(i).map_or(0.0, |&x| x.into()) };
+    (1.0 - b) * ((1.0 - a) * f(ya + xa) + a * f(ya + xb))
+        + b * ((1.0 - a) * f(yb + xa) + a * f(yb + xb))
+}
+
 impl Texture {
     /// A texture from an image, with mip levels down to 16 px.
     pub fn from_gray(img: &GrayImage) -> Self {
         let mut levels = Vec::new();
+        let base: Vec<u8> = (0..img.height())
+            .flat_map(|y| img.row(y).iter().copied())
+            .collect();
         let mut plane = PlaneF32::from_gray(img, 2);
         loop {
             let (w, h) = (plane.width(), plane.height());
-            let mut data = Vec::with_capacity(w * h);
-            for y in 0..h {
-                data.extend_from_slice(&plane.row_padded(y as isize)[2..2 + w]);
+            let mut data = Vec::new();
+            if !levels.is_empty() {
+                data.reserve(w * h);
+                for y in 0..h {
+                    data.extend_from_slice(&plane.row_padded(y as isize)[2..2 + w]);
+                }
             }
             levels.push((w, h, data));
             if w < 32 || h < 32 || levels.len() >= 8 {
@@ -67,23 +107,17 @@ impl Texture {
             }
             plane = pyr_down(&plane, 2);
         }
-        Self { levels }
+        Self { base, levels }
     }
 
     #[inline]
     fn bilinear(&self, level: usize, u: f32, v: f32) -> f32 {
         let (w, h, d) = &self.levels[level];
-        // Reduce to one period of the mirrored repeat (2w × 2h).
-        let (pw, ph) = (2.0 * *w as f32, 2.0 * *h as f32);
-        let u = u - (u * (0.5 / *w as f32)).floor() * pw;
-        let v = v - (v * (0.5 / *h as f32)).floor() * ph;
-        let (uf, vf) = (u.floor(), v.floor());
-        let (a, b) = (u - uf, v - vf);
-        let (x0, y0) = (uf as i64, vf as i64);
-        let (xa, xb) = (mirror(x0, *w), mirror(x0 + 1, *w));
-        let (ya, yb) = (mirror(y0, *h) * w, mirror(y0 + 1, *h) * w);
-        (1.0 - b) * ((1.0 - a) * d[ya + xa] + a * d[ya + xb])
-            + b * ((1.0 - a) * d[yb + xa] + a * d[yb + xb])
+        if level == 0 {
+            bilinear(*w, *h, &self.base, u, v)
+        } else {
+            bilinear(*w, *h, d, u, v)
+        }
     }
 
     /// Trilinear sample at level-0 texel coordinates `(u, v)` (texel centres at integers)
@@ -238,8 +272,8 @@ impl Scene {
         self.cast_among(o, d, 0..self.boxes.len())
     }
 
-    /// [`Scene::cast`] against the room and the boxes `candidates` only (the renderer passes
-    /// the boxes its tile cannot rule out).
+    /// [`Scene::cast`] against the room and the boxes `candidates` only (the renderer does the
+    /// same slab tests in `f32` on its prepared pose).
     #[inline]
     fn cast_among<T: Float>(
         &self,
@@ -311,56 +345,6 @@ impl Scene {
             }
         }
         Some((best, face))
-    }
-
-    /// `(texture, u, v)` texel coordinates of a hit point on `surface`, and the cosine
-    /// factor's axis.
-    #[inline]
-    fn texel<T: Float>(&self, p: [T; 3], surface: usize) -> (usize, T, T, usize) {
-        let (tex, axis, origin) = if surface < 6 {
-            (self.room_textures[surface], surface / 2, &self.room_min)
-        } else {
-            let b = &self.boxes[surface / 6 - 1];
-            (b.texture, (surface % 6) / 2, &b.min)
-        };
-        let (ua, va) = match axis {
-            0 => (1, 2),
-            1 => (0, 2),
-            _ => (0, 1),
-        };
-        let inv = T::from(1.0 / self.texel_size);
-        // A per-face offset so that equal textures do not repeat in phase.
-        let off = T::from((surface * 211 % 997) as f64);
-        let u = (p[ua] - T::from(origin[ua])) * inv + off;
-        // Image rows run downwards: v grows with −z on the walls.
-        let v = if axis == 2 {
-            (p[va] - T::from(origin[va])) * inv + off
-        } else {
-            (T::from(origin[va]) - p[va]) * inv + off
-        };
-        (tex, u, v, axis)
-    }
-
-    /// The scene's intensity along a ray (0–255 scale): `shade · texture` at the hit with a
-    /// level of detail from the hit distance, the pixel's angular size and the incidence.
-    /// Only the boxes `candidates` are intersected.
-    #[inline]
-    fn shade_ray(&self, o: [f32; 3], d: [f32; 3], pixel_angle: f32, candidates: &[u16]) -> f32 {
-        let Some((t, surface)) = self.cast_among(o, d, candidates.iter().map(|&k| k as usize))
-        else {
-            return 0.0;
-        };
-        let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
-        let (tex, u, v, axis) = self.texel(p, surface);
-        let Some(texture) = self.textures.get(tex) else {
-            return 0.0;
-        };
-        let cos = d[axis].abs().max(0.25);
-        let footprint = t * pixel_angle / (self.texel_size as f32 * cos);
-        let lod = footprint.max(1.0).log2();
-        // Faces differ slightly in brightness so that box silhouettes show.
-        let shade = 0.85 + 0.05 * (surface % 5) as f32;
-        shade * texture.sample(u, v, lod)
     }
 
     /// The 8 corners of box `k` (world).
@@ -538,12 +522,63 @@ pub struct RenderWorkspace {
     acc: Vec<f32>,
 }
 
-/// One camera pose prepared for the tile loop: `R_wc` and the origin in `f32`, and the box
-/// corners in the camera frame (for the tile cones).
+/// The texturing constants of one surface, in `f32`: texture, the face's in-plane axes
+/// `(u, v)` and normal axis, its texture origin, the per-face phase offset (so that equal
+/// textures do not repeat in phase) and the brightness factor (so that box silhouettes show).
+#[derive(Debug, Clone, Copy)]
+struct SurfaceShading {
+    texture: usize,
+    ua: usize,
+    va: usize,
+    axis: usize,
+    origin_u: f32,
+    origin_v: f32,
+    offset: f32,
+    shade: f32,
+}
+
+/// One camera pose prepared for the tile loop: `R_wc` and the origin in `f32`, the room and
+/// box slabs relative to the origin, the surface table, and the box corners in the camera
+/// frame (for the tile cones).
 struct PreparedPose {
     r: [[f32; 3]; 3],
     o: [f32; 3],
+    /// The origin is strictly inside the room (otherwise every ray misses).
+    inside: bool,
+    /// `room_min − o`, `room_max − o` per axis (`f32`).
+    room_lo: [f32; 3],
+    room_hi: [f32; 3],
+    /// Per box, `min − o`, `max − o` per axis (`f32`).
+    slabs: Vec<([f32; 3], [f32; 3])>,
+    /// Indexed by surface (`face` for the room, `6·(box + 1) + face` for boxes).
+    surfaces: Vec<SurfaceShading>,
+    inv_texel: f32,
+    texel_size: f32,
     corners_c: Vec<[[f64; 3]; 8]>,
+}
+
+fn surface_shading(scene: &Scene, surface: usize) -> SurfaceShading {
+    let (texture, axis, origin) = if surface < 6 {
+        (scene.room_textures[surface], surface / 2, &scene.room_min)
+    } else {
+        let b = &scene.boxes[surface / 6 - 1];
+        (b.texture, (surface % 6) / 2, &b.min)
+    };
+    let (ua, va) = match axis {
+        0 => (1, 2),
+        1 => (0, 2),
+        _ => (0, 1),
+    };
+    SurfaceShading {
+        texture,
+        ua,
+        va,
+        axis,
+        origin_u: origin[ua] as f32,
+        origin_v: origin[va] as f32,
+        offset: (surface * 211 % 997) as f64 as f32,
+        shade: 0.85 + 0.05 * (surface % 5) as f32,
+    }
 }
 
 fn prepare(scene: &Scene, pose: &Se3) -> PreparedPose {
@@ -554,6 +589,22 @@ fn prepare(scene: &Scene, pose: &Se3) -> PreparedPose {
         pose.translation.y as f32,
         pose.translation.z as f32,
     ];
+    let lo: [f32; 3] = std::array::from_fn(|a| scene.room_min[a] as f32);
+    let hi: [f32; 3] = std::array::from_fn(|a| scene.room_max[a] as f32);
+    let inside = (0..3).all(|a| o[a] > lo[a] && o[a] < hi[a]);
+    let slabs = scene
+        .boxes
+        .iter()
+        .map(|b| {
+            (
+                std::array::from_fn(|a| b.min[a] as f32 - o[a]),
+                std::array::from_fn(|a| b.max[a] as f32 - o[a]),
+            )
+        })
+        .collect();
+    let surfaces = (0..6 * (scene.boxes.len() + 1))
+        .map(|s| surface_shading(scene, s))
+        .collect();
     let corners_c = (0..scene.boxes.len())
         .filter_map(|k| scene.box_corners(k))
         .map(|cs| {
@@ -563,13 +614,23 @@ fn prepare(scene: &Scene, pose: &Se3) -> PreparedPose {
             })
         })
         .collect();
-    PreparedPose { r, o, corners_c }
+    PreparedPose {
+        r,
+        o,
+        inside,
+        room_lo: std::array::from_fn(|a| lo[a] - o[a]),
+        room_hi: std::array::from_fn(|a| hi[a] - o[a]),
+        slabs,
+        surfaces,
+        inv_texel: (1.0 / scene.texel_size) as f32,
+        texel_size: scene.texel_size as f32,
+        corners_c,
+    }
 }
 
 /// The boxes that the tile's cone may see: a box is skipped when all its corners are outside
 /// one of the cone's side planes (the cone is convex, so no ray of the tile can reach it).
 fn tile_candidates(cone: Option<&[[f64; 3]; 4]>, pose: &PreparedPose, out: &mut Vec<u16>) {
-    out.clear();
     for (k, cs) in pose.corners_c.iter().enumerate() {
         let visible = match cone {
             None => true,
@@ -584,7 +645,104 @@ fn tile_candidates(cone: Option<&[[f64; 3]; 4]>, pose: &PreparedPose, out: &mut 
     }
 }
 
-/// Adds the scene seen from `pose` to the rows `y0..` of `acc` (whole tile rows).
+impl PreparedPose {
+    /// The intensity (0–255 scale) along the world ray `d` from the origin: the first hit
+    /// among the room and the boxes `candidates` (slab test, the same `f32` arithmetic as
+    /// `Scene::raycast` in `f64`), then `shade · texture` with a level of detail from the hit
+    /// distance `t`, the pixel's angular size `α` and the incidence:
+    /// `lod = log₂ max(1, t α / (texel · max(|d_axis|, 0.25)))`.
+    #[inline]
+    fn shade(&self, scene: &Scene, d: [f32; 3], pixel_angle: f32, candidates: &[u16]) -> f32 {
+        let mut best = f32::INFINITY;
+        let mut face = usize::MAX;
+        for a in 0..3 {
+            if d[a] > 0.0 {
+                let t = self.room_hi[a] / d[a];
+                if t < best {
+                    best = t;
+                    face = 2 * a + 1;
+                }
+            } else if d[a] < 0.0 {
+                let t = self.room_lo[a] / d[a];
+                if t < best {
+                    best = t;
+                    face = 2 * a;
+                }
+            }
+        }
+        if face == usize::MAX {
+            return 0.0;
+        }
+        if !candidates.is_empty() {
+            let inv_d = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
+            for &k in candidates {
+                let k = k as usize;
+                let Some((lo, hi)) = self.slabs.get(k) else {
+                    continue;
+                };
+                let mut t_near = f32::NEG_INFINITY;
+                let mut t_far = f32::INFINITY;
+                let mut near_face = 0;
+                let mut miss = false;
+                for a in 0..3 {
+                    if d[a] == 0.0 {
+                        if lo[a] > 0.0 || hi[a] < 0.0 {
+                            miss = true;
+                            break;
+                        }
+                        continue;
+                    }
+                    let (t0, t1) = (lo[a] * inv_d[a], hi[a] * inv_d[a]);
+                    let (tn, tf, f) = if t0 < t1 {
+                        (t0, t1, 2 * a)
+                    } else {
+                        (t1, t0, 2 * a + 1)
+                    };
+                    if tn > t_near {
+                        t_near = tn;
+                        near_face = f;
+                    }
+                    if tf < t_far {
+                        t_far = tf;
+                    }
+                }
+                if !miss && t_near <= t_far && t_near > 0.0 && t_near < best {
+                    best = t_near;
+                    face = 6 * (k + 1) + near_face;
+                }
+            }
+        }
+        let t = best;
+        let Some(s) = self.surfaces.get(face) else {
+            return 0.0;
+        };
+        let Some(texture) = scene.textures.get(s.texture) else {
+            return 0.0;
+        };
+        let o = &self.o;
+        let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
+        let u = (p[s.ua] - s.origin_u) * self.inv_texel + s.offset;
+        // Image rows run downwards: v grows with −z on the walls.
+        let v = if s.axis == 2 {
+            (p[s.va] - s.origin_v) * self.inv_texel + s.offset
+        } else {
+            (s.origin_v - p[s.va]) * self.inv_texel + s.offset
+        };
+        let cos = d[s.axis].abs().max(0.25);
+        let footprint = t * pixel_angle / (self.texel_size * cos);
+        // log₂ 1 = 0 exactly: skip the call when the footprint is at most a texel.
+        let lod = if footprint > 1.0 {
+            footprint.log2()
+        } else {
+            0.0
+        };
+        s.shade * texture.sample(u, v, lod)
+    }
+}
+
+/// Adds the scene seen from `pose` to the rows `y0..` of `acc` (whole tile rows): first the
+/// box candidates of every tile of the row, then the pixels scanline by scanline (coherent
+/// texture access), each against its tile's candidates.
 fn render_tile_rows(
     scene: &Scene,
     rays: &RayTable,
@@ -592,21 +750,30 @@ fn render_tile_rows(
     tile_row: usize,
     acc: &mut [f32],
 ) {
+    if !pose.inside {
+        return;
+    }
     let w = rays.width;
     let y0 = tile_row * TILE;
     let rows = acc.len() / w.max(1);
-    let mut candidates = Vec::with_capacity(scene.boxes.len());
-    let r = &pose.r;
+    let mut candidates: Vec<u16> = Vec::with_capacity(rays.tiles_x * scene.boxes.len());
+    let mut ranges = Vec::with_capacity(rays.tiles_x);
     for tx in 0..rays.tiles_x {
         let cone = rays
             .cones
             .get(tile_row * rays.tiles_x + tx)
             .and_then(|c| c.as_ref());
+        let start = candidates.len();
         tile_candidates(cone, pose, &mut candidates);
-        let x0 = tx * TILE;
-        let x1 = (x0 + TILE).min(w);
-        for dy in 0..rows {
-            let y = y0 + dy;
+        ranges.push(start..candidates.len());
+    }
+    let r = &pose.r;
+    for dy in 0..rows {
+        let y = y0 + dy;
+        for (tx, range) in ranges.iter().enumerate() {
+            let cands = &candidates[range.clone()];
+            let x0 = tx * TILE;
+            let x1 = (x0 + TILE).min(w);
             let out = &mut acc[dy * w + x0..dy * w + x1];
             let src = &rays.rays[y * w + x0..y * w + x1];
             for (a, b) in out.iter_mut().zip(src) {
@@ -618,7 +785,7 @@ fn render_tile_rows(
                     r[1][0] * b[0] + r[1][1] * b[1] + r[1][2] * b[2],
                     r[2][0] * b[0] + r[2][1] * b[1] + r[2][2] * b[2],
                 ];
-                *a += scene.shade_ray(pose.o, d, rays.pixel_angle, &candidates);
+                *a += pose.shade(scene, d, rays.pixel_angle, cands);
             }
         }
     }
