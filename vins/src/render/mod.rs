@@ -5,7 +5,10 @@
 //! trilinear mip-mapping against aliasing). An image is rendered by casting the ray of every
 //! pixel (`T_wc · lift(uv)`, any [`crate::camera`] model) and sampling the texture at the hit;
 //! per 16 × 16 pixel tile the boxes outside the tile's bounding cone are skipped (exact: the
-//! image is the same as intersecting every box).
+//! image is the same as intersecting every box). The bearings are cached per camera
+//! ([`RayTable`]); per pose the room and box slabs are taken relative to the camera centre
+//! once, the pixels of a tile row run scanline by scanline (coherent texture reads) and
+//! nothing is allocated per pixel.
 //! [`Scene::raycast`] gives the exact 3-D point behind any pixel, so the true position of a
 //! tracked point in any later image is its projection ([`exact_track`]).
 //!
