@@ -1,8 +1,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use super::*;
-use crate::camera::{Camera, PinholeRadtan};
+use crate::camera::{Camera, CameraModel, PinholeRadtan};
 use crate::image::{warp_affine, GrayImage};
+use nalgebra::Vector2;
 
 /// A smooth random texture (sum of blurred blobs) for tests that need no data.
 pub(crate) fn blob_texture(w: usize, h: usize, seed: u64) -> GrayImage {
@@ -227,22 +228,100 @@ fn tracker_keeps_ids_and_spreads_features() {
     assert!(tracker.debug_image().is_some());
 }
 
+/// Residuals (px) of `pairs` (pixel in the first image, pixel in a later one) after the
+/// affine image motion fitted to them by least squares.
+fn affine_residuals(pairs: &[(Vector2<f64>, Vector2<f64>)]) -> Vec<f64> {
+    let x = nalgebra::DMatrix::from_fn(pairs.len(), 3, |i, j| match j {
+        0 => pairs[i].0.x,
+        1 => pairs[i].0.y,
+        _ => 1.0,
+    });
+    let y = nalgebra::DMatrix::from_fn(pairs.len(), 2, |i, j| pairs[i].1[j]);
+    let m = (x.transpose() * &x)
+        .lu()
+        .solve(&(x.transpose() * &y))
+        .unwrap();
+    let r = &x * m - y;
+    (0..pairs.len())
+        .map(|i| (r[(i, 0)].powi(2) + r[(i, 1)].powi(2)).sqrt())
+        .collect()
+}
+
+/// Residuals (px) of `pairs` after the image motion of a rotating camera: the homography
+/// `x₁ ~ H x₀` between the undistorted normalised points (DLT, exact for a pure rotation
+/// `H = R₁₀` whatever the depths), mapped back through the camera's distortion. An affine
+/// fit in distorted pixels is not: under EuRoC's radial distortion a 0.15° tilt alone leaves
+/// p95 ≈ 0.2 px (`rotation_residual_is_exact_where_affine_is_not`).
+fn rotation_residuals(camera: &Camera, pairs: &[(Vector2<f64>, Vector2<f64>)]) -> Vec<f64> {
+    let n: Vec<_> = pairs
+        .iter()
+        .map(|(a, b)| {
+            (
+                camera.pixel_to_normalized(a).unwrap(),
+                camera.pixel_to_normalized(b).unwrap(),
+            )
+        })
+        .collect();
+    let mut a = nalgebra::DMatrix::<f64>::zeros(2 * n.len(), 9);
+    for (i, (p, q)) in n.iter().enumerate() {
+        let x = [p.x, p.y, 1.0];
+        for k in 0..3 {
+            a[(2 * i, k)] = x[k];
+            a[(2 * i, 6 + k)] = -q.x * x[k];
+            a[(2 * i + 1, 3 + k)] = x[k];
+            a[(2 * i + 1, 6 + k)] = -q.y * x[k];
+        }
+    }
+    let eig = (a.transpose() * &a).symmetric_eigen();
+    let k = eig.eigenvalues.imin();
+    let h = nalgebra::Matrix3::from_fn(|r, c| eig.eigenvectors[(3 * r + c, k)]);
+    n.iter()
+        .zip(pairs)
+        .map(|((p, _), (_, uv1))| {
+            let x = h * nalgebra::Vector3::new(p.x, p.y, 1.0);
+            let uv = camera.project(&(x / x.z)).unwrap();
+            (uv - uv1).norm()
+        })
+        .collect()
+}
+
 #[test]
-#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
-fn static_euroc_tracks_do_not_drift() {
+fn rotation_residual_is_exact_where_affine_is_not() {
+    use nalgebra::{UnitQuaternion, Vector3};
+    let cam = euroc_camera();
+    let r = UnitQuaternion::from_scaled_axis(Vector3::new(0.15f64.to_radians(), 0.0, 0.0));
+    let pairs: Vec<_> = (0..150)
+        .map(|k| {
+            let uv0 = Vector2::new(20.0 + (k * 97 % 712) as f64, 20.0 + (k * 61 % 440) as f64);
+            let b = cam.lift(&uv0).unwrap();
+            (uv0, cam.project(&(r * b)).unwrap())
+        })
+        .collect();
+    let q = |mut v: Vec<f64>, p: f64| {
+        v.sort_by(f64::total_cmp);
+        v[((v.len() - 1) as f64 * p) as usize]
+    };
+    let affine = q(affine_residuals(&pairs), 0.95);
+    let rotation = q(rotation_residuals(&cam, &pairs), 1.0);
+    assert!(affine > 0.1, "affine p95 {affine}");
+    assert!(rotation < 1e-6, "rotation max {rotation}");
+}
+
+/// Tracks the static EuRoC excerpt with `options`; returns the residuals of the tracks alive
+/// since the first image after the affine and after the rotation image motion fitted per
+/// image (see [`rotation_residuals`]), sorted, the full-length tracks and the mean features.
+fn static_drift(options: TrackerOptions) -> Option<(Vec<f64>, Vec<f64>, usize, f64)> {
     let dir = factorgraph::testing::shared_data("vio/euroc_V1_01_easy_micro/mav0/cam0/data");
     let mut files: Vec<_> = std::fs::read_dir(dir)
-        .unwrap()
+        .ok()?
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|e| e == "png"))
         .collect();
     files.sort();
-    let mut tracker = FeatureTracker::new(euroc_camera(), TrackerOptions::default());
-    // The "static" excerpt still moves by ~0.15° (≈ 1.2 px) over its 4.7 s (ground truth), so
-    // drift is measured after removing a per-frame affine image motion fitted to the tracks
-    // alive since the first image.
-    let mut first: std::collections::HashMap<u64, nalgebra::Vector2<f64>> = Default::default();
-    let mut residuals = Vec::new();
+    let cam = euroc_camera();
+    let mut tracker = FeatureTracker::new(cam.clone(), options);
+    let mut first: std::collections::HashMap<u64, Vector2<f64>> = Default::default();
+    let (mut affine, mut rotation) = (Vec::new(), Vec::new());
     let mut total = 0usize;
     for (k, f) in files.iter().enumerate() {
         let img = GrayImage::load(f).unwrap();
@@ -264,38 +343,60 @@ fn static_euroc_tracks_do_not_drift() {
         if pairs.len() < 10 {
             continue;
         }
-        let x = nalgebra::DMatrix::from_fn(pairs.len(), 3, |i, j| match j {
-            0 => pairs[i].0.x,
-            1 => pairs[i].0.y,
-            _ => 1.0,
-        });
-        let y = nalgebra::DMatrix::from_fn(pairs.len(), 2, |i, j| pairs[i].1[j]);
-        let m = (x.transpose() * &x)
-            .lu()
-            .solve(&(x.transpose() * &y))
-            .unwrap();
-        let r = &x * m - y;
-        for i in 0..pairs.len() {
-            residuals.push((r[(i, 0)].powi(2) + r[(i, 1)].powi(2)).sqrt());
-        }
+        affine.extend(affine_residuals(&pairs));
+        rotation.extend(rotation_residuals(&cam, &pairs));
     }
-    residuals.sort_by(f64::total_cmp);
-    let q = |p: f64| residuals[((residuals.len() - 1) as f64 * p) as usize];
+    affine.sort_by(f64::total_cmp);
+    rotation.sort_by(f64::total_cmp);
     let survivors = tracker
         .tracks()
         .filter(|t| t.2 as usize == files.len())
         .count();
-    eprintln!(
-        "{} frames, {:.1} features/frame, {survivors} full-length tracks; drift after the \
-         affine motion: median {:.4} px, p95 {:.4} px, max {:.4} px",
-        files.len(),
-        total as f64 / files.len() as f64,
-        q(0.5),
-        q(0.95),
-        q(1.0)
-    );
-    // OpenCV 5.1 on the same frames and measure: 74 full-length tracks, median 0.044,
-    // p95 0.15, max 2.0 px.
-    assert!(survivors >= 60, "{survivors}");
-    assert!(q(0.5) <= 0.1, "median drift {}", q(0.5));
+    Some((
+        affine,
+        rotation,
+        survivors,
+        total as f64 / files.len().max(1) as f64,
+    ))
+}
+
+#[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data")]
+fn static_euroc_tracks_do_not_drift() {
+    // The "static" excerpt still rotates by ~0.15° (≈ 1.2 px) over its 4.7 s (ground truth),
+    // so drift is measured after removing the image motion of a rotating camera fitted per
+    // image to the tracks alive since the first image (the affine fit of earlier sessions is
+    // printed too; it is floored by the lens distortion).
+    let q = |v: &[f64], p: f64| v[((v.len() - 1) as f64 * p) as usize];
+    for (name, options) in [
+        ("default (template)", TrackerOptions::default()),
+        (
+            "KLT only",
+            TrackerOptions {
+                template: None,
+                ..TrackerOptions::default()
+            },
+        ),
+    ] {
+        let Some((affine, rotation, survivors, features)) = static_drift(options) else {
+            eprintln!("skipping: ../shared/data/vio/euroc_V1_01_easy_micro is absent");
+            return;
+        };
+        eprintln!(
+            "{name}: {features:.1} features/frame, {survivors} full-length tracks; drift after \
+             the rotation: median {:.4} px, p95 {:.4} px, max {:.4} px; after the affine: \
+             median {:.4} px, p95 {:.4} px",
+            q(&rotation, 0.5),
+            q(&rotation, 0.95),
+            q(&rotation, 1.0),
+            q(&affine, 0.5),
+            q(&affine, 0.95),
+        );
+        assert!(survivors >= 60, "{name}: {survivors}");
+        assert!(
+            q(&rotation, 0.5) <= 0.1,
+            "{name}: median drift {}",
+            q(&rotation, 0.5)
+        );
+    }
 }
