@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! cargo run --release -p benchmarks --bin track -- <EuRoC folder> [--camera cam0|cam1]
-//!     [--config FILE] [--out features.csv] [--debug-images DIR] [--json FILE] [--template]
+//!     [--config FILE] [--out features.csv] [--debug-images DIR] [--json FILE] [--klt-only]
 //! cargo run --release -p benchmarks --bin track -- --images DIR --intrinsics fx,fy,cx,cy[,k1,k2,p1,p2[,k3]]
 //!     [--rate HZ] [--out features.csv] [--json FILE]
 //! ```
@@ -65,10 +65,10 @@ struct Args {
     /// last run are written).
     #[arg(long, default_value_t = 1)]
     repeat: usize,
-    /// Refine every track against its first-appearance template (drift-free; default
-    /// `TemplateOptions`) instead of frame-to-frame KLT only (OpenCV/VINS-Mono semantics).
+    /// Frame-to-frame KLT only (OpenCV/VINS-Mono semantics), without the default refinement
+    /// of every track against its first-appearance template (`TrackerOptions::template`).
     #[arg(long)]
-    template: bool,
+    klt_only: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -187,8 +187,8 @@ fn run(args: &Args) -> Result<Summary, TrackError> {
         Some(p) => read_options(p)?,
         None => TrackerOptions::default(),
     };
-    if args.template {
-        options.template = Some(vins::frontend::TemplateOptions::default());
+    if args.klt_only {
+        options.template = None;
     }
     let (mut images, camera): (Vec<(i64, PathBuf)>, Option<Camera>) =
         match (&args.folder, &args.images) {

@@ -52,7 +52,11 @@ pub struct TemplateOptions {
     pub min_contrast: f32,
     /// The frame-to-frame step of a track from which on its template refines it (1 = from
     /// the first): over the first steps KLT's accumulated error is still below the scatter of
-    /// a six-parameter fit, so the translational KLT result is kept.
+    /// a six-parameter fit under real perspective change, so the translational KLT result is
+    /// kept. Measured (`benchmarks/peers/opencv_klt.py`): on TUM fr1/desk refining from step
+    /// 3 or 6 made the offset-removed step error worse (0.710, 0.728 px against KLT's
+    /// 0.687); from step 10 the rendered V1_01 error from the first detection is 0.107 px
+    /// (from step 3: 0.096, KLT alone 0.328).
     pub first_step: u32,
 }
 
@@ -66,7 +70,7 @@ impl Default for TemplateOptions {
             max_correction: 1.0,
             max_distortion: 0.7,
             min_contrast: 2.0,
-            first_step: 3,
+            first_step: 10,
         }
     }
 }

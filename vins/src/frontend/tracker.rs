@@ -43,8 +43,12 @@ pub struct TrackerOptions {
     /// Lucas–Kanade parameters.
     pub klt: KltOptions,
     /// Drift-free refinement of every track against the patch of its first image
-    /// ([`Template`]) after the frame-to-frame KLT; tracks whose template no longer matches
-    /// are dropped (a track whose template window leaves the image keeps its KLT position). `None` gives OpenCV/VINS-Mono semantics (frame-to-frame KLT only).
+    /// ([`Template`]) after the frame-to-frame KLT, from its
+    /// [`TemplateOptions::first_step`]-th step on; tracks whose template no longer matches
+    /// are dropped (a track whose template window leaves the image keeps its KLT position).
+    /// On by default: frame-to-frame KLT drifts like a random walk along a track (rendered
+    /// V1_01: median 0.33 px from the first detection against 0.11 px with the template;
+    /// OpenCV 0.30). `None` gives OpenCV/VINS-Mono semantics (frame-to-frame KLT only).
     pub template: Option<TemplateOptions>,
 }
 
@@ -61,7 +65,7 @@ impl Default for TrackerOptions {
             border: 1.0,
             clahe: None,
             klt: KltOptions::default(),
-            template: None,
+            template: Some(TemplateOptions::default()),
         }
     }
 }
