@@ -12,9 +12,10 @@ Both pipelines are VINS-Mono's feature tracker: Shi-Tomasi (quality 0.01, min di
 check (0.5 px), border check, fundamental-matrix RANSAC (1 px at focal 460) and the
 longest-tracks-first mask. OpenCV runs single-threaded (cv2.setNumThreads(1)).
 
-Our tracker runs in two variants (VARIANTS): "ours", the default (OpenCV/VINS-Mono semantics:
-frame-to-frame KLT only), and "ours_template" (frame-to-frame KLT refined against each
-track's first-appearance template, vins::frontend::TemplateOptions).
+Our tracker runs in two variants (VARIANTS, or --variants): "ours", the default
+(frame-to-frame KLT refined against each track's first-appearance template from its 10th step
+on, vins::frontend::TemplateOptions), and "ours_klt" (OpenCV/VINS-Mono semantics:
+frame-to-frame KLT only).
 
 Evaluations (each applied identically to every tracker's output):
 * warps    - KLT alone on synthetic warps of a real EuRoC frame (shift / rotation / affine;
@@ -47,11 +48,11 @@ except ImportError:  # pragma: no cover
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.abspath(os.path.join(HERE, "..", ".."))
-TRACK_BIN = os.path.join(ROOT, "target", "release", "track")
+TRACK_BIN = os.environ.get("TRACK_BIN", os.path.join(ROOT, "target", "release", "track"))
 
 # Our tracker's variants: the default (OpenCV/VINS-Mono semantics: frame-to-frame KLT only)
 # and frame-to-frame KLT refined against each track's first-appearance template.
-VARIANTS = {"ours": {}, "ours_template": {"template": {}}}
+VARIANTS = {"ours": {}, "ours_klt": {"template": None}}
 
 PARAMS = dict(max_cnt=150, min_dist=30, quality=0.01, win=21, max_level=3, iters=30, eps=0.01,
               f_threshold=1.0, focal=460.0, flow_back=True, flow_back_px=0.5)
@@ -298,12 +299,50 @@ def eval_warps(data):
     return res
 
 
-def drift_and_lengths(frames):
-    """Residual drift of the tracks alive since frame 0 after a per-frame affine image motion
-    (the 'static' excerpt rotates ~0.15 deg), as the Rust test measures it; mean track length;
-    mean features per frame; number of full-length tracks."""
+def _distort(n, K, D):
+    """Pinhole-radtan projection of normalised points (N x 2) to pixels."""
+    x, y = n[:, 0], n[:, 1]
+    k1, k2, p1, p2 = D[0], D[1], D[2], D[3]
+    r2 = x * x + y * y
+    rad = 1 + k1 * r2 + k2 * r2 * r2
+    xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return np.c_[K[0, 0] * xd + K[0, 2], K[1, 1] * yd + K[1, 2]]
+
+
+def _undistort(px, K, D):
+    """Exact inverse of _distort (cv2.undistortPoints' 5 iterations leave up to ~0.1 px at
+    EuRoC's corners; refined here by Newton-like fixed-point steps to 1e-10 px)."""
+    n = cv2.undistortPoints(px.reshape(-1, 1, 2).astype(np.float64), K, D).reshape(-1, 2)
+    for _ in range(50):
+        n = n - (_distort(n, K, D) - px) / np.array([K[0, 0], K[1, 1]])
+    return n
+
+
+def _rotation_residuals(p0, p1, K, D):
+    """Residuals (px) after the image motion of a rotating camera: the DLT homography between
+    the undistorted normalised points (exact for a pure rotation), mapped back through the
+    distortion. An affine fit in distorted pixels is floored by the distortion (a 0.15 deg
+    tilt alone leaves p95 ~0.2 px with perfect tracks)."""
+    n0, n1 = _undistort(p0, K, D), _undistort(p1, K, D)
+    A = np.zeros((2 * len(n0), 9))
+    for i, ((x, y), (u, v)) in enumerate(zip(n0, n1)):
+        A[2 * i] = [x, y, 1, 0, 0, 0, -u * x, -u * y, -u]
+        A[2 * i + 1] = [0, 0, 0, x, y, 1, -v * x, -v * y, -v]
+    H = np.linalg.svd(A)[2][-1].reshape(3, 3)
+    m = np.c_[n0, np.ones(len(n0))] @ H.T
+    return np.linalg.norm(_distort(m[:, :2] / m[:, 2:], K, D) - p1, axis=1)
+
+
+def drift_and_lengths(frames, K=None, D=None):
+    """Residual drift of the tracks alive since frame 0 after the per-frame image motion of a
+    rotating camera (the 'static' excerpt rotates ~0.15 deg), as the Rust test measures it
+    (and, as `affine`, after a per-frame affine fit in pixels: floored by the distortion);
+    mean track length; mean features per frame; number of full-length tracks."""
+    K = EUROC_K if K is None else K
+    D = EUROC_D if D is None else D
     f0 = {k: (u, v) for k, u, v in frames[0]}
-    res = []
+    res, res_affine = [], []
     for f in frames[1:]:
         P = [(f0[k], (u, v)) for k, u, v in f if k in f0]
         if len(P) < 10:
@@ -311,14 +350,17 @@ def drift_and_lengths(frames):
         X = np.array([[a[0], a[1], 1.0] for a, _ in P])
         Y = np.array([b for _, b in P])
         M = np.linalg.lstsq(X, Y, rcond=None)[0]
-        res += np.linalg.norm(X @ M - Y, axis=1).tolist()
+        res_affine += np.linalg.norm(X @ M - Y, axis=1).tolist()
+        res += _rotation_residuals(X[:, :2], Y, K, D).tolist()
     lengths = {}
     for f in frames:
         for k, _, _ in f:
             lengths[k] = lengths.get(k, 0) + 1
     full = sum(1 for v in lengths.values() if v == len(frames))
-    r = np.asarray(res)
-    drift = dict(median=float(np.median(r)), p95=float(np.percentile(r, 95)), max=float(r.max()))
+    r, ra = np.asarray(res), np.asarray(res_affine)
+    drift = dict(median=float(np.median(r)), p95=float(np.percentile(r, 95)), max=float(r.max()),
+                 affine=dict(median=float(np.median(ra)), p95=float(np.percentile(ra, 95)),
+                             max=float(ra.max())))
     return drift, float(np.mean(list(lengths.values()))), float(np.mean([len(f) for f in frames])), full
 
 
@@ -523,7 +565,13 @@ def main():
     ap.add_argument("--only", default="warps,euroc,tum,kitti")
     ap.add_argument("--rendered", default=None, help="rendered EuRoC folder for 'rendered'")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--variants", default=None,
+                    help='our variants as JSON {name: TrackerOptions overrides}, e.g. '
+                         '\'{"ours": {}, "late": {"template": {"first_step": 10}}}\'')
     a = ap.parse_args()
+    if a.variants:
+        VARIANTS.clear()
+        VARIANTS.update(json.loads(a.variants))
     if not os.path.exists(TRACK_BIN):
         sys.exit(f"{TRACK_BIN} missing: cargo build --release -p benchmarks --bin track")
     out = dict(opencv_version=cv2.__version__, params=PARAMS)
