@@ -83,9 +83,12 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
     let mut tracker = FeatureTracker::new(camera, TrackerOptions::default());
     // As the `vio` runner on a EuRoC folder: the IMU weighted with the noise densities the
     // IMU was synthesised with (the folder's imu0/sensor.yaml), not VINS-Mono's stiffer values.
+    // The solve's wall-time budget is lifted (the iteration cap still holds) so that the
+    // outcome does not depend on the machine's load.
     let config = EstimatorConfig {
         t_bc,
         imu_noise: sequence.imu_noise,
+        max_solver_time: 10.0,
         ..EstimatorConfig::default()
     };
     let mut estimator = if truth_init {
