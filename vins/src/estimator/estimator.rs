@@ -24,6 +24,7 @@ use super::events::{EstimatorEvent, EstimatorStatus, EventKind, WaitReason};
 use super::failure::{detect_failure, FailureCheck, FailureReason};
 use super::feature_manager::{FeatureManager, FeatureManagerOptions};
 use super::input::InputGuard;
+use super::keyframe_output::{KeyframeOutput, MarginalizedKeyframe};
 use super::marginalization_policy::{merge_preintegrations, MarginalizationKind};
 use super::propagator::OutputPropagator;
 use super::timing::StageTimings;
@@ -193,6 +194,8 @@ pub struct Estimator {
     marginalization: solvers::MarginalizationOptions,
     /// Checks of the IMU and frame streams (gaps, duplicates, order, NaN, empty frames).
     input_guard: InputGuard,
+    /// Keyframes marginalised out of the window, for the global estimator.
+    keyframe_output: KeyframeOutput,
 }
 
 impl std::fmt::Debug for Estimator {
@@ -325,6 +328,7 @@ impl Estimator {
                 ..Default::default()
             },
             input_guard: InputGuard::default(),
+            keyframe_output: KeyframeOutput::default(),
             config,
         })
     }
@@ -1028,6 +1032,11 @@ impl Estimator {
 
         if window.len() > self.config.window_size {
             let marg_start = Instant::now();
+            if keyframe {
+                self.keyframe_output
+                    .capture(window, &self.features, self.segment)
+                    .map_err(numerical)?;
+            }
             window
                 .marginalize(
                     MarginalizationKind::for_keyframe(keyframe),
@@ -1061,6 +1070,18 @@ impl Estimator {
         self.propagator.clear();
         self.last_frame_time = None;
         self.last_frame_t = None;
+    }
+
+    /// Turns the keyframe output on or off (off by default): with it on, every keyframe
+    /// marginalised out of the window is kept for [`Self::drain_keyframes`].
+    pub fn set_keyframe_output(&mut self, enabled: bool) {
+        self.keyframe_output.enabled = enabled;
+    }
+
+    /// The keyframes marginalised since the last call, oldest first (see
+    /// [`MarginalizedKeyframe`]).
+    pub fn drain_keyframes(&mut self) -> Vec<MarginalizedKeyframe> {
+        self.keyframe_output.drain()
     }
 
     /// Test hook: applies `teleport` (world frame) to every window state, rotating the

@@ -48,6 +48,7 @@ pub use marginalization_policy::{
 mod estimator;
 mod events;
 mod failure;
+mod keyframe_output;
 mod propagator;
 mod timing;
 pub use estimator::{
@@ -56,6 +57,7 @@ pub use estimator::{
 };
 pub use events::{EstimatorEvent, EstimatorStatus, EventKind, WaitReason};
 pub use failure::{detect_failure, FailureCheck, FailureReason};
+pub use keyframe_output::{KeyframeFeature, MarginalizedKeyframe};
 pub use propagator::OutputPropagator;
 pub use timing::{StageStats, StageTimings};
 
