@@ -93,6 +93,8 @@ pub struct Database {
     /// Best island of the last query and the number of agreeing queries.
     last_island: Option<(usize, usize)>,
     consistent: usize,
+    /// Images `0..session_start` come from a loaded map ([`Self::start_session`]).
+    session_start: usize,
 }
 
 impl Database {
@@ -164,6 +166,19 @@ impl Database {
         out
     }
 
+    /// Starts a new session after the images added so far (a loaded map): they stay loop
+    /// candidates whatever `exclude_recent` says, and the first image of the session is not
+    /// normalised by the map's last image (another place).
+    pub fn start_session(&mut self) {
+        self.session_start = self.entries.len();
+        self.reset_temporal();
+    }
+
+    /// First image id of the current session (0 without a loaded map).
+    pub fn session_start(&self) -> usize {
+        self.session_start
+    }
+
     /// Forgets the temporal-consistency state (e.g. after a tracking reset).
     pub fn reset_temporal(&mut self) {
         self.last_island = None;
@@ -171,23 +186,27 @@ impl Database {
     }
 
     /// The loop test for `bow` as the next image (id [`Self::len`], not added; see the
-    /// module docs). Updates the temporal-consistency state.
+    /// module docs). Updates the temporal-consistency state. Images of a loaded map
+    /// ([`Self::start_session`]) are candidates from the session's first image on.
     pub fn detect(&mut self, bow: &BowVector) -> Option<LoopCandidate> {
         let o = self.options;
         let n = self.entries.len();
-        if n <= o.exclude_recent || bow.is_empty() {
+        let below = n.saturating_sub(o.exclude_recent).max(self.session_start);
+        if below == 0 || bow.is_empty() {
             self.reset_temporal();
             return None;
         }
+        // The previous image of this session (none for the session's first image).
         let prior = self
             .entries
             .last()
+            .filter(|_| n > self.session_start)
             .map_or(0.0, |prev| bow.l1_score(&prev.bow));
         if !(prior >= o.min_prior_score) {
             return None;
         }
         let mut kept: Vec<(usize, f64, f64)> = self
-            .query(bow, o.max_results, n - o.exclude_recent)
+            .query(bow, o.max_results, below)
             .into_iter()
             .map(|r| (r.image, r.score, r.score / prior))
             .filter(|r| r.2 >= o.min_normalized_score)
@@ -297,5 +316,28 @@ mod tests {
         for (t, img) in found {
             assert_eq!(sequence[img], sequence[t]);
         }
+    }
+
+    /// A loaded map of 40 places, then a session revisiting places 30..40 from its start:
+    /// candidates from the second query on (the first has no prior), not after 20 images.
+    #[test]
+    fn a_loaded_map_is_a_candidate_from_the_start_of_the_session() {
+        let place = |p: u32| bow(&[10 * p, 10 * p + 1, 10 * (p + 1), 10 * (p + 1) + 1]);
+        let mut db = Database::new(DatabaseOptions::default());
+        for p in 0..40 {
+            db.add(place(p), FeatureVector::default());
+        }
+        db.start_session();
+        assert_eq!(db.session_start(), 40);
+        let mut found = Vec::new();
+        for (t, p) in (30..40).enumerate() {
+            let b = place(p);
+            if let Some(c) = db.detect(&b) {
+                found.push((t, c.image));
+            }
+            db.add(b, FeatureVector::default());
+        }
+        assert_eq!(found.first().map(|f| f.0), Some(2), "{found:?}");
+        assert!(found.iter().all(|&(t, img)| img == 30 + t), "{found:?}");
     }
 }

@@ -24,6 +24,7 @@ use serde::{Deserialize, Serialize};
 use super::brief::BriefExtractor;
 use super::database::{Database, DatabaseOptions, LoopCandidate};
 use super::fast::{fast9, FastOptions};
+use super::map::{LoopMap, MapKeyframe};
 use super::pose_graph::{LoopEdge, PoseGraphOptions, PoseGraphWorker};
 use super::verification::{verify_loop, KeyframeFeatures, VerificationOptions, VerifiedLoop};
 use super::vocabulary::Vocabulary;
@@ -110,6 +111,8 @@ pub struct KeyframeReport {
     pub loop_edge: Option<LoopEdge>,
     /// Why a candidate was rejected.
     pub rejection: Option<String>,
+    /// Whether the loop edge goes to a keyframe of a loaded map (a relocalisation).
+    pub relocalization: bool,
 }
 
 /// The loop-closure pipeline (see the module docs).
@@ -123,8 +126,14 @@ pub struct LoopDetector {
     database: Database,
     keyframes: Vec<KeyframeFeatures>,
     times: Vec<f64>,
+    /// Pose-graph segment of every keyframe.
+    segments: Vec<usize>,
     loops: Vec<LoopEdge>,
     pose_graph: PoseGraphWorker,
+    /// Keyframes `0..map_len` come from a loaded map.
+    map_len: usize,
+    /// Added to the input segments (past the map's segments).
+    segment_offset: usize,
 }
 
 impl LoopDetector {
@@ -146,9 +155,97 @@ impl LoopDetector {
             database: Database::new(options.database),
             keyframes: Vec::new(),
             times: Vec::new(),
+            segments: Vec::new(),
             loops: Vec::new(),
             pose_graph: PoseGraphWorker::spawn(options.pose_graph),
+            map_len: 0,
+            segment_offset: 0,
         }
+    }
+
+    /// Number of keyframes of the loaded map (0 without one); the run's keyframes follow.
+    pub fn map_len(&self) -> usize {
+        self.map_len
+    }
+
+    /// Pose-graph segment of keyframe `k` (a run's segments follow the map's).
+    pub fn segment(&self, k: usize) -> Option<usize> {
+        self.segments.get(k).copied()
+    }
+
+    /// The pose-graph segment of the input segment `segment`.
+    pub fn graph_segment(&self, segment: usize) -> usize {
+        segment + self.segment_offset
+    }
+
+    /// The map of everything added so far (keyframes with their features, BoW vectors and
+    /// corrected poses, loop edges); waits for a pose-graph update.
+    pub fn to_map(&mut self) -> Result<LoopMap, LoopClosureError> {
+        let update = self.pose_graph.flush()?;
+        let keyframes = (0..self.keyframes.len())
+            .map(|k| {
+                let (p, q) = update.poses.get(k).ok_or_else(|| {
+                    LoopClosureError::Solve(format!("no pose for keyframe {k}"))
+                })?;
+                let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    q[3], q[0], q[1], q[2],
+                ));
+                Ok(MapKeyframe {
+                    time: self.times[k],
+                    segment: self.segments[k],
+                    t_wb: Se3::new(q, Vector3::from(*p)),
+                    features: self.keyframes[k].clone(),
+                    bow: self.database.bow(k).cloned().unwrap_or_default(),
+                })
+            })
+            .collect::<Result<Vec<_>, LoopClosureError>>()?;
+        Ok(LoopMap {
+            vocabulary_words: self.vocabulary.num_words(),
+            brief_pattern: self.extractor.pattern().clone(),
+            keyframes,
+            loops: self.loops.clone(),
+        })
+    }
+
+    /// Loads a map into an empty detector: its keyframes enter the database (candidates from
+    /// the first keyframe of the run on) and the pose graph, held fixed in the map frame; the
+    /// run's segments follow the map's. Fails when keyframes were added already, or when the
+    /// map was made with another vocabulary size or BRIEF pattern.
+    pub fn load_map(&mut self, map: &LoopMap) -> Result<(), LoopClosureError> {
+        if !self.keyframes.is_empty() {
+            return Err(LoopClosureError::InvalidInput(
+                "load the map before adding keyframes".into(),
+            ));
+        }
+        if map.vocabulary_words != self.vocabulary.num_words()
+            || &map.brief_pattern != self.extractor.pattern()
+        {
+            return Err(LoopClosureError::InvalidInput(format!(
+                "the map was made with a vocabulary of {} words and another BRIEF pattern or \
+                 vocabulary (this detector: {} words); use the same files as the run that saved it",
+                map.vocabulary_words,
+                self.vocabulary.num_words()
+            )));
+        }
+        for kf in &map.keyframes {
+            self.database
+                .add(kf.bow.clone(), kf.features.direct_index.clone());
+            self.keyframes.push(kf.features.clone());
+            self.times.push(kf.time);
+            self.segments.push(kf.segment);
+            self.pose_graph.add_fixed_keyframe(
+                kf.segment,
+                kf.t_wb.translation,
+                kf.t_wb.rotation,
+            )?;
+        }
+        for e in &map.loops {
+            self.loops.push(*e);
+        }
+        self.database.start_session();
+        self.map_len = map.keyframes.len();
+        self.segment_offset = map.keyframes.iter().map(|k| k.segment + 1).max().unwrap_or(0);
+        Ok(())
     }
 
     /// The database.
@@ -246,6 +343,7 @@ impl LoopDetector {
             verified: None,
             loop_edge: None,
             rejection: None,
+            relocalization: false,
         };
         if let Some(c) = candidate {
             match verify_loop(
@@ -271,16 +369,19 @@ impl LoopDetector {
                             j: index,
                             t_ij,
                         });
+                        report.relocalization = c.image < self.map_len;
                     }
                     report.verified = Some(v);
                 }
                 Err(e) => report.rejection = Some(e.to_string()),
             }
         }
+        let segment = self.graph_segment(input.segment);
         self.keyframes.push(features);
         self.times.push(input.time);
+        self.segments.push(segment);
         self.pose_graph
-            .add_keyframe(input.segment, input.p_wb, input.q_wb)?;
+            .add_keyframe(segment, input.p_wb, input.q_wb)?;
         if let Some(e) = report.loop_edge {
             self.loops.push(e);
             self.pose_graph.add_loop(e)?;

@@ -10,6 +10,8 @@
 //! | [`verification`] | direct-index matching, fundamental RANSAC, PnP RANSAC → relative pose |
 //! | [`pose_graph`] | 4-DOF global pose graph (sequential + loop edges), drift, worker thread |
 //! | [`detector`] | keyframe in → FAST + BRIEF → query → verification → loop edge → pose graph |
+//! | [`map`] | the saved map (keyframes, descriptors, BoW vectors, poses, loop edges), versioned |
+//! | [`global_estimator`] | the estimator's marginalised keyframes + images → detector; corrected trajectory |
 //!
 //! # Frames
 //!
@@ -17,13 +19,17 @@
 //! (extrinsic). Keyframe 3-D points are stored in their keyframe's camera frame. A loop edge
 //! between an older keyframe `i` and a newer `j` measures `T_ij = T_wi⁻¹ T_wj` (body frames).
 //!
-//! Not here: relocalisation tightly coupled inside the sliding window (estimator code) and
-//! map save/load.
+//! A loaded map ([`LoopDetector::load_map`]) is held fixed: its frame is the reference, and a
+//! loop from a new run to it (a relocalisation) moves the new run's segment onto it.
+//!
+//! Not here: relocalisation tightly coupled inside the sliding window (estimator code).
 
 pub mod brief;
 pub mod database;
 pub mod detector;
 pub mod fast;
+pub mod global_estimator;
+pub mod map;
 pub mod pose_graph;
 pub mod verification;
 pub mod vocabulary;
@@ -34,6 +40,8 @@ pub use detector::{
     KeyframeInput, KeyframeReport, LoopDetector, LoopDetectorOptions, TrackedCorner,
 };
 pub use fast::{fast9, FastCorner, FastOptions};
+pub use global_estimator::{GlobalEstimator, GlobalEstimatorSummary};
+pub use map::{LoopMap, MapKeyframe, MAP_FORMAT_VERSION};
 pub use pose_graph::{
     Drift, GlobalPoseGraph, LoopEdge, PoseGraphOptions, PoseGraphUpdate, PoseGraphWorker,
 };
@@ -69,4 +77,25 @@ pub enum LoopClosureError {
     /// The pose-graph solve failed.
     #[error("pose-graph solve: {0}")]
     Solve(String),
+    /// A map file is not a map of this version, or is inconsistent.
+    #[error("map file {path}: {message} (save the map again with this build)")]
+    Map {
+        /// The file (empty for bytes not read from a file).
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+impl LoopClosureError {
+    /// The error with the file name filled in (map errors).
+    pub(crate) fn with_path(self, name: &str) -> Self {
+        match self {
+            Self::Map { message, .. } => Self::Map {
+                path: name.to_string(),
+                message,
+            },
+            e => e,
+        }
+    }
 }

@@ -90,6 +90,19 @@ impl Drift {
         (r * p_wb + Vector3::from(self.translation), r * q_wb)
     }
 
+    /// The correction taking a VIO pose to its corrected pose (their yaws and positions;
+    /// roll and pitch are the same in both, see the module docs).
+    pub fn from_poses(vio: &Se3, corrected: &Se3) -> Self {
+        let (_, _, yaw_v) = rpy_from_quaternion(&vio.rotation);
+        let (_, _, yaw_o) = rpy_from_quaternion(&corrected.rotation);
+        Self::between(
+            &vio.translation,
+            yaw_v,
+            &corrected.translation,
+            yaw_o,
+        )
+    }
+
     /// The correction taking VIO `(p_v, ψ_v)` to optimised `(p_o, ψ_o)`.
     fn between(p_v: &Vector3<f64>, yaw_v: f64, p_o: &Vector3<f64>, yaw_o: f64) -> Self {
         let yaw = wrap_angle(yaw_o - yaw_v);
@@ -103,7 +116,7 @@ impl Drift {
 
 /// A verified loop between keyframes `i` (older) and `j` (newer): `T_ij = T_wi⁻¹ T_wj`
 /// (body frames).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LoopEdge {
     /// Older keyframe.
     pub i: usize,
@@ -123,6 +136,8 @@ struct Keyframe {
     yaw_vio: f64,
     /// `[x, y, z, ψ]`.
     state: [f64; 4],
+    /// Held constant (a keyframe of a loaded map).
+    fixed: bool,
 }
 
 /// The 4-DOF global pose graph (see the module docs); synchronous, see [`PoseGraphWorker`]
@@ -202,6 +217,27 @@ impl GlobalPoseGraph {
         p_wb: Vector3<f64>,
         q_wb: UnitQuaternion<f64>,
     ) -> Result<usize, LoopClosureError> {
+        self.push_keyframe(segment, p_wb, q_wb, false)
+    }
+
+    /// Adds a keyframe held constant at `T_wb` (a keyframe of a loaded map, whose frame is
+    /// the reference): no drift, never moved by the optimisation.
+    pub fn add_fixed_keyframe(
+        &mut self,
+        segment: usize,
+        p_wb: Vector3<f64>,
+        q_wb: UnitQuaternion<f64>,
+    ) -> Result<usize, LoopClosureError> {
+        self.push_keyframe(segment, p_wb, q_wb, true)
+    }
+
+    fn push_keyframe(
+        &mut self,
+        segment: usize,
+        p_wb: Vector3<f64>,
+        q_wb: UnitQuaternion<f64>,
+        fixed: bool,
+    ) -> Result<usize, LoopClosureError> {
         if !p_wb.iter().all(|v| v.is_finite()) || !q_wb.coords.iter().all(|v| v.is_finite()) {
             return Err(LoopClosureError::InvalidInput(
                 "keyframe pose is not finite".into(),
@@ -220,6 +256,7 @@ impl GlobalPoseGraph {
             pitch,
             yaw_vio,
             state: [p.x, p.y, p.z, yaw],
+            fixed,
         });
         Ok(self.keyframes.len() - 1)
     }
@@ -307,10 +344,10 @@ impl GlobalPoseGraph {
             .iter()
             .map(|k| problem.add_parameter_block(&k.state))
             .collect();
-        // Gauge: the first keyframe of every group.
+        // Gauge: the first keyframe of every group; and the keyframes of a loaded map.
         let mut fixed = std::collections::BTreeSet::new();
         for (k, kf) in self.keyframes.iter().enumerate() {
-            if fixed.insert(self.root(kf.segment)) {
+            if fixed.insert(self.root(kf.segment)) || kf.fixed {
                 problem.set_constant(ids[k]).map_err(|e| err(&e))?;
             }
         }
@@ -327,6 +364,9 @@ impl GlobalPoseGraph {
                     continue;
                 }
                 found += 1;
+                if ki.fixed && kj.fixed {
+                    continue;
+                }
                 let p_ij = ki.q_vio.inverse() * (kj.p_vio - ki.p_vio);
                 let edge = FourDofEdge::odometry(
                     p_ij.into(),
@@ -344,6 +384,9 @@ impl GlobalPoseGraph {
         let wloop = [1.0, 1.0, 1.0, o.loop_yaw_weight];
         for (e, p_ij, yaw_ij) in &self.loops {
             let ki = &self.keyframes[e.i];
+            if ki.fixed && self.keyframes[e.j].fixed {
+                continue;
+            }
             let edge = FourDofEdge::loop_closure(*p_ij, *yaw_ij, ki.roll, ki.pitch, wloop)
                 .map_err(|e| err(&e))?;
             let loss = edge.loss(o.loop_huber);
@@ -418,7 +461,8 @@ impl GlobalPoseGraph {
 }
 
 enum Command {
-    Keyframe(usize, Vector3<f64>, UnitQuaternion<f64>),
+    /// Segment, `p_wb`, `q_wb`, fixed.
+    Keyframe(usize, Vector3<f64>, UnitQuaternion<f64>, bool),
     Loop(LoopEdge),
     Optimize(u64),
 }
@@ -459,9 +503,9 @@ impl PoseGraphWorker {
                 let mut pending = Some(first);
                 while let Some(cmd) = pending.take().or_else(|| rx.try_recv().ok()) {
                     match cmd {
-                        Command::Keyframe(s, p, q) => {
+                        Command::Keyframe(s, p, q, fixed) => {
                             // Non-finite poses were rejected by the sender.
-                            let _ = graph.add_keyframe(s, p, q);
+                            let _ = graph.push_keyframe(s, p, q, fixed);
                         }
                         Command::Loop(e) => dirty |= graph.add_loop(e).is_ok(),
                         Command::Optimize(t) => {
@@ -510,7 +554,22 @@ impl PoseGraphWorker {
                 "keyframe pose is not finite".into(),
             ));
         }
-        self.send(Command::Keyframe(segment, p_wb, q_wb))
+        self.send(Command::Keyframe(segment, p_wb, q_wb, false))
+    }
+
+    /// Queues a keyframe held constant (see [`GlobalPoseGraph::add_fixed_keyframe`]).
+    pub fn add_fixed_keyframe(
+        &self,
+        segment: usize,
+        p_wb: Vector3<f64>,
+        q_wb: UnitQuaternion<f64>,
+    ) -> Result<(), LoopClosureError> {
+        if !p_wb.iter().all(|v| v.is_finite()) || !q_wb.coords.iter().all(|v| v.is_finite()) {
+            return Err(LoopClosureError::InvalidInput(
+                "keyframe pose is not finite".into(),
+            ));
+        }
+        self.send(Command::Keyframe(segment, p_wb, q_wb, true))
     }
 
     /// Queues a loop edge (an optimisation follows).
