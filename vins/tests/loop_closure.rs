@@ -15,13 +15,18 @@ use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use vins::camera::{Camera, CameraModel, PinholeRadtan};
-use vins::frontend::{good_features_to_track, CornerOptions};
+use vins::estimator::{Estimator, EstimatorConfig, TruthInitializer};
+use vins::frontend::{good_features_to_track, CornerOptions, FeatureTracker, TrackerOptions};
 use vins::image::{warp_affine, GrayImage};
 use vins::loop_closure::{
-    fast9, BriefExtractor, BriefPattern, FastOptions, KeyframeInput, LoopDetector,
-    LoopDetectorOptions, PoseGraphOptions, TrackedCorner, Vocabulary, VocabularyOptions,
+    fast9, BriefExtractor, BriefPattern, FastOptions, GlobalEstimator, KeyframeInput,
+    LoopDetector, LoopDetectorOptions, LoopMap, PoseGraphOptions, TrackedCorner, Vocabulary,
+    VocabularyOptions,
 };
-use vins::render::{render_image, RayTable, RenderOptions, Scene};
+use vins::render::{
+    render_image, render_image_into, synthesize_sequence, PoseSpline, RayTable, RenderOptions,
+    RenderWorkspace, Scene, SynthesisOptions,
+};
 
 fn crop(img: &GrayImage, x0: usize, w: usize) -> GrayImage {
     let w = w.min(img.width() - x0);
@@ -436,4 +441,345 @@ fn brief_matches_survive_small_warps_of_real_frames() {
     eprintln!("MEASURE BRIEF nearest-neighbour matches correct under small warps: {correct}/{total} = {:.1} %", 100.0 * rate);
     assert!(total > 500);
     assert!(rate >= 0.9, "{rate}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Live: rendered images → front end → estimator → marginalised keyframes → global estimator.
+// ---------------------------------------------------------------------------------------------
+
+/// Camera rate of the live runs (Hz).
+const LIVE_RATE: f64 = 10.0;
+/// Seconds per lap of the live circle.
+const LIVE_PERIOD: f64 = 8.0;
+
+/// Body poses on a circle of radius 1 m around `(0, 0, 1.2)` with the camera (extrinsic
+/// `t_bc`) looking radially outward, one lap every `LIVE_PERIOD` s from angle `phase`, with
+/// small roll / pitch / height oscillations; knots every 20 ms. The speed along the circle
+/// varies (0.4–1.6× the mean): at constant speed the centripetal acceleration is constant in
+/// the body frame, where it cannot be told from an accelerometer bias (a scale error of ~10 %
+/// over a lap).
+fn live_circle(t_bc: &Se3, duration: f64, phase: f64) -> PoseSpline {
+    let ts: Vec<f64> = (0..=(duration * 50.0).ceil() as usize + 10)
+        .map(|k| k as f64 * 0.02)
+        .collect();
+    let poses: Vec<Se3> = ts
+        .iter()
+        .map(|&t| {
+            let w = std::f64::consts::TAU / LIVE_PERIOD;
+            let a = phase + w * t + 0.3 * (2.0 * w * t).sin();
+            let radial = Vector3::new(a.cos(), a.sin(), 0.0);
+            let down = -Vector3::z();
+            let r_wc = nalgebra::Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[
+                down.cross(&radial),
+                down,
+                radial,
+            ]));
+            let wobble = UnitQuaternion::from_euler_angles(
+                0.05 * (2.0 * a).sin(),
+                0.04 * (3.0 * a).cos(),
+                0.0,
+            );
+            let q_wc = wobble * UnitQuaternion::from_rotation_matrix(&r_wc);
+            let q_wb = q_wc * t_bc.rotation.inverse();
+            let p_wc = Vector3::new(a.cos(), a.sin(), 1.2 + 0.15 * (3.0 * w * t).sin());
+            Se3::new(q_wb, p_wc - q_wb * t_bc.translation)
+        })
+        .collect();
+    PoseSpline::new(&ts, &poses).unwrap()
+}
+
+struct Live {
+    /// `(t, truth, VIO, corrected)` of the run's keyframes (final pose graph).
+    keyframes: Vec<(f64, Se3, Se3, Se3)>,
+    /// Loop edges of the run: `(i, j, T_ij, relocalisation)` with run keyframe indices (`i`
+    /// of a relocalisation is a map keyframe).
+    loops: Vec<(usize, usize, Se3, bool)>,
+    /// First relocalisation: (data time (s) when it was made, keyframe time (s), map
+    /// keyframe, position error (m) of the corrected keyframe right after it).
+    first_relocalization: Option<(f64, f64, usize, f64)>,
+    global: GlobalEstimator,
+    frames: usize,
+    wall_s: f64,
+}
+
+/// Renders `duration` s along `spline`, tracks, estimates (initialised from the truth moved
+/// by `vio_frame`: the run's unknown VIO world frame) and feeds the marginalised keyframes
+/// with their images to a global estimator (with `map` loaded).
+fn live_run(
+    scene: &Scene,
+    spline: &PoseSpline,
+    duration: f64,
+    vio_frame: Se3,
+    voc: &Arc<Vocabulary>,
+    map: Option<&LoopMap>,
+) -> Live {
+    let started = std::time::Instant::now();
+    let (camera, calib) = vins::render::euroc_cam0().unwrap();
+    let t_bc = calib.t_bc;
+    let start = spline.start();
+    let seq = synthesize_sequence(
+        |t| spline.at(t),
+        &SynthesisOptions {
+            start,
+            duration,
+            camera_rate: LIVE_RATE,
+            ..Default::default()
+        },
+        Some(calib),
+    );
+    let gt = seq.ground_truth.clone();
+    let truth = move |t: f64| {
+        let i = gt.partition_point(|g| g.t < t - 1e-6);
+        gt.get(i).filter(|g| (g.t - t).abs() < 1e-6).map(|g| {
+            let mut s = g.state;
+            s.p_wb = vio_frame.transform_point(&s.p_wb);
+            s.q_wb = vio_frame.rotation * s.q_wb;
+            s.v_wb = vio_frame.rotation * s.v_wb;
+            s
+        })
+    };
+    let config = EstimatorConfig {
+        t_bc,
+        ..EstimatorConfig::default()
+    };
+    let mut estimator =
+        Estimator::with_initializer(config, Box::new(TruthInitializer(truth))).unwrap();
+    estimator.set_keyframe_output(true);
+    let mut tracker = FeatureTracker::new(camera.clone(), TrackerOptions::default());
+    let mut detector = LoopDetector::new(
+        camera.clone(),
+        t_bc,
+        voc.clone(),
+        BriefExtractor::new(BriefPattern::generated(0)),
+        LoopDetectorOptions {
+            max_fast_corners: 500,
+            ..Default::default()
+        },
+    );
+    if let Some(m) = map {
+        detector.load_map(m).unwrap();
+    }
+    let map_len = detector.map_len();
+    let mut global = GlobalEstimator::new(detector);
+    let rays = RayTable::new(&camera);
+    let (mut workspace, mut image) = (RenderWorkspace::default(), GrayImage::default());
+    let mut images: std::collections::BTreeMap<i64, GrayImage> = Default::default();
+    let key = |t: f64| (t * 1e6).round() as i64;
+    let mut imu = seq.imu.iter();
+    let mut loops = Vec::new();
+    let mut first_relocalization = None;
+    for (k, &t) in seq.frame_times.iter().enumerate() {
+        let t_wc = spline.pose(start + t).compose(&t_bc);
+        render_image_into(
+            scene,
+            &rays,
+            std::slice::from_ref(&t_wc),
+            &RenderOptions {
+                noise_sigma: 1.0,
+                seed: k as u64,
+                ..Default::default()
+            },
+            &mut workspace,
+            &mut image,
+        );
+        let frame = tracker.track(t, &image);
+        for s in imu.by_ref() {
+            let _ = estimator.push_imu(*s);
+            if s.time.as_seconds() >= t {
+                break;
+            }
+        }
+        estimator.push_frame(&frame);
+        let _ = estimator.drain_events();
+        images.insert(key(t), image.clone());
+        for kf in estimator.drain_keyframes() {
+            let Some(img) = images.get(&key(kf.t)) else {
+                global.skip_keyframe();
+                continue;
+            };
+            let r = global.add_keyframe(&kf, img).unwrap();
+            if let Some(e) = r.loop_edge {
+                loops.push((e.i, e.j - map_len, e.t_ij, r.relocalization));
+                if r.relocalization && first_relocalization.is_none() {
+                    let u = global.detector_mut().pose_graph().flush().unwrap();
+                    let corrected = global.correct(&u, kf.t, kf.segment, &kf.t_wb());
+                    let err = (corrected.translation - spline.pose(start + kf.t).translation).norm();
+                    first_relocalization = Some((t, kf.t, e.i, err));
+                }
+            }
+            images.retain(|&k, _| k > key(kf.t));
+        }
+    }
+    let update = global.finish().unwrap();
+    let keyframes = global
+        .keyframe_poses(&update)
+        .into_iter()
+        .map(|(t, _, vio, corrected)| (t, spline.pose(start + t), vio, corrected))
+        .collect();
+    Live {
+        keyframes,
+        loops,
+        first_relocalization,
+        global,
+        frames: seq.frame_times.len(),
+        wall_s: started.elapsed().as_secs_f64(),
+    }
+}
+
+/// Position RMSE (m) of `(truth, estimate)` pairs, no alignment.
+fn rmse(pairs: impl Iterator<Item = (Se3, Se3)>) -> f64 {
+    let (mut s, mut n) = (0.0, 0usize);
+    for (a, b) in pairs {
+        s += (a.translation - b.translation).norm_squared();
+        n += 1;
+    }
+    (s / n.max(1) as f64).sqrt()
+}
+
+/// The live scene (a room around the circle) and a vocabulary of its textures.
+fn live_scene() -> (Scene, Arc<Vocabulary>) {
+    let images = real_images();
+    let (_, calib) = vins::render::euroc_cam0().unwrap();
+    let circle = live_circle(&calib.t_bc, LIVE_PERIOD, 0.0);
+    let positions: Vec<Vector3<f64>> = (0..80)
+        .map(|k| circle.pose(k as f64 * 0.1).translation)
+        .collect();
+    let mut scene = Scene::room_around(&positions, &images, 2.0, 5, 11);
+    scene.texel_size = 0.005;
+    let extractor = BriefExtractor::new(BriefPattern::generated(0));
+    (scene, Arc::new(vocabulary(&extractor, &images)))
+}
+
+/// What [`live_loops_and_relocalisation`] measured.
+struct LiveMeasure {
+    keyframes: usize,
+    loops: usize,
+    vio_ate: f64,
+    loop_ate: f64,
+    /// (detection time (s) since the start of the second run, position error (m), error (m)
+    /// of the map keyframe it matched).
+    relocalization: (f64, f64, f64),
+    second_run_ate: f64,
+}
+
+/// `laps` laps (plus 1 s): the estimator's marginalised keyframes close loops on the revisit
+/// (none false: measured `T_ij` within 0.1 m / 2° of the truth); then the map is saved,
+/// reloaded, and a second run of `second` s from another place on the circle (120° on), in a
+/// VIO frame turned by 0.8 rad and shifted by 1.7 m, relocalises against it.
+fn live_loops_and_relocalisation(laps: f64, second: f64) -> LiveMeasure {
+    let (scene, voc) = live_scene();
+    let (_, calib) = vins::render::euroc_cam0().unwrap();
+    let duration = laps * LIVE_PERIOD + 1.0;
+    let first = live_circle(&calib.t_bc, duration, 0.0);
+    let a = live_run(&scene, &first, duration, Se3::identity(), &voc, None);
+    let mut false_loops = Vec::new();
+    for &(i, j, t_ij, _) in &a.loops {
+        let truth = a.keyframes[i].1.inverse().compose(&a.keyframes[j].1);
+        let e = truth.inverse().compose(&t_ij);
+        if e.translation.norm() > 0.1 || e.rotation.angle().to_degrees() > 2.0 {
+            false_loops.push((i, j, e.translation.norm(), e.rotation.angle().to_degrees()));
+        }
+    }
+    let vio = rmse(a.keyframes.iter().map(|k| (k.1, k.2)));
+    let corrected = rmse(a.keyframes.iter().map(|k| (k.1, k.3)));
+    let s = a.global.summary().clone();
+    eprintln!(
+        "MEASURE live {laps} laps: {} frames, {} keyframes, {} loops ({} false), {} rejected candidates, \
+         {} skipped; keyframe ATE (no alignment) VIO {vio:.4} m, loop-corrected {corrected:.4} m; \
+         pose-graph max {:.1} ms; {:.1} s wall",
+        a.frames,
+        s.keyframes,
+        a.loops.len(),
+        false_loops.len(),
+        s.rejected_candidates,
+        s.skipped_keyframes,
+        s.max_pose_graph_update_s * 1e3,
+        a.wall_s
+    );
+    for k in a.keyframes.iter().step_by(10) {
+        eprintln!(
+            "  t {:5.1} s: VIO error {:.3} m, corrected {:.3} m",
+            k.0,
+            (k.1.translation - k.2.translation).norm(),
+            (k.1.translation - k.3.translation).norm()
+        );
+    }
+    assert_eq!(s.skipped_keyframes, 0);
+    assert!(false_loops.is_empty(), "{false_loops:?}");
+    assert!(!a.loops.is_empty(), "no loop");
+
+    // Save and reload the map.
+    let mut global = a.global;
+    let map = global.detector_mut().to_map().unwrap();
+    let dir = std::env::temp_dir().join(format!("vins-live-map-{}-{laps}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("map.vlmp");
+    map.save(&path).unwrap();
+    let bytes = std::fs::metadata(&path).unwrap().len();
+    let loaded = LoopMap::load(&path).unwrap();
+    assert_eq!(loaded, map);
+    let _ = std::fs::remove_dir_all(&dir);
+
+    // Second run: another start on the circle, an unknown VIO frame.
+    let second_spline = live_circle(&calib.t_bc, second, 2.1);
+    let vio_frame = Se3::new(
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.8),
+        Vector3::new(1.5, -0.7, 0.2),
+    );
+    let b = live_run(&scene, &second_spline, second, vio_frame, &voc, Some(&loaded));
+    let s2 = b.global.summary().clone();
+    let second_run_ate = rmse(b.keyframes.iter().map(|k| (k.1, k.3)));
+    let (t, _, i, err) = b.first_relocalization.expect("no relocalisation");
+    let m = &map.keyframes[i];
+    let map_err = (m.t_wb.translation - first.pose(first.start() + m.time).translation).norm();
+    eprintln!(
+        "MEASURE map {} keyframes, {} loops, {bytes} bytes; second run: {} keyframes, {} relocalisations, \
+         first made at {t:.2} s (data time of the run), position error {err:.4} m (the matched map keyframe \
+         itself is {map_err:.4} m off the truth); keyframe ATE in the map frame {second_run_ate:.4} m",
+        map.keyframes.len(),
+        map.loops.len(),
+        s2.keyframes,
+        s2.relocalizations,
+    );
+    LiveMeasure {
+        keyframes: s.keyframes,
+        loops: a.loops.len(),
+        vio_ate: vio,
+        loop_ate: corrected,
+        relocalization: (t, err, map_err),
+        second_run_ate,
+    }
+}
+
+/// One lap and a revisit of its first second, then a 2 s second run (about 40 s in release
+/// on two shared cores, hence ignored):
+/// `cargo test --release -p vins --test loop_closure -- --ignored --nocapture live_`.
+#[test]
+#[ignore = "long: renders, tracks, estimates and closes loops over 9 s + 2 s of images"]
+fn live_estimator_closes_a_loop_and_a_second_run_relocalises_against_the_saved_map() {
+    let m = live_loops_and_relocalisation(1.0, 2.0);
+    assert!(m.keyframes >= 40, "{} keyframes", m.keyframes);
+    assert!(m.loops >= 1, "{} loops", m.loops);
+    assert!(m.loop_ate <= m.vio_ate + 0.01, "{} vs VIO {}", m.loop_ate, m.vio_ate);
+    let (t, err, map_err) = m.relocalization;
+    assert!(t <= 2.0, "first relocalisation at {t} s");
+    // The relocalised pose is as good as the map it matched (plus 5 cm).
+    assert!(err <= map_err + 0.05, "{err} m, map keyframe {map_err} m");
+    assert!(m.second_run_ate.is_finite());
+}
+
+/// Two laps and a 4 s second run (about a minute in release):
+/// `cargo test --release -p vins --test loop_closure -- --ignored --nocapture live_`.
+#[test]
+#[ignore = "long: renders, tracks, estimates and closes loops over 17 s + 4 s of images"]
+fn live_estimator_two_laps_and_relocalisation() {
+    let m = live_loops_and_relocalisation(2.0, 4.0);
+    assert!(m.loops >= 20, "{} loops", m.loops);
+    // Issue target: ATE with loop closure ≤ 0.5× VIO alone.
+    assert!(m.loop_ate <= 0.5 * m.vio_ate, "{} vs VIO {}", m.loop_ate, m.vio_ate);
+    let (t, err, map_err) = m.relocalization;
+    assert!(t <= 2.0, "first relocalisation at {t} s");
+    assert!(err <= map_err + 0.05, "{err} m, map keyframe {map_err} m");
+    // Issue target: first relocalisation within 2 s, pose error ≤ 0.1 m.
+    assert!(err <= 0.1, "{err} m");
 }
