@@ -19,9 +19,8 @@ use vins::estimator::{Estimator, EstimatorConfig, TruthInitializer};
 use vins::frontend::{good_features_to_track, CornerOptions, FeatureTracker, TrackerOptions};
 use vins::image::{warp_affine, GrayImage};
 use vins::loop_closure::{
-    fast9, BriefExtractor, BriefPattern, FastOptions, GlobalEstimator, KeyframeInput,
-    LoopDetector, LoopDetectorOptions, LoopMap, PoseGraphOptions, TrackedCorner, Vocabulary,
-    VocabularyOptions,
+    fast9, BriefExtractor, BriefPattern, FastOptions, GlobalEstimator, KeyframeInput, LoopDetector,
+    LoopDetectorOptions, LoopMap, PoseGraphOptions, TrackedCorner, Vocabulary, VocabularyOptions,
 };
 use vins::render::{
     render_image, render_image_into, synthesize_sequence, PoseSpline, RayTable, RenderOptions,
@@ -603,7 +602,8 @@ fn live_run(
                 if r.relocalization && first_relocalization.is_none() {
                     let u = global.detector_mut().pose_graph().flush().unwrap();
                     let corrected = global.correct(&u, kf.t, kf.segment, &kf.t_wb());
-                    let err = (corrected.translation - spline.pose(start + kf.t).translation).norm();
+                    let err =
+                        (corrected.translation - spline.pose(start + kf.t).translation).norm();
                     first_relocalization = Some((t, kf.t, e.i, err));
                 }
             }
@@ -726,7 +726,14 @@ fn live_loops_and_relocalisation(laps: f64, second: f64) -> LiveMeasure {
         UnitQuaternion::from_euler_angles(0.0, 0.0, 0.8),
         Vector3::new(1.5, -0.7, 0.2),
     );
-    let b = live_run(&scene, &second_spline, second, vio_frame, &voc, Some(&loaded));
+    let b = live_run(
+        &scene,
+        &second_spline,
+        second,
+        vio_frame,
+        &voc,
+        Some(&loaded),
+    );
     let s2 = b.global.summary().clone();
     let second_run_ate = rmse(b.keyframes.iter().map(|k| (k.1, k.3)));
     let (t, _, i, err) = b.first_relocalization.expect("no relocalisation");
@@ -760,7 +767,12 @@ fn live_estimator_closes_a_loop_and_a_second_run_relocalises_against_the_saved_m
     let m = live_loops_and_relocalisation(1.0, 2.0);
     assert!(m.keyframes >= 40, "{} keyframes", m.keyframes);
     assert!(m.loops >= 1, "{} loops", m.loops);
-    assert!(m.loop_ate <= m.vio_ate + 0.01, "{} vs VIO {}", m.loop_ate, m.vio_ate);
+    assert!(
+        m.loop_ate <= m.vio_ate + 0.01,
+        "{} vs VIO {}",
+        m.loop_ate,
+        m.vio_ate
+    );
     let (t, err, map_err) = m.relocalization;
     assert!(t <= 2.0, "first relocalisation at {t} s");
     // The relocalised pose is as good as the map it matched (plus 5 cm).
@@ -776,7 +788,12 @@ fn live_estimator_two_laps_and_relocalisation() {
     let m = live_loops_and_relocalisation(2.0, 4.0);
     assert!(m.loops >= 20, "{} loops", m.loops);
     // Issue target: ATE with loop closure ≤ 0.5× VIO alone.
-    assert!(m.loop_ate <= 0.5 * m.vio_ate, "{} vs VIO {}", m.loop_ate, m.vio_ate);
+    assert!(
+        m.loop_ate <= 0.5 * m.vio_ate,
+        "{} vs VIO {}",
+        m.loop_ate,
+        m.vio_ate
+    );
     let (t, err, map_err) = m.relocalization;
     assert!(t <= 2.0, "first relocalisation at {t} s");
     assert!(err <= map_err + 0.05, "{err} m, map keyframe {map_err} m");

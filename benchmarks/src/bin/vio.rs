@@ -6,7 +6,13 @@
 //!     [--json FILE] [--plot DIR] [--simulate-tracks [--seed N] [--write-tracks DIR]
 //!     [--outlier-fraction F] [--pixel-noise PX] [--track-length MIN,MAX] [--features N]]
 //!     [--time-range A,B] [--threads N] [--truth-init] [--vins-mono-noise] [--quiet]
+//!     [--loop-closure [--vocabulary FILE] [--brief-pattern FILE] [--load-map FILE] [--save-map FILE]]
 //! ```
+//!
+//! `--loop-closure` runs the global estimator (`vins::loop_closure`, see
+//! `benchmarks::vio_support::loop_closure`) on the keyframes the estimator marginalises, with
+//! the folder's cam0 images, and reports loops and the loop-corrected ATE
+//! (`ate_se3_rmse_m_loop`, …); `--out` then also writes `<out>_loop.txt`.
 //!
 //! The folder is read with `vins::dataset::read_euroc` (`mav0/imu0`, `mav0/features0`, ground
 //! truth, `cam0/sensor.yaml`). `--simulate-tracks` replaces the feature tracks by
@@ -22,9 +28,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
+use benchmarks::vio_support::loop_closure::{LoopClosureRun, LoopClosureSettings};
 use benchmarks::vio_support::{
     build_report, format_report, run_sequence, write_plots, write_tum, Odometry, OdometryOutput,
-    OdometryState, StageTiming,
+    OdometryState, StageTiming, VioRun,
 };
 use clap::Parser;
 use factors::imu::{ImuSample, ImuState};
@@ -102,10 +109,27 @@ struct Args {
     /// defaults instead of the noise densities of the folder's `imu0/sensor.yaml`.
     #[arg(long)]
     vins_mono_noise: bool,
+    /// Run loop closure (place recognition + 4-DOF pose graph) on the marginalised keyframes
+    /// with the folder's cam0 images.
+    #[arg(long)]
+    loop_closure: bool,
+    /// With `--loop-closure`: vocabulary file (default: trained on the folder's images).
+    #[arg(long)]
+    vocabulary: Option<PathBuf>,
+    /// With `--loop-closure`: VINS-Mono's brief_pattern.yml (default: our generated pattern).
+    #[arg(long)]
+    brief_pattern: Option<PathBuf>,
+    /// With `--loop-closure`: a saved map to relocalise against.
+    #[arg(long)]
+    load_map: Option<PathBuf>,
+    /// With `--loop-closure`: save the map here at the end.
+    #[arg(long)]
+    save_map: Option<PathBuf>,
 }
 
-/// The estimator behind the runner's [`Odometry`] interface.
-struct EstimatorOdometry(Estimator);
+/// The estimator behind the runner's [`Odometry`] interface, with the loop closure fed by
+/// its marginalised keyframes.
+struct EstimatorOdometry(Estimator, Option<LoopClosureRun>, Vec<String>);
 
 impl Odometry for EstimatorOdometry {
     fn push_imu(&mut self, sample: ImuSample) {
@@ -115,6 +139,9 @@ impl Odometry for EstimatorOdometry {
 
     fn push_frame(&mut self, frame: &CameraFrame) -> OdometryOutput {
         let r = self.0.push_frame(frame);
+        if let Some(lc) = &mut self.1 {
+            self.2.extend(lc.process(self.0.drain_keyframes()));
+        }
         let state = match r.status {
             EstimatorStatus::Waiting(_) => OdometryState::Waiting,
             EstimatorStatus::Initializing => OdometryState::Initializing,
@@ -128,11 +155,14 @@ impl Odometry for EstimatorOdometry {
     }
 
     fn drain_log(&mut self) -> Vec<String> {
-        self.0
+        let mut log: Vec<String> = self
+            .0
             .drain_events()
             .into_iter()
             .map(|e| e.to_string())
-            .collect()
+            .collect();
+        log.append(&mut self.2);
+        log
     }
 
     fn stage_timings(&self) -> Vec<StageTiming> {
@@ -405,6 +435,7 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
 fn run(args: &Args) -> Result<(), String> {
     let (sequence, simulated) = load(args)?;
     let config = configuration(args, &sequence)?;
+    let t_bc = config.t_bc;
     let estimator = if args.truth_init {
         if sequence.ground_truth.is_empty() {
             return Err("--truth-init needs ground truth".into());
@@ -421,7 +452,12 @@ fn run(args: &Args) -> Result<(), String> {
         Estimator::new(config)
     }
     .map_err(|e| e.to_string())?;
-    let mut odometry = EstimatorOdometry(estimator);
+    let mut odometry = EstimatorOdometry(
+        estimator,
+        loop_closure(args, &sequence, simulated, t_bc)?,
+        Vec::new(),
+    );
+    odometry.0.set_keyframe_output(odometry.1.is_some());
     let quiet = args.quiet;
     let run = run_sequence(
         &mut odometry,
@@ -438,11 +474,19 @@ fn run(args: &Args) -> Result<(), String> {
         write_tum(path, &run).map_err(|e| e.to_string())?;
         println!("wrote {}", path.display());
     }
+    let loop_report = match odometry.1.take() {
+        Some(lc) => Some(finish_loop_closure(args, lc, &run, &sequence, &name)?),
+        None => None,
+    };
     if let Some(path) = &args.json {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         }
-        let text = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
+        let mut value = serde_json::to_value(&report).map_err(|e| e.to_string())?;
+        if let (Some(extra), Some(map)) = (loop_report, value.as_object_mut()) {
+            map.extend(extra);
+        }
+        let text = serde_json::to_string_pretty(&value).map_err(|e| e.to_string())?;
         std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
         println!("wrote {}", path.display());
     }
@@ -457,6 +501,102 @@ fn run(args: &Args) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// The loop closure of `--loop-closure` (refused without images: `--simulate-tracks`).
+fn loop_closure(
+    args: &Args,
+    sequence: &Sequence,
+    simulated: bool,
+    t_bc: factorgraph::lie::Se3,
+) -> Result<Option<LoopClosureRun>, String> {
+    if !args.loop_closure {
+        return Ok(None);
+    }
+    if simulated {
+        return Err(
+            "--loop-closure needs the cam0 images of the keyframes; --simulate-tracks has no \
+             images (run on a folder with mav0/cam0/data, e.g. one written by the render runner)"
+                .into(),
+        );
+    }
+    let settings = LoopClosureSettings {
+        vocabulary: args.vocabulary.clone(),
+        brief_pattern: args.brief_pattern.clone(),
+        load_map: args.load_map.clone(),
+        save_map: args.save_map.clone(),
+    };
+    let lc = LoopClosureRun::new(&args.folder, sequence.time_origin_ns, t_bc, &settings)?;
+    emit(
+        args.quiet,
+        &format!("loop closure: vocabulary {}", lc.vocabulary_source()),
+    );
+    Ok(Some(lc))
+}
+
+/// Final pose graph, the loop-corrected trajectory and its evaluation; the JSON keys.
+fn finish_loop_closure(
+    args: &Args,
+    lc: LoopClosureRun,
+    run: &VioRun,
+    sequence: &Sequence,
+    name: &str,
+) -> Result<serde_json::Map<String, serde_json::Value>, String> {
+    let (corrected, lc_report) = lc.finish(run)?;
+    let (with_loops, _) = build_report(&corrected, sequence, name, false);
+    let s = &lc_report.summary;
+    let show = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.4} m"));
+    println!(
+        "loop closure: {} keyframes, {} loops ({} relocalisations, first at {}), {} rejected candidates; \
+         ATE SE(3) {} with loops (VIO {}), 4-DoF {}",
+        s.keyframes,
+        s.loops,
+        s.relocalizations,
+        s.first_relocalization_t
+            .map_or("n/a".to_string(), |t| format!("{t:.2} s")),
+        s.rejected_candidates,
+        show(with_loops.ate_se3_rmse_m),
+        show(build_report(run, sequence, name, false).0.ate_se3_rmse_m),
+        show(with_loops.ate_posyaw_rmse_m),
+    );
+    if let Some(path) = &args.out {
+        let stem = path
+            .file_stem()
+            .map_or_else(Default::default, |s| s.to_string_lossy().into_owned());
+        let loop_path = path.with_file_name(format!("{stem}_loop.txt"));
+        write_tum(&loop_path, &corrected).map_err(|e| e.to_string())?;
+        println!("wrote {}", loop_path.display());
+    }
+    if let Some(m) = &lc_report.saved_map {
+        println!("wrote {m}");
+    }
+    let mut out = serde_json::Map::new();
+    let mut put = |k: &str, v: serde_json::Value| {
+        out.insert(k.to_string(), v);
+    };
+    put("loops", s.loops.into());
+    put("relocalizations", s.relocalizations.into());
+    put(
+        "first_relocalization_s",
+        serde_json::json!(s.first_relocalization_t),
+    );
+    put(
+        "ate_se3_rmse_m_loop",
+        serde_json::json!(with_loops.ate_se3_rmse_m),
+    );
+    put(
+        "ate_posyaw_rmse_m_loop",
+        serde_json::json!(with_loops.ate_posyaw_rmse_m),
+    );
+    put(
+        "scale_error_loop",
+        serde_json::json!(with_loops.scale_error),
+    );
+    put(
+        "loop_closure",
+        serde_json::to_value(&lc_report).map_err(|e| e.to_string())?,
+    );
+    Ok(out)
 }
 
 fn main() -> ExitCode {

@@ -3,6 +3,7 @@
 //! [`vins::eval`], JSON, TUM trajectory, SVG plots).
 
 pub mod driver;
+pub mod loop_closure;
 pub mod report;
 
 pub use driver::{

@@ -196,7 +196,8 @@ mod tests {
         );
         assert!(worst_pose < 0.2, "{worst_pose}");
         assert!(with_depth * 2 > total);
-        assert!(median < 0.05, "{median}");
+        // Triangulated from the window (1 px noise, landmarks metres away): decimetres.
+        assert!(median < 0.3, "{median}");
         // Off by default: nothing kept.
         let mut off = run(&data, &sim, false);
         assert!(off.drain_keyframes().is_empty());

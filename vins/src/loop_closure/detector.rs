@@ -184,9 +184,10 @@ impl LoopDetector {
         let update = self.pose_graph.flush()?;
         let keyframes = (0..self.keyframes.len())
             .map(|k| {
-                let (p, q) = update.poses.get(k).ok_or_else(|| {
-                    LoopClosureError::Solve(format!("no pose for keyframe {k}"))
-                })?;
+                let (p, q) = update
+                    .poses
+                    .get(k)
+                    .ok_or_else(|| LoopClosureError::Solve(format!("no pose for keyframe {k}")))?;
                 let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
                     q[3], q[0], q[1], q[2],
                 ));
@@ -244,7 +245,12 @@ impl LoopDetector {
         }
         self.database.start_session();
         self.map_len = map.keyframes.len();
-        self.segment_offset = map.keyframes.iter().map(|k| k.segment + 1).max().unwrap_or(0);
+        self.segment_offset = map
+            .keyframes
+            .iter()
+            .map(|k| k.segment + 1)
+            .max()
+            .unwrap_or(0);
         Ok(())
     }
 

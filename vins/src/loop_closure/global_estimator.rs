@@ -143,7 +143,9 @@ impl GlobalEstimator {
             self.summary.loops += 1;
             if report.relocalization {
                 self.summary.relocalizations += 1;
-                self.summary.first_relocalization_t.get_or_insert(keyframe.t);
+                self.summary
+                    .first_relocalization_t
+                    .get_or_insert(keyframe.t);
             }
         } else if report.candidate.is_some() {
             self.summary.rejected_candidates += 1;

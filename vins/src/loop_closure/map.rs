@@ -96,8 +96,7 @@ impl LoopMap {
                     f.points_c.len()
                 ));
             }
-            if f
-                .direct_index
+            if f.direct_index
                 .0
                 .iter()
                 .any(|(_, idx)| idx.iter().any(|&i| i as usize >= f.keypoints.len()))

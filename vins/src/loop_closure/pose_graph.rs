@@ -50,6 +50,14 @@ pub struct PoseGraphOptions {
     pub max_iterations: usize,
     /// Solver threads (1 keeps the background solve off the other cores).
     pub num_threads: usize,
+    /// Fill-reducing ordering of the sparse Cholesky. AMD: the solver's `Automatic` also
+    /// runs a nested-dissection analysis on systems this large and keeps the sparser one,
+    /// on every update.
+    pub ordering: solvers::FillReducingOrdering,
+    /// Linear solver of the LM steps. Sparse Schur (an independent set of keyframes
+    /// eliminated, block-sparse Cholesky of the rest) is about 2× faster than the sparse
+    /// normal Cholesky on 1000 keyframes (`measure_update_time_1000_keyframes`).
+    pub linear_solver: solvers::LinearSolverKind,
 }
 
 impl Default for PoseGraphOptions {
@@ -61,6 +69,8 @@ impl Default for PoseGraphOptions {
             sequential_yaw_weight: 1.0,
             max_iterations: 5,
             num_threads: 1,
+            ordering: solvers::FillReducingOrdering::Amd,
+            linear_solver: solvers::LinearSolverKind::SparseSchur,
         }
     }
 }
@@ -95,12 +105,7 @@ impl Drift {
     pub fn from_poses(vio: &Se3, corrected: &Se3) -> Self {
         let (_, _, yaw_v) = rpy_from_quaternion(&vio.rotation);
         let (_, _, yaw_o) = rpy_from_quaternion(&corrected.rotation);
-        Self::between(
-            &vio.translation,
-            yaw_v,
-            &corrected.translation,
-            yaw_o,
-        )
+        Self::between(&vio.translation, yaw_v, &corrected.translation, yaw_o)
     }
 
     /// The correction taking VIO `(p_v, ψ_v)` to optimised `(p_o, ψ_o)`.
@@ -168,6 +173,12 @@ pub struct PoseGraphUpdate {
     pub solve_time_s: f64,
     /// Solver iterations.
     pub iterations: usize,
+    /// Of `solve_time_s`: the solver's preprocessing (program, symbolic analysis) (s).
+    pub preprocess_s: f64,
+    /// Of `solve_time_s`: residual and Jacobian evaluation (s).
+    pub evaluation_s: f64,
+    /// Of `solve_time_s`: linear solves (s).
+    pub linear_solver_s: f64,
     /// Error of the last solve, if any (the previous states are kept).
     pub error: Option<String>,
     /// The last [`PoseGraphWorker::request_update`] ticket answered (0: none).
@@ -322,18 +333,22 @@ impl GlobalPoseGraph {
     /// Optimises all keyframes (see the module docs), updates the drifts.
     pub fn optimize(&mut self) -> PoseGraphUpdate {
         let start = Instant::now();
-        let (iterations, error) = match self.solve() {
-            Ok(it) => (it, None),
-            Err(e) => (0, Some(e.to_string())),
+        let (times, error) = match self.solve() {
+            Ok(t) => (t, None),
+            Err(e) => (SolveTimes::default(), Some(e.to_string())),
         };
         self.update_drifts();
-        self.update(start.elapsed().as_secs_f64(), iterations, error)
+        let mut u = self.update(start.elapsed().as_secs_f64(), times.iterations, error);
+        u.preprocess_s = times.preprocess_s;
+        u.evaluation_s = times.evaluation_s;
+        u.linear_solver_s = times.linear_solver_s;
+        u
     }
 
-    fn solve(&mut self) -> Result<usize, LoopClosureError> {
+    fn solve(&mut self) -> Result<SolveTimes, LoopClosureError> {
         let n = self.keyframes.len();
         if n < 2 {
-            return Ok(0);
+            return Ok(SolveTimes::default());
         }
         let o = self.options;
         let err = |e: &dyn std::fmt::Display| LoopClosureError::Solve(e.to_string());
@@ -397,6 +412,8 @@ impl GlobalPoseGraph {
         let options = solvers::Options {
             max_iterations: o.max_iterations.max(1),
             num_threads: o.num_threads,
+            fill_reducing_ordering: o.ordering,
+            linear_solver: o.linear_solver,
             ..Default::default()
         };
         let summary = solvers::solve(&mut problem, &options).map_err(|e| err(&e))?;
@@ -406,7 +423,13 @@ impl GlobalPoseGraph {
                 self.keyframes[k].state = [v[0], v[1], v[2], wrap_angle(v[3])];
             }
         }
-        Ok(summary.iterations.len())
+        let t = &summary.times;
+        Ok(SolveTimes {
+            iterations: summary.iterations.len(),
+            preprocess_s: t.preprocessor_s,
+            evaluation_s: t.residual_evaluation_s + t.jacobian_evaluation_s,
+            linear_solver_s: t.linear_solver_s,
+        })
     }
 
     fn update_drifts(&mut self) {
@@ -454,10 +477,22 @@ impl GlobalPoseGraph {
             num_loops: self.loops.len(),
             solve_time_s,
             iterations,
+            preprocess_s: 0.0,
+            evaluation_s: 0.0,
+            linear_solver_s: 0.0,
             error,
             ticket: 0,
         }
     }
+}
+
+/// Iterations and times of one solve.
+#[derive(Debug, Clone, Copy, Default)]
+struct SolveTimes {
+    iterations: usize,
+    preprocess_s: f64,
+    evaluation_s: f64,
+    linear_solver_s: f64,
 }
 
 enum Command {
@@ -799,38 +834,57 @@ mod tests {
             .is_err());
     }
 
-    /// The update time for 1000 keyframes (5 sequential edges each, 100 loops): run with
+    /// The update time for 1000 keyframes (5 sequential edges each, 100 loops), with the
+    /// solver settings before (automatic ordering, sparse normal Cholesky) and now: run with
     /// `cargo test --release -p vins --lib loop_closure::pose_graph -- --ignored --nocapture`.
     #[test]
     #[ignore = "measurement"]
     fn measure_update_time_1000_keyframes() {
         let gt = truth(1000, 4.0);
         let odo = drifted(&gt, 5, 0.01, 0.01);
-        let mut g = GlobalPoseGraph::new(PoseGraphOptions::default());
-        for p in &odo {
-            g.add_keyframe(0, p.translation, p.rotation).unwrap();
-        }
-        for k in (0..750).step_by(15) {
-            for lap in 1..=3 {
-                let j = k + 250 * lap;
-                if j < 1000 {
-                    g.add_loop(LoopEdge {
-                        i: k,
-                        j,
-                        t_ij: gt[k].inverse().compose(&gt[j]),
-                    })
-                    .unwrap();
+        use solvers::{FillReducingOrdering as F, LinearSolverKind as L};
+        for (ordering, linear_solver) in [
+            (F::Automatic, L::SparseNormalCholesky),
+            (F::Amd, L::SparseNormalCholesky),
+            (F::Amd, L::SparseSchur),
+        ] {
+            let mut g = GlobalPoseGraph::new(PoseGraphOptions {
+                ordering,
+                linear_solver,
+                ..Default::default()
+            });
+            for p in &odo {
+                g.add_keyframe(0, p.translation, p.rotation).unwrap();
+            }
+            for k in (0..750).step_by(15) {
+                for lap in 1..=3 {
+                    let j = k + 250 * lap;
+                    if j < 1000 {
+                        g.add_loop(LoopEdge {
+                            i: k,
+                            j,
+                            t_ij: gt[k].inverse().compose(&gt[j]),
+                        })
+                        .unwrap();
+                    }
                 }
             }
-        }
-        let mut times = Vec::new();
-        for _ in 0..5 {
-            let u = g.optimize();
-            assert!(u.error.is_none());
-            times.push(u.solve_time_s * 1e3);
-        }
-        println!(
-            "MEASURE pose-graph update, 1000 keyframes, {} loops: {:.1?} ms (median {:.1} ms), RMSE {:.3} m",
+            let mut times = Vec::new();
+            for _ in 0..5 {
+                let u = g.optimize();
+                assert!(u.error.is_none());
+                times.push(u.solve_time_s * 1e3);
+                println!(
+                "  {ordering:?} {linear_solver:?}: {:.1} ms = preprocess {:.1} + evaluation {:.1} + linear {:.1} + rest, {} iterations",
+                u.solve_time_s * 1e3,
+                u.preprocess_s * 1e3,
+                u.evaluation_s * 1e3,
+                u.linear_solver_s * 1e3,
+                u.iterations
+            );
+            }
+            println!(
+            "MEASURE pose-graph update ({ordering:?}, {linear_solver:?}), 1000 keyframes, {} loops: {:.1?} ms (median {:.1} ms), RMSE {:.3} m",
             g.num_loops(),
             times,
             {
@@ -840,5 +894,6 @@ mod tests {
             },
             rmse(&g, &gt)
         );
+        }
     }
 }
