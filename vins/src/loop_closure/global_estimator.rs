@@ -30,7 +30,8 @@ pub struct GlobalEstimatorSummary {
     pub loops: usize,
     /// Loop edges to keyframes of the loaded map.
     pub relocalizations: usize,
-    /// Time (s) of the first keyframe relocalised against the map.
+    /// Image time (s) of the first keyframe relocalised against the map (the relocalisation
+    /// is made when it leaves the sliding window, `window_size` frames or more later).
     pub first_relocalization_t: Option<f64>,
     /// Candidates rejected by verification or by the yaw / translation test.
     pub rejected_candidates: usize,
