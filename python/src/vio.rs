@@ -123,7 +123,7 @@ pub(crate) fn run_vio<'py>(
     let (run, report) = py
         .detach(|| -> Result<_, String> {
             let estimator = Estimator::new(config).map_err(|e| e.to_string())?;
-            let mut odometry = EstimatorOdometry(estimator);
+            let mut odometry = EstimatorOdometry::new(estimator);
             let run = run_sequence(&mut odometry, &sequence, 1.0, &mut |_| {}, &mut |_| {});
             let name = folder.display().to_string();
             let (report, _) = build_report(&run, &sequence, &name, simulate_tracks);

@@ -7,10 +7,37 @@ use vins::dataset::{CameraFrame, Sequence};
 use vins::estimator::{Estimator, EstimatorConfig, EstimatorStatus};
 
 use super::driver::{Odometry, OdometryOutput, OdometryState, StageTiming};
+use super::loop_closure::LoopClosureRun;
 use factors::imu::ImuSample;
 
-/// [`Estimator`] as an [`Odometry`].
-pub struct EstimatorOdometry(pub Estimator);
+/// [`Estimator`] as an [`Odometry`], optionally with loop closure fed by its marginalised
+/// keyframes.
+pub struct EstimatorOdometry {
+    /// The estimator.
+    pub estimator: Estimator,
+    /// Loop closure on the marginalised keyframes (`vio --loop-closure`), if any.
+    pub loop_closure: Option<LoopClosureRun>,
+    /// Log lines of the loop closure not yet drained.
+    log: Vec<String>,
+}
+
+impl EstimatorOdometry {
+    /// The estimator alone.
+    pub fn new(estimator: Estimator) -> Self {
+        Self::with_loop_closure(estimator, None)
+    }
+
+    /// The estimator with loop closure on its marginalised keyframes (turns the estimator's
+    /// keyframe output on when `loop_closure` is some).
+    pub fn with_loop_closure(mut estimator: Estimator, loop_closure: Option<LoopClosureRun>) -> Self {
+        estimator.set_keyframe_output(loop_closure.is_some());
+        Self {
+            estimator,
+            loop_closure,
+            log: Vec::new(),
+        }
+    }
+}
 
 /// The odometry state of an estimator status.
 pub fn odometry_state(status: EstimatorStatus) -> OdometryState {
@@ -24,11 +51,14 @@ pub fn odometry_state(status: EstimatorStatus) -> OdometryState {
 impl Odometry for EstimatorOdometry {
     fn push_imu(&mut self, sample: ImuSample) {
         // The IMU-rate propagated state is not needed by the runner.
-        let _ = self.0.push_imu(sample);
+        let _ = self.estimator.push_imu(sample);
     }
 
     fn push_frame(&mut self, frame: &CameraFrame) -> OdometryOutput {
-        let r = self.0.push_frame(frame);
+        let r = self.estimator.push_frame(frame);
+        if let Some(lc) = &mut self.loop_closure {
+            self.log.extend(lc.process(self.estimator.drain_keyframes()));
+        }
         OdometryOutput {
             state: odometry_state(r.status),
             pose: r.state.map(|s| s.pose()),
@@ -37,15 +67,18 @@ impl Odometry for EstimatorOdometry {
     }
 
     fn drain_log(&mut self) -> Vec<String> {
-        self.0
+        let mut log: Vec<String> = self
+            .estimator
             .drain_events()
             .into_iter()
             .map(|e| e.to_string())
-            .collect()
+            .collect();
+        log.append(&mut self.log);
+        log
     }
 
     fn stage_timings(&self) -> Vec<StageTiming> {
-        let t = self.0.timings();
+        let t = self.estimator.timings();
         [
             ("input", &t.input),
             ("feature_manager", &t.feature_manager),

@@ -5,6 +5,7 @@
 
 pub mod driver;
 pub mod estimator_odometry;
+pub mod loop_closure;
 pub mod report;
 
 pub use driver::{

@@ -50,6 +50,14 @@ pub struct PoseGraphOptions {
     pub max_iterations: usize,
     /// Solver threads (1 keeps the background solve off the other cores).
     pub num_threads: usize,
+    /// Fill-reducing ordering of the sparse Cholesky. AMD: the solver's `Automatic` also
+    /// runs a nested-dissection analysis on systems this large and keeps the sparser one,
+    /// on every update.
+    pub ordering: solvers::FillReducingOrdering,
+    /// Linear solver of the LM steps. Sparse Schur (an independent set of keyframes
+    /// eliminated, block-sparse Cholesky of the rest) is about 2× faster than the sparse
+    /// normal Cholesky on 1000 keyframes (`measure_update_time_1000_keyframes`).
+    pub linear_solver: solvers::LinearSolverKind,
 }
 
 impl Default for PoseGraphOptions {
@@ -61,6 +69,8 @@ impl Default for PoseGraphOptions {
             sequential_yaw_weight: 1.0,
             max_iterations: 5,
             num_threads: 1,
+            ordering: solvers::FillReducingOrdering::Amd,
+            linear_solver: solvers::LinearSolverKind::SparseSchur,
         }
     }
 }
@@ -90,6 +100,14 @@ impl Drift {
         (r * p_wb + Vector3::from(self.translation), r * q_wb)
     }
 
+    /// The correction taking a VIO pose to its corrected pose (their yaws and positions;
+    /// roll and pitch are the same in both, see the module docs).
+    pub fn from_poses(vio: &Se3, corrected: &Se3) -> Self {
+        let (_, _, yaw_v) = rpy_from_quaternion(&vio.rotation);
+        let (_, _, yaw_o) = rpy_from_quaternion(&corrected.rotation);
+        Self::between(&vio.translation, yaw_v, &corrected.translation, yaw_o)
+    }
+
     /// The correction taking VIO `(p_v, ψ_v)` to optimised `(p_o, ψ_o)`.
     fn between(p_v: &Vector3<f64>, yaw_v: f64, p_o: &Vector3<f64>, yaw_o: f64) -> Self {
         let yaw = wrap_angle(yaw_o - yaw_v);
@@ -103,7 +121,7 @@ impl Drift {
 
 /// A verified loop between keyframes `i` (older) and `j` (newer): `T_ij = T_wi⁻¹ T_wj`
 /// (body frames).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LoopEdge {
     /// Older keyframe.
     pub i: usize,
@@ -123,6 +141,8 @@ struct Keyframe {
     yaw_vio: f64,
     /// `[x, y, z, ψ]`.
     state: [f64; 4],
+    /// Held constant (a keyframe of a loaded map).
+    fixed: bool,
 }
 
 /// The 4-DOF global pose graph (see the module docs); synchronous, see [`PoseGraphWorker`]
@@ -153,6 +173,12 @@ pub struct PoseGraphUpdate {
     pub solve_time_s: f64,
     /// Solver iterations.
     pub iterations: usize,
+    /// Of `solve_time_s`: the solver's preprocessing (program, symbolic analysis) (s).
+    pub preprocess_s: f64,
+    /// Of `solve_time_s`: residual and Jacobian evaluation (s).
+    pub evaluation_s: f64,
+    /// Of `solve_time_s`: linear solves (s).
+    pub linear_solver_s: f64,
     /// Error of the last solve, if any (the previous states are kept).
     pub error: Option<String>,
     /// The last [`PoseGraphWorker::request_update`] ticket answered (0: none).
@@ -202,6 +228,27 @@ impl GlobalPoseGraph {
         p_wb: Vector3<f64>,
         q_wb: UnitQuaternion<f64>,
     ) -> Result<usize, LoopClosureError> {
+        self.push_keyframe(segment, p_wb, q_wb, false)
+    }
+
+    /// Adds a keyframe held constant at `T_wb` (a keyframe of a loaded map, whose frame is
+    /// the reference): no drift, never moved by the optimisation.
+    pub fn add_fixed_keyframe(
+        &mut self,
+        segment: usize,
+        p_wb: Vector3<f64>,
+        q_wb: UnitQuaternion<f64>,
+    ) -> Result<usize, LoopClosureError> {
+        self.push_keyframe(segment, p_wb, q_wb, true)
+    }
+
+    fn push_keyframe(
+        &mut self,
+        segment: usize,
+        p_wb: Vector3<f64>,
+        q_wb: UnitQuaternion<f64>,
+        fixed: bool,
+    ) -> Result<usize, LoopClosureError> {
         if !p_wb.iter().all(|v| v.is_finite()) || !q_wb.coords.iter().all(|v| v.is_finite()) {
             return Err(LoopClosureError::InvalidInput(
                 "keyframe pose is not finite".into(),
@@ -220,6 +267,7 @@ impl GlobalPoseGraph {
             pitch,
             yaw_vio,
             state: [p.x, p.y, p.z, yaw],
+            fixed,
         });
         Ok(self.keyframes.len() - 1)
     }
@@ -285,18 +333,22 @@ impl GlobalPoseGraph {
     /// Optimises all keyframes (see the module docs), updates the drifts.
     pub fn optimize(&mut self) -> PoseGraphUpdate {
         let start = Instant::now();
-        let (iterations, error) = match self.solve() {
-            Ok(it) => (it, None),
-            Err(e) => (0, Some(e.to_string())),
+        let (times, error) = match self.solve() {
+            Ok(t) => (t, None),
+            Err(e) => (SolveTimes::default(), Some(e.to_string())),
         };
         self.update_drifts();
-        self.update(start.elapsed().as_secs_f64(), iterations, error)
+        let mut u = self.update(start.elapsed().as_secs_f64(), times.iterations, error);
+        u.preprocess_s = times.preprocess_s;
+        u.evaluation_s = times.evaluation_s;
+        u.linear_solver_s = times.linear_solver_s;
+        u
     }
 
-    fn solve(&mut self) -> Result<usize, LoopClosureError> {
+    fn solve(&mut self) -> Result<SolveTimes, LoopClosureError> {
         let n = self.keyframes.len();
         if n < 2 {
-            return Ok(0);
+            return Ok(SolveTimes::default());
         }
         let o = self.options;
         let err = |e: &dyn std::fmt::Display| LoopClosureError::Solve(e.to_string());
@@ -307,10 +359,10 @@ impl GlobalPoseGraph {
             .iter()
             .map(|k| problem.add_parameter_block(&k.state))
             .collect();
-        // Gauge: the first keyframe of every group.
+        // Gauge: the first keyframe of every group; and the keyframes of a loaded map.
         let mut fixed = std::collections::BTreeSet::new();
         for (k, kf) in self.keyframes.iter().enumerate() {
-            if fixed.insert(self.root(kf.segment)) {
+            if fixed.insert(self.root(kf.segment)) || kf.fixed {
                 problem.set_constant(ids[k]).map_err(|e| err(&e))?;
             }
         }
@@ -327,6 +379,9 @@ impl GlobalPoseGraph {
                     continue;
                 }
                 found += 1;
+                if ki.fixed && kj.fixed {
+                    continue;
+                }
                 let p_ij = ki.q_vio.inverse() * (kj.p_vio - ki.p_vio);
                 let edge = FourDofEdge::odometry(
                     p_ij.into(),
@@ -344,6 +399,9 @@ impl GlobalPoseGraph {
         let wloop = [1.0, 1.0, 1.0, o.loop_yaw_weight];
         for (e, p_ij, yaw_ij) in &self.loops {
             let ki = &self.keyframes[e.i];
+            if ki.fixed && self.keyframes[e.j].fixed {
+                continue;
+            }
             let edge = FourDofEdge::loop_closure(*p_ij, *yaw_ij, ki.roll, ki.pitch, wloop)
                 .map_err(|e| err(&e))?;
             let loss = edge.loss(o.loop_huber);
@@ -354,6 +412,8 @@ impl GlobalPoseGraph {
         let options = solvers::Options {
             max_iterations: o.max_iterations.max(1),
             num_threads: o.num_threads,
+            fill_reducing_ordering: o.ordering,
+            linear_solver: o.linear_solver,
             ..Default::default()
         };
         let summary = solvers::solve(&mut problem, &options).map_err(|e| err(&e))?;
@@ -363,7 +423,13 @@ impl GlobalPoseGraph {
                 self.keyframes[k].state = [v[0], v[1], v[2], wrap_angle(v[3])];
             }
         }
-        Ok(summary.iterations.len())
+        let t = &summary.times;
+        Ok(SolveTimes {
+            iterations: summary.iterations.len(),
+            preprocess_s: t.preprocessor_s,
+            evaluation_s: t.residual_evaluation_s + t.jacobian_evaluation_s,
+            linear_solver_s: t.linear_solver_s,
+        })
     }
 
     fn update_drifts(&mut self) {
@@ -411,14 +477,27 @@ impl GlobalPoseGraph {
             num_loops: self.loops.len(),
             solve_time_s,
             iterations,
+            preprocess_s: 0.0,
+            evaluation_s: 0.0,
+            linear_solver_s: 0.0,
             error,
             ticket: 0,
         }
     }
 }
 
+/// Iterations and times of one solve.
+#[derive(Debug, Clone, Copy, Default)]
+struct SolveTimes {
+    iterations: usize,
+    preprocess_s: f64,
+    evaluation_s: f64,
+    linear_solver_s: f64,
+}
+
 enum Command {
-    Keyframe(usize, Vector3<f64>, UnitQuaternion<f64>),
+    /// Segment, `p_wb`, `q_wb`, fixed.
+    Keyframe(usize, Vector3<f64>, UnitQuaternion<f64>, bool),
     Loop(LoopEdge),
     Optimize(u64),
 }
@@ -459,9 +538,9 @@ impl PoseGraphWorker {
                 let mut pending = Some(first);
                 while let Some(cmd) = pending.take().or_else(|| rx.try_recv().ok()) {
                     match cmd {
-                        Command::Keyframe(s, p, q) => {
+                        Command::Keyframe(s, p, q, fixed) => {
                             // Non-finite poses were rejected by the sender.
-                            let _ = graph.add_keyframe(s, p, q);
+                            let _ = graph.push_keyframe(s, p, q, fixed);
                         }
                         Command::Loop(e) => dirty |= graph.add_loop(e).is_ok(),
                         Command::Optimize(t) => {
@@ -510,7 +589,22 @@ impl PoseGraphWorker {
                 "keyframe pose is not finite".into(),
             ));
         }
-        self.send(Command::Keyframe(segment, p_wb, q_wb))
+        self.send(Command::Keyframe(segment, p_wb, q_wb, false))
+    }
+
+    /// Queues a keyframe held constant (see [`GlobalPoseGraph::add_fixed_keyframe`]).
+    pub fn add_fixed_keyframe(
+        &self,
+        segment: usize,
+        p_wb: Vector3<f64>,
+        q_wb: UnitQuaternion<f64>,
+    ) -> Result<(), LoopClosureError> {
+        if !p_wb.iter().all(|v| v.is_finite()) || !q_wb.coords.iter().all(|v| v.is_finite()) {
+            return Err(LoopClosureError::InvalidInput(
+                "keyframe pose is not finite".into(),
+            ));
+        }
+        self.send(Command::Keyframe(segment, p_wb, q_wb, true))
     }
 
     /// Queues a loop edge (an optimisation follows).
@@ -740,38 +834,57 @@ mod tests {
             .is_err());
     }
 
-    /// The update time for 1000 keyframes (5 sequential edges each, 100 loops): run with
+    /// The update time for 1000 keyframes (5 sequential edges each, 100 loops), with the
+    /// solver settings before (automatic ordering, sparse normal Cholesky) and now: run with
     /// `cargo test --release -p vins --lib loop_closure::pose_graph -- --ignored --nocapture`.
     #[test]
     #[ignore = "measurement"]
     fn measure_update_time_1000_keyframes() {
         let gt = truth(1000, 4.0);
         let odo = drifted(&gt, 5, 0.01, 0.01);
-        let mut g = GlobalPoseGraph::new(PoseGraphOptions::default());
-        for p in &odo {
-            g.add_keyframe(0, p.translation, p.rotation).unwrap();
-        }
-        for k in (0..750).step_by(15) {
-            for lap in 1..=3 {
-                let j = k + 250 * lap;
-                if j < 1000 {
-                    g.add_loop(LoopEdge {
-                        i: k,
-                        j,
-                        t_ij: gt[k].inverse().compose(&gt[j]),
-                    })
-                    .unwrap();
+        use solvers::{FillReducingOrdering as F, LinearSolverKind as L};
+        for (ordering, linear_solver) in [
+            (F::Automatic, L::SparseNormalCholesky),
+            (F::Amd, L::SparseNormalCholesky),
+            (F::Amd, L::SparseSchur),
+        ] {
+            let mut g = GlobalPoseGraph::new(PoseGraphOptions {
+                ordering,
+                linear_solver,
+                ..Default::default()
+            });
+            for p in &odo {
+                g.add_keyframe(0, p.translation, p.rotation).unwrap();
+            }
+            for k in (0..750).step_by(15) {
+                for lap in 1..=3 {
+                    let j = k + 250 * lap;
+                    if j < 1000 {
+                        g.add_loop(LoopEdge {
+                            i: k,
+                            j,
+                            t_ij: gt[k].inverse().compose(&gt[j]),
+                        })
+                        .unwrap();
+                    }
                 }
             }
-        }
-        let mut times = Vec::new();
-        for _ in 0..5 {
-            let u = g.optimize();
-            assert!(u.error.is_none());
-            times.push(u.solve_time_s * 1e3);
-        }
-        println!(
-            "MEASURE pose-graph update, 1000 keyframes, {} loops: {:.1?} ms (median {:.1} ms), RMSE {:.3} m",
+            let mut times = Vec::new();
+            for _ in 0..5 {
+                let u = g.optimize();
+                assert!(u.error.is_none());
+                times.push(u.solve_time_s * 1e3);
+                println!(
+                "  {ordering:?} {linear_solver:?}: {:.1} ms = preprocess {:.1} + evaluation {:.1} + linear {:.1} + rest, {} iterations",
+                u.solve_time_s * 1e3,
+                u.preprocess_s * 1e3,
+                u.evaluation_s * 1e3,
+                u.linear_solver_s * 1e3,
+                u.iterations
+            );
+            }
+            println!(
+            "MEASURE pose-graph update ({ordering:?}, {linear_solver:?}), 1000 keyframes, {} loops: {:.1?} ms (median {:.1} ms), RMSE {:.3} m",
             g.num_loops(),
             times,
             {
@@ -781,5 +894,6 @@ mod tests {
             },
             rmse(&g, &gt)
         );
+        }
     }
 }
