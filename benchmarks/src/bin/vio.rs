@@ -5,7 +5,7 @@
 //! cargo run --release -p benchmarks --bin vio -- <EuRoC folder> [--config FILE] [--out traj.txt]
 //!     [--json FILE] [--plot DIR] [--simulate-tracks [--seed N] [--write-tracks DIR]
 //!     [--outlier-fraction F] [--pixel-noise PX] [--track-length MIN,MAX] [--features N]]
-//!     [--time-range A,B] [--threads N] [--truth-init] [--vins-mono-noise] [--quiet]
+//!     [--time-range A,B] [--max-solver-time S] [--threads N] [--truth-init] [--vins-mono-noise] [--quiet]
 //! ```
 //!
 //! The folder is read with `vins::dataset::read_euroc` (`mav0/imu0`, `mav0/features0`, ground
@@ -84,6 +84,10 @@ struct Args {
     /// Pixel noise of the simulated tracks (px).
     #[arg(long, default_value_t = 1.0)]
     pixel_noise: f64,
+    /// Wall-time budget of one window solve (s) instead of the configuration's (e.g. a large
+    /// value under valgrind, where the default 0.04 s would cut every solve short).
+    #[arg(long)]
+    max_solver_time: Option<f64>,
     /// Solver threads (1: deterministic).
     #[arg(long)]
     threads: Option<usize>,
@@ -398,6 +402,9 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
     };
     if let Some(n) = args.threads {
         config.num_threads = n.max(1);
+    }
+    if let Some(t) = args.max_solver_time {
+        config.max_solver_time = t;
     }
     Ok(config)
 }
