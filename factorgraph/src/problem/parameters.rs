@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use super::{ParameterBlock, ParameterBlockId, Problem};
+use super::{ParameterBlock, ParameterBlockId, Problem, ResidualBlockId};
 use crate::{Manifold, ProblemError};
 
 impl Problem {
@@ -44,16 +44,54 @@ impl Problem {
     }
 
     /// Removes a parameter block and every residual block that uses it (as Ceres does).
+    ///
+    /// Finding those residual blocks scans every residual block (there is no per-block
+    /// adjacency): to remove many blocks, [`Problem::remove_parameter_blocks`] scans once.
     pub fn remove_parameter_block(&mut self, id: ParameterBlockId) -> Result<(), ProblemError> {
-        self.block(id)?;
-        for r in self.residual_blocks_of(id)? {
-            self.remove_residual_block(r)?;
+        if self.block(id)?.num_residual_blocks > 0 {
+            for r in self.residual_blocks_of(id)? {
+                self.remove_residual_block(r)?;
+            }
         }
         let block = self
             .parameter_blocks
             .remove(id)
             .ok_or(ProblemError::UnknownParameterBlock(id))?;
         self.dead_values += block.size;
+        self.structure_version += 1;
+        self.layout_version += 1;
+        Ok(())
+    }
+
+    /// Removes the parameter blocks `ids` and every residual block that uses one of them, with
+    /// one scan over the residual blocks (`O(residuals + ids)`, where removing them one by one
+    /// with [`Problem::remove_parameter_block`] costs `O(residuals · ids)`).
+    ///
+    /// Every id is checked first: on an unknown id nothing is removed. Duplicated ids are
+    /// removed once.
+    pub fn remove_parameter_blocks(&mut self, ids: &[ParameterBlockId]) -> Result<(), ProblemError> {
+        let mut doomed = vec![false; self.parameter_blocks.num_slots()];
+        let mut any_residual = false;
+        for &id in ids {
+            any_residual |= self.block(id)?.num_residual_blocks > 0;
+            doomed[id.index()] = true;
+        }
+        if any_residual {
+            let residuals: Vec<ResidualBlockId> = self
+                .residual_blocks
+                .iter()
+                .filter(|(_, r)| r.blocks.iter().any(|b| doomed[b.index()]))
+                .map(|(rid, _)| rid)
+                .collect();
+            for r in residuals {
+                self.remove_residual_block(r)?;
+            }
+        }
+        for &id in ids {
+            if let Some(block) = self.parameter_blocks.remove(id) {
+                self.dead_values += block.size;
+            }
+        }
         self.structure_version += 1;
         self.layout_version += 1;
         Ok(())

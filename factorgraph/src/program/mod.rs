@@ -315,7 +315,8 @@ impl Program {
             });
         }
         if options.sort_residuals_by_first_column {
-            residuals.sort_by_key(|r| {
+            // Keys computed once per residual (not per comparison); stable.
+            residuals.sort_by_cached_key(|r| {
                 r.parameters
                     .iter()
                     .filter_map(|p| p.column())

@@ -133,11 +133,12 @@ pub fn marginalize_in_place(
     options: &MarginalizationOptions,
 ) -> Result<MarginalizationStep, MarginalizationError> {
     let prior = marginalize(problem, to_remove, options)?;
-    for &id in to_remove {
-        if problem.has_parameter_block(id) {
-            problem.remove_parameter_block(id)?;
-        }
-    }
+    let present: Vec<ParameterBlockId> = to_remove
+        .iter()
+        .copied()
+        .filter(|&id| problem.has_parameter_block(id))
+        .collect();
+    problem.remove_parameter_blocks(&present)?;
     let residual = if prior.is_empty() {
         None
     } else {
