@@ -387,11 +387,14 @@ impl SlidingWindow {
 
     /// Removes every inverse-depth block (and with it every visual residual).
     pub(crate) fn clear_visual(&mut self) -> Result<(), WindowError> {
-        for (_, block) in self.visual.drain(..) {
-            if self.problem.has_parameter_block(block) {
-                self.problem.remove_parameter_block(block)?;
-            }
-        }
+        let blocks: Vec<ParameterBlockId> = self
+            .visual
+            .drain(..)
+            .map(|(_, block)| block)
+            .filter(|&block| self.problem.has_parameter_block(block))
+            .collect();
+        // One scan over the residuals for all of them.
+        self.problem.remove_parameter_blocks(&blocks)?;
         Ok(())
     }
 
