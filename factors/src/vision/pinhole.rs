@@ -108,7 +108,7 @@ impl CostFunction for PinholeFactor {
             return false;
         }
         let p_ci = self.ray_i / lambda;
-        let chain = transfer(&pose_i, &pose_j, &ext, &p_ci, jacobians.is_some());
+        let chain = transfer(&pose_i, &pose_j, &ext, &p_ci);
         let Some((r, reduce)) =
             pixel_residual(&self.camera, &chain.p_cj, &self.uv_j, self.sqrt_information)
         else {
@@ -119,17 +119,19 @@ impl CostFunction for PinholeFactor {
         let Some(jacobians) = jacobians else {
             return true;
         };
+        let wants_extrinsic = matches!(jacobians.get(2), Some(Some(_)));
+        let d = chain.reduced(&reduce, wants_extrinsic);
         if let Some(Some(out)) = jacobians.get_mut(0) {
-            write(&(reduce * chain.d_pose_i), out);
+            write(&d.d_pose_i, out);
         }
         if let Some(Some(out)) = jacobians.get_mut(1) {
-            write(&(reduce * chain.d_pose_j), out);
+            write(&d.d_pose_j, out);
         }
         if let Some(Some(out)) = jacobians.get_mut(2) {
-            write(&(reduce * chain.d_extrinsic), out);
+            write(&d.d_extrinsic, out);
         }
         if let Some(Some(out)) = jacobians.get_mut(3) {
-            let d = reduce * chain.d_p_ci * (-self.ray_i / (lambda * lambda));
+            let d = d.d_p_ci * (-self.ray_i / (lambda * lambda));
             out[0] = d.x;
             out[1] = d.y;
         }

@@ -155,7 +155,7 @@ fn evaluate_sphere(
         None => (*ray_i, *bearing_j, None),
     };
     let p_ci = ray_i / lambda;
-    let chain = transfer(&pose_i, &pose_j, &ext, &p_ci, jacobians.is_some());
+    let chain = transfer(&pose_i, &pose_j, &ext, &p_ci);
     let Some((n, dn)) = normalize_with_jacobian(&chain.p_cj) else {
         return false;
     };
@@ -168,18 +168,20 @@ fn evaluate_sphere(
     let Some(jacobians) = jacobians else {
         return true;
     };
-    // ∂r/∂P_cj.
+    // ∂r/∂P_cj, pushed through the chain.
     let reduce: SMatrix<f64, 2, 3> = basis_j * dn * s;
+    let wants_extrinsic = matches!(jacobians.get(2), Some(Some(_)));
+    let d = chain.reduced(&reduce, wants_extrinsic);
     if let Some(Some(out)) = jacobians.get_mut(0) {
-        write(&(reduce * chain.d_pose_i), out);
+        write(&d.d_pose_i, out);
     }
     if let Some(Some(out)) = jacobians.get_mut(1) {
-        write(&(reduce * chain.d_pose_j), out);
+        write(&d.d_pose_j, out);
     }
     if let Some(Some(out)) = jacobians.get_mut(2) {
-        write(&(reduce * chain.d_extrinsic), out);
+        write(&d.d_extrinsic, out);
     }
-    let reduce_ci = reduce * chain.d_p_ci;
+    let reduce_ci = d.d_p_ci;
     if let Some(Some(out)) = jacobians.get_mut(3) {
         let d = reduce_ci * (-ray_i / (lambda * lambda));
         out[0] = d.x;
