@@ -69,7 +69,10 @@ impl Problem {
     ///
     /// Every id is checked first: on an unknown id nothing is removed. Duplicated ids are
     /// removed once.
-    pub fn remove_parameter_blocks(&mut self, ids: &[ParameterBlockId]) -> Result<(), ProblemError> {
+    pub fn remove_parameter_blocks(
+        &mut self,
+        ids: &[ParameterBlockId],
+    ) -> Result<(), ProblemError> {
         let mut doomed = vec![false; self.parameter_blocks.num_slots()];
         let mut any_residual = false;
         for &id in ids {
