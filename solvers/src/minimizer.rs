@@ -92,6 +92,11 @@ impl Minimizer<'_, '_> {
         let mut residuals = vec![0.0; m];
         let mut candidate_residuals = vec![0.0; m];
         let mut jacobian: BlockSparseMatrix = program.jacobian_structure().create_matrix();
+        // The candidate's Jacobian, with `Options::jacobian_with_candidate`.
+        let mut candidate_jacobian: Option<BlockSparseMatrix> = self
+            .options
+            .jacobian_with_candidate
+            .then(|| program.jacobian_structure().create_matrix());
         let mut gradient = vec![0.0; n];
         let mut scale = vec![1.0; n];
         // diag(JᵀJ) of the scaled Jacobian, for the strategy.
@@ -279,11 +284,20 @@ impl Minimizer<'_, '_> {
             let mut new_cost = f64::NAN;
             if valid {
                 let t = Instant::now();
-                let result =
-                    self.evaluator
-                        .evaluate(program, &x_new, true, &mut candidate_residuals, None);
-                summary.times.residual_evaluation_s += t.elapsed().as_secs_f64();
-                summary.num_residual_evaluations += 1;
+                let result = self.evaluator.evaluate(
+                    program,
+                    &x_new,
+                    true,
+                    &mut candidate_residuals,
+                    candidate_jacobian.as_mut(),
+                );
+                if candidate_jacobian.is_some() {
+                    summary.times.jacobian_evaluation_s += t.elapsed().as_secs_f64();
+                    summary.num_jacobian_evaluations += 1;
+                } else {
+                    summary.times.residual_evaluation_s += t.elapsed().as_secs_f64();
+                    summary.num_residual_evaluations += 1;
+                }
                 match result {
                     Ok(c) if c.is_finite() => new_cost = c,
                     _ => valid = false,
@@ -325,12 +339,27 @@ impl Minimizer<'_, '_> {
                 // Accept: move, re-linearise.
                 std::mem::swap(x, &mut x_new);
                 let previous_cost = cost;
-                let t = Instant::now();
-                let result =
-                    self.evaluator
-                        .evaluate(program, x, true, &mut residuals, Some(&mut jacobian));
-                summary.times.jacobian_evaluation_s += t.elapsed().as_secs_f64();
-                summary.num_jacobian_evaluations += 1;
+                let result = match candidate_jacobian.as_mut() {
+                    // Residuals and Jacobian at x were evaluated with the candidate.
+                    Some(candidate) => {
+                        std::mem::swap(&mut jacobian, candidate);
+                        std::mem::swap(&mut residuals, &mut candidate_residuals);
+                        Ok(new_cost)
+                    }
+                    None => {
+                        let t = Instant::now();
+                        let result = self.evaluator.evaluate(
+                            program,
+                            x,
+                            true,
+                            &mut residuals,
+                            Some(&mut jacobian),
+                        );
+                        summary.times.jacobian_evaluation_s += t.elapsed().as_secs_f64();
+                        summary.num_jacobian_evaluations += 1;
+                        result
+                    }
+                };
                 match result {
                     Ok(c) => cost = c,
                     Err(f) => {

@@ -176,6 +176,12 @@ pub struct Options {
     pub num_threads: usize,
     /// Print a per-iteration line (Ceres' `minimizer_progress_to_stdout`).
     pub progress_to_stdout: bool,
+    /// Evaluate the Jacobian together with the residuals at every candidate point, so that an
+    /// accepted step costs one evaluation instead of two (residuals, then residuals and Jacobian
+    /// at the same point); a rejected step wastes its Jacobian. Worth it when nearly every step
+    /// is accepted (a sliding window solved from the previous estimate); costs one more
+    /// Jacobian's memory. The iterates are the same either way. Default `false` (Ceres).
+    pub jacobian_with_candidate: bool,
 }
 
 impl Default for Options {
@@ -207,6 +213,7 @@ impl Default for Options {
             eta: 0.1,
             num_threads: 0,
             progress_to_stdout: false,
+            jacobian_with_candidate: false,
         }
     }
 }
