@@ -158,6 +158,9 @@ impl WindowSettings {
                 max_iterations: config.max_num_iterations,
                 max_solver_time_s: config.max_solver_time,
                 num_threads: config.num_threads,
+                // Nearly every step of a window solve is accepted: evaluate the Jacobian with
+                // the candidate's residuals (one evaluation per step instead of two).
+                jacobian_with_candidate: true,
                 ..Default::default()
             },
         }
