@@ -97,34 +97,55 @@ pub(super) fn linearize(
             }
         })?;
 
-    // H = Σ JᵢᵀJᵢ and b = Σ Jᵢᵀrᵢ, cell by cell.
+    // H = Σ JᵢᵀJᵢ and b = Σ Jᵢᵀrᵢ, cell pair by cell pair: the lower block triangle of each
+    // row's JᵢᵀJᵢ through a small row-major buffer, mirrored into H (column-major).
     let dim = program.num_tangent();
-    let mut h = Mat::<f64>::zeros(dim, dim);
+    let mut h_values = vec![0.0; dim * dim];
     let mut b = vec![0.0; dim];
+    let mut block = Vec::new();
     let structure = program.jacobian_structure();
     for (i, row) in structure.rows.iter().enumerate() {
         let m = row.block.size;
         let ri = &r[row.block.position..row.block.position + m];
         for (p, cp) in row.cells.iter().enumerate() {
             let col_p = &structure.cols[cp.col];
+            let (sp, pp) = (col_p.size, col_p.position);
             let jp = jacobian.cell(i, p);
-            for a in 0..col_p.size {
-                b[col_p.position + a] +=
-                    (0..m).map(|k| jp[k * col_p.size + a] * ri[k]).sum::<f64>();
+            for (k, &rk) in ri.iter().enumerate() {
+                for (bv, jv) in b[pp..pp + sp].iter_mut().zip(&jp[k * sp..(k + 1) * sp]) {
+                    *bv += jv * rk;
+                }
             }
-            for cq in &row.cells {
+            for (q, cq) in row.cells.iter().enumerate().take(p + 1) {
                 let col_q = &structure.cols[cq.col];
-                let jq = &jacobian.values[cq.offset..cq.offset + m * col_q.size];
-                for a in 0..col_p.size {
-                    for c in 0..col_q.size {
-                        h[(col_p.position + a, col_q.position + c)] += (0..m)
-                            .map(|k| jp[k * col_p.size + a] * jq[k * col_q.size + c])
-                            .sum::<f64>();
+                let (sq, pq) = (col_q.size, col_q.position);
+                let jq = jacobian.cell(i, q);
+                // block (sp × sq, row-major) = J_pᵀ J_q.
+                block.clear();
+                block.resize(sp * sq, 0.0);
+                for k in 0..m {
+                    let jpk = &jp[k * sp..(k + 1) * sp];
+                    let jqk = &jq[k * sq..(k + 1) * sq];
+                    for (a, &x) in jpk.iter().enumerate() {
+                        for (o, y) in block[a * sq..(a + 1) * sq].iter_mut().zip(jqk) {
+                            *o += x * y;
+                        }
+                    }
+                }
+                // H[pp + a, pq + c] (column-major: column pq + c) and its mirror.
+                for a in 0..sp {
+                    for c in 0..sq {
+                        let v = block[a * sq + c];
+                        h_values[(pq + c) * dim + pp + a] += v;
+                        if p != q {
+                            h_values[(pp + a) * dim + pq + c] += v;
+                        }
                     }
                 }
             }
         }
     }
+    let h = Mat::<f64>::from_fn(dim, dim, |row, col| h_values[col * dim + row]);
     if !(b.iter().all(|v| v.is_finite())
         && (0..dim).all(|c| h.col(c).iter().all(|v| v.is_finite())))
     {
