@@ -279,3 +279,50 @@ fn typed_errors_for_bad_input() {
         Err(ProblemError::InfeasibleValue { index: 2, .. })
     ));
 }
+
+#[test]
+fn batch_removal_matches_one_by_one_removal() {
+    let build = || {
+        let mut problem = Problem::new();
+        let xs: Vec<_> = (0..6)
+            .map(|k| problem.add_parameter_block(&[k as f64, 1.0]))
+            .collect();
+        let ys: Vec<_> = (0..6)
+            .map(|k| problem.add_parameter_block(&[1.0, k as f64, 2.0]))
+            .collect();
+        for (k, &x) in xs.iter().enumerate() {
+            for &y in &ys[k.saturating_sub(1)..(k + 2).min(ys.len())] {
+                problem
+                    .add_residual_block(AutoDiffCostFunction::<_, 5>::new(Mixed), None, &[x, y])
+                    .unwrap();
+            }
+        }
+        (problem, xs, ys)
+    };
+    let (mut one, xs, ys) = build();
+    let (mut batch, _, _) = build();
+    let doomed = [xs[1], ys[4], xs[3], xs[1]];
+    for id in [xs[1], ys[4], xs[3]] {
+        one.remove_parameter_block(id).unwrap();
+    }
+    batch.remove_parameter_blocks(&doomed).unwrap();
+    assert_eq!(batch.num_parameter_blocks(), one.num_parameter_blocks());
+    assert_eq!(batch.num_residual_blocks(), one.num_residual_blocks());
+    for id in &doomed {
+        assert!(batch.parameter_values(*id).is_err());
+    }
+    let (a, b) = (
+        one.evaluate(&EvaluateOptions::with_jacobian()).unwrap(),
+        batch.evaluate(&EvaluateOptions::with_jacobian()).unwrap(),
+    );
+    assert_eq!(a.cost, b.cost);
+    assert_eq!(a.jacobian.data(), b.jacobian.data());
+    // An unknown id removes nothing.
+    let before = batch.num_residual_blocks();
+    assert!(matches!(
+        batch.remove_parameter_blocks(&[xs[0], xs[1]]),
+        Err(ProblemError::UnknownParameterBlock(_))
+    ));
+    assert_eq!(batch.num_residual_blocks(), before);
+    assert!(batch.parameter_values(xs[0]).is_ok());
+}
