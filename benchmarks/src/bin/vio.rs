@@ -5,8 +5,9 @@
 //! cargo run --release -p benchmarks --bin vio -- <EuRoC folder> [--config FILE] [--out traj.txt]
 //!     [--json FILE] [--plot DIR] [--simulate-tracks [--seed N] [--write-tracks DIR]
 //!     [--outlier-fraction F] [--pixel-noise PX] [--track-length MIN,MAX] [--features N]]
-//!     [--time-range A,B] [--threads N] [--truth-init] [--vins-mono-noise] [--quiet]
-//!     [--loop-closure [--vocabulary FILE] [--brief-pattern FILE] [--load-map FILE] [--save-map FILE]]
+//!     [--time-range A,B] [--max-solver-time S] [--threads N] [--truth-init] [--vins-mono-noise]
+//!     [--quiet] [--loop-closure [--vocabulary FILE] [--brief-pattern FILE] [--load-map FILE]
+//!     [--save-map FILE]]
 //! ```
 //!
 //! `--loop-closure` runs the global estimator (`vins::loop_closure`, see
@@ -90,6 +91,10 @@ struct Args {
     /// Pixel noise of the simulated tracks (px).
     #[arg(long, default_value_t = 1.0)]
     pixel_noise: f64,
+    /// Wall-time budget of one window solve (s) instead of the configuration's (e.g. a large
+    /// value under valgrind, where the default 0.04 s would cut every solve short).
+    #[arg(long)]
+    max_solver_time: Option<f64>,
     /// Solver threads (1: deterministic).
     #[arg(long)]
     threads: Option<usize>,
@@ -307,6 +312,9 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
     };
     if let Some(n) = args.threads {
         config.num_threads = n.max(1);
+    }
+    if let Some(t) = args.max_solver_time {
+        config.max_solver_time = t;
     }
     Ok(config)
 }

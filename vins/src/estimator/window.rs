@@ -158,6 +158,9 @@ impl WindowSettings {
                 max_iterations: config.max_num_iterations,
                 max_solver_time_s: config.max_solver_time,
                 num_threads: config.num_threads,
+                // Nearly every step of a window solve is accepted: evaluate the Jacobian with
+                // the candidate's residuals (one evaluation per step instead of two).
+                jacobian_with_candidate: true,
                 ..Default::default()
             },
         }
@@ -387,11 +390,14 @@ impl SlidingWindow {
 
     /// Removes every inverse-depth block (and with it every visual residual).
     pub(crate) fn clear_visual(&mut self) -> Result<(), WindowError> {
-        for (_, block) in self.visual.drain(..) {
-            if self.problem.has_parameter_block(block) {
-                self.problem.remove_parameter_block(block)?;
-            }
-        }
+        let blocks: Vec<ParameterBlockId> = self
+            .visual
+            .drain(..)
+            .map(|(_, block)| block)
+            .filter(|&block| self.problem.has_parameter_block(block))
+            .collect();
+        // One scan over the residuals for all of them.
+        self.problem.remove_parameter_blocks(&blocks)?;
         Ok(())
     }
 
