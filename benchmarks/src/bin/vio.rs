@@ -32,7 +32,7 @@ use std::time::Instant;
 use benchmarks::vio_support::loop_closure::{LoopClosureRun, LoopClosureSettings};
 use benchmarks::vio_support::{
     build_report, crop_sequence, default_config, format_report, run_sequence, write_plots,
-    write_tum, EstimatorOdometry,
+    write_tum, EstimatorOdometry, VioRun,
 };
 use clap::Parser;
 use factors::imu::ImuState;
