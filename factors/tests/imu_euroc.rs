@@ -13,7 +13,7 @@
 
 use std::path::Path;
 
-use factorgraph::lie::exp_so3;
+use factorgraph::lie::{exp_so3, Se3};
 use factorgraph::testing::shared_data;
 use factorgraph::CostFunction;
 use factors::imu::{
@@ -56,13 +56,17 @@ fn load() -> (Vec<ImuSample>, Vec<(Timestamp, ImuState)>) {
     .map(|(t, v)| {
         (
             Timestamp::from_nanos(*t),
-            ImuState {
-                p_wb: Vector3::new(v[0], v[1], v[2]),
-                q_wb: UnitQuaternion::from_quaternion(Quaternion::new(v[3], v[4], v[5], v[6])),
-                v_wb: Vector3::new(v[7], v[8], v[9]),
-                bias_gyro: Vector3::new(v[10], v[11], v[12]),
-                bias_accel: Vector3::new(v[13], v[14], v[15]),
-            },
+            ImuState::new(
+                Se3::new(
+                    UnitQuaternion::from_quaternion(Quaternion::new(v[3], v[4], v[5], v[6])),
+                    Vector3::new(v[0], v[1], v[2]),
+                ),
+                Vector3::new(v[7], v[8], v[9]),
+                ImuBias {
+                    accel: Vector3::new(v[13], v[14], v[15]),
+                    gyro: Vector3::new(v[10], v[11], v[12]),
+                },
+            ),
         )
     })
     .filter(|(t, _)| *t >= first && *t <= last)
@@ -146,7 +150,7 @@ fn chi2_at_ground_truth(imu: &[ImuSample], gt: &[(Timestamp, ImuState)], noise: 
     };
     for k in (0..gt.len() - 2).step_by(2) {
         let ((ti, si), (tj, sj)) = (gt[k], gt[k + 2]);
-        let pre = ImuPreintegration::between(imu, ti, tj, si.bias(), params).unwrap();
+        let pre = ImuPreintegration::between(imu, ti, tj, si.bias, params).unwrap();
         let factor = ImuFactor::new(&pre).unwrap();
         let (pi, bi, pj, bj) = (
             si.pose_block(),
@@ -277,11 +281,12 @@ fn imu_euroc_deltas_against_ground_truth() {
     let (mut e_theta, mut e_p, mut e_v) = (Vec::new(), Vec::new(), Vec::new());
     for k in (0..gt.len() - 20).step_by(20).take(100) {
         let ((ti, si), (tj, sj)) = (gt[k], gt[k + 20]);
-        let pre = ImuPreintegration::between(&imu, ti, tj, si.bias(), params).unwrap();
+        let pre = ImuPreintegration::between(&imu, ti, tj, si.bias, params).unwrap();
         let t = pre.sum_dt();
-        let alpha = si.q_wb.inverse() * (sj.p_wb - si.p_wb - si.v_wb * t - 0.5 * g * t * t);
-        let beta = si.q_wb.inverse() * (sj.v_wb - si.v_wb - g * t);
-        let gamma = si.q_wb.inverse() * sj.q_wb;
+        let alpha = si.t_wb.rotation.inverse()
+            * (sj.t_wb.translation - si.t_wb.translation - si.v_wb * t - 0.5 * g * t * t);
+        let beta = si.t_wb.rotation.inverse() * (sj.v_wb - si.v_wb - g * t);
+        let gamma = si.t_wb.rotation.inverse() * sj.t_wb.rotation;
         e_theta.push(pre.delta_rotation().angle_to(&gamma));
         e_p.push((pre.delta_position() - alpha).norm());
         e_v.push((pre.delta_velocity() - beta).norm());
@@ -311,7 +316,7 @@ fn imu_euroc_rotation_bias_correction() {
     let (mut e_tangent, mut e_right) = (Vec::new(), Vec::new());
     for (n, k) in (0..gt.len() - 20).step_by(40).take(50).enumerate() {
         let ((ti, si), (tj, _)) = (gt[k], gt[k + 20]);
-        let pre = ImuPreintegration::between(&imu, ti, tj, si.bias(), params).unwrap();
+        let pre = ImuPreintegration::between(&imu, ti, tj, si.bias, params).unwrap();
         let dir = [
             Vector3::new(1.0, 0.0, 0.0),
             Vector3::new(0.0, 1.0, 0.0),
@@ -319,14 +324,14 @@ fn imu_euroc_rotation_bias_correction() {
             Vector3::new(1.0, 1.0, -1.0).normalize(),
         ][n % 4];
         let b = ImuBias {
-            accel: si.bias_accel,
-            gyro: si.bias_gyro + dir * 0.08,
+            accel: si.bias.accel,
+            gyro: si.bias.gyro + dir * 0.08,
         };
         let mut re = pre.clone();
         re.repropagate(b);
         let d = pre.delta();
         let tangent = d.bias_corrected(&b).gamma.angle_to(&re.delta_rotation());
-        let phi = d.jacobians.gamma_gyro * (b.gyro - si.bias_gyro);
+        let phi = d.jacobians.gamma_gyro * (b.gyro - si.bias.gyro);
         let right = (d.gamma * exp_so3(&phi)).angle_to(&re.delta_rotation());
         ratios.push(right / tangent);
         e_tangent.push(tangent);

@@ -3,6 +3,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use factorgraph::lie::Se3;
 use factorgraph::manifold::{Euclidean, Se3Manifold};
 use factorgraph::testing::{check_cost_function_jacobians, GradientChecker};
 use factorgraph::{CostFunction, Manifold};
@@ -54,19 +55,20 @@ fn setup(seed: u64, noise_scale: f64) -> (ImuPreintegration, ImuState, ImuState)
         gyro: lin_bg,
     };
     let pre = ImuPreintegration::from_samples(&s, lin, noise(noise_scale)).unwrap();
-    let state_i = ImuState {
-        p_wb: v3(&mut rng, 3.0),
-        q_wb: UnitQuaternion::from_scaled_axis(v3(&mut rng, 2.5)),
-        v_wb: v3(&mut rng, 1.0),
-        bias_accel: lin_ba + v3(&mut rng, 0.02),
-        bias_gyro: lin_bg + v3(&mut rng, 0.003),
+    let p_wb = v3(&mut rng, 3.0);
+    let q_wb = UnitQuaternion::from_scaled_axis(v3(&mut rng, 2.5));
+    let v_wb = v3(&mut rng, 1.0);
+    let bias = ImuBias {
+        accel: lin_ba + v3(&mut rng, 0.02),
+        gyro: lin_bg + v3(&mut rng, 0.003),
     };
+    let state_i = ImuState::new(Se3::new(q_wb, p_wb), v_wb, bias);
     let mut state_j = pre.predict(&state_i);
-    state_j.p_wb += v3(&mut rng, 0.01);
-    state_j.q_wb *= UnitQuaternion::from_scaled_axis(v3(&mut rng, 0.01));
+    state_j.t_wb.translation += v3(&mut rng, 0.01);
+    state_j.t_wb.rotation *= UnitQuaternion::from_scaled_axis(v3(&mut rng, 0.01));
     state_j.v_wb += v3(&mut rng, 0.01);
-    state_j.bias_accel += v3(&mut rng, 0.01);
-    state_j.bias_gyro += v3(&mut rng, 0.001);
+    state_j.bias.accel += v3(&mut rng, 0.01);
+    state_j.bias.gyro += v3(&mut rng, 0.001);
     (pre, state_i, state_j)
 }
 
@@ -227,13 +229,14 @@ fn imu_factor_residual_vanishes_at_world_frame_propagation() {
     // Whitened with the EuRoC noise, a consistent residual is ~√15 ≈ 3.9; the second-order
     // error of the correction over this bias offset is far below that.
     for (b, tolerance) in [(b_lin, 1e-9), (b_i, 0.1)] {
-        let state0 = ImuState {
-            p_wb: Vector3::new(1.0, 2.0, 3.0),
-            q_wb: UnitQuaternion::from_scaled_axis(Vector3::new(0.3, -1.0, 0.5)),
-            v_wb: Vector3::new(0.5, 0.0, -0.2),
-            bias_accel: b.accel,
-            bias_gyro: b.gyro,
-        };
+        let state0 = ImuState::new(
+            Se3::new(
+                UnitQuaternion::from_scaled_axis(Vector3::new(0.3, -1.0, 0.5)),
+                Vector3::new(1.0, 2.0, 3.0),
+            ),
+            Vector3::new(0.5, 0.0, -0.2),
+            b,
+        );
         let mut prop = ImuPropagator::new(state0, s[0], params);
         for x in &s[1..] {
             prop.push(x);
@@ -321,7 +324,7 @@ fn imu_shared_preintegration_changes_the_residual_in_a_problem() {
         .unwrap());
     let after = cost(&problem);
     let mut fresh = pre.clone();
-    fresh.repropagate(state_i.bias());
+    fresh.repropagate(state_i.bias);
     let f = ImuFactor::new(&fresh).unwrap();
     let mut r = [0.0; 15];
     assert!(f.evaluate(

@@ -72,7 +72,7 @@ impl Trajectory {
     }
     fn state(&self, t: f64, bias: &ImuBias) -> ImuState {
         let (p, v, _) = self.p_v_a(t);
-        ImuState::from_parts(&Se3::new(self.q(t), p), v, bias)
+        ImuState::new(Se3::new(self.q(t), p), v, *bias)
     }
     /// The body-frame sample at `t_ns` with constant biases `bias` added.
     fn sample(&self, t_ns: i64, bias: &ImuBias) -> ImuSample {
@@ -748,9 +748,9 @@ fn imu_propagator_tracks_the_analytic_trajectory_to_second_order() {
         }
         assert_eq!(prop.time(), Timestamp::from_nanos(ns(t1)));
         let x = prop.state();
-        let e = (x.p_wb - truth.p_wb).norm()
+        let e = (x.t_wb.translation - truth.t_wb.translation).norm()
             + (x.v_wb - truth.v_wb).norm()
-            + x.q_wb.angle_to(&truth.q_wb);
+            + x.t_wb.rotation.angle_to(&truth.t_wb.rotation);
         errors.push(e);
     }
     let ratios: Vec<f64> = errors.windows(2).map(|w| w[0] / w[1]).collect();

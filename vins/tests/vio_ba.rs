@@ -37,11 +37,15 @@ fn errors(estimates: &[ImuState], truth: &[ImuState]) -> Errors {
         bias_gyro: 0.0,
     };
     for (x, t) in estimates.iter().zip(truth) {
-        e.position = e.position.max((x.p_wb - t.p_wb).norm());
-        e.rotation_deg = e.rotation_deg.max(x.q_wb.angle_to(&t.q_wb).to_degrees());
+        e.position = e
+            .position
+            .max((x.t_wb.translation - t.t_wb.translation).norm());
+        e.rotation_deg = e
+            .rotation_deg
+            .max(x.t_wb.rotation.angle_to(&t.t_wb.rotation).to_degrees());
         e.velocity = e.velocity.max((x.v_wb - t.v_wb).norm());
-        e.bias_accel = e.bias_accel.max((x.bias_accel - t.bias_accel).norm());
-        e.bias_gyro = e.bias_gyro.max((x.bias_gyro - t.bias_gyro).norm());
+        e.bias_accel = e.bias_accel.max((x.bias.accel - t.bias.accel).norm());
+        e.bias_gyro = e.bias_gyro.max((x.bias.gyro - t.bias.gyro).norm());
     }
     e
 }
@@ -70,18 +74,18 @@ fn vio_ba_recovers_poses_velocities_and_biases() {
         .map(|(k, t)| {
             if k == 0 {
                 return ImuState {
-                    bias_accel: Vector3::zeros(),
-                    bias_gyro: Vector3::zeros(),
+                    bias: ImuBias::zero(),
                     ..*t
                 };
             }
-            ImuState {
-                p_wb: t.p_wb + gaussian_vector3(&mut rng, 0.05),
-                q_wb: t.q_wb * UnitQuaternion::from_scaled_axis(gaussian_vector3(&mut rng, 0.02)),
-                v_wb: t.v_wb + gaussian_vector3(&mut rng, 0.1),
-                bias_accel: Vector3::zeros(),
-                bias_gyro: Vector3::zeros(),
-            }
+            let p_wb = t.t_wb.translation + gaussian_vector3(&mut rng, 0.05);
+            let q_wb = t.t_wb.rotation
+                * UnitQuaternion::from_scaled_axis(gaussian_vector3(&mut rng, 0.02));
+            ImuState::new(
+                Se3::new(q_wb, p_wb),
+                t.v_wb + gaussian_vector3(&mut rng, 0.1),
+                ImuBias::zero(),
+            )
         })
         .collect();
 
@@ -150,7 +154,7 @@ fn vio_ba_recovers_poses_velocities_and_biases() {
         let obs = &tracks[id];
         let (k0, ray0) = obs[0];
         let x0 = &truth[k0];
-        let t_wc = Se3::new(x0.q_wb, x0.p_wb) * t_bc;
+        let t_wc = x0.t_wb * t_bc;
         let z = t_wc
             .inverse_transform_point(&data.landmarks[*id as usize])
             .z;
@@ -197,9 +201,7 @@ fn vio_ba_recovers_poses_velocities_and_biases() {
         gyro: 1e-4,
     };
     for (k, shared) in preintegrations.iter().enumerate() {
-        assert!(shared
-            .update_bias(&estimated[k].bias(), &thresholds)
-            .unwrap());
+        assert!(shared.update_bias(&estimated[k].bias, &thresholds).unwrap());
     }
     let summary2 = solvers::solve(&mut problem, &options).unwrap();
     let after = errors(&read_states(&problem), &truth);

@@ -23,7 +23,7 @@ use std::sync::{Arc, Mutex};
 
 use factorgraph::lie::Se3;
 use factorgraph::testing::{shared_data, shared_data_available};
-use factors::imu::{ImuPreintegration, ImuState};
+use factors::imu::{ImuBias, ImuPreintegration, ImuState};
 use nalgebra::Vector3;
 use vins::dataset::{read_euroc, CameraFrame, Sequence};
 use vins::estimator::{
@@ -143,10 +143,7 @@ fn measure(
         ..Row::default()
     };
     let states: Vec<ImuState> = w.frames.iter().map(|f| truth(f.t).unwrap()).collect();
-    let t_wc: Vec<Se3> = states
-        .iter()
-        .map(|s| Se3::new(s.q_wb, s.p_wb) * config.t_bc)
-        .collect();
+    let t_wc: Vec<Se3> = states.iter().map(|s| s.t_wb * config.t_bc).collect();
     let gravity_w = Vector3::new(0.0, 0.0, -config.g_norm);
     let aligned = |poses: &[Se3], l: usize, pre: &mut [ImuPreintegration], true_scale: f64| {
         let r_w_c0 = t_wc[l].rotation;
@@ -169,7 +166,7 @@ fn measure(
                 100.0 * (a.scale / true_scale - 1.0),
                 a.gravity_c0.angle(&g_true).to_degrees(),
                 v,
-                (a.bias_gyro - states[0].bias_gyro).norm(),
+                (a.bias_gyro - states[0].bias.gyro).norm(),
             )
         })
     };
@@ -179,11 +176,14 @@ fn measure(
             .push(match m.initialize(&w.frames, &mut pre, config) {
                 Ok(init) => {
                     let n = init.window_states.len() - 1;
-                    let est = (init.window_states[n].p_wb - init.window_states[0].p_wb).norm();
-                    let tru = (states[n].p_wb - states[0].p_wb).norm();
+                    let est = (init.window_states[n].t_wb.translation
+                        - init.window_states[0].t_wb.translation)
+                        .norm();
+                    let tru = (states[n].t_wb.translation - states[0].t_wb.translation).norm();
                     // Gravity: the world z of the estimate against the truth, through body 0's
                     // attitude (the yaw difference rotates about z).
-                    let q_err = init.window_states[0].q_wb * states[0].q_wb.inverse();
+                    let q_err =
+                        init.window_states[0].t_wb.rotation * states[0].t_wb.rotation.inverse();
                     let tilt = (q_err * Vector3::z()).angle(&Vector3::z()).to_degrees();
                     (
                         w.frames[n].t - init.span_start_t,
@@ -246,8 +246,9 @@ fn measure(
             match initialize_window(&w.frames, &mut pre, config) {
                 Ok(init) => {
                     let n = init.states.len() - 1;
-                    let est = (init.states[n].p_wb - init.states[0].p_wb).norm();
-                    let tru = (states[n].p_wb - states[0].p_wb).norm();
+                    let est =
+                        (init.states[n].t_wb.translation - init.states[0].t_wb.translation).norm();
+                    let tru = (states[n].t_wb.translation - states[0].t_wb.translation).norm();
                     row.init_scale_pct = 100.0 * (est / tru - 1.0);
                     row.init = "ok".into();
                 }
@@ -352,13 +353,14 @@ fn sequence_truth(sequence: &Sequence, t: f64) -> Option<ImuState> {
     let i = gt.partition_point(|g| g.t <= t).clamp(1, gt.len() - 1);
     let (a, b) = (&gt[i - 1], &gt[i]);
     let s = ((t - a.t) / (b.t - a.t)).clamp(0.0, 1.0);
-    Some(ImuState {
-        p_wb: pose.translation,
-        q_wb: pose.rotation,
-        v_wb: a.state.v_wb * (1.0 - s) + b.state.v_wb * s,
-        bias_accel: a.state.bias_accel * (1.0 - s) + b.state.bias_accel * s,
-        bias_gyro: a.state.bias_gyro * (1.0 - s) + b.state.bias_gyro * s,
-    })
+    Some(ImuState::new(
+        pose,
+        a.state.v_wb * (1.0 - s) + b.state.v_wb * s,
+        ImuBias {
+            accel: a.state.bias.accel * (1.0 - s) + b.state.bias.accel * s,
+            gyro: a.state.bias.gyro * (1.0 - s) + b.state.bias.gyro * s,
+        },
+    ))
 }
 
 #[test]
@@ -473,10 +475,10 @@ fn self_initialization(
             initialized = Some(frame.t);
             let states = estimator.window_states();
             let path = |p: &[Vector3<f64>]| p.windows(2).map(|w| (w[1] - w[0]).norm()).sum::<f64>();
-            let est: Vec<Vector3<f64>> = states.iter().map(|(_, s)| s.p_wb).collect();
+            let est: Vec<Vector3<f64>> = states.iter().map(|(_, s)| s.t_wb.translation).collect();
             let tru: Vec<Vector3<f64>> = states
                 .iter()
-                .map(|(t, _)| truth(*t).unwrap().p_wb)
+                .map(|(t, _)| truth(*t).unwrap().t_wb.translation)
                 .collect();
             scale_pct = 100.0 * (path(&est) / path(&tru) - 1.0);
         }

@@ -77,7 +77,11 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
         },
         Some(calib),
     );
-    let positions: Vec<_> = sequence.ground_truth.iter().map(|g| g.state.p_wb).collect();
+    let positions: Vec<_> = sequence
+        .ground_truth
+        .iter()
+        .map(|g| g.state.t_wb.translation)
+        .collect();
     let scene = Scene::room_around(&positions, &textures(), 2.5, 6, 1);
     let rays = RayTable::new(&camera);
     let mut tracker = FeatureTracker::new(camera, TrackerOptions::default());
@@ -145,8 +149,11 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
         if matches!(r.status, EstimatorStatus::Tracking) {
             out.initialized_at.get_or_insert(t);
             if let Some(s) = r.state {
-                assert!(s.p_wb.iter().all(|v| v.is_finite()), "non-finite at {t}");
-                poses.push((t, Se3::new(s.q_wb, s.p_wb), r.segment));
+                assert!(
+                    s.t_wb.translation.iter().all(|v| v.is_finite()),
+                    "non-finite at {t}"
+                );
+                poses.push((t, s.t_wb, r.segment));
             }
         }
         let _ = estimator.drain_events();
@@ -159,7 +166,7 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
         let (t, p): (Vec<f64>, Vec<Se3>) = sequence
             .ground_truth
             .iter()
-            .map(|g| (g.t, Se3::new(g.state.q_wb, g.state.p_wb)))
+            .map(|g| (g.t, g.state.t_wb))
             .unzip();
         let reference = Trajectory::new(t, p).unwrap();
         let first = poses[0].2;

@@ -67,12 +67,11 @@ fn run(sequence: &Sequence, config: EstimatorConfig) -> Outcome {
             out.initialized_at.get_or_insert(frame.t);
             if let Some(s) = r.state {
                 assert!(
-                    s.p_wb.iter().all(|v| v.is_finite()),
+                    s.t_wb.translation.iter().all(|v| v.is_finite()),
                     "non-finite state at {}",
                     frame.t
                 );
-                out.poses
-                    .push((frame.t, Se3::new(s.q_wb, s.p_wb), r.segment));
+                out.poses.push((frame.t, s.t_wb, r.segment));
             }
         }
         out.events
@@ -88,7 +87,7 @@ fn ate_and_scale(sequence: &Sequence, poses: &[(f64, Se3, u32)]) -> (f64, f64, f
     let (t, p): (Vec<f64>, Vec<Se3>) = sequence
         .ground_truth
         .iter()
-        .map(|g| (g.t, Se3::new(g.state.q_wb, g.state.p_wb)))
+        .map(|g| (g.t, g.state.t_wb))
         .unzip();
     let reference = Trajectory::new(t, p).unwrap();
     let (t, p): (Vec<f64>, Vec<Se3>) = poses
@@ -224,8 +223,8 @@ fn diagnostic_ground_truth_agrees_with_the_imu() {
                     }
                     let s = shift_ms * 1e-3;
                     let bias = ImuBias {
-                        accel: a.state.bias_accel,
-                        gyro: a.state.bias_gyro,
+                        accel: a.state.bias.accel,
+                        gyro: a.state.bias.gyro,
                     };
                     let pre = ImuPreintegration::between(
                         &recorded.imu,
@@ -236,9 +235,14 @@ fn diagnostic_ground_truth_agrees_with_the_imu() {
                     )
                     .unwrap();
                     let x = pre.predict(&a.state);
-                    ep += (x.p_wb - b.state.p_wb).norm_squared();
+                    ep += (x.t_wb.translation - b.state.t_wb.translation).norm_squared();
                     ev += (x.v_wb - b.state.v_wb).norm_squared();
-                    eq += x.q_wb.angle_to(&b.state.q_wb).to_degrees().powi(2);
+                    eq += x
+                        .t_wb
+                        .rotation
+                        .angle_to(&b.state.t_wb.rotation)
+                        .to_degrees()
+                        .powi(2);
                     n += 1;
                 }
                 let n = n as f64;

@@ -62,7 +62,7 @@ fn feed(
             next += 1;
             if let Some(state) = estimator.push_imu(*s) {
                 assert!(
-                    state.p_wb.iter().all(|v| v.is_finite()),
+                    state.t_wb.translation.iter().all(|v| v.is_finite()),
                     "non-finite IMU-rate state"
                 );
             }
@@ -73,12 +73,16 @@ fn feed(
         let r = estimator.push_frame(frame);
         if let Some(s) = r.state {
             assert!(
-                s.p_wb.iter().chain(s.v_wb.iter()).all(|v| v.is_finite()),
+                s.t_wb
+                    .translation
+                    .iter()
+                    .chain(s.v_wb.iter())
+                    .all(|v| v.is_finite()),
                 "non-finite state at t = {}",
                 frame.t
             );
-            out.max_position = out.max_position.max(s.p_wb.norm());
-            out.last_pose = Some((frame.t, s.p_wb));
+            out.max_position = out.max_position.max(s.t_wb.translation.norm());
+            out.last_pose = Some((frame.t, s.t_wb.translation));
         }
         if matches!(r.status, EstimatorStatus::Tracking) {
             out.tracking_frames += 1;
@@ -216,7 +220,7 @@ fn vio_robustness_corrupted_window_is_rejected_or_reset_not_diverging() {
     // Without a reset the estimate must still be right: the truth initialiser puts segment 0
     // in the simulator's world frame.
     let (t, p) = o.last_pose.expect("no output");
-    let error = (p - data.ground_truth_at(t).unwrap().state.p_wb).norm();
+    let error = (p - data.ground_truth_at(t).unwrap().state.t_wb.translation).norm();
     println!("reset: {reset}, final position error {error:.3} m at t = {t:.2} s");
     assert!(
         reset || error < 0.5,

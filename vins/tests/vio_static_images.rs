@@ -35,7 +35,7 @@ fn static_start_on_real_images_is_reported_and_does_not_diverge() {
         while let Some(s) = sequence.imu.get(next) {
             next += 1;
             if let Some(state) = estimator.push_imu(*s) {
-                assert!(state.p_wb.iter().all(|v| v.is_finite()));
+                assert!(state.t_wb.translation.iter().all(|v| v.is_finite()));
             }
             if s.time.as_seconds() >= frame.t {
                 break;
@@ -43,7 +43,11 @@ fn static_start_on_real_images_is_reported_and_does_not_diverge() {
         }
         let r = estimator.push_frame(frame);
         if let Some(s) = r.state {
-            assert!(s.p_wb.iter().all(|v| v.is_finite()), "t = {}", frame.t);
+            assert!(
+                s.t_wb.translation.iter().all(|v| v.is_finite()),
+                "t = {}",
+                frame.t
+            );
         }
         if matches!(r.status, EstimatorStatus::Tracking) {
             tracking += 1;

@@ -122,7 +122,7 @@ impl Odometry for EstimatorOdometry {
         };
         OdometryOutput {
             state,
-            pose: r.state.map(|s| s.pose()),
+            pose: r.state.map(|s| s.t_wb),
             segment: r.segment,
         }
     }
@@ -177,8 +177,7 @@ fn truth_initializer(
             .min(ground_truth.len().checked_sub(1)?);
         let g = &ground_truth[i];
         ((g.t - t).abs() <= 0.1).then_some(ImuState {
-            p_wb: pose.translation,
-            q_wb: pose.rotation,
+            t_wb: pose,
             ..g.state
         })
     };

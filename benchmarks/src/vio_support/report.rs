@@ -4,7 +4,6 @@
 
 use std::path::Path;
 
-use factorgraph::lie::Se3;
 use serde::{Deserialize, Serialize};
 use vins::dataset::Sequence;
 use vins::eval::{
@@ -114,7 +113,7 @@ pub fn ground_truth_trajectory(sequence: &Sequence) -> Option<Trajectory> {
     let (t, p) = sequence
         .ground_truth
         .iter()
-        .map(|g| (g.t, Se3::new(g.state.q_wb, g.state.p_wb)))
+        .map(|g| (g.t, g.state.t_wb))
         .unzip();
     Trajectory::new(t, p).ok()
 }
@@ -372,6 +371,7 @@ mod tests {
         run_sequence, Odometry, OdometryOutput, OdometryState, StageTiming,
     };
     use super::*;
+    use factorgraph::lie::Se3;
     use factors::imu::ImuSample;
     use nalgebra::{UnitQuaternion, Vector3};
     use vins::dataset::CameraFrame;
@@ -415,7 +415,7 @@ mod tests {
                 UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.0, 0.7)),
                 Vector3::new(1.0, -2.0, 0.5),
             );
-            let mut pose = world * Se3::new(g.state.q_wb, g.state.p_wb);
+            let mut pose = world * g.state.t_wb;
             pose.translation *= 1.02;
             OdometryOutput {
                 state: OdometryState::Tracking,

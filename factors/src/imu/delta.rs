@@ -4,7 +4,7 @@
 
 use nalgebra::{Matrix3, Quaternion, SMatrix, SVector, UnitQuaternion, Vector3};
 
-use factorgraph::lie::{exp_so3, hat, log_so3, right_jacobian_so3};
+use factorgraph::lie::{exp_so3, hat, log_so3, right_jacobian_so3, Se3};
 
 use super::uncertainty::{Matrix15, O_BA, O_BG, O_P, O_R, O_V};
 use super::{ImuBias, ImuError, ImuState};
@@ -114,15 +114,17 @@ impl PreintegratedDelta {
     /// corrected for the state's biases):
     /// `p_j = p_i + v_i T + ½ g T² + R_i α̂`, `v_j = v_i + g T + R_i β̂`, `q_j = q_i ⊗ γ̂`.
     pub fn predict(&self, state_i: &ImuState, gravity: &Vector3<f64>) -> ImuState {
-        let d = self.bias_corrected(&state_i.bias());
+        let d = self.bias_corrected(&state_i.bias);
         let t = self.sum_dt;
-        ImuState {
-            p_wb: state_i.p_wb + state_i.v_wb * t + 0.5 * gravity * t * t + state_i.q_wb * d.alpha,
-            q_wb: state_i.q_wb * d.gamma,
-            v_wb: state_i.v_wb + gravity * t + state_i.q_wb * d.beta,
-            bias_accel: state_i.bias_accel,
-            bias_gyro: state_i.bias_gyro,
-        }
+        let (p_i, q_i) = (state_i.t_wb.translation, state_i.t_wb.rotation);
+        ImuState::new(
+            Se3::new(
+                q_i * d.gamma,
+                p_i + state_i.v_wb * t + 0.5 * gravity * t * t + q_i * d.alpha,
+            ),
+            state_i.v_wb + gravity * t + q_i * d.beta,
+            state_i.bias,
+        )
     }
 
     /// The unwhitened residual (see [`error_and_jacobians`](Self::error_and_jacobians)).
@@ -220,13 +222,19 @@ impl PreintegratedDelta {
     }
 
     fn terms(&self, xi: &ImuState, xj: &ImuState, gravity: &Vector3<f64>) -> Terms {
-        let c = self.bias_corrected(&xi.bias());
+        let c = self.bias_corrected(&xi.bias);
         let t = self.sum_dt;
-        let ri_t = xi.q_wb.to_rotation_matrix().into_inner().transpose();
-        let dp = xj.p_wb - xi.p_wb - xi.v_wb * t - 0.5 * gravity * t * t;
+        let ri_t = xi
+            .t_wb
+            .rotation
+            .to_rotation_matrix()
+            .into_inner()
+            .transpose();
+        let dp = xj.t_wb.translation - xi.t_wb.translation - xi.v_wb * t - 0.5 * gravity * t * t;
         let dv = xj.v_wb - xi.v_wb - gravity * t;
-        let mut e: Quaternion<f64> =
-            c.gamma.inverse().into_inner() * xi.q_wb.inverse().into_inner() * xj.q_wb.into_inner();
+        let mut e: Quaternion<f64> = c.gamma.inverse().into_inner()
+            * xi.t_wb.rotation.inverse().into_inner()
+            * xj.t_wb.rotation.into_inner();
         if e.w < 0.0 {
             e = -e;
         }
@@ -236,9 +244,9 @@ impl PreintegratedDelta {
             .copy_from(&(2.0 * Vector3::new(e.i, e.j, e.k)));
         r.fixed_rows_mut::<3>(O_V).copy_from(&(ri_t * dv - c.beta));
         r.fixed_rows_mut::<3>(O_BA)
-            .copy_from(&(xj.bias_accel - xi.bias_accel));
+            .copy_from(&(xj.bias.accel - xi.bias.accel));
         r.fixed_rows_mut::<3>(O_BG)
-            .copy_from(&(xj.bias_gyro - xi.bias_gyro));
+            .copy_from(&(xj.bias.gyro - xi.bias.gyro));
         Terms {
             residual: r,
             ri_t,

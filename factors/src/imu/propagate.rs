@@ -2,7 +2,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
-use factorgraph::lie::exp_so3;
+use factorgraph::lie::{exp_so3, Se3};
 
 use super::params::{BodyMeasurement, SensorMounting};
 use super::{ImuSample, ImuState, PreintegrationParams, Timestamp};
@@ -16,15 +16,11 @@ fn step(
     dt: f64,
 ) -> ImuState {
     let w = 0.5 * (m0.omega + m1.omega);
-    let q1 = UnitQuaternion::new_normalize((state.q_wb * exp_so3(&(w * dt))).into_inner());
-    let a = 0.5 * (state.q_wb * m0.accel + q1 * m1.accel) + gravity;
-    ImuState {
-        p_wb: state.p_wb + state.v_wb * dt + 0.5 * a * dt * dt,
-        q_wb: q1,
-        v_wb: state.v_wb + a * dt,
-        bias_accel: state.bias_accel,
-        bias_gyro: state.bias_gyro,
-    }
+    let q0 = state.t_wb.rotation;
+    let q1 = UnitQuaternion::new_normalize((q0 * exp_so3(&(w * dt))).into_inner());
+    let a = 0.5 * (q0 * m0.accel + q1 * m1.accel) + gravity;
+    let p1 = state.t_wb.translation + state.v_wb * dt + 0.5 * a * dt * dt;
+    ImuState::new(Se3::new(q1, p1), state.v_wb + a * dt, state.bias)
 }
 
 /// Propagates `state` from sample `s0` to sample `s1` with the midpoint method in the world frame
@@ -43,7 +39,7 @@ pub fn propagate_state(
     params: &PreintegrationParams,
 ) -> ImuState {
     let mounting = params.mounting();
-    let bias = state.bias();
+    let bias = state.bias;
     step(
         state,
         &mounting.correct(s0, &bias),
@@ -68,7 +64,7 @@ pub fn propagate_state(
 /// for k in 1..=200 {
 ///     prop.push(&hover(k));
 /// }
-/// assert!(prop.state().p_wb.norm() < 1e-12);
+/// assert!(prop.state().t_wb.translation.norm() < 1e-12);
 /// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImuPropagator {
@@ -97,7 +93,7 @@ impl ImuPropagator {
     /// Propagates to `sample`; samples not after the last one are ignored.
     pub fn push(&mut self, sample: &ImuSample) -> &ImuState {
         if sample.time > self.last.time {
-            let bias = self.state.bias();
+            let bias = self.state.bias;
             self.state = step(
                 &self.state,
                 &self.mounting.correct(&self.last, &bias),

@@ -17,7 +17,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use factorgraph::lie::Se3;
-use factors::imu::{ImuNoise, ImuSample, ImuState, Timestamp};
+use factors::imu::{ImuBias, ImuNoise, ImuSample, ImuState, Timestamp};
 use factors::vision::PinholeCamera;
 use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector2, Vector3};
 
@@ -219,13 +219,17 @@ pub fn read_euroc(root: &Path) -> Result<Sequence, DatasetError> {
             let v = &r.values;
             GroundTruthState {
                 t: sec(r.t_ns),
-                state: ImuState {
-                    p_wb: Vector3::new(v[0], v[1], v[2]),
-                    q_wb: UnitQuaternion::from_quaternion(Quaternion::new(v[3], v[4], v[5], v[6])),
-                    v_wb: Vector3::new(v[7], v[8], v[9]),
-                    bias_gyro: Vector3::new(v[10], v[11], v[12]),
-                    bias_accel: Vector3::new(v[13], v[14], v[15]),
-                },
+                state: ImuState::new(
+                    Se3::new(
+                        UnitQuaternion::from_quaternion(Quaternion::new(v[3], v[4], v[5], v[6])),
+                        Vector3::new(v[0], v[1], v[2]),
+                    ),
+                    Vector3::new(v[7], v[8], v[9]),
+                    ImuBias {
+                        accel: Vector3::new(v[13], v[14], v[15]),
+                        gyro: Vector3::new(v[10], v[11], v[12]),
+                    },
+                ),
             }
         })
         .collect();
@@ -314,12 +318,12 @@ pub fn write_euroc(root: &Path, sequence: &Sequence) -> Result<(), DatasetError>
         );
         for g in &sequence.ground_truth {
             let x = &g.state;
-            let q = x.q_wb.quaternion();
+            let q = x.t_wb.rotation.quaternion();
             let _ = write!(s, "{}", ns(g.t));
             for v in [
-                x.p_wb.x,
-                x.p_wb.y,
-                x.p_wb.z,
+                x.t_wb.translation.x,
+                x.t_wb.translation.y,
+                x.t_wb.translation.z,
                 q.w,
                 q.i,
                 q.j,
@@ -327,12 +331,12 @@ pub fn write_euroc(root: &Path, sequence: &Sequence) -> Result<(), DatasetError>
                 x.v_wb.x,
                 x.v_wb.y,
                 x.v_wb.z,
-                x.bias_gyro.x,
-                x.bias_gyro.y,
-                x.bias_gyro.z,
-                x.bias_accel.x,
-                x.bias_accel.y,
-                x.bias_accel.z,
+                x.bias.gyro.x,
+                x.bias.gyro.y,
+                x.bias.gyro.z,
+                x.bias.accel.x,
+                x.bias.accel.y,
+                x.bias.accel.z,
             ] {
                 let _ = write!(s, ",{v:e}");
             }
@@ -453,8 +457,8 @@ mod tests {
         assert!((cam.distortion[0] + 0.28340811).abs() < 1e-12);
         let g0 = &seq.ground_truth[0].state;
         assert!(
-            (g0.bias_gyro.z - 0.0770299).abs() < 1e-12
-                && (g0.bias_accel.x + 0.0180115).abs() < 1e-12
+            (g0.bias.gyro.z - 0.0770299).abs() < 1e-12
+                && (g0.bias.accel.x + 0.0180115).abs() < 1e-12
         );
         assert_eq!(seq.imu[1].time.as_nanos(), 4_999_936);
     }

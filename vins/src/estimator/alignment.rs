@@ -502,10 +502,7 @@ pub(crate) mod tests {
             .iter()
             .map(|&f| data.ground_truth_at(seq.frames[f].t).unwrap().state)
             .collect();
-        let t_wc: Vec<Se3> = truth
-            .iter()
-            .map(|s| Se3::new(s.q_wb, s.p_wb) * config.t_bc)
-            .collect();
+        let t_wc: Vec<Se3> = truth.iter().map(|s| s.t_wb * config.t_bc).collect();
         let t_w_c0 = t_wc[0];
         let poses_c0_ck = t_wc
             .iter()
@@ -538,7 +535,7 @@ pub(crate) mod tests {
         gravity: &Vector3<f64>,
         true_scale: f64,
     ) -> (f64, f64, f64, f64) {
-        let bg_err = (result.bias_gyro - w.truth[0].bias_gyro).norm();
+        let bg_err = (result.bias_gyro - w.truth[0].bias.gyro).norm();
         let g_true_c0 = w.t_w_c0.rotation.inverse() * gravity;
         let g_err_deg = result.gravity_c0.angle(&g_true_c0).to_degrees();
         let s_err = (result.scale / true_scale - 1.0).abs();
@@ -577,7 +574,7 @@ pub(crate) mod tests {
         println!(
             "alignment: b_g error {bg_err:.2e} rad/s (|b_g| {:.2e}), gravity {g_err_deg:.4} deg, \
              scale {:.4} %, max velocity error {v_err:.4} m/s, |g| linear {:.3}",
-            w.truth[0].bias_gyro.norm(),
+            w.truth[0].bias.gyro.norm(),
             100.0 * s_err,
             result.gravity_norm_linear
         );
@@ -619,7 +616,7 @@ pub(crate) mod tests {
             )
             .unwrap();
             let errors = alignment_errors(&result, &w, &config.gravity, true_scale);
-            let ba_err = (result.bias_accel - w.truth[0].bias_accel).norm();
+            let ba_err = (result.bias_accel - w.truth[0].bias.accel).norm();
             (errors, ba_err)
         };
         let ((_, g_ignored, s_ignored, _), _) = run(false);

@@ -126,9 +126,9 @@ where
             .iter()
             .map(|f| {
                 (self.0)(f.t)
-                    .map(|state| ImuState {
-                        bias_accel: Vector3::zeros(),
-                        ..state
+                    .map(|mut state| {
+                        state.bias.accel = Vector3::zeros();
+                        state
                     })
                     .ok_or_else(|| format!("no ground truth at {:.3} s", f.t))
             })
@@ -508,7 +508,7 @@ impl Estimator {
         match &self.mode {
             Mode::Tracking { window, .. } => window
                 .state(window.len() - 1)
-                .map(|s| s.bias())
+                .map(|s| s.bias)
                 .unwrap_or_else(|_| ImuBias::zero()),
             Mode::Initializing { .. } => ImuBias {
                 accel: Vector3::zeros(),
@@ -1074,8 +1074,7 @@ impl Estimator {
             }
             for k in 0..window.len() {
                 if let Ok(mut x) = window.state(k) {
-                    x.p_wb = teleport.transform_point(&x.p_wb);
-                    x.q_wb = teleport.rotation * x.q_wb;
+                    x.t_wb = *teleport * x.t_wb;
                     x.v_wb = teleport.rotation * x.v_wb;
                     let _ = window.set_state(k, &x);
                 }
@@ -1153,7 +1152,9 @@ mod tests {
             let r = est.push_frame(frame);
             if corrupted && frame.t < corrupt_at.unwrap_or(0.0) + 0.12 {
                 let g = data.ground_truth_at(frame.t).unwrap();
-                let e = r.state.map(|x| (x.p_wb - g.state.p_wb).norm());
+                let e = r
+                    .state
+                    .map(|x| (x.t_wb.translation - g.state.t_wb.translation).norm());
                 println!(
                     "t {:.2}: position error after the corruption {e:?}",
                     frame.t
@@ -1162,10 +1163,10 @@ mod tests {
             events.extend(est.drain_events());
             if let (Some(x), 0) = (r.state, r.segment) {
                 times.push(frame.t);
-                poses.push(x.pose());
+                poses.push(x.t_wb);
                 let g = data.ground_truth_at(frame.t).unwrap();
                 gt_times.push(frame.t);
-                gt_poses.push(g.state.pose());
+                gt_poses.push(g.state.t_wb);
             }
         }
         Run {

@@ -135,11 +135,17 @@ pub struct FailureCheck<'a> {
 /// Checks the solved window against the thresholds of `config`; `None` when all is well.
 pub fn detect_failure(config: &EstimatorConfig, check: &FailureCheck<'_>) -> Option<FailureReason> {
     let x = check.latest;
-    let finite = x.p_wb.iter().chain(x.v_wb.iter()).all(|v| v.is_finite())
-        && x.q_wb.coords.iter().all(|v| v.is_finite())
-        && x.bias_accel
+    let finite = x
+        .t_wb
+        .translation
+        .iter()
+        .chain(x.v_wb.iter())
+        .all(|v| v.is_finite())
+        && x.t_wb.rotation.coords.iter().all(|v| v.is_finite())
+        && x.bias
+            .accel
             .iter()
-            .chain(x.bias_gyro.iter())
+            .chain(x.bias.gyro.iter())
             .all(|v| v.is_finite());
     if !finite {
         return Some(FailureReason::Numerical("latest state not finite".into()));
@@ -159,14 +165,14 @@ pub fn detect_failure(config: &EstimatorConfig, check: &FailureCheck<'_>) -> Opt
             max: max_fraction,
         });
     }
-    let ba = x.bias_accel.norm();
+    let ba = x.bias.accel.norm();
     if ba > config.failure_max_bias_accel {
         return Some(FailureReason::BiasAccel {
             norm: ba,
             max: config.failure_max_bias_accel,
         });
     }
-    let bg = x.bias_gyro.norm();
+    let bg = x.bias.gyro.norm();
     if bg > config.failure_max_bias_gyro {
         return Some(FailureReason::BiasGyro {
             norm: bg,
@@ -182,14 +188,14 @@ pub fn detect_failure(config: &EstimatorConfig, check: &FailureCheck<'_>) -> Opt
         });
     }
     if let Some(prev) = check.previous_latest {
-        let jump = (x.p_wb - prev.p_wb).norm();
+        let jump = (x.t_wb.translation - prev.t_wb.translation).norm();
         if jump > config.failure_max_translation {
             return Some(FailureReason::PositionJump {
                 meters: jump,
                 max: config.failure_max_translation,
             });
         }
-        let angle = x.q_wb.angle_to(&prev.q_wb).to_degrees();
+        let angle = x.t_wb.rotation.angle_to(&prev.t_wb.rotation).to_degrees();
         if angle > config.failure_max_rotation_deg {
             return Some(FailureReason::RotationJump {
                 degrees: angle,
@@ -230,26 +236,20 @@ mod tests {
             check(&ok, None, 3),
             Some(FailureReason::TooFewFeatures { .. })
         ));
-        let far = ImuState {
-            p_wb: Vector3::new(6.0, 0.0, 0.0),
-            ..ok
-        };
+        let mut far = ok;
+        far.t_wb.translation = Vector3::new(6.0, 0.0, 0.0);
         assert!(matches!(
             check(&far, Some(&ok), 50),
             Some(FailureReason::PositionJump { .. })
         ));
-        let turned = ImuState {
-            q_wb: UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.0, 1.2)),
-            ..ok
-        };
+        let mut turned = ok;
+        turned.t_wb.rotation = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.0, 1.2));
         assert!(matches!(
             check(&turned, Some(&ok), 50),
             Some(FailureReason::RotationJump { .. })
         ));
-        let biased = ImuState {
-            bias_gyro: Vector3::new(0.0, 2.0, 0.0),
-            ..ok
-        };
+        let mut biased = ok;
+        biased.bias.gyro = Vector3::new(0.0, 2.0, 0.0);
         let reason = check(&biased, None, 50).unwrap();
         assert!(reason.to_string().contains("gyroscope bias"), "{reason}");
     }

@@ -107,8 +107,7 @@ pub fn refine_initial_window(
     let extrinsic = problem
         .add_parameter_block_on(
             &ImuState {
-                p_wb: t_bc.translation,
-                q_wb: t_bc.rotation,
+                t_wb: t_bc,
                 ..ImuState::default()
             }
             .pose_block(),
@@ -168,7 +167,7 @@ pub fn refine_initial_window(
         if obs.len() < 2 {
             continue;
         }
-        let t_wc = window.states[*anchor].pose() * t_bc;
+        let t_wc = window.states[*anchor].t_wb * t_bc;
         let depth = t_wc.inverse().transform_point(x_w).z;
         if !(depth > 1e-3 && depth.is_finite()) {
             continue;
@@ -207,23 +206,23 @@ pub fn refine_initial_window(
         states.push(state);
     }
     // Re-anchor: p_{w b0} = 0, yaw of body 0 zero.
-    let (_, _, yaw) = rpy_from_quaternion(&states[0].q_wb);
+    let (_, _, yaw) = rpy_from_quaternion(&states[0].t_wb.rotation);
     let q_fix = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -yaw);
-    let origin = states[0].p_wb;
+    let origin = states[0].t_wb.translation;
     let anchor = Se3::new(q_fix, -(q_fix * origin));
     for s in &mut states {
-        s.p_wb = anchor.transform_point(&s.p_wb);
-        s.q_wb = q_fix * s.q_wb;
+        s.t_wb.translation = anchor.transform_point(&s.t_wb.translation);
+        s.t_wb.rotation = q_fix * s.t_wb.rotation;
         s.v_wb = q_fix * s.v_wb;
     }
-    let before = (window.states[n - 1].p_wb - window.states[0].p_wb).norm();
-    let after = (states[n - 1].p_wb - states[0].p_wb).norm();
+    let before = (window.states[n - 1].t_wb.translation - window.states[0].t_wb.translation).norm();
+    let after = (states[n - 1].t_wb.translation - states[0].t_wb.translation).norm();
     // Landmarks: the refined inverse depths along the anchor rays.
     let mut landmarks_w = HashMap::with_capacity(landmark_blocks.len());
     for (id, anchor_frame, ray, block) in &landmark_blocks {
         let lambda = problem.parameter_values(*block).map_err(e)?[0];
         if lambda > 0.0 && lambda.is_finite() {
-            let t_wc = states[*anchor_frame].pose() * t_bc;
+            let t_wc = states[*anchor_frame].t_wb * t_bc;
             landmarks_w.insert(*id, t_wc.transform_point(&(ray / lambda)));
         }
     }

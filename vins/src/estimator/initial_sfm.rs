@@ -755,7 +755,7 @@ mod tests {
         for k in 0..n {
             let f = &seq.frames[first + k * stride];
             let gt = data.ground_truth_at(f.t).unwrap();
-            t_wc.push(Se3::new(gt.state.q_wb, gt.state.p_wb) * t_bc);
+            t_wc.push(gt.state.t_wb * t_bc);
             frames.push(f.clone());
         }
         (frames, t_wc)

@@ -23,8 +23,8 @@
 
 use std::collections::HashMap;
 
-use factorgraph::lie::rpy_from_quaternion;
-use factors::imu::{ImuPreintegration, ImuState};
+use factorgraph::lie::{rpy_from_quaternion, Se3};
+use factors::imu::{ImuBias, ImuPreintegration, ImuState};
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -99,12 +99,15 @@ pub fn window_from_alignment(
         .first()
         .map_or(Vector3::zeros(), |p| p.linearization_bias().accel);
     let states = (0..sfm.poses_c0_ck.len())
-        .map(|k| ImuState {
-            p_wb: q_w_c0 * (p_c0_b[k] - origin),
-            q_wb: q_w_c0 * q_c0_b[k],
-            v_wb: q_w_c0 * alignment.velocities_c0[k],
-            bias_accel,
-            bias_gyro: alignment.bias_gyro,
+        .map(|k| {
+            ImuState::new(
+                Se3::new(q_w_c0 * q_c0_b[k], q_w_c0 * (p_c0_b[k] - origin)),
+                q_w_c0 * alignment.velocities_c0[k],
+                ImuBias {
+                    accel: bias_accel,
+                    gyro: alignment.bias_gyro,
+                },
+            )
         })
         .collect();
     let landmarks_w = sfm
@@ -475,13 +478,17 @@ mod tests {
                     .state
             })
             .collect();
-        let est_p: Vec<Vector3<f64>> = init.states.iter().map(|s| s.p_wb).collect();
-        let tru_p: Vec<Vector3<f64>> = truth.iter().map(|s| s.p_wb).collect();
+        let est_p: Vec<Vector3<f64>> = init.states.iter().map(|s| s.t_wb.translation).collect();
+        let tru_p: Vec<Vector3<f64>> = truth.iter().map(|s| s.t_wb.translation).collect();
         let (yaw, t) = align_4dof(&est_p, &tru_p);
         let (mut pos, mut rot, mut vel): (f64, f64, f64) = (0.0, 0.0, 0.0);
         for (e, tr) in init.states.iter().zip(&truth) {
-            pos = pos.max((yaw * e.p_wb + t - tr.p_wb).norm());
-            rot = rot.max((yaw * e.q_wb).angle_to(&tr.q_wb).to_degrees());
+            pos = pos.max((yaw * e.t_wb.translation + t - tr.t_wb.translation).norm());
+            rot = rot.max(
+                (yaw * e.t_wb.rotation)
+                    .angle_to(&tr.t_wb.rotation)
+                    .to_degrees(),
+            );
             vel = vel.max((yaw * e.v_wb - tr.v_wb).norm());
         }
         let mut lm_err: Vec<f64> = init
@@ -491,7 +498,7 @@ mod tests {
             .collect();
         lm_err.sort_by(f64::total_cmp);
         let lm_median = lm_err[lm_err.len() / 2];
-        let bg_err = (init.states[0].bias_gyro - truth[0].bias_gyro).norm();
+        let bg_err = (init.states[0].bias.gyro - truth[0].bias.gyro).norm();
         let extent = (tru_p[10] - tru_p[0]).norm();
         let scale_err = ((est_p[10] - est_p[0]).norm() / extent - 1.0).abs();
         (scale_err, pos, rot, vel, bg_err, lm_median, init)
@@ -513,7 +520,7 @@ mod tests {
              {rot:.2e} deg, velocity {vel:.2e} m/s, b_g error {bg:.2e}, landmarks {lm:.2e} m",
             scale
         );
-        assert!(init.states[0].p_wb.norm() < 1e-12);
+        assert!(init.states[0].t_wb.translation.norm() < 1e-12);
         assert!(
             scale < 1e-3 && pos < 2e-3 && rot < 0.01 && vel < 5e-3,
             "{scale} {pos} {rot} {vel}"
@@ -541,7 +548,7 @@ mod tests {
             100.0 * scale,
             init.landmarks_w.len()
         );
-        assert!(init.states[0].p_wb.norm() < 1e-12);
+        assert!(init.states[0].t_wb.translation.norm() < 1e-12);
         assert!(scale < 0.25, "scale {scale}");
         assert!(pos < 0.5, "position {pos}");
         assert!(rot < 3.0, "rotation {rot}");
@@ -594,7 +601,7 @@ mod tests {
         // The window's preintegrations were re-propagated at the estimated gyroscope bias.
         assert_eq!(
             pre[0].linearization_bias().gyro,
-            init.window_states[0].bias_gyro
+            init.window_states[0].bias.gyro
         );
         let truth: Vec<ImuState> = indices
             .iter()
@@ -604,8 +611,10 @@ mod tests {
                     .state
             })
             .collect();
-        let est = (init.window_states[10].p_wb - init.window_states[0].p_wb).norm();
-        let tru = (truth[10].p_wb - truth[0].p_wb).norm();
+        let est = (init.window_states[10].t_wb.translation
+            - init.window_states[0].t_wb.translation)
+            .norm();
+        let tru = (truth[10].t_wb.translation - truth[0].t_wb.translation).norm();
         println!(
             "MotionInitializer over 1.5 s (window 0.5 s): scale error {:.2} %, σ_s/s {:.1} %",
             100.0 * (est / tru - 1.0),

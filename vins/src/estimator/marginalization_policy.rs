@@ -272,7 +272,7 @@ mod tests {
                 &seq.imu,
                 Timestamp::from_seconds(t0),
                 Timestamp::from_seconds(frame.t),
-                last.bias(),
+                last.bias,
                 p,
             )
             .unwrap();
@@ -316,10 +316,10 @@ mod tests {
         let (t_b, x_b) = batch.last().unwrap();
         assert_eq!(t_s, t_b);
         let gt = data.ground_truth_at(*t_s).unwrap().state;
-        let dp = (x_s.p_wb - x_b.p_wb).norm();
-        let dq = x_s.q_wb.angle_to(&x_b.q_wb).to_degrees();
-        let e_s = (x_s.p_wb - gt.p_wb).norm();
-        let e_b = (x_b.p_wb - gt.p_wb).norm();
+        let dp = (x_s.t_wb.translation - x_b.t_wb.translation).norm();
+        let dq = x_s.t_wb.rotation.angle_to(&x_b.t_wb.rotation).to_degrees();
+        let e_s = (x_s.t_wb.translation - gt.t_wb.translation).norm();
+        let e_b = (x_b.t_wb.translation - gt.t_wb.translation).norm();
         println!(
             "sliding vs batch at t = {t_s:.2}: |Δp| = {dp:.4} m, Δq = {dq:.4}°; errors to truth: sliding {e_s:.4} m, batch {e_b:.4} m; {solve_ms:.2} ms/solve, {marg_ms:.2} ms/marginalisation"
         );

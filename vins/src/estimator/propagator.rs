@@ -90,9 +90,9 @@ mod tests {
         let x = out.push(&imu[k + 1]).unwrap();
         let gt = data.sequence.ground_truth[k + 1].state;
         assert!(
-            (x.p_wb - gt.p_wb).norm() < 2e-3,
+            (x.t_wb.translation - gt.t_wb.translation).norm() < 2e-3,
             "{}",
-            (x.p_wb - gt.p_wb).norm()
+            (x.t_wb.translation - gt.t_wb.translation).norm()
         );
         assert_eq!(out.state().unwrap().0, imu[k + 1].time);
     }

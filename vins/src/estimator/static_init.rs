@@ -290,16 +290,16 @@ mod tests {
         let s = static_initialization(&span, 9.81).unwrap();
         let gt = &seq.ground_truth[0].state;
         let (r, p, _) = rpy_from_quaternion(&s.q_wb);
-        let (rt, pt, _) = rpy_from_quaternion(&gt.q_wb);
-        let bg_err = s.bias_gyro - gt.bias_gyro;
+        let (rt, pt, _) = rpy_from_quaternion(&gt.t_wb.rotation);
+        let bg_err = s.bias_gyro - gt.bias.gyro;
         // Tilt error: the angle between the estimated and the true "up" in the body frame
         // (independent of yaw), and the same with the GT accelerometer bias removed first.
-        let up_true = gt.q_wb.inverse() * Vector3::z();
+        let up_true = gt.t_wb.rotation.inverse() * Vector3::z();
         let tilt = (s.q_wb.inverse() * Vector3::z())
             .angle(&up_true)
             .to_degrees();
         let mean_a = span.iter().map(|x| x.accel).sum::<Vector3<f64>>() / span.len() as f64;
-        let tilt_ba = (mean_a - gt.bias_accel).angle(&up_true).to_degrees();
+        let tilt_ba = (mean_a - gt.bias.accel).angle(&up_true).to_degrees();
         println!(
             "static (EuRoC V1_01, first 4 s, {} samples, accel std {:.3} m/s², gyro std {:.4} rad/s \
              over {EXCITATION_BLOCK} s blocks; raw accel std {:.3}):\n  \
@@ -311,7 +311,7 @@ mod tests {
             s.gyro_std,
             mean_and_std(span.iter().map(|x| x.accel)).1,
             s.bias_gyro.as_slice(),
-            gt.bias_gyro.as_slice(),
+            gt.bias.gyro.as_slice(),
             bg_err.norm(),
             r.to_degrees(),
             rt.to_degrees(),

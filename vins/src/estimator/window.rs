@@ -365,7 +365,7 @@ impl SlidingWindow {
             .parameter_values(self.extrinsic)
             .ok()
             .and_then(|v| ImuState::from_blocks(v, &[0.0; 9]))
-            .map_or_else(Se3::identity, |s| s.pose())
+            .map_or_else(Se3::identity, |s| s.t_wb)
     }
 
     /// The time offset `t_d` (s).
@@ -381,7 +381,7 @@ impl SlidingWindow {
     pub fn camera_poses(&self) -> Result<Vec<Se3>, WindowError> {
         let t_bc = self.extrinsic();
         (0..self.frames.len())
-            .map(|k| Ok(self.state(k)?.pose() * t_bc))
+            .map(|k| Ok(self.state(k)?.t_wb * t_bc))
             .collect()
     }
 
@@ -606,7 +606,7 @@ pub(crate) mod tests {
                     &seq.imu,
                     Timestamp::from_seconds(t0),
                     Timestamp::from_seconds(frame.t),
-                    gt.bias(),
+                    gt.bias,
                     p,
                 )
                 .unwrap()
@@ -645,11 +645,11 @@ pub(crate) mod tests {
         for (k, (t, x)) in window.states().unwrap().iter().enumerate() {
             let gt = data.ground_truth_at(*t).unwrap().state;
             assert!(
-                (x.p_wb - gt.p_wb).norm() < 0.05,
+                (x.t_wb.translation - gt.t_wb.translation).norm() < 0.05,
                 "frame {k}: {}",
-                (x.p_wb - gt.p_wb).norm()
+                (x.t_wb.translation - gt.t_wb.translation).norm()
             );
-            assert!(x.q_wb.angle_to(&gt.q_wb).to_degrees() < 0.5);
+            assert!(x.t_wb.rotation.angle_to(&gt.t_wb.rotation).to_degrees() < 0.5);
         }
     }
 

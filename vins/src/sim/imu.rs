@@ -1,7 +1,8 @@
 //! IMU synthesis along a trajectory: the one home of the simulator's sensor model, used by
 //! [`crate::sim::simulate`] and [`crate::render::synthesize_sequence`].
 
-use factors::imu::{ImuNoise, ImuSample, ImuState, Timestamp};
+use factorgraph::lie::Se3;
+use factors::imu::{ImuBias, ImuNoise, ImuSample, ImuState, Timestamp};
 use nalgebra::Vector3;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -93,13 +94,14 @@ impl ImuSynthesizer {
             },
             GroundTruthState {
                 t,
-                state: ImuState {
-                    p_wb: x.p_wb,
-                    q_wb: x.q_wb,
-                    v_wb: x.v_wb,
-                    bias_accel: self.bias_accel,
-                    bias_gyro: self.bias_gyro,
-                },
+                state: ImuState::new(
+                    Se3::new(x.q_wb, x.p_wb),
+                    x.v_wb,
+                    ImuBias {
+                        accel: self.bias_accel,
+                        gyro: self.bias_gyro,
+                    },
+                ),
             },
         )
     }

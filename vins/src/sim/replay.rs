@@ -164,24 +164,24 @@ pub fn interpolate_ground_truth(ground_truth: &[GroundTruthState], t: f64) -> Op
     let first = ground_truth.first()?;
     let last = ground_truth.last()?;
     if t <= first.t {
-        return Some(Se3::new(first.state.q_wb, first.state.p_wb));
+        return Some(first.state.t_wb);
     }
     if t >= last.t {
-        return Some(Se3::new(last.state.q_wb, last.state.p_wb));
+        return Some(last.state.t_wb);
     }
     let i = ground_truth.partition_point(|g| g.t <= t);
     let (a, b) = (&ground_truth[i - 1], &ground_truth[i]);
     let h = b.t - a.t;
     if h <= 0.0 {
-        return Some(Se3::new(a.state.q_wb, a.state.p_wb));
+        return Some(a.state.t_wb);
     }
     let s = (t - a.t) / h;
     let (s2, s3) = (s * s, s * s * s);
-    let p = a.state.p_wb * (2.0 * s3 - 3.0 * s2 + 1.0)
+    let p = a.state.t_wb.translation * (2.0 * s3 - 3.0 * s2 + 1.0)
         + a.state.v_wb * (h * (s3 - 2.0 * s2 + s))
-        + b.state.p_wb * (-2.0 * s3 + 3.0 * s2)
+        + b.state.t_wb.translation * (-2.0 * s3 + 3.0 * s2)
         + b.state.v_wb * (h * (s3 - s2));
-    let q: UnitQuaternion<f64> = a.state.q_wb.slerp(&b.state.q_wb, s);
+    let q: UnitQuaternion<f64> = a.state.t_wb.rotation.slerp(&b.state.t_wb.rotation, s);
     Some(Se3::new(q, p))
 }
 
@@ -279,8 +279,8 @@ pub fn replay_euroc(sequence: &Sequence, config: &ReplayConfig) -> Result<Replay
         Vector3::repeat(f64::NEG_INFINITY),
     );
     for g in &ground_truth {
-        lo = lo.inf(&g.state.p_wb);
-        hi = hi.sup(&g.state.p_wb);
+        lo = lo.inf(&g.state.t_wb.translation);
+        hi = hi.sup(&g.state.t_wb.translation);
     }
     let margin = Vector3::from(config.room_margin);
     let room = Room {
@@ -473,7 +473,7 @@ mod tests {
                 GroundTruthState {
                     t,
                     state: factors::imu::ImuState {
-                        p_wb: Vector3::new(t * t, 2.0 * t, 0.0),
+                        t_wb: Se3::new(Default::default(), Vector3::new(t * t, 2.0 * t, 0.0)),
                         v_wb: Vector3::new(2.0 * t, 2.0, 0.0),
                         ..Default::default()
                     },
@@ -481,7 +481,7 @@ mod tests {
             })
             .collect();
         let p = interpolate_ground_truth(&gt, 0.05).unwrap().translation;
-        assert!((p - gt[1].state.p_wb).norm() < 1e-15);
+        assert!((p - gt[1].state.t_wb.translation).norm() < 1e-15);
         // A quadratic is reproduced exactly by cubic Hermite.
         let p = interpolate_ground_truth(&gt, 0.07).unwrap().translation;
         assert!((p - Vector3::new(0.0049, 0.14, 0.0)).norm() < 1e-12, "{p}");

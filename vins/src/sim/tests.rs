@@ -1,6 +1,6 @@
 use super::*;
 use crate::dataset::{read_euroc, write_euroc};
-use factorgraph::lie::{log_so3, Se3};
+use factorgraph::lie::log_so3;
 use factorgraph::CostFunction;
 use factors::imu::{ImuFactor, ImuPreintegration, PreintegrationParams};
 
@@ -41,15 +41,16 @@ fn sim_noise_free_imu_preintegrates_to_ground_truth() {
         let (xi, xj) = (&gi.state, &gj.state);
         let pre = ImuPreintegration::from_samples(
             &seq.imu[k..=k + 20],
-            xi.bias(),
+            xi.bias,
             PreintegrationParams::default(),
         )
         .unwrap();
         let t = pre.sum_dt();
         assert!((t - 0.1).abs() < 1e-12);
-        let alpha = xi.q_wb.inverse() * (xj.p_wb - xi.p_wb - xi.v_wb * t - 0.5 * g * t * t);
-        let beta = xi.q_wb.inverse() * (xj.v_wb - xi.v_wb - g * t);
-        let gamma = xi.q_wb.inverse() * xj.q_wb;
+        let alpha = xi.t_wb.rotation.inverse()
+            * (xj.t_wb.translation - xi.t_wb.translation - xi.v_wb * t - 0.5 * g * t * t);
+        let beta = xi.t_wb.rotation.inverse() * (xj.v_wb - xi.v_wb - g * t);
+        let gamma = xi.t_wb.rotation.inverse() * xj.t_wb.rotation;
         worst = worst
             .max((pre.delta_position() - alpha).norm())
             .max((pre.delta_velocity() - beta).norm())
@@ -73,7 +74,7 @@ fn sim_noisy_imu_is_consistent_with_the_factor_covariance() {
             gravity: config.gravity,
             ..PreintegrationParams::with_noise(config.imu_noise)
         };
-        let pre = ImuPreintegration::from_samples(&seq.imu[k..=k + 20], xi.bias(), params).unwrap();
+        let pre = ImuPreintegration::from_samples(&seq.imu[k..=k + 20], xi.bias, params).unwrap();
         let factor = ImuFactor::new(&pre).unwrap();
         let mut r = [0.0; 15];
         assert!(factor.evaluate(
@@ -115,7 +116,7 @@ fn sim_observations_are_tracked_and_consistent() {
         );
         let gt = data.ground_truth_at(f.t).unwrap();
         assert!((gt.t - f.t).abs() < 1e-12);
-        let t_wc = Se3::new(gt.state.q_wb, gt.state.p_wb) * config.t_bc;
+        let t_wc = gt.state.t_wb * config.t_bc;
         for o in &f.observations {
             *seen.entry(o.feature_id).or_default() += 1;
             let p_c = t_wc.inverse_transform_point(&data.landmarks[o.feature_id as usize]);
@@ -146,11 +147,11 @@ fn sim_euroc_round_trip() {
     }
     assert_eq!(back.ground_truth.len(), seq.ground_truth.len());
     for (a, b) in back.ground_truth.iter().zip(&seq.ground_truth) {
-        assert!((a.state.p_wb - b.state.p_wb).norm() < 1e-15);
-        assert!(a.state.q_wb.angle_to(&b.state.q_wb) < 1e-12);
+        assert!((a.state.t_wb.translation - b.state.t_wb.translation).norm() < 1e-15);
+        assert!(a.state.t_wb.rotation.angle_to(&b.state.t_wb.rotation) < 1e-12);
         assert_eq!(a.state.v_wb, b.state.v_wb);
-        assert_eq!(a.state.bias_accel, b.state.bias_accel);
-        assert_eq!(a.state.bias_gyro, b.state.bias_gyro);
+        assert_eq!(a.state.bias.accel, b.state.bias.accel);
+        assert_eq!(a.state.bias.gyro, b.state.bias.gyro);
     }
     assert_eq!(back.frame_times.len(), seq.frame_times.len());
     assert_eq!(back.frames.len(), seq.frames.len());
