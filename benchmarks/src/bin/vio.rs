@@ -5,8 +5,14 @@
 //! cargo run --release -p benchmarks --bin vio -- <EuRoC folder> [--config FILE] [--out traj.txt]
 //!     [--json FILE] [--plot DIR] [--simulate-tracks [--seed N] [--write-tracks DIR]
 //!     [--outlier-fraction F] [--pixel-noise PX] [--track-length MIN,MAX] [--features N]]
-//!     [--time-range A,B] [--threads N] [--truth-init] [--vins-mono-noise] [--quiet]
+//!     [--time-range A,B] [--threads N] [--truth-init] [--vins-mono-noise] [--nees] [--quiet]
 //! ```
+//!
+//! `--nees` computes the covariance of the latest pose from the window after every solve and
+//! reports its NEES against the ground truth (`nees_latest_pose` in the JSON: mean, median and
+//! the fraction inside the two-sided 95 % χ²₆ band). With `--truth-init` the estimate is in the
+//! ground truth's frame; otherwise each segment is aligned to the ground truth by the yaw and
+//! position of its first output pose (the 4-DOF gauge fixed at initialisation).
 //!
 //! The folder is read with `vins::dataset::read_euroc` (`mav0/imu0`, `mav0/features0`, ground
 //! truth, `cam0/sensor.yaml`). `--simulate-tracks` replaces the feature tracks by
@@ -27,11 +33,13 @@ use benchmarks::vio_support::{
     OdometryState, StageTiming,
 };
 use clap::Parser;
+use factorgraph::lie::Se3;
 use factors::imu::{ImuSample, ImuState};
+use nalgebra::{DMatrix, DVector, Matrix6};
 use vins::dataset::{read_euroc, write_euroc, CameraFrame, GroundTruthState, Sequence};
 use vins::estimator::{
-    read_vins_mono_config_full, Estimator, EstimatorConfig, EstimatorStatus, TruthInitializer,
-    WindowInitializer,
+    gauge_correction, nees, pose_error, read_vins_mono_config_full, Estimator, EstimatorConfig,
+    EstimatorStatus, NeesSummary, TruthInitializer, WindowInitializer,
 };
 use vins::frontend::{track_euroc_camera, TrackerOptions};
 use vins::sim::{interpolate_ground_truth, replay_euroc, ReplayConfig};
@@ -102,10 +110,39 @@ struct Args {
     /// defaults instead of the noise densities of the folder's `imu0/sensor.yaml`.
     #[arg(long)]
     vins_mono_noise: bool,
+    /// Report the NEES of the latest pose against the ground truth (computes the window's
+    /// covariance after every solve).
+    #[arg(long)]
+    nees: bool,
+    /// Re-anchor the window's yaw and position after each solve (VINS-Mono's `double2vector`;
+    /// off by default, see `EstimatorConfig::reanchor_gauge`).
+    #[arg(long)]
+    gauge_reanchoring: bool,
+    /// Estimate the camera–IMU extrinsic in the window from the configured guess (VINS-Mono's
+    /// `estimate_extrinsic: 1`).
+    #[arg(long)]
+    refine_extrinsic: bool,
+    /// Estimate the camera–IMU time offset online (`estimate_td: 1`).
+    #[arg(long)]
+    estimate_td: bool,
+    /// Wall-time budget of one window solve (s) (`max_solver_time`; default 0.04 as VINS-Mono).
+    /// On a loaded machine the budget, not the iteration count, ends the solves: a large value
+    /// makes runs reproducible.
+    #[arg(long)]
+    max_solver_time: Option<f64>,
 }
 
-/// The estimator behind the runner's [`Odometry`] interface.
-struct EstimatorOdometry(Estimator);
+/// One output pose with its covariance from the window (`--nees`).
+struct CovariancePose {
+    t: f64,
+    pose: Se3,
+    covariance: Matrix6<f64>,
+    segment: u32,
+}
+
+/// The estimator behind the runner's [`Odometry`] interface, keeping the output poses that
+/// came with a covariance.
+struct EstimatorOdometry(Estimator, Vec<CovariancePose>);
 
 impl Odometry for EstimatorOdometry {
     fn push_imu(&mut self, sample: ImuSample) {
@@ -115,6 +152,14 @@ impl Odometry for EstimatorOdometry {
 
     fn push_frame(&mut self, frame: &CameraFrame) -> OdometryOutput {
         let r = self.0.push_frame(frame);
+        if let (Some(x), Some(c)) = (r.state, r.pose_covariance) {
+            self.1.push(CovariancePose {
+                t: r.t,
+                pose: x.t_wb,
+                covariance: c,
+                segment: r.segment,
+            });
+        }
         let state = match r.status {
             EstimatorStatus::Waiting(_) => OdometryState::Waiting,
             EstimatorStatus::Initializing => OdometryState::Initializing,
@@ -149,6 +194,8 @@ impl Odometry for EstimatorOdometry {
             ("iterations/solve", &t.solve_iterations),
             ("marginalization", &t.marginalization),
             ("propagation", &t.propagation),
+            ("motion_only_ba", &t.motion_only_ba),
+            ("covariance", &t.covariance),
             ("frame_total", &t.frame_total),
         ]
         .into_iter()
@@ -225,6 +272,46 @@ fn crop(sequence: &Sequence, range: [f64; 2]) -> Sequence {
             .collect(),
         ..sequence.clone()
     }
+}
+
+/// The NEES of every pose of `poses` against the ground truth (see the module docs for the
+/// frame): `aligned = false` compares in the ground truth's frame, `true` aligns each segment by
+/// the yaw and position of its first pose.
+fn nees_summary(
+    poses: &[CovariancePose],
+    ground_truth: &[GroundTruthState],
+    aligned: bool,
+) -> NeesSummary {
+    let mut values = Vec::with_capacity(poses.len());
+    let mut alignment: Option<(u32, Se3)> = None;
+    for p in poses {
+        let Some(reference) = interpolate_ground_truth(ground_truth, p.t) else {
+            continue;
+        };
+        let g = match alignment {
+            _ if !aligned => Se3::identity(),
+            Some((segment, g)) if segment == p.segment => g,
+            _ => {
+                let g = gauge_correction(&reference, &p.pose);
+                alignment = Some((p.segment, g));
+                g
+            }
+        };
+        // δp is in the world frame: rotated with the alignment; δθ (body) is not.
+        let mut rotate = Matrix6::identity();
+        rotate
+            .fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(g.rotation.to_rotation_matrix().matrix());
+        let c = rotate * p.covariance * rotate.transpose();
+        let e = pose_error(&(g * p.pose), &reference);
+        if let Some(v) = nees(
+            &DVector::from_column_slice(e.as_slice()),
+            &DMatrix::from_column_slice(6, 6, c.as_slice()),
+        ) {
+            values.push(v);
+        }
+    }
+    NeesSummary::new(&values, 6)
 }
 
 fn emit(quiet: bool, text: &str) {
@@ -398,6 +485,15 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
     if let Some(n) = args.threads {
         config.num_threads = n.max(1);
     }
+    config.report_covariance |= args.nees;
+    config.reanchor_gauge |= args.gauge_reanchoring;
+    if args.refine_extrinsic {
+        config.extrinsic_mode = vins::estimator::ExtrinsicMode::Refine;
+    }
+    config.estimate_td |= args.estimate_td;
+    if let Some(s) = args.max_solver_time {
+        config.max_solver_time = s;
+    }
     Ok(config)
 }
 
@@ -420,7 +516,7 @@ fn run(args: &Args) -> Result<(), String> {
         Estimator::new(config)
     }
     .map_err(|e| e.to_string())?;
-    let mut odometry = EstimatorOdometry(estimator);
+    let mut odometry = EstimatorOdometry(estimator, Vec::new());
     let quiet = args.quiet;
     let run = run_sequence(
         &mut odometry,
@@ -433,6 +529,30 @@ fn run(args: &Args) -> Result<(), String> {
     let (mut report, evaluation) = build_report(&run, &sequence, &name, simulated);
     report.truth_initialization = args.truth_init;
     let _ = write!(std::io::stdout().lock(), "{}", format_report(&report));
+    if args.refine_extrinsic || args.estimate_td {
+        let (t_bc, guess) = (odometry.0.extrinsic(), odometry.0.config().t_bc);
+        println!(
+            "estimated T_bc: p_bc {:?} m, {:.3}° / {:.4} m from the configured one; t_d {:.5} s",
+            t_bc.translation.as_slice(),
+            t_bc.rotation.angle_to(&guess.rotation).to_degrees(),
+            (t_bc.translation - guess.translation).norm(),
+            odometry.0.td()
+        );
+    }
+    let nees = (args.nees && !sequence.ground_truth.is_empty())
+        .then(|| nees_summary(&odometry.1, &sequence.ground_truth, !args.truth_init));
+    if let Some(s) = &nees {
+        println!(
+            "NEES of the latest pose (6 dof, {} poses): mean {:.2}, median {:.2}, {:.1} % inside the 95 % band [{:.2}, {:.2}], {:.1} % above",
+            s.count,
+            s.mean,
+            s.median,
+            100.0 * s.fraction_in_band_95,
+            s.band_95[0],
+            s.band_95[1],
+            100.0 * s.fraction_above_band_95
+        );
+    }
     if let Some(path) = &args.out {
         write_tum(path, &run).map_err(|e| e.to_string())?;
         println!("wrote {}", path.display());
@@ -441,7 +561,14 @@ fn run(args: &Args) -> Result<(), String> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         }
-        let text = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
+        let mut value = serde_json::to_value(&report).map_err(|e| e.to_string())?;
+        if let (Some(s), Some(object)) = (&nees, value.as_object_mut()) {
+            object.insert(
+                "nees_latest_pose".into(),
+                serde_json::to_value(s).map_err(|e| e.to_string())?,
+            );
+        }
+        let text = serde_json::to_string_pretty(&value).map_err(|e| e.to_string())?;
         std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
         println!("wrote {}", path.display());
     }

@@ -52,6 +52,11 @@ pub struct EstimatorConfig {
     pub t_bc: Se3,
     /// How `t_bc` is treated.
     pub extrinsic_mode: ExtrinsicMode,
+    /// Standard deviations `[σ_p (m), σ_θ (deg)]` of the configured `t_bc` when it is estimated
+    /// ([`ExtrinsicMode::Refine`] / [`ExtrinsicMode::Calibrate`]): a Gaussian prior on the
+    /// extrinsic block at its initial value. Without it the first windows after initialisation,
+    /// which observe the extrinsic translation only weakly, can move it by metres.
+    pub extrinsic_prior_sigma: [f64; 2],
     /// Estimate the camera–IMU time offset online (`estimate_td`).
     pub estimate_td: bool,
     /// Initial time offset (s): image clock + `td` = IMU clock (`td`).
@@ -144,9 +149,23 @@ pub struct EstimatorConfig {
     /// least 20 established features in the solve.
     pub failure_max_outlier_fraction: f64,
 
+    /// After each window solve, move the window back so that its oldest frame keeps the yaw
+    /// and position it had before the solve (VINS-Mono's `double2vector`; see
+    /// [`gauge_correction`](super::gauge_correction)). Off by default: here the oldest pose is
+    /// held constant until the first marginal prior, which then holds the gauge, so the
+    /// re-anchoring moves the window against the prior; on V1_01 with simulated tracks
+    /// (3–21 s, `--truth-init`, 1 s solver budget) it raised the ATE from 0.032 m to 0.042 m and
+    /// the scale error from 0.29 % to 2.4 %.
+    pub reanchor_gauge: bool,
+
     // --- outputs ---------------------------------------------------------------------------
-    /// Run the lean motion-only visual-inertial BA of the latest states at camera rate.
+    /// Run the lean motion-only visual-inertial BA of the newest frame at camera rate
+    /// ([`FrameResult::motion_only_state`](super::FrameResult::motion_only_state)).
     pub motion_only_ba: bool,
+    /// Compute the covariance of the newest pose from the window after each solve
+    /// ([`FrameResult::pose_covariance`](super::FrameResult::pose_covariance); costs one sparse
+    /// factorisation of the window per frame).
+    pub report_covariance: bool,
 }
 
 impl EstimatorConfig {
@@ -205,6 +224,7 @@ impl Default for EstimatorConfig {
             pixel_sigma: 1.5,
             t_bc,
             extrinsic_mode: ExtrinsicMode::Fixed,
+            extrinsic_prior_sigma: [0.1, 5.0],
             estimate_td: false,
             td: 0.0,
             acc_n: 0.08,
@@ -235,7 +255,9 @@ impl Default for EstimatorConfig {
             failure_max_bias_gyro: 1.0,
             failure_max_extrinsic_change: 0.5,
             failure_max_outlier_fraction: 0.3,
+            reanchor_gauge: false,
             motion_only_ba: false,
+            report_covariance: false,
         }
     }
 }

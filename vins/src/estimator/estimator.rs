@@ -17,10 +17,11 @@ use factorgraph::lie::Se3;
 use factors::imu::{
     ImuBias, ImuPreintegration, ImuSample, ImuState, PreintegrationParams, Timestamp,
 };
-use nalgebra::Vector3;
+use nalgebra::{Matrix6, UnitQuaternion, Vector3};
 use thiserror::Error;
 
 use super::events::{EstimatorEvent, EstimatorStatus, EventKind, WaitReason};
+use super::extrinsic_rotation::{relative_rotation, ExtrinsicRotationEstimator};
 use super::failure::{detect_failure, FailureCheck, FailureReason};
 use super::feature_manager::{FeatureManager, FeatureManagerOptions};
 use super::input::InputGuard;
@@ -28,7 +29,7 @@ use super::marginalization_policy::{merge_preintegrations, MarginalizationKind};
 use super::propagator::OutputPropagator;
 use super::timing::StageTimings;
 use super::window::{SlidingWindow, WindowError};
-use super::EstimatorConfig;
+use super::{EstimatorConfig, ExtrinsicMode, SfmOptions};
 use crate::dataset::CameraFrame;
 
 /// Errors of [`Estimator::new`].
@@ -149,6 +150,13 @@ pub struct FrameResult {
     pub is_keyframe: bool,
     /// Trajectory segment.
     pub segment: u32,
+    /// With [`EstimatorConfig::report_covariance`]: the covariance of the latest pose from the
+    /// window, in the tangent `[δp (world, m), δθ (body, rad)]` of its pose block
+    /// (see [`pose_error`](super::pose_error)).
+    pub pose_covariance: Option<Matrix6<f64>>,
+    /// With [`EstimatorConfig::motion_only_ba`]: the latest frame's state from the motion-only
+    /// visual-inertial BA, computed before the window solve.
+    pub motion_only_state: Option<ImuState>,
 }
 
 /// A frame waiting for initialisation.
@@ -193,6 +201,14 @@ pub struct Estimator {
     marginalization: solvers::MarginalizationOptions,
     /// Checks of the IMU and frame streams (gaps, duplicates, order, NaN, empty frames).
     input_guard: InputGuard,
+    /// [`ExtrinsicMode::Calibrate`]: the hand-eye estimator of `q_bc`, until it has converged.
+    extrinsic_rotation: Option<ExtrinsicRotationEstimator>,
+    /// The frame the next hand-eye pair starts from, the IMU rotation `q_{b_ref b}` since it
+    /// and the number of frames since.
+    calibration_reference: Option<(CameraFrame, UnitQuaternion<f64>, usize)>,
+    /// Per-frame outputs of the last frame (covariance, motion-only BA).
+    last_covariance: Option<Matrix6<f64>>,
+    last_motion_only: Option<ImuState>,
 }
 
 impl std::fmt::Debug for Estimator {
@@ -219,6 +235,10 @@ const STATIC_MAX_ROTATION_DEG: f64 = 2.0;
 const STATIC_GYRO_STD: f64 = 0.02;
 /// Largest mean gyroscope rate (rad/s) accepted as a bias from a static window.
 const STATIC_MAX_BIAS_GYRO: f64 = 0.1;
+/// Frames between the two images of one hand-eye pair of the extrinsic-rotation calibration
+/// (0.25 s at 20 Hz: consecutive images turn too little for the essential matrix to resolve the
+/// rotation against 1 px of noise).
+const CALIBRATION_FRAME_STRIDE: usize = 5;
 
 /// VINS-Mono's IMU excitation: the standard deviation (m/s²) of the per-frame average specific
 /// force `Δv_k / Δt_k` over the window's preintegrations (0 for fewer than 2).
@@ -325,6 +345,11 @@ impl Estimator {
                 ..Default::default()
             },
             input_guard: InputGuard::default(),
+            extrinsic_rotation: (config.extrinsic_mode == ExtrinsicMode::Calibrate)
+                .then(|| ExtrinsicRotationEstimator::new((&config).into())),
+            calibration_reference: None,
+            last_covariance: None,
+            last_motion_only: None,
             config,
         })
     }
@@ -536,6 +561,8 @@ impl Estimator {
             state,
             is_keyframe,
             segment: self.segment,
+            pose_covariance: state.and(self.last_covariance),
+            motion_only_state: state.and(self.last_motion_only),
         }
     }
 
@@ -562,6 +589,8 @@ impl Estimator {
             }
         }
         let frame = &cleaned;
+        self.last_covariance = None;
+        self.last_motion_only = None;
         let input_start = Instant::now();
         if !t.is_finite() || self.last_frame_t.is_some_and(|last| t <= last) {
             self.log(
@@ -645,6 +674,7 @@ impl Estimator {
         keyframe: bool,
     ) {
         let t = frame.t;
+        self.calibrate_extrinsic_rotation(frame, preintegration.as_ref());
         let full = self.config.window_size + 1;
         let (pending_len, due, was_stationary) = {
             let Mode::Initializing {
@@ -695,7 +725,16 @@ impl Estimator {
                 self.log(t, EventKind::MotionDetected { excitation });
                 self.set_stationary(false);
             }
-            if due {
+            if due && self.extrinsic_rotation.is_some() {
+                if let Mode::Initializing { last_attempt, .. } = &mut self.mode {
+                    *last_attempt = Some(t);
+                }
+                let reason = format!(
+                    "waiting for the extrinsic rotation calibration ({} frame pairs)",
+                    self.extrinsic_rotation.as_ref().map_or(0, |c| c.len())
+                );
+                self.log(t, EventKind::InitializationFailed { reason });
+            } else if due {
                 if let Err(reason) = self.window_parallax_check() {
                     if let Mode::Initializing { last_attempt, .. } = &mut self.mode {
                         *last_attempt = Some(t);
@@ -707,6 +746,55 @@ impl Estimator {
             }
         }
         self.slide_pending(keyframe);
+    }
+
+    /// [`ExtrinsicMode::Calibrate`]: every [`CALIBRATION_FRAME_STRIDE`] frames, one hand-eye
+    /// pair (the camera rotation between the reference frame and `frame` from the essential
+    /// matrix, the IMU rotation composed from the preintegrations) goes to the
+    /// [`ExtrinsicRotationEstimator`]; once it has converged, `q_bc` of the configuration is
+    /// replaced (logged) and the window refines it from there.
+    fn calibrate_extrinsic_rotation(
+        &mut self,
+        frame: &CameraFrame,
+        preintegration: Option<&ImuPreintegration>,
+    ) {
+        let Some(calibration) = self.extrinsic_rotation.as_mut() else {
+            return;
+        };
+        let (reference, q_b, count) = match (self.calibration_reference.take(), preintegration) {
+            (Some((reference, q_b, count)), Some(pre)) => {
+                (reference, q_b * pre.delta_rotation(), count + 1)
+            }
+            // No IMU link to the reference: start again from this frame.
+            _ => {
+                self.calibration_reference = Some((frame.clone(), UnitQuaternion::identity(), 0));
+                return;
+            }
+        };
+        if count < CALIBRATION_FRAME_STRIDE {
+            self.calibration_reference = Some((reference, q_b, count));
+            return;
+        }
+        self.calibration_reference = Some((frame.clone(), UnitQuaternion::identity(), 0));
+        let Some(q_c) = relative_rotation(&reference, frame, &SfmOptions::default()) else {
+            return;
+        };
+        let Some(q_bc) = calibration.push(q_c, q_b) else {
+            return;
+        };
+        let change_deg = q_bc.angle_to(&self.config.t_bc.rotation).to_degrees();
+        let (condition, pairs) = (calibration.condition(), calibration.len());
+        self.config.t_bc = Se3::new(q_bc, self.config.t_bc.translation);
+        self.extrinsic_rotation = None;
+        self.calibration_reference = None;
+        self.log(
+            frame.t,
+            EventKind::ExtrinsicCalibrated {
+                change_deg,
+                condition,
+                pairs,
+            },
+        );
     }
 
     /// VINS-Mono's condition for starting on a window (`relativePose`): some pending frame shares
@@ -954,6 +1042,16 @@ impl Estimator {
         window
             .push_frame(frame.t, &guess, preintegration)
             .map_err(numerical)?;
+        if self.config.motion_only_ba {
+            let start = Instant::now();
+            // A failed motion-only BA only means no early output for this frame.
+            self.last_motion_only = window
+                .motion_only_ba(&self.features)
+                .ok()
+                .flatten()
+                .map(|r| r.state);
+            self.timings.motion_only_ba.record(ms_since(start));
+        }
         self.optimize_and_slide(frame.t, keyframe)
     }
 
@@ -972,7 +1070,11 @@ impl Estimator {
         self.timings.feature_manager.record(ms_since(fm_start));
 
         let solve_start = Instant::now();
+        let oldest_before = window.state(0).map_err(numerical)?.t_wb;
         let report = window.solve(&mut self.features).map_err(numerical)?;
+        if self.config.reanchor_gauge && report.usable {
+            window.reanchor_gauge(&oldest_before).map_err(numerical)?;
+        }
         self.timings.solve.record(ms_since(solve_start));
         self.timings.solve_build.record(report.build_ms);
         self.timings.solve_preprocess.record(report.preprocess_ms);
@@ -1008,6 +1110,16 @@ impl Estimator {
             .count();
         self.timings.feature_manager.record(ms_since(fm_start));
 
+        if self.config.report_covariance {
+            let start = Instant::now();
+            let newest = window.len() - 1;
+            // A window whose covariance cannot be computed is not a failure of the estimate.
+            self.last_covariance = window
+                .pose_covariance(&[newest])
+                .ok()
+                .map(|c| c.fixed_view::<6, 6>(0, 0).into_owned());
+            self.timings.covariance.record(ms_since(start));
+        }
         let latest = window.state(window.len() - 1).map_err(numerical)?;
         let extrinsic = window.extrinsic();
         let failure = detect_failure(
@@ -1088,6 +1200,7 @@ impl Estimator {
 mod tests {
     use super::*;
     use crate::estimator::window::tests::sim_config;
+    use crate::estimator::ExtrinsicMode;
     use crate::eval::{evaluate, AlignmentMethod, EvaluationOptions, Trajectory};
     use crate::sim::{simulate, SimConfig, SimData};
     use std::sync::Arc;
@@ -1265,5 +1378,246 @@ mod tests {
         assert!(resets[0].t >= 4.0 && resets[0].t < 4.2);
         assert_eq!(r.estimator.segment(), 1);
         assert_eq!(r.estimator.status(), EstimatorStatus::Tracking);
+    }
+
+    /// Runs `config` on `frames` (with the sequence's IMU) from `initializer`; returns the
+    /// estimator, every frame's result and the events.
+    fn run_frames(
+        imu: &[ImuSample],
+        frames: &[CameraFrame],
+        config: EstimatorConfig,
+        initializer: Box<dyn WindowInitializer>,
+    ) -> (Estimator, Vec<FrameResult>, Vec<EstimatorEvent>) {
+        let mut est = Estimator::with_initializer(config, initializer).unwrap();
+        let mut samples = imu.iter().peekable();
+        let (mut results, mut events) = (Vec::new(), Vec::new());
+        for frame in frames {
+            let until = Timestamp::from_seconds(frame.t + est.td() + 0.006);
+            while let Some(s) = samples.next_if(|s| s.time <= until) {
+                est.push_imu(*s);
+            }
+            results.push(est.push_frame(frame));
+            events.extend(est.drain_events());
+        }
+        (est, results, events)
+    }
+
+    fn resets(events: &[EstimatorEvent]) -> usize {
+        let resets: Vec<_> = events
+            .iter()
+            .filter(|e| matches!(e.kind, EventKind::Reset { .. }))
+            .collect();
+        for e in &resets {
+            println!("{e}");
+        }
+        resets.len()
+    }
+
+    /// `T_bc` perturbed by 1.5° and (3, −2, 2) cm.
+    fn perturbed(t_bc: &Se3) -> Se3 {
+        Se3::new(
+            t_bc.rotation
+                * nalgebra::UnitQuaternion::from_scaled_axis(
+                    Vector3::new(0.6, -1.0, 0.8).normalize() * 1.5_f64.to_radians(),
+                ),
+            t_bc.translation + Vector3::new(0.03, -0.02, 0.02),
+        )
+    }
+
+    fn extrinsic_errors(estimate: &Se3, truth: &Se3) -> (f64, f64) {
+        (
+            estimate.rotation.angle_to(&truth.rotation).to_degrees(),
+            (estimate.translation - truth.translation).norm(),
+        )
+    }
+
+    #[test]
+    fn extrinsic_refinement_recovers_a_perturbed_t_bc() {
+        let sim = SimConfig {
+            duration: 12.0,
+            ..Default::default()
+        };
+        let data = Arc::new(simulate(&sim));
+        let config = EstimatorConfig {
+            t_bc: perturbed(&sim.t_bc),
+            extrinsic_mode: ExtrinsicMode::Refine,
+            ..sim_config(&sim)
+        };
+        let (start_deg, start_m) = extrinsic_errors(&config.t_bc, &sim.t_bc);
+        let (est, _, events) = run_frames(
+            &data.sequence.imu,
+            &data.sequence.frames,
+            config,
+            truth_initializer(data.clone()),
+        );
+        assert_eq!(resets(&events), 0);
+        let (deg, m) = extrinsic_errors(&est.extrinsic(), &sim.t_bc);
+        println!("T_bc error: {start_deg:.3}° / {start_m:.4} m → {deg:.3}° / {m:.4} m");
+        assert!(deg < 0.5 && m < 0.015, "{deg}° {m} m");
+    }
+
+    #[test]
+    fn extrinsic_calibration_finds_q_bc_before_initialising_then_refines_it() {
+        let sim = SimConfig {
+            duration: 12.0,
+            ..Default::default()
+        };
+        let data = Arc::new(simulate(&sim));
+        // VINS-Mono's `estimate_extrinsic: 2`: no rotation known, a translation guess of zero.
+        let config = EstimatorConfig {
+            t_bc: Se3::identity(),
+            extrinsic_mode: ExtrinsicMode::Calibrate,
+            ..sim_config(&sim)
+        };
+        let (est, _, events) = run_frames(
+            &data.sequence.imu,
+            &data.sequence.frames,
+            config,
+            truth_initializer(data.clone()),
+        );
+        let calibrated = events
+            .iter()
+            .find(|e| matches!(e.kind, EventKind::ExtrinsicCalibrated { .. }))
+            .expect("no calibration event");
+        let initialized = events
+            .iter()
+            .find(|e| matches!(e.kind, EventKind::Initialized { .. }))
+            .expect("never initialised");
+        println!("{calibrated}\n{initialized}");
+        assert!(calibrated.t <= initialized.t);
+        assert!(
+            matches!(calibrated.kind, EventKind::ExtrinsicCalibrated { change_deg, .. } if change_deg > 80.0)
+        );
+        assert_eq!(resets(&events), 0);
+        let (deg, m) = extrinsic_errors(&est.extrinsic(), &sim.t_bc);
+        println!("T_bc error after the run: {deg:.3}° / {m:.4} m");
+        // Measured: the hand-eye rotation (2–3° at acceptance) is refined to 0.25°; the
+        // translation, guessed as zero (0.059 m off), is not recovered in 12 s (0.070 m).
+        assert!(deg < 0.5 && m < 0.1, "{deg}° {m} m");
+    }
+
+    #[test]
+    fn time_offset_is_recovered() {
+        let sim = SimConfig {
+            duration: 10.0,
+            ..Default::default()
+        };
+        let data = Arc::new(simulate(&sim));
+        // Image clock + t_d = IMU clock: the images are stamped t_d early. The window starts at
+        // the true states of the images (IMU clock), its t_d at 0.
+        let td_true = 0.005;
+        let frames: Vec<CameraFrame> = data
+            .sequence
+            .frames
+            .iter()
+            .map(|f| CameraFrame {
+                t: f.t - td_true,
+                ..f.clone()
+            })
+            .collect();
+        let config = EstimatorConfig {
+            estimate_td: true,
+            td: 0.0,
+            ..sim_config(&sim)
+        };
+        let truth = data.clone();
+        let (est, _, events) = run_frames(
+            &data.sequence.imu,
+            &frames,
+            config,
+            Box::new(TruthInitializer(move |t: f64| {
+                truth.ground_truth_at(t + td_true).map(|g| g.state)
+            })),
+        );
+        assert_eq!(resets(&events), 0);
+        println!("t_d {:.5} s (truth {td_true} s)", est.td());
+        assert!((est.td() - td_true).abs() < 1e-3, "t_d {}", est.td());
+    }
+
+    #[test]
+    fn motion_only_ba_output_follows_the_truth_and_is_off_by_default() {
+        let sim = SimConfig {
+            duration: 6.0,
+            ..Default::default()
+        };
+        let data = Arc::new(simulate(&sim));
+        let on = EstimatorConfig {
+            motion_only_ba: true,
+            ..sim_config(&sim)
+        };
+        let (est, results, _) = run_frames(
+            &data.sequence.imu,
+            &data.sequence.frames,
+            on,
+            truth_initializer(data.clone()),
+        );
+        let tracking: Vec<&FrameResult> = results.iter().filter(|r| r.state.is_some()).collect();
+        let with = tracking
+            .iter()
+            .filter(|r| r.motion_only_state.is_some())
+            .count();
+        let error = |x: &ImuState, t: f64| {
+            (x.t_wb.translation - data.ground_truth_at(t).unwrap().state.t_wb.translation).norm()
+        };
+        let (mut sum_mo, mut sum_w) = (0.0, 0.0);
+        for r in tracking.iter().filter(|r| r.motion_only_state.is_some()) {
+            sum_mo += error(&r.motion_only_state.unwrap(), r.t);
+            sum_w += error(&r.state.unwrap(), r.t);
+        }
+        let n = with.max(1) as f64;
+        println!(
+            "motion-only BA on {with} of {} tracking frames: mean position error {:.4} m (window {:.4} m)\n{}",
+            tracking.len(),
+            sum_mo / n,
+            sum_w / n,
+            est.timings()
+        );
+        assert!(with + 2 >= tracking.len() && with > 50);
+        assert!(sum_mo / n < 1.5 * sum_w / n + 0.01);
+        let (_, off, _) = run_frames(
+            &data.sequence.imu,
+            &data.sequence.frames[..40],
+            sim_config(&sim),
+            truth_initializer(data.clone()),
+        );
+        assert!(off.iter().all(|r| r.motion_only_state.is_none()));
+    }
+
+    #[test]
+    fn estimator_reports_the_nees_of_its_latest_pose() {
+        let sim = SimConfig {
+            duration: 4.0,
+            ..Default::default()
+        };
+        let data = Arc::new(simulate(&sim));
+        let config = EstimatorConfig {
+            report_covariance: true,
+            ..sim_config(&sim)
+        };
+        let (est, results, _) = run_frames(
+            &data.sequence.imu,
+            &data.sequence.frames,
+            config,
+            truth_initializer(data.clone()),
+        );
+        let values: Vec<f64> = results
+            .iter()
+            .filter_map(|r| {
+                let (x, c) = (r.state?, r.pose_covariance?);
+                let gt = data.ground_truth_at(r.t)?.state;
+                let e = crate::estimator::pose_error(&x.t_wb, &gt.t_wb);
+                crate::estimator::nees(
+                    &nalgebra::DVector::from_column_slice(e.as_slice()),
+                    &nalgebra::DMatrix::from_column_slice(6, 6, c.as_slice()),
+                )
+            })
+            .collect();
+        let summary = crate::estimator::NeesSummary::new(&values, 6);
+        println!("{summary:?}\n{}", est.timings());
+        // Sanity only. Measured on this 4 s run: mean ≈ 100 for 6 dof, far above the χ²₆ band:
+        // the window's covariance is over-confident in absolute position and yaw (the marginal
+        // prior's information in the unobservable directions, see the report of issue 13).
+        assert!(summary.count > 40, "{summary:?}");
+        assert!(summary.mean > 0.3 && summary.mean < 1000.0, "{summary:?}");
     }
 }

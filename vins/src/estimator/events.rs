@@ -75,6 +75,16 @@ pub enum EventKind {
         /// How many.
         count: usize,
     },
+    /// The camera–IMU rotation was calibrated from relative rotations
+    /// ([`ExtrinsicMode::Calibrate`](super::ExtrinsicMode)).
+    ExtrinsicCalibrated {
+        /// Rotation (deg) between the calibrated `q_bc` and the configured one.
+        change_deg: f64,
+        /// The second-smallest singular value of the hand-eye system.
+        condition: f64,
+        /// Frame pairs used.
+        pairs: usize,
+    },
 }
 
 /// One log entry.
@@ -115,6 +125,14 @@ impl std::fmt::Display for EstimatorEvent {
             EventKind::Reset { reason } => write!(f, "reset: {reason}"),
             EventKind::InputRejected { what } => write!(f, "input rejected: {what}"),
             EventKind::OutliersRemoved { count } => write!(f, "{count} outlier features removed"),
+            EventKind::ExtrinsicCalibrated {
+                change_deg,
+                condition,
+                pairs,
+            } => write!(
+                f,
+                "extrinsic rotation calibrated from {pairs} frame pairs (condition {condition:.3}): {change_deg:.2}° from the configured q_bc"
+            ),
         }
     }
 }

@@ -33,8 +33,15 @@ pub use config_yaml::{
 };
 pub use input::{InputCounts, InputGuard, InputGuardOptions, InputIssue};
 
+mod consistency;
 mod feature_manager;
+mod gauge;
+mod motion_only_ba;
 mod window;
+
+pub use consistency::{chi2_cdf, chi2_quantile, nees, pose_error, NeesSummary};
+pub use gauge::{gauge_correction, GIMBAL_LOCK_MARGIN_DEG};
+pub use motion_only_ba::MotionOnlyBaReport;
 
 pub use feature_manager::{
     DepthStatus, Feature, FeatureManager, FeatureManagerOptions, TrackObservation,

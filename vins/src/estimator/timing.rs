@@ -56,6 +56,10 @@ pub struct StageTimings {
     pub marginalization: StageStats,
     /// Re-propagation of the IMU-rate output after a solve.
     pub propagation: StageStats,
+    /// Motion-only BA of the newest frame (when enabled).
+    pub motion_only_ba: StageStats,
+    /// Covariance of the newest pose (when enabled).
+    pub covariance: StageStats,
     /// Whole `push_frame` calls.
     pub frame_total: StageStats,
 }
@@ -74,6 +78,8 @@ impl std::fmt::Display for StageTimings {
             ("  iterations (#)", &self.solve_iterations),
             ("marginalisation", &self.marginalization),
             ("propagation", &self.propagation),
+            ("motion-only BA", &self.motion_only_ba),
+            ("covariance", &self.covariance),
             ("frame total", &self.frame_total),
         ];
         for (name, s) in rows {
