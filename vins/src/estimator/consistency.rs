@@ -125,7 +125,7 @@ impl NeesSummary {
         }
         let inside = v
             .iter()
-            .filter(|x| **x >= band_95[0] && **x <= band_95[1])
+            .filter(|x| (band_95[0]..=band_95[1]).contains(*x))
             .count();
         let above = v.iter().filter(|x| **x > band_95[1]).count();
         Self {
@@ -170,11 +170,11 @@ impl SlidingWindow {
         let covariance = Covariance::compute(&self.problem, &pairs, &CovarianceOptions::default())?;
         let n = blocks.len();
         let mut out = DMatrix::zeros(6 * n, 6 * n);
-        for i in 0..n {
-            for j in i..n {
+        for (i, (&a, &frame)) in blocks.iter().zip(frames).enumerate() {
+            for (j, &b) in blocks.iter().enumerate().skip(i) {
                 let c = covariance
-                    .block(blocks[i], blocks[j])
-                    .ok_or(WindowError::BadState { index: frames[i] })?;
+                    .block(a, b)
+                    .ok_or(WindowError::BadState { index: frame })?;
                 out.view_mut((6 * i, 6 * j), (6, 6)).copy_from(&c);
                 out.view_mut((6 * j, 6 * i), (6, 6))
                     .copy_from(&c.transpose());
