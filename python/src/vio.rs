@@ -26,12 +26,11 @@ use crate::FactorGraphError;
 
 /// `[p, q_xyzw, v, b_a, b_g]` of a state.
 fn state_vec(s: &ImuState) -> Vec<f64> {
-    let pose = s.pose();
-    let (p, q) = (pose.translation, pose.rotation);
+    let (p, q) = (s.t_wb.translation, s.t_wb.rotation);
     let mut v = vec![p.x, p.y, p.z, q.i, q.j, q.k, q.w];
     v.extend(s.v_wb.iter());
-    v.extend(s.bias_accel.iter());
-    v.extend(s.bias_gyro.iter());
+    v.extend(s.bias.accel.iter());
+    v.extend(s.bias.gyro.iter());
     v
 }
 

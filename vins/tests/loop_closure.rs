@@ -531,8 +531,7 @@ fn live_run(
         let i = gt.partition_point(|g| g.t < t - 1e-6);
         gt.get(i).filter(|g| (g.t - t).abs() < 1e-6).map(|g| {
             let mut s = g.state;
-            s.p_wb = vio_frame.transform_point(&s.p_wb);
-            s.q_wb = vio_frame.rotation * s.q_wb;
+            s.t_wb = vio_frame * s.t_wb;
             s.v_wb = vio_frame.rotation * s.v_wb;
             s
         })

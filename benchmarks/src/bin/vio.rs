@@ -6,6 +6,7 @@
 //!     [--json FILE] [--plot DIR] [--simulate-tracks [--seed N] [--write-tracks DIR]
 //!     [--outlier-fraction F] [--pixel-noise PX] [--track-length MIN,MAX] [--features N]]
 //!     [--time-range A,B] [--max-solver-time S] [--threads N] [--truth-init] [--vins-mono-noise]
+//!     [--nees] [--gauge-reanchoring] [--refine-extrinsic] [--estimate-td]
 //!     [--quiet] [--loop-closure [--vocabulary FILE] [--brief-pattern FILE] [--load-map FILE]
 //!     [--save-map FILE]]
 //! ```
@@ -14,6 +15,12 @@
 //! `benchmarks::vio_support::loop_closure`) on the keyframes the estimator marginalises, with
 //! the folder's cam0 images, and reports loops and the loop-corrected ATE
 //! (`ate_se3_rmse_m_loop`, …); `--out` then also writes `<out>_loop.txt`.
+//!
+//! `--nees` computes the covariance of the latest pose from the window after every solve and
+//! reports its NEES against the ground truth (`nees_latest_pose` in the JSON: mean, median and
+//! the fraction inside the two-sided 95 % χ²₆ band). With `--truth-init` the estimate is in the
+//! ground truth's frame; otherwise each segment is aligned to the ground truth by the yaw and
+//! position of its first output pose (the 4-DOF gauge fixed at initialisation).
 //!
 //! The folder is read with `vins::dataset::read_euroc` (`mav0/imu0`, `mav0/features0`, ground
 //! truth, `cam0/sensor.yaml`). `--simulate-tracks` replaces the feature tracks by
@@ -34,10 +41,14 @@ use benchmarks::vio_support::{
     build_report, crop_sequence, default_config, format_report, run_sequence, write_plots,
     write_tum, EstimatorOdometry, VioRun,
 };
+use benchmarks::vio_support::CovariancePose;
 use clap::Parser;
+use factorgraph::lie::Se3;
 use factors::imu::ImuState;
+use nalgebra::{DMatrix, DVector, Matrix6};
 use vins::dataset::{read_euroc, write_euroc, CameraFrame, GroundTruthState, Sequence};
 use vins::estimator::{
+    gauge_correction, nees, pose_error, NeesSummary,
     read_vins_mono_config_full, Estimator, EstimatorConfig, TruthInitializer, WindowInitializer,
 };
 use vins::frontend::{track_euroc_camera, TrackerOptions};
@@ -129,6 +140,61 @@ struct Args {
     /// With `--loop-closure`: save the map here at the end.
     #[arg(long)]
     save_map: Option<PathBuf>,
+    /// Report the NEES of the latest pose against the ground truth (computes the window's
+    /// covariance after every solve).
+    #[arg(long)]
+    nees: bool,
+    /// Re-anchor the window's yaw and position after each solve (VINS-Mono's `double2vector`;
+    /// off by default, see `EstimatorConfig::reanchor_gauge`).
+    #[arg(long)]
+    gauge_reanchoring: bool,
+    /// Estimate the camera–IMU extrinsic in the window from the configured guess (VINS-Mono's
+    /// `estimate_extrinsic: 1`).
+    #[arg(long)]
+    refine_extrinsic: bool,
+    /// Estimate the camera–IMU time offset online (`estimate_td: 1`).
+    #[arg(long)]
+    estimate_td: bool,
+}
+
+/// The NEES of every pose of `poses` against the ground truth (see the module docs for the
+/// frame): `aligned = false` compares in the ground truth's frame, `true` aligns each segment by
+/// the yaw and position of its first pose.
+fn nees_summary(
+    poses: &[CovariancePose],
+    ground_truth: &[GroundTruthState],
+    aligned: bool,
+) -> NeesSummary {
+    let mut values = Vec::with_capacity(poses.len());
+    let mut alignment: Option<(u32, Se3)> = None;
+    for p in poses {
+        let Some(reference) = interpolate_ground_truth(ground_truth, p.t) else {
+            continue;
+        };
+        let g = match alignment {
+            _ if !aligned => Se3::identity(),
+            Some((segment, g)) if segment == p.segment => g,
+            _ => {
+                let g = gauge_correction(&reference, &p.pose);
+                alignment = Some((p.segment, g));
+                g
+            }
+        };
+        // δp is in the world frame: rotated with the alignment; δθ (body) is not.
+        let mut rotate = Matrix6::identity();
+        rotate
+            .fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(g.rotation.to_rotation_matrix().matrix());
+        let c = rotate * p.covariance * rotate.transpose();
+        let e = pose_error(&(g * p.pose), &reference);
+        if let Some(v) = nees(
+            &DVector::from_column_slice(e.as_slice()),
+            &DMatrix::from_column_slice(6, 6, c.as_slice()),
+        ) {
+            values.push(v);
+        }
+    }
+    NeesSummary::new(&values, 6)
 }
 
 /// An initialiser that reads the ground truth at the frame times (`--truth-init`: the back end
@@ -145,8 +211,7 @@ fn truth_initializer(
             .min(ground_truth.len().checked_sub(1)?);
         let g = &ground_truth[i];
         ((g.t - t).abs() <= 0.1).then_some(ImuState {
-            p_wb: pose.translation,
-            q_wb: pose.rotation,
+            t_wb: pose,
             ..g.state
         })
     };
@@ -316,6 +381,12 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
     if let Some(t) = args.max_solver_time {
         config.max_solver_time = t;
     }
+    config.report_covariance |= args.nees;
+    config.reanchor_gauge |= args.gauge_reanchoring;
+    if args.refine_extrinsic {
+        config.extrinsic_mode = vins::estimator::ExtrinsicMode::Refine;
+    }
+    config.estimate_td |= args.estimate_td;
     Ok(config)
 }
 
@@ -355,6 +426,38 @@ fn run(args: &Args) -> Result<(), String> {
     let (mut report, evaluation) = build_report(&run, &sequence, &name, simulated);
     report.truth_initialization = args.truth_init;
     let _ = write!(std::io::stdout().lock(), "{}", format_report(&report));
+    if args.refine_extrinsic || args.estimate_td {
+        let (t_bc, guess) = (
+            odometry.estimator.extrinsic(),
+            odometry.estimator.config().t_bc,
+        );
+        println!(
+            "estimated T_bc: p_bc {:?} m, {:.3}° / {:.4} m from the configured one; t_d {:.5} s",
+            t_bc.translation.as_slice(),
+            t_bc.rotation.angle_to(&guess.rotation).to_degrees(),
+            (t_bc.translation - guess.translation).norm(),
+            odometry.estimator.td()
+        );
+    }
+    let nees = (args.nees && !sequence.ground_truth.is_empty()).then(|| {
+        nees_summary(
+            &odometry.covariance_poses,
+            &sequence.ground_truth,
+            !args.truth_init,
+        )
+    });
+    if let Some(s) = &nees {
+        println!(
+            "NEES of the latest pose (6 dof, {} poses): mean {:.2}, median {:.2}, {:.1} % inside the 95 % band [{:.2}, {:.2}], {:.1} % above",
+            s.count,
+            s.mean,
+            s.median,
+            100.0 * s.fraction_in_band_95,
+            s.band_95[0],
+            s.band_95[1],
+            100.0 * s.fraction_above_band_95
+        );
+    }
     if let Some(path) = &args.out {
         write_tum(path, &run).map_err(|e| e.to_string())?;
         println!("wrote {}", path.display());
@@ -370,6 +473,12 @@ fn run(args: &Args) -> Result<(), String> {
         let mut value = serde_json::to_value(&report).map_err(|e| e.to_string())?;
         if let (Some(extra), Some(map)) = (loop_report, value.as_object_mut()) {
             map.extend(extra);
+        }
+        if let (Some(s), Some(object)) = (&nees, value.as_object_mut()) {
+            object.insert(
+                "nees_latest_pose".into(),
+                serde_json::to_value(s).map_err(|e| e.to_string())?,
+            );
         }
         let text = serde_json::to_string_pretty(&value).map_err(|e| e.to_string())?;
         std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;

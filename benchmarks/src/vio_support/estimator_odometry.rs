@@ -3,12 +3,27 @@
 //! `vio` binary and the Python binding (`factorgraph.run_vio`), so that both run the same
 //! pipeline.
 
+use factorgraph::lie::Se3;
+use nalgebra::Matrix6;
 use vins::dataset::{CameraFrame, Sequence};
 use vins::estimator::{Estimator, EstimatorConfig, EstimatorStatus};
 
 use super::driver::{Odometry, OdometryOutput, OdometryState, StageTiming};
 use super::loop_closure::LoopClosureRun;
 use factors::imu::ImuSample;
+
+/// One output pose with its covariance from the window (`EstimatorConfig::report_covariance`).
+#[derive(Debug, Clone)]
+pub struct CovariancePose {
+    /// Image time (s).
+    pub t: f64,
+    /// The estimated pose `T_wb`.
+    pub pose: Se3,
+    /// Its covariance on the pose block's tangent (δp in the world frame, δθ in the body frame).
+    pub covariance: Matrix6<f64>,
+    /// Trajectory segment.
+    pub segment: u32,
+}
 
 /// [`Estimator`] as an [`Odometry`], optionally with loop closure fed by its marginalised
 /// keyframes.
@@ -17,6 +32,8 @@ pub struct EstimatorOdometry {
     pub estimator: Estimator,
     /// Loop closure on the marginalised keyframes (`vio --loop-closure`), if any.
     pub loop_closure: Option<LoopClosureRun>,
+    /// The output poses that came with a covariance.
+    pub covariance_poses: Vec<CovariancePose>,
     /// Log lines of the loop closure not yet drained.
     log: Vec<String>,
 }
@@ -34,6 +51,7 @@ impl EstimatorOdometry {
         Self {
             estimator,
             loop_closure,
+            covariance_poses: Vec::new(),
             log: Vec::new(),
         }
     }
@@ -56,12 +74,20 @@ impl Odometry for EstimatorOdometry {
 
     fn push_frame(&mut self, frame: &CameraFrame) -> OdometryOutput {
         let r = self.estimator.push_frame(frame);
+        if let (Some(x), Some(c)) = (r.state, r.pose_covariance) {
+            self.covariance_poses.push(CovariancePose {
+                t: r.t,
+                pose: x.t_wb,
+                covariance: c,
+                segment: r.segment,
+            });
+        }
         if let Some(lc) = &mut self.loop_closure {
             self.log.extend(lc.process(self.estimator.drain_keyframes()));
         }
         OdometryOutput {
             state: odometry_state(r.status),
-            pose: r.state.map(|s| s.pose()),
+            pose: r.state.map(|s| s.t_wb),
             segment: r.segment,
         }
     }
@@ -91,6 +117,8 @@ impl Odometry for EstimatorOdometry {
             ("iterations/solve", &t.solve_iterations),
             ("marginalization", &t.marginalization),
             ("propagation", &t.propagation),
+            ("motion_only_ba", &t.motion_only_ba),
+            ("covariance", &t.covariance),
             ("frame_total", &t.frame_total),
         ]
         .into_iter()

@@ -11,7 +11,9 @@ pub mod report;
 pub use driver::{
     run_sequence, Odometry, OdometryOutput, OdometryState, Progress, RunPose, StageTiming, VioRun,
 };
-pub use estimator_odometry::{crop_sequence, default_config, odometry_state, EstimatorOdometry};
+pub use estimator_odometry::{
+    crop_sequence, default_config, odometry_state, CovariancePose, EstimatorOdometry,
+};
 pub use report::{
     build_report, evaluate_estimate, format_report, ground_truth_trajectory, longest_segment,
     motion_start, run_trajectory, write_plots, write_tum, RunEvaluation, VioReport,

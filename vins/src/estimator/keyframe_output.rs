@@ -111,8 +111,8 @@ impl KeyframeOutput {
             index: self.next_index,
             t,
             segment,
-            p_wb: state.p_wb,
-            q_wb: state.q_wb,
+            p_wb: state.t_wb.translation,
+            q_wb: state.t_wb.rotation,
             t_bc: window.extrinsic(),
             features: observed,
         });
@@ -177,7 +177,7 @@ mod tests {
             assert_eq!(kf.index, k as u64);
             assert!(k == 0 || kf.t > kfs[k - 1].t);
             let g = data.ground_truth_at(kf.t).unwrap();
-            worst_pose = worst_pose.max((kf.p_wb - g.state.p_wb).norm());
+            worst_pose = worst_pose.max((kf.p_wb - g.state.t_wb.translation).norm());
             assert!(!kf.features.is_empty());
             for f in &kf.features {
                 total += 1;
