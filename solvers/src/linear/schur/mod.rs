@@ -206,11 +206,8 @@ impl SchurPhases {
         b: &[f64],
         d: &[f64],
         x: &mut [f64],
-    ) -> Result<(), String> {
-        self.solver
-            .solve(jacobian, b, d, x)
-            .map(|_| ())
-            .map_err(|e| format!("{e:?}"))
+    ) -> Result<(), LinearSolverError> {
+        self.solver.solve(jacobian, b, d, x).map(|_| ())
     }
 
     /// One whole iterative-Schur solve (Schur-Jacobi preconditioner, exactly
@@ -222,11 +219,8 @@ impl SchurPhases {
         b: &[f64],
         d: &[f64],
         x: &mut [f64],
-    ) -> Result<(), String> {
-        self.iterative
-            .solve(jacobian, b, d, x)
-            .map(|_| ())
-            .map_err(|e| format!("{e:?}"))
+    ) -> Result<(), LinearSolverError> {
+        self.iterative.solve(jacobian, b, d, x).map(|_| ())
     }
 
     /// Forms S and the reduced right-hand side.
