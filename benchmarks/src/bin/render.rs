@@ -141,7 +141,11 @@ fn setup(c: &RenderConfig) -> Result<Setup, String> {
         let seq = synthesize_sequence(|t| spline.at(t), &o, Some(calib));
         (seq, Box::new(move |t| spline.pose(start + t)))
     };
-    let positions: Vec<Vector3<f64>> = sequence.ground_truth.iter().map(|g| g.state.p_wb).collect();
+    let positions: Vec<Vector3<f64>> = sequence
+        .ground_truth
+        .iter()
+        .map(|g| g.state.t_wb.translation)
+        .collect();
     let cam_dir = c.textures.join("mav0/cam0/data");
     let mut files: Vec<PathBuf> = std::fs::read_dir(&cam_dir)
         .map_err(|e| format!("{}: {e}", cam_dir.display()))?
