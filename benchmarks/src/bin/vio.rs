@@ -37,19 +37,19 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use benchmarks::vio_support::loop_closure::{LoopClosureRun, LoopClosureSettings};
+use benchmarks::vio_support::CovariancePose;
 use benchmarks::vio_support::{
     build_report, crop_sequence, default_config, format_report, run_sequence, write_plots,
     write_tum, EstimatorOdometry, VioRun,
 };
-use benchmarks::vio_support::CovariancePose;
 use clap::Parser;
 use factorgraph::lie::Se3;
 use factors::imu::ImuState;
 use nalgebra::{DMatrix, DVector, Matrix6};
 use vins::dataset::{read_euroc, write_euroc, CameraFrame, GroundTruthState, Sequence};
 use vins::estimator::{
-    gauge_correction, nees, pose_error, NeesSummary,
-    read_vins_mono_config_full, Estimator, EstimatorConfig, TruthInitializer, WindowInitializer,
+    gauge_correction, nees, pose_error, read_vins_mono_config_full, Estimator, EstimatorConfig,
+    NeesSummary, TruthInitializer, WindowInitializer,
 };
 use vins::frontend::{track_euroc_camera, TrackerOptions};
 use vins::sim::{interpolate_ground_truth, replay_euroc, ReplayConfig};

@@ -46,7 +46,10 @@ impl EstimatorOdometry {
 
     /// The estimator with loop closure on its marginalised keyframes (turns the estimator's
     /// keyframe output on when `loop_closure` is some).
-    pub fn with_loop_closure(mut estimator: Estimator, loop_closure: Option<LoopClosureRun>) -> Self {
+    pub fn with_loop_closure(
+        mut estimator: Estimator,
+        loop_closure: Option<LoopClosureRun>,
+    ) -> Self {
         estimator.set_keyframe_output(loop_closure.is_some());
         Self {
             estimator,
@@ -83,7 +86,8 @@ impl Odometry for EstimatorOdometry {
             });
         }
         if let Some(lc) = &mut self.loop_closure {
-            self.log.extend(lc.process(self.estimator.drain_keyframes()));
+            self.log
+                .extend(lc.process(self.estimator.drain_keyframes()));
         }
         OdometryOutput {
             state: odometry_state(r.status),
