@@ -584,12 +584,7 @@ impl PoseGraphWorker {
         p_wb: Vector3<f64>,
         q_wb: UnitQuaternion<f64>,
     ) -> Result<(), LoopClosureError> {
-        if !p_wb.iter().all(|v| v.is_finite()) || !q_wb.coords.iter().all(|v| v.is_finite()) {
-            return Err(LoopClosureError::InvalidInput(
-                "keyframe pose is not finite".into(),
-            ));
-        }
-        self.send(Command::Keyframe(segment, p_wb, q_wb, false))
+        self.queue_keyframe(segment, p_wb, q_wb, false)
     }
 
     /// Queues a keyframe held constant (see [`GlobalPoseGraph::add_fixed_keyframe`]).
@@ -599,12 +594,23 @@ impl PoseGraphWorker {
         p_wb: Vector3<f64>,
         q_wb: UnitQuaternion<f64>,
     ) -> Result<(), LoopClosureError> {
+        self.queue_keyframe(segment, p_wb, q_wb, true)
+    }
+
+    /// Checks a keyframe pose is finite and queues it, `fixed` or free.
+    fn queue_keyframe(
+        &self,
+        segment: usize,
+        p_wb: Vector3<f64>,
+        q_wb: UnitQuaternion<f64>,
+        fixed: bool,
+    ) -> Result<(), LoopClosureError> {
         if !p_wb.iter().all(|v| v.is_finite()) || !q_wb.coords.iter().all(|v| v.is_finite()) {
             return Err(LoopClosureError::InvalidInput(
                 "keyframe pose is not finite".into(),
             ));
         }
-        self.send(Command::Keyframe(segment, p_wb, q_wb, true))
+        self.send(Command::Keyframe(segment, p_wb, q_wb, fixed))
     }
 
     /// Queues a loop edge (an optimisation follows).
