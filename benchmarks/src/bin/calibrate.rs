@@ -52,7 +52,7 @@ struct Args {
     #[arg(long)]
     gradient_tolerance: Option<f64>,
     /// Linear solver of the joint refinement.
-    #[arg(long, value_enum, default_value = "dense-cholesky")]
+    #[arg(long, value_enum, default_value = "dense-schur")]
     linear_solver: LinearSolverArg,
     /// Run the calibration N times and report the median solve time.
     #[arg(long, default_value_t = 1)]

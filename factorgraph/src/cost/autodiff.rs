@@ -235,6 +235,10 @@ impl<F: CostFunctor, const N: usize> AutoDiffCostFunction<F, N> {
     }
 
     /// Residual jets on the stack (`NUM_RESIDUALS ≤ 32`) or the heap.
+    ///
+    /// The stack buffer is the smallest of 2, 4, 8, 16 or 32 jets that holds the residuals:
+    /// zero-initialising 32 jets of `N + 1` doubles for a 2-residual factor was 4 KB of
+    /// `memset` per evaluation (a third of a calibration's autodiff time).
     #[inline]
     fn evaluate_with_parameter_jets(
         &self,
@@ -244,9 +248,22 @@ impl<F: CostFunctor, const N: usize> AutoDiffCostFunction<F, N> {
         x: &mut [Jet<N>],
     ) -> bool {
         let m = F::NUM_RESIDUALS;
-        if m <= MAX_STACK_RESIDUALS {
-            let mut r = [Jet::<N>::constant(0.0); MAX_STACK_RESIDUALS];
-            self.evaluate_jets(parameters, residuals, jacobians, x, &mut r[..m])
+        macro_rules! on_stack {
+            ($len:expr) => {{
+                let mut r = [Jet::<N>::constant(0.0); $len];
+                self.evaluate_jets(parameters, residuals, jacobians, x, &mut r[..m])
+            }};
+        }
+        if m <= 2 {
+            on_stack!(2)
+        } else if m <= 4 {
+            on_stack!(4)
+        } else if m <= 8 {
+            on_stack!(8)
+        } else if m <= 16 {
+            on_stack!(16)
+        } else if m <= MAX_STACK_RESIDUALS {
+            on_stack!(MAX_STACK_RESIDUALS)
         } else {
             let mut r = vec![Jet::<N>::constant(0.0); m];
             self.evaluate_jets(parameters, residuals, jacobians, x, &mut r)

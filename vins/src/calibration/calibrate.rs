@@ -42,7 +42,8 @@ struct ViewData {
 /// 1. per view (at least [`CalibrationOptions::min_corners_per_view`] corners) the DLT
 ///    homography board → pixels; Zhang's closed form gives `fx, fy, cx, cy`
 ///    ([`zhang_intrinsics`]);
-/// 2. per view, [`planar_pnp()`] on `K⁻¹`-normalised corners gives `T_cb`;
+/// 2. per view, [`planar_pnp()`] on `K⁻¹`-normalised corners gives `T_cb` (the homography
+///    decomposition, not refined on its own: step 3 refines every pose);
 /// 3. all intrinsics of `M` (started by [`ProjectionModel::from_pinhole`](crate::camera::ProjectionModel::from_pinhole))
 ///    and all poses are refined jointly on `½ Σ ‖π(T_cb X; θ) − uv‖²` with
 ///    [`solvers::solve`];
@@ -93,7 +94,14 @@ pub fn calibrate<M: CalibrationModel>(
             .zip(&v.pixels)
             .map(|(x, p)| (*x, normalize_pixel(k, p.x, p.y)))
             .collect();
-        let pose = planar_pnp(&observations, &PlanarPnPOptions::default())?.pose;
+        // The homography decomposition only: the joint refinement below moves every pose
+        // anyway, and a per-view LM to 1e-14 cost first was a fifth of the whole calibration
+        // (measured 21 M of 146 M instructions at OpenCV's stopping rule, same result to 1e-10).
+        let pnp_options = PlanarPnPOptions {
+            refine: false,
+            ..PlanarPnPOptions::default()
+        };
+        let pose = planar_pnp(&observations, &pnp_options)?.pose;
         poses.push(pose);
     }
     // 3. Joint refinement.

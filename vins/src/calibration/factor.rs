@@ -62,18 +62,19 @@ impl<M: ProjectionModel> CostFunctor for ReprojectionFactor<M> {
     }
 }
 
-/// A camera model that can be calibrated: it names the jet size of its reprojection factor.
+/// A camera model that can be calibrated: it gives the reprojection cost of one corner (jets of
+/// the model's generic projection, or analytic Jacobians).
 pub trait CalibrationModel: ProjectionModel + 'static {
     /// The reprojection cost of one corner, differentiated with jets of size
     /// `NUM_INTRINSICS + 6`.
     fn reprojection_cost(point_b: Vector3<f64>, uv: Vector2<f64>) -> Arc<dyn CostFunction>;
 }
 
+/// Analytic Jacobians ([`RadtanReprojection`](super::RadtanReprojection)): the model OpenCV's
+/// `calibrateCamera` fits, and the one calibrated most often.
 impl CalibrationModel for PinholeRadtan {
     fn reprojection_cost(point_b: Vector3<f64>, uv: Vector2<f64>) -> Arc<dyn CostFunction> {
-        Arc::new(AutoDiffCostFunction::<_, 15>::new(
-            ReprojectionFactor::<Self>::new(point_b, uv),
-        ))
+        Arc::new(super::RadtanReprojection { point_b, uv })
     }
 }
 

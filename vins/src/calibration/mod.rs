@@ -7,7 +7,8 @@
 //!    view by planar PnP ([`planar_pnp`](crate::geometry::planar_pnp())).
 //! 2. **Joint refinement**: one intrinsics block (any model of [`crate::camera`], distortion
 //!    started at zero) and one `[ω, t]` block per view; one [`ReprojectionFactor`] per corner,
-//!    `r = π(R(ω) X_b + t; θ) − uv` (pixels), differentiated with jets; minimised by
+//!    `r = π(R(ω) X_b + t; θ) − uv` (pixels), differentiated with jets (analytic Jacobians for the
+//!    pinhole radial-tangential model: [`RadtanReprojection`]); minimised by
 //!    Levenberg–Marquardt in [`solvers::solve`].
 //! 3. **Uncertainty**: `C = (JᵀJ)⁻¹` over all `n` parameters ([`solvers::Covariance`]) scaled by
 //!    the residual variance `σ̂² = Σr²/(m − n)` over the `m = 2N` residuals of `N` corners:
@@ -23,6 +24,7 @@ mod corners;
 mod error;
 mod factor;
 mod options;
+mod radtan_reprojection;
 mod result;
 pub mod zhang;
 
@@ -31,5 +33,6 @@ pub use corners::{Board, Corner, CornerFile, ViewCorners};
 pub use error::CalibrationError;
 pub use factor::{CalibrationModel, ReprojectionFactor};
 pub use options::{CalibrationModelKind, CalibrationOptions};
+pub use radtan_reprojection::RadtanReprojection;
 pub use result::{CalibrationResult, ViewResult};
 pub use zhang::zhang_intrinsics;

@@ -54,8 +54,9 @@ pub struct CalibrationOptions {
     pub parameter_tolerance: f64,
     /// Max-norm of the gradient that ends the solve (default 1e-10).
     pub gradient_tolerance: f64,
-    /// Linear solver (default dense normal Cholesky: `9 + 6·views` unknowns, measured
-    /// fastest on 13 views; dense Schur and sparse Cholesky also work).
+    /// Linear solver (default dense Schur: the `6·views` pose unknowns are eliminated view by
+    /// view, leaving the intrinsics; on OpenCV's 13 views 30 % fewer instructions per
+    /// iteration than dense normal Cholesky of all `9 + 6·views` unknowns).
     pub linear_solver: LinearSolverKind,
     /// Minimum corners for a view to be used (default 6).
     pub min_corners_per_view: usize,
@@ -70,7 +71,7 @@ impl Default for CalibrationOptions {
             function_tolerance: 1e-12,
             parameter_tolerance: 1e-10,
             gradient_tolerance: 1e-10,
-            linear_solver: LinearSolverKind::DenseNormalCholesky,
+            linear_solver: LinearSolverKind::DenseSchur,
             min_corners_per_view: 6,
             covariance: true,
         }

@@ -53,11 +53,13 @@ pub use error::CameraError;
 pub use kannala_brandt::KannalaBrandt;
 pub use mei::Mei;
 pub use pinhole::PinholeRadtan;
+pub(crate) use pinhole::MIN_DEPTH as MIN_PINHOLE_DEPTH;
 pub use readers::{
     parse_camera_yaml, read_camera_yaml, read_euroc_sensor_yaml, read_kalibr_camchain,
     EurocCameraSensor, KalibrCamera,
 };
 pub use scaramuzza::Scaramuzza;
+pub(crate) use undistort::distort_with_jacobian as distort_radtan_with_jacobian;
 
 use factorgraph::Scalar;
 use nalgebra::{DMatrix, Matrix2x3, Vector2, Vector3};

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 
 const NAME: &str = "PINHOLE";
 /// Below this depth a point counts as on the image plane of the camera centre.
-const MIN_DEPTH: f64 = 1e-12;
+pub(crate) const MIN_DEPTH: f64 = 1e-12;
 
 /// Pinhole camera with OpenCV's five-coefficient radial-tangential distortion.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -26,7 +26,7 @@ pub(crate) fn distort_radtan<T: Scalar>(k: &[T], x: T, y: T) -> (T, T) {
 }
 
 /// Distortion and its Jacobian `∂(x_d, y_d)/∂(x, y)` (row-major 2×2).
-fn distort_with_jacobian(k: &[f64; 5], x: f64, y: f64) -> ((f64, f64), [f64; 4]) {
+pub(crate) fn distort_with_jacobian(k: &[f64; 5], x: f64, y: f64) -> ((f64, f64), [f64; 4]) {
     let [k1, k2, p1, p2, k3] = *k;
     let r2 = x * x + y * y;
     let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
