@@ -55,29 +55,7 @@ impl KannalaBrandt {
 }
 
 impl CameraModel for KannalaBrandt {
-    fn model_name(&self) -> &'static str {
-        NAME
-    }
-
-    fn image_size(&self) -> (u32, u32) {
-        self.image_size
-    }
-
-    fn intrinsics(&self) -> &[f64] {
-        &self.intrinsics
-    }
-
-    fn intrinsic_names(&self) -> &'static [&'static str] {
-        &["mu", "mv", "u0", "v0", "k2", "k3", "k4", "k5"]
-    }
-
-    fn project(&self, p_c: &Vector3<f64>) -> Result<Vector2<f64>, CameraError> {
-        project_f64(self, p_c)
-    }
-
-    fn project_with_jacobians(&self, p_c: &Vector3<f64>) -> Result<Projection, CameraError> {
-        project_with_jets::<Self, 11>(self, p_c)
-    }
+    super::camera_model_accessors!(NAME, &["mu", "mv", "u0", "v0", "k2", "k3", "k4", "k5"], 11);
 
     fn lift(&self, uv: &Vector2<f64>) -> Result<Vector3<f64>, CameraError> {
         let [mu, mv, u0, v0, ..] = self.intrinsics;

@@ -53,29 +53,11 @@ impl Mei {
 }
 
 impl CameraModel for Mei {
-    fn model_name(&self) -> &'static str {
-        NAME
-    }
-
-    fn image_size(&self) -> (u32, u32) {
-        self.image_size
-    }
-
-    fn intrinsics(&self) -> &[f64] {
-        &self.intrinsics
-    }
-
-    fn intrinsic_names(&self) -> &'static [&'static str] {
-        &["gamma1", "gamma2", "u0", "v0", "xi", "k1", "k2", "p1", "p2"]
-    }
-
-    fn project(&self, p_c: &Vector3<f64>) -> Result<Vector2<f64>, CameraError> {
-        project_f64(self, p_c)
-    }
-
-    fn project_with_jacobians(&self, p_c: &Vector3<f64>) -> Result<Projection, CameraError> {
-        project_with_jets::<Self, 12>(self, p_c)
-    }
+    super::camera_model_accessors!(
+        NAME,
+        &["gamma1", "gamma2", "u0", "v0", "xi", "k1", "k2", "p1", "p2"],
+        12
+    );
 
     fn lift(&self, uv: &Vector2<f64>) -> Result<Vector3<f64>, CameraError> {
         let [g1, g2, u0, v0, xi, k1, k2, p1, p2] = self.intrinsics;

@@ -37,6 +37,38 @@
 //! `!!opencv-matrix` tags, which generic YAML parsers reject or cannot map) and report
 //! malformed files as [`CameraError::Parse`] with `file:line`.
 
+/// The [`CameraModel`] methods every model implements the same way: its name, image size,
+/// intrinsics and their names, `project` through [`ProjectionModel::project_generic`], and
+/// `project_with_jacobians` with jets of size `JET = 3 + NUM_INTRINSICS`.
+macro_rules! camera_model_accessors {
+    ($name:expr, $names:expr, $jet:tt) => {
+        fn model_name(&self) -> &'static str {
+            $name
+        }
+
+        fn image_size(&self) -> (u32, u32) {
+            self.image_size
+        }
+
+        fn intrinsics(&self) -> &[f64] {
+            &self.intrinsics
+        }
+
+        fn intrinsic_names(&self) -> &'static [&'static str] {
+            $names
+        }
+
+        fn project(&self, p_c: &Vector3<f64>) -> Result<Vector2<f64>, CameraError> {
+            project_f64(self, p_c)
+        }
+
+        fn project_with_jacobians(&self, p_c: &Vector3<f64>) -> Result<Projection, CameraError> {
+            project_with_jets::<Self, $jet>(self, p_c)
+        }
+    };
+}
+pub(crate) use camera_model_accessors;
+
 mod any;
 mod error;
 mod jacobian;

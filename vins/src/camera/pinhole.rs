@@ -54,29 +54,11 @@ impl PinholeRadtan {
 }
 
 impl CameraModel for PinholeRadtan {
-    fn model_name(&self) -> &'static str {
-        NAME
-    }
-
-    fn image_size(&self) -> (u32, u32) {
-        self.image_size
-    }
-
-    fn intrinsics(&self) -> &[f64] {
-        &self.intrinsics
-    }
-
-    fn intrinsic_names(&self) -> &'static [&'static str] {
-        &["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"]
-    }
-
-    fn project(&self, p_c: &Vector3<f64>) -> Result<Vector2<f64>, CameraError> {
-        project_f64(self, p_c)
-    }
-
-    fn project_with_jacobians(&self, p_c: &Vector3<f64>) -> Result<Projection, CameraError> {
-        project_with_jets::<Self, 12>(self, p_c)
-    }
+    super::camera_model_accessors!(
+        NAME,
+        &["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"],
+        12
+    );
 
     fn lift(&self, uv: &Vector2<f64>) -> Result<Vector3<f64>, CameraError> {
         let [fx, fy, cx, cy, ..] = self.intrinsics;

@@ -184,29 +184,7 @@ impl Scaramuzza {
 }
 
 impl CameraModel for Scaramuzza {
-    fn model_name(&self) -> &'static str {
-        NAME
-    }
-
-    fn image_size(&self) -> (u32, u32) {
-        self.image_size
-    }
-
-    fn intrinsics(&self) -> &[f64] {
-        &self.intrinsics
-    }
-
-    fn intrinsic_names(&self) -> &'static [&'static str] {
-        &NAMES
-    }
-
-    fn project(&self, p_c: &Vector3<f64>) -> Result<Vector2<f64>, CameraError> {
-        project_f64(self, p_c)
-    }
-
-    fn project_with_jacobians(&self, p_c: &Vector3<f64>) -> Result<Projection, CameraError> {
-        project_with_jets::<Self, { 3 + NUM }>(self, p_c)
-    }
+    super::camera_model_accessors!(NAME, &NAMES, { 3 + NUM });
 
     /// Affine correction, then `ρ(θ) = φ` solved for `θ` (see the module docs); the bearing is
     /// `(x cos θ / φ, y cos θ / φ, −sin θ)`. Pixels within `ρ(−π/2)` of the centre lift to the

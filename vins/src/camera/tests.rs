@@ -4,16 +4,12 @@
 use super::*;
 use nalgebra::{Vector2, Vector3};
 
+/// EuRoC cam0, the renderer's default camera.
 fn euroc_cam0() -> PinholeRadtan {
-    PinholeRadtan::new(
-        458.654,
-        457.296,
-        367.215,
-        248.375,
-        [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0],
-        (752, 480),
-    )
-    .unwrap()
+    match crate::render::euroc_cam0().unwrap().0 {
+        Camera::PinholeRadtan(camera) => camera,
+        other => panic!("EuRoC cam0 is a pinhole camera, got {}", other.model_name()),
+    }
 }
 
 /// VINS-Mono's TUM-VI configuration (`tum_config.yaml`).

@@ -53,20 +53,11 @@ mod tests {
     use super::super::test_util::rng;
     use super::super::EssentialEstimator;
     use super::*;
-    use crate::camera::PinholeRadtan;
 
     #[test]
     fn pixels_through_a_distorted_camera_give_the_pose() {
         // EuRoC cam0's intrinsics and distortion.
-        let camera = PinholeRadtan::new(
-            458.654,
-            457.296,
-            367.215,
-            248.375,
-            [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0],
-            (752, 480),
-        )
-        .unwrap();
+        let camera = crate::render::euroc_cam0().unwrap().0;
         let mut r = rng(57);
         let (t21, x1, x2) = two_view(&mut r, 60, 0.0, 1.0);
         let pixels: Vec<_> = x1
