@@ -156,10 +156,12 @@ impl SymmetricBlockPattern {
         }
     }
 
-    /// The full symmetric matrix, dense row-major, from block-contiguous storage (lower blocks).
-    pub fn blocks_to_dense(&self, blocks: &[f64]) -> Vec<f64> {
+    /// The full symmetric matrix, dense row-major, from block-contiguous storage (lower blocks),
+    /// into `dense` (resized to `n × n`, every entry written), reusing its allocation.
+    pub fn blocks_to_dense_into(&self, blocks: &[f64], dense: &mut Vec<f64>) {
         let n = self.dim();
-        let mut dense = vec![0.0; n * n];
+        dense.clear();
+        dense.resize(n * n, 0.0);
         for (jb, &sj) in self.sizes.iter().enumerate() {
             let offs = &self.block_offsets[jb];
             let pj = self.positions[jb];
@@ -182,6 +184,5 @@ impl SymmetricBlockPattern {
                 }
             }
         }
-        dense
     }
 }

@@ -4,12 +4,11 @@
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::perm::PermRef;
-use faer::prelude::*;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering,
 };
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
-use faer::{Conj, Mat, MatMut, Par, Side};
+use faer::{Conj, MatMut, Par, Side};
 
 use super::block_csc::SymmetricBlockPattern;
 use super::nested_dissection::nested_dissection;
@@ -159,26 +158,6 @@ fn block_adjacency(pattern: &SymmetricBlockPattern) -> Vec<Vec<usize>> {
         }
     }
     adj
-}
-
-/// Solves `A x = rhs` in place for the dense symmetric `n × n` row-major `a`.
-pub(crate) fn dense_solve(
-    a: &[f64],
-    n: usize,
-    rhs: &mut [f64],
-    par: Par,
-) -> Result<(), LinearSolverError> {
-    let h = Mat::<f64>::from_fn(n, n, |i, j| a[i * n + j]);
-    let llt = h
-        .llt(Side::Lower)
-        .map_err(|e| LinearSolverError::NotPositiveDefinite {
-            solver: "dense Cholesky",
-            pivot: dense_pivot(e),
-        })?;
-    let _ = par;
-    let x = MatMut::from_column_major_slice_mut(rhs, n, 1);
-    llt.solve_in_place(x);
-    finite(rhs, "dense Cholesky")
 }
 
 fn finite(x: &[f64], solver: &'static str) -> Result<(), LinearSolverError> {

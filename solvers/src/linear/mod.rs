@@ -16,7 +16,7 @@ use factorgraph::BlockSparseMatrix;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-pub(crate) use dense_cholesky::DenseNormalCholeskySolver;
+pub(crate) use dense_cholesky::{DenseLltInPlace, DenseNormalCholeskySolver};
 pub(crate) use dense_qr::DenseQrSolver;
 pub(crate) use normal_equations::NormalEquations;
 pub(crate) use sparse_cholesky::SparseNormalCholeskySolver;

@@ -22,8 +22,8 @@ pub(crate) use iterative::IterativeSchurSolver;
 use sizes::KernelChoice;
 use structure::SchurStructure;
 
-use super::cholesky::{dense_solve, SparseCholesky};
-use super::{LinearSolver, LinearSolverError, LinearSolverSummary};
+use super::cholesky::SparseCholesky;
+use super::{DenseLltInPlace, LinearSolver, LinearSolverError, LinearSolverSummary};
 use crate::options::FillReducingOrdering;
 
 /// How the reduced system is factorised.
@@ -51,6 +51,8 @@ struct State {
     s_values: Vec<f64>,
     rhs: Vec<f64>,
     dense: Vec<f64>,
+    /// The dense factorisation of S (its workspace kept between solves).
+    dense_llt: DenseLltInPlace,
     cholesky: Option<SparseCholesky>,
 }
 
@@ -106,6 +108,7 @@ impl SchurSolver {
             s_values: vec![0.0; nnz],
             rhs: vec![0.0; nf],
             dense: Vec::new(),
+            dense_llt: DenseLltInPlace::default(),
             cholesky,
         });
         Ok(())
@@ -143,8 +146,13 @@ impl LinearSolver for SchurSolver {
                 c.factorize_and_solve(pattern, &state.s_values, &mut state.rhs)?
             }
             None => {
-                state.dense = pattern.blocks_to_dense(&state.s_blocks);
-                dense_solve(&state.dense, pattern.dim(), &mut state.rhs, par)?;
+                pattern.blocks_to_dense_into(&state.s_blocks, &mut state.dense);
+                state.dense_llt.factorize_and_solve(
+                    &mut state.dense,
+                    pattern.dim(),
+                    &mut state.rhs,
+                    par,
+                )?;
             }
         }
         x[structure.e_end..].copy_from_slice(&state.rhs);
