@@ -17,10 +17,14 @@ use std::ops::Range;
 use std::sync::Arc;
 
 use factorgraph::program::BlockSparseMatrix;
+use faer::linalg::matmul::triangular::{self, BlockStructure as Triangle};
+use faer::{Accum, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
 use super::kernels::{add_a_v, add_at_b, add_at_v, invert_spd, set_a_b};
-use super::sizes::{dispatch_kernel, f_size, with_f_dim, with_f_dims, Dim, FSizes, KernelChoice};
+use super::sizes::{
+    dispatch_kernel, f_size, with_f_dim, with_f_dims, Dim, Dyn, FSizes, KernelChoice,
+};
 use super::structure::SchurStructure;
 use crate::linear::block_csc::SymmetricBlockPattern;
 use crate::linear::LinearSolverError;
@@ -68,6 +72,14 @@ pub(crate) struct SchurEliminator {
 /// No S block (a pair absent from the target).
 const ABSENT: usize = usize::MAX;
 
+/// Rows without an e-block that have at least this many scalar rows and f-blocks go through
+/// [`Group::add_row_ff_dense`] (one SIMD product instead of a scalar rank-1 update per row and
+/// block pair): in a VINS window that is the marginal prior, `rank × Σ kept tangent sizes`, about
+/// 150 × 150, whose `FᵀF` otherwise costs more than the whole elimination of the landmarks.
+const DENSE_ROW_MIN_ROWS: usize = 24;
+/// See [`DENSE_ROW_MIN_ROWS`].
+const DENSE_ROW_MIN_BLOCKS: usize = 3;
+
 /// Scratch of one group of chunks, sized for the largest chunk.
 struct Scratch {
     h: Vec<f64>,
@@ -80,6 +92,12 @@ struct Scratch {
     /// Per local pair `(a, b)`, `b ≤ a`, at `a·n_f + b`: the offset of S block `(f_a, f_b)`
     /// (looked up once per chunk, not per row) or [`ABSENT`].
     pairs: Vec<usize>,
+    /// [`Group::add_row_ff_dense`]: the row block gathered, `m × W` column-major.
+    dense_a: Vec<f64>,
+    /// [`Group::add_row_ff_dense`]: the lower triangle of `AᵀA`, `W × W` column-major.
+    dense_g: Vec<f64>,
+    /// [`Group::add_row_ff_dense`]: per cell, its f-block and its first column in `A`.
+    dense_cells: Vec<(usize, usize)>,
 }
 
 impl Scratch {
@@ -92,11 +110,22 @@ impl Scratch {
             w: vec![0.0; e * width],
             f_offsets: Vec::new(),
             pairs: Vec::new(),
+            dense_a: Vec::new(),
+            dense_g: Vec::new(),
+            dense_cells: Vec::new(),
         }
     }
 
-    /// Lays out the chunk whose f-blocks are `fs` and looks its S blocks up in `target`.
-    fn prepare(&mut self, fs: &[usize], sizes: &[usize], target: &SchurTarget<'_>) -> usize {
+    /// Lays out the chunk whose f-blocks are `fs` and looks its S blocks up in `target`, or
+    /// takes them from `precomputed` (the chunk's [`SchurStructure::chunk_pairs`], valid for
+    /// the full target over the structure's own pattern).
+    fn prepare(
+        &mut self,
+        fs: &[usize],
+        sizes: &[usize],
+        target: &SchurTarget<'_>,
+        precomputed: Option<&[usize]>,
+    ) -> usize {
         let nf = fs.len();
         self.f_offsets.clear();
         let mut width = 0;
@@ -106,6 +135,14 @@ impl Scratch {
         }
         self.pairs.clear();
         self.pairs.resize(nf * nf, ABSENT);
+        if let Some(pre) = precomputed {
+            let mut k = 0;
+            for a in 0..nf {
+                self.pairs[a * nf..a * nf + a + 1].copy_from_slice(&pre[k..k + a + 1]);
+                k += a + 1;
+            }
+            return width;
+        }
         for (a, &fa) in fs.iter().enumerate() {
             let first = if target.is_diagonal() { a } else { 0 };
             for (b, &fb) in fs.iter().enumerate().take(a + 1).skip(first) {
@@ -192,6 +229,7 @@ impl SchurEliminator {
                     jacobian,
                     b,
                     target: &target,
+                    dense_rows: kernels == KernelChoice::Specialized,
                 };
                 let extra = if k == last {
                     st.extra_rows.clone()
@@ -283,6 +321,9 @@ struct Group<'a> {
     jacobian: &'a BlockSparseMatrix,
     b: &'a [f64],
     target: &'a SchurTarget<'a>,
+    /// Large rows without an e-block through [`Group::add_row_ff_dense`] (the specialised
+    /// kernels; the dynamic reference keeps the scalar loop).
+    dense_rows: bool,
 }
 
 impl Group<'_> {
@@ -322,7 +363,15 @@ impl Group<'_> {
             ge_pos += n;
         }
         for row in extra {
-            self.add_row_ff(PhantomData::<FP>, row, s, rhs);
+            let rb = &self.jacobian.structure.rows[row];
+            if self.dense_rows
+                && rb.block.size >= DENSE_ROW_MIN_ROWS
+                && rb.cells.len() >= DENSE_ROW_MIN_BLOCKS
+            {
+                self.add_row_ff_dense(row, s, rhs, &mut scratch);
+            } else {
+                self.add_row_ff(PhantomData::<FP>, row, s, rhs);
+            }
         }
         None
     }
@@ -352,13 +401,23 @@ impl Group<'_> {
         let epos = jacobian.structure.cols[chunk.e_block].position;
         let fs = &st.chunk_f[chunk.f.clone()];
         let nf = fs.len();
-        let width = scratch.prepare(fs, sizes, self.target);
+        let precomputed = match self.target {
+            SchurTarget::Full(pattern)
+                if std::ptr::eq(*pattern, &st.pattern) && !st.chunk_pair_starts.is_empty() =>
+            {
+                let start = st.chunk_pair_starts[k];
+                Some(&st.chunk_pairs[start..start + nf * (nf + 1) / 2])
+            }
+            _ => None,
+        };
+        let width = scratch.prepare(fs, sizes, self.target, precomputed);
         let Scratch {
             h,
             m: mm,
             w,
             f_offsets,
             pairs,
+            ..
         } = scratch;
         let h = &mut h[..n * n];
         h.fill(0.0);
@@ -486,6 +545,87 @@ impl Group<'_> {
                 with_f_dims!(FP, s_hi, s_lo, |a, b| {
                     add_at_b(1.0, v_hi, v_lo, &mut s[off..off + s_hi * s_lo], m, a, b)
                 });
+            }
+        }
+    }
+    /// [`Group::add_row_ff`] for a tall row block with many f-blocks: the row's cells are
+    /// gathered into one dense `A` (`m × W`, `W = Σ` its f sizes, column-major), the lower
+    /// triangle of `G = AᵀA` is formed by one SIMD product (faer), and G's blocks are added to
+    /// the S blocks the target stores; `F_aᵀ b` as in the scalar path.
+    fn add_row_ff_dense(&self, row: usize, s: &mut [f64], rhs: &mut [f64], scratch: &mut Scratch) {
+        let st = self.st;
+        let rb = &self.jacobian.structure.rows[row];
+        let values = &self.jacobian.values;
+        let ne = st.num_e_blocks;
+        let sizes = &st.pattern.sizes;
+        let m = rb.block.size;
+        let br = &self.b[rb.block.position..rb.block.position + m];
+        let cells = &mut scratch.dense_cells;
+        cells.clear();
+        let mut width = 0;
+        for c in &rb.cells {
+            let f = c.col - ne;
+            cells.push((f, width));
+            width += sizes[f];
+        }
+        let a = &mut scratch.dense_a;
+        a.clear();
+        a.resize(m * width, 0.0);
+        for (c, &(f, start)) in rb.cells.iter().zip(cells.iter()) {
+            let size = sizes[f];
+            let v = &values[c.offset..c.offset + m * size];
+            let pa = st.pattern.positions[f];
+            add_at_v(1.0, v, br, &mut rhs[pa..pa + size], m, Dyn(size));
+            for j in 0..size {
+                let column = &mut a[(start + j) * m..(start + j + 1) * m];
+                for (k, out) in column.iter_mut().enumerate() {
+                    *out = v[k * size + j];
+                }
+            }
+        }
+        let g = &mut scratch.dense_g;
+        g.clear();
+        g.resize(width * width, 0.0);
+        {
+            let a = MatRef::from_column_major_slice(a.as_slice(), m, width);
+            let g = MatMut::from_column_major_slice_mut(g.as_mut_slice(), width, width);
+            triangular::matmul(
+                g,
+                Triangle::TriangularLower,
+                Accum::Replace,
+                a.transpose(),
+                Triangle::Rectangular,
+                a,
+                Triangle::Rectangular,
+                1.0,
+                Par::Seq,
+            );
+        }
+        // G(i, j) from the lower triangle (column-major).
+        let at = |i: usize, j: usize| {
+            if i >= j {
+                g[j * width + i]
+            } else {
+                g[i * width + j]
+            }
+        };
+        for (ka, &(fa, ga)) in cells.iter().enumerate() {
+            for &(fb, gb) in &cells[..=ka] {
+                let ((f_hi, g_hi), (f_lo, g_lo)) = if fa >= fb {
+                    ((fa, ga), (fb, gb))
+                } else {
+                    ((fb, gb), (fa, ga))
+                };
+                let Some(off) = self.target.offset(f_hi, f_lo) else {
+                    continue;
+                };
+                let (s_hi, s_lo) = (sizes[f_hi], sizes[f_lo]);
+                let block = &mut s[off..off + s_hi * s_lo];
+                for i in 0..s_hi {
+                    for j in 0..s_lo {
+                        block[i * s_lo + j] += at(g_hi + i, g_lo + j);
+                    }
+                }
             }
         }
     }

@@ -74,7 +74,19 @@ pub(crate) struct SchurStructure {
     pub chunk_rows: Vec<ChunkRow>,
     /// The f-cells of the chunk rows, row after row.
     pub chunk_cells: Vec<ChunkCell>,
+    /// Per chunk, where its entries start in [`Self::chunk_pairs`] (empty when not
+    /// precomputed).
+    pub chunk_pair_starts: Vec<usize>,
+    /// For a chunk with f-blocks `fs`, at `start + a(a+1)/2 + b` for `b ≤ a`: the offset of S
+    /// block `(fs[a], fs[b])` in [`Self::pattern`]'s block storage. Looked up once per
+    /// structure instead of once per chunk and solve; left empty when there would be more than
+    /// [`MAX_CHUNK_PAIRS`] entries (long tracks in large bundle adjustment).
+    pub chunk_pairs: Vec<usize>,
 }
+
+/// At most this many precomputed S-block offsets (8 bytes each) in
+/// [`SchurStructure::chunk_pairs`].
+pub(crate) const MAX_CHUNK_PAIRS: usize = 1 << 21;
 
 impl SchurStructure {
     /// Builds the chunks; fails if a row has two e-blocks or the rows are not grouped.
@@ -252,7 +264,30 @@ impl SchurStructure {
                 });
             }
         }
+        let total_pairs: usize = chunks
+            .iter()
+            .map(|c| c.f.len() * (c.f.len() + 1) / 2)
+            .sum();
+        let (mut chunk_pair_starts, mut chunk_pairs) = (Vec::new(), Vec::new());
+        if total_pairs <= MAX_CHUNK_PAIRS {
+            chunk_pair_starts.reserve(chunks.len());
+            chunk_pairs.reserve(total_pairs);
+            for c in &chunks {
+                chunk_pair_starts.push(chunk_pairs.len());
+                let fs = &chunk_f[c.f.clone()];
+                for (a, &fa) in fs.iter().enumerate() {
+                    for &fb in &fs[..=a] {
+                        let offset = pattern.block_offset(fa, fb).ok_or_else(|| {
+                            LinearSolverError::Fatal("chunk pair missing from the S pattern".into())
+                        })?;
+                        chunk_pairs.push(offset);
+                    }
+                }
+            }
+        }
         Ok(Self {
+            chunk_pair_starts,
+            chunk_pairs,
             chunk_rows,
             chunk_cells,
             uniform_e,

@@ -25,7 +25,8 @@ struct Layout {
 
 /// 11 frames (pose 6, speed-bias 9), extrinsic (6), time offset (1), 60 inverse depths seen by
 /// 3–10 frames through rows `[pose_i, pose_j, extrinsic, depth, time offset]`, IMU-shaped rows
-/// between consecutive frames and a prior on the first frame.
+/// between consecutive frames, a prior on the first frame and a tall dense prior (40 rows) on
+/// two frames and the extrinsic.
 fn vins_layout() -> Layout {
     let frames = 11;
     let landmarks = 60;
@@ -47,6 +48,11 @@ fn vins_layout() -> Layout {
         }
     }
     rows.push((15, vec![pose(0), speed_bias(0)]));
+    // A marginal prior: tall and dense over several frames (the eliminator's dense path).
+    rows.push((
+        40,
+        vec![pose(1), speed_bias(1), pose(2), speed_bias(2), extrinsic],
+    ));
     for k in 0..frames - 1 {
         rows.push((
             15,
@@ -227,7 +233,14 @@ fn check(layout: &Layout) {
             }
             let half = steps.len() / 2;
             for (specialized, dynamic) in steps[..half].iter().zip(&steps[half..]) {
-                assert_close(&specialized.2, &dynamic.2, 1e-12, &specialized.0);
+                // The dense product of tall rows rounds differently from the scalar loop, and
+                // conjugate gradients carry that through the preconditioner to its own accuracy.
+                let tolerance = if specialized.0 == "iterative" {
+                    1e-7
+                } else {
+                    1e-12
+                };
+                assert_close(&specialized.2, &dynamic.2, tolerance, &specialized.0);
             }
         }
     }
