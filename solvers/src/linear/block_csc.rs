@@ -156,30 +156,37 @@ impl SymmetricBlockPattern {
         }
     }
 
-    /// The full symmetric matrix, dense row-major, from block-contiguous storage (lower blocks),
-    /// into `dense` (resized to `n × n`, every entry written), reusing its allocation.
-    pub fn blocks_to_dense_into(&self, blocks: &[f64], dense: &mut Vec<f64>) {
+    /// The lower triangle of the symmetric matrix, dense column-major `n × n`, from
+    /// block-contiguous storage (lower blocks), into `dense` (resized, reusing its allocation):
+    /// what a dense `LLᵀ` reads. Every lower entry is written (zero outside the pattern); the
+    /// strict upper triangle is unspecified.
+    pub fn blocks_to_dense_lower(&self, blocks: &[f64], dense: &mut Vec<f64>) {
         let n = self.dim();
-        dense.clear();
-        dense.resize(n * n, 0.0);
+        if dense.len() == n * n {
+            dense.fill(0.0);
+        } else {
+            dense.clear();
+            dense.resize(n * n, 0.0);
+        }
         for (jb, &sj) in self.sizes.iter().enumerate() {
             let offs = &self.block_offsets[jb];
             let pj = self.positions[jb];
-            for ii in 0..sj {
-                for jj in 0..=ii {
-                    let v = blocks[offs[0] + ii * sj + jj];
-                    dense[(pj + ii) * n + pj + jj] = v;
-                    dense[(pj + jj) * n + pj + ii] = v;
+            let diagonal = &blocks[offs[0]..offs[0] + sj * sj];
+            for jj in 0..sj {
+                let column = &mut dense[(pj + jj) * n..(pj + jj + 1) * n];
+                for ii in jj..sj {
+                    column[pj + ii] = diagonal[ii * sj + jj];
                 }
             }
             for (k, &ib) in self.neighbours[jb].iter().enumerate() {
+                // Block (ib, jb), ib > jb: rows of ib, columns of jb, row-major.
                 let si = self.sizes[ib];
                 let pi = self.positions[ib];
-                for ii in 0..si {
-                    for jj in 0..sj {
-                        let v = blocks[offs[k + 1] + ii * sj + jj];
-                        dense[(pi + ii) * n + pj + jj] = v;
-                        dense[(pj + jj) * n + pi + ii] = v;
+                let block = &blocks[offs[k + 1]..offs[k + 1] + si * sj];
+                for jj in 0..sj {
+                    let column = &mut dense[(pj + jj) * n + pi..(pj + jj) * n + pi + si];
+                    for (ii, v) in column.iter_mut().enumerate() {
+                        *v = block[ii * sj + jj];
                     }
                 }
             }

@@ -99,8 +99,9 @@ impl std::fmt::Debug for DenseLltInPlace {
 }
 
 impl DenseLltInPlace {
-    /// Overwrites `rhs` with `A⁻¹ rhs` for the `n × n` symmetric `a` (both triangles stored,
-    /// so row- and column-major agree); `a` is overwritten with the factor.
+    /// Overwrites `rhs` with `A⁻¹ rhs` for the `n × n` symmetric `a`, of which only the lower
+    /// triangle (column-major: `a[j n + i]`, `i ≥ j`) is read; `a` is overwritten with the
+    /// factor.
     pub(crate) fn factorize_and_solve(
         &mut self,
         a: &mut [f64],
@@ -175,6 +176,12 @@ mod tests {
             let mut rhs: Vec<f64> = (0..n)
                 .map(|i| (0..n).map(|j| a[i * n + j] * x_true[j]).sum())
                 .collect();
+            // Only the lower triangle is read: poison the strict upper one.
+            for j in 0..n {
+                for i in 0..j {
+                    a[j * n + i] = f64::NAN;
+                }
+            }
             solver
                 .factorize_and_solve(&mut a, n, &mut rhs, Par::Seq)
                 .unwrap();

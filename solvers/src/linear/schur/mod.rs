@@ -146,7 +146,7 @@ impl LinearSolver for SchurSolver {
                 c.factorize_and_solve(pattern, &state.s_values, &mut state.rhs)?
             }
             None => {
-                pattern.blocks_to_dense_into(&state.s_blocks, &mut state.dense);
+                pattern.blocks_to_dense_lower(&state.s_blocks, &mut state.dense);
                 state.dense_llt.factorize_and_solve(
                     &mut state.dense,
                     pattern.dim(),

@@ -264,10 +264,7 @@ impl SchurStructure {
                 });
             }
         }
-        let total_pairs: usize = chunks
-            .iter()
-            .map(|c| c.f.len() * (c.f.len() + 1) / 2)
-            .sum();
+        let total_pairs: usize = chunks.iter().map(|c| c.f.len() * (c.f.len() + 1) / 2).sum();
         let (mut chunk_pair_starts, mut chunk_pairs) = (Vec::new(), Vec::new());
         if total_pairs <= MAX_CHUNK_PAIRS {
             chunk_pair_starts.reserve(chunks.len());
