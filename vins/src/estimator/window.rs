@@ -186,6 +186,9 @@ pub struct SlidingWindow {
     groups: Vec<Vec<ParameterBlockId>>,
     /// Scratch: `(track length, id)` of the usable features.
     selection: Vec<(usize, u64)>,
+    /// Variable blocks added for one solve by other parts (the relocalisation drift), placed
+    /// with the frame blocks in the elimination ordering.
+    pub(crate) extra_variables: Vec<ParameterBlockId>,
 }
 
 impl std::fmt::Debug for SlidingWindow {
@@ -246,6 +249,7 @@ impl SlidingWindow {
             settings,
             groups: vec![Vec::new(), Vec::new()],
             selection: Vec::new(),
+            extra_variables: Vec::new(),
         })
     }
 
@@ -505,6 +509,7 @@ impl SlidingWindow {
                 self.groups[1].push(b);
             }
         }
+        self.groups[1].extend_from_slice(&self.extra_variables);
         let mut options = self.settings.solver.clone();
         if self.groups[0].is_empty() {
             options.linear_solver = solvers::LinearSolverKind::DenseNormalCholesky;
