@@ -28,6 +28,9 @@ use super::input::InputGuard;
 use super::keyframe_output::{KeyframeOutput, MarginalizedKeyframe};
 use super::marginalization_policy::{merge_preintegrations, MarginalizationKind};
 use super::propagator::OutputPropagator;
+use super::relocalization::{
+    Relocalization, RelocalizationOptions, RelocalizationRequest, RelocalizationResult,
+};
 use super::timing::StageTimings;
 use super::window::{SlidingWindow, WindowError};
 use super::{EstimatorConfig, ExtrinsicMode, SfmOptions};
@@ -204,6 +207,8 @@ pub struct Estimator {
     input_guard: InputGuard,
     /// Keyframes marginalised out of the window, for the global estimator.
     keyframe_output: KeyframeOutput,
+    /// Verified loops tightly coupled in the window solves (off by default).
+    relocalization: Relocalization,
     /// [`ExtrinsicMode::Calibrate`]: the hand-eye estimator of `q_bc`, until it has converged.
     extrinsic_rotation: Option<ExtrinsicRotationEstimator>,
     /// The frame the next hand-eye pair starts from, the IMU rotation `q_{b_ref b}` since it
@@ -349,6 +354,7 @@ impl Estimator {
             },
             input_guard: InputGuard::default(),
             keyframe_output: KeyframeOutput::default(),
+            relocalization: Relocalization::default(),
             extrinsic_rotation: (config.extrinsic_mode == ExtrinsicMode::Calibrate)
                 .then(|| ExtrinsicRotationEstimator::new((&config).into())),
             calibration_reference: None,
@@ -1075,10 +1081,18 @@ impl Estimator {
 
         let solve_start = Instant::now();
         let oldest_before = window.state(0).map_err(numerical)?.t_wb;
+        self.relocalization
+            .attach(window, &self.features)
+            .map_err(numerical)?;
         let report = window.solve(&mut self.features).map_err(numerical)?;
-        if self.config.reanchor_gauge && report.usable {
-            window.reanchor_gauge(&oldest_before).map_err(numerical)?;
-        }
+        let gauge = if self.config.reanchor_gauge && report.usable {
+            Some(window.reanchor_gauge(&oldest_before).map_err(numerical)?)
+        } else {
+            None
+        };
+        self.relocalization
+            .detach(window, t, gauge.as_ref(), self.config.focal_length)
+            .map_err(numerical)?;
         self.timings.solve.record(ms_since(solve_start));
         self.timings.solve_build.record(report.build_ms);
         self.timings.solve_preprocess.record(report.preprocess_ms);
@@ -1178,6 +1192,7 @@ impl Estimator {
         self.log(t, EventKind::Reset { reason });
         self.segment += 1;
         self.mode = Self::initializing();
+        self.relocalization.clear();
         self.features.clear();
         self.propagator.clear();
         self.last_frame_time = None;
@@ -1194,6 +1209,30 @@ impl Estimator {
     /// [`MarginalizedKeyframe`]).
     pub fn drain_keyframes(&mut self) -> Vec<MarginalizedKeyframe> {
         self.keyframe_output.drain()
+    }
+
+    /// Sets the tightly coupled relocalisation's options (off by default; see
+    /// [`super::relocalization`]).
+    pub fn set_relocalization(&mut self, options: RelocalizationOptions) {
+        self.relocalization.options = options;
+    }
+
+    /// Hands a verified loop to the window: its matches enter the next window solves (see
+    /// [`RelocalizationRequest`]). Returns `false` (nothing done) when the relocalisation is
+    /// off, the estimator is not tracking, or the request is empty or not finite.
+    pub fn relocalize(&mut self, request: RelocalizationRequest) -> bool {
+        matches!(self.mode, Mode::Tracking { .. }) && self.relocalization.request(request)
+    }
+
+    /// The relocalisation results (one per window solve that used a request) since the last
+    /// call.
+    pub fn drain_relocalizations(&mut self) -> Vec<RelocalizationResult> {
+        self.relocalization.drain()
+    }
+
+    /// The newest relocalisation result of this segment (kept across calls, cleared at a reset).
+    pub fn latest_relocalization(&self) -> Option<&RelocalizationResult> {
+        self.relocalization.latest()
     }
 
     /// Test hook: applies `teleport` (world frame) to every window state, rotating the
