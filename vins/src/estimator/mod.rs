@@ -57,6 +57,7 @@ mod events;
 mod failure;
 mod keyframe_output;
 mod propagator;
+mod relocalization;
 mod timing;
 pub use estimator::{
     Estimator, EstimatorError, FrameResult, TruthInitializer, VisualInertialInitializer,
@@ -66,6 +67,10 @@ pub use events::{EstimatorEvent, EstimatorStatus, EventKind, WaitReason};
 pub use failure::{detect_failure, FailureCheck, FailureReason};
 pub use keyframe_output::{KeyframeFeature, MarginalizedKeyframe};
 pub use propagator::OutputPropagator;
+pub use relocalization::{
+    RelocalizationFactor, RelocalizationMatch, RelocalizationOptions, RelocalizationRequest,
+    RelocalizationResult,
+};
 pub use timing::{StageStats, StageTimings};
 
 mod alignment;
