@@ -128,6 +128,9 @@ pub struct LoopDetector {
     times: Vec<f64>,
     /// Pose-graph segment of every keyframe.
     segments: Vec<usize>,
+    /// The pose every keyframe came with: map keyframes their map pose (held fixed), the
+    /// run's keyframes their VIO pose.
+    input_poses: Vec<Se3>,
     loops: Vec<LoopEdge>,
     pose_graph: PoseGraphWorker,
     /// Keyframes `0..map_len` come from a loaded map.
@@ -156,6 +159,7 @@ impl LoopDetector {
             keyframes: Vec::new(),
             times: Vec::new(),
             segments: Vec::new(),
+            input_poses: Vec::new(),
             loops: Vec::new(),
             pose_graph: PoseGraphWorker::spawn(options.pose_graph),
             map_len: 0,
@@ -234,6 +238,7 @@ impl LoopDetector {
             self.keyframes.push(kf.features.clone());
             self.times.push(kf.time);
             self.segments.push(kf.segment);
+            self.input_poses.push(kf.t_wb);
             self.pose_graph.add_fixed_keyframe(
                 kf.segment,
                 kf.t_wb.translation,
@@ -272,6 +277,17 @@ impl LoopDetector {
     /// Whether no keyframe was added.
     pub fn is_empty(&self) -> bool {
         self.keyframes.is_empty()
+    }
+
+    /// The pose keyframe `k` was added with: a map keyframe's map pose, a run keyframe's VIO
+    /// pose `T_wb`.
+    pub fn input_pose(&self, k: usize) -> Option<Se3> {
+        self.input_poses.get(k).copied()
+    }
+
+    /// The camera–body extrinsic `T_bc` of the detector.
+    pub fn t_bc(&self) -> Se3 {
+        self.t_bc
     }
 
     /// Time stamp of a keyframe (s).
@@ -386,6 +402,7 @@ impl LoopDetector {
         self.keyframes.push(features);
         self.times.push(input.time);
         self.segments.push(segment);
+        self.input_poses.push(t_wb);
         self.pose_graph
             .add_keyframe(segment, input.p_wb, input.q_wb)?;
         if let Some(e) = report.loop_edge {

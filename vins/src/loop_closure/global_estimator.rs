@@ -8,6 +8,11 @@
 //! ([`Drift::from_poses`]) of the nearest keyframe of segment `s` at or before `t` (the first
 //! one after `t` when there is none before), between its VIO and optimised poses; poses of a
 //! segment without keyframes are returned unchanged.
+//!
+//! A verified loop also gives a [`RelocalizationRequest`] for the estimator's window
+//! ([`GlobalEstimator::relocalization_request`], see `vins::estimator`'s relocalisation): the
+//! loop keyframe's 3-D points matched to the query keyframe's tracked features, whose tracks
+//! are still in the window when the query keyframe has just left it.
 
 use factorgraph::lie::Se3;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -16,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use super::detector::{KeyframeInput, KeyframeReport, LoopDetector, TrackedCorner};
 use super::pose_graph::{Drift, PoseGraphUpdate};
 use super::LoopClosureError;
-use crate::estimator::MarginalizedKeyframe;
+use crate::estimator::{MarginalizedKeyframe, RelocalizationMatch, RelocalizationRequest};
 use crate::image::GrayImage;
 
 /// Counts of a run (for reports).
@@ -41,6 +46,8 @@ pub struct GlobalEstimatorSummary {
     pub pose_graph_updates: usize,
     /// Largest pose-graph update time (s).
     pub max_pose_graph_update_s: f64,
+    /// Relocalisation requests made for the estimator's window (loops with matched tracks).
+    pub window_requests: usize,
 }
 
 /// A keyframe of this run: time, input segment, VIO pose, detector index.
@@ -59,6 +66,8 @@ pub struct GlobalEstimator {
     keyframes: Vec<RunKeyframe>,
     summary: GlobalEstimatorSummary,
     last_update_key: Option<(usize, usize)>,
+    /// The newest pose-graph update polled.
+    latest: Option<PoseGraphUpdate>,
 }
 
 fn se3(p: &[f64; 3], q: &[f64; 4]) -> Se3 {
@@ -80,6 +89,7 @@ impl GlobalEstimator {
             keyframes: Vec::new(),
             summary,
             last_update_key: None,
+            latest: None,
         }
     }
 
@@ -164,8 +174,58 @@ impl GlobalEstimator {
             self.summary.pose_graph_updates += 1;
             self.summary.max_pose_graph_update_s =
                 self.summary.max_pose_graph_update_s.max(u.solve_time_s);
+            self.latest = Some(u.clone());
         }
         Some(u)
+    }
+
+    /// The loop of `report` (made for `keyframe` by [`Self::add_keyframe`]) as a request for
+    /// the estimator's window, or `None` without a loop edge or without a PnP inlier on a
+    /// tracked feature.
+    ///
+    /// The loop keyframe `i` is held at its global pose `T_gb,i`: its optimised pose in the
+    /// newest pose-graph update polled, else the pose it came with (a map keyframe's map pose,
+    /// fixed). `T_gc,i = T_gb,i T_bc`. The PnP inliers `(loop feature l, query feature q)` with
+    /// `q` one of the keyframe's tracked features (they come first, in order) give the
+    /// matches `(track id of q, X_l)`. The initial drift takes the query's VIO pose `T_vb,j`
+    /// to `T_gb,i T_ij` ([`Drift::from_poses`]).
+    pub fn relocalization_request(
+        &mut self,
+        keyframe: &MarginalizedKeyframe,
+        report: &KeyframeReport,
+    ) -> Option<RelocalizationRequest> {
+        let (edge, verified) = (report.loop_edge?, report.verified.as_ref()?);
+        let loop_kf = self.detector.keyframe(edge.i)?;
+        let matches: Vec<RelocalizationMatch> = verified
+            .inlier_pairs
+            .iter()
+            .filter_map(|&(l, q)| {
+                let f = keyframe.features.get(q)?;
+                let p_l = (*loop_kf.points_c.get(l)?)?;
+                Some(RelocalizationMatch {
+                    track_id: f.id,
+                    p_l,
+                })
+            })
+            .collect();
+        if matches.is_empty() {
+            return None;
+        }
+        let t_gb = self
+            .latest
+            .as_ref()
+            .and_then(|u| u.poses.get(edge.i))
+            .map(|(p, q)| se3(p, q))
+            .or_else(|| self.detector.input_pose(edge.i))?;
+        let request = RelocalizationRequest {
+            query_t: keyframe.t,
+            t_gc_loop: t_gb.compose(&self.detector.t_bc()),
+            matches,
+            initial_drift: Drift::from_poses(&keyframe.t_wb(), &t_gb.compose(&edge.t_ij)),
+            to_map: report.relocalization,
+        };
+        self.summary.window_requests += 1;
+        Some(request)
     }
 
     /// Waits for a final pose-graph update over every keyframe.
