@@ -700,6 +700,15 @@ mod tests {
         out
     }
 
+    /// The loop edge `i → j` with the true relative pose `T_ij = T_i⁻¹ T_j`.
+    fn true_loop(truth: &[Se3], i: usize, j: usize) -> LoopEdge {
+        LoopEdge {
+            i,
+            j,
+            t_ij: truth[i].inverse().compose(&truth[j]),
+        }
+    }
+
     fn rmse(graph: &GlobalPoseGraph, truth: &[Se3]) -> f64 {
         let s: f64 = truth
             .iter()
@@ -725,13 +734,7 @@ mod tests {
         let e0 = rmse(&g, &gt);
         // Second lap revisits the first: loops k ↔ k + 40 with the true relative pose.
         for k in 0..40 {
-            let t_ij = gt[k].inverse().compose(&gt[k + 40]);
-            g.add_loop(LoopEdge {
-                i: k,
-                j: k + 40,
-                t_ij,
-            })
-            .unwrap();
+            g.add_loop(true_loop(&gt, k, k + 40)).unwrap();
         }
         let u = g.optimize();
         let e1 = rmse(&g, &gt);
@@ -789,13 +792,7 @@ mod tests {
         }
         // Keyframes 50..60 revisit 0..10 (1.5 laps of 60: k + 40 is k's place).
         for k in 0..10 {
-            let t_ij = gt[k].inverse().compose(&gt[k + 40]);
-            g.add_loop(LoopEdge {
-                i: k,
-                j: k + 40,
-                t_ij,
-            })
-            .unwrap();
+            g.add_loop(true_loop(&gt, k, k + 40)).unwrap();
         }
         let u = g.optimize();
         assert!(u.error.is_none());
@@ -817,12 +814,7 @@ mod tests {
         for t in &gt {
             w.add_keyframe(0, t.translation, t.rotation).unwrap();
         }
-        w.add_loop(LoopEdge {
-            i: 0,
-            j: 39,
-            t_ij: gt[0].inverse().compose(&gt[39]),
-        })
-        .unwrap();
+        w.add_loop(true_loop(&gt, 0, 39)).unwrap();
         let u = w.flush().unwrap();
         assert_eq!(u.num_keyframes, 40);
         assert_eq!(u.num_loops, 1);
