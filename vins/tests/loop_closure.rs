@@ -15,12 +15,13 @@ use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use vins::camera::{Camera, CameraModel, PinholeRadtan};
-use vins::estimator::{Estimator, EstimatorConfig, TruthInitializer};
+use vins::estimator::{Estimator, EstimatorConfig, RelocalizationOptions, TruthInitializer};
 use vins::frontend::{good_features_to_track, CornerOptions, FeatureTracker, TrackerOptions};
 use vins::image::{warp_affine, GrayImage};
 use vins::loop_closure::{
-    fast9, BriefExtractor, BriefPattern, FastOptions, GlobalEstimator, KeyframeInput, LoopDetector,
-    LoopDetectorOptions, LoopMap, PoseGraphOptions, TrackedCorner, Vocabulary, VocabularyOptions,
+    fast9, BriefExtractor, BriefPattern, Drift, FastOptions, GlobalEstimator, KeyframeInput,
+    LoopDetector, LoopDetectorOptions, LoopMap, PoseGraphOptions, TrackedCorner, Vocabulary,
+    VocabularyOptions,
 };
 use vins::render::{
     render_image, render_image_into, synthesize_sequence, PoseSpline, RayTable, RenderOptions,
@@ -292,6 +293,17 @@ fn run(truth: Vec<Se3>, revisit_offset: Option<usize>, texel_size: f64) -> Run {
     }
 }
 
+/// The true relative pose `T_ij = T_i⁻¹ T_j` of a loop between the true poses `T_i`, `T_j`,
+/// and the error of the measured `t_ij` against it: (translation (m), rotation (deg)).
+fn loop_error(truth_i: &Se3, truth_j: &Se3, t_ij: &Se3) -> (Se3, (f64, f64)) {
+    let truth = truth_i.inverse().compose(truth_j);
+    let e = truth.inverse().compose(t_ij);
+    (
+        truth,
+        (e.translation.norm(), e.rotation.angle().to_degrees()),
+    )
+}
+
 /// Position RMSE (m); both trajectories start at the true first pose (no alignment).
 fn ate(est: &[Se3], truth: &[Se3]) -> f64 {
     let s: f64 = est
@@ -310,9 +322,7 @@ fn two_laps_close_loops_without_false_ones_and_halve_the_ate() {
     let mut worst = (0.0f64, 0.0f64);
     let mut lap2 = std::collections::BTreeSet::new();
     for &(i, j, t_ij) in &r.loops {
-        let truth = r.truth[i].inverse().compose(&r.truth[j]);
-        let e = truth.inverse().compose(&t_ij);
-        let (et, er) = (e.translation.norm(), e.rotation.angle().to_degrees());
+        let (truth, (et, er)) = loop_error(&r.truth[i], &r.truth[j], &t_ij);
         worst = (worst.0.max(et), worst.1.max(er));
         // A loop is true when its measured relative pose is right and the two keyframes see
         // the same place (headings within 60°, the field of view is 81°; the end of the
@@ -496,6 +506,18 @@ struct Live {
     /// First relocalisation: (data time (s) when it was made, keyframe time (s), map
     /// keyframe, position error (m) of the corrected keyframe right after it).
     first_relocalization: Option<(f64, f64, usize, f64)>,
+    /// With the relocalisation in the window: the first window solve with a request to the
+    /// map: (data time (s), position error (m) of the query keyframe corrected with the
+    /// window's drift, of the newest frame corrected with it).
+    first_window_relocalization: Option<(f64, f64, f64)>,
+    /// Window solves that used a relocalisation request.
+    window_relocalizations: usize,
+    /// Position RMSE (m) of the live output corrected with the window's newest drift, over the
+    /// frames from the first window relocalisation on.
+    live_corrected_rmse: Option<f64>,
+    /// Position RMSE (m) of the live output corrected with the newest pose-graph update polled
+    /// (`GlobalEstimator::correct`), over the frames from the first relocalisation on.
+    live_pose_graph_rmse: Option<f64>,
     global: GlobalEstimator,
     frames: usize,
     wall_s: f64,
@@ -503,7 +525,8 @@ struct Live {
 
 /// Renders `duration` s along `spline`, tracks, estimates (initialised from the truth moved
 /// by `vio_frame`: the run's unknown VIO world frame) and feeds the marginalised keyframes
-/// with their images to a global estimator (with `map` loaded).
+/// with their images to a global estimator (with `map` loaded); with `tight`, every verified
+/// loop also goes back to the estimator's window (tightly coupled relocalisation).
 fn live_run(
     scene: &Scene,
     spline: &PoseSpline,
@@ -511,6 +534,7 @@ fn live_run(
     vio_frame: Se3,
     voc: &Arc<Vocabulary>,
     map: Option<&LoopMap>,
+    tight: bool,
 ) -> Live {
     let started = std::time::Instant::now();
     let (camera, calib) = vins::render::euroc_cam0().unwrap();
@@ -543,6 +567,10 @@ fn live_run(
     let mut estimator =
         Estimator::with_initializer(config, Box::new(TruthInitializer(truth))).unwrap();
     estimator.set_keyframe_output(true);
+    estimator.set_relocalization(RelocalizationOptions {
+        enabled: tight,
+        ..Default::default()
+    });
     let mut tracker = FeatureTracker::new(camera.clone(), TrackerOptions::default());
     let mut detector = LoopDetector::new(
         camera.clone(),
@@ -566,6 +594,13 @@ fn live_run(
     let mut imu = seq.imu.iter();
     let mut loops = Vec::new();
     let mut first_relocalization = None;
+    let mut first_window_relocalization = None;
+    let mut window_relocalizations = 0;
+    let mut live_drift: Option<Drift> = None;
+    let (mut live_sq, mut live_n) = (0.0, 0usize);
+    let (mut graph_sq, mut graph_n) = (0.0, 0usize);
+    let mut latest_update = None;
+    let mut keyframe_poses: Vec<(f64, Se3)> = Vec::new();
     for (k, &t) in seq.frame_times.iter().enumerate() {
         let t_wc = spline.pose(start + t).compose(&t_bc);
         render_image_into(
@@ -587,8 +622,45 @@ fn live_run(
                 break;
             }
         }
-        estimator.push_frame(&frame);
+        let out = estimator.push_frame(&frame);
         let _ = estimator.drain_events();
+        let truth_now = spline.pose(start + t).translation;
+        for r in estimator.drain_relocalizations() {
+            window_relocalizations += 1;
+            if r.to_map {
+                live_drift = Some(r.drift);
+            }
+            if !r.to_map || first_window_relocalization.is_some() {
+                continue;
+            }
+            let Some(x) = out.state.filter(|_| (r.t - t).abs() < 1e-9) else {
+                continue;
+            };
+            let (p_live, _) = r.drift.apply(&x.t_wb.translation, &x.t_wb.rotation);
+            let query_err = keyframe_poses
+                .iter()
+                .find(|k| (k.0 - r.query_t).abs() < 1e-9)
+                .map_or(f64::NAN, |k| {
+                    let (p, _) = r.drift.apply(&k.1.translation, &k.1.rotation);
+                    (p - spline.pose(start + k.0).translation).norm()
+                });
+            first_window_relocalization = Some((t, query_err, (p_live - truth_now).norm()));
+        }
+        if let (Some(d), Some(x)) = (live_drift, out.state) {
+            let (p, _) = d.apply(&x.t_wb.translation, &x.t_wb.rotation);
+            live_sq += (p - truth_now).norm_squared();
+            live_n += 1;
+        }
+        if let Some(u) = global.poll() {
+            latest_update = Some(u);
+        }
+        if let (Some(u), Some(x), true) =
+            (&latest_update, out.state, first_relocalization.is_some())
+        {
+            let c = global.correct(u, t, out.segment, &x.t_wb);
+            graph_sq += (c.translation - truth_now).norm_squared();
+            graph_n += 1;
+        }
         images.insert(key(t), image.clone());
         for kf in estimator.drain_keyframes() {
             let Some(img) = images.get(&key(kf.t)) else {
@@ -596,6 +668,12 @@ fn live_run(
                 continue;
             };
             let r = global.add_keyframe(&kf, img).unwrap();
+            keyframe_poses.push((kf.t, kf.t_wb()));
+            if tight {
+                if let Some(request) = global.relocalization_request(&kf, &r) {
+                    estimator.relocalize(request);
+                }
+            }
             if let Some(e) = r.loop_edge {
                 loops.push((e.i, e.j - map_len, e.t_ij, r.relocalization));
                 if r.relocalization && first_relocalization.is_none() {
@@ -619,6 +697,10 @@ fn live_run(
         keyframes,
         loops,
         first_relocalization,
+        first_window_relocalization,
+        window_relocalizations,
+        live_corrected_rmse: (live_n > 0).then(|| (live_sq / live_n as f64).sqrt()),
+        live_pose_graph_rmse: (graph_n > 0).then(|| (graph_sq / graph_n as f64).sqrt()),
         global,
         frames: seq.frame_times.len(),
         wall_s: started.elapsed().as_secs_f64(),
@@ -659,6 +741,30 @@ struct LiveMeasure {
     /// of the map keyframe it matched).
     relocalization: (f64, f64, f64),
     second_run_ate: f64,
+    /// With the relocalisation in the window: (time (s) of the first window solve with a
+    /// request to the map, query keyframe error (m), live frame error (m)).
+    tight: (f64, f64, f64),
+    /// Live output RMSE (m) with the window's drift, from the first window relocalisation on.
+    tight_live_rmse: f64,
+}
+
+/// The tightly coupled relocalisation of the second run: within 2 s, the live frame it
+/// corrects within `live_tolerance` of the truth and as good as the matched map keyframe
+/// (plus 5 cm), and the live output corrected from then on as well.
+fn assert_tight_relocalization(m: &LiveMeasure, live_tolerance: f64) {
+    let (t, _, live_err) = m.tight;
+    let map_err = m.relocalization.2;
+    assert!(t <= 2.0, "first window relocalisation at {t} s");
+    assert!(live_err <= live_tolerance, "{live_err} m");
+    assert!(
+        live_err <= map_err + 0.05,
+        "{live_err} m, map keyframe {map_err} m"
+    );
+    assert!(
+        m.tight_live_rmse <= map_err + 0.05,
+        "{} m, map keyframe {map_err} m",
+        m.tight_live_rmse
+    );
 }
 
 /// `laps` laps (plus 1 s): the estimator's marginalised keyframes close loops on the revisit
@@ -670,13 +776,12 @@ fn live_loops_and_relocalisation(laps: f64, second: f64) -> LiveMeasure {
     let (_, calib) = vins::render::euroc_cam0().unwrap();
     let duration = laps * LIVE_PERIOD + 1.0;
     let first = live_circle(&calib.t_bc, duration, 0.0);
-    let a = live_run(&scene, &first, duration, Se3::identity(), &voc, None);
+    let a = live_run(&scene, &first, duration, Se3::identity(), &voc, None, false);
     let mut false_loops = Vec::new();
     for &(i, j, t_ij, _) in &a.loops {
-        let truth = a.keyframes[i].1.inverse().compose(&a.keyframes[j].1);
-        let e = truth.inverse().compose(&t_ij);
-        if e.translation.norm() > 0.1 || e.rotation.angle().to_degrees() > 2.0 {
-            false_loops.push((i, j, e.translation.norm(), e.rotation.angle().to_degrees()));
+        let (_, (et, er)) = loop_error(&a.keyframes[i].1, &a.keyframes[j].1, &t_ij);
+        if et > 0.1 || er > 2.0 {
+            false_loops.push((i, j, et, er));
         }
     }
     let vio = rmse(a.keyframes.iter().map(|k| (k.1, k.2)));
@@ -732,6 +837,17 @@ fn live_loops_and_relocalisation(laps: f64, second: f64) -> LiveMeasure {
         vio_frame,
         &voc,
         Some(&loaded),
+        false,
+    );
+    // The same second run with the loops also in the window (tightly coupled).
+    let c = live_run(
+        &scene,
+        &second_spline,
+        second,
+        vio_frame,
+        &voc,
+        Some(&loaded),
+        true,
     );
     let s2 = b.global.summary().clone();
     let second_run_ate = rmse(b.keyframes.iter().map(|k| (k.1, k.3)));
@@ -741,13 +857,31 @@ fn live_loops_and_relocalisation(laps: f64, second: f64) -> LiveMeasure {
     eprintln!(
         "MEASURE map {} keyframes, {} loops, {bytes} bytes; second run: {} keyframes, {} relocalisations, \
          first made at {t:.2} s (data time of the run), position error {err:.4} m (the matched map keyframe \
-         itself is {map_err:.4} m off the truth); keyframe ATE in the map frame {second_run_ate:.4} m",
+         itself is {map_err:.4} m off the truth); keyframe ATE in the map frame {second_run_ate:.4} m; \
+         live output corrected with the newest pose-graph update: RMSE {:.4} m from then on",
         map.keyframes.len(),
         map.loops.len(),
         s2.keyframes,
         s2.relocalizations,
+        b.live_pose_graph_rmse.unwrap_or(f64::NAN),
+    );
+    let (tc, tc_query_err, tc_live_err) = c
+        .first_window_relocalization
+        .expect("no relocalisation in the window");
+    let tight_pose_graph = c.first_relocalization.map(|r| (r.0, r.3));
+    let tight_ate = rmse(c.keyframes.iter().map(|k| (k.1, k.3)));
+    eprintln!(
+        "MEASURE second run with the relocalisation in the window: {} window solves used a request; first at \
+         {tc:.2} s: query keyframe error {tc_query_err:.4} m, live frame error {tc_live_err:.4} m (corrected \
+         with the window's drift); live output corrected with the newest window drift: RMSE {:.4} m from then \
+         on; pose-graph path of this run: first relocalisation {tight_pose_graph:?} (s, m); keyframe ATE in \
+         the map frame {tight_ate:.4} m",
+        c.window_relocalizations,
+        c.live_corrected_rmse.unwrap_or(f64::NAN),
     );
     LiveMeasure {
+        tight: (tc, tc_query_err, tc_live_err),
+        tight_live_rmse: c.live_corrected_rmse.unwrap_or(f64::NAN),
         keyframes: s.keyframes,
         loops: a.loops.len(),
         vio_ate: vio,
@@ -777,6 +911,7 @@ fn live_estimator_closes_a_loop_and_a_second_run_relocalises_against_the_saved_m
     // The relocalised pose is as good as the map it matched (plus 5 cm).
     assert!(err <= map_err + 0.05, "{err} m, map keyframe {map_err} m");
     assert!(m.second_run_ate.is_finite());
+    assert_tight_relocalization(&m, 0.15);
 }
 
 /// Two laps and a 4 s second run (about a minute in release):
@@ -798,4 +933,5 @@ fn live_estimator_two_laps_and_relocalisation() {
     assert!(err <= map_err + 0.05, "{err} m, map keyframe {map_err} m");
     // Issue target: first relocalisation within 2 s, pose error ≤ 0.1 m.
     assert!(err <= 0.1, "{err} m");
+    assert_tight_relocalization(&m, 0.1);
 }

@@ -8,13 +8,17 @@
 //!     [--time-range A,B] [--max-solver-time S] [--threads N] [--truth-init] [--vins-mono-noise]
 //!     [--nees] [--gauge-reanchoring] [--refine-extrinsic] [--estimate-td]
 //!     [--quiet] [--loop-closure [--vocabulary FILE] [--brief-pattern FILE] [--load-map FILE]
-//!     [--save-map FILE]]
+//!     [--save-map FILE] [--no-window-relocalization]]
 //! ```
 //!
 //! `--loop-closure` runs the global estimator (`vins::loop_closure`, see
 //! `benchmarks::vio_support::loop_closure`) on the keyframes the estimator marginalises, with
 //! the folder's cam0 images, and reports loops and the loop-corrected ATE
-//! (`ate_se3_rmse_m_loop`, …); `--out` then also writes `<out>_loop.txt`.
+//! (`ate_se3_rmse_m_loop`, …); `--out` then also writes `<out>_loop.txt`. Verified loops also
+//! enter the estimator's window as relocalisation residuals (`window_relocalizations`,
+//! `first_window_relocalization_s`) unless `--no-window-relocalization`; the live output
+//! corrected with the window's drift is evaluated (`ate_se3_rmse_m_live`, …) and written to
+//! `<out>_live.txt`.
 //!
 //! `--nees` computes the covariance of the latest pose from the window after every solve and
 //! reports its NEES against the ground truth (`nees_latest_pose` in the JSON: mean, median and
@@ -140,6 +144,10 @@ struct Args {
     /// With `--loop-closure`: save the map here at the end.
     #[arg(long)]
     save_map: Option<PathBuf>,
+    /// With `--loop-closure`: keep verified loops out of the estimator's window (pose graph
+    /// only; by default their matches also enter the window solves, tightly coupled).
+    #[arg(long)]
+    no_window_relocalization: bool,
     /// Report the NEES of the latest pose against the ground truth (computes the window's
     /// covariance after every solve).
     #[arg(long)]
@@ -519,6 +527,7 @@ fn loop_closure(
         brief_pattern: args.brief_pattern.clone(),
         load_map: args.load_map.clone(),
         save_map: args.save_map.clone(),
+        window_relocalization: !args.no_window_relocalization,
     };
     let lc = LoopClosureRun::new(&args.folder, sequence.time_origin_ns, t_bc, &settings)?;
     emit(
@@ -536,8 +545,9 @@ fn finish_loop_closure(
     sequence: &Sequence,
     name: &str,
 ) -> Result<serde_json::Map<String, serde_json::Value>, String> {
-    let (corrected, lc_report) = lc.finish(run)?;
+    let (corrected, live, lc_report) = lc.finish(run)?;
     let (with_loops, _) = build_report(&corrected, sequence, name, false);
+    let (live_report, _) = build_report(&live, sequence, name, false);
     let s = &lc_report.summary;
     let show = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.4} m"));
     println!(
@@ -553,6 +563,17 @@ fn finish_loop_closure(
         show(build_report(run, sequence, name, false).0.ate_se3_rmse_m),
         show(with_loops.ate_posyaw_rmse_m),
     );
+    println!(
+        "window relocalisation: {} window solves with a loop ({} against the map, first at {}); \
+         live output corrected with the window drift: ATE SE(3) {}, 4-DoF {}",
+        lc_report.window_relocalizations,
+        lc_report.window_map_relocalizations,
+        lc_report
+            .first_window_relocalization_t
+            .map_or("n/a".to_string(), |t| format!("{t:.2} s")),
+        show(live_report.ate_se3_rmse_m),
+        show(live_report.ate_posyaw_rmse_m),
+    );
     if let Some(path) = &args.out {
         let stem = path
             .file_stem()
@@ -560,6 +581,9 @@ fn finish_loop_closure(
         let loop_path = path.with_file_name(format!("{stem}_loop.txt"));
         write_tum(&loop_path, &corrected).map_err(|e| e.to_string())?;
         println!("wrote {}", loop_path.display());
+        let live_path = path.with_file_name(format!("{stem}_live.txt"));
+        write_tum(&live_path, &live).map_err(|e| e.to_string())?;
+        println!("wrote {}", live_path.display());
     }
     if let Some(m) = &lc_report.saved_map {
         println!("wrote {m}");
@@ -571,6 +595,14 @@ fn finish_loop_closure(
     put("loops", s.loops.into());
     put("relocalizations", s.relocalizations.into());
     put(
+        "window_relocalizations",
+        lc_report.window_relocalizations.into(),
+    );
+    put(
+        "first_window_relocalization_s",
+        serde_json::json!(lc_report.first_window_relocalization_t),
+    );
+    put(
         "first_relocalization_s",
         serde_json::json!(s.first_relocalization_t),
     );
@@ -581,6 +613,14 @@ fn finish_loop_closure(
     put(
         "ate_posyaw_rmse_m_loop",
         serde_json::json!(with_loops.ate_posyaw_rmse_m),
+    );
+    put(
+        "ate_se3_rmse_m_live",
+        serde_json::json!(live_report.ate_se3_rmse_m),
+    );
+    put(
+        "ate_posyaw_rmse_m_live",
+        serde_json::json!(live_report.ate_posyaw_rmse_m),
     );
     put(
         "scale_error_loop",

@@ -51,6 +51,9 @@ impl EstimatorOdometry {
         loop_closure: Option<LoopClosureRun>,
     ) -> Self {
         estimator.set_keyframe_output(loop_closure.is_some());
+        if let Some(lc) = &loop_closure {
+            lc.configure(&mut estimator);
+        }
         Self {
             estimator,
             loop_closure,
@@ -86,8 +89,10 @@ impl Odometry for EstimatorOdometry {
             });
         }
         if let Some(lc) = &mut self.loop_closure {
-            self.log
-                .extend(lc.process(self.estimator.drain_keyframes()));
+            self.log.extend(lc.process(&mut self.estimator));
+            if let Some(x) = r.state {
+                lc.record_live(r.t, r.segment, &x.t_wb);
+            }
         }
         OdometryOutput {
             state: odometry_state(r.status),

@@ -2,6 +2,12 @@
 //! keyframes the estimator marginalises, with the folder's cam0 images; the loop-corrected
 //! trajectory; map save and load.
 //!
+//! Verified loops also go back to the estimator's window (tightly coupled relocalisation,
+//! `vins::estimator::RelocalizationRequest`) unless `--no-window-relocalization`; the window
+//! solves that used one are counted (`window_relocalizations`), and the live output corrected
+//! with the newest drift they estimated is kept ([`LoopClosureRun::record_live`]: the pose the
+//! run would publish at that moment, `T_gb = D T_vb`).
+//!
 //! Without `--vocabulary`, a vocabulary is trained on every n-th cam0 image of the folder
 //! itself (at most [`TRAINING_IMAGES`]): in-sample, which the run prints.
 
@@ -11,12 +17,13 @@ use std::sync::Arc;
 use factorgraph::lie::Se3;
 use serde::{Deserialize, Serialize};
 use vins::camera::read_euroc_sensor_yaml;
-use vins::estimator::MarginalizedKeyframe;
+use vins::estimator::{Estimator, MarginalizedKeyframe, RelocalizationOptions};
 use vins::frontend::euroc_image_files;
 use vins::image::GrayImage;
 use vins::loop_closure::{
-    fast9, BriefExtractor, BriefPattern, FastOptions, GlobalEstimator, GlobalEstimatorSummary,
-    LoopDetector, LoopDetectorOptions, LoopMap, Vocabulary, VocabularyOptions,
+    fast9, BriefExtractor, BriefPattern, Drift, FastOptions, GlobalEstimator,
+    GlobalEstimatorSummary, LoopDetector, LoopDetectorOptions, LoopMap, Vocabulary,
+    VocabularyOptions,
 };
 
 use super::driver::{RunPose, VioRun};
@@ -36,6 +43,8 @@ pub struct LoopClosureSettings {
     pub load_map: Option<PathBuf>,
     /// Where to save the map at the end.
     pub save_map: Option<PathBuf>,
+    /// Send verified loops to the estimator's window (tightly coupled relocalisation).
+    pub window_relocalization: bool,
 }
 
 /// The loop-closure part of the `vio` JSON report.
@@ -51,6 +60,12 @@ pub struct LoopClosureReport {
     pub final_update_s: f64,
     /// The saved map, if any.
     pub saved_map: Option<String>,
+    /// Window solves that used a relocalisation request (0 with `--no-window-relocalization`).
+    pub window_relocalizations: usize,
+    /// Of which against keyframes of the loaded map.
+    pub window_map_relocalizations: usize,
+    /// Image time (s) of the first window solve with a request against the map.
+    pub first_window_relocalization_t: Option<f64>,
 }
 
 /// The global estimator of a `vio` run and the folder's images by time.
@@ -61,6 +76,19 @@ pub struct LoopClosureRun {
     settings: LoopClosureSettings,
     vocabulary: String,
     vocabulary_words: usize,
+    window: WindowCounts,
+    /// The newest window drift `(segment, D)`.
+    live_drift: Option<(u32, Drift)>,
+    /// The live output corrected with it.
+    live: Vec<RunPose>,
+}
+
+/// Counts of the window relocalisations.
+#[derive(Debug, Default)]
+struct WindowCounts {
+    solves: usize,
+    map_solves: usize,
+    first_map_t: Option<f64>,
 }
 
 fn train_vocabulary(
@@ -142,7 +170,18 @@ impl LoopClosureRun {
             settings: settings.clone(),
             vocabulary: source,
             vocabulary_words,
+            window: WindowCounts::default(),
+            live_drift: None,
+            live: Vec::new(),
         })
+    }
+
+    /// Turns the estimator's window relocalisation on or off as the settings say.
+    pub fn configure(&self, estimator: &mut Estimator) {
+        estimator.set_relocalization(RelocalizationOptions {
+            enabled: self.settings.window_relocalization,
+            ..Default::default()
+        });
     }
 
     /// Where the vocabulary came from.
@@ -158,10 +197,20 @@ impl LoopClosureRun {
             .map(|(_, p)| p)
     }
 
-    /// Processes marginalised keyframes; returns log lines (loops, relocalisations, problems).
-    pub fn process(&mut self, keyframes: Vec<MarginalizedKeyframe>) -> Vec<String> {
+    /// Processes the keyframes the estimator marginalised (and counts the window solves that
+    /// used a relocalisation); verified loops go back to its window when enabled. Returns log
+    /// lines (loops, relocalisations, problems).
+    pub fn process(&mut self, estimator: &mut Estimator) -> Vec<String> {
         let mut log = Vec::new();
-        for kf in keyframes {
+        for r in estimator.drain_relocalizations() {
+            self.live_drift = Some((estimator.segment(), r.drift));
+            self.window.solves += 1;
+            if r.to_map {
+                self.window.map_solves += 1;
+                self.window.first_map_t.get_or_insert(r.t);
+            }
+        }
+        for kf in estimator.drain_keyframes() {
             let image = self
                 .image_at(kf.t)
                 .ok_or_else(|| format!("no cam0 image at {:.3} s", kf.t))
@@ -179,6 +228,11 @@ impl LoopClosureRun {
             };
             match self.global.add_keyframe(&kf, &image) {
                 Ok(r) => {
+                    if self.settings.window_relocalization {
+                        if let Some(request) = self.global.relocalization_request(&kf, &r) {
+                            estimator.relocalize(request);
+                        }
+                    }
                     if let (Some(e), Some(v)) = (r.loop_edge, r.verified.as_ref()) {
                         let what = if r.relocalization {
                             "relocalised against map keyframe"
@@ -201,9 +255,23 @@ impl LoopClosureRun {
         log
     }
 
-    /// Final pose-graph update; the run with every pose loop-corrected; the map saved if
-    /// asked.
-    pub fn finish(mut self, run: &VioRun) -> Result<(VioRun, LoopClosureReport), String> {
+    /// Records an output pose of the estimator (at image time `t`, in `segment`) corrected
+    /// with the newest window drift of its segment (unchanged without one).
+    pub fn record_live(&mut self, t: f64, segment: u32, pose: &Se3) {
+        let pose = match self.live_drift {
+            Some((s, d)) if s == segment => {
+                let (p, q) = d.apply(&pose.translation, &pose.rotation);
+                Se3::new(q, p)
+            }
+            _ => *pose,
+        };
+        self.live.push(RunPose { t, pose, segment });
+    }
+
+    /// Final pose-graph update; the run with every pose loop-corrected, and the live output
+    /// corrected with the window drift known at each frame ([`Self::record_live`]); the map
+    /// saved if asked.
+    pub fn finish(mut self, run: &VioRun) -> Result<(VioRun, VioRun, LoopClosureReport), String> {
         let started = std::time::Instant::now();
         let update = self.global.finish().map_err(|e| e.to_string())?;
         let final_update_s = started.elapsed().as_secs_f64();
@@ -216,6 +284,10 @@ impl LoopClosureRun {
                 ..*p
             })
             .collect();
+        let live = VioRun {
+            poses: std::mem::take(&mut self.live),
+            ..run.clone()
+        };
         let mut saved_map = None;
         if let Some(path) = &self.settings.save_map {
             let map = self
@@ -228,12 +300,16 @@ impl LoopClosureRun {
         }
         Ok((
             corrected,
+            live,
             LoopClosureReport {
                 summary: self.global.summary().clone(),
                 vocabulary: self.vocabulary,
                 vocabulary_words: self.vocabulary_words,
                 final_update_s,
                 saved_map,
+                window_relocalizations: self.window.solves,
+                window_map_relocalizations: self.window.map_solves,
+                first_window_relocalization_t: self.window.first_map_t,
             },
         ))
     }

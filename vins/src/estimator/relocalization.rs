@@ -156,16 +156,7 @@ impl RelocalizationFactor {
         let x_v = r_z.transpose() * (self.p_g - t);
         let x_b = r_wb.transpose() * (x_v - p_wb);
         let x_c = r_bc.transpose() * (x_b - t_bc);
-        Some((
-            x_v,
-            x_b,
-            x_c,
-            Matrices {
-                r_wb,
-                r_bc,
-                r_z,
-            },
-        ))
+        Some((x_v, x_b, x_c, Matrices { r_wb, r_bc, r_z }))
     }
 }
 
@@ -294,7 +285,11 @@ struct Active {
 #[derive(Debug, Clone)]
 struct Attached {
     drift_block: ParameterBlockId,
-    residuals: Vec<(ResidualBlockId, Arc<RelocalizationFactor>, [ParameterBlockId; 3])>,
+    residuals: Vec<(
+        ResidualBlockId,
+        Arc<RelocalizationFactor>,
+        [ParameterBlockId; 3],
+    )>,
 }
 
 /// The estimator's relocalisation state: options, the active request, results not yet taken.
@@ -310,8 +305,7 @@ pub(crate) struct Relocalization {
 impl Relocalization {
     /// Queues a request (replacing an active one). `false` when disabled or empty.
     pub(crate) fn request(&mut self, request: RelocalizationRequest) -> bool {
-        if !self.options.enabled || request.matches.is_empty() || !request.t_gc_loop.is_finite()
-        {
+        if !self.options.enabled || request.matches.is_empty() || !request.t_gc_loop.is_finite() {
             return false;
         }
         let drift = request.initial_drift;
@@ -379,9 +373,10 @@ impl Relocalization {
         for (frame, p_g, ray) in observations {
             let blocks = [window.frames[frame].pose, window.extrinsic, drift_block];
             let factor = Arc::new(RelocalizationFactor::new(p_g, ray, s));
-            let id = window
-                .problem
-                .add_residual_block_arc(factor.clone(), loss.clone(), &blocks)?;
+            let id =
+                window
+                    .problem
+                    .add_residual_block_arc(factor.clone(), loss.clone(), &blocks)?;
             residuals.push((id, factor, blocks));
         }
         window.extra_variables.push(drift_block);
@@ -428,7 +423,9 @@ impl Relocalization {
                 n += 1;
             }
         }
-        window.problem.remove_parameter_block(attached.drift_block)?;
+        window
+            .problem
+            .remove_parameter_block(attached.drift_block)?;
         let Some(active) = self.active.as_mut() else {
             return Ok(());
         };
@@ -563,7 +560,12 @@ mod tests {
             est.set_relocalization(o);
         }
         let d_true = Drift::from_poses(&vio_frame, &Se3::identity());
-        let t_gc = data.ground_truth_at(1.0).unwrap().state.t_wb.compose(&sim.t_bc);
+        let t_gc = data
+            .ground_truth_at(1.0)
+            .unwrap()
+            .state
+            .t_wb
+            .compose(&sim.t_bc);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let mut imu = data.sequence.imu.iter().peekable();
         let (mut results, mut states, mut accepted) = (Vec::new(), Vec::new(), false);
@@ -589,7 +591,8 @@ mod tests {
                             rng.random::<f64>() - 0.5,
                             rng.random::<f64>() - 0.5,
                         ) * (2.0 * point_noise);
-                        let p = t_gc.inverse_transform_point(&data.landmarks[o.feature_id as usize]);
+                        let p =
+                            t_gc.inverse_transform_point(&data.landmarks[o.feature_id as usize]);
                         RelocalizationMatch {
                             track_id: o.feature_id,
                             p_l: (p + noise).into(),
@@ -634,10 +637,14 @@ mod tests {
             0.01,
         );
         assert!(run.accepted);
-        assert_eq!(run.results.len(), RelocalizationOptions::default().max_solves);
+        assert_eq!(
+            run.results.len(),
+            RelocalizationOptions::default().max_solves
+        );
         for r in &run.results {
             let yaw = (r.drift.yaw - d_true.yaw).abs().to_degrees();
-            let pos = (Vector3::from(r.drift.translation) - Vector3::from(d_true.translation)).norm();
+            let pos =
+                (Vector3::from(r.drift.translation) - Vector3::from(d_true.translation)).norm();
             println!(
                 "solve {}: {} residuals, rms {:.2} px, drift error {yaw:.4} deg / {pos:.4} m",
                 r.solve, r.residuals, r.rms_px

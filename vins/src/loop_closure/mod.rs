@@ -22,7 +22,9 @@
 //! A loaded map ([`LoopDetector::load_map`]) is held fixed: its frame is the reference, and a
 //! loop from a new run to it (a relocalisation) moves the new run's segment onto it.
 //!
-//! Not here: relocalisation tightly coupled inside the sliding window (estimator code).
+//! The relocalisation tightly coupled inside the sliding window is estimator code
+//! ([`crate::estimator::RelocalizationRequest`]); [`GlobalEstimator::relocalization_request`]
+//! makes its requests from verified loops.
 
 pub mod brief;
 pub mod database;
