@@ -17,7 +17,7 @@ use std::sync::Arc;
 use factorgraph::lie::Se3;
 use serde::{Deserialize, Serialize};
 use vins::camera::read_euroc_sensor_yaml;
-use vins::estimator::{Estimator, MarginalizedKeyframe, RelocalizationOptions};
+use vins::estimator::{Estimator, RelocalizationOptions};
 use vins::frontend::euroc_image_files;
 use vins::image::GrayImage;
 use vins::loop_closure::{

@@ -137,13 +137,8 @@ impl RelocalizationFactor {
         }
     }
 
-    /// `X_c` of the point for the given blocks.
-    fn camera_point(
-        &self,
-        pose: &[f64],
-        ext: &[f64],
-        drift: &[f64],
-    ) -> Option<(Vector3<f64>, Vector3<f64>, Vector3<f64>, Matrices)> {
+    /// `X_v`, `X_b`, `X_c` of the point for the given blocks.
+    fn camera_point(&self, pose: &[f64], ext: &[f64], drift: &[f64]) -> Option<Chain> {
         let (p_wb, r_wb) = read_pose(pose)?;
         let (t_bc, r_bc) = read_pose(ext)?;
         if drift.len() < 4 || drift.iter().any(|v| !v.is_finite()) {
@@ -156,11 +151,22 @@ impl RelocalizationFactor {
         let x_v = r_z.transpose() * (self.p_g - t);
         let x_b = r_wb.transpose() * (x_v - p_wb);
         let x_c = r_bc.transpose() * (x_b - t_bc);
-        Some((x_v, x_b, x_c, Matrices { r_wb, r_bc, r_z }))
+        Some(Chain {
+            x_v,
+            x_b,
+            x_c,
+            r_wb,
+            r_bc,
+            r_z,
+        })
     }
 }
 
-struct Matrices {
+/// The point along the chain `g → v → b → c` and the rotations of the chain.
+struct Chain {
+    x_v: Vector3<f64>,
+    x_b: Vector3<f64>,
+    x_c: Vector3<f64>,
     r_wb: Matrix3<f64>,
     r_bc: Matrix3<f64>,
     r_z: Matrix3<f64>,
@@ -211,11 +217,10 @@ impl CostFunction for RelocalizationFactor {
         if parameters.len() < 3 || residuals.len() < 2 {
             return false;
         }
-        let Some((x_v, x_b, x_c, m)) =
-            self.camera_point(parameters[0], parameters[1], parameters[2])
-        else {
+        let Some(m) = self.camera_point(parameters[0], parameters[1], parameters[2]) else {
             return false;
         };
+        let (x_v, x_b, x_c) = (m.x_v, m.x_b, m.x_c);
         let norm = x_c.norm();
         if !(norm > 0.0 && norm.is_finite()) {
             return false;
