@@ -1212,7 +1212,7 @@ impl Estimator {
     }
 
     /// Sets the tightly coupled relocalisation's options (off by default; see
-    /// [`super::relocalization`]).
+    /// [`crate::estimator::relocalization`]).
     pub fn set_relocalization(&mut self, options: RelocalizationOptions) {
         self.relocalization.options = options;
     }

@@ -57,7 +57,7 @@ mod events;
 mod failure;
 mod keyframe_output;
 mod propagator;
-mod relocalization;
+pub mod relocalization;
 mod timing;
 pub use estimator::{
     Estimator, EstimatorError, FrameResult, TruthInitializer, VisualInertialInitializer,
