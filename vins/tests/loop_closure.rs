@@ -654,12 +654,33 @@ fn live_run(
         if let Some(u) = global.poll() {
             latest_update = Some(u);
         }
+        // The drift of the newest keyframe the update covers (`GlobalEstimator::correct` takes
+        // the newest keyframe before `t`, which the last update may not cover yet).
+        let covered =
+            latest_update
+                .as_ref()
+                .map_or(0, |u: &vins::loop_closure::PoseGraphUpdate| {
+                    u.poses
+                        .len()
+                        .saturating_sub(map_len)
+                        .min(keyframe_poses.len())
+                });
         if let (Some(u), Some(x), true) =
             (&latest_update, out.state, first_relocalization.is_some())
         {
-            let c = global.correct(u, t, out.segment, &x.t_wb);
-            graph_sq += (c.translation - truth_now).norm_squared();
-            graph_n += 1;
+            if covered > 0 {
+                let (p, q) = u.poses[map_len + covered - 1];
+                let optimised = Se3::new(
+                    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                        q[3], q[0], q[1], q[2],
+                    )),
+                    Vector3::from(p),
+                );
+                let d = Drift::from_poses(&keyframe_poses[covered - 1].1, &optimised);
+                let (p, _) = d.apply(&x.t_wb.translation, &x.t_wb.rotation);
+                graph_sq += (p - truth_now).norm_squared();
+                graph_n += 1;
+            }
         }
         images.insert(key(t), image.clone());
         for kf in estimator.drain_keyframes() {

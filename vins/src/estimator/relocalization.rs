@@ -549,8 +549,15 @@ mod tests {
         };
         let data = Arc::new(simulate(&sim));
         let truth = data.clone();
+        // No time budget and one thread: the solves do not depend on the machine's load, so
+        // two runs can be compared bit for bit.
+        let config = crate::estimator::EstimatorConfig {
+            max_solver_time: 1e9,
+            num_threads: 1,
+            ..sim_config(&sim)
+        };
         let mut est = Estimator::with_initializer(
-            sim_config(&sim),
+            config,
             Box::new(TruthInitializer(move |t| {
                 truth.ground_truth_at(t).map(|g| {
                     let mut s = g.state;
