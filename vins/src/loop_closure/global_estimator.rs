@@ -248,9 +248,12 @@ impl GlobalEstimator {
             .collect()
     }
 
-    /// The corrected pose of a VIO pose at `t` in `segment` (see the module docs).
+    /// The corrected pose of a VIO pose at `t` in `segment` (see the module docs): the drift of
+    /// the newest keyframe at or before `t` that `update` covers (an update computed before
+    /// the newest keyframes were added still corrects the live pose by the drift it knows).
     pub fn correct(&self, update: &PoseGraphUpdate, t: f64, segment: u32, t_wb: &Se3) -> Se3 {
-        let of_segment = |k: &&RunKeyframe| k.segment == segment;
+        let of_segment =
+            |k: &&RunKeyframe| k.segment == segment && k.index < update.poses.len();
         let before = self
             .keyframes
             .iter()
