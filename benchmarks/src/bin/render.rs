@@ -188,7 +188,12 @@ fn setup(c: &RenderConfig) -> Result<Setup, String> {
 #[derive(Debug, Serialize)]
 struct RenderSummary {
     frames: usize,
+    /// Wall time of the rendering per frame (ms; PNG writing excluded).
     ms_per_frame: f64,
+    /// CPU time of this thread per frame (ms; `None` without `/proc/thread-self/schedstat`):
+    /// load-independent unless the cache is shared, and without `--parallel` it is what
+    /// one core spends.
+    cpu_ms_per_frame: Option<f64>,
     room_min: [f64; 3],
     room_max: [f64; 3],
     boxes: usize,
@@ -210,6 +215,7 @@ fn render(args: &Args, out: &Path) -> Result<RenderSummary, String> {
     let rays = RayTable::new(&s.camera);
     let t_bc = s.sequence.camera.map(|c| c.t_bc).unwrap_or_default();
     let start = Instant::now();
+    let cpu_start = thread_cpu_seconds();
     let mut workspace = RenderWorkspace::default();
     let mut images = Vec::with_capacity(s.t_wc.len());
     for (k, &t) in s.sequence.frame_times.iter().enumerate() {
@@ -240,7 +246,11 @@ fn render(args: &Args, out: &Path) -> Result<RenderSummary, String> {
         );
         images.push(image);
     }
-    let ms = start.elapsed().as_secs_f64() * 1e3 / images.len().max(1) as f64;
+    let frames = images.len().max(1) as f64;
+    let ms = start.elapsed().as_secs_f64() * 1e3 / frames;
+    let cpu_ms = cpu_start
+        .zip(thread_cpu_seconds())
+        .map(|(a, b)| (b - a) * 1e3 / frames);
     write_rendered_euroc(out, &s.sequence, &images).map_err(err)?;
     let cfg_path = out.join("render.json");
     std::fs::write(&cfg_path, serde_json::to_string_pretty(&c).map_err(err)?)
@@ -248,10 +258,19 @@ fn render(args: &Args, out: &Path) -> Result<RenderSummary, String> {
     Ok(RenderSummary {
         frames: images.len(),
         ms_per_frame: ms,
+        cpu_ms_per_frame: cpu_ms,
         room_min: s.scene.room_min,
         room_max: s.scene.room_max,
         boxes: s.scene.boxes.len(),
     })
+}
+
+/// CPU time of the calling thread (s): the first field of `/proc/thread-self/schedstat`
+/// (time on the CPU, ns); `None` where that file does not exist.
+fn thread_cpu_seconds() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = text.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
 }
 
 #[derive(Debug, Serialize)]

@@ -1,6 +1,6 @@
 //! Shi–Tomasi corners with OpenCV `goodFeaturesToTrack` semantics.
 
-use crate::image::GrayImage;
+use crate::image::{reflect101, GrayImage, PlaneF32};
 use serde::{Deserialize, Serialize};
 
 /// Options of [`good_features_to_track`] (VINS-Mono: quality 0.01, `MIN_DIST` 30).
@@ -39,40 +39,69 @@ pub struct Corner {
     pub response: f32,
 }
 
+/// Reusable buffers of [`good_features_to_track_in`] (no allocation per image once sized).
+#[derive(Debug, Clone, Default)]
+pub struct CornerWorkspace {
+    /// `λ_min` per pixel (row-major) of the last call.
+    eig: Vec<f32>,
+    /// Horizontal box sums of `gx²`, `gx gy`, `gy²` per pixel.
+    hxx: Vec<f32>,
+    hxy: Vec<f32>,
+    hyy: Vec<f32>,
+    /// One row of the three products with `r` reflected pixels on each side.
+    products: [Vec<f32>; 3],
+    /// Vertical sums of one row.
+    column: [Vec<f32>; 3],
+    /// Thresholded local maxima `(λ_min, pixel index)`.
+    candidates: Vec<(f32, u32)>,
+    /// The image as a plane with a one-pixel reflected border (for the image entry points).
+    plane: PlaneF32,
+}
+
 /// The minimum eigenvalue of the structure tensor at every pixel (OpenCV
 /// `cornerMinEigenVal(blockSize, ksize = 3)`): Sobel gradients scaled by
 /// `1/(4·blockSize·255)`, `M = Σ_block [gx² gxgy; gxgy gy²]` (reflect-101 border),
 /// `λ_min = (a + c)/2 − √(((a − c)/2)² + b²)`.
 pub fn min_eigenvalue_image(img: &GrayImage, block_size: usize) -> Vec<f32> {
-    let (w, h) = (img.width(), img.height());
-    if w < 2 || h < 2 {
-        return vec![0.0; w * h];
+    let mut ws = CornerWorkspace::default();
+    ws.plane.assign_gray(img, 1);
+    let plane = std::mem::take(&mut ws.plane);
+    min_eigenvalue_into(&plane, block_size, &mut ws);
+    ws.eig
+}
+
+/// [`min_eigenvalue_image`] of the interior of `plane` (a border of at least one reflected
+/// pixel, as every [`crate::image::ImagePyramid`] level has) into `ws.eig`. Each source row
+/// is read once per use from the plane (no per-row conversion), the box sums run over
+/// padded rows without per-pixel border branches (the additions in the same order as the
+/// direct sum, so the values are the same), and no buffer is allocated once sized.
+fn min_eigenvalue_into(plane: &PlaneF32, block_size: usize, ws: &mut CornerWorkspace) {
+    let (w, h) = (plane.width(), plane.height());
+    ws.eig.clear();
+    ws.eig.resize(w * h, 0.0);
+    if w < 2 || h < 2 || plane.pad() < 1 {
+        return;
     }
     let block = block_size.max(1) | 1;
     let r = block / 2;
     let scale = 1.0 / (4.0 * block as f32 * 255.0);
-    let data = img.data();
-    // Horizontal box sums of the three products, row by row (gradients streamed per row).
-    let mut hxx = vec![0.0f32; w * h];
-    let mut hxy = vec![0.0f32; w * h];
-    let mut hyy = vec![0.0f32; w * h];
-    let (mut px, mut py, mut pp) = (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]);
-    let mut row_f = [
-        vec![0.0f32; w + 2],
-        vec![0.0f32; w + 2],
-        vec![0.0f32; w + 2],
-    ];
+    for buf in [&mut ws.hxx, &mut ws.hxy, &mut ws.hyy] {
+        buf.clear();
+        buf.resize(w * h, 0.0);
+    }
+    for p in ws.products.iter_mut() {
+        p.clear();
+        p.resize(w + 2 * r, 0.0);
+    }
+    let pad = plane.pad();
     for y in 0..h {
-        for (k, rf) in row_f.iter_mut().enumerate() {
-            let yy = crate::image::reflect101(y as isize + k as isize - 1, h);
-            let src = &data[yy * w..(yy + 1) * w];
-            for x in 0..w {
-                rf[x + 1] = src[x] as f32;
-            }
-            rf[0] = rf[2];
-            rf[w + 1] = rf[w - 1];
-        }
-        let (up, mid, dn) = (&row_f[0], &row_f[1], &row_f[2]);
+        let (up, mid, dn) = (
+            &plane.row_padded(y as isize - 1)[pad - 1..pad + w + 1],
+            &plane.row_padded(y as isize)[pad - 1..pad + w + 1],
+            &plane.row_padded(y as isize + 1)[pad - 1..pad + w + 1],
+        );
+        let [px, pp, py] = &mut ws.products;
+        let (px, pp, py) = (&mut px[r..r + w], &mut pp[r..r + w], &mut py[r..r + w]);
         for x in 0..w {
             let c = x + 1;
             let gx = (up[c + 1] - up[c - 1] + dn[c + 1] - dn[c - 1]
@@ -85,47 +114,47 @@ pub fn min_eigenvalue_image(img: &GrayImage, block_size: usize) -> Vec<f32> {
             pp[x] = gx * gy;
         }
         let o = y * w;
-        for (src, dst) in [(&px, &mut hxx), (&pp, &mut hxy), (&py, &mut hyy)] {
+        for (src, dst) in ws
+            .products
+            .iter_mut()
+            .zip([&mut ws.hxx, &mut ws.hxy, &mut ws.hyy])
+        {
+            for k in 0..r {
+                src[r - 1 - k] = src[r + reflect101(-(k as isize) - 1, w)];
+                src[r + w + k] = src[r + reflect101((w + k) as isize, w)];
+            }
             let dst = &mut dst[o..o + w];
-            for x in 0..w {
-                if x >= r && x + r < w {
-                    let mut s = 0.0;
-                    for v in &src[x - r..=x + r] {
-                        s += v;
-                    }
-                    dst[x] = s;
-                } else {
-                    let mut s = 0.0;
-                    for k in 0..=2 * r {
-                        s += src[crate::image::reflect101(x as isize + k as isize - r as isize, w)];
-                    }
-                    dst[x] = s;
+            dst.fill(0.0);
+            for k in 0..=2 * r {
+                for (d, &v) in dst.iter_mut().zip(&src[k..k + w]) {
+                    *d += v;
                 }
             }
         }
     }
-    // Vertical sums and the eigenvalue.
-    let mut out = vec![0.0f32; w * h];
-    let (mut a, mut b, mut c) = (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]);
+    for c in ws.column.iter_mut() {
+        c.clear();
+        c.resize(w, 0.0);
+    }
+    let [a, b, c] = &mut ws.column;
     for y in 0..h {
         a.fill(0.0);
         b.fill(0.0);
         c.fill(0.0);
         for k in 0..=2 * r {
-            let yy = crate::image::reflect101(y as isize + k as isize - r as isize, h) * w;
+            let yy = reflect101(y as isize + k as isize - r as isize, h) * w;
             for x in 0..w {
-                a[x] += hxx[yy + x];
-                b[x] += hxy[yy + x];
-                c[x] += hyy[yy + x];
+                a[x] += ws.hxx[yy + x];
+                b[x] += ws.hxy[yy + x];
+                c[x] += ws.hyy[yy + x];
             }
         }
-        let dst = &mut out[y * w..(y + 1) * w];
+        let dst = &mut ws.eig[y * w..(y + 1) * w];
         for x in 0..w {
             let (aa, bb, cc) = (a[x] * 0.5, b[x], c[x] * 0.5);
             dst[x] = (aa + cc) - ((aa - cc) * (aa - cc) + bb * bb).sqrt();
         }
     }
-    out
 }
 
 /// Shi–Tomasi corners as OpenCV `goodFeaturesToTrack` (no Harris): `λ_min` per pixel
@@ -140,12 +169,29 @@ pub fn good_features_to_track(
     options: &CornerOptions,
     mask: Option<&GrayImage>,
 ) -> Vec<Corner> {
-    let (w, h) = (img.width(), img.height());
-    if w < 3 || h < 3 {
+    let mut ws = CornerWorkspace::default();
+    ws.plane.assign_gray(img, 1);
+    let plane = std::mem::take(&mut ws.plane);
+    good_features_to_track_in(&plane, options, mask, &mut ws)
+}
+
+/// [`good_features_to_track`] on the interior of `plane` (the image as `f32` with a
+/// reflected border of at least one pixel, e.g. level 0 of the tracker's
+/// [`crate::image::ImagePyramid`]), reusing the buffers of `ws`. The result is the same as
+/// [`good_features_to_track`] on the image the plane holds.
+pub fn good_features_to_track_in(
+    plane: &PlaneF32,
+    options: &CornerOptions,
+    mask: Option<&GrayImage>,
+    ws: &mut CornerWorkspace,
+) -> Vec<Corner> {
+    let (w, h) = (plane.width(), plane.height());
+    if w < 3 || h < 3 || plane.pad() < 1 {
         return Vec::new();
     }
     let mask = mask.filter(|m| m.width() == w && m.height() == h);
-    let eig = min_eigenvalue_image(img, options.block_size);
+    min_eigenvalue_into(plane, options.block_size, ws);
+    let eig = &ws.eig;
     // OpenCV takes the maximum inside the mask only (`minMaxLoc(eig, …, mask)`): with the
     // strongest regions masked by existing tracks, weaker corners elsewhere qualify.
     let max_val = match mask {
@@ -162,7 +208,8 @@ pub fn good_features_to_track(
     }
     let thresh = (options.quality_level * max_val as f64) as f32;
     // Candidates: thresholded local maxima (3×3 dilation equality).
-    let mut cand: Vec<(f32, u32)> = Vec::new();
+    let cand = &mut ws.candidates;
+    cand.clear();
     for y in 1..h - 1 {
         let (up, mid, dn) = (
             &eig[(y - 1) * w..y * w],
@@ -200,7 +247,7 @@ pub fn good_features_to_track(
     let mut corners = Vec::new();
     let min_d = options.min_distance;
     if min_d < 1.0 {
-        for &(v, i) in &cand {
+        for &(v, i) in cand.iter() {
             if options.max_corners > 0 && corners.len() >= options.max_corners {
                 break;
             }
@@ -215,7 +262,7 @@ pub fn good_features_to_track(
     let gh = h.div_ceil(cell);
     let mut grid: Vec<Vec<(f32, f32)>> = vec![Vec::new(); gw * gh];
     let min_d2 = (min_d * min_d) as f32;
-    for &(v, i) in &cand {
+    for &(v, i) in cand.iter() {
         let (xi, yi) = (i as usize % w, i as usize / w);
         let (x, y) = (xi as f32, yi as f32);
         let (cx, cy) = (xi / cell, yi / cell);

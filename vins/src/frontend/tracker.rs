@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::corners::{good_features_to_track, CornerOptions};
+use super::corners::{good_features_to_track_in, CornerOptions, CornerWorkspace};
 use super::klt::{track_klt, KltOptions, KltWorkspace};
 use super::template::{Template, TemplateOptions};
 use crate::camera::{Camera, CameraModel};
@@ -145,7 +145,12 @@ pub struct FeatureTracker {
     next_id: u64,
     previous: Option<Previous>,
     spare: Option<ImagePyramid>,
+    /// The image buffer of two images ago, reused for the next one.
+    spare_image: GrayImage,
     workspace: KltWorkspace,
+    corner_workspace: CornerWorkspace,
+    /// The minimum-distance mask, reused per image.
+    mask: GrayImage,
     stats: TrackStats,
 }
 
@@ -162,7 +167,10 @@ impl FeatureTracker {
             next_id: 0,
             previous: None,
             spare: None,
+            spare_image: GrayImage::default(),
             workspace: KltWorkspace::default(),
+            corner_workspace: CornerWorkspace::default(),
+            mask: GrayImage::default(),
             stats: TrackStats::default(),
         }
     }
@@ -195,10 +203,12 @@ impl FeatureTracker {
     pub fn track(&mut self, t: f64, image: &GrayImage) -> CameraFrame {
         let opts = self.options;
         let mut stats = TrackStats::default();
-        let img = match &opts.clahe {
-            Some(c) => clahe(image, c),
-            None => image.clone(),
-        };
+        // The image kept for the next call, in the buffer of the image two calls ago.
+        let mut img = std::mem::take(&mut self.spare_image);
+        match &opts.clahe {
+            Some(c) => img = clahe(image, c),
+            None => img.assign(image),
+        }
         // Reuse the buffers of the pyramid from two images ago.
         let mut pyramid = self.spare.take().unwrap_or_default();
         pyramid.rebuild(&img, opts.klt.max_level, opts.klt.pad(), true);
@@ -274,21 +284,28 @@ impl FeatureTracker {
             stats.lost_ransac = before - self.points.len();
         }
         let before_mask = self.points.len();
-        let mask = self.set_mask(img.width(), img.height());
+        let mut mask = std::mem::take(&mut self.mask);
+        self.set_mask(&mut mask, img.width(), img.height());
         stats.lost_mask = before_mask - self.points.len();
         stats.tracked = self.points.len();
         let wanted = opts.max_features.saturating_sub(self.points.len());
         if wanted > 0 {
-            let corners = good_features_to_track(
-                &img,
-                &CornerOptions {
-                    max_corners: wanted,
-                    quality_level: opts.quality_level,
-                    min_distance: opts.min_distance,
-                    block_size: 3,
-                },
-                Some(&mask),
-            );
+            let options = CornerOptions {
+                max_corners: wanted,
+                quality_level: opts.quality_level,
+                min_distance: opts.min_distance,
+                block_size: 3,
+            };
+            // Level 0 of the pyramid is the image as `f32` with a reflected border.
+            let corners = match pyramid.levels.first() {
+                Some(l) => good_features_to_track_in(
+                    &l.image,
+                    &options,
+                    Some(&mask),
+                    &mut self.corner_workspace,
+                ),
+                None => Vec::new(),
+            };
             stats.new = corners.len();
             let level = pyramid.levels.first();
             for c in corners {
@@ -303,6 +320,7 @@ impl FeatureTracker {
                 self.next_id += 1;
             }
         }
+        self.mask = mask;
         // Observations.
         let dt = self.previous.as_ref().map(|p| t - p.t).unwrap_or(0.0);
         let mut normalized = HashMap::with_capacity(self.points.len());
@@ -332,7 +350,10 @@ impl FeatureTracker {
             image: img,
             normalized,
         });
-        self.spare = old.map(|p| p.pyramid);
+        if let Some(p) = old {
+            self.spare = Some(p.pyramid);
+            self.spare_image = p.image;
+        }
         self.stats = stats;
         CameraFrame { t, observations }
     }
@@ -397,9 +418,10 @@ impl FeatureTracker {
     }
 
     /// VINS-Mono `setMask`: longest tracks first (stable), a track survives when its pixel is
-    /// still free, and blocks a disc of radius `min_distance` around itself.
-    fn set_mask(&mut self, w: usize, h: usize) -> GrayImage {
-        let mut mask = GrayImage::from_raw(w, h, vec![255; w * h]).unwrap_or_default();
+    /// still free, and blocks a disc of radius `min_distance` around itself. `mask` is
+    /// resized to `w × h` (reusing its buffer).
+    fn set_mask(&mut self, mask: &mut GrayImage, w: usize, h: usize) {
+        mask.fill(w, h, 255);
         let mut order: Vec<usize> = (0..self.points.len()).collect();
         order.sort_by(|&a, &b| self.counts[b].cmp(&self.counts[a]));
         let r = self.options.min_distance.max(0.0);
@@ -434,7 +456,6 @@ impl FeatureTracker {
         }
         // Keep the survivors in their stored order (ids stay increasing within the lists).
         self.retain(&keep);
-        mask
     }
 
     /// The last image with every track drawn, coloured by age (blue = new, red = ≥ 20

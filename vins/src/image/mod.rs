@@ -101,6 +101,23 @@ impl GrayImage {
         .map_err(|e| io(path, e))
     }
 
+    /// Makes `self` a copy of `src`, reusing its buffer (no allocation when it is large
+    /// enough).
+    pub fn assign(&mut self, src: &GrayImage) {
+        self.width = src.width;
+        self.height = src.height;
+        self.data.clear();
+        self.data.extend_from_slice(&src.data);
+    }
+
+    /// Makes `self` a `width × height` image of `value` everywhere, reusing its buffer.
+    pub fn fill(&mut self, width: usize, height: usize, value: u8) {
+        self.width = width;
+        self.height = height;
+        self.data.clear();
+        self.data.resize(width * height, value);
+    }
+
     /// Width (px).
     pub fn width(&self) -> usize {
         self.width

@@ -6,9 +6,13 @@
 //! pixel (`T_wc · lift(uv)`, any [`crate::camera`] model) and sampling the texture at the hit;
 //! per 16 × 16 pixel tile the boxes outside the tile's bounding cone are skipped (exact: the
 //! image is the same as intersecting every box). The bearings are cached per camera
-//! ([`RayTable`]); per pose the room and box slabs are taken relative to the camera centre
-//! once, the pixels of a tile row run scanline by scanline (coherent texture reads) and
-//! nothing is allocated per pixel.
+//! ([`RayTable`], one array per component); per pose the room and box slabs are taken
+//! relative to the camera centre once, the pixels of a tile row run scanline by scanline
+//! (coherent texture reads), and each tile's span of a scanline is cast lane-wise (the room
+//! exit for all its pixels, then one box at a time: branch-free selects that vectorise),
+//! then textured. The level of detail uses a polynomial `log₂` (to ~1e-7, see
+//! `log2_above_one`) instead of libm's; everything else is the arithmetic of the exact ray
+//! cast in `f32`. Nothing is allocated per pixel.
 //! [`Scene::raycast`] gives the exact 3-D point behind any pixel, so the true position of a
 //! tracked point in any later image is its projection ([`exact_track`]).
 //!
@@ -41,9 +45,35 @@ use crate::image::{pyr_down, GrayImage, PlaneF32};
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Texture {
     base: Vec<u8>,
-    /// `(width, height, texels)` per level; level 0's texels are in `base`.
-    levels: Vec<(usize, usize, Vec<f32>)>,
+    /// Per level its size and period constants; level 0's texels are in `base`.
+    levels: Vec<MipLevel>,
 }
+
+/// One mip level: `w × h` texels and `0.5/w`, `0.5/h` (the reciprocal of the mirrored
+/// period `2w`, `2h`), computed once instead of per sample.
+#[derive(Debug, Clone, PartialEq, Default)]
+struct MipLevel {
+    w: usize,
+    h: usize,
+    half_inv_w: f32,
+    half_inv_h: f32,
+    period_w: f32,
+    period_h: f32,
+    texels: Vec<f32>,
+}
+
+/// `2⁻ˡ` for the mip levels (exact powers of two).
+const LEVEL_SCALE: [f32; 9] = [
+    1.0,
+    0.5,
+    0.25,
+    0.125,
+    0.0625,
+    0.03125,
+    0.015625,
+    0.0078125,
+    0.00390625,
+];
 
 #[inline]
 fn mirror(i: i64, n: usize) -> usize {
@@ -58,16 +88,27 @@ fn mirror(i: i64, n: usize) -> usize {
     (if p < n { p } else { 2 * n - 1 - p }) as usize
 }
 
-/// Bilinear sample of a `w × h` texel grid `d` (mirrored repeat) at `(u, v)`.
-#[inline]
-fn bilinear<T: Copy + Into<f32>>(w: usize, h: usize, d: &[T], u: f32, v: f32) -> f32 {
+/// `x − ⌊x / p⌋·p` with `q = x / p` given as `x · (1/p)`: the coordinate reduced to one
+/// period `[0, p)` of the mirrored repeat (`x` itself when it is already there).
+#[inline(always)]
+fn reduce(x: f32, inv_p: f32, p: f32) -> f32 {
+    let q = x * inv_p;
+    if (0.0..1.0).contains(&q) {
+        x
+    } else {
+        x - q.floor() * p
+    }
+}
+
+/// Bilinear sample of level `l`'s texel grid `d` (mirrored repeat) at `(u, v)`.
+#[inline(always)]
+fn bilinear<T: Copy + Into<f32>>(l: &MipLevel, d: &[T], u: f32, v: f32) -> f32 {
+    let (w, h) = (l.w, l.h);
     if w == 0 || h == 0 {
         return 0.0;
     }
-    // Reduce to one period of the mirrored repeat (2w × 2h).
-    let (pw, ph) = (2.0 * w as f32, 2.0 * h as f32);
-    let u = u - (u * (0.5 / w as f32)).floor() * pw;
-    let v = v - (v * (0.5 / h as f32)).floor() * ph;
+    let u = reduce(u, l.half_inv_w, l.period_w);
+    let v = reduce(v, l.half_inv_h, l.period_h);
     let (uf, vf) = (u.floor(), v.floor());
     let (a, b) = (u - uf, v - vf);
     let (x0, y0) = (uf as i64, vf as i64);
@@ -87,6 +128,24 @@ fn bilinear<T: Copy + Into<f32>>(w: usize, h: usize, d: &[T], u: f32, v: f32) ->
         + b * ((1.0 - a) * f(yb + xa) + a * f(yb + xb))
 }
 
+/// `log₂ x` for `x > 1` (finite), to about `1e-7`: `x = 2ᵉ m` with `m ∈ [√½, √2)`,
+/// `log₂ m = (2/ln 2)·atanh(s)`, `s = (m − 1)/(m + 1)`, by its series up to `s⁷`
+/// (`|s| ≤ 0.172`, next term below `5e-8`). Replaces `f32::log2` (a libm call, 12 % of the
+/// render time) in the renderer's level of detail.
+#[inline(always)]
+fn log2_above_one(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let mut e = ((bits >> 23) & 0xff) as i32 - 127;
+    let mut m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    if m > std::f32::consts::SQRT_2 {
+        m *= 0.5;
+        e += 1;
+    }
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    e as f32 + s * (2.885_39 + s2 * (0.961_796_7 + s2 * (0.577_078 + s2 * 0.412_198_6)))
+}
+
 impl Texture {
     /// A texture from an image, with mip levels down to 16 px.
     pub fn from_gray(img: &GrayImage) -> Self {
@@ -97,14 +156,22 @@ impl Texture {
         let mut plane = PlaneF32::from_gray(img, 2);
         loop {
             let (w, h) = (plane.width(), plane.height());
-            let mut data = Vec::new();
+            let mut texels = Vec::new();
             if !levels.is_empty() {
-                data.reserve(w * h);
+                texels.reserve(w * h);
                 for y in 0..h {
-                    data.extend_from_slice(&plane.row_padded(y as isize)[2..2 + w]);
+                    texels.extend_from_slice(&plane.row_padded(y as isize)[2..2 + w]);
                 }
             }
-            levels.push((w, h, data));
+            levels.push(MipLevel {
+                w,
+                h,
+                half_inv_w: 0.5 / w as f32,
+                half_inv_h: 0.5 / h as f32,
+                period_w: 2.0 * w as f32,
+                period_h: 2.0 * h as f32,
+                texels,
+            });
             if w < 32 || h < 32 || levels.len() >= 8 {
                 break;
             }
@@ -113,18 +180,21 @@ impl Texture {
         Self { base, levels }
     }
 
-    #[inline]
+    #[inline(always)]
     fn bilinear(&self, level: usize, u: f32, v: f32) -> f32 {
-        let (w, h, d) = &self.levels[level];
+        let Some(l) = self.levels.get(level) else {
+            return 0.0;
+        };
         if level == 0 {
-            bilinear(*w, *h, &self.base, u, v)
+            bilinear(l, &self.base, u, v)
         } else {
-            bilinear(*w, *h, d, u, v)
+            bilinear(l, &l.texels, u, v)
         }
     }
 
     /// Trilinear sample at level-0 texel coordinates `(u, v)` (texel centres at integers)
     /// with level of detail `lod ≥ 0` (log₂ of the texel footprint of one pixel).
+    #[inline]
     pub fn sample(&self, u: f32, v: f32, lod: f32) -> f32 {
         if self.levels.is_empty() {
             return 0.0;
@@ -134,7 +204,7 @@ impl Texture {
         let l0 = lod.floor() as usize;
         let f = lod - l0 as f32;
         // Level l texel centre k sits at level-0 coordinate 2ˡ k (pyrDown keeps even samples).
-        let s0 = 1.0 / (1u32 << l0) as f32;
+        let s0 = LEVEL_SCALE[l0.min(LEVEL_SCALE.len() - 1)];
         let v0 = self.bilinear(l0, u * s0, v * s0);
         if f <= 1e-3 || l0 + 1 >= self.levels.len() {
             return v0;
@@ -275,8 +345,9 @@ impl Scene {
         self.cast_among(o, d, 0..self.boxes.len())
     }
 
-    /// [`Scene::cast`] against the room and the boxes `candidates` only (the renderer does the
-    /// same slab tests in `f32` on its prepared pose).
+    /// [`Scene::cast`] against the room and the boxes `candidates` only: the slabs are taken
+    /// relative to the origin and [`first_hit`] does the rest (the renderer runs the same
+    /// [`room_exit`] and [`slab_entry`] in `f32` on its prepared pose).
     #[inline]
     fn cast_among<T: Float>(
         &self,
@@ -284,70 +355,20 @@ impl Scene {
         d: [T; 3],
         candidates: impl IntoIterator<Item = usize>,
     ) -> Option<(T, usize)> {
-        // Room exit.
-        let mut best = T::INF;
-        let mut face = usize::MAX;
-        for a in 0..3 {
-            let (lo, hi) = (T::from(self.room_min[a]), T::from(self.room_max[a]));
-            if !(o[a] > lo && o[a] < hi) {
-                return None;
-            }
-            if d[a] > T::ZERO {
-                let t = (hi - o[a]) / d[a];
-                if t < best {
-                    best = t;
-                    face = 2 * a + 1;
-                }
-            } else if d[a] < T::ZERO {
-                let t = (lo - o[a]) / d[a];
-                if t < best {
-                    best = t;
-                    face = 2 * a;
-                }
-            }
-        }
-        if face == usize::MAX {
+        let rel = |lo: &[f64; 3], hi: &[f64; 3]| -> ([T; 3], [T; 3]) {
+            (
+                std::array::from_fn(|a| T::from(lo[a]) - o[a]),
+                std::array::from_fn(|a| T::from(hi[a]) - o[a]),
+            )
+        };
+        let (room_lo, room_hi) = rel(&self.room_min, &self.room_max);
+        if !(0..3).all(|a| room_lo[a] < T::ZERO && room_hi[a] > T::ZERO) {
             return None;
         }
-        let inv_d = [T::ONE / d[0], T::ONE / d[1], T::ONE / d[2]];
-        for k in candidates {
-            let Some(b) = self.boxes.get(k) else {
-                continue;
-            };
-            let mut t_near = T::NEG_INF;
-            let mut t_far = T::INF;
-            let mut near_face = 0;
-            let mut miss = false;
-            for a in 0..3 {
-                let (lo, hi) = (T::from(b.min[a]), T::from(b.max[a]));
-                if d[a] == T::ZERO {
-                    if o[a] < lo || o[a] > hi {
-                        miss = true;
-                        break;
-                    }
-                    continue;
-                }
-                let inv = inv_d[a];
-                let (t0, t1) = ((lo - o[a]) * inv, (hi - o[a]) * inv);
-                let (tn, tf, f) = if t0 < t1 {
-                    (t0, t1, 2 * a)
-                } else {
-                    (t1, t0, 2 * a + 1)
-                };
-                if tn > t_near {
-                    t_near = tn;
-                    near_face = f;
-                }
-                if tf < t_far {
-                    t_far = tf;
-                }
-            }
-            if !miss && t_near <= t_far && t_near > T::ZERO && t_near < best {
-                best = t_near;
-                face = 6 * (k + 1) + near_face;
-            }
-        }
-        Some((best, face))
+        let boxes = candidates
+            .into_iter()
+            .filter_map(|k| self.boxes.get(k).map(|b| (k, rel(&b.min, &b.max))));
+        first_hit(&room_lo, &room_hi, boxes, d)
     }
 
     /// The 8 corners of box `k` (world).
@@ -399,6 +420,100 @@ impl Float for f64 {
     }
 }
 
+/// No surface (the ray was not lifted, or it escapes).
+const NO_FACE: u32 = u32::MAX;
+
+/// The room exit along `t·d` from an origin strictly inside the room whose faces are at
+/// `room_lo < 0 < room_hi` (per axis, relative to the origin): the smallest
+/// `t = (hi or lo)_a / d_a` over the axes with `d_a ≠ 0`, and its face `2·axis + side`;
+/// `(∞, NO_FACE)` when `d = 0`. Written with selects so that it vectorises over pixels.
+#[inline(always)]
+fn room_exit<T: Float>(room_lo: &[T; 3], room_hi: &[T; 3], d: [T; 3]) -> (T, u32) {
+    let mut best = T::INF;
+    let mut face = NO_FACE;
+    for a in 0..3 {
+        let positive = d[a] > T::ZERO;
+        let num = if positive { room_hi[a] } else { room_lo[a] };
+        let t = if d[a] != T::ZERO { num / d[a] } else { T::INF };
+        let closer = t < best;
+        best = if closer { t } else { best };
+        let f = 2 * a as u32 + u32::from(positive);
+        face = if closer { f } else { face };
+    }
+    (best, face)
+}
+
+/// The slab test of a box `[lo, hi]` (relative to the ray origin) along `t·d`, with
+/// `inv = 1/d`: `t_near = max_a min(t₀, t₁)`, `t_far = min_a max(t₀, t₁)`,
+/// `t₀,₁ = (lo, hi)_a / d_a` (an axis with `d_a = 0` only checks that the origin is inside
+/// its slab). Returns `t_near`, the entry face `2·axis + (t₀ > t₁)`, and whether the ray
+/// enters the box ahead (`t_near ≤ t_far`, `t_near > 0`). Select-only, as [`room_exit`].
+#[inline(always)]
+fn slab_entry<T: Float>(lo: &[T; 3], hi: &[T; 3], d: [T; 3], inv: [T; 3]) -> (T, u32, bool) {
+    let mut t_near = T::NEG_INF;
+    let mut t_far = T::INF;
+    let mut near_face = 0u32;
+    let mut miss = false;
+    for a in 0..3 {
+        let zero = d[a] == T::ZERO;
+        miss |= zero && (lo[a] > T::ZERO || hi[a] < T::ZERO);
+        let (t0, t1) = (lo[a] * inv[a], hi[a] * inv[a]);
+        let ordered = t0 < t1;
+        let tn = if zero {
+            T::NEG_INF
+        } else if ordered {
+            t0
+        } else {
+            t1
+        };
+        let tf = if zero {
+            T::INF
+        } else if ordered {
+            t1
+        } else {
+            t0
+        };
+        let f = 2 * a as u32 + u32::from(!ordered);
+        let nearer = tn > t_near;
+        t_near = if nearer { tn } else { t_near };
+        near_face = if nearer { f } else { near_face };
+        t_far = if tf < t_far { tf } else { t_far };
+    }
+    (t_near, near_face, !miss && t_near <= t_far && t_near > T::ZERO)
+}
+
+/// The first surface along the ray `t·d`, `t > 0`, from an origin strictly inside the room
+/// (faces at `room_lo < 0 < room_hi`, relative to the origin), among the boxes
+/// `(k, (min − o, max − o))`: the room exit ([`room_exit`]), then every box's
+/// [`slab_entry`], kept when it is nearer. Returns `t` and the surface (`2·axis + side` for
+/// the room, `6·(k + 1) + face` for box `k`); `None` when `d = 0`. The exact `f64` ray cast
+/// uses it directly; the renderer runs the same two tests lane-wise over a span of pixels.
+#[inline]
+fn first_hit<T: Float>(
+    room_lo: &[T; 3],
+    room_hi: &[T; 3],
+    boxes: impl IntoIterator<Item = (usize, ([T; 3], [T; 3]))>,
+    d: [T; 3],
+) -> Option<(T, usize)> {
+    let (mut best, mut face) = room_exit(room_lo, room_hi, d);
+    if face == NO_FACE {
+        return None;
+    }
+    let mut boxes = boxes.into_iter().peekable();
+    if boxes.peek().is_none() {
+        return Some((best, face as usize));
+    }
+    let inv = [T::ONE / d[0], T::ONE / d[1], T::ONE / d[2]];
+    for (k, (lo, hi)) in boxes {
+        let (t, f, ahead) = slab_entry(&lo, &hi, d, inv);
+        if ahead && t < best {
+            best = t;
+            face = 6 * (k as u32 + 1) + f;
+        }
+    }
+    Some((best, face as usize))
+}
+
 /// Side of the square pixel tiles over which the renderer culls boxes (px).
 const TILE: usize = 16;
 
@@ -414,7 +529,9 @@ const TILE_MARGIN: f64 = 2.0;
 pub struct RayTable {
     width: usize,
     height: usize,
-    rays: Vec<[f32; 3]>,
+    /// The bearings' components, row-major, one vector each (the span loop reads them as
+    /// lanes).
+    rays: [Vec<f32>; 3],
     pixel_angle: f32,
     tiles_x: usize,
     /// Per tile, the inward normals of its cone's side planes; `None` when a corner could not
@@ -465,11 +582,14 @@ impl RayTable {
     pub fn new(camera: &Camera) -> Self {
         let (w, h) = camera.image_size();
         let (w, h) = (w as usize, h as usize);
-        let mut rays = Vec::with_capacity(w * h);
+        let mut rays: [Vec<f32>; 3] = std::array::from_fn(|_| Vec::with_capacity(w * h));
         for y in 0..h {
             for x in 0..w {
                 let b = lift_unit(camera, x as f64, y as f64);
-                rays.push(b.map_or([0.0; 3], |b| [b.x as f32, b.y as f32, b.z as f32]));
+                let b = b.map_or([0.0; 3], |b| [b.x as f32, b.y as f32, b.z as f32]);
+                for (r, c) in rays.iter_mut().zip(b) {
+                    r.push(c);
+                }
             }
         }
         let (tiles_x, tiles_y) = (w.div_ceil(TILE), h.div_ceil(TILE));
@@ -649,103 +769,96 @@ fn tile_candidates(cone: Option<&[[f64; 3]; 4]>, pose: &PreparedPose, out: &mut 
 }
 
 impl PreparedPose {
-    /// The intensity (0–255 scale) along the world ray `d` from the origin: the first hit
-    /// among the room and the boxes `candidates` (slab test, the same `f32` arithmetic as
-    /// `Scene::raycast` in `f64`), then `shade · texture` with a level of detail from the hit
-    /// distance `t`, the pixel's angular size `α` and the incidence:
+    /// Adds the intensity (0–255 scale) seen along the pixel bearings `b` (camera frame, at
+    /// most [`TILE`] of them, one scanline of one tile) to `out`.
+    ///
+    /// Per pixel: the world ray `d = R_wc b`, its first hit among the room and the boxes
+    /// `candidates` ([`first_hit`]'s slab tests, written here lane-wise over the span so that
+    /// they vectorise: the room exit for all pixels, then one box at a time for all pixels),
+    /// then `shade · texture` at the hit with a level of detail from the hit distance `t`,
+    /// the pixel's angular size `α` and the incidence:
     /// `lod = log₂ max(1, t α / (texel · max(|d_axis|, 0.25)))`.
-    #[inline]
-    fn shade(&self, scene: &Scene, d: [f32; 3], pixel_angle: f32, candidates: &[u16]) -> f32 {
-        let mut best = f32::INFINITY;
-        let mut face = usize::MAX;
-        for a in 0..3 {
-            if d[a] > 0.0 {
-                let t = self.room_hi[a] / d[a];
-                if t < best {
-                    best = t;
-                    face = 2 * a + 1;
-                }
-            } else if d[a] < 0.0 {
-                let t = self.room_lo[a] / d[a];
-                if t < best {
-                    best = t;
-                    face = 2 * a;
-                }
+    fn shade_span(
+        &self,
+        scene: &Scene,
+        b: [&[f32]; 3],
+        pixel_angle: f32,
+        candidates: &[u16],
+        out: &mut [f32],
+    ) {
+        let n = out.len().min(TILE).min(b[0].len()).min(b[1].len()).min(b[2].len());
+        let r = &self.r;
+        let mut d = [[0.0f32; TILE]; 3];
+        let mut best = [f32::INFINITY; TILE];
+        let mut face = [NO_FACE; TILE];
+        for i in 0..n {
+            let (x, y, z) = (b[0][i], b[1][i], b[2][i]);
+            let valid = !(z == 0.0 && x == 0.0 && y == 0.0);
+            let di: [f32; 3] = std::array::from_fn(|a| r[a][0] * x + r[a][1] * y + r[a][2] * z);
+            let (t, f) = room_exit(&self.room_lo, &self.room_hi, di);
+            for a in 0..3 {
+                d[a][i] = di[a];
             }
-        }
-        if face == usize::MAX {
-            return 0.0;
+            best[i] = t;
+            face[i] = if valid { f } else { NO_FACE };
         }
         if !candidates.is_empty() {
-            let inv_d = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
+            let mut inv = [[0.0f32; TILE]; 3];
+            for a in 0..3 {
+                for i in 0..n {
+                    inv[a][i] = 1.0 / d[a][i];
+                }
+            }
             for &k in candidates {
                 let k = k as usize;
                 let Some((lo, hi)) = self.slabs.get(k) else {
                     continue;
                 };
-                let mut t_near = f32::NEG_INFINITY;
-                let mut t_far = f32::INFINITY;
-                let mut near_face = 0;
-                let mut miss = false;
-                for a in 0..3 {
-                    if d[a] == 0.0 {
-                        if lo[a] > 0.0 || hi[a] < 0.0 {
-                            miss = true;
-                            break;
-                        }
-                        continue;
-                    }
-                    let (t0, t1) = (lo[a] * inv_d[a], hi[a] * inv_d[a]);
-                    let (tn, tf, f) = if t0 < t1 {
-                        (t0, t1, 2 * a)
-                    } else {
-                        (t1, t0, 2 * a + 1)
-                    };
-                    if tn > t_near {
-                        t_near = tn;
-                        near_face = f;
-                    }
-                    if tf < t_far {
-                        t_far = tf;
-                    }
-                }
-                if !miss && t_near <= t_far && t_near > 0.0 && t_near < best {
-                    best = t_near;
-                    face = 6 * (k + 1) + near_face;
+                let box_face = 6 * (k as u32 + 1);
+                for i in 0..n {
+                    let di = [d[0][i], d[1][i], d[2][i]];
+                    let inv_i = [inv[0][i], inv[1][i], inv[2][i]];
+                    let (t, f, ahead) = slab_entry(lo, hi, di, inv_i);
+                    let hit = ahead && t < best[i] && face[i] != NO_FACE;
+                    best[i] = if hit { t } else { best[i] };
+                    face[i] = if hit { box_face + f } else { face[i] };
                 }
             }
         }
-        let t = best;
-        let Some(s) = self.surfaces.get(face) else {
-            return 0.0;
-        };
-        let Some(texture) = scene.textures.get(s.texture) else {
-            return 0.0;
-        };
         let o = &self.o;
-        let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
-        let u = (p[s.ua] - s.origin_u) * self.inv_texel + s.offset;
-        // Image rows run downwards: v grows with −z on the walls.
-        let v = if s.axis == 2 {
-            (p[s.va] - s.origin_v) * self.inv_texel + s.offset
-        } else {
-            (s.origin_v - p[s.va]) * self.inv_texel + s.offset
-        };
-        let cos = d[s.axis].abs().max(0.25);
-        let footprint = t * pixel_angle / (self.texel_size * cos);
-        // log₂ 1 = 0 exactly: skip the call when the footprint is at most a texel.
-        let lod = if footprint > 1.0 {
-            footprint.log2()
-        } else {
-            0.0
-        };
-        s.shade * texture.sample(u, v, lod)
+        for (i, acc) in out.iter_mut().enumerate().take(n) {
+            let Some(s) = self.surfaces.get(face[i] as usize) else {
+                continue;
+            };
+            let Some(texture) = scene.textures.get(s.texture) else {
+                continue;
+            };
+            let t = best[i];
+            let di = [d[0][i], d[1][i], d[2][i]];
+            let p = [o[0] + t * di[0], o[1] + t * di[1], o[2] + t * di[2]];
+            let u = (p[s.ua] - s.origin_u) * self.inv_texel + s.offset;
+            // Image rows run downwards: v grows with −z on the walls.
+            let v = if s.axis == 2 {
+                (p[s.va] - s.origin_v) * self.inv_texel + s.offset
+            } else {
+                (s.origin_v - p[s.va]) * self.inv_texel + s.offset
+            };
+            let cos = di[s.axis].abs().max(0.25);
+            let footprint = t * pixel_angle / (self.texel_size * cos);
+            // log₂ 1 = 0: the logarithm only when the footprint exceeds a texel.
+            let lod = if footprint > 1.0 {
+                log2_above_one(footprint)
+            } else {
+                0.0
+            };
+            *acc += s.shade * texture.sample(u, v, lod);
+        }
     }
 }
 
 /// Adds the scene seen from `pose` to the rows `y0..` of `acc` (whole tile rows): first the
 /// box candidates of every tile of the row, then the pixels scanline by scanline (coherent
-/// texture access), each against its tile's candidates.
+/// texture access), each span of a tile against its tile's candidates.
 fn render_tile_rows(
     scene: &Scene,
     rays: &RayTable,
@@ -770,26 +883,20 @@ fn render_tile_rows(
         tile_candidates(cone, pose, &mut candidates);
         ranges.push(start..candidates.len());
     }
-    let r = &pose.r;
+    let [rx, ry, rz] = &rays.rays;
     for dy in 0..rows {
         let y = y0 + dy;
         for (tx, range) in ranges.iter().enumerate() {
-            let cands = &candidates[range.clone()];
             let x0 = tx * TILE;
             let x1 = (x0 + TILE).min(w);
-            let out = &mut acc[dy * w + x0..dy * w + x1];
-            let src = &rays.rays[y * w + x0..y * w + x1];
-            for (a, b) in out.iter_mut().zip(src) {
-                if b[2] == 0.0 && b[0] == 0.0 && b[1] == 0.0 {
-                    continue;
-                }
-                let d = [
-                    r[0][0] * b[0] + r[0][1] * b[1] + r[0][2] * b[2],
-                    r[1][0] * b[0] + r[1][1] * b[1] + r[1][2] * b[2],
-                    r[2][0] * b[0] + r[2][1] * b[1] + r[2][2] * b[2],
-                ];
-                *a += pose.shade(scene, d, rays.pixel_angle, cands);
-            }
+            let span = y * w + x0..y * w + x1;
+            pose.shade_span(
+                scene,
+                [&rx[span.clone()], &ry[span.clone()], &rz[span]],
+                rays.pixel_angle,
+                &candidates[range.clone()],
+                &mut acc[dy * w + x0..dy * w + x1],
+            );
         }
     }
 }
