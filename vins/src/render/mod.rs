@@ -215,6 +215,184 @@ impl Texture {
     }
 }
 
+/// Lanes of the renderer's span loop (one tile's pixels of one scanline).
+const LANES: usize = TILE;
+
+/// `(w, h, 0.5/w, 0.5/h, 2w, 2h)` of level `l` of `texture` as lane values; zeros (a
+/// sample of 0) when the level does not exist.
+#[inline(always)]
+fn level_constants(texture: &Texture, l: usize) -> (i32, i32, f32, f32, f32, f32) {
+    match texture.levels.get(l) {
+        Some(m) if m.w > 0 && m.h > 0 && m.w < (1 << 30) && m.h < (1 << 30) => (
+            m.w as i32,
+            m.h as i32,
+            m.half_inv_w,
+            m.half_inv_h,
+            m.period_w,
+            m.period_h,
+        ),
+        _ => (0, 0, 0.0, 0.0, 0.0, 0.0),
+    }
+}
+
+/// Texel `i` of level `l` (level 0 from the 8-bit base); 0 outside.
+#[inline(always)]
+fn texel(texture: &Texture, l: usize, i: usize) -> f32 {
+    if l == 0 {
+        texture.base.get(i).map_or(0.0, |&x| x as f32)
+    } else {
+        texture
+            .levels
+            .get(l)
+            .and_then(|m| m.texels.get(i))
+            .copied()
+            .unwrap_or(0.0)
+    }
+}
+
+/// [`bilinear`] for the lanes where `active`: level `level[i]` of `textures[tex[i]]` at
+/// `(u[i], v[i])` (level-`l` texel coordinates), into `out`. The arithmetic (period
+/// reduction, floor, mirror, weights, blend) runs lane-wise over fixed-size arrays so that it
+/// vectorises; only the four texel loads per lane are scalar. The values are those of
+/// [`bilinear`] (the same operations in the same order).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn bilinear_lanes(
+    textures: &[&Texture; LANES],
+    level: &[u32; LANES],
+    active: &[bool; LANES],
+    u: &[f32; LANES],
+    v: &[f32; LANES],
+    out: &mut [f32; LANES],
+) {
+    let mut w = [0i32; LANES];
+    let mut h = [0i32; LANES];
+    let mut hiw = [0f32; LANES];
+    let mut hih = [0f32; LANES];
+    let mut pw = [0f32; LANES];
+    let mut ph = [0f32; LANES];
+    for i in 0..LANES {
+        if active[i] {
+            (w[i], h[i], hiw[i], hih[i], pw[i], ph[i]) =
+                level_constants(textures[i], level[i] as usize);
+        }
+    }
+    let mut a = [0f32; LANES];
+    let mut b = [0f32; LANES];
+    let mut x = [[0i32; 2]; LANES];
+    let mut y = [[0i32; 2]; LANES];
+    let mut odd = [false; LANES];
+    for i in 0..LANES {
+        let uu = reduce(u[i], hiw[i], pw[i]);
+        let vv = reduce(v[i], hih[i], ph[i]);
+        let (uf, vf) = (uu.floor(), vv.floor());
+        a[i] = uu - uf;
+        b[i] = vv - vf;
+        // Inside one period [0, 2n) the mirror is `k` or `2n − 1 − k`; anything else (the
+        // upper neighbour at 2n, non-finite input) takes the general `mirror` below.
+        let (x0, y0) = (uf as i32, vf as i32);
+        let m = |k: i32, n: i32| if k < n { k } else { (2 * n - 1).wrapping_sub(k) };
+        x[i] = [m(x0, w[i]), m(x0.wrapping_add(1), w[i])];
+        y[i] = [m(y0, h[i]), m(y0.wrapping_add(1), h[i])];
+        let inside = |k: i32, n: i32| k >= 0 && k < 2 * n;
+        odd[i] = !(inside(x0, w[i])
+            && inside(x0.wrapping_add(1), w[i])
+            && inside(y0, h[i])
+            && inside(y0.wrapping_add(1), h[i]));
+    }
+    let mut f = [[0f32; 4]; LANES];
+    for i in 0..LANES {
+        if !active[i] || w[i] == 0 || h[i] == 0 {
+            continue;
+        }
+        let (wi, hi) = (w[i] as usize, h[i] as usize);
+        let (xa, xb, ya, yb) = if odd[i] {
+            let uu = reduce(u[i], hiw[i], pw[i]);
+            let vv = reduce(v[i], hih[i], ph[i]);
+            let (x0, y0) = (uu.floor() as i64, vv.floor() as i64);
+            (
+                mirror(x0, wi),
+                mirror(x0 + 1, wi),
+                mirror(y0, hi),
+                mirror(y0 + 1, hi),
+            )
+        } else {
+            (
+                x[i][0] as usize,
+                x[i][1] as usize,
+                y[i][0] as usize,
+                y[i][1] as usize,
+            )
+        };
+        let (t, l) = (textures[i], level[i] as usize);
+        f[i] = [
+            texel(t, l, ya * wi + xa),
+            texel(t, l, ya * wi + xb),
+            texel(t, l, yb * wi + xa),
+            texel(t, l, yb * wi + xb),
+        ];
+    }
+    for i in 0..LANES {
+        let (a, b, f) = (a[i], b[i], f[i]);
+        out[i] = (1.0 - b) * ((1.0 - a) * f[0] + a * f[1]) + b * ((1.0 - a) * f[2] + a * f[3]);
+    }
+}
+
+/// [`Texture::sample`] lane-wise: lane `i` samples `textures[i]` at `(u[i], v[i])` with
+/// level of detail `lod[i]` where `active[i]`, into `out` (the same values as
+/// [`Texture::sample`]).
+fn sample_lanes(
+    textures: &[&Texture; LANES],
+    active: &[bool; LANES],
+    u: &[f32; LANES],
+    v: &[f32; LANES],
+    lod: &[f32; LANES],
+    out: &mut [f32; LANES],
+) {
+    let mut levels = [0u32; LANES];
+    let mut live = *active;
+    for i in 0..LANES {
+        levels[i] = textures[i].levels.len() as u32;
+        live[i] &= levels[i] > 0;
+    }
+    let mut l0 = [0u32; LANES];
+    let mut frac = [0f32; LANES];
+    let mut u0 = [0f32; LANES];
+    let mut v0 = [0f32; LANES];
+    let mut u1 = [0f32; LANES];
+    let mut v1 = [0f32; LANES];
+    let mut second = [false; LANES];
+    for i in 0..LANES {
+        let max = levels[i].saturating_sub(1) as f32;
+        let lod = lod[i].clamp(0.0, max);
+        let l = lod.floor() as u32;
+        l0[i] = l;
+        frac[i] = lod - l as f32;
+        let s0 = LEVEL_SCALE[(l as usize).min(LEVEL_SCALE.len() - 1)];
+        u0[i] = u[i] * s0;
+        v0[i] = v[i] * s0;
+        let s1 = s0 * 0.5;
+        u1[i] = u[i] * s1;
+        v1[i] = v[i] * s1;
+        second[i] = live[i] && !(frac[i] <= 1e-3 || l + 1 >= levels[i]);
+    }
+    let mut first = [0f32; LANES];
+    bilinear_lanes(textures, &l0, &live, &u0, &v0, &mut first);
+    let mut next = [0f32; LANES];
+    if second.iter().any(|&s| s) {
+        let l1 = l0.map(|l| l + 1);
+        bilinear_lanes(textures, &l1, &second, &u1, &v1, &mut next);
+    }
+    for i in 0..LANES {
+        let s = if second[i] {
+            first[i] + frac[i] * (next[i] - first[i])
+        } else {
+            first[i]
+        };
+        out[i] = if live[i] { s } else { 0.0 };
+    }
+}
+
 /// An axis-aligned box in the room.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SceneBox {
@@ -791,8 +969,13 @@ impl PreparedPose {
         let mut d = [[0.0f32; TILE]; 3];
         let mut best = [f32::INFINITY; TILE];
         let mut face = [NO_FACE; TILE];
-        for i in 0..n {
-            let (x, y, z) = (b[0][i], b[1][i], b[2][i]);
+        // The bearings as lanes (zero, i.e. no ray, beyond the span).
+        let mut lanes = [[0.0f32; TILE]; 3];
+        for (l, src) in lanes.iter_mut().zip(b) {
+            l[..n].copy_from_slice(&src[..n]);
+        }
+        for i in 0..TILE {
+            let (x, y, z) = (lanes[0][i], lanes[1][i], lanes[2][i]);
             let valid = !(z == 0.0 && x == 0.0 && y == 0.0);
             let di: [f32; 3] = std::array::from_fn(|a| r[a][0] * x + r[a][1] * y + r[a][2] * z);
             let (t, f) = room_exit(&self.room_lo, &self.room_hi, di);
@@ -805,7 +988,7 @@ impl PreparedPose {
         if !candidates.is_empty() {
             let mut inv = [[0.0f32; TILE]; 3];
             for a in 0..3 {
-                for i in 0..n {
+                for i in 0..TILE {
                     inv[a][i] = 1.0 / d[a][i];
                 }
             }
@@ -815,7 +998,7 @@ impl PreparedPose {
                     continue;
                 };
                 let box_face = 6 * (k as u32 + 1);
-                for i in 0..n {
+                for i in 0..TILE {
                     let di = [d[0][i], d[1][i], d[2][i]];
                     let inv_i = [inv[0][i], inv[1][i], inv[2][i]];
                     let (t, f, ahead) = slab_entry(lo, hi, di, inv_i);
@@ -825,33 +1008,68 @@ impl PreparedPose {
                 }
             }
         }
-        let o = &self.o;
-        for (i, acc) in out.iter_mut().enumerate().take(n) {
+        // The hit face's constants per lane (a scalar gather of the surface table).
+        let empty = Texture::default();
+        let mut textures = [&empty; LANES];
+        let mut live = [false; LANES];
+        let mut sel = [[0u32; 3]; LANES];
+        let mut origin = [[0f32; 2]; LANES];
+        let mut offset = [0f32; LANES];
+        let mut v_sign = [0f32; LANES];
+        let mut shade = [0f32; LANES];
+        for i in 0..n {
             let Some(s) = self.surfaces.get(face[i] as usize) else {
                 continue;
             };
             let Some(texture) = scene.textures.get(s.texture) else {
                 continue;
             };
+            textures[i] = texture;
+            live[i] = true;
+            sel[i] = [s.ua as u32, s.va as u32, s.axis as u32];
+            origin[i] = [s.origin_u, s.origin_v];
+            offset[i] = s.offset;
+            // Image rows run downwards: v grows with −z on the walls (`(o − p)·k =
+            // −((p − o)·k)` exactly).
+            v_sign[i] = if s.axis == 2 { 1.0 } else { -1.0 };
+            shade[i] = s.shade;
+        }
+        // Texture coordinates and level of detail, lane-wise.
+        let o = &self.o;
+        let mut u = [0f32; LANES];
+        let mut v = [0f32; LANES];
+        let mut lod = [0f32; LANES];
+        for i in 0..LANES {
             let t = best[i];
             let di = [d[0][i], d[1][i], d[2][i]];
             let p = [o[0] + t * di[0], o[1] + t * di[1], o[2] + t * di[2]];
-            let u = (p[s.ua] - s.origin_u) * self.inv_texel + s.offset;
-            // Image rows run downwards: v grows with −z on the walls.
-            let v = if s.axis == 2 {
-                (p[s.va] - s.origin_v) * self.inv_texel + s.offset
-            } else {
-                (s.origin_v - p[s.va]) * self.inv_texel + s.offset
+            let pick = |c: [f32; 3], k: u32| {
+                if k == 0 {
+                    c[0]
+                } else if k == 1 {
+                    c[1]
+                } else {
+                    c[2]
+                }
             };
-            let cos = di[s.axis].abs().max(0.25);
+            let [su, sv, sn] = sel[i];
+            u[i] = (pick(p, su) - origin[i][0]) * self.inv_texel + offset[i];
+            v[i] = v_sign[i] * ((pick(p, sv) - origin[i][1]) * self.inv_texel) + offset[i];
+            let cos = pick(di, sn).abs().max(0.25);
             let footprint = t * pixel_angle / (self.texel_size * cos);
-            // log₂ 1 = 0: the logarithm only when the footprint exceeds a texel.
-            let lod = if footprint > 1.0 {
+            // log₂ 1 = 0: the logarithm only where the footprint exceeds a texel.
+            lod[i] = if footprint > 1.0 {
                 log2_above_one(footprint)
             } else {
                 0.0
             };
-            *acc += s.shade * texture.sample(u, v, lod);
+        }
+        let mut value = [0f32; LANES];
+        sample_lanes(&textures, &live, &u, &v, &lod, &mut value);
+        for (i, acc) in out.iter_mut().enumerate().take(n) {
+            if live[i] {
+                *acc += shade[i] * value[i];
+            }
         }
     }
 }

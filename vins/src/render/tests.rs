@@ -182,3 +182,46 @@ fn subpixel_shifted_renders_agree_with_exact_projections() {
     assert!(all.len() > 200);
     assert!(median < 0.05, "median {median}");
 }
+
+#[test]
+fn lane_sampling_equals_the_scalar_trilinear_sample() {
+    use rand::{Rng, SeedableRng};
+    let texs: Vec<Texture> = textures().iter().map(Texture::from_gray).collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    for round in 0..200 {
+        let mut refs = [&texs[0]; LANES];
+        let mut active = [false; LANES];
+        let (mut u, mut v, mut lod) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
+        for i in 0..LANES {
+            refs[i] = &texs[rng.random_range(0..texs.len())];
+            active[i] = rng.random_bool(0.9);
+            // Coordinates over several mirrored periods, on both sides of zero, with some
+            // exactly on texel centres and period edges.
+            u[i] = rng.random_range(-1500.0..1500.0);
+            v[i] = rng.random_range(-1000.0..1000.0);
+            if round % 4 == 0 {
+                u[i] = u[i].round();
+                v[i] = (2 * 192 * (i as i32 - 8)) as f32;
+            }
+            lod[i] = rng.random_range(-0.5..7.0);
+        }
+        let mut out = [0f32; LANES];
+        sample_lanes(&refs, &active, &u, &v, &lod, &mut out);
+        for i in 0..LANES {
+            let want = if active[i] {
+                refs[i].sample(u[i], v[i], lod[i])
+            } else {
+                0.0
+            };
+            assert_eq!(out[i].to_bits(), want.to_bits(), "lane {i} round {round}");
+        }
+    }
+}
+
+#[test]
+fn polynomial_log2_is_accurate() {
+    for k in 0..2000 {
+        let x = 1.0 + k as f32 * 0.37;
+        assert!((log2_above_one(x) - x.log2()).abs() < 3e-7 * x.log2().max(1.0), "{x}");
+    }
+}
