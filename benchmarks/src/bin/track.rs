@@ -82,6 +82,9 @@ struct Summary {
     tracks: usize,
     mean_new_per_frame: f64,
     repeat_ms_per_frame: Vec<f64>,
+    /// CPU time of the tracking thread per frame (ms), median over the repeats; `None`
+    /// without `/proc/thread-self/schedstat`. Less load-dependent than the wall times.
+    cpu_ms_per_frame: Option<f64>,
     options: TrackerOptions,
 }
 
@@ -236,7 +239,9 @@ fn run(args: &Args) -> Result<Summary, TrackError> {
     let mut repeat_ms = Vec::new();
     let mut frames = Vec::new();
     let mut new_total = 0usize;
+    let mut cpu_ms = Vec::new();
     for rep in 0..args.repeat.max(1) {
+        let cpu_start = thread_cpu_seconds();
         let mut tracker = FeatureTracker::new(camera.clone(), options);
         let mut per_frame = Vec::with_capacity(decoded.len());
         frames.clear();
@@ -255,6 +260,9 @@ fn run(args: &Args) -> Result<Summary, TrackError> {
                 }
             }
             frames.push((*t_ns, frame));
+        }
+        if let (Some(a), Some(b)) = (cpu_start, thread_cpu_seconds()) {
+            cpu_ms.push((b - a) * 1e3 / per_frame.len().max(1) as f64);
         }
         repeat_ms.push(per_frame.iter().sum::<f64>() / per_frame.len() as f64);
         if rep + 1 == args.repeat.max(1) {
@@ -298,8 +306,20 @@ fn run(args: &Args) -> Result<Summary, TrackError> {
         tracks: lengths.len(),
         mean_new_per_frame: new_total as f64 / n as f64,
         repeat_ms_per_frame: repeat_ms,
+        cpu_ms_per_frame: {
+            cpu_ms.sort_by(f64::total_cmp);
+            cpu_ms.get(cpu_ms.len() / 2).copied()
+        },
         options,
     })
+}
+
+/// CPU time of the calling thread (s): the first field of `/proc/thread-self/schedstat`
+/// (time on the CPU, ns); `None` where that file does not exist.
+fn thread_cpu_seconds() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = text.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
 }
 
 fn main() -> ExitCode {

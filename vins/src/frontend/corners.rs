@@ -77,16 +77,17 @@ pub fn min_eigenvalue_image(img: &GrayImage, block_size: usize) -> Vec<f32> {
 /// direct sum, so the values are the same), and no buffer is allocated once sized.
 fn min_eigenvalue_into(plane: &PlaneF32, block_size: usize, ws: &mut CornerWorkspace) {
     let (w, h) = (plane.width(), plane.height());
-    ws.eig.clear();
-    ws.eig.resize(w * h, 0.0);
     if w < 2 || h < 2 || plane.pad() < 1 {
+        ws.eig.clear();
+        ws.eig.resize(w * h, 0.0);
         return;
     }
+    // Every element of these buffers is written below: only their length is set.
+    ws.eig.resize(w * h, 0.0);
     let block = block_size.max(1) | 1;
     let r = block / 2;
     let scale = 1.0 / (4.0 * block as f32 * 255.0);
     for buf in [&mut ws.hxx, &mut ws.hxy, &mut ws.hyy] {
-        buf.clear();
         buf.resize(w * h, 0.0);
     }
     for p in ws.products.iter_mut() {
@@ -143,16 +144,16 @@ fn min_eigenvalue_into(plane: &PlaneF32, block_size: usize, ws: &mut CornerWorks
         c.fill(0.0);
         for k in 0..=2 * r {
             let yy = reflect101(y as isize + k as isize - r as isize, h) * w;
-            for x in 0..w {
-                a[x] += ws.hxx[yy + x];
-                b[x] += ws.hxy[yy + x];
-                c[x] += ws.hyy[yy + x];
+            for (sum, src) in [(&mut *a, &ws.hxx), (&mut *b, &ws.hxy), (&mut *c, &ws.hyy)] {
+                for (s, &v) in sum.iter_mut().zip(&src[yy..yy + w]) {
+                    *s += v;
+                }
             }
         }
         let dst = &mut ws.eig[y * w..(y + 1) * w];
-        for x in 0..w {
-            let (aa, bb, cc) = (a[x] * 0.5, b[x], c[x] * 0.5);
-            dst[x] = (aa + cc) - ((aa - cc) * (aa - cc) + bb * bb).sqrt();
+        for (((e, &sa), &sb), &sc) in dst.iter_mut().zip(&*a).zip(&*b).zip(&*c) {
+            let (aa, bb, cc) = (sa * 0.5, sb, sc * 0.5);
+            *e = (aa + cc) - ((aa - cc) * (aa - cc) + bb * bb).sqrt();
         }
     }
 }

@@ -10,8 +10,8 @@ mod template;
 mod tracker;
 
 pub use corners::{
-    good_features_to_track, good_features_to_track_in, min_eigenvalue_image, Corner,
-    CornerOptions, CornerWorkspace,
+    good_features_to_track, good_features_to_track_in, min_eigenvalue_image, Corner, CornerOptions,
+    CornerWorkspace,
 };
 pub use folder::{euroc_image_files, track_euroc_camera, FrontendError};
 pub use klt::{klt_pyramid, track_klt, KltOptions, KltResult, KltWorkspace};

@@ -64,15 +64,7 @@ struct MipLevel {
 
 /// `2⁻ˡ` for the mip levels (exact powers of two).
 const LEVEL_SCALE: [f32; 9] = [
-    1.0,
-    0.5,
-    0.25,
-    0.125,
-    0.0625,
-    0.03125,
-    0.015625,
-    0.0078125,
-    0.00390625,
+    1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125, 0.015625, 0.0078125, 0.00390625,
 ];
 
 #[inline]
@@ -291,7 +283,13 @@ fn bilinear_lanes(
         // Inside one period [0, 2n) the mirror is `k` or `2n − 1 − k`; anything else (the
         // upper neighbour at 2n, non-finite input) takes the general `mirror` below.
         let (x0, y0) = (uf as i32, vf as i32);
-        let m = |k: i32, n: i32| if k < n { k } else { (2 * n - 1).wrapping_sub(k) };
+        let m = |k: i32, n: i32| {
+            if k < n {
+                k
+            } else {
+                (2 * n - 1).wrapping_sub(k)
+            }
+        };
         x[i] = [m(x0, w[i]), m(x0.wrapping_add(1), w[i])];
         y[i] = [m(y0, h[i]), m(y0.wrapping_add(1), h[i])];
         let inside = |k: i32, n: i32| k >= 0 && k < 2 * n;
@@ -657,7 +655,11 @@ fn slab_entry<T: Float>(lo: &[T; 3], hi: &[T; 3], d: [T; 3], inv: [T; 3]) -> (T,
         near_face = if nearer { f } else { near_face };
         t_far = if tf < t_far { tf } else { t_far };
     }
-    (t_near, near_face, !miss && t_near <= t_far && t_near > T::ZERO)
+    (
+        t_near,
+        near_face,
+        !miss && t_near <= t_far && t_near > T::ZERO,
+    )
 }
 
 /// The first surface along the ray `t·d`, `t > 0`, from an origin strictly inside the room
@@ -964,7 +966,12 @@ impl PreparedPose {
         candidates: &[u16],
         out: &mut [f32],
     ) {
-        let n = out.len().min(TILE).min(b[0].len()).min(b[1].len()).min(b[2].len());
+        let n = out
+            .len()
+            .min(TILE)
+            .min(b[0].len())
+            .min(b[1].len())
+            .min(b[2].len());
         let r = &self.r;
         let mut d = [[0.0f32; TILE]; 3];
         let mut best = [f32::INFINITY; TILE];

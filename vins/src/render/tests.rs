@@ -222,6 +222,9 @@ fn lane_sampling_equals_the_scalar_trilinear_sample() {
 fn polynomial_log2_is_accurate() {
     for k in 0..2000 {
         let x = 1.0 + k as f32 * 0.37;
-        assert!((log2_above_one(x) - x.log2()).abs() < 3e-7 * x.log2().max(1.0), "{x}");
+        assert!(
+            (log2_above_one(x) - x.log2()).abs() < 3e-7 * x.log2().max(1.0),
+            "{x}"
+        );
     }
 }
