@@ -147,10 +147,14 @@ def run_opencv(images, K, dist):
     cv2.setNumThreads(1)
     tr = OpenCvTracker(K, dist, (images[0].shape[1], images[0].shape[0]))
     frames, ms = [], []
+    cpu = time.thread_time()
     for img in images:
         t = time.perf_counter()
         frames.append(tr.track(img))
         ms.append((time.perf_counter() - t) * 1e3)
+    # CPU time of this thread per frame (OpenCV runs on it alone): comparable with the
+    # `track` runner's cpu_ms_per_frame, and much less load-dependent than wall time.
+    run_opencv.last_cpu_ms = (time.thread_time() - cpu) * 1e3 / max(len(images), 1)
     run_opencv.last_core_ms = tr.core_ms / max(len(images), 1)
     return frames, ms
 
@@ -368,16 +372,19 @@ def eval_euroc(data, runs):
     root, _, files = euroc_paths(data)
     images = [cv2.imread(f, cv2.IMREAD_GRAYSCALE) for f in files]
     ours_ms = {v: [] for v in VARIANTS}
+    ours_cpu = {v: [] for v in VARIANTS}
     ours_frames = {}
-    cv_ms, cv_core = [], []
+    cv_ms, cv_core, cv_cpu = [], [], []
     cv_frames = None
     for _ in range(runs):  # alternate
         for variant, vcfg in VARIANTS.items():
             ours_frames[variant], s = run_ours(None, None, config=vcfg or None, euroc=root)
             ours_ms[variant].append(s["ms_per_frame"])
+            ours_cpu[variant].append(s.get("cpu_ms_per_frame") or float("nan"))
         cv_frames, ms = run_opencv(images, EUROC_K, EUROC_D)
         cv_ms.append(float(np.mean(ms)))
         cv_core.append(run_opencv.last_core_ms)
+        cv_cpu.append(run_opencv.last_cpu_ms)
     out = dict(frames=len(images))
     for variant in VARIANTS:
         d, l, f, full = drift_and_lengths(ours_frames[variant])
@@ -385,9 +392,13 @@ def eval_euroc(data, runs):
                             runs=ours_ms[variant], drift_px=d, mean_track_length=l,
                             mean_features=f, full_tracks=full,
                             time_ratio_over_opencv=statistics.median(ours_ms[variant])
-                            / statistics.median(cv_ms))
+                            / statistics.median(cv_ms),
+                            cpu_ms_per_frame_median=statistics.median(ours_cpu[variant]),
+                            cpu_time_ratio_over_opencv=statistics.median(
+                                [a / b for a, b in zip(ours_cpu[variant], cv_cpu)]))
     cd, cl, cf, cfull = drift_and_lengths(cv_frames)
     out["opencv"] = dict(ms_per_frame_median=statistics.median(cv_ms), runs=cv_ms,
+                         cpu_ms_per_frame_median=statistics.median(cv_cpu),
                          cv2_calls_only_ms_per_frame_median=statistics.median(cv_core),
                          drift_px=cd, mean_track_length=cl, mean_features=cf, full_tracks=cfull)
     try:
@@ -532,19 +543,26 @@ def eval_rendered(folder, runs):
     files = sorted(os.path.join(cam, f) for f in os.listdir(cam) if f.endswith(".png"))
     images = [cv2.imread(f, cv2.IMREAD_GRAYSCALE) for f in files]
     ours_ms = {v: [] for v in VARIANTS}
+    ours_cpu = {v: [] for v in VARIANTS}
     ours = {}
-    cv_ms, cv_core, cvf = [], [], None
+    cv_ms, cv_core, cv_cpu, cvf = [], [], [], None
     for _ in range(runs):
         for variant, vcfg in VARIANTS.items():
             ours[variant], s = run_ours(None, None, config=vcfg or None, euroc=folder)
             ours_ms[variant].append(s["ms_per_frame"])
+            ours_cpu[variant].append(s.get("cpu_ms_per_frame") or float("nan"))
         cvf, ms = run_opencv(images, EUROC_K, EUROC_D)
         cv_ms.append(float(np.mean(ms)))
         cv_core.append(run_opencv.last_core_ms)
+        cv_cpu.append(run_opencv.last_cpu_ms)
     out = dict(frames=len(images), opencv_ms_per_frame=statistics.median(cv_ms),
-               opencv_cv2_calls_only_ms_per_frame=statistics.median(cv_core))
+               opencv_cv2_calls_only_ms_per_frame=statistics.median(cv_core),
+               opencv_cpu_ms_per_frame=statistics.median(cv_cpu))
     for variant in VARIANTS:
         out[f"{variant}_ms_per_frame"] = statistics.median(ours_ms[variant])
+        out[f"{variant}_cpu_ms_per_frame"] = statistics.median(ours_cpu[variant])
+        out[f"{variant}_cpu_time_ratio_over_opencv"] = statistics.median(
+            [a / b for a, b in zip(ours_cpu[variant], cv_cpu)])
     with tempfile.TemporaryDirectory() as tmp:
         for name, frames in [*ours.items(), ("opencv", cvf)]:
             path = os.path.join(tmp, f"tracks_{name}.csv")
