@@ -70,57 +70,23 @@ fn interpolate_row(a: &[f32], b: &[f32], w: &[f32; 4], out: &mut [f32]) {
     }
 }
 
-/// `(Σ x², Σ x y, Σ y²)` in one pass, each with eight independent partial sums over chunks
-/// of eight (vectorisable; the summation order is fixed, so results are deterministic), the
-/// partial sums added, then the remainder.
+/// `Σ a·b` with eight independent partial sums (vectorisable; the summation order is fixed,
+/// so results are deterministic).
 #[inline]
-fn dots3(x: &[f32], y: &[f32]) -> (f32, f32, f32) {
-    let (mut xx, mut xy, mut yy) = ([0.0f32; 8], [0.0f32; 8], [0.0f32; 8]);
-    let (cx, cy) = (x.chunks_exact(8), y.chunks_exact(8));
-    let (rx, ry) = (cx.remainder(), cy.remainder());
-    for (a, b) in cx.zip(cy) {
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
         for k in 0..8 {
-            xx[k] += a[k] * a[k];
-            xy[k] += a[k] * b[k];
-            yy[k] += b[k] * b[k];
+            acc[k] += x[k] * y[k];
         }
     }
-    let (mut sxx, mut sxy, mut syy): (f32, f32, f32) =
-        (xx.iter().sum(), xy.iter().sum(), yy.iter().sum());
-    for (a, b) in rx.iter().zip(ry) {
-        sxx += a * a;
-        sxy += a * b;
-        syy += b * b;
+    let mut s: f32 = acc.iter().sum();
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
     }
-    (sxx, sxy, syy)
-}
-
-/// `(Σ (j − i)·gx, Σ (j − i)·gy)` in one pass, summed in the order of [`dots3`].
-#[inline]
-fn residual_dots(j: &[f32], i: &[f32], gx: &[f32], gy: &[f32]) -> (f32, f32) {
-    let n = j.len().min(i.len()).min(gx.len()).min(gy.len());
-    let (j, i, gx, gy) = (&j[..n], &i[..n], &gx[..n], &gy[..n]);
-    let (mut ax, mut ay) = ([0.0f32; 8], [0.0f32; 8]);
-    let m = n - n % 8;
-    for (((cj, ci), cx), cy) in j[..m]
-        .chunks_exact(8)
-        .zip(i[..m].chunks_exact(8))
-        .zip(gx[..m].chunks_exact(8))
-        .zip(gy[..m].chunks_exact(8))
-    {
-        for k in 0..8 {
-            let e = cj[k] - ci[k];
-            ax[k] += e * cx[k];
-            ay[k] += e * cy[k];
-        }
-    }
-    let (mut sx, mut sy): (f32, f32) = (ax.iter().sum(), ay.iter().sum());
-    for k in m..n {
-        let e = j[k] - i[k];
-        sx += e * gx[k];
-        sy += e * gy[k];
-    }
-    (sx, sy)
+    s
 }
 
 /// Bilinear weights and base index of the window whose top-left corner is at `(x, y)`;
@@ -243,7 +209,9 @@ pub fn track_klt(
                     &mut workspace.iy[o..o + win],
                 );
             }
-            let (a11, a12, a22) = dots3(&workspace.ix, &workspace.iy);
+            let a11 = dot(&workspace.ix, &workspace.ix);
+            let a12 = dot(&workspace.ix, &workspace.iy);
+            let a22 = dot(&workspace.iy, &workspace.iy);
             let det = a11 * a22 - a12 * a12;
             let min_eig = (a22 + a11 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) * 0.5;
             if min_eig * eig_scale < options.min_eigen_threshold || det < det_min {
@@ -279,8 +247,11 @@ pub fn track_klt(
                         &mut workspace.d[o..o + win],
                     );
                 }
-                let (b1, b2) =
-                    residual_dots(&workspace.d, &workspace.i, &workspace.ix, &workspace.iy);
+                for (d, i) in workspace.d.iter_mut().zip(&workspace.i) {
+                    *d -= i;
+                }
+                let b1 = dot(&workspace.d, &workspace.ix);
+                let b2 = dot(&workspace.d, &workspace.iy);
                 let dx = (a12 * b2 - a22 * b1) * inv_det;
                 let dy = (a12 * b1 - a11 * b2) * inv_det;
                 nx += dx;
