@@ -6,9 +6,13 @@
 //! pixel (`T_wc · lift(uv)`, any [`crate::camera`] model) and sampling the texture at the hit;
 //! per 16 × 16 pixel tile the boxes outside the tile's bounding cone are skipped (exact: the
 //! image is the same as intersecting every box). The bearings are cached per camera
-//! ([`RayTable`]); per pose the room and box slabs are taken relative to the camera centre
-//! once, the pixels of a tile row run scanline by scanline (coherent texture reads) and
-//! nothing is allocated per pixel.
+//! ([`RayTable`], one array per component); per pose the room and box slabs are taken
+//! relative to the camera centre once, the pixels of a tile row run scanline by scanline
+//! (coherent texture reads), and each tile's span of a scanline is cast lane-wise (the room
+//! exit for all its pixels, then one box at a time: branch-free selects that vectorise),
+//! then textured. The level of detail uses a polynomial `log₂` (to ~1e-7, see
+//! `log2_above_one`) instead of libm's; everything else is the arithmetic of the exact ray
+//! cast in `f32`. Nothing is allocated per pixel.
 //! [`Scene::raycast`] gives the exact 3-D point behind any pixel, so the true position of a
 //! tracked point in any later image is its projection ([`exact_track`]).
 //!
@@ -41,9 +45,27 @@ use crate::image::{pyr_down, GrayImage, PlaneF32};
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Texture {
     base: Vec<u8>,
-    /// `(width, height, texels)` per level; level 0's texels are in `base`.
-    levels: Vec<(usize, usize, Vec<f32>)>,
+    /// Per level its size and period constants; level 0's texels are in `base`.
+    levels: Vec<MipLevel>,
 }
+
+/// One mip level: `w × h` texels and `0.5/w`, `0.5/h` (the reciprocal of the mirrored
+/// period `2w`, `2h`), computed once instead of per sample.
+#[derive(Debug, Clone, PartialEq, Default)]
+struct MipLevel {
+    w: usize,
+    h: usize,
+    half_inv_w: f32,
+    half_inv_h: f32,
+    period_w: f32,
+    period_h: f32,
+    texels: Vec<f32>,
+}
+
+/// `2⁻ˡ` for the mip levels (exact powers of two).
+const LEVEL_SCALE: [f32; 9] = [
+    1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125, 0.015625, 0.0078125, 0.00390625,
+];
 
 #[inline]
 fn mirror(i: i64, n: usize) -> usize {
@@ -58,16 +80,27 @@ fn mirror(i: i64, n: usize) -> usize {
     (if p < n { p } else { 2 * n - 1 - p }) as usize
 }
 
-/// Bilinear sample of a `w × h` texel grid `d` (mirrored repeat) at `(u, v)`.
-#[inline]
-fn bilinear<T: Copy + Into<f32>>(w: usize, h: usize, d: &[T], u: f32, v: f32) -> f32 {
+/// `x − ⌊x / p⌋·p` with `q = x / p` given as `x · (1/p)`: the coordinate reduced to one
+/// period `[0, p)` of the mirrored repeat (`x` itself when it is already there).
+#[inline(always)]
+fn reduce(x: f32, inv_p: f32, p: f32) -> f32 {
+    let q = x * inv_p;
+    if (0.0..1.0).contains(&q) {
+        x
+    } else {
+        x - q.floor() * p
+    }
+}
+
+/// Bilinear sample of level `l`'s texel grid `d` (mirrored repeat) at `(u, v)`.
+#[inline(always)]
+fn bilinear<T: Copy + Into<f32>>(l: &MipLevel, d: &[T], u: f32, v: f32) -> f32 {
+    let (w, h) = (l.w, l.h);
     if w == 0 || h == 0 {
         return 0.0;
     }
-    // Reduce to one period of the mirrored repeat (2w × 2h).
-    let (pw, ph) = (2.0 * w as f32, 2.0 * h as f32);
-    let u = u - (u * (0.5 / w as f32)).floor() * pw;
-    let v = v - (v * (0.5 / h as f32)).floor() * ph;
+    let u = reduce(u, l.half_inv_w, l.period_w);
+    let v = reduce(v, l.half_inv_h, l.period_h);
     let (uf, vf) = (u.floor(), v.floor());
     let (a, b) = (u - uf, v - vf);
     let (x0, y0) = (uf as i64, vf as i64);
@@ -87,6 +120,24 @@ fn bilinear<T: Copy + Into<f32>>(w: usize, h: usize, d: &[T], u: f32, v: f32) ->
         + b * ((1.0 - a) * f(yb + xa) + a * f(yb + xb))
 }
 
+/// `log₂ x` for `x > 1` (finite), to about `1e-7`: `x = 2ᵉ m` with `m ∈ [√½, √2)`,
+/// `log₂ m = (2/ln 2)·atanh(s)`, `s = (m − 1)/(m + 1)`, by its series up to `s⁷`
+/// (`|s| ≤ 0.172`, next term below `5e-8`). Replaces `f32::log2` (a libm call, 12 % of the
+/// render time) in the renderer's level of detail.
+#[inline(always)]
+fn log2_above_one(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let mut e = ((bits >> 23) & 0xff) as i32 - 127;
+    let mut m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    if m > std::f32::consts::SQRT_2 {
+        m *= 0.5;
+        e += 1;
+    }
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    e as f32 + s * (2.885_39 + s2 * (0.961_796_7 + s2 * (0.577_078 + s2 * 0.412_198_6)))
+}
+
 impl Texture {
     /// A texture from an image, with mip levels down to 16 px.
     pub fn from_gray(img: &GrayImage) -> Self {
@@ -97,14 +148,22 @@ impl Texture {
         let mut plane = PlaneF32::from_gray(img, 2);
         loop {
             let (w, h) = (plane.width(), plane.height());
-            let mut data = Vec::new();
+            let mut texels = Vec::new();
             if !levels.is_empty() {
-                data.reserve(w * h);
+                texels.reserve(w * h);
                 for y in 0..h {
-                    data.extend_from_slice(&plane.row_padded(y as isize)[2..2 + w]);
+                    texels.extend_from_slice(&plane.row_padded(y as isize)[2..2 + w]);
                 }
             }
-            levels.push((w, h, data));
+            levels.push(MipLevel {
+                w,
+                h,
+                half_inv_w: 0.5 / w as f32,
+                half_inv_h: 0.5 / h as f32,
+                period_w: 2.0 * w as f32,
+                period_h: 2.0 * h as f32,
+                texels,
+            });
             if w < 32 || h < 32 || levels.len() >= 8 {
                 break;
             }
@@ -113,18 +172,21 @@ impl Texture {
         Self { base, levels }
     }
 
-    #[inline]
+    #[inline(always)]
     fn bilinear(&self, level: usize, u: f32, v: f32) -> f32 {
-        let (w, h, d) = &self.levels[level];
+        let Some(l) = self.levels.get(level) else {
+            return 0.0;
+        };
         if level == 0 {
-            bilinear(*w, *h, &self.base, u, v)
+            bilinear(l, &self.base, u, v)
         } else {
-            bilinear(*w, *h, d, u, v)
+            bilinear(l, &l.texels, u, v)
         }
     }
 
     /// Trilinear sample at level-0 texel coordinates `(u, v)` (texel centres at integers)
     /// with level of detail `lod ≥ 0` (log₂ of the texel footprint of one pixel).
+    #[inline]
     pub fn sample(&self, u: f32, v: f32, lod: f32) -> f32 {
         if self.levels.is_empty() {
             return 0.0;
@@ -134,7 +196,7 @@ impl Texture {
         let l0 = lod.floor() as usize;
         let f = lod - l0 as f32;
         // Level l texel centre k sits at level-0 coordinate 2ˡ k (pyrDown keeps even samples).
-        let s0 = 1.0 / (1u32 << l0) as f32;
+        let s0 = LEVEL_SCALE[l0.min(LEVEL_SCALE.len() - 1)];
         let v0 = self.bilinear(l0, u * s0, v * s0);
         if f <= 1e-3 || l0 + 1 >= self.levels.len() {
             return v0;
@@ -142,6 +204,190 @@ impl Texture {
         let s1 = s0 * 0.5;
         let v1 = self.bilinear(l0 + 1, u * s1, v * s1);
         v0 + f * (v1 - v0)
+    }
+}
+
+/// Lanes of the renderer's span loop (one tile's pixels of one scanline).
+const LANES: usize = TILE;
+
+/// `(w, h, 0.5/w, 0.5/h, 2w, 2h)` of level `l` of `texture` as lane values; zeros (a
+/// sample of 0) when the level does not exist.
+#[inline(always)]
+fn level_constants(texture: &Texture, l: usize) -> (i32, i32, f32, f32, f32, f32) {
+    match texture.levels.get(l) {
+        Some(m) if m.w > 0 && m.h > 0 && m.w < (1 << 30) && m.h < (1 << 30) => (
+            m.w as i32,
+            m.h as i32,
+            m.half_inv_w,
+            m.half_inv_h,
+            m.period_w,
+            m.period_h,
+        ),
+        _ => (0, 0, 0.0, 0.0, 0.0, 0.0),
+    }
+}
+
+/// Texel `i` of level `l` (level 0 from the 8-bit base); 0 outside.
+#[inline(always)]
+fn texel(texture: &Texture, l: usize, i: usize) -> f32 {
+    if l == 0 {
+        texture.base.get(i).map_or(0.0, |&x| x as f32)
+    } else {
+        texture
+            .levels
+            .get(l)
+            .and_then(|m| m.texels.get(i))
+            .copied()
+            .unwrap_or(0.0)
+    }
+}
+
+/// [`bilinear`] for the lanes where `active`: level `level[i]` of `textures[tex[i]]` at
+/// `(u[i], v[i])` (level-`l` texel coordinates), into `out`. The arithmetic (period
+/// reduction, floor, mirror, weights, blend) runs lane-wise over fixed-size arrays so that it
+/// vectorises; only the four texel loads per lane are scalar. The values are those of
+/// [`bilinear`] (the same operations in the same order).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn bilinear_lanes(
+    textures: &[&Texture; LANES],
+    level: &[u32; LANES],
+    active: &[bool; LANES],
+    u: &[f32; LANES],
+    v: &[f32; LANES],
+    out: &mut [f32; LANES],
+) {
+    let mut w = [0i32; LANES];
+    let mut h = [0i32; LANES];
+    let mut hiw = [0f32; LANES];
+    let mut hih = [0f32; LANES];
+    let mut pw = [0f32; LANES];
+    let mut ph = [0f32; LANES];
+    for i in 0..LANES {
+        if active[i] {
+            (w[i], h[i], hiw[i], hih[i], pw[i], ph[i]) =
+                level_constants(textures[i], level[i] as usize);
+        }
+    }
+    let mut a = [0f32; LANES];
+    let mut b = [0f32; LANES];
+    let mut x = [[0i32; 2]; LANES];
+    let mut y = [[0i32; 2]; LANES];
+    let mut odd = [false; LANES];
+    for i in 0..LANES {
+        let uu = reduce(u[i], hiw[i], pw[i]);
+        let vv = reduce(v[i], hih[i], ph[i]);
+        let (uf, vf) = (uu.floor(), vv.floor());
+        a[i] = uu - uf;
+        b[i] = vv - vf;
+        // Inside one period [0, 2n) the mirror is `k` or `2n − 1 − k`; anything else (the
+        // upper neighbour at 2n, non-finite input) takes the general `mirror` below.
+        let (x0, y0) = (uf as i32, vf as i32);
+        let m = |k: i32, n: i32| {
+            if k < n {
+                k
+            } else {
+                (2 * n - 1).wrapping_sub(k)
+            }
+        };
+        x[i] = [m(x0, w[i]), m(x0.wrapping_add(1), w[i])];
+        y[i] = [m(y0, h[i]), m(y0.wrapping_add(1), h[i])];
+        let inside = |k: i32, n: i32| k >= 0 && k < 2 * n;
+        odd[i] = !(inside(x0, w[i])
+            && inside(x0.wrapping_add(1), w[i])
+            && inside(y0, h[i])
+            && inside(y0.wrapping_add(1), h[i]));
+    }
+    let mut f = [[0f32; 4]; LANES];
+    for i in 0..LANES {
+        if !active[i] || w[i] == 0 || h[i] == 0 {
+            continue;
+        }
+        let (wi, hi) = (w[i] as usize, h[i] as usize);
+        let (xa, xb, ya, yb) = if odd[i] {
+            let uu = reduce(u[i], hiw[i], pw[i]);
+            let vv = reduce(v[i], hih[i], ph[i]);
+            let (x0, y0) = (uu.floor() as i64, vv.floor() as i64);
+            (
+                mirror(x0, wi),
+                mirror(x0 + 1, wi),
+                mirror(y0, hi),
+                mirror(y0 + 1, hi),
+            )
+        } else {
+            (
+                x[i][0] as usize,
+                x[i][1] as usize,
+                y[i][0] as usize,
+                y[i][1] as usize,
+            )
+        };
+        let (t, l) = (textures[i], level[i] as usize);
+        f[i] = [
+            texel(t, l, ya * wi + xa),
+            texel(t, l, ya * wi + xb),
+            texel(t, l, yb * wi + xa),
+            texel(t, l, yb * wi + xb),
+        ];
+    }
+    for i in 0..LANES {
+        let (a, b, f) = (a[i], b[i], f[i]);
+        out[i] = (1.0 - b) * ((1.0 - a) * f[0] + a * f[1]) + b * ((1.0 - a) * f[2] + a * f[3]);
+    }
+}
+
+/// [`Texture::sample`] lane-wise: lane `i` samples `textures[i]` at `(u[i], v[i])` with
+/// level of detail `lod[i]` where `active[i]`, into `out` (the same values as
+/// [`Texture::sample`]).
+fn sample_lanes(
+    textures: &[&Texture; LANES],
+    active: &[bool; LANES],
+    u: &[f32; LANES],
+    v: &[f32; LANES],
+    lod: &[f32; LANES],
+    out: &mut [f32; LANES],
+) {
+    let mut levels = [0u32; LANES];
+    let mut live = *active;
+    for i in 0..LANES {
+        levels[i] = textures[i].levels.len() as u32;
+        live[i] &= levels[i] > 0;
+    }
+    let mut l0 = [0u32; LANES];
+    let mut frac = [0f32; LANES];
+    let mut u0 = [0f32; LANES];
+    let mut v0 = [0f32; LANES];
+    let mut u1 = [0f32; LANES];
+    let mut v1 = [0f32; LANES];
+    let mut second = [false; LANES];
+    for i in 0..LANES {
+        let max = levels[i].saturating_sub(1) as f32;
+        let lod = lod[i].clamp(0.0, max);
+        let l = lod.floor() as u32;
+        l0[i] = l;
+        frac[i] = lod - l as f32;
+        let s0 = LEVEL_SCALE[(l as usize).min(LEVEL_SCALE.len() - 1)];
+        u0[i] = u[i] * s0;
+        v0[i] = v[i] * s0;
+        let s1 = s0 * 0.5;
+        u1[i] = u[i] * s1;
+        v1[i] = v[i] * s1;
+        second[i] = live[i] && !(frac[i] <= 1e-3 || l + 1 >= levels[i]);
+    }
+    let mut first = [0f32; LANES];
+    bilinear_lanes(textures, &l0, &live, &u0, &v0, &mut first);
+    let mut next = [0f32; LANES];
+    if second.iter().any(|&s| s) {
+        let l1 = l0.map(|l| l + 1);
+        bilinear_lanes(textures, &l1, &second, &u1, &v1, &mut next);
+    }
+    for i in 0..LANES {
+        let s = if second[i] {
+            first[i] + frac[i] * (next[i] - first[i])
+        } else {
+            first[i]
+        };
+        out[i] = if live[i] { s } else { 0.0 };
     }
 }
 
@@ -275,8 +521,9 @@ impl Scene {
         self.cast_among(o, d, 0..self.boxes.len())
     }
 
-    /// [`Scene::cast`] against the room and the boxes `candidates` only (the renderer does the
-    /// same slab tests in `f32` on its prepared pose).
+    /// [`Scene::cast`] against the room and the boxes `candidates` only: the slabs are taken
+    /// relative to the origin and [`first_hit`] does the rest (the renderer runs the same
+    /// [`room_exit`] and [`slab_entry`] in `f32` on its prepared pose).
     #[inline]
     fn cast_among<T: Float>(
         &self,
@@ -284,70 +531,20 @@ impl Scene {
         d: [T; 3],
         candidates: impl IntoIterator<Item = usize>,
     ) -> Option<(T, usize)> {
-        // Room exit.
-        let mut best = T::INF;
-        let mut face = usize::MAX;
-        for a in 0..3 {
-            let (lo, hi) = (T::from(self.room_min[a]), T::from(self.room_max[a]));
-            if !(o[a] > lo && o[a] < hi) {
-                return None;
-            }
-            if d[a] > T::ZERO {
-                let t = (hi - o[a]) / d[a];
-                if t < best {
-                    best = t;
-                    face = 2 * a + 1;
-                }
-            } else if d[a] < T::ZERO {
-                let t = (lo - o[a]) / d[a];
-                if t < best {
-                    best = t;
-                    face = 2 * a;
-                }
-            }
-        }
-        if face == usize::MAX {
+        let rel = |lo: &[f64; 3], hi: &[f64; 3]| -> ([T; 3], [T; 3]) {
+            (
+                std::array::from_fn(|a| T::from(lo[a]) - o[a]),
+                std::array::from_fn(|a| T::from(hi[a]) - o[a]),
+            )
+        };
+        let (room_lo, room_hi) = rel(&self.room_min, &self.room_max);
+        if !(0..3).all(|a| room_lo[a] < T::ZERO && room_hi[a] > T::ZERO) {
             return None;
         }
-        let inv_d = [T::ONE / d[0], T::ONE / d[1], T::ONE / d[2]];
-        for k in candidates {
-            let Some(b) = self.boxes.get(k) else {
-                continue;
-            };
-            let mut t_near = T::NEG_INF;
-            let mut t_far = T::INF;
-            let mut near_face = 0;
-            let mut miss = false;
-            for a in 0..3 {
-                let (lo, hi) = (T::from(b.min[a]), T::from(b.max[a]));
-                if d[a] == T::ZERO {
-                    if o[a] < lo || o[a] > hi {
-                        miss = true;
-                        break;
-                    }
-                    continue;
-                }
-                let inv = inv_d[a];
-                let (t0, t1) = ((lo - o[a]) * inv, (hi - o[a]) * inv);
-                let (tn, tf, f) = if t0 < t1 {
-                    (t0, t1, 2 * a)
-                } else {
-                    (t1, t0, 2 * a + 1)
-                };
-                if tn > t_near {
-                    t_near = tn;
-                    near_face = f;
-                }
-                if tf < t_far {
-                    t_far = tf;
-                }
-            }
-            if !miss && t_near <= t_far && t_near > T::ZERO && t_near < best {
-                best = t_near;
-                face = 6 * (k + 1) + near_face;
-            }
-        }
-        Some((best, face))
+        let boxes = candidates
+            .into_iter()
+            .filter_map(|k| self.boxes.get(k).map(|b| (k, rel(&b.min, &b.max))));
+        first_hit(&room_lo, &room_hi, boxes, d)
     }
 
     /// The 8 corners of box `k` (world).
@@ -399,6 +596,104 @@ impl Float for f64 {
     }
 }
 
+/// No surface (the ray was not lifted, or it escapes).
+const NO_FACE: u32 = u32::MAX;
+
+/// The room exit along `t·d` from an origin strictly inside the room whose faces are at
+/// `room_lo < 0 < room_hi` (per axis, relative to the origin): the smallest
+/// `t = (hi or lo)_a / d_a` over the axes with `d_a ≠ 0`, and its face `2·axis + side`;
+/// `(∞, NO_FACE)` when `d = 0`. Written with selects so that it vectorises over pixels.
+#[inline(always)]
+fn room_exit<T: Float>(room_lo: &[T; 3], room_hi: &[T; 3], d: [T; 3]) -> (T, u32) {
+    let mut best = T::INF;
+    let mut face = NO_FACE;
+    for a in 0..3 {
+        let positive = d[a] > T::ZERO;
+        let num = if positive { room_hi[a] } else { room_lo[a] };
+        let t = if d[a] != T::ZERO { num / d[a] } else { T::INF };
+        let closer = t < best;
+        best = if closer { t } else { best };
+        let f = 2 * a as u32 + u32::from(positive);
+        face = if closer { f } else { face };
+    }
+    (best, face)
+}
+
+/// The slab test of a box `[lo, hi]` (relative to the ray origin) along `t·d`, with
+/// `inv = 1/d`: `t_near = max_a min(t₀, t₁)`, `t_far = min_a max(t₀, t₁)`,
+/// `t₀,₁ = (lo, hi)_a / d_a` (an axis with `d_a = 0` only checks that the origin is inside
+/// its slab). Returns `t_near`, the entry face `2·axis + (t₀ > t₁)`, and whether the ray
+/// enters the box ahead (`t_near ≤ t_far`, `t_near > 0`). Select-only, as [`room_exit`].
+#[inline(always)]
+fn slab_entry<T: Float>(lo: &[T; 3], hi: &[T; 3], d: [T; 3], inv: [T; 3]) -> (T, u32, bool) {
+    let mut t_near = T::NEG_INF;
+    let mut t_far = T::INF;
+    let mut near_face = 0u32;
+    let mut miss = false;
+    for a in 0..3 {
+        let zero = d[a] == T::ZERO;
+        miss |= zero && (lo[a] > T::ZERO || hi[a] < T::ZERO);
+        let (t0, t1) = (lo[a] * inv[a], hi[a] * inv[a]);
+        let ordered = t0 < t1;
+        let tn = if zero {
+            T::NEG_INF
+        } else if ordered {
+            t0
+        } else {
+            t1
+        };
+        let tf = if zero {
+            T::INF
+        } else if ordered {
+            t1
+        } else {
+            t0
+        };
+        let f = 2 * a as u32 + u32::from(!ordered);
+        let nearer = tn > t_near;
+        t_near = if nearer { tn } else { t_near };
+        near_face = if nearer { f } else { near_face };
+        t_far = if tf < t_far { tf } else { t_far };
+    }
+    (
+        t_near,
+        near_face,
+        !miss && t_near <= t_far && t_near > T::ZERO,
+    )
+}
+
+/// The first surface along the ray `t·d`, `t > 0`, from an origin strictly inside the room
+/// (faces at `room_lo < 0 < room_hi`, relative to the origin), among the boxes
+/// `(k, (min − o, max − o))`: the room exit ([`room_exit`]), then every box's
+/// [`slab_entry`], kept when it is nearer. Returns `t` and the surface (`2·axis + side` for
+/// the room, `6·(k + 1) + face` for box `k`); `None` when `d = 0`. The exact `f64` ray cast
+/// uses it directly; the renderer runs the same two tests lane-wise over a span of pixels.
+#[inline]
+fn first_hit<T: Float>(
+    room_lo: &[T; 3],
+    room_hi: &[T; 3],
+    boxes: impl IntoIterator<Item = (usize, ([T; 3], [T; 3]))>,
+    d: [T; 3],
+) -> Option<(T, usize)> {
+    let (mut best, mut face) = room_exit(room_lo, room_hi, d);
+    if face == NO_FACE {
+        return None;
+    }
+    let mut boxes = boxes.into_iter().peekable();
+    if boxes.peek().is_none() {
+        return Some((best, face as usize));
+    }
+    let inv = [T::ONE / d[0], T::ONE / d[1], T::ONE / d[2]];
+    for (k, (lo, hi)) in boxes {
+        let (t, f, ahead) = slab_entry(&lo, &hi, d, inv);
+        if ahead && t < best {
+            best = t;
+            face = 6 * (k as u32 + 1) + f;
+        }
+    }
+    Some((best, face as usize))
+}
+
 /// Side of the square pixel tiles over which the renderer culls boxes (px).
 const TILE: usize = 16;
 
@@ -414,7 +709,9 @@ const TILE_MARGIN: f64 = 2.0;
 pub struct RayTable {
     width: usize,
     height: usize,
-    rays: Vec<[f32; 3]>,
+    /// The bearings' components, row-major, one vector each (the span loop reads them as
+    /// lanes).
+    rays: [Vec<f32>; 3],
     pixel_angle: f32,
     tiles_x: usize,
     /// Per tile, the inward normals of its cone's side planes; `None` when a corner could not
@@ -465,11 +762,14 @@ impl RayTable {
     pub fn new(camera: &Camera) -> Self {
         let (w, h) = camera.image_size();
         let (w, h) = (w as usize, h as usize);
-        let mut rays = Vec::with_capacity(w * h);
+        let mut rays: [Vec<f32>; 3] = std::array::from_fn(|_| Vec::with_capacity(w * h));
         for y in 0..h {
             for x in 0..w {
                 let b = lift_unit(camera, x as f64, y as f64);
-                rays.push(b.map_or([0.0; 3], |b| [b.x as f32, b.y as f32, b.z as f32]));
+                let b = b.map_or([0.0; 3], |b| [b.x as f32, b.y as f32, b.z as f32]);
+                for (r, c) in rays.iter_mut().zip(b) {
+                    r.push(c);
+                }
             }
         }
         let (tiles_x, tiles_y) = (w.div_ceil(TILE), h.div_ceil(TILE));
@@ -649,103 +949,141 @@ fn tile_candidates(cone: Option<&[[f64; 3]; 4]>, pose: &PreparedPose, out: &mut 
 }
 
 impl PreparedPose {
-    /// The intensity (0–255 scale) along the world ray `d` from the origin: the first hit
-    /// among the room and the boxes `candidates` (slab test, the same `f32` arithmetic as
-    /// `Scene::raycast` in `f64`), then `shade · texture` with a level of detail from the hit
-    /// distance `t`, the pixel's angular size `α` and the incidence:
+    /// Adds the intensity (0–255 scale) seen along the pixel bearings `b` (camera frame, at
+    /// most [`TILE`] of them, one scanline of one tile) to `out`.
+    ///
+    /// Per pixel: the world ray `d = R_wc b`, its first hit among the room and the boxes
+    /// `candidates` ([`first_hit`]'s slab tests, written here lane-wise over the span so that
+    /// they vectorise: the room exit for all pixels, then one box at a time for all pixels),
+    /// then `shade · texture` at the hit with a level of detail from the hit distance `t`,
+    /// the pixel's angular size `α` and the incidence:
     /// `lod = log₂ max(1, t α / (texel · max(|d_axis|, 0.25)))`.
-    #[inline]
-    fn shade(&self, scene: &Scene, d: [f32; 3], pixel_angle: f32, candidates: &[u16]) -> f32 {
-        let mut best = f32::INFINITY;
-        let mut face = usize::MAX;
-        for a in 0..3 {
-            if d[a] > 0.0 {
-                let t = self.room_hi[a] / d[a];
-                if t < best {
-                    best = t;
-                    face = 2 * a + 1;
-                }
-            } else if d[a] < 0.0 {
-                let t = self.room_lo[a] / d[a];
-                if t < best {
-                    best = t;
-                    face = 2 * a;
-                }
-            }
+    fn shade_span(
+        &self,
+        scene: &Scene,
+        b: [&[f32]; 3],
+        pixel_angle: f32,
+        candidates: &[u16],
+        out: &mut [f32],
+    ) {
+        let n = out
+            .len()
+            .min(TILE)
+            .min(b[0].len())
+            .min(b[1].len())
+            .min(b[2].len());
+        let r = &self.r;
+        let mut d = [[0.0f32; TILE]; 3];
+        let mut best = [f32::INFINITY; TILE];
+        let mut face = [NO_FACE; TILE];
+        // The bearings as lanes (zero, i.e. no ray, beyond the span).
+        let mut lanes = [[0.0f32; TILE]; 3];
+        for (l, src) in lanes.iter_mut().zip(b) {
+            l[..n].copy_from_slice(&src[..n]);
         }
-        if face == usize::MAX {
-            return 0.0;
+        for i in 0..TILE {
+            let (x, y, z) = (lanes[0][i], lanes[1][i], lanes[2][i]);
+            let valid = !(z == 0.0 && x == 0.0 && y == 0.0);
+            let di: [f32; 3] = std::array::from_fn(|a| r[a][0] * x + r[a][1] * y + r[a][2] * z);
+            let (t, f) = room_exit(&self.room_lo, &self.room_hi, di);
+            for a in 0..3 {
+                d[a][i] = di[a];
+            }
+            best[i] = t;
+            face[i] = if valid { f } else { NO_FACE };
         }
         if !candidates.is_empty() {
-            let inv_d = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
+            let mut inv = [[0.0f32; TILE]; 3];
+            for a in 0..3 {
+                for i in 0..TILE {
+                    inv[a][i] = 1.0 / d[a][i];
+                }
+            }
             for &k in candidates {
                 let k = k as usize;
                 let Some((lo, hi)) = self.slabs.get(k) else {
                     continue;
                 };
-                let mut t_near = f32::NEG_INFINITY;
-                let mut t_far = f32::INFINITY;
-                let mut near_face = 0;
-                let mut miss = false;
-                for a in 0..3 {
-                    if d[a] == 0.0 {
-                        if lo[a] > 0.0 || hi[a] < 0.0 {
-                            miss = true;
-                            break;
-                        }
-                        continue;
-                    }
-                    let (t0, t1) = (lo[a] * inv_d[a], hi[a] * inv_d[a]);
-                    let (tn, tf, f) = if t0 < t1 {
-                        (t0, t1, 2 * a)
-                    } else {
-                        (t1, t0, 2 * a + 1)
-                    };
-                    if tn > t_near {
-                        t_near = tn;
-                        near_face = f;
-                    }
-                    if tf < t_far {
-                        t_far = tf;
-                    }
-                }
-                if !miss && t_near <= t_far && t_near > 0.0 && t_near < best {
-                    best = t_near;
-                    face = 6 * (k + 1) + near_face;
+                let box_face = 6 * (k as u32 + 1);
+                for i in 0..TILE {
+                    let di = [d[0][i], d[1][i], d[2][i]];
+                    let inv_i = [inv[0][i], inv[1][i], inv[2][i]];
+                    let (t, f, ahead) = slab_entry(lo, hi, di, inv_i);
+                    let hit = ahead && t < best[i] && face[i] != NO_FACE;
+                    best[i] = if hit { t } else { best[i] };
+                    face[i] = if hit { box_face + f } else { face[i] };
                 }
             }
         }
-        let t = best;
-        let Some(s) = self.surfaces.get(face) else {
-            return 0.0;
-        };
-        let Some(texture) = scene.textures.get(s.texture) else {
-            return 0.0;
-        };
+        // The hit face's constants per lane (a scalar gather of the surface table).
+        let empty = Texture::default();
+        let mut textures = [&empty; LANES];
+        let mut live = [false; LANES];
+        let mut sel = [[0u32; 3]; LANES];
+        let mut origin = [[0f32; 2]; LANES];
+        let mut offset = [0f32; LANES];
+        let mut v_sign = [0f32; LANES];
+        let mut shade = [0f32; LANES];
+        for i in 0..n {
+            let Some(s) = self.surfaces.get(face[i] as usize) else {
+                continue;
+            };
+            let Some(texture) = scene.textures.get(s.texture) else {
+                continue;
+            };
+            textures[i] = texture;
+            live[i] = true;
+            sel[i] = [s.ua as u32, s.va as u32, s.axis as u32];
+            origin[i] = [s.origin_u, s.origin_v];
+            offset[i] = s.offset;
+            // Image rows run downwards: v grows with −z on the walls (`(o − p)·k =
+            // −((p − o)·k)` exactly).
+            v_sign[i] = if s.axis == 2 { 1.0 } else { -1.0 };
+            shade[i] = s.shade;
+        }
+        // Texture coordinates and level of detail, lane-wise.
         let o = &self.o;
-        let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
-        let u = (p[s.ua] - s.origin_u) * self.inv_texel + s.offset;
-        // Image rows run downwards: v grows with −z on the walls.
-        let v = if s.axis == 2 {
-            (p[s.va] - s.origin_v) * self.inv_texel + s.offset
-        } else {
-            (s.origin_v - p[s.va]) * self.inv_texel + s.offset
-        };
-        let cos = d[s.axis].abs().max(0.25);
-        let footprint = t * pixel_angle / (self.texel_size * cos);
-        // log₂ 1 = 0 exactly: skip the call when the footprint is at most a texel.
-        let lod = if footprint > 1.0 {
-            footprint.log2()
-        } else {
-            0.0
-        };
-        s.shade * texture.sample(u, v, lod)
+        let mut u = [0f32; LANES];
+        let mut v = [0f32; LANES];
+        let mut lod = [0f32; LANES];
+        for i in 0..LANES {
+            let t = best[i];
+            let di = [d[0][i], d[1][i], d[2][i]];
+            let p = [o[0] + t * di[0], o[1] + t * di[1], o[2] + t * di[2]];
+            let pick = |c: [f32; 3], k: u32| {
+                if k == 0 {
+                    c[0]
+                } else if k == 1 {
+                    c[1]
+                } else {
+                    c[2]
+                }
+            };
+            let [su, sv, sn] = sel[i];
+            u[i] = (pick(p, su) - origin[i][0]) * self.inv_texel + offset[i];
+            v[i] = v_sign[i] * ((pick(p, sv) - origin[i][1]) * self.inv_texel) + offset[i];
+            let cos = pick(di, sn).abs().max(0.25);
+            let footprint = t * pixel_angle / (self.texel_size * cos);
+            // log₂ 1 = 0: the logarithm only where the footprint exceeds a texel.
+            lod[i] = if footprint > 1.0 {
+                log2_above_one(footprint)
+            } else {
+                0.0
+            };
+        }
+        let mut value = [0f32; LANES];
+        sample_lanes(&textures, &live, &u, &v, &lod, &mut value);
+        for (i, acc) in out.iter_mut().enumerate().take(n) {
+            if live[i] {
+                *acc += shade[i] * value[i];
+            }
+        }
     }
 }
 
 /// Adds the scene seen from `pose` to the rows `y0..` of `acc` (whole tile rows): first the
 /// box candidates of every tile of the row, then the pixels scanline by scanline (coherent
-/// texture access), each against its tile's candidates.
+/// texture access), each span of a tile against its tile's candidates.
 fn render_tile_rows(
     scene: &Scene,
     rays: &RayTable,
@@ -770,26 +1108,20 @@ fn render_tile_rows(
         tile_candidates(cone, pose, &mut candidates);
         ranges.push(start..candidates.len());
     }
-    let r = &pose.r;
+    let [rx, ry, rz] = &rays.rays;
     for dy in 0..rows {
         let y = y0 + dy;
         for (tx, range) in ranges.iter().enumerate() {
-            let cands = &candidates[range.clone()];
             let x0 = tx * TILE;
             let x1 = (x0 + TILE).min(w);
-            let out = &mut acc[dy * w + x0..dy * w + x1];
-            let src = &rays.rays[y * w + x0..y * w + x1];
-            for (a, b) in out.iter_mut().zip(src) {
-                if b[2] == 0.0 && b[0] == 0.0 && b[1] == 0.0 {
-                    continue;
-                }
-                let d = [
-                    r[0][0] * b[0] + r[0][1] * b[1] + r[0][2] * b[2],
-                    r[1][0] * b[0] + r[1][1] * b[1] + r[1][2] * b[2],
-                    r[2][0] * b[0] + r[2][1] * b[1] + r[2][2] * b[2],
-                ];
-                *a += pose.shade(scene, d, rays.pixel_angle, cands);
-            }
+            let span = y * w + x0..y * w + x1;
+            pose.shade_span(
+                scene,
+                [&rx[span.clone()], &ry[span.clone()], &rz[span]],
+                rays.pixel_angle,
+                &candidates[range.clone()],
+                &mut acc[dy * w + x0..dy * w + x1],
+            );
         }
     }
 }
