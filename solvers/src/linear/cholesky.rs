@@ -11,6 +11,7 @@ use faer::sparse::linalg::cholesky::{
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, Mat, MatMut, Par, Side};
 
+use super::block_cholesky::{block_amd, BlockCholesky};
 use super::block_csc::SymmetricBlockPattern;
 use super::nested_dissection::nested_dissection;
 use super::LinearSolverError;
@@ -24,12 +25,26 @@ const PARALLEL_MIN_DIMENSION: usize = 2000;
 const AUTOMATIC_MIN_BLOCKS: usize = 256;
 
 /// A sparse `LLᵀ` of a fixed pattern; numeric factorisations reuse the symbolic one.
+///
+/// Patterns of small blocks only (pose graphs: 3, 4, 6) are factorised block by block
+/// ([`BlockCholesky`]: ordering and symbolic analysis on the block graph, dense block kernels);
+/// others (bundle adjustment's 9-parameter cameras) by faer's scalar/supernodal factorisation.
 pub(crate) struct SparseCholesky {
+    engine: Engine,
+    ordering_name: &'static str,
+}
+
+enum Engine {
+    Faer(FaerCholesky),
+    Block(Box<BlockCholesky>),
+}
+
+/// faer's sparse `LLᵀ` with its symbolic analysis and workspace.
+struct FaerCholesky {
     symbolic: SymbolicCholesky<usize>,
     l_values: Vec<f64>,
     buffer: MemBuffer,
     par: Par,
-    ordering_name: &'static str,
 }
 
 impl SparseCholesky {
@@ -39,6 +54,80 @@ impl SparseCholesky {
         ordering: FillReducingOrdering,
         par: Par,
     ) -> Result<Self, LinearSolverError> {
+        if BlockCholesky::suits(pattern) {
+            return Self::new_block(pattern, ordering);
+        }
+        let (faer, ordering_name) = FaerCholesky::new(pattern, ordering, par)?;
+        Ok(Self {
+            engine: Engine::Faer(faer),
+            ordering_name,
+        })
+    }
+
+    /// The block factorisation, ordered on the block graph (AMD, nested dissection, or under
+    /// `Automatic` on larger graphs whichever needs fewer flops).
+    fn new_block(
+        pattern: &SymmetricBlockPattern,
+        ordering: FillReducingOrdering,
+    ) -> Result<Self, LinearSolverError> {
+        let nd = || nested_dissection(&block_adjacency(pattern));
+        let (chol, ordering_name) = match ordering {
+            FillReducingOrdering::Amd => (
+                BlockCholesky::with_order(pattern, block_amd(pattern)?),
+                "AMD (block)",
+            ),
+            FillReducingOrdering::NestedDissection => (
+                BlockCholesky::with_order(pattern, nd()),
+                "nested dissection (block)",
+            ),
+            FillReducingOrdering::Automatic if pattern.sizes.len() < AUTOMATIC_MIN_BLOCKS => (
+                BlockCholesky::with_order(pattern, block_amd(pattern)?),
+                "AMD (block)",
+            ),
+            FillReducingOrdering::Automatic => {
+                let (fa, a) = BlockCholesky::flops_of(pattern, block_amd(pattern)?);
+                let (fb, b) = BlockCholesky::flops_of(pattern, nd());
+                if fb < fa {
+                    (b, "nested dissection (block, automatic)")
+                } else {
+                    (a, "AMD (block, automatic)")
+                }
+            }
+        };
+        Ok(Self {
+            engine: Engine::Block(Box::new(chol)),
+            ordering_name,
+        })
+    }
+
+    /// Name of the ordering used.
+    pub fn ordering_name(&self) -> &'static str {
+        self.ordering_name
+    }
+
+    /// Factorises the matrix with lower triangle `values` and solves `A x = rhs` in place.
+    pub fn factorize_and_solve(
+        &mut self,
+        pattern: &SymmetricBlockPattern,
+        values: &[f64],
+        rhs: &mut [f64],
+    ) -> Result<(), LinearSolverError> {
+        match &mut self.engine {
+            Engine::Faer(f) => f.factorize_and_solve(pattern, values, rhs),
+            Engine::Block(b) => {
+                b.factorize_and_solve(values, rhs)?;
+                finite(rhs, "block sparse Cholesky")
+            }
+        }
+    }
+}
+
+impl FaerCholesky {
+    fn new(
+        pattern: &SymmetricBlockPattern,
+        ordering: FillReducingOrdering,
+        par: Par,
+    ) -> Result<(Self, &'static str), LinearSolverError> {
         let n = pattern.dim();
         // Threads only pay off on large factors; small reduced systems factor faster alone.
         let par = if n < PARALLEL_MIN_DIMENSION {
@@ -102,22 +191,18 @@ impl SparseCholesky {
         let buffer = MemBuffer::try_new(req).map_err(|e| {
             LinearSolverError::Fatal(format!("cannot allocate the Cholesky workspace: {e:?}"))
         })?;
-        Ok(Self {
-            l_values: vec![0.0; symbolic.len_val()],
-            symbolic,
-            buffer,
-            par,
+        Ok((
+            Self {
+                l_values: vec![0.0; symbolic.len_val()],
+                symbolic,
+                buffer,
+                par,
+            },
             ordering_name,
-        })
+        ))
     }
 
-    /// Name of the ordering used.
-    pub fn ordering_name(&self) -> &'static str {
-        self.ordering_name
-    }
-
-    /// Factorises the matrix with lower triangle `values` and solves `A x = rhs` in place.
-    pub fn factorize_and_solve(
+    fn factorize_and_solve(
         &mut self,
         pattern: &SymmetricBlockPattern,
         values: &[f64],

@@ -1,6 +1,7 @@
 //! Linear solvers for the trust-region subproblem
 //! `min ‖J x − b‖² + ‖D x‖²  ⇔  (JᵀJ + D²) x = Jᵀ b`.
 
+mod block_cholesky;
 mod block_csc;
 mod cholesky;
 mod dense_cholesky;
