@@ -103,30 +103,38 @@ impl NormalEquations {
                 out.fill(0.0);
                 let cj = s.cols[jb];
                 let base = col_ptr[cj.position];
+                let mut product = [0.0; MAX_FIXED * MAX_FIXED];
                 for c in contribs {
                     let ci = s.cols[c.i_block];
                     let a = &values[c.a_offset..c.a_offset + c.rows * cj.size];
                     let b = &values[c.b_offset..c.b_offset + c.rows * ci.size];
-                    for jj in 0..cj.size {
+                    // P = Bᵀ A (size_I × size_J, row-major), then added into the CSC columns.
+                    let p = &mut product[..ci.size * cj.size];
+                    match (c.rows, ci.size, cj.size) {
+                        (3, 3, 3) => bt_a::<3, 3, 3>(b, a, p),
+                        (4, 4, 4) => bt_a::<4, 4, 4>(b, a, p),
+                        (6, 6, 6) => bt_a::<6, 6, 6>(b, a, p),
+                        (r, si, sj) if si <= MAX_FIXED && sj <= MAX_FIXED => {
+                            bt_a_dyn(b, a, p, r, si, sj)
+                        }
+                        _ => {
+                            accumulate_large(c, a, b, ci.size, cj.size, col_ptr, cj.position, base, out);
+                            continue;
+                        }
+                    }
+                    let (si, sj) = (ci.size, cj.size);
+                    for jj in 0..sj {
                         let col_start = col_ptr[cj.position + jj] - base;
                         match c.off_diagonal_prefix {
                             None => {
-                                for i in jj..cj.size {
-                                    let mut sum = 0.0;
-                                    for k in 0..c.rows {
-                                        sum += b[k * cj.size + i] * a[k * cj.size + jj];
-                                    }
-                                    out[col_start + i - jj] += sum;
+                                for i in jj..sj {
+                                    out[col_start + i - jj] += p[i * sj + jj];
                                 }
                             }
                             Some(prefix) => {
-                                let start = col_start + (cj.size - jj) + prefix;
-                                for i in 0..ci.size {
-                                    let mut sum = 0.0;
-                                    for k in 0..c.rows {
-                                        sum += b[k * ci.size + i] * a[k * cj.size + jj];
-                                    }
-                                    out[start + i] += sum;
+                                let start = col_start + (sj - jj) + prefix;
+                                for i in 0..si {
+                                    out[start + i] += p[i * sj + jj];
                                 }
                             }
                         }
@@ -137,5 +145,79 @@ impl NormalEquations {
                     out[col_ptr[cj.position + jj] - base] += dj * dj;
                 }
             });
+    }
+}
+
+/// Largest block size of the product kernels (larger blocks take [`accumulate_large`]).
+const MAX_FIXED: usize = 9;
+
+/// `p (SI × SJ) = bᵀ (SI × R) · a (R × SJ)` for row-major `b` (R × SI) and `a` (R × SJ).
+#[inline(always)]
+fn bt_a<const R: usize, const SI: usize, const SJ: usize>(b: &[f64], a: &[f64], p: &mut [f64]) {
+    let a = &a[..R * SJ];
+    let b = &b[..R * SI];
+    let p = &mut p[..SI * SJ];
+    p.fill(0.0);
+    for k in 0..R {
+        for i in 0..SI {
+            let bi = b[k * SI + i];
+            for j in 0..SJ {
+                p[i * SJ + j] += bi * a[k * SJ + j];
+            }
+        }
+    }
+}
+
+/// [`bt_a`] with run-time sizes.
+fn bt_a_dyn(b: &[f64], a: &[f64], p: &mut [f64], rows: usize, si: usize, sj: usize) {
+    p.fill(0.0);
+    for k in 0..rows {
+        let ak = &a[k * sj..(k + 1) * sj];
+        for i in 0..si {
+            let bi = b[k * si + i];
+            for (pj, aj) in p[i * sj..(i + 1) * sj].iter_mut().zip(ak) {
+                *pj += bi * aj;
+            }
+        }
+    }
+}
+
+/// Adds `Bᵀ A` of one contribution straight into the CSC columns (blocks larger than
+/// [`MAX_FIXED`]).
+#[allow(clippy::too_many_arguments)]
+fn accumulate_large(
+    c: &Contribution,
+    a: &[f64],
+    b: &[f64],
+    si: usize,
+    sj: usize,
+    col_ptr: &[usize],
+    position: usize,
+    base: usize,
+    out: &mut [f64],
+) {
+    for jj in 0..sj {
+        let col_start = col_ptr[position + jj] - base;
+        match c.off_diagonal_prefix {
+            None => {
+                for i in jj..sj {
+                    let mut sum = 0.0;
+                    for k in 0..c.rows {
+                        sum += b[k * sj + i] * a[k * sj + jj];
+                    }
+                    out[col_start + i - jj] += sum;
+                }
+            }
+            Some(prefix) => {
+                let start = col_start + (sj - jj) + prefix;
+                for i in 0..si {
+                    let mut sum = 0.0;
+                    for k in 0..c.rows {
+                        sum += b[k * si + i] * a[k * sj + jj];
+                    }
+                    out[start + i] += sum;
+                }
+            }
+        }
     }
 }
