@@ -60,9 +60,10 @@ struct Structure {
     flops: f64,
 }
 
-/// Largest supernode width (scalar columns): wider fronts would factor their diagonal block
-/// with the naive dense kernel.
-const MAX_SUPERNODE_WIDTH: usize = 96;
+/// Largest supernode width (scalar columns). Pairs of 3×3 blocks merge into 6-wide panels;
+/// wider ones measured slower (callgrind, M3500: +14 % instructions at width 96) because
+/// their diagonal factorisation and triangular solves run on naive dense kernels.
+const MAX_SUPERNODE_WIDTH: usize = 6;
 
 impl Structure {
     /// Symbolic block factorisation of `pattern` eliminated in the order `perm`, with the
@@ -222,9 +223,6 @@ pub(crate) struct BlockCholesky {
     head: Vec<usize>,
     next: Vec<usize>,
     cursor: Vec<usize>,
-    product: Vec<f64>,
-    target_rows: Vec<usize>,
-    target_cols: Vec<usize>,
     permuted: Vec<f64>,
 }
 
@@ -293,9 +291,6 @@ impl BlockCholesky {
             head: vec![NONE; ns],
             next: vec![NONE; ns],
             cursor: vec![0; ns],
-            product: Vec::new(),
-            target_rows: Vec::new(),
-            target_cols: Vec::new(),
             permuted: vec![0.0; p],
             s,
         }
@@ -362,40 +357,22 @@ impl BlockCholesky {
                 while t1 < end && s.supernode[s.rows[t1]] == j {
                     t1 += 1;
                 }
-                let r0 = s.row_offset[t0];
-                let r1 = if t1 < end { s.row_offset[t1] } else { s.panel_height[k] };
-                let h = s.panel_height[k] - r0;
-                let w = r1 - r0;
-                // Target rows (all rows of k from t0) and columns (rows t0..t1) in panel j.
-                self.target_rows.clear();
-                self.target_cols.clear();
-                for t in t0..end {
-                    let b = s.rows[t];
-                    let base = self.rel[b];
-                    self.target_rows.extend(base..base + s.sizes[b]);
-                    if t < t1 {
-                        let c = s.col_offset[b];
-                        self.target_cols.extend(c..c + s.sizes[b]);
-                    }
-                }
-                // U = L_k[r0.., :] · L_k[r0..r1, :]ᵀ, subtracted through the maps.
+                // Block pairs (row t ≥ column u) of L_k L_kᵀ, subtracted from panel j at
+                // (its row of block t, its column of block u).
                 let (left, right) = self.values.split_at_mut(pj);
-                let lk = &left[pk + r0 * wk..pk + (r0 + h) * wk];
                 let panel = &mut right[..s.panel_height[j] * wj];
-                if h == w && w == wj && self.target_rows.first() == Some(&0) {
-                    // The update covers exactly the diagonal block, contiguous.
-                    sub_abt(panel, lk, &lk[..w * wk], h, wk, w);
-                } else {
-                    self.product.clear();
-                    self.product.resize(h * w, 0.0);
-                    sub_abt(&mut self.product, lk, &lk[..w * wk], h, wk, w);
-                    for (x, &row) in self.target_rows.iter().enumerate() {
-                        let dst = &mut panel[row * wj..(row + 1) * wj];
-                        let src = &self.product[x * w..(x + 1) * w];
-                        for (&col, &v) in self.target_cols.iter().zip(src) {
-                            // `sub_abt` stored −U.
-                            dst[col] += v;
-                        }
+                for t in t0..end {
+                    let bi = s.rows[t];
+                    let si = s.sizes[bi];
+                    let lik = &left[pk + s.row_offset[t] * wk..pk + (s.row_offset[t] + si) * wk];
+                    let row = self.rel[bi];
+                    for u in t0..t1.min(t + 1) {
+                        let bu = s.rows[u];
+                        let su = s.sizes[bu];
+                        let luk =
+                            &left[pk + s.row_offset[u] * wk..pk + (s.row_offset[u] + su) * wk];
+                        let at = row * wj + s.col_offset[bu];
+                        sub_abt(&mut panel[at..], wj, lik, luk, si, wk, su);
                     }
                 }
                 self.enqueue(k, t1);
@@ -492,19 +469,23 @@ impl BlockCholesky {
 /// Largest block size of the block factorisation.
 const MAX_BLOCK: usize = 6;
 
-/// `dst (m × n) −= a (m × p) · bᵀ (p × n)`, all row-major; fixed-size kernels for the
-/// homogeneous 3/4/6 cases.
+/// `dst (m × n, row stride ld) −= a (m × p) · bᵀ (p × n)`, `a` and `b` row-major; fixed-size
+/// kernels for the homogeneous 3/4/6 cases and for inner dimensions 3/4/6.
 #[inline]
-fn sub_abt(dst: &mut [f64], a: &[f64], b: &[f64], m: usize, p: usize, n: usize) {
+fn sub_abt(dst: &mut [f64], ld: usize, a: &[f64], b: &[f64], m: usize, p: usize, n: usize) {
     match (m, p, n) {
-        (3, 3, 3) => sub_abt_fixed::<3, 3, 3>(dst, a, b),
-        (4, 4, 4) => sub_abt_fixed::<4, 4, 4>(dst, a, b),
-        (6, 6, 6) => sub_abt_fixed::<6, 6, 6>(dst, a, b),
+        (3, 3, 3) => sub_abt_fixed::<3, 3, 3>(dst, ld, a, b),
+        (4, 4, 4) => sub_abt_fixed::<4, 4, 4>(dst, ld, a, b),
+        (6, 6, 6) => sub_abt_fixed::<6, 6, 6>(dst, ld, a, b),
+        (_, 3, _) => sub_abt_inner::<3>(dst, ld, a, b, m, n),
+        (_, 4, _) => sub_abt_inner::<4>(dst, ld, a, b, m, n),
+        (_, 6, _) => sub_abt_inner::<6>(dst, ld, a, b, m, n),
         _ => {
             for r in 0..m {
                 let ar = &a[r * p..(r + 1) * p];
-                for c in 0..n {
-                    dst[r * n + c] -= dot(ar, &b[c * p..(c + 1) * p]);
+                let d = &mut dst[r * ld..r * ld + n];
+                for (c, v) in d.iter_mut().enumerate() {
+                    *v -= dot(ar, &b[c * p..(c + 1) * p]);
                 }
             }
         }
@@ -533,19 +514,43 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 #[inline(always)]
 fn sub_abt_fixed<const M: usize, const P: usize, const N: usize>(
     dst: &mut [f64],
+    ld: usize,
     a: &[f64],
     b: &[f64],
 ) {
     let a = &a[..M * P];
     let b = &b[..N * P];
-    let dst = &mut dst[..M * N];
     for r in 0..M {
+        let d = &mut dst[r * ld..r * ld + N];
         for c in 0..N {
             let mut sum = 0.0;
             for q in 0..P {
                 sum += a[r * P + q] * b[c * P + q];
             }
-            dst[r * N + c] -= sum;
+            d[c] -= sum;
+        }
+    }
+}
+
+#[inline(always)]
+fn sub_abt_inner<const P: usize>(
+    dst: &mut [f64],
+    ld: usize,
+    a: &[f64],
+    b: &[f64],
+    m: usize,
+    n: usize,
+) {
+    for r in 0..m {
+        let ar = &a[r * P..(r + 1) * P];
+        let d = &mut dst[r * ld..r * ld + n];
+        for (c, v) in d.iter_mut().enumerate() {
+            let bc = &b[c * P..(c + 1) * P];
+            let mut sum = 0.0;
+            for q in 0..P {
+                sum += ar[q] * bc[q];
+            }
+            *v -= sum;
         }
     }
 }
