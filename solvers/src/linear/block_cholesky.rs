@@ -31,27 +31,21 @@ use super::LinearSolverError;
 
 const NONE: usize = usize::MAX;
 
-/// The supernodal block structure of `L` for one block ordering.
+/// The block structure of `L` for one block ordering.
 #[derive(Debug, Clone)]
 struct Structure {
     /// Block of `A` eliminated `k`-th: `perm[k]`; its inverse `inv`.
     perm: Vec<usize>,
     inv: Vec<usize>,
-    /// Block sizes in elimination order.
-    sizes: Vec<usize>,
-    /// Supernode of each eliminated block, and the block's column offset inside it.
-    supernode: Vec<usize>,
-    col_offset: Vec<usize>,
-    /// Supernode `s` holds the eliminated blocks `first[s]..first[s + 1]`.
-    first: Vec<usize>,
-    /// Width (scalar columns) of each supernode.
-    width: Vec<usize>,
-    /// Row blocks of supernode `s`, `rows[row_start[s]..row_start[s + 1]]`: its own blocks,
-    /// then the blocks below (sorted); with the row of each inside the panel.
+    /// Row blocks (eliminated positions) of column `k`: `rows[row_start[k]..row_start[k + 1]]`,
+    /// sorted, all `> k`.
     row_start: Vec<usize>,
     rows: Vec<usize>,
+    /// Per entry of `rows`: the row of that block inside its column's panel.
     row_offset: Vec<usize>,
-    /// Offset of each supernode's panel (`height × width`, row-major) and its height.
+    /// Block sizes in elimination order.
+    sizes: Vec<usize>,
+    /// Offset of column `k`'s panel in the value storage, and its height (rows).
     panel_start: Vec<usize>,
     panel_height: Vec<usize>,
     /// Length of the value storage.
@@ -60,21 +54,14 @@ struct Structure {
     flops: f64,
 }
 
-/// Largest supernode width (scalar columns). Pairs of 3×3 blocks merge into 6-wide panels;
-/// wider ones measured slower (callgrind, M3500: +14 % instructions at width 96) because
-/// their diagonal factorisation and triangular solves run on naive dense kernels.
-const MAX_SUPERNODE_WIDTH: usize = 6;
-
 impl Structure {
-    /// Symbolic block factorisation of `pattern` eliminated in the order `perm`, with the
-    /// block columns of equal structure merged into supernodes.
+    /// Symbolic block factorisation of `pattern` eliminated in the order `perm`.
     fn new(pattern: &SymmetricBlockPattern, perm: Vec<usize>) -> Self {
         let nb = pattern.sizes.len();
         let mut inv = vec![0usize; nb];
         for (k, &b) in perm.iter().enumerate() {
             inv[b] = k;
         }
-        let sizes: Vec<usize> = perm.iter().map(|&b| pattern.sizes[b]).collect();
         // Lower adjacency in elimination positions: for each position k, the positions > k.
         let mut adj_start = vec![0usize; nb + 1];
         for (jb, n) in pattern.neighbours.iter().enumerate() {
@@ -91,118 +78,75 @@ impl Structure {
         for (jb, n) in pattern.neighbours.iter().enumerate() {
             for &ib in n {
                 let (a, b) = (inv[ib], inv[jb]);
-                adj[fill[a.min(b)]] = a.max(b);
-                fill[a.min(b)] += 1;
+                let (lo, hi) = (a.min(b), a.max(b));
+                adj[fill[lo]] = hi;
+                fill[lo] += 1;
             }
         }
-        // Block columns: R_k = adj(k) ∪ ⋃_{children c} R_c \ {k}; parent(k) = min R_k.
+        // R_k = adj(k) ∪ ⋃_{children c} R_c \ {k}; parent(k) = min R_k.
         let mut marker = vec![NONE; nb];
         let mut child_head = vec![NONE; nb];
         let mut child_next = vec![NONE; nb];
-        let mut col_start = Vec::with_capacity(nb + 1);
-        let mut col_rows: Vec<usize> = Vec::with_capacity(adj.len() * 2);
-        col_start.push(0);
-        let mut flops = 0.0;
+        let mut row_start = Vec::with_capacity(nb + 1);
+        let mut rows: Vec<usize> = Vec::with_capacity(adj.len() * 2);
+        row_start.push(0);
         for k in 0..nb {
-            let start = col_rows.len();
+            let start = rows.len();
             marker[k] = k;
             for &i in &adj[adj_start[k]..adj_start[k + 1]] {
                 if marker[i] != k {
                     marker[i] = k;
-                    col_rows.push(i);
+                    rows.push(i);
                 }
             }
             let mut c = child_head[k];
             while c != NONE {
-                for t in col_start[c]..col_start[c + 1] {
-                    let i = col_rows[t];
+                for t in row_start[c]..row_start[c + 1] {
+                    let i = rows[t];
                     if marker[i] != k {
                         marker[i] = k;
-                        col_rows.push(i);
+                        rows.push(i);
                     }
                 }
                 c = child_next[c];
             }
-            col_rows[start..].sort_unstable();
-            col_start.push(col_rows.len());
-            if let Some(&p) = col_rows.get(start) {
+            rows[start..].sort_unstable();
+            row_start.push(rows.len());
+            if let Some(&p) = rows.get(start) {
                 child_next[k] = child_head[p];
                 child_head[p] = k;
             }
-            let below: usize = col_rows[start..].iter().map(|&i| sizes[i]).sum();
-            let (sk, below) = (sizes[k] as f64, below as f64);
-            flops += sk * below * below / 2.0 + below * sk + sk * sk * sk / 6.0;
         }
-        // Supernodes: k + 1 joins k's when R_k = {k + 1} ∪ R_{k+1}.
-        let mut first = vec![0usize];
-        let mut width = Vec::new();
-        let mut supernode = vec![0usize; nb];
-        let mut col_offset = vec![0usize; nb];
-        let mut w = 0;
-        for k in 0..nb {
-            let joins = k > 0 && {
-                let prev = &col_rows[col_start[k - 1]..col_start[k]];
-                prev.first() == Some(&k)
-                    && prev.len() == col_start[k + 1] - col_start[k] + 1
-                    && w + sizes[k] <= MAX_SUPERNODE_WIDTH
-            };
-            if k > 0 && !joins {
-                first.push(k);
-                width.push(w);
-                w = 0;
-            }
-            supernode[k] = first.len() - 1;
-            col_offset[k] = w;
-            w += sizes[k];
-        }
-        if nb > 0 {
-            first.push(nb);
-            width.push(w);
-        }
-        let ns = width.len();
-        let mut row_start = Vec::with_capacity(ns + 1);
-        let mut rows = Vec::new();
-        let mut row_offset = Vec::new();
-        let mut panel_start = Vec::with_capacity(ns);
-        let mut panel_height = Vec::with_capacity(ns);
+        let sizes: Vec<usize> = perm.iter().map(|&b| pattern.sizes[b]).collect();
+        let mut row_offset = vec![0usize; rows.len()];
+        let mut panel_start = Vec::with_capacity(nb);
+        let mut panel_height = Vec::with_capacity(nb);
         let mut len = 0;
-        row_start.push(0);
-        for s in 0..ns {
-            let last = first[s + 1] - 1;
-            let mut h = 0;
-            for b in (first[s]..=last).chain(col_rows[col_start[last]..col_start[last + 1]].iter().copied()) {
-                rows.push(b);
-                row_offset.push(h);
-                h += sizes[b];
+        let mut flops = 0.0;
+        for k in 0..nb {
+            let mut h = sizes[k];
+            for t in row_start[k]..row_start[k + 1] {
+                row_offset[t] = h;
+                h += sizes[rows[t]];
             }
-            row_start.push(rows.len());
             panel_start.push(len);
             panel_height.push(h);
-            len += h * width[s];
+            len += h * sizes[k];
+            let below = (h - sizes[k]) as f64;
+            flops += (sizes[k] as f64) * below * below / 2.0 + below * (sizes[k] as f64);
         }
         Self {
             perm,
             inv,
-            sizes,
-            supernode,
-            col_offset,
-            first,
-            width,
             row_start,
             rows,
             row_offset,
+            sizes,
             panel_start,
             panel_height,
             len,
             flops,
         }
-    }
-
-    /// Row of eliminated block `b` inside the panel of supernode `s` (`b` is in its structure).
-    fn row_of(&self, s: usize, b: usize) -> usize {
-        let r = &self.rows[self.row_start[s]..self.row_start[s + 1]];
-        let t = r.binary_search(&b).unwrap_or(0);
-        self.row_offset[self.row_start[s] + t]
     }
 }
 
@@ -214,11 +158,11 @@ pub(crate) struct BlockCholesky {
     values: Vec<f64>,
     /// Per CSC value of the pattern (lower triangle): its index in `values`.
     scatter: Vec<usize>,
-    /// Scalar position of each supernode in the permuted right-hand side.
+    /// Scalar position of each eliminated block in the permuted right-hand side.
     positions: Vec<usize>,
     /// Scalar position of each eliminated block in the pattern's (unpermuted) layout.
     old_positions: Vec<usize>,
-    // Workspaces of the numeric phase and the solve.
+    // Workspaces of the numeric phase.
     rel: Vec<usize>,
     head: Vec<usize>,
     next: Vec<usize>,
@@ -247,65 +191,73 @@ impl BlockCholesky {
     }
 
     fn from_structure(pattern: &SymmetricBlockPattern, s: Structure) -> Self {
-        let ns = s.width.len();
-        let mut positions = Vec::with_capacity(ns);
+        let nb = s.sizes.len();
+        let mut positions = Vec::with_capacity(nb);
         let mut p = 0;
-        for &w in &s.width {
+        for &size in &s.sizes {
             positions.push(p);
-            p += w;
+            p += size;
         }
-        // Scalar (row, column) of the factor's entry for A's entry (I ii, J jj), I ≥ J.
-        let locate = |ib: usize, ii: usize, jb: usize, jj: usize| -> usize {
-            let (a, b) = (s.inv[ib], s.inv[jb]);
-            let ((lo, lo_idx), (hi, hi_idx)) = if a >= b {
-                ((b, jj), (a, ii))
-            } else {
-                ((a, ii), (b, jj))
-            };
-            let sn = s.supernode[lo];
-            let w = s.width[sn];
-            let row = s.row_of(sn, hi) + hi_idx;
-            s.panel_start[sn] + row * w + s.col_offset[lo] + lo_idx
+        let old_positions: Vec<usize> = s.perm.iter().map(|&b| pattern.positions[b]).collect();
+        // Scatter map: walk the CSC layout of `pattern` (per block column J, per scalar column
+        // jj: the diagonal block's rows jj.., then each neighbour block's rows).
+        let find = |col: usize, row_block: usize| -> usize {
+            let r = &s.rows[s.row_start[col]..s.row_start[col + 1]];
+            // The block is in the factor's structure (A's pattern ⊆ L's).
+            let t = r.binary_search(&row_block).unwrap_or(0);
+            s.row_offset[s.row_start[col] + t]
         };
         let mut scatter = Vec::with_capacity(pattern.nnz());
         for (jb, &sj) in pattern.sizes.iter().enumerate() {
+            let b = s.inv[jb];
+            let pb = s.panel_start[b];
+            let offsets: Vec<(usize, usize, bool)> = pattern.neighbours[jb]
+                .iter()
+                .map(|&ib| {
+                    let a = s.inv[ib];
+                    if a > b {
+                        (ib, find(b, a), false)
+                    } else {
+                        (ib, find(a, b), true)
+                    }
+                })
+                .collect();
             for jj in 0..sj {
                 for ii in jj..sj {
-                    scatter.push(locate(jb, ii, jb, jj));
+                    scatter.push(pb + ii * sj + jj);
                 }
-                for &ib in &pattern.neighbours[jb] {
-                    for ii in 0..pattern.sizes[ib] {
-                        scatter.push(locate(ib, ii, jb, jj));
+                for &(ib, off, transposed) in &offsets {
+                    let si = pattern.sizes[ib];
+                    for ii in 0..si {
+                        if transposed {
+                            // Entry (I ii, J jj) lives in column I's panel at row (J, jj), col ii.
+                            let a = s.inv[ib];
+                            scatter.push(s.panel_start[a] + (off + jj) * si + ii);
+                        } else {
+                            scatter.push(pb + (off + ii) * sj + jj);
+                        }
                     }
                 }
             }
         }
-        let nb = s.sizes.len();
-        let old_positions = s.perm.iter().map(|&b| pattern.positions[b]).collect();
         Self {
             values: vec![0.0; s.len],
             scatter,
             positions,
             old_positions,
             rel: vec![0; nb],
-            head: vec![NONE; ns],
-            next: vec![NONE; ns],
-            cursor: vec![0; ns],
+            head: vec![NONE; nb],
+            next: vec![NONE; nb],
+            cursor: vec![0; nb],
             permuted: vec![0.0; p],
             s,
         }
     }
 
-    /// Scalar entries of `L`'s storage (the panels).
+    /// Scalar non-zeros of `L` (the panels).
     #[cfg(test)]
     pub fn factor_len(&self) -> usize {
         self.s.len
-    }
-
-    /// Number of supernodes.
-    #[cfg(test)]
-    pub fn num_supernodes(&self) -> usize {
-        self.s.width.len()
     }
 
     /// Factorises the matrix whose lower triangle is `values` (the pattern's CSC values) and
@@ -320,148 +272,135 @@ impl BlockCholesky {
         Ok(())
     }
 
-    /// Queues supernode `k` (cursor at row entry `t`) in the list of the supernode of that row.
-    fn enqueue(&mut self, k: usize, t: usize) {
-        if t < self.s.row_start[k + 1] {
-            self.cursor[k] = t;
-            let target = self.s.supernode[self.s.rows[t]];
-            self.next[k] = self.head[target];
-            self.head[target] = k;
-        }
-    }
-
     fn factorize(&mut self, a: &[f64]) -> Result<(), LinearSolverError> {
-        let ns = self.s.width.len();
-        self.values.fill(0.0);
+        let s = &self.s;
+        let nb = s.sizes.len();
+        let l = &mut self.values;
+        l.fill(0.0);
         for (&dst, &v) in self.scatter.iter().zip(a) {
-            self.values[dst] = v;
+            l[dst] = v;
         }
         self.head.fill(NONE);
-        for j in 0..ns {
-            let s = &self.s;
-            let wj = s.width[j];
-            let pj = s.panel_start[j];
+        for j in 0..nb {
+            let sj = s.sizes[j];
+            // Panel rows of the blocks of column j.
+            self.rel[j] = 0;
             for t in s.row_start[j]..s.row_start[j + 1] {
                 self.rel[s.rows[t]] = s.row_offset[t];
             }
+            let pj = s.panel_start[j];
             let mut k = self.head[j];
             while k != NONE {
                 let next_k = self.next[k];
-                let s = &self.s;
-                let wk = s.width[k];
-                let pk = s.panel_start[k];
+                let sk = s.sizes[k];
                 let t0 = self.cursor[k];
                 let end = s.row_start[k + 1];
-                // Rows of k inside supernode j: t0..t1.
-                let mut t1 = t0;
-                while t1 < end && s.supernode[s.rows[t1]] == j {
-                    t1 += 1;
-                }
-                // Block pairs (row t ≥ column u) of L_k L_kᵀ, subtracted from panel j at
-                // (its row of block t, its column of block u).
-                let (left, right) = self.values.split_at_mut(pj);
-                let panel = &mut right[..s.panel_height[j] * wj];
+                let pk = s.panel_start[k];
+                let ljk_start = pk + s.row_offset[t0] * sk;
                 for t in t0..end {
-                    let bi = s.rows[t];
-                    let si = s.sizes[bi];
-                    let lik = &left[pk + s.row_offset[t] * wk..pk + (s.row_offset[t] + si) * wk];
-                    let row = self.rel[bi];
-                    for u in t0..t1.min(t + 1) {
-                        let bu = s.rows[u];
-                        let su = s.sizes[bu];
-                        let luk =
-                            &left[pk + s.row_offset[u] * wk..pk + (s.row_offset[u] + su) * wk];
-                        let at = row * wj + s.col_offset[bu];
-                        sub_abt(&mut panel[at..], wj, lik, luk, si, wk, su);
-                    }
+                    let i = s.rows[t];
+                    let si = s.sizes[i];
+                    let lik_start = pk + s.row_offset[t] * sk;
+                    let dst_start = pj + self.rel[i] * sj;
+                    // Split borrows: column k's panel is before column j's (k < j).
+                    let (left, right) = l.split_at_mut(pj);
+                    let lik = &left[lik_start..lik_start + si * sk];
+                    let ljk = &left[ljk_start..ljk_start + sj * sk];
+                    let dst = &mut right[dst_start - pj..dst_start - pj + si * sj];
+                    sub_abt(dst, lik, ljk, si, sk, sj);
                 }
-                self.enqueue(k, t1);
+                if t0 + 1 < end {
+                    self.cursor[k] = t0 + 1;
+                    let r = s.rows[t0 + 1];
+                    self.next[k] = self.head[r];
+                    self.head[r] = k;
+                }
                 k = next_k;
             }
-            let s = &self.s;
             let h = s.panel_height[j];
-            let panel = &mut self.values[pj..pj + h * wj];
-            let (diag, below) = panel.split_at_mut(wj * wj);
-            dense_llt(diag, wj).map_err(|p| LinearSolverError::NotPositiveDefinite {
+            let panel = &mut l[pj..pj + h * sj];
+            let (diag, below) = panel.split_at_mut(sj * sj);
+            dense_llt(diag, sj).map_err(|p| LinearSolverError::NotPositiveDefinite {
                 solver: "block sparse Cholesky",
                 pivot: Some(self.positions[j] + p),
             })?;
-            solve_lower_transposed_rows(diag, below, wj);
-            let t = s.row_start[j] + (s.first[j + 1] - s.first[j]);
-            self.enqueue(j, t);
+            solve_lower_transposed_rows(diag, below, sj);
+            let t0 = s.row_start[j];
+            if t0 < s.row_start[j + 1] {
+                self.cursor[j] = t0;
+                let r = s.rows[t0];
+                self.next[j] = self.head[r];
+                self.head[r] = j;
+            }
         }
         Ok(())
     }
 
     fn solve_in_place(&mut self, rhs: &mut [f64]) {
         let s = &self.s;
-        let ns = s.width.len();
+        let nb = s.sizes.len();
         let y = &mut self.permuted;
-        // Scalar position of eliminated block b in the permuted vector.
-        let pos = |b: usize| self.positions[s.supernode[b]] + s.col_offset[b];
-        for (b, &q) in self.old_positions.iter().enumerate() {
-            let (p, size) = (pos(b), s.sizes[b]);
-            y[p..p + size].copy_from_slice(&rhs[q..q + size]);
+        for k in 0..nb {
+            let (p, q, sk) = (self.positions[k], self.old_positions[k], s.sizes[k]);
+            y[p..p + sk].copy_from_slice(&rhs[q..q + sk]);
         }
         let l = &self.values;
         // Forward: L y = b.
-        for k in 0..ns {
-            let w = s.width[k];
+        for k in 0..nb {
+            let sk = s.sizes[k];
             let pk = s.panel_start[k];
             let p = self.positions[k];
-            let diag = &l[pk..pk + w * w];
-            for r in 0..w {
+            let diag = &l[pk..pk + sk * sk];
+            for r in 0..sk {
                 let mut v = y[p + r];
                 for c in 0..r {
-                    v -= diag[r * w + c] * y[p + c];
+                    v -= diag[r * sk + c] * y[p + c];
                 }
-                y[p + r] = v / diag[r * w + r];
+                y[p + r] = v / diag[r * sk + r];
             }
-            let (done, rest) = y.split_at_mut(p + w);
-            let yk = &done[p..p + w];
-            let own = s.first[k + 1] - s.first[k];
-            for t in s.row_start[k] + own..s.row_start[k + 1] {
-                let b = s.rows[t];
-                let size = s.sizes[b];
-                let blk = &l[pk + s.row_offset[t] * w..pk + (s.row_offset[t] + size) * w];
-                let at = pos(b) - p - w;
-                for (r, yr) in rest[at..at + size].iter_mut().enumerate() {
-                    let row = &blk[r * w..(r + 1) * w];
+            let (done, rest) = y.split_at_mut(p + sk);
+            let yk = &done[p..p + sk];
+            for t in s.row_start[k]..s.row_start[k + 1] {
+                let i = s.rows[t];
+                let si = s.sizes[i];
+                let blk = &l[pk + s.row_offset[t] * sk..pk + (s.row_offset[t] + si) * sk];
+                let yi = &mut rest[self.positions[i] - p - sk..self.positions[i] - p - sk + si];
+                for (r, yr) in yi.iter_mut().enumerate() {
+                    let row = &blk[r * sk..(r + 1) * sk];
                     *yr -= row.iter().zip(yk).map(|(a, b)| a * b).sum::<f64>();
                 }
             }
         }
         // Backward: Lᵀ x = y.
-        for k in (0..ns).rev() {
-            let w = s.width[k];
+        for k in (0..nb).rev() {
+            let sk = s.sizes[k];
             let pk = s.panel_start[k];
             let p = self.positions[k];
-            let (head, rest) = y.split_at_mut(p + w);
-            let yk = &mut head[p..p + w];
-            let own = s.first[k + 1] - s.first[k];
-            for t in s.row_start[k] + own..s.row_start[k + 1] {
-                let b = s.rows[t];
-                let size = s.sizes[b];
-                let blk = &l[pk + s.row_offset[t] * w..pk + (s.row_offset[t] + size) * w];
-                let at = pos(b) - p - w;
-                for (r, &yr) in rest[at..at + size].iter().enumerate() {
-                    for (c, v) in yk.iter_mut().enumerate() {
-                        *v -= blk[r * w + c] * yr;
+            let (head, rest) = y.split_at_mut(p + sk);
+            let yk = &mut head[p..p + sk];
+            for t in s.row_start[k]..s.row_start[k + 1] {
+                let i = s.rows[t];
+                let si = s.sizes[i];
+                let blk = &l[pk + s.row_offset[t] * sk..pk + (s.row_offset[t] + si) * sk];
+                let yi = &rest[self.positions[i] - p - sk..self.positions[i] - p - sk + si];
+                for (r, yr) in yi.iter().enumerate() {
+                    for c in 0..sk {
+                        yk[c] -= blk[r * sk + c] * yr;
                     }
                 }
             }
-            let diag = &l[pk..pk + w * w];
-            for r in (0..w).rev() {
+            let diag = &l[pk..pk + sk * sk];
+            for r in (0..sk).rev() {
                 let mut v = yk[r];
-                for c in r + 1..w {
-                    v -= diag[c * w + r] * yk[c];
+                for c in r + 1..sk {
+                    v -= diag[c * sk + r] * yk[c];
                 }
-                yk[r] = v / diag[r * w + r];
+                yk[r] = v / diag[r * sk + r];
             }
         }
-        for (b, &q) in self.old_positions.iter().enumerate() {
-            let (p, size) = (pos(b), s.sizes[b]);
-            rhs[q..q + size].copy_from_slice(&y[p..p + size]);
+        for k in 0..nb {
+            let (p, q, sk) = (self.positions[k], self.old_positions[k], s.sizes[k]);
+            rhs[q..q + sk].copy_from_slice(&y[p..p + sk]);
         }
     }
 }
@@ -469,88 +408,42 @@ impl BlockCholesky {
 /// Largest block size of the block factorisation.
 const MAX_BLOCK: usize = 6;
 
-/// `dst (m × n, row stride ld) −= a (m × p) · bᵀ (p × n)`, `a` and `b` row-major; fixed-size
-/// kernels for the homogeneous 3/4/6 cases and for inner dimensions 3/4/6.
+/// `dst (m × n) −= a (m × p) · bᵀ (p × n)`, all row-major; fixed-size kernels for the
+/// homogeneous 3/4/6 cases.
 #[inline]
-fn sub_abt(dst: &mut [f64], ld: usize, a: &[f64], b: &[f64], m: usize, p: usize, n: usize) {
+fn sub_abt(dst: &mut [f64], a: &[f64], b: &[f64], m: usize, p: usize, n: usize) {
     match (m, p, n) {
-        (3, 3, 3) => sub_abt_fixed::<3, 3, 3>(dst, ld, a, b),
-        (4, 4, 4) => sub_abt_fixed::<4, 4, 4>(dst, ld, a, b),
-        (6, 6, 6) => sub_abt_fixed::<6, 6, 6>(dst, ld, a, b),
-        (_, 3, _) => sub_abt_inner::<3>(dst, ld, a, b, m, n),
-        (_, 4, _) => sub_abt_inner::<4>(dst, ld, a, b, m, n),
-        (_, 6, _) => sub_abt_inner::<6>(dst, ld, a, b, m, n),
+        (3, 3, 3) => sub_abt_fixed::<3, 3, 3>(dst, a, b),
+        (4, 4, 4) => sub_abt_fixed::<4, 4, 4>(dst, a, b),
+        (6, 6, 6) => sub_abt_fixed::<6, 6, 6>(dst, a, b),
         _ => {
             for r in 0..m {
                 let ar = &a[r * p..(r + 1) * p];
-                let d = &mut dst[r * ld..r * ld + n];
-                for (c, v) in d.iter_mut().enumerate() {
-                    *v -= dot(ar, &b[c * p..(c + 1) * p]);
+                for c in 0..n {
+                    let bc = &b[c * p..(c + 1) * p];
+                    dst[r * n + c] -= ar.iter().zip(bc).map(|(x, y)| x * y).sum::<f64>();
                 }
             }
         }
     }
 }
 
-/// `Σ aᵢ bᵢ` with four partial sums (the compiler may not reorder a single chain).
-#[inline]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0.0; 4];
-    let chunks = n / 4;
-    for q in 0..chunks {
-        for l in 0..4 {
-            acc[l] += a[4 * q + l] * b[4 * q + l];
-        }
-    }
-    let mut sum = (acc[0] + acc[1]) + (acc[2] + acc[3]);
-    for q in 4 * chunks..n {
-        sum += a[q] * b[q];
-    }
-    sum
-}
-
 #[inline(always)]
 fn sub_abt_fixed<const M: usize, const P: usize, const N: usize>(
     dst: &mut [f64],
-    ld: usize,
     a: &[f64],
     b: &[f64],
 ) {
     let a = &a[..M * P];
     let b = &b[..N * P];
+    let dst = &mut dst[..M * N];
     for r in 0..M {
-        let d = &mut dst[r * ld..r * ld + N];
         for c in 0..N {
             let mut sum = 0.0;
             for q in 0..P {
                 sum += a[r * P + q] * b[c * P + q];
             }
-            d[c] -= sum;
-        }
-    }
-}
-
-#[inline(always)]
-fn sub_abt_inner<const P: usize>(
-    dst: &mut [f64],
-    ld: usize,
-    a: &[f64],
-    b: &[f64],
-    m: usize,
-    n: usize,
-) {
-    for r in 0..m {
-        let ar = &a[r * P..(r + 1) * P];
-        let d = &mut dst[r * ld..r * ld + n];
-        for (c, v) in d.iter_mut().enumerate() {
-            let bc = &b[c * P..(c + 1) * P];
-            let mut sum = 0.0;
-            for q in 0..P {
-                sum += ar[q] * bc[q];
-            }
-            *v -= sum;
+            dst[r * N + c] -= sum;
         }
     }
 }
@@ -615,8 +508,9 @@ pub(crate) fn block_amd(pattern: &SymmetricBlockPattern) -> Result<Vec<usize>, L
     let mut perm = vec![0usize; nb];
     let mut perm_inv = vec![0usize; nb];
     let req = faer::sparse::linalg::amd::order_scratch::<usize>(nb, row_idx.len());
-    let mut buffer = MemBuffer::try_new(req)
-        .map_err(|e| LinearSolverError::Fatal(format!("cannot allocate the AMD workspace: {e:?}")))?;
+    let mut buffer = MemBuffer::try_new(req).map_err(|e| {
+        LinearSolverError::Fatal(format!("cannot allocate the AMD workspace: {e:?}"))
+    })?;
     faer::sparse::linalg::amd::order(
         &mut perm,
         &mut perm_inv,
@@ -720,11 +614,6 @@ mod tests {
             let n = pattern.dim();
             let rhs: Vec<f64> = (0..n).map(|k| (k as f64 * 0.37).sin()).collect();
             let expected = dense_reference(&dense, n, &rhs);
-            // Loops make the tail of the factor dense: its columns merge into supernodes.
-            let amd = BlockCholesky::with_order(&pattern, block_amd(&pattern).unwrap());
-            if extra > 0 {
-                assert!(amd.num_supernodes() < sizes.len(), "{sizes:?}");
-            }
             for perm in [
                 block_amd(&pattern).unwrap(),
                 (0..sizes.len()).collect(),
@@ -758,7 +647,10 @@ mod tests {
         let err = chol.factorize_and_solve(&values, &mut x).unwrap_err();
         assert!(matches!(
             err,
-            LinearSolverError::NotPositiveDefinite { pivot: Some(20), .. }
+            LinearSolverError::NotPositiveDefinite {
+                pivot: Some(20),
+                ..
+            }
         ));
     }
 
@@ -766,11 +658,7 @@ mod tests {
     fn amd_on_the_block_graph_keeps_a_chain_fill_free() {
         let (pattern, _, _) = random_spd(&[4; 50], 0, 9);
         let chol = BlockCholesky::with_order(&pattern, block_amd(&pattern).unwrap());
-        // A chain: every column has at most one row block below its diagonal (supernodes
-        // store their diagonal blocks square, a few entries more).
-        assert!(chol.factor_len() <= 2 * (50 * 16 + 49 * 16), "{}", chol.factor_len());
-        // A bidiagonal factor has no two columns of equal structure but the last two.
-        let chain = BlockCholesky::with_order(&pattern, (0..50).collect());
-        assert_eq!(chain.num_supernodes(), 49);
+        // A chain: every column has at most one row block below its diagonal.
+        assert!(chol.factor_len() <= 50 * 16 + 49 * 16);
     }
 }

@@ -118,7 +118,17 @@ impl NormalEquations {
                             bt_a_dyn(b, a, p, r, si, sj)
                         }
                         _ => {
-                            accumulate_large(c, a, b, ci.size, cj.size, col_ptr, cj.position, base, out);
+                            accumulate_large(
+                                c,
+                                a,
+                                b,
+                                ci.size,
+                                cj.size,
+                                col_ptr,
+                                cj.position,
+                                base,
+                                out,
+                            );
                             continue;
                         }
                     }
