@@ -35,7 +35,7 @@ pub(crate) struct SparseCholesky {
 }
 
 enum Engine {
-    Faer(FaerCholesky),
+    Faer(Box<FaerCholesky>),
     Block(Box<BlockCholesky>),
 }
 
@@ -59,7 +59,7 @@ impl SparseCholesky {
         }
         let (faer, ordering_name) = FaerCholesky::new(pattern, ordering, par)?;
         Ok(Self {
-            engine: Engine::Faer(faer),
+            engine: Engine::Faer(Box::new(faer)),
             ordering_name,
         })
     }
