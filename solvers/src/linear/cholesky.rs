@@ -74,23 +74,23 @@ impl SparseCholesky {
         let (chol, ordering_name) = match ordering {
             FillReducingOrdering::Amd => (
                 BlockCholesky::with_order(pattern, block_amd(pattern)?),
-                "AMD (block)",
+                "AMD",
             ),
             FillReducingOrdering::NestedDissection => (
                 BlockCholesky::with_order(pattern, nd()),
-                "nested dissection (block)",
+                "nested dissection",
             ),
             FillReducingOrdering::Automatic if pattern.sizes.len() < AUTOMATIC_MIN_BLOCKS => (
                 BlockCholesky::with_order(pattern, block_amd(pattern)?),
-                "AMD (block)",
+                "AMD",
             ),
             FillReducingOrdering::Automatic => {
                 let (fa, a) = BlockCholesky::flops_of(pattern, block_amd(pattern)?);
                 let (fb, b) = BlockCholesky::flops_of(pattern, nd());
                 if fb < fa {
-                    (b, "nested dissection (block, automatic)")
+                    (b, "nested dissection (automatic)")
                 } else {
-                    (a, "AMD (block, automatic)")
+                    (a, "AMD (automatic)")
                 }
             }
         };
