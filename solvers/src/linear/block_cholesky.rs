@@ -254,6 +254,12 @@ impl BlockCholesky {
         }
     }
 
+    /// Whether the factor is dense enough for supernodal kernels to win: more than 40
+    /// multiply-adds per stored entry (faer's own simplicial/supernodal threshold).
+    pub fn is_dense(&self) -> bool {
+        self.s.flops > 40.0 * self.s.len as f64
+    }
+
     /// Scalar non-zeros of `L` (the panels).
     #[cfg(test)]
     pub fn factor_len(&self) -> usize {

@@ -55,7 +55,12 @@ impl SparseCholesky {
         par: Par,
     ) -> Result<Self, LinearSolverError> {
         if BlockCholesky::suits(pattern) {
-            return Self::new_block(pattern, ordering);
+            let block = Self::new_block(pattern, ordering)?;
+            // Dense factors (large 3-D graphs: sphere2500) run faster on faer's supernodal
+            // kernels: +51 % instructions on the block path there (callgrind).
+            if matches!(&block.engine, Engine::Block(b) if !b.is_dense()) {
+                return Ok(block);
+            }
         }
         let (faer, ordering_name) = FaerCholesky::new(pattern, ordering, par)?;
         Ok(Self {
