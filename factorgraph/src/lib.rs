@@ -46,6 +46,7 @@ mod problem;
 pub mod program;
 mod scalar;
 mod sparse;
+pub mod stats;
 pub mod testing;
 pub mod value;
 

@@ -14,6 +14,7 @@
 use std::path::Path;
 
 use factorgraph::lie::{exp_so3, Se3};
+use factorgraph::stats::chi2_quantile;
 use factorgraph::testing::shared_data;
 use factorgraph::CostFunction;
 use factors::imu::{
@@ -72,64 +73,6 @@ fn load() -> (Vec<ImuSample>, Vec<(Timestamp, ImuState)>) {
     .filter(|(t, _)| *t >= first && *t <= last)
     .collect();
     (imu, gt)
-}
-
-/// `P(k/2, x/2)`, the χ²ₖ distribution function (series of the regularised lower incomplete
-/// gamma function; converges for every `x`, and fast enough for the `x ≤ 100` used here).
-fn chi2_cdf(k: u32, x: f64) -> f64 {
-    if x <= 0.0 {
-        return 0.0;
-    }
-    let a = 0.5 * k as f64;
-    let z = 0.5 * x;
-    // Γ(a + 1) for half-integer a, by recursion from Γ(1) = 1 or Γ(3/2) = √π/2.
-    let mut gamma = if k % 2 == 0 {
-        1.0
-    } else {
-        0.5 * std::f64::consts::PI.sqrt()
-    };
-    let mut s = if k % 2 == 0 { 1.0 } else { 1.5 };
-    while s < a + 1.0 - 1e-9 {
-        gamma *= s;
-        s += 1.0;
-    }
-    let (mut term, mut sum, mut n) = (1.0, 1.0, 1.0);
-    while term > 1e-17 * sum {
-        term *= z / (a + n);
-        sum += term;
-        n += 1.0;
-    }
-    (a * z.ln() - z).exp() / gamma * sum
-}
-
-/// The `p` quantile of χ²ₖ, by bisection.
-fn chi2_quantile(k: u32, p: f64) -> f64 {
-    let (mut lo, mut hi) = (0.0, 1000.0);
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if chi2_cdf(k, mid) < p {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    0.5 * (lo + hi)
-}
-
-#[test]
-fn chi2_quantiles_match_published_tables() {
-    // Standard tables (e.g. NIST/SEMATECH): χ²₁₅ at 0.5, 0.999; χ²₉ at 0.001; χ²₆ at 0.999.
-    for (k, p, table) in [
-        (15, 0.5, 14.339),
-        (15, 0.999, 37.697),
-        (15, 0.1, 8.547),
-        (15, 0.9, 22.307),
-        (9, 0.001, 1.152),
-        (6, 0.999, 22.458),
-    ] {
-        let q = chi2_quantile(k, p);
-        assert!((q - table).abs() < 2e-3, "χ²_{k}({p}) = {q}, table {table}");
-    }
 }
 
 /// χ² statistics of one noise setting over intervals `step` ground-truth samples apart: the

@@ -14,6 +14,7 @@
 //! [`NeesSummary`] reports the mean over time and the fraction inside the two-sided 95 % band.
 
 use factorgraph::lie::{log_so3, Se3};
+use factorgraph::stats::chi2_quantile;
 use nalgebra::{DMatrix, DVector, Vector6};
 use serde::{Deserialize, Serialize};
 use solvers::{Covariance, CovarianceOptions};
@@ -36,58 +37,6 @@ pub fn nees(error: &DVector<f64>, covariance: &DMatrix<f64>) -> Option<f64> {
     let chol = covariance.clone().cholesky()?;
     let v = error.dot(&chol.solve(error));
     v.is_finite().then_some(v)
-}
-
-/// `P(k/2, x/2)`: the χ²ₖ distribution function (series of the regularised lower incomplete
-/// gamma function `γ(a, z)/Γ(a) = zᵃ e⁻ᶻ Σₙ zⁿ / Γ(a + n + 1)`).
-pub fn chi2_cdf(k: usize, x: f64) -> f64 {
-    if x <= 0.0 || k == 0 {
-        return 0.0;
-    }
-    let a = 0.5 * k as f64;
-    let z = 0.5 * x;
-    // Γ(a + 1) by the recursion from Γ(1) = 1 or Γ(3/2) = √π / 2.
-    let mut gamma = if k % 2 == 0 {
-        1.0
-    } else {
-        0.5 * std::f64::consts::PI.sqrt()
-    };
-    let mut g = if k % 2 == 0 { 1.0 } else { 1.5 };
-    while g < a + 0.5 {
-        g += 1.0;
-        gamma *= g - 1.0;
-    }
-    // term_n = zⁿ / ((a+1)(a+2)…(a+n)); sum · zᵃ e⁻ᶻ / Γ(a+1).
-    let (mut term, mut sum, mut n) = (1.0, 1.0, 0.0);
-    while term > 1e-17 * sum && n < 10_000.0 {
-        n += 1.0;
-        term *= z / (a + n);
-        sum += term;
-    }
-    (a * z.ln() - z).exp() * sum / gamma
-}
-
-/// The χ²ₖ quantile at probability `p` (bisection on [`chi2_cdf`], to 1e-10 relative).
-pub fn chi2_quantile(k: usize, p: f64) -> f64 {
-    let (mut lo, mut hi) = (
-        0.0,
-        (k as f64 + 10.0 * (2.0 * k as f64).sqrt() + 10.0).max(1.0),
-    );
-    while chi2_cdf(k, hi) < p {
-        hi *= 2.0;
-    }
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if chi2_cdf(k, mid) < p {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-        if hi - lo < 1e-10 * hi {
-            break;
-        }
-    }
-    0.5 * (lo + hi)
 }
 
 /// NEES values over a run, summarised.
@@ -188,22 +137,6 @@ impl SlidingWindow {
 mod tests {
     use super::*;
     use nalgebra::{UnitQuaternion, Vector3};
-
-    #[test]
-    fn chi2_quantiles_match_published_tables() {
-        // NIST/SEMATECH: χ²₆ at 0.025 / 0.975 = 1.237 / 14.449; χ²₁ at 0.95 = 3.841;
-        // χ²₁₀₀ at 0.001 / 0.999 = 61.918 / 149.449.
-        for (k, p, q) in [
-            (6, 0.025, 1.237),
-            (6, 0.975, 14.449),
-            (1, 0.95, 3.841),
-            (100, 0.001, 61.918),
-            (100, 0.999, 149.449),
-        ] {
-            let got = chi2_quantile(k, p);
-            assert!((got - q).abs() < 2e-3, "χ²_{k}({p}) = {got}, table {q}");
-        }
-    }
 
     #[test]
     fn pose_error_is_the_decoupled_tangent() {

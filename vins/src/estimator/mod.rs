@@ -39,7 +39,7 @@ mod gauge;
 mod motion_only_ba;
 mod window;
 
-pub use consistency::{chi2_cdf, chi2_quantile, nees, pose_error, NeesSummary};
+pub use consistency::{nees, pose_error, NeesSummary};
 pub use gauge::{gauge_correction, GIMBAL_LOCK_MARGIN_DEG};
 pub use motion_only_ba::MotionOnlyBaReport;
 

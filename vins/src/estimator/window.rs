@@ -726,8 +726,8 @@ pub(crate) mod tests {
             dof += k;
         }
         let window = [
-            crate::estimator::chi2_quantile(dof, 0.001),
-            crate::estimator::chi2_quantile(dof, 0.999),
+            factorgraph::stats::chi2_quantile(dof, 0.001),
+            factorgraph::stats::chi2_quantile(dof, 0.999),
         ];
         println!(
             "summed NEES {total:.1} over {dof} dof = {:.2} × dof (99.8 % window [{:.1}, {:.1}])",
