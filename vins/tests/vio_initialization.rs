@@ -28,7 +28,7 @@ use nalgebra::Vector3;
 use vins::dataset::{read_euroc, CameraFrame, Sequence};
 use vins::estimator::{
     align_visual_inertial, initialize_window, solve_sfm, AlignmentOptions, Estimator,
-    EstimatorConfig, EstimatorStatus, EventKind, InitialBaOptions, MotionInitializer,
+    EstimatorConfig, EstimatorStatus, EventKind, FrameResult, InitialBaOptions, MotionInitializer,
     MotionInitializerOptions, SfmOptions, VisualInertialInitializer, WindowInitializer,
 };
 use vins::geometry::umeyama;
@@ -59,17 +59,16 @@ impl WindowInitializer for Recorder {
     }
 }
 
-/// Feeds `sequence` up to `t_end` to an estimator with `initializer`, as the `vio` runner does;
-/// returns the time of the first successful initialisation and the number of resets.
-fn feed(
+/// Drives `estimator` over the frames of `sequence` up to `t_end` as the `vio` runner does
+/// (every IMU sample up to and including the first one at or after the frame, then the frame),
+/// calls `on_frame` after each frame, and returns the events (outlier removals left out).
+fn drive(
+    estimator: &mut Estimator,
     sequence: &Sequence,
-    config: &EstimatorConfig,
-    initializer: Box<dyn WindowInitializer>,
     t_end: f64,
-) -> (Option<f64>, u32, Vec<String>, Estimator) {
-    let mut estimator = Estimator::with_initializer(config.clone(), initializer).unwrap();
+    mut on_frame: impl FnMut(&Estimator, &FrameResult),
+) -> Vec<String> {
     let mut imu = sequence.imu.iter();
-    let mut initialized = None;
     let mut events = Vec::new();
     for frame in sequence.frames.iter().filter(|f| f.t <= t_end) {
         for s in imu.by_ref() {
@@ -79,15 +78,31 @@ fn feed(
             }
         }
         let r = estimator.push_frame(frame);
-        if matches!(r.status, EstimatorStatus::Tracking) {
-            initialized.get_or_insert(frame.t);
-        }
+        on_frame(estimator, &r);
         for e in estimator.drain_events() {
             if !matches!(e.kind, EventKind::OutliersRemoved { .. }) {
                 events.push(e.to_string());
             }
         }
     }
+    events
+}
+
+/// Feeds `sequence` up to `t_end` to an estimator with `initializer`, as the `vio` runner does;
+/// returns the time of the first successful initialisation and the number of resets.
+fn feed(
+    sequence: &Sequence,
+    config: &EstimatorConfig,
+    initializer: Box<dyn WindowInitializer>,
+    t_end: f64,
+) -> (Option<f64>, u32, Vec<String>, Estimator) {
+    let mut estimator = Estimator::with_initializer(config.clone(), initializer).unwrap();
+    let mut initialized = None;
+    let events = drive(&mut estimator, sequence, t_end, |_, r| {
+        if matches!(r.status, EstimatorStatus::Tracking) {
+            initialized.get_or_insert(r.t);
+        }
+    });
     let segment = estimator.segment();
     (initialized, segment, events, estimator)
 }
@@ -460,19 +475,10 @@ fn self_initialization(
         Box::new(VisualInertialInitializer::new(options)),
     )
     .unwrap();
-    let mut imu = sequence.imu.iter();
     let (mut initialized, mut scale_pct) = (None, f64::NAN);
-    let mut events = Vec::new();
-    for frame in sequence.frames.iter().filter(|f| f.t <= t_end) {
-        for s in imu.by_ref() {
-            let _ = estimator.push_imu(*s);
-            if s.time.as_seconds() >= frame.t {
-                break;
-            }
-        }
-        let r = estimator.push_frame(frame);
+    let events = drive(&mut estimator, sequence, t_end, |estimator, r| {
         if matches!(r.status, EstimatorStatus::Tracking) && initialized.is_none() {
-            initialized = Some(frame.t);
+            initialized = Some(r.t);
             let states = estimator.window_states();
             let path = |p: &[Vector3<f64>]| p.windows(2).map(|w| (w[1] - w[0]).norm()).sum::<f64>();
             let est: Vec<Vector3<f64>> = states.iter().map(|(_, s)| s.t_wb.translation).collect();
@@ -482,12 +488,7 @@ fn self_initialization(
                 .collect();
             scale_pct = 100.0 * (path(&est) / path(&tru) - 1.0);
         }
-        for e in estimator.drain_events() {
-            if !matches!(e.kind, EventKind::OutliersRemoved { .. }) {
-                events.push(e.to_string());
-            }
-        }
-    }
+    });
     (initialized, scale_pct, estimator.segment(), events)
 }
 

@@ -18,7 +18,8 @@
 //!
 //! `--nees` computes the covariance of the latest pose from the window after every solve and
 //! reports its NEES against the ground truth (`nees_latest_pose` in the JSON: mean, median and
-//! the fraction inside the two-sided 95 % χ²₆ band). With `--truth-init` the estimate is in the
+//! the fraction inside the two-sided 95 % χ²₆ band; `nees_latest_position` and
+//! `nees_latest_rotation` the same for its position and its rotation alone, 3 dof each). With `--truth-init` the estimate is in the
 //! ground truth's frame; otherwise each segment is aligned to the ground truth by the yaw and
 //! position of its first output pose (the 4-DOF gauge fixed at initialisation).
 //!
@@ -40,7 +41,7 @@ use benchmarks::vio_support::loop_closure::{LoopClosureRun, LoopClosureSettings}
 use benchmarks::vio_support::CovariancePose;
 use benchmarks::vio_support::{
     build_report, crop_sequence, default_config, format_report, run_sequence, write_plots,
-    write_tum, EstimatorOdometry, VioRun,
+    write_states, write_tum, EstimatorOdometry, VioRun,
 };
 use clap::Parser;
 use factorgraph::lie::Se3;
@@ -72,6 +73,9 @@ struct Args {
     /// Write the trajectory (TUM: t x y z qx qy qz qw; all segments) here.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Write every output frame's full state (CSV: t, p_wb, q_wb, v_wb, b_a, b_g, segment) here.
+    #[arg(long)]
+    states: Option<PathBuf>,
     /// Write the JSON report here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -155,6 +159,18 @@ struct Args {
     /// Estimate the camera–IMU time offset online (`estimate_td: 1`).
     #[arg(long)]
     estimate_td: bool,
+    /// Iteration budget of one window solve instead of the configuration's (VINS-Mono: 8).
+    #[arg(long)]
+    max_iterations: Option<usize>,
+    /// Multiply the IMU white-noise densities (σ_a, σ_g) of the configuration by this factor
+    /// (e.g. the inflation the real IMU needs against its datasheet values, see
+    /// `factors/tests/imu_euroc.rs`).
+    #[arg(long)]
+    imu_noise_scale: Option<f64>,
+    /// Multiply the IMU bias random-walk densities (σ_ba, σ_bg) of the configuration by this
+    /// factor.
+    #[arg(long)]
+    imu_walk_scale: Option<f64>,
 }
 
 /// The NEES of every pose of `poses` against the ground truth (see the module docs for the
@@ -164,8 +180,8 @@ fn nees_summary(
     poses: &[CovariancePose],
     ground_truth: &[GroundTruthState],
     aligned: bool,
-) -> NeesSummary {
-    let mut values = Vec::with_capacity(poses.len());
+) -> [NeesSummary; 3] {
+    let mut values = [Vec::with_capacity(poses.len()), Vec::new(), Vec::new()];
     let mut alignment: Option<(u32, Se3)> = None;
     for p in poses {
         let Some(reference) = interpolate_ground_truth(ground_truth, p.t) else {
@@ -187,14 +203,21 @@ fn nees_summary(
             .copy_from(g.rotation.to_rotation_matrix().matrix());
         let c = rotate * p.covariance * rotate.transpose();
         let e = pose_error(&(g * p.pose), &reference);
-        if let Some(v) = nees(
-            &DVector::from_column_slice(e.as_slice()),
-            &DMatrix::from_column_slice(6, 6, c.as_slice()),
-        ) {
-            values.push(v);
+        // The whole pose (6 dof), its position (3) and its rotation (3) on their own.
+        for (k, (offset, n)) in [(0, 6), (0, 3), (3, 3)].into_iter().enumerate() {
+            if let Some(v) = nees(
+                &DVector::from_column_slice(&e.as_slice()[offset..offset + n]),
+                &DMatrix::from_fn(n, n, |i, j| c[(offset + i, offset + j)]),
+            ) {
+                values[k].push(v);
+            }
         }
     }
-    NeesSummary::new(&values, 6)
+    [
+        NeesSummary::new(&values[0], 6),
+        NeesSummary::new(&values[1], 3),
+        NeesSummary::new(&values[2], 3),
+    ]
 }
 
 /// An initialiser that reads the ground truth at the frame times (`--truth-init`: the back end
@@ -328,6 +351,9 @@ fn load(args: &Args) -> Result<(Sequence, bool), String> {
     Ok((sequence, args.simulate_tracks))
 }
 
+/// The IMU sample period (s) VINS-Mono's per-sample noise values are converted at (EuRoC: 200 Hz).
+const IMU_PERIOD_S: f64 = 0.005;
+
 fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, String> {
     let mut config = match &args.config {
         Some(path) => {
@@ -381,12 +407,32 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
     if let Some(t) = args.max_solver_time {
         config.max_solver_time = t;
     }
+    if let Some(n) = args.max_iterations {
+        config.max_num_iterations = n.max(1);
+    }
     config.report_covariance |= args.nees;
     config.reanchor_gauge |= args.gauge_reanchoring;
     if args.refine_extrinsic {
         config.extrinsic_mode = vins::estimator::ExtrinsicMode::Refine;
     }
     config.estimate_td |= args.estimate_td;
+    if args.imu_noise_scale.is_some() || args.imu_walk_scale.is_some() {
+        let mut n = config.imu_noise_densities(IMU_PERIOD_S);
+        let (white, walk) = (
+            args.imu_noise_scale.unwrap_or(1.0),
+            args.imu_walk_scale.unwrap_or(1.0),
+        );
+        if !(white.is_finite() && white > 0.0 && walk.is_finite() && walk > 0.0) {
+            return Err(format!(
+                "--imu-noise-scale and --imu-walk-scale must be finite and positive, got {white} and {walk}"
+            ));
+        }
+        n.accel_noise_density *= white;
+        n.gyro_noise_density *= white;
+        n.accel_random_walk *= walk;
+        n.gyro_random_walk *= walk;
+        config.imu_noise = Some(n);
+    }
     Ok(config)
 }
 
@@ -414,6 +460,7 @@ fn run(args: &Args) -> Result<(), String> {
         estimator,
         loop_closure(args, &sequence, simulated, t_bc)?,
     );
+    odometry.record_states = args.states.is_some();
     let quiet = args.quiet;
     let run = run_sequence(
         &mut odometry,
@@ -446,7 +493,7 @@ fn run(args: &Args) -> Result<(), String> {
             !args.truth_init,
         )
     });
-    if let Some(s) = &nees {
+    if let Some([s, position, rotation]) = &nees {
         println!(
             "NEES of the latest pose (6 dof, {} poses): mean {:.2}, median {:.2}, {:.1} % inside the 95 % band [{:.2}, {:.2}], {:.1} % above",
             s.count,
@@ -457,6 +504,20 @@ fn run(args: &Args) -> Result<(), String> {
             s.band_95[1],
             100.0 * s.fraction_above_band_95
         );
+        for (name, p) in [("position", position), ("rotation", rotation)] {
+            println!(
+                "  its {name} alone (3 dof): mean {:.2}, median {:.2}, {:.1} % inside [{:.2}, {:.2}]",
+                p.mean,
+                p.median,
+                100.0 * p.fraction_in_band_95,
+                p.band_95[0],
+                p.band_95[1]
+            );
+        }
+    }
+    if let Some(path) = &args.states {
+        write_states(path, &odometry.states).map_err(|e| format!("{}: {e}", path.display()))?;
+        println!("wrote {}", path.display());
     }
     if let Some(path) = &args.out {
         write_tum(path, &run).map_err(|e| e.to_string())?;
@@ -474,11 +535,16 @@ fn run(args: &Args) -> Result<(), String> {
         if let (Some(extra), Some(map)) = (loop_report, value.as_object_mut()) {
             map.extend(extra);
         }
-        if let (Some(s), Some(object)) = (&nees, value.as_object_mut()) {
-            object.insert(
-                "nees_latest_pose".into(),
-                serde_json::to_value(s).map_err(|e| e.to_string())?,
-            );
+        if let (Some(summaries), Some(object)) = (&nees, value.as_object_mut()) {
+            for (key, s) in ["nees_latest_pose", "nees_latest_position", "nees_latest_rotation"]
+                .into_iter()
+                .zip(summaries)
+            {
+                object.insert(
+                    key.into(),
+                    serde_json::to_value(s).map_err(|e| e.to_string())?,
+                );
+            }
         }
         let text = serde_json::to_string_pretty(&value).map_err(|e| e.to_string())?;
         std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;

@@ -10,7 +10,7 @@ use vins::estimator::{Estimator, EstimatorConfig, EstimatorStatus};
 
 use super::driver::{Odometry, OdometryOutput, OdometryState, StageTiming};
 use super::loop_closure::LoopClosureRun;
-use factors::imu::ImuSample;
+use factors::imu::{ImuSample, ImuState};
 
 /// One output pose with its covariance from the window (`EstimatorConfig::report_covariance`).
 #[derive(Debug, Clone)]
@@ -25,6 +25,38 @@ pub struct CovariancePose {
     pub segment: u32,
 }
 
+/// The full optimised state of one output frame (`vio --states`): pose, speed and biases.
+#[derive(Debug, Clone, Copy)]
+pub struct StateRecord {
+    /// Image time (s).
+    pub t: f64,
+    /// The latest frame's state from the window (world frame).
+    pub state: ImuState,
+    /// Trajectory segment.
+    pub segment: u32,
+}
+
+/// Writes `records` as CSV: `t,px,py,pz,qx,qy,qz,qw,vx,vy,vz,bax,bay,baz,bgx,bgy,bgz,segment`
+/// (s, m, unit quaternion `q_wb`, m/s, m/s², rad/s).
+pub fn write_states(path: &std::path::Path, records: &[StateRecord]) -> std::io::Result<()> {
+    use std::fmt::Write as _;
+    let mut text =
+        String::from("t,px,py,pz,qx,qy,qz,qw,vx,vy,vz,bax,bay,baz,bgx,bgy,bgz,segment\n");
+    for r in records {
+        let (p, q) = (r.state.t_wb.translation, r.state.t_wb.rotation.quaternion());
+        let (v, ba, bg) = (r.state.v_wb, r.state.bias.accel, r.state.bias.gyro);
+        let values = [
+            r.t, p.x, p.y, p.z, q.i, q.j, q.k, q.w, v.x, v.y, v.z, ba.x, ba.y, ba.z, bg.x, bg.y,
+            bg.z,
+        ];
+        for v in values {
+            let _ = write!(text, "{v:.9},");
+        }
+        let _ = writeln!(text, "{}", r.segment);
+    }
+    std::fs::write(path, text)
+}
+
 /// [`Estimator`] as an [`Odometry`], optionally with loop closure fed by its marginalised
 /// keyframes.
 pub struct EstimatorOdometry {
@@ -34,6 +66,10 @@ pub struct EstimatorOdometry {
     pub loop_closure: Option<LoopClosureRun>,
     /// The output poses that came with a covariance.
     pub covariance_poses: Vec<CovariancePose>,
+    /// With [`EstimatorOdometry::record_states`]: every output frame's full state.
+    pub states: Vec<StateRecord>,
+    /// Whether to fill [`EstimatorOdometry::states`].
+    pub record_states: bool,
     /// Log lines of the loop closure not yet drained.
     log: Vec<String>,
 }
@@ -55,6 +91,8 @@ impl EstimatorOdometry {
             estimator,
             loop_closure,
             covariance_poses: Vec::new(),
+            states: Vec::new(),
+            record_states: false,
             log: Vec::new(),
         }
     }
@@ -82,6 +120,13 @@ impl Odometry for EstimatorOdometry {
                 t: r.t,
                 pose: x.t_wb,
                 covariance: c,
+                segment: r.segment,
+            });
+        }
+        if let (true, Some(state)) = (self.record_states, r.state) {
+            self.states.push(StateRecord {
+                t: r.t,
+                state,
                 segment: r.segment,
             });
         }
