@@ -155,7 +155,10 @@ mod tests {
         // the function stays finite and monotone far in both tails.
         for k in [1000usize, 6000] {
             let median = chi2_quantile(k, 0.5);
-            assert!((median - (k as f64 - 2.0 / 3.0)).abs() < 0.05, "{k}: {median}");
+            assert!(
+                (median - (k as f64 - 2.0 / 3.0)).abs() < 0.05,
+                "{k}: {median}"
+            );
             let (lo, hi) = (chi2_cdf(k, 0.5 * k as f64), chi2_cdf(k, 2.0 * k as f64));
             assert!(lo.is_finite() && hi.is_finite() && lo < 1e-10 && hi > 1.0 - 1e-10);
         }

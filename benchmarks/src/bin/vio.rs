@@ -162,9 +162,9 @@ struct Args {
     /// Iteration budget of one window solve instead of the configuration's (VINS-Mono: 8).
     #[arg(long)]
     max_iterations: Option<usize>,
-    /// Multiply the IMU white-noise densities (σ_a, σ_g) of the configuration by this factor
-    /// (e.g. the inflation the real IMU needs against its datasheet values, see
-    /// `factors/tests/imu_euroc.rs`).
+    /// Multiply the IMU white-noise densities (σ_a, σ_g) of the configuration by this factor.
+    /// Without `--config` they already are the folder's datasheet values × 3.2
+    /// (`DATASHEET_WHITE_NOISE_INFLATION`): 0.3125 gives the datasheet values.
     #[arg(long)]
     imu_noise_scale: Option<f64>,
     /// Multiply the IMU bias random-walk densities (σ_ba, σ_bg) of the configuration by this
@@ -536,9 +536,13 @@ fn run(args: &Args) -> Result<(), String> {
             map.extend(extra);
         }
         if let (Some(summaries), Some(object)) = (&nees, value.as_object_mut()) {
-            for (key, s) in ["nees_latest_pose", "nees_latest_position", "nees_latest_rotation"]
-                .into_iter()
-                .zip(summaries)
+            for (key, s) in [
+                "nees_latest_pose",
+                "nees_latest_position",
+                "nees_latest_rotation",
+            ]
+            .into_iter()
+            .zip(summaries)
             {
                 object.insert(
                     key.into(),

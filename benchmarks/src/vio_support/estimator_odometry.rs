@@ -10,7 +10,7 @@ use vins::estimator::{Estimator, EstimatorConfig, EstimatorStatus};
 
 use super::driver::{Odometry, OdometryOutput, OdometryState, StageTiming};
 use super::loop_closure::LoopClosureRun;
-use factors::imu::{ImuSample, ImuState};
+use factors::imu::{ImuNoise, ImuSample, ImuState};
 
 /// One output pose with its covariance from the window (`EstimatorConfig::report_covariance`).
 #[derive(Debug, Clone)]
@@ -182,9 +182,22 @@ impl Odometry for EstimatorOdometry {
     }
 }
 
+/// The factor applied to the white-noise densities (σ_a, σ_g) of a folder's `imu0/sensor.yaml`
+/// in [`default_config`].
+///
+/// Measured, not tuned on the estimator: `factors/tests/imu_euroc.rs` preintegrates the real
+/// V1_01 IMU between ground-truth states 0.1 s apart and whitens the motion residual with the
+/// datasheet densities; its median is 10.2 × the χ²₉ median, i.e. the densities are 3.2 × too
+/// small (the rotor vibration of the platform: at rest the accelerometer's per-sample standard
+/// deviation is 15–20 × the datasheet's `σ_a/√Δt`), and with them × 3.2 held-out intervals pass
+/// the χ² median test. The random walks of the datasheet fit (7.5 % of the intervals above
+/// χ²₆(0.999)) and are kept.
+pub const DATASHEET_WHITE_NOISE_INFLATION: f64 = 3.2;
+
 /// The runner's configuration without a VINS-Mono file: the estimator's EuRoC defaults with
 /// the sequence's `T_bc` (`cam0/sensor.yaml`) and, unless `vins_mono_noise`, the IMU noise
-/// densities of its `imu0/sensor.yaml`. Returns the configuration and one note per choice.
+/// densities of its `imu0/sensor.yaml`, the white-noise ones multiplied by
+/// [`DATASHEET_WHITE_NOISE_INFLATION`]. Returns the configuration and one note per choice.
 pub fn default_config(
     sequence: &Sequence,
     vins_mono_noise: bool,
@@ -197,10 +210,15 @@ pub fn default_config(
     }
     match (&sequence.imu_noise, vins_mono_noise) {
         (Some(n), false) => {
-            c.imu_noise = Some(*n);
+            let k = DATASHEET_WHITE_NOISE_INFLATION;
+            c.imu_noise = Some(ImuNoise {
+                accel_noise_density: k * n.accel_noise_density,
+                gyro_noise_density: k * n.gyro_noise_density,
+                ..*n
+            });
             notes.push(format!(
-                "config: IMU noise densities from mav0/imu0/sensor.yaml (σ_a {:.3e} m/s²/√Hz, σ_g {:.3e} rad/s/√Hz, σ_ba {:.3e} m/s³/√Hz, σ_bg {:.3e} rad/s²/√Hz)",
-                n.accel_noise_density, n.gyro_noise_density, n.accel_random_walk, n.gyro_random_walk
+                "config: IMU noise densities from mav0/imu0/sensor.yaml, white noise × {k} for the platform's vibration (σ_a {:.3e} m/s²/√Hz, σ_g {:.3e} rad/s/√Hz, σ_ba {:.3e} m/s³/√Hz, σ_bg {:.3e} rad/s²/√Hz)",
+                k * n.accel_noise_density, k * n.gyro_noise_density, n.accel_random_walk, n.gyro_random_walk
             ));
         }
         _ => {

@@ -13,7 +13,7 @@ pub use driver::{
 };
 pub use estimator_odometry::{
     crop_sequence, default_config, odometry_state, write_states, CovariancePose, EstimatorOdometry,
-    StateRecord,
+    StateRecord, DATASHEET_WHITE_NOISE_INFLATION,
 };
 pub use report::{
     build_report, evaluate_estimate, format_report, ground_truth_trajectory, longest_segment,
