@@ -147,7 +147,7 @@ mod tests {
     #[test]
     fn cdf_is_the_exponential_for_two_dof_and_works_for_many_dof() {
         // χ²₂ is the exponential distribution with mean 2: P = 1 − e^{−x/2}.
-        for x in [0.01, 0.5, 1.0, 3.0, 10.0, 40.0] {
+        for x in [0.01f64, 0.5, 1.0, 3.0, 10.0, 40.0] {
             let exact = 1.0 - (-0.5 * x).exp();
             assert!((chi2_cdf(2, x) - exact).abs() < 1e-13, "{x}");
         }

@@ -6,10 +6,16 @@
 //!     [--json FILE] [--plot DIR] [--simulate-tracks [--seed N] [--write-tracks DIR]
 //!     [--outlier-fraction F] [--pixel-noise PX] [--track-length MIN,MAX] [--features N]]
 //!     [--time-range A,B] [--max-solver-time S] [--threads N] [--truth-init] [--vins-mono-noise]
-//!     [--nees] [--gauge-reanchoring] [--refine-extrinsic] [--estimate-td]
+//!     [--nees] [--gauge-reanchoring] [--refine-extrinsic] [--estimate-td] [--states FILE]
+//!     [--max-iterations N] [--imu-noise-scale K] [--imu-walk-scale K]
 //!     [--quiet] [--loop-closure [--vocabulary FILE] [--brief-pattern FILE] [--load-map FILE]
 //!     [--save-map FILE]]
 //! ```
+//!
+//! Without `--config` the IMU is weighted with the folder's `imu0/sensor.yaml` densities, the
+//! white-noise ones × 3.2 (`vio_support::DATASHEET_WHITE_NOISE_INFLATION`, measured against the
+//! ground truth); `--imu-noise-scale` / `--imu-walk-scale` multiply the densities in use.
+//! `--states` writes every output frame's full state (p, q, v, b_a, b_g) for error analyses.
 //!
 //! `--loop-closure` runs the global estimator (`vins::loop_closure`, see
 //! `benchmarks::vio_support::loop_closure`) on the keyframes the estimator marginalises, with

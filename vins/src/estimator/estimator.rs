@@ -1519,7 +1519,8 @@ mod tests {
 
     #[test]
     #[ignore = "fails: with a true t_d of 5 ms the first solves after initialisation reject \
-                ~70 % of the established features (two resets); not understood yet"]
+                40, then 77 of 107 established features (0.60 and 0.65 s, two resets, third \
+                segment tracks); the cause is not found (see the report of branch h-be)"]
     fn time_offset_is_recovered() {
         let sim = SimConfig {
             duration: 10.0,
@@ -1552,9 +1553,72 @@ mod tests {
                 truth.ground_truth_at(t + td_true).map(|g| g.state)
             })),
         );
+        for e in events.iter().take(40) {
+            println!("{e}");
+        }
         assert_eq!(resets(&events), 0);
         println!("t_d {:.5} s (truth {td_true} s)", est.td());
         assert!((est.td() - td_true).abs() < 1e-3, "t_d {}", est.td());
+    }
+
+    /// Isolates the failure of `time_offset_is_recovered`: the image stamps shifted by
+    /// `td_true`, the configured `t_d` and whether it is estimated; prints the resets, the
+    /// outliers removed in the first second of tracking and the final `t_d`.
+    #[test]
+    #[ignore = "measurement: which of time shift, t_d estimation and the initial t_d makes the \
+                t_d run fail (prints)"]
+    fn time_offset_failure_isolation() {
+        let sim = SimConfig {
+            duration: 4.0,
+            ..Default::default()
+        };
+        let data = Arc::new(simulate(&sim));
+        // (true t_d, configured t_d, estimated, time of the truth states after the image stamp).
+        for (td_true, td_config, estimate, truth_shift) in [
+            (0.0, 0.0, true, 0.0),
+            (0.005, 0.0, false, 0.0),
+            (0.005, 0.0, true, 0.0),
+            (0.005, 0.0, true, 0.005),
+            (0.005, 0.005, true, 0.005),
+            (0.005, 0.005, false, 0.005),
+        ] {
+            let frames: Vec<CameraFrame> = data
+                .sequence
+                .frames
+                .iter()
+                .map(|f| CameraFrame {
+                    t: f.t - td_true,
+                    ..f.clone()
+                })
+                .collect();
+            let config = EstimatorConfig {
+                estimate_td: estimate,
+                td: td_config,
+                ..sim_config(&sim)
+            };
+            let truth = data.clone();
+            let (est, _, events) = run_frames(
+                &data.sequence.imu,
+                &frames,
+                config,
+                Box::new(TruthInitializer(move |t: f64| {
+                    truth.ground_truth_at(t + truth_shift).map(|g| g.state)
+                })),
+            );
+            let resets = events
+                .iter()
+                .filter(|e| matches!(e.kind, EventKind::Reset { .. }))
+                .count();
+            let first: Vec<String> = events
+                .iter()
+                .filter(|e| e.t < 1.3)
+                .map(|e| e.to_string())
+                .collect();
+            println!(
+                "t_d true {td_true}, configured {td_config}, estimated {estimate}, truth states at stamp + {truth_shift}: resets {resets}, final t_d {:.5} s; first events: {first:?}",
+                est.td()
+            );
+        }
     }
 
     #[test]
@@ -1604,6 +1668,144 @@ mod tests {
             truth_initializer(data.clone()),
         );
         assert!(off.iter().all(|r| r.motion_only_state.is_none()));
+    }
+
+    /// The NEES of the latest pose of a run, whole and split into position and rotation (3
+    /// dof each), and the whole pose's mean over the first and the second half of the run.
+    fn nees_split(
+        data: &SimData,
+        results: &[FrameResult],
+    ) -> ([crate::estimator::NeesSummary; 3], [f64; 2]) {
+        let mut values = [Vec::new(), Vec::new(), Vec::new()];
+        for r in results {
+            let (Some(x), Some(c), Some(gt)) =
+                (r.state, r.pose_covariance, data.ground_truth_at(r.t))
+            else {
+                continue;
+            };
+            let e = crate::estimator::pose_error(&x.t_wb, &gt.state.t_wb);
+            for (k, (o, n)) in [(0, 6), (0, 3), (3, 3)].into_iter().enumerate() {
+                if let Some(v) = crate::estimator::nees(
+                    &nalgebra::DVector::from_column_slice(&e.as_slice()[o..o + n]),
+                    &nalgebra::DMatrix::from_fn(n, n, |i, j| c[(o + i, o + j)]),
+                ) {
+                    values[k].push(v);
+                }
+            }
+        }
+        let half = values[0].len() / 2;
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        (
+            [
+                crate::estimator::NeesSummary::new(&values[0], 6),
+                crate::estimator::NeesSummary::new(&values[1], 3),
+                crate::estimator::NeesSummary::new(&values[2], 3),
+            ],
+            [mean(&values[0][..half]), mean(&values[0][half..])],
+        )
+    }
+
+    /// Measured (8 s figure-eight, truth initialisation; NEES of the latest pose, 6 dof, mean;
+    /// position and rotation alone, 3 dof each):
+    ///
+    /// | setting | pose (1st / 2nd half) | position | rotation |
+    /// |---|---|---|---|
+    /// | `sim_config` (IMU noise ×2, Cauchy) | 13.8 (15.2 / 12.5) | 8.0 | 13.0 |
+    /// | exact noise, no loss | 19.8 (29.6 / 10.1) | 8.7 | 14.2 |
+    /// | exact noise, no loss, 30 iterations | 21.7 (34.0 / 9.6) | 6.9 | 14.8 |
+    /// | exact noise, no loss, true `b_a` at init | 19.8 (identical) | 8.7 | 14.2 |
+    ///
+    /// Not the iteration budget, not the IMU noise (inflating it ×2 leaves 13.8), no outliers in
+    /// the simulator, and no growth over time (the second half is better): the over-confidence
+    /// is largest right after initialisation, mostly in rotation.
+    #[test]
+    #[ignore = "measurement: the NEES of the latest pose on the simulator by setting (prints)"]
+    fn nees_of_the_latest_pose_by_setting() {
+        let sim = SimConfig {
+            duration: 8.0,
+            ..Default::default()
+        };
+        let data = Arc::new(simulate(&sim));
+        let exact = EstimatorConfig {
+            report_covariance: true,
+            imu_noise: Some(sim.imu_noise),
+            pixel_sigma: sim.pixel_sigma,
+            visual_loss: crate::estimator::VisualLoss::None,
+            ..sim_config(&sim)
+        };
+        let truth = data.clone();
+        let truth_with_accel_bias = move || -> Box<dyn WindowInitializer> {
+            let truth = truth.clone();
+            Box::new(
+                move |frames: &[CameraFrame], _: &mut [ImuPreintegration], _: &EstimatorConfig| {
+                    frames
+                        .iter()
+                        .map(|f| {
+                            truth
+                                .ground_truth_at(f.t)
+                                .map(|g| g.state)
+                                .ok_or_else(String::new)
+                        })
+                        .collect::<Result<Vec<ImuState>, String>>()
+                },
+            )
+        };
+        let settings: Vec<(&str, EstimatorConfig, Box<dyn WindowInitializer>)> = vec![
+            (
+                "sim_config (IMU noise x2, Cauchy)",
+                EstimatorConfig {
+                    report_covariance: true,
+                    ..sim_config(&sim)
+                },
+                truth_initializer(data.clone()),
+            ),
+            (
+                "exact noise, no loss",
+                exact.clone(),
+                truth_initializer(data.clone()),
+            ),
+            (
+                "exact noise, no loss, 30 iterations",
+                EstimatorConfig {
+                    max_num_iterations: 30,
+                    ..exact.clone()
+                },
+                truth_initializer(data.clone()),
+            ),
+            (
+                "exact noise, no loss, true b_a at init",
+                exact.clone(),
+                truth_with_accel_bias(),
+            ),
+            (
+                "exact noise, no loss, true b_a, 30 iterations",
+                EstimatorConfig {
+                    max_num_iterations: 30,
+                    ..exact.clone()
+                },
+                truth_with_accel_bias(),
+            ),
+        ];
+        for (name, config, initializer) in settings {
+            let (_, results, events) = run_frames(
+                &data.sequence.imu,
+                &data.sequence.frames,
+                config,
+                initializer,
+            );
+            let ([pose, position, rotation], halves) = nees_split(&data, &results);
+            println!(
+                "{name:48}: resets {}, NEES pose mean {:.2} median {:.2} ({:.0} % in the 95 % band; halves {:.2} / {:.2}), position mean {:.2}, rotation mean {:.2}",
+                resets(&events),
+                pose.mean,
+                pose.median,
+                100.0 * pose.fraction_in_band_95,
+                halves[0],
+                halves[1],
+                position.mean,
+                rotation.mean
+            );
+        }
     }
 
     #[test]
