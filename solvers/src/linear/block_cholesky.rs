@@ -599,11 +599,13 @@ mod tests {
         (pattern, values, dense)
     }
 
+    /// The dense reference: faer's LLᵀ of the row-major `dense`.
     fn dense_reference(dense: &[f64], n: usize, rhs: &[f64]) -> Vec<f64> {
-        let mut a = dense.to_vec();
+        let h = faer::Mat::<f64>::from_fn(n, n, |i, j| dense[i * n + j]);
+        use faer::linalg::solvers::Solve;
+        let llt = h.llt(faer::Side::Lower).unwrap();
         let mut x = rhs.to_vec();
-        super::super::cholesky::dense_solve(&a, n, &mut x, faer::Par::Seq).unwrap();
-        a.clear();
+        llt.solve_in_place(faer::MatMut::from_column_major_slice_mut(&mut x, n, 1));
         x
     }
 

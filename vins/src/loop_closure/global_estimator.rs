@@ -252,8 +252,7 @@ impl GlobalEstimator {
     /// the newest keyframe at or before `t` that `update` covers (an update computed before
     /// the newest keyframes were added still corrects the live pose by the drift it knows).
     pub fn correct(&self, update: &PoseGraphUpdate, t: f64, segment: u32, t_wb: &Se3) -> Se3 {
-        let of_segment =
-            |k: &&RunKeyframe| k.segment == segment && k.index < update.poses.len();
+        let of_segment = |k: &&RunKeyframe| k.segment == segment && k.index < update.poses.len();
         let before = self
             .keyframes
             .iter()
