@@ -358,26 +358,80 @@ fn full_rank_covariance(
     n: usize,
     options: &CovarianceOptions,
 ) -> Result<Option<Mat<f64>>, CovarianceError> {
-    let qr = j.qr();
-    let r = qr.thin_R().to_owned();
-    let s = r
-        .singular_values()
-        .map_err(|e| CovarianceError::Decomposition(format!("{e:?}")))?;
-    let s_max = s.iter().fold(0.0f64, |a, &b| a.max(b));
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::qr::no_pivoting::factor::{
+        qr_in_place, qr_in_place_scratch, recommended_block_size,
+    };
+    use faer::linalg::svd::{svd, svd_scratch, ComputeSvdVectors};
+    // Sequential throughout: these are small dense problems, and faer's global parallelism
+    // spin-waits on other cores (measured: a tenth of a calibration's wall time).
+    let par = faer::Par::Seq;
+    let m = j.nrows();
+    let mut a = j.clone();
+    let block_size = recommended_block_size::<f64>(m, n);
+    let mut q_coeff = Mat::<f64>::zeros(block_size, n.min(m));
+    let mut buffer = MemBuffer::new(qr_in_place_scratch::<f64>(
+        m,
+        n,
+        block_size,
+        par,
+        Default::default(),
+    ));
+    qr_in_place(
+        a.as_mut(),
+        q_coeff.as_mut(),
+        par,
+        MemStack::new(&mut buffer),
+        Default::default(),
+    );
+    let r = Mat::<f64>::from_fn(
+        n,
+        n,
+        |row, col| if row <= col { a[(row, col)] } else { 0.0 },
+    );
+    let mut singular = faer::diag::Diag::<f64>::zeros(n);
+    let mut buffer = MemBuffer::new(svd_scratch::<f64>(
+        n,
+        n,
+        ComputeSvdVectors::No,
+        ComputeSvdVectors::No,
+        par,
+        Default::default(),
+    ));
+    svd(
+        r.as_ref(),
+        singular.as_mut(),
+        None,
+        None,
+        par,
+        MemStack::new(&mut buffer),
+        Default::default(),
+    )
+    .map_err(|e| CovarianceError::Decomposition(format!("{e:?}")))?;
+    let s: Vec<f64> = singular.column_vector().iter().copied().collect();
+    let s_max = s.iter().fold(0.0f64, |acc, &v| acc.max(v));
     let threshold = options.null_space_tolerance * s_max * s_max;
     if s.len() < n || s.iter().any(|&v| !(v > 0.0 && v * v > threshold)) {
         return Ok(None);
     }
-    // R⁻¹ column by column: R X = I.
+    // R⁻¹ column by column: R X = I; then C = R⁻¹ R⁻ᵀ.
     let mut r_inv = Mat::<f64>::identity(n, n);
     faer::linalg::triangular_solve::solve_upper_triangular_in_place(
         r.as_ref(),
         r_inv.as_mut(),
-        faer::Par::Seq,
+        par,
     );
-    let c = &r_inv * r_inv.transpose();
-    Ok(Some(Mat::from_fn(n, n, |a, b| {
-        0.5 * (c[(a, b)] + c[(b, a)])
+    let mut c = Mat::<f64>::zeros(n, n);
+    faer::linalg::matmul::matmul(
+        c.as_mut(),
+        faer::Accum::Replace,
+        r_inv.as_ref(),
+        r_inv.transpose(),
+        1.0,
+        par,
+    );
+    Ok(Some(Mat::from_fn(n, n, |row, col| {
+        0.5 * (c[(row, col)] + c[(col, row)])
     })))
 }
 
