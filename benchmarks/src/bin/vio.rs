@@ -7,7 +7,7 @@
 //!     [--outlier-fraction F] [--pixel-noise PX] [--track-length MIN,MAX] [--features N]]
 //!     [--time-range A,B] [--max-solver-time S] [--threads N] [--truth-init] [--vins-mono-noise]
 //!     [--nees] [--gauge-reanchoring] [--refine-extrinsic] [--estimate-td] [--states FILE]
-//!     [--max-iterations N] [--imu-noise-scale K] [--imu-walk-scale K]
+//!     [--max-iterations N] [--imu-noise-scale K] [--imu-walk-scale K] [--rate HZ]
 //!     [--quiet] [--loop-closure [--vocabulary FILE] [--brief-pattern FILE] [--load-map FILE]
 //!     [--save-map FILE] [--no-window-relocalization]]
 //! ```
@@ -62,7 +62,7 @@ use vins::estimator::{
     gauge_correction, nees, pose_error, read_vins_mono_config_full, Estimator, EstimatorConfig,
     NeesSummary, TruthInitializer, WindowInitializer,
 };
-use vins::frontend::{track_euroc_camera, TrackerOptions};
+use vins::frontend::{track_euroc_camera, PublishRate, TrackerOptions};
 use vins::sim::{interpolate_ground_truth, replay_euroc, ReplayConfig};
 
 #[derive(Parser, Debug)]
@@ -95,6 +95,11 @@ struct Args {
     /// Simulate the feature tracks from the ground truth and cam0 calibration (real IMU).
     #[arg(long)]
     simulate_tracks: bool,
+    /// Hand frames to the estimator at this rate (Hz), as VINS-Mono's feature tracker
+    /// publishes at `freq` (10 Hz in its EuRoC configuration); 0 hands over every frame.
+    /// The frames in between are dropped with their tracks; the IMU is kept.
+    #[arg(long, default_value_t = 0.0)]
+    rate: f64,
     /// Seed of the simulated tracks.
     #[arg(long, default_value_t = 13)]
     seed: u64,
@@ -361,6 +366,20 @@ fn load(args: &Args) -> Result<(Sequence, bool), String> {
         if let Some(r) = range {
             sequence = crop_sequence(&sequence, r);
         }
+    }
+    if args.rate > 0.0 {
+        let before = sequence.frames.len();
+        let mut gate = PublishRate::new(args.rate);
+        sequence.frames.retain(|f| gate.accept(f.t));
+        emit(
+            args.quiet,
+            &format!(
+                "publish rate {} Hz: {} of {} frames go to the estimator",
+                args.rate,
+                sequence.frames.len(),
+                before
+            ),
+        );
     }
     Ok((sequence, args.simulate_tracks))
 }

@@ -6,6 +6,7 @@
 mod corners;
 mod folder;
 mod klt;
+mod publish_rate;
 mod template;
 mod tracker;
 
@@ -15,6 +16,7 @@ pub use corners::{
 };
 pub use folder::{euroc_image_files, track_euroc_camera, FrontendError};
 pub use klt::{klt_pyramid, track_klt, KltOptions, KltResult, KltWorkspace};
+pub use publish_rate::PublishRate;
 pub use template::{Template, TemplateFit, TemplateOptions};
 pub use tracker::{FeatureTracker, TrackStats, TrackerOptions};
 
