@@ -89,6 +89,43 @@ fn scene9(seed: u64, with_constant: bool) -> Problem {
     problem
 }
 
+/// The state after `step` with every Schur solver at 1 and 2 threads equals `reference` (1e-9
+/// relative; 1e-7 for the iterative solver, run to `eta = 1e-14` within `max_iterations` CG
+/// iterations).
+fn assert_schur_steps_match(
+    step: &dyn Fn(&Options) -> Vec<f64>,
+    reference: &[f64],
+    max_iterations: usize,
+    label: &str,
+) {
+    for linear_solver in [
+        LinearSolverKind::DenseSchur,
+        LinearSolverKind::SparseSchur,
+        LinearSolverKind::IterativeSchur,
+    ] {
+        for num_threads in [1, 2] {
+            let state = step(&Options {
+                linear_solver,
+                num_threads,
+                eta: 1e-14,
+                max_linear_solver_iterations: max_iterations,
+                ..Default::default()
+            });
+            let tolerance = if linear_solver == LinearSolverKind::IterativeSchur {
+                1e-7
+            } else {
+                1e-9
+            };
+            for (a, b) in state.iter().zip(reference) {
+                assert!(
+                    (a - b).abs() <= tolerance * (1.0 + b.abs()),
+                    "{linear_solver:?} {num_threads} threads {label}: {a} vs {b}"
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn fixed_size_schur_kernels_match_the_dense_step() {
     for seed in 0..3 {
@@ -110,32 +147,7 @@ fn fixed_size_schur_kernels_match_the_dense_step() {
                 linear_solver: LinearSolverKind::DenseQr,
                 ..Default::default()
             });
-            for linear_solver in [
-                LinearSolverKind::DenseSchur,
-                LinearSolverKind::SparseSchur,
-                LinearSolverKind::IterativeSchur,
-            ] {
-                for num_threads in [1, 2] {
-                    let state = step(&Options {
-                        linear_solver,
-                        num_threads,
-                        eta: 1e-14,
-                        max_linear_solver_iterations: 1000,
-                        ..Default::default()
-                    });
-                    let tolerance = if linear_solver == LinearSolverKind::IterativeSchur {
-                        1e-7
-                    } else {
-                        1e-9
-                    };
-                    for (a, b) in state.iter().zip(&reference) {
-                        assert!(
-                            (a - b).abs() <= tolerance * (1.0 + b.abs()),
-                            "{linear_solver:?} seed {seed}: {a} vs {b}"
-                        );
-                    }
-                }
-            }
+            assert_schur_steps_match(&step, &reference, 1000, &format!("seed {seed}"));
         }
     }
 }
@@ -567,31 +579,6 @@ fn mixed_size_schur_kernels_of_a_vins_window_match_dense_qr() {
             reference.iter().zip(&start).any(|(a, b)| a != b),
             "seed {seed}: the reference step was not taken"
         );
-        for linear_solver in [
-            LinearSolverKind::DenseSchur,
-            LinearSolverKind::SparseSchur,
-            LinearSolverKind::IterativeSchur,
-        ] {
-            for num_threads in [1, 2] {
-                let state = step(&Options {
-                    linear_solver,
-                    num_threads,
-                    eta: 1e-14,
-                    max_linear_solver_iterations: 2000,
-                    ..Default::default()
-                });
-                let tolerance = if linear_solver == LinearSolverKind::IterativeSchur {
-                    1e-7
-                } else {
-                    1e-9
-                };
-                for (a, b) in state.iter().zip(&reference) {
-                    assert!(
-                        (a - b).abs() <= tolerance * (1.0 + b.abs()),
-                        "{linear_solver:?} {num_threads} threads seed {seed}: {a} vs {b}"
-                    );
-                }
-            }
-        }
+        assert_schur_steps_match(&step, &reference, 2000, &format!("seed {seed}"));
     }
 }
