@@ -187,12 +187,12 @@ int main(int argc, char** argv) {
       "{\"solver\":\"ceres\",\"ceres_version\":\"%s\",\"problem\":\"%s\",\"num_cameras\":%d,"
       "\"num_points\":%d,\"num_observations\":%d,\"linear_solver\":\"%s\",\"threads\":%d,"
       "\"initial_cost\":%.17g,\"final_cost\":%.17g,\"iterations\":%d,\"total_time_s\":%.9g,"
-      "\"linear_solver_time_s\":%.9g,\"jacobian_evaluation_time_s\":%.9g,"
+      "\"minimizer_time_s\":%.9g,\"linear_solver_time_s\":%.9g,\"jacobian_evaluation_time_s\":%.9g,"
       "\"termination\":\"%s\",\"peak_memory_mb\":%.3f}\n",
       CERES_VERSION_STRING, file, data.num_cameras, data.num_points, data.num_observations,
       solver.c_str(), threads, summary.initial_cost, summary.final_cost,
       summary.num_successful_steps + summary.num_unsuccessful_steps, summary.total_time_in_seconds,
-      summary.linear_solver_time_in_seconds, summary.jacobian_evaluation_time_in_seconds,
+      summary.minimizer_time_in_seconds, summary.linear_solver_time_in_seconds, summary.jacobian_evaluation_time_in_seconds,
       ceres::TerminationTypeToString(summary.termination_type), PeakMemoryMb());
   return summary.IsSolutionUsable() ? 0 : 1;
 }

@@ -1,13 +1,20 @@
 //! Scaling sweep on synthetic BAL problems: for each camera count, generate a problem
 //! (`points_per_camera × cameras` points), solve it in a fresh process (so that the peak memory
-//! is that size's own), and record the time per iteration and the peak memory. Writes a CSV, a
-//! JSON file and an SVG plot of time per iteration against the number of observations.
+//! is that size's own), and record the time per iteration and the peak memory. With
+//! `--ceres PATH` (the `bal_ceres` peer of `benchmarks/peers/ceres/build.sh`) every size is also
+//! written as a BAL file and solved by Ceres with the same linear solver, threads and iteration
+//! limit, right after ours. Writes a CSV, a JSON file and two SVG plots against the number of
+//! observations: time per iteration (`bal_scaling.svg`) and peak memory per observation
+//! (`bal_scaling_memory.svg`).
 //!
 //! ```text
 //! cargo run --release -p benchmarks --bin bal_scaling -- [--cameras 10,25,50,100,200,500,1000]
 //!     [--points-per-camera 100] [--max-iterations 5] [--linear-solver sparse-schur]
-//!     [--threads 2] [--out-dir target/bal_scaling]
+//!     [--threads 2] [--out-dir target/bal_scaling] [--ceres target/peers/bal_ceres]
 //! ```
+//!
+//! Time per iteration is the minimiser's time over its iterations (preprocessing excluded) for
+//! both; the total solve time (preprocessing included) is in the table and the files too.
 //!
 //! The default sweep (up to 1000 cameras, ~1 million observations, ~1 GB peak) runs in about
 //! 30 s on two cores with sparse-schur. The large end of the intended range —
@@ -15,7 +22,7 @@
 //! --points-per-camera 250` (expect minutes per size and several GB of memory with the direct
 //! solvers).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use benchmarks::bal_support::synthetic::{generate, SyntheticOptions};
@@ -23,7 +30,7 @@ use benchmarks::bal_support::{solve_bal, BalOrdering, BalRunReport};
 use benchmarks::cli::LinearSolverArg;
 use clap::Parser;
 use clap::ValueEnum;
-use factors::bal::BalCost;
+use factors::bal::{write_bal, BalCost};
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 use solvers::Options;
@@ -61,9 +68,16 @@ struct Args {
     /// Output directory for `bal_scaling.csv`, `bal_scaling.json` and `bal_scaling.svg`.
     #[arg(long, default_value = "target/bal_scaling")]
     out_dir: PathBuf,
+    /// The Ceres peer `bal_ceres` (built by `benchmarks/peers/ceres/build.sh`): solve every
+    /// size with it too, after ours.
+    #[arg(long)]
+    ceres: Option<PathBuf>,
     /// Internal: solve one size in this process and print its JSON row.
     #[arg(long, hide = true)]
     single: Option<usize>,
+    /// Internal: with `--single`, also write the generated problem to this BAL file.
+    #[arg(long, hide = true)]
+    write_problem: Option<PathBuf>,
 }
 
 /// One row of the sweep.
@@ -80,6 +94,74 @@ struct Row {
     final_cost: f64,
     peak_memory_mb: Option<f64>,
     termination: String,
+    /// The same size solved by Ceres, when `--ceres` is given.
+    #[serde(default)]
+    ceres: Option<PeerRow>,
+}
+
+/// Ceres' figures for one size.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct PeerRow {
+    iterations: usize,
+    time_per_iteration_s: f64,
+    solve_time_s: f64,
+    final_cost: f64,
+    peak_memory_mb: f64,
+    termination: String,
+}
+
+/// The fields of `bal_ceres`' JSON line that the sweep uses.
+#[derive(Debug, Deserialize)]
+struct CeresReport {
+    iterations: usize,
+    total_time_s: f64,
+    minimizer_time_s: f64,
+    final_cost: f64,
+    peak_memory_mb: f64,
+    termination: String,
+}
+
+/// Solves the BAL file `problem` with the Ceres peer at the sweep's settings.
+fn run_ceres(
+    ceres: &Path,
+    problem: &Path,
+    args: &Args,
+) -> Result<PeerRow, Box<dyn std::error::Error>> {
+    let threads = if args.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        args.threads
+    };
+    let output = Command::new(ceres)
+        .arg(problem)
+        .arg("--linear-solver")
+        .arg(linear_solver_name(args.linear_solver))
+        .arg("--threads")
+        .arg(threads.to_string())
+        .arg("--max-iterations")
+        .arg(args.max_iterations.to_string())
+        .arg("--quiet")
+        .output()
+        .map_err(|e| format!("{}: {e}", ceres.display()))?;
+    let stdout = String::from_utf8(output.stdout)?;
+    let line = stdout.lines().last().unwrap_or_default();
+    let report: CeresReport = serde_json::from_str(line).map_err(|e| {
+        format!(
+            "{}: no JSON report ({e}); stderr: {}",
+            ceres.display(),
+            String::from_utf8_lossy(&output.stderr)
+        )
+    })?;
+    // Ceres counts the initial evaluation as iteration 0 (`Minimizer iterations` = steps + 1).
+    let iterations = report.iterations.saturating_sub(1);
+    Ok(PeerRow {
+        iterations,
+        time_per_iteration_s: report.minimizer_time_s / iterations.max(1) as f64,
+        solve_time_s: report.total_time_s,
+        final_cost: report.final_cost,
+        peak_memory_mb: report.peak_memory_mb,
+        termination: report.termination,
+    })
 }
 
 fn run_single(args: &Args, cameras: usize) -> Result<Row, Box<dyn std::error::Error>> {
@@ -92,6 +174,9 @@ fn run_single(args: &Args, cameras: usize) -> Result<Row, Box<dyn std::error::Er
         ..Default::default()
     })?;
     let generate_time_s = start.elapsed().as_secs_f64();
+    if let Some(path) = &args.write_problem {
+        write_bal(path, &synthetic.problem)?;
+    }
     let options = Options {
         linear_solver: args.linear_solver.into(),
         max_iterations: args.max_iterations,
@@ -119,16 +204,28 @@ fn run_single(args: &Args, cameras: usize) -> Result<Row, Box<dyn std::error::Er
         final_cost: r.final_cost,
         peak_memory_mb: r.peak_memory_mb,
         termination: r.termination,
+        ceres: None,
     })
 }
 
+/// One line of a plot: label, colour and `(x, y)` points.
+type Series<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
+
+/// A log–log plot of `series` against the number of observations.
 fn plot(
-    rows: &[Row],
-    path: &std::path::Path,
+    series: &[Series<'_>],
+    path: &Path,
     title: &str,
+    y_desc: &str,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let xs: Vec<f64> = rows.iter().map(|r| r.observations as f64).collect();
-    let ys: Vec<f64> = rows.iter().map(|r| r.time_per_iteration_s).collect();
+    let xs: Vec<f64> = series
+        .iter()
+        .flat_map(|s| s.2.iter().map(|p| p.0))
+        .collect();
+    let ys: Vec<f64> = series
+        .iter()
+        .flat_map(|s| s.2.iter().map(|p| p.1))
+        .collect();
     let (x_min, x_max) = bounds(&xs);
     let (y_min, y_max) = bounds(&ys);
     let root = SVGBackend::new(path, (800, 560)).into_drawing_area();
@@ -145,17 +242,26 @@ fn plot(
     chart
         .configure_mesh()
         .x_desc("observations")
-        .y_desc("time per iteration (s)")
+        .y_desc(y_desc)
         .draw()?;
-    chart.draw_series(LineSeries::new(
-        xs.iter().copied().zip(ys.iter().copied()),
-        &BLUE,
-    ))?;
-    chart.draw_series(
-        xs.iter()
-            .zip(&ys)
-            .map(|(&x, &y)| Circle::new((x, y), 4, BLUE.filled())),
-    )?;
+    for (label, colour, points) in series {
+        let colour = *colour;
+        chart
+            .draw_series(LineSeries::new(points.iter().copied(), colour))?
+            .label(*label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+        chart.draw_series(
+            points
+                .iter()
+                .map(|&(x, y)| Circle::new((x, y), 4, colour.filled())),
+        )?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
     root.present()?;
     Ok(())
 }
@@ -189,9 +295,20 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(&args.out_dir)?;
     let exe = std::env::current_exe()?;
     let mut rows = Vec::new();
-    println!("cameras   points  observations  iters  s/iter     solve_s  peak_MB  termination");
+    if args.ceres.is_some() {
+        println!(
+            "cameras   points  observations  iters  s/iter     solve_s  peak_MB | Ceres: iters  s/iter     solve_s  peak_MB | ratio s/iter  MB"
+        );
+    } else {
+        println!("cameras   points  observations  iters  s/iter     solve_s  peak_MB  termination");
+    }
     for &cameras in &args.cameras {
-        let output = Command::new(&exe)
+        let problem_file = args
+            .ceres
+            .as_ref()
+            .map(|_| args.out_dir.join(format!("synthetic-{cameras}.bal")));
+        let mut command = Command::new(&exe);
+        command
             .arg("--single")
             .arg(cameras.to_string())
             .arg("--points-per-camera")
@@ -205,8 +322,11 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             .arg("--noise-px")
             .arg(args.noise_px.to_string())
             .arg("--seed")
-            .arg(args.seed.to_string())
-            .output()?;
+            .arg(args.seed.to_string());
+        if let Some(file) = &problem_file {
+            command.arg("--write-problem").arg(file);
+        }
+        let output = command.output()?;
         if !output.status.success() {
             return Err(format!(
                 "size {cameras} failed: {}",
@@ -216,26 +336,63 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         let stdout = String::from_utf8(output.stdout)?;
         let line = stdout.lines().last().unwrap_or_default();
-        let row: Row = serde_json::from_str(line)?;
-        println!(
-            "{:7} {:8} {:13} {:6} {:9.4} {:9.3} {:8.1}  {}",
-            row.cameras,
-            row.points,
-            row.observations,
-            row.iterations,
-            row.time_per_iteration_s,
-            row.solve_time_s,
-            row.peak_memory_mb.unwrap_or(f64::NAN),
-            row.termination
-        );
+        let mut row: Row = serde_json::from_str(line)?;
+        if let (Some(ceres), Some(file)) = (&args.ceres, &problem_file) {
+            let peer = run_ceres(ceres, file, &args);
+            let _ = std::fs::remove_file(file);
+            row.ceres = Some(peer?);
+        }
+        match &row.ceres {
+            Some(c) => println!(
+                "{:7} {:8} {:13} {:6} {:9.4} {:9.3} {:8.1} | {:12} {:9.4} {:9.3} {:8.1} | {:12.3} {:5.2}",
+                row.cameras,
+                row.points,
+                row.observations,
+                row.iterations,
+                row.time_per_iteration_s,
+                row.solve_time_s,
+                row.peak_memory_mb.unwrap_or(f64::NAN),
+                c.iterations,
+                c.time_per_iteration_s,
+                c.solve_time_s,
+                c.peak_memory_mb,
+                row.time_per_iteration_s / c.time_per_iteration_s,
+                row.peak_memory_mb.unwrap_or(f64::NAN) / c.peak_memory_mb,
+            ),
+            None => println!(
+                "{:7} {:8} {:13} {:6} {:9.4} {:9.3} {:8.1}  {}",
+                row.cameras,
+                row.points,
+                row.observations,
+                row.iterations,
+                row.time_per_iteration_s,
+                row.solve_time_s,
+                row.peak_memory_mb.unwrap_or(f64::NAN),
+                row.termination
+            ),
+        }
         rows.push(row);
     }
     let mut csv = String::from(
-        "cameras,points,observations,iterations,time_per_iteration_s,solve_time_s,generate_time_s,initial_cost,final_cost,peak_memory_mb,termination\n",
+        "cameras,points,observations,iterations,time_per_iteration_s,solve_time_s,generate_time_s,initial_cost,final_cost,peak_memory_mb,termination,ceres_iterations,ceres_time_per_iteration_s,ceres_solve_time_s,ceres_final_cost,ceres_peak_memory_mb,ceres_termination\n",
     );
     for r in &rows {
+        let peer = r.ceres.as_ref().map_or_else(
+            || ",,,,,".to_string(),
+            |c| {
+                format!(
+                    "{},{},{},{},{},{}",
+                    c.iterations,
+                    c.time_per_iteration_s,
+                    c.solve_time_s,
+                    c.final_cost,
+                    c.peak_memory_mb,
+                    c.termination
+                )
+            },
+        );
         csv += &format!(
-            "{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{peer}\n",
             r.cameras,
             r.points,
             r.observations,
@@ -254,17 +411,61 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         args.out_dir.join("bal_scaling.json"),
         serde_json::to_string_pretty(&rows)?,
     )?;
-    let svg = args.out_dir.join("bal_scaling.svg");
+    let solver = linear_solver_name(args.linear_solver);
+    let per_observation = |mb: f64, observations: usize| mb * 1e6 / observations.max(1) as f64;
+    let mut time_series = vec![(
+        "ours",
+        BLUE,
+        rows.iter()
+            .map(|r| (r.observations as f64, r.time_per_iteration_s))
+            .collect::<Vec<_>>(),
+    )];
+    let mut memory_series = vec![(
+        "ours",
+        BLUE,
+        rows.iter()
+            .filter_map(|r| {
+                r.peak_memory_mb
+                    .map(|mb| (r.observations as f64, per_observation(mb, r.observations)))
+            })
+            .collect::<Vec<_>>(),
+    )];
+    if rows.iter().any(|r| r.ceres.is_some()) {
+        let peers = || rows.iter().filter_map(|r| r.ceres.as_ref().map(|c| (r, c)));
+        time_series.push((
+            "Ceres",
+            RED,
+            peers()
+                .map(|(r, c)| (r.observations as f64, c.time_per_iteration_s))
+                .collect(),
+        ));
+        memory_series.push((
+            "Ceres",
+            RED,
+            peers()
+                .map(|(r, c)| {
+                    (
+                        r.observations as f64,
+                        per_observation(c.peak_memory_mb, r.observations),
+                    )
+                })
+                .collect(),
+        ));
+    }
     plot(
-        &rows,
-        &svg,
-        &format!(
-            "BAL scaling ({}, synthetic)",
-            linear_solver_name(args.linear_solver)
-        ),
+        &time_series,
+        &args.out_dir.join("bal_scaling.svg"),
+        &format!("BAL scaling ({solver}, synthetic): time per iteration"),
+        "time per iteration (s)",
+    )?;
+    plot(
+        &memory_series,
+        &args.out_dir.join("bal_scaling_memory.svg"),
+        &format!("BAL scaling ({solver}, synthetic): peak memory"),
+        "peak memory per observation (bytes)",
     )?;
     println!(
-        "wrote {}/bal_scaling.{{csv,json,svg}}",
+        "wrote {}/bal_scaling.{{csv,json,svg}} and bal_scaling_memory.svg",
         args.out_dir.display()
     );
     Ok(())
