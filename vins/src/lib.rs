@@ -13,3 +13,4 @@ pub mod image;
 pub mod loop_closure;
 pub mod render;
 pub mod sim;
+pub mod types;

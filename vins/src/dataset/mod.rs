@@ -3,6 +3,8 @@
 
 mod euroc;
 
+/// The per-image tracks (their home is [`crate::types`]).
+pub use crate::types::{CameraFrame, FeatureObservation};
 pub use euroc::{read_euroc, write_euroc};
 
 use std::path::PathBuf;
@@ -10,7 +12,6 @@ use std::path::PathBuf;
 use factorgraph::lie::Se3;
 use factors::imu::{ImuNoise, ImuSample, ImuState};
 use factors::vision::PinholeCamera;
-use nalgebra::{Vector2, Vector3};
 
 /// A ground-truth state `T_wb`, `v_wb` and the IMU biases at time `t` (s).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -19,28 +20,6 @@ pub struct GroundTruthState {
     pub t: f64,
     /// The state (pose, velocity, biases).
     pub state: ImuState,
-}
-
-/// One tracked feature in one image.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FeatureObservation {
-    /// Track id, the same in every image the feature is seen in.
-    pub feature_id: u64,
-    /// Measured pixel.
-    pub uv: Vector2<f64>,
-    /// Undistorted normalised image point `[x, y, 1]`.
-    pub point: Vector3<f64>,
-    /// Velocity of the normalised point `[ẋ, ẏ]` (1/s) (zero on a track's first image).
-    pub velocity: Vector2<f64>,
-}
-
-/// The features of one camera image.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct CameraFrame {
-    /// Time (s) relative to the sequence's time origin.
-    pub t: f64,
-    /// The observations, by increasing feature id.
-    pub observations: Vec<FeatureObservation>,
 }
 
 /// Camera calibration as in EuRoC's `cam0/sensor.yaml`.

@@ -34,7 +34,7 @@ use super::relocalization::{
 use super::timing::StageTimings;
 use super::window::{SlidingWindow, WindowError};
 use super::{EstimatorConfig, ExtrinsicMode, SfmOptions};
-use crate::dataset::CameraFrame;
+use crate::types::CameraFrame;
 
 /// Errors of [`Estimator::new`].
 #[derive(Debug, Error)]

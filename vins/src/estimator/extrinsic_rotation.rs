@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use super::initial_sfm::{correspondences, relative_pose_from_matches};
 use super::SfmOptions;
-use crate::dataset::CameraFrame;
+use crate::types::CameraFrame;
 use factorgraph::lie::hat;
 
 /// Options of [`ExtrinsicRotationEstimator`].

@@ -20,8 +20,8 @@ use factorgraph::lie::Se3;
 use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::CameraFrame;
 use crate::geometry::triangulation::triangulate_dlt;
+use crate::types::CameraFrame;
 
 /// Options of the [`FeatureManager`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -452,7 +452,7 @@ impl FeatureManager {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::dataset::FeatureObservation;
+    use crate::types::FeatureObservation;
     use nalgebra::UnitQuaternion;
 
     fn frame(t: f64, points: &[(u64, Vector3<f64>)]) -> CameraFrame {

@@ -31,7 +31,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::{EstimatorConfig, InitialWindow, InitializationError, VisualLoss};
-use crate::dataset::CameraFrame;
+use crate::types::CameraFrame;
 
 /// Options of [`refine_initial_window`]. `Default` runs 20 iterations; the
 /// [`MotionInitializer`](super::MotionInitializer) does not refine by default (see

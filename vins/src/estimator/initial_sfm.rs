@@ -51,11 +51,11 @@ use nalgebra::{Matrix2x3, Quaternion, UnitQuaternion, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::{EstimatorConfig, InitializationError};
-use crate::dataset::CameraFrame;
 use crate::geometry::{
     ransac, recover_pose, triangulate_dlt, CheiralityOptions, EssentialEstimator, PnPEstimator,
     RansacOptions, RefineOptions,
 };
+use crate::types::CameraFrame;
 
 /// Options of [`solve_sfm`] (and of [`relative_rotation`](super::relative_rotation)).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -28,7 +28,7 @@ use factors::imu::{ImuBias, ImuPreintegration, ImuState};
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::CameraFrame;
+use crate::types::CameraFrame;
 
 use super::{
     align_visual_inertial, refine_initial_window, solve_sfm, AlignmentOptions, EstimatorConfig,

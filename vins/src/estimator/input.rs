@@ -26,7 +26,7 @@ use std::fmt;
 use factors::imu::{ImuSample, Timestamp};
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::CameraFrame;
+use crate::types::CameraFrame;
 
 /// Thresholds of the [`InputGuard`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -386,7 +386,7 @@ impl InputGuard {
     }
 }
 
-fn observation_is_finite(o: &crate::dataset::FeatureObservation) -> bool {
+fn observation_is_finite(o: &crate::types::FeatureObservation) -> bool {
     o.uv.iter()
         .chain(o.point.iter())
         .chain(o.velocity.iter())
@@ -397,7 +397,7 @@ fn observation_is_finite(o: &crate::dataset::FeatureObservation) -> bool {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::dataset::FeatureObservation;
+    use crate::types::FeatureObservation;
     use nalgebra::{Vector2, Vector3};
 
     fn imu(ms: i64) -> ImuSample {

@@ -4,8 +4,8 @@ use std::path::{Path, PathBuf};
 
 use super::{FeatureTracker, TrackerOptions};
 use crate::camera::{read_euroc_sensor_yaml, CameraError};
-use crate::dataset::CameraFrame;
 use crate::image::{GrayImage, ImageError};
+use crate::types::CameraFrame;
 
 /// Errors of [`track_euroc_camera`].
 #[derive(Debug, thiserror::Error)]

@@ -1,7 +1,7 @@
 //! The visual front end of VINS-Mono: Shi–Tomasi corners ([`good_features_to_track`]),
 //! pyramidal Lucas–Kanade tracking ([`track_klt`]), drift-free refinement against each
 //! track's first-appearance patch ([`Template`]) and the per-camera [`FeatureTracker`]
-//! that turns images into the [`crate::dataset::CameraFrame`] tracks the estimator reads.
+//! that turns images into the [`crate::types::CameraFrame`] tracks the estimator reads.
 
 mod corners;
 mod folder;

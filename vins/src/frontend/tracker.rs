@@ -10,10 +10,10 @@ use super::corners::{good_features_to_track_in, CornerOptions, CornerWorkspace};
 use super::klt::{track_klt, KltOptions, KltWorkspace};
 use super::template::{Template, TemplateOptions};
 use crate::camera::{Camera, CameraModel};
-use crate::dataset::{CameraFrame, FeatureObservation};
 use crate::geometry::ransac::{ransac, RansacModel, RansacOptions};
 use crate::geometry::FundamentalEstimator;
 use crate::image::{clahe, ClaheOptions, GrayImage, ImagePyramid, RgbImage};
+use crate::types::{CameraFrame, FeatureObservation};
 
 /// Options of [`FeatureTracker`] (defaults: VINS-Mono's EuRoC configuration).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
