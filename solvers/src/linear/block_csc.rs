@@ -40,6 +40,7 @@ impl SymmetricBlockPattern {
         for n in &mut neighbours {
             n.sort_unstable();
             n.dedup();
+            n.shrink_to_fit();
         }
         let mut positions = Vec::with_capacity(sizes.len());
         let mut p = 0;

@@ -19,7 +19,6 @@ pub(crate) struct LevenbergMarquardtStrategy {
     min_diagonal: f64,
     max_diagonal: f64,
     diagonal: Vec<f64>,
-    rhs: Vec<f64>,
 }
 
 impl LevenbergMarquardtStrategy {
@@ -32,7 +31,6 @@ impl LevenbergMarquardtStrategy {
             min_diagonal: options.min_lm_diagonal,
             max_diagonal: options.max_lm_diagonal,
             diagonal: Vec::new(),
-            rhs: Vec::new(),
         }
     }
 }
@@ -52,12 +50,16 @@ impl Strategy for LevenbergMarquardtStrategy {
                 .iter()
                 .map(|d| (d.clamp(self.min_diagonal, self.max_diagonal) / self.radius).sqrt()),
         );
-        self.rhs.clear();
-        self.rhs.extend(residuals.iter().map(|r| -r));
-        match linear_solver.solve(jacobian, &self.rhs, &self.diagonal, step) {
-            Ok(s) => StepOutcome::Ok {
-                linear_solver_iterations: s.iterations,
-            },
+        // The step solves (JᵀJ + D²) δ = −Jᵀr: solved for b = r and negated (the subproblem
+        // is linear in b, and negation is exact), so no negated copy of the residuals (one
+        // vector of the residual dimension: 16 MB at a million observations) is kept.
+        match linear_solver.solve(jacobian, residuals, &self.diagonal, step) {
+            Ok(s) => {
+                step.iter_mut().for_each(|v| *v = -*v);
+                StepOutcome::Ok {
+                    linear_solver_iterations: s.iterations,
+                }
+            }
             Err(LinearSolverError::Fatal(m)) => StepOutcome::Fatal(m),
             Err(e) => StepOutcome::Failure(e.to_string()),
         }

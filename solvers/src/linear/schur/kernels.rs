@@ -6,6 +6,10 @@
 use super::sizes::Dim;
 
 /// `out (p×q) += α aᵀ b` for `a` (m×p), `b` (m×q).
+///
+/// Bundle adjustment's products (row blocks of 2 with e-block 3 and f-block 9, and the
+/// `3 × 9` Schur updates) run [`add_at_b_fixed`], whose loops are all compile-time and which
+/// keeps a row of `out` in registers over the `m` products; other sizes a plain loop.
 #[inline(always)]
 pub(crate) fn add_at_b<P: Dim, Q: Dim>(
     alpha: f64,
@@ -17,6 +21,13 @@ pub(crate) fn add_at_b<P: Dim, Q: Dim>(
     q: Q,
 ) {
     let (p, q) = (p.value(), q.value());
+    match (m, p, q) {
+        (3, 9, 9) => return add_at_b_fixed::<3, 9, 9>(alpha, a, b, out),
+        (2, 9, 9) => return add_at_b_fixed::<2, 9, 9>(alpha, a, b, out),
+        (2, 3, 9) => return add_at_b_fixed::<2, 3, 9>(alpha, a, b, out),
+        (2, 3, 3) => return add_at_b_fixed::<2, 3, 3>(alpha, a, b, out),
+        _ => {}
+    }
     let out = &mut out[..p * q];
     for k in 0..m {
         let ak = &a[k * p..k * p + p];
@@ -27,6 +38,38 @@ pub(crate) fn add_at_b<P: Dim, Q: Dim>(
             for j in 0..q {
                 row[j] += x * bk[j];
             }
+        }
+    }
+}
+
+/// [`add_at_b`] for compile-time `m ≥ 1`, `p`, `q`: row `i` of `out` is accumulated as
+/// `Σ_k a_ki b_k` in a `[f64; Q]` (registers; fused multiply-adds), then added once as
+/// `out_i += α acc`. Fully unrolled: about 190 instructions for a `3 × 9 × 9` product (243
+/// multiply-adds) against about 250 for the plain loop.
+#[inline(always)]
+fn add_at_b_fixed<const M: usize, const P: usize, const Q: usize>(
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    out: &mut [f64],
+) {
+    let a = &a[..M * P];
+    let b = &b[..M * Q];
+    let out = &mut out[..P * Q];
+    for i in 0..P {
+        let x = a[i];
+        let mut acc = [0.0f64; Q];
+        for j in 0..Q {
+            acc[j] = x * b[j];
+        }
+        for k in 1..M {
+            let x = a[k * P + i];
+            for j in 0..Q {
+                acc[j] = x.mul_add(b[k * Q + j], acc[j]);
+            }
+        }
+        for j in 0..Q {
+            out[i * Q + j] = alpha.mul_add(acc[j], out[i * Q + j]);
         }
     }
 }
@@ -177,6 +220,24 @@ mod tests {
                     (product[i * n + j] - expected).abs() < 1e-12,
                     "{n}: ({i}, {j})"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn fixed_size_products_match_the_plain_sums() {
+        for (m, p, q) in [(2, 9, 9), (3, 9, 9), (2, 3, 9), (2, 3, 3), (1, 6, 6), (2, 5, 7)] {
+            let a: Vec<f64> = (0..m * p).map(|k| (k as f64 * 0.7).cos()).collect();
+            let b: Vec<f64> = (0..m * q).map(|k| (k as f64 * 0.3).sin()).collect();
+            let expected = |i: usize, j: usize| {
+                0.5 - 2.0 * (0..m).map(|k| a[k * p + i] * b[k * q + j]).sum::<f64>()
+            };
+            let mut out = vec![0.5; p * q];
+            add_at_b(-2.0, &a, &b, &mut out, m, Dyn(p), Dyn(q));
+            for i in 0..p {
+                for j in 0..q {
+                    assert!((out[i * q + j] - expected(i, j)).abs() < 1e-13, "{m} {p} {q}");
+                }
             }
         }
     }

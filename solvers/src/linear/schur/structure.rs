@@ -88,6 +88,19 @@ pub(crate) struct SchurStructure {
 /// [`SchurStructure::chunk_pairs`].
 pub(crate) const MAX_CHUNK_PAIRS: usize = 1 << 21;
 
+/// Appends `f` to a neighbour list that may hold duplicates, deduplicating it whenever it has
+/// doubled since the last time (`distinct`: its length then). A pair of cameras sharing many
+/// points would otherwise be pushed once per point: 5.8 M entries (47 MB) for 14 k distinct
+/// camera pairs at a million observations.
+fn push_neighbour(list: &mut Vec<usize>, distinct: &mut usize, f: usize) {
+    list.push(f);
+    if list.len() >= 2 * *distinct + 16 {
+        list.sort_unstable();
+        list.dedup();
+        *distinct = list.len();
+    }
+}
+
 impl SchurStructure {
     /// Builds the chunks; fails if a row has two e-blocks or the rows are not grouped.
     pub fn new(j: &BlockStructure, num_e_blocks: usize) -> Result<Self, LinearSolverError> {
@@ -100,6 +113,8 @@ impl SchurStructure {
         let mut chunks: Vec<Chunk> = Vec::new();
         let mut chunk_f: Vec<usize> = Vec::new();
         let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); nf];
+        // Per f-block, the length of its neighbour list when it was last deduplicated.
+        let mut distinct = vec![0usize; nf];
         let mut row = 0;
         let num_rows = j.rows.len();
         // Chunks.
@@ -162,7 +177,7 @@ impl SchurStructure {
             let fs = &chunk_f[f_start..end];
             for (a, &fa) in fs.iter().enumerate() {
                 for &fb in &fs[..a] {
-                    neighbours[fb].push(fa);
+                    push_neighbour(&mut neighbours[fb], &mut distinct[fb], fa);
                 }
             }
             chunks.push(Chunk {
@@ -187,7 +202,7 @@ impl SchurStructure {
             for (a, &fa) in fs.iter().enumerate() {
                 for &fb in &fs[..a] {
                     if fb != fa {
-                        neighbours[fb].push(fa);
+                        push_neighbour(&mut neighbours[fb], &mut distinct[fb], fa);
                     }
                 }
             }
