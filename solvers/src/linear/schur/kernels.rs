@@ -226,7 +226,14 @@ mod tests {
 
     #[test]
     fn fixed_size_products_match_the_plain_sums() {
-        for (m, p, q) in [(2, 9, 9), (3, 9, 9), (2, 3, 9), (2, 3, 3), (1, 6, 6), (2, 5, 7)] {
+        for (m, p, q) in [
+            (2, 9, 9),
+            (3, 9, 9),
+            (2, 3, 9),
+            (2, 3, 3),
+            (1, 6, 6),
+            (2, 5, 7),
+        ] {
             let a: Vec<f64> = (0..m * p).map(|k| (k as f64 * 0.7).cos()).collect();
             let b: Vec<f64> = (0..m * q).map(|k| (k as f64 * 0.3).sin()).collect();
             let expected = |i: usize, j: usize| {
@@ -236,7 +243,10 @@ mod tests {
             add_at_b(-2.0, &a, &b, &mut out, m, Dyn(p), Dyn(q));
             for i in 0..p {
                 for j in 0..q {
-                    assert!((out[i * q + j] - expected(i, j)).abs() < 1e-13, "{m} {p} {q}");
+                    assert!(
+                        (out[i * q + j] - expected(i, j)).abs() < 1e-13,
+                        "{m} {p} {q}"
+                    );
                 }
             }
         }

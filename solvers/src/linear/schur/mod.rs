@@ -22,6 +22,7 @@ pub(crate) use iterative::IterativeSchurSolver;
 use sizes::KernelChoice;
 use structure::SchurStructure;
 
+use super::block_csc;
 use super::cholesky::SparseCholesky;
 use super::{DenseLltInPlace, LinearSolver, LinearSolverError, LinearSolverSummary};
 use crate::options::FillReducingOrdering;
@@ -33,6 +34,23 @@ pub(crate) enum ReducedSolver {
     Sparse(FillReducingOrdering),
 }
 
+/// A sparse reduced system of at most this dimension whose lower triangle is at least
+/// [`DENSE_REDUCED_MIN_FILL`] full is factorised densely (bundle adjustment with tens of cameras
+/// that all share points: problem-49's S is 441 × 441 and full). The factor would be dense
+/// anyway; the dense `LLᵀ` skips the supernodal bookkeeping and the permuted copy of S.
+const DENSE_REDUCED_MAX_DIMENSION: usize = 1500;
+/// See [`DENSE_REDUCED_MAX_DIMENSION`].
+const DENSE_REDUCED_MIN_FILL: f64 = 0.6;
+/// Dense reduced systems smaller than this are factorised on one thread.
+const DENSE_REDUCED_PARALLEL_MIN_DIMENSION: usize = 1000;
+
+/// Whether the sparse Schur solver factorises the reduced system of `pattern` densely.
+fn is_nearly_dense(pattern: &block_csc::SymmetricBlockPattern) -> bool {
+    let n = pattern.dim();
+    n <= DENSE_REDUCED_MAX_DIMENSION
+        && pattern.nnz() as f64 >= DENSE_REDUCED_MIN_FILL * (n * (n + 1) / 2) as f64
+}
+
 /// `DenseSchur` and `SparseSchur`.
 pub(crate) struct SchurSolver {
     reduced: ReducedSolver,
@@ -40,6 +58,8 @@ pub(crate) struct SchurSolver {
     num_threads: usize,
     par: Par,
     kernels: KernelChoice,
+    /// A nearly dense sparse reduced system is factorised densely ([`is_nearly_dense`]).
+    auto_dense: bool,
     state: Option<State>,
     ordering_name: &'static str,
 }
@@ -53,7 +73,35 @@ struct State {
     dense: Vec<f64>,
     /// The dense factorisation of S (its workspace kept between solves).
     dense_llt: DenseLltInPlace,
+    /// Threads of the dense factorisation.
+    dense_par: Par,
+    /// The sparse factorisation of S; `None`: S is factorised densely.
     cholesky: Option<SparseCholesky>,
+}
+
+impl State {
+    /// Factorises the S in `s_blocks` (over `pattern`) and overwrites `rhs` with the reduced
+    /// step.
+    fn factorize_and_solve(
+        &mut self,
+        pattern: &block_csc::SymmetricBlockPattern,
+    ) -> Result<(), LinearSolverError> {
+        match &mut self.cholesky {
+            Some(c) => {
+                pattern.blocks_to_csc(&self.s_blocks, &mut self.s_values);
+                c.factorize_and_solve(pattern, &self.s_values, &mut self.rhs)
+            }
+            None => {
+                pattern.blocks_to_dense_lower(&self.s_blocks, &mut self.dense);
+                self.dense_llt.factorize_and_solve(
+                    &mut self.dense,
+                    pattern.dim(),
+                    &mut self.rhs,
+                    self.dense_par,
+                )
+            }
+        }
+    }
 }
 
 impl SchurSolver {
@@ -68,6 +116,7 @@ impl SchurSolver {
                 Par::Seq
             },
             kernels: KernelChoice::Specialized,
+            auto_dense: true,
             state: None,
             ordering_name: "",
         }
@@ -80,6 +129,14 @@ impl SchurSolver {
         self
     }
 
+    /// The same solver always factorising a sparse reduced system sparsely (tests of the
+    /// sparse path on small, dense patterns).
+    #[cfg(test)]
+    pub fn without_auto_dense(mut self) -> Self {
+        self.auto_dense = false;
+        self
+    }
+
     fn prepare(&mut self, jacobian: &BlockSparseMatrix) -> Result<(), LinearSolverError> {
         if let Some(s) = &self.state {
             if Arc::ptr_eq(&s.jacobian_structure, &jacobian.structure) {
@@ -88,6 +145,10 @@ impl SchurSolver {
         }
         let structure = Arc::new(SchurStructure::new(&jacobian.structure, self.num_e_blocks)?);
         let cholesky = match self.reduced {
+            ReducedSolver::Sparse(_) if self.auto_dense && is_nearly_dense(&structure.pattern) => {
+                self.ordering_name = "none (dense reduced system)";
+                None
+            }
             ReducedSolver::Sparse(ordering) => {
                 let c = SparseCholesky::new(&structure.pattern, ordering, self.par)?;
                 self.ordering_name = c.ordering_name();
@@ -95,8 +156,19 @@ impl SchurSolver {
             }
             ReducedSolver::Dense => None,
         };
-        let nnz = structure.pattern.nnz();
+        // The CSC copy of S only feeds the sparse factorisation.
+        let nnz = if cholesky.is_some() {
+            structure.pattern.nnz()
+        } else {
+            0
+        };
         let nf = structure.pattern.dim();
+        let dense_par =
+            if self.reduced == ReducedSolver::Dense || nf >= DENSE_REDUCED_PARALLEL_MIN_DIMENSION {
+                self.par
+            } else {
+                Par::Seq
+            };
         self.state = Some(State {
             jacobian_structure: Arc::clone(&jacobian.structure),
             eliminator: SchurEliminator::new(
@@ -109,6 +181,7 @@ impl SchurSolver {
             rhs: vec![0.0; nf],
             dense: Vec::new(),
             dense_llt: DenseLltInPlace::default(),
+            dense_par,
             cholesky,
         });
         Ok(())
@@ -124,7 +197,6 @@ impl LinearSolver for SchurSolver {
         x: &mut [f64],
     ) -> Result<LinearSolverSummary, LinearSolverError> {
         self.prepare(jacobian)?;
-        let par = self.par;
         let Some(state) = self.state.as_mut() else {
             return Err(LinearSolverError::Fatal(
                 "Schur solver not initialised".into(),
@@ -140,21 +212,7 @@ impl LinearSolver for SchurSolver {
             &mut state.s_blocks,
             &mut state.rhs,
         )?;
-        match &mut state.cholesky {
-            Some(c) => {
-                pattern.blocks_to_csc(&state.s_blocks, &mut state.s_values);
-                c.factorize_and_solve(pattern, &state.s_values, &mut state.rhs)?
-            }
-            None => {
-                pattern.blocks_to_dense_lower(&state.s_blocks, &mut state.dense);
-                state.dense_llt.factorize_and_solve(
-                    &mut state.dense,
-                    pattern.dim(),
-                    &mut state.rhs,
-                    par,
-                )?;
-            }
-        }
+        state.factorize_and_solve(pattern)?;
         x[structure.e_end..].copy_from_slice(&state.rhs);
         state.eliminator.back_substitute(jacobian, x);
         if x.iter().all(|v| v.is_finite()) {
@@ -260,10 +318,6 @@ impl SchurPhases {
         let structure = Arc::clone(&state.eliminator.structure);
         let pattern = &structure.pattern;
         pattern.blocks_to_csc(&state.s_blocks, &mut state.s_values);
-        let cholesky = state
-            .cholesky
-            .as_mut()
-            .ok_or_else(|| LinearSolverError::Fatal("no factorization".into()))?;
-        cholesky.factorize_and_solve(pattern, &state.s_values, &mut state.rhs)
+        state.factorize_and_solve(pattern)
     }
 }

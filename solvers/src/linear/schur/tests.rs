@@ -172,6 +172,18 @@ fn solvers(
             ),
         ),
         (
+            "sparse, never dense".into(),
+            Box::new(
+                SchurSolver::new(
+                    ReducedSolver::Sparse(FillReducingOrdering::Automatic),
+                    num_e,
+                    threads,
+                )
+                .with_kernels(kernels)
+                .without_auto_dense(),
+            ),
+        ),
+        (
             "dense".into(),
             Box::new(SchurSolver::new(ReducedSolver::Dense, num_e, threads).with_kernels(kernels)),
         ),
