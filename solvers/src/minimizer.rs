@@ -90,6 +90,8 @@ impl Minimizer<'_, '_> {
         let n = program.num_tangent();
         let m = program.num_residuals();
         let mut residuals = vec![0.0; m];
+        // Also the scratch of `model_decrease` (J·step), which runs before the candidate is
+        // evaluated into it: one vector of the residual dimension less.
         let mut candidate_residuals = vec![0.0; m];
         let mut jacobian: BlockSparseMatrix = program.jacobian_structure().create_matrix();
         // The candidate's Jacobian, with `Options::jacobian_with_candidate`.
@@ -103,7 +105,6 @@ impl Minimizer<'_, '_> {
         let mut column_norms = vec![0.0; n];
         let mut step = vec![0.0; n];
         let mut delta = vec![0.0; n];
-        let mut model = vec![0.0; m];
         let mut x_new = vec![0.0; x.len()];
         let mut work = vec![0.0; x.len()];
         let mut held = vec![false; if program.has_bounds() { n } else { 0 }];
@@ -236,7 +237,10 @@ impl Minimizer<'_, '_> {
                     // The projected step is what is actually taken: measure the model on it.
                     trial_step.copy_from_slice(&step);
                     valid = self.project_step(x, &x_new, &scale, &mut delta, &mut step);
-                    if valid && !(model_decrease(&jacobian, &step, &residuals, &mut model) > 0.0) {
+                    if valid
+                        && !(model_decrease(&jacobian, &step, &residuals, &mut candidate_residuals)
+                            > 0.0)
+                    {
                         // Clipping turned the step into a model increase (the bound is
                         // coupled to free coordinates): take the step back to where it
                         // first meets a bound instead. Along the segment the quadratic
@@ -255,7 +259,8 @@ impl Minimizer<'_, '_> {
                     }
                 }
                 if valid {
-                    model_cost_change = model_decrease(&jacobian, &step, &residuals, &mut model);
+                    model_cost_change =
+                        model_decrease(&jacobian, &step, &residuals, &mut candidate_residuals);
                     valid = model_cost_change > 0.0 && model_cost_change.is_finite();
                 }
             }

@@ -74,7 +74,12 @@ impl SymmetricBlockPattern {
             block_offsets.push(offs);
         }
         let mut col_ptr = Vec::with_capacity(p + 1);
-        let mut row_idx = Vec::new();
+        let nnz: usize = sizes
+            .iter()
+            .zip(&neighbours)
+            .map(|(&s, n)| s * (s + 1) / 2 + s * n.iter().map(|&i| sizes[i]).sum::<usize>())
+            .sum();
+        let mut row_idx = Vec::with_capacity(nnz);
         col_ptr.push(0);
         for (jb, &size) in sizes.iter().enumerate() {
             for jj in 0..size {

@@ -429,15 +429,15 @@ impl Group<'_> {
         let diagonal_only = self.target.is_diagonal();
         for row in &st.chunk_rows[chunk.rows.clone()] {
             let m = row.size as usize;
-            let br = &self.b[row.position..row.position + m];
-            let ev = &values[row.e_offset..row.e_offset + m * n];
+            let br = &self.b[row.position as usize..row.position as usize + m];
+            let ev = &values[row.e_offset as usize..row.e_offset as usize + m * n];
             add_at_b(1.0, ev, ev, h, m, e, e);
             add_at_v(1.0, ev, br, ge, m, e);
             let cells = &st.chunk_cells[row.cells.0 as usize..row.cells.1 as usize];
             for (ka, ca) in cells.iter().enumerate() {
                 let la = ca.local as usize;
                 let sa = f_size::<FP>(sizes, fs[la]);
-                let va = &values[ca.offset..ca.offset + m * sa];
+                let va = &values[ca.offset as usize..ca.offset as usize + m * sa];
                 let oa = n * f_offsets[la];
                 let pa = ca.position as usize;
                 with_f_dim!(FP, sa, |a| {
@@ -461,8 +461,8 @@ impl Group<'_> {
                     }
                     let s_hi = f_size::<FP>(sizes, fs[l_hi]);
                     let s_lo = f_size::<FP>(sizes, fs[l_lo]);
-                    let v_hi = &values[hi.offset..hi.offset + m * s_hi];
-                    let v_lo = &values[lo.offset..lo.offset + m * s_lo];
+                    let v_hi = &values[hi.offset as usize..hi.offset as usize + m * s_hi];
+                    let v_lo = &values[lo.offset as usize..lo.offset as usize + m * s_lo];
                     with_f_dims!(FP, s_hi, s_lo, |a, b| {
                         add_at_b(1.0, v_hi, v_lo, &mut s[off..off + s_hi * s_lo], m, a, b)
                     });
@@ -667,7 +667,7 @@ fn back_substitute_chunk<E: Dim, FP: FSizes>(
         for c in &st.chunk_cells[row.cells.0 as usize..row.cells.1 as usize] {
             let size = f_size::<FP>(&st.pattern.sizes, fs[c.local as usize]);
             let pos = c.position as usize;
-            let fv = &values[c.offset..c.offset + m * size];
+            let fv = &values[c.offset as usize..c.offset as usize + m * size];
             with_f_dim!(FP, size, |a| add_a_v(
                 1.0,
                 fv,
@@ -677,7 +677,7 @@ fn back_substitute_chunk<E: Dim, FP: FSizes>(
                 a
             ));
         }
-        let ev = &values[row.e_offset..row.e_offset + m * n];
+        let ev = &values[row.e_offset as usize..row.e_offset as usize + m * n];
         add_at_v(-1.0, ev, fx, t, m, e);
     }
     out.fill(0.0);

@@ -104,7 +104,7 @@ fn product_chunk<E: Dim, FP: FSizes>(
         for c in &st.chunk_cells[row.cells.0 as usize..row.cells.1 as usize] {
             let size = f_size::<FP>(&st.pattern.sizes, fs[c.local as usize]);
             let pos = c.position as usize;
-            let fv = &values[c.offset..c.offset + m * size];
+            let fv = &values[c.offset as usize..c.offset as usize + m * size];
             with_f_dim!(FP, size, |a| add_a_v(
                 1.0,
                 fv,
@@ -116,7 +116,7 @@ fn product_chunk<E: Dim, FP: FSizes>(
         }
         add_at_v(
             1.0,
-            &values[row.e_offset..row.e_offset + m * n],
+            &values[row.e_offset as usize..row.e_offset as usize + m * n],
             fp_row,
             z,
             m,
@@ -133,7 +133,7 @@ fn product_chunk<E: Dim, FP: FSizes>(
         start += m;
         add_a_v(
             -1.0,
-            &values[row.e_offset..row.e_offset + m * n],
+            &values[row.e_offset as usize..row.e_offset as usize + m * n],
             w,
             t,
             m,
@@ -143,7 +143,7 @@ fn product_chunk<E: Dim, FP: FSizes>(
         for c in &st.chunk_cells[row.cells.0 as usize..row.cells.1 as usize] {
             let size = f_size::<FP>(&st.pattern.sizes, fs[c.local as usize]);
             let pos = c.position as usize;
-            let fv = &values[c.offset..c.offset + m * size];
+            let fv = &values[c.offset as usize..c.offset as usize + m * size];
             with_f_dim!(FP, size, |a| add_at_v(
                 1.0,
                 fv,

@@ -20,13 +20,14 @@ pub(crate) struct Chunk {
 }
 
 /// A row block of a chunk, compactly: where its e-cell and right-hand side are, and its f-cells
-/// (the kernels stream these instead of chasing each row's cell list).
+/// (the kernels stream these instead of chasing each row's cell list). 32-bit indices (20 bytes
+/// a row, with [`ChunkCell`]'s 12 a cell): Jacobians of up to 2³² values (32 GB).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct ChunkRow {
     /// Offset of the e-cell's values (`m × e`, row-major).
-    pub e_offset: usize,
+    pub e_offset: u32,
     /// Scalar row of the row block (into `b`).
-    pub position: usize,
+    pub position: u32,
     /// Number of scalar rows `m`.
     pub size: u32,
     /// Range into [`SchurStructure::chunk_cells`]: the row's f-cells.
@@ -37,7 +38,7 @@ pub(crate) struct ChunkRow {
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct ChunkCell {
     /// Offset of the cell's values (`m × size_f`, row-major).
-    pub offset: usize,
+    pub offset: u32,
     /// Scalar position of the f-block in S (into `x_f`, the reduced right-hand side).
     pub position: u32,
     /// Index of the f-block in its chunk's f-block list.
@@ -214,6 +215,7 @@ impl SchurStructure {
                 num_e_blocks
             )));
         }
+        chunk_f.shrink_to_fit();
         let pattern = SymmetricBlockPattern::new(&f_sizes, neighbours);
         let mut e_offsets = Vec::with_capacity(chunks.len() + 1);
         let mut acc = 0;
@@ -265,15 +267,15 @@ impl SchurStructure {
                         LinearSolverError::Fatal("chunk f-block list incomplete".into())
                     })?;
                     chunk_cells.push(ChunkCell {
-                        offset: cell.offset,
+                        offset: u32::try_from(cell.offset).map_err(|_| too_large())?,
                         position: u32::try_from(pattern.positions[f]).map_err(|_| too_large())?,
                         local: u32::try_from(local).map_err(|_| too_large())?,
                     });
                 }
                 let end = u32::try_from(chunk_cells.len()).map_err(|_| too_large())?;
                 chunk_rows.push(ChunkRow {
-                    e_offset,
-                    position: r.block.position,
+                    e_offset: u32::try_from(e_offset).map_err(|_| too_large())?,
+                    position: u32::try_from(r.block.position).map_err(|_| too_large())?,
                     size: u32::try_from(r.block.size).map_err(|_| too_large())?,
                     cells: (start, end),
                 });
