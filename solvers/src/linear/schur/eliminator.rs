@@ -16,7 +16,7 @@ use std::marker::PhantomData;
 use std::ops::Range;
 use std::sync::Arc;
 
-use factorgraph::program::BlockSparseMatrix;
+use factorgraph::program::{BlockSparseMatrix, RowBlock};
 use faer::linalg::matmul::triangular::{self, BlockStructure as Triangle};
 use faer::{Accum, MatMut, MatRef, Par};
 use rayon::prelude::*;
@@ -504,6 +504,16 @@ impl Group<'_> {
         true
     }
 
+    /// What the rows without an e-block read of row block `row`: the structure, its layout,
+    /// the Jacobian values, its scalar row count `m` and its right-hand side.
+    #[allow(clippy::type_complexity)]
+    fn extra_row(&self, row: usize) -> (&SchurStructure, &RowBlock, &[f64], usize, &[f64]) {
+        let rb = &self.jacobian.structure.rows[row];
+        let m = rb.block.size;
+        let br = &self.b[rb.block.position..rb.block.position + m];
+        (self.st, rb, &self.jacobian.values, m, br)
+    }
+
     /// Adds `Σ F_aᵀF_b` and `F_aᵀ b` of one row without an e-block.
     fn add_row_ff<FP: FSizes>(
         &self,
@@ -512,13 +522,9 @@ impl Group<'_> {
         s: &mut [f64],
         rhs: &mut [f64],
     ) {
-        let st = self.st;
-        let rb = &self.jacobian.structure.rows[row];
-        let values = &self.jacobian.values;
+        let (st, rb, values, m, br) = self.extra_row(row);
         let ne = st.num_e_blocks;
         let sizes = &st.pattern.sizes;
-        let m = rb.block.size;
-        let br = &self.b[rb.block.position..rb.block.position + m];
         for (ka, ca) in rb.cells.iter().enumerate() {
             let fa = ca.col - ne;
             let sa = sizes[fa];
@@ -553,13 +559,9 @@ impl Group<'_> {
     /// triangle of `G = AᵀA` is formed by one SIMD product (faer), and G's blocks are added to
     /// the S blocks the target stores; `F_aᵀ b` as in the scalar path.
     fn add_row_ff_dense(&self, row: usize, s: &mut [f64], rhs: &mut [f64], scratch: &mut Scratch) {
-        let st = self.st;
-        let rb = &self.jacobian.structure.rows[row];
-        let values = &self.jacobian.values;
+        let (st, rb, values, m, br) = self.extra_row(row);
         let ne = st.num_e_blocks;
         let sizes = &st.pattern.sizes;
-        let m = rb.block.size;
-        let br = &self.b[rb.block.position..rb.block.position + m];
         let cells = &mut scratch.dense_cells;
         cells.clear();
         let mut width = 0;
