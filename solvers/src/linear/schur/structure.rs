@@ -20,13 +20,14 @@ pub(crate) struct Chunk {
 }
 
 /// A row block of a chunk, compactly: where its e-cell and right-hand side are, and its f-cells
-/// (the kernels stream these instead of chasing each row's cell list).
+/// (the kernels stream these instead of chasing each row's cell list). 32-bit indices (20 bytes
+/// a row, with [`ChunkCell`]'s 12 a cell): Jacobians of up to 2³² values (32 GB).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct ChunkRow {
     /// Offset of the e-cell's values (`m × e`, row-major).
-    pub e_offset: usize,
+    pub e_offset: u32,
     /// Scalar row of the row block (into `b`).
-    pub position: usize,
+    pub position: u32,
     /// Number of scalar rows `m`.
     pub size: u32,
     /// Range into [`SchurStructure::chunk_cells`]: the row's f-cells.
@@ -37,7 +38,7 @@ pub(crate) struct ChunkRow {
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct ChunkCell {
     /// Offset of the cell's values (`m × size_f`, row-major).
-    pub offset: usize,
+    pub offset: u32,
     /// Scalar position of the f-block in S (into `x_f`, the reduced right-hand side).
     pub position: u32,
     /// Index of the f-block in its chunk's f-block list.
@@ -88,6 +89,19 @@ pub(crate) struct SchurStructure {
 /// [`SchurStructure::chunk_pairs`].
 pub(crate) const MAX_CHUNK_PAIRS: usize = 1 << 21;
 
+/// Appends `f` to a neighbour list that may hold duplicates, deduplicating it whenever it has
+/// doubled since the last time (`distinct`: its length then). A pair of cameras sharing many
+/// points would otherwise be pushed once per point: 5.8 M entries (47 MB) for 14 k distinct
+/// camera pairs at a million observations.
+fn push_neighbour(list: &mut Vec<usize>, distinct: &mut usize, f: usize) {
+    list.push(f);
+    if list.len() >= 2 * *distinct + 16 {
+        list.sort_unstable();
+        list.dedup();
+        *distinct = list.len();
+    }
+}
+
 impl SchurStructure {
     /// Builds the chunks; fails if a row has two e-blocks or the rows are not grouped.
     pub fn new(j: &BlockStructure, num_e_blocks: usize) -> Result<Self, LinearSolverError> {
@@ -100,6 +114,8 @@ impl SchurStructure {
         let mut chunks: Vec<Chunk> = Vec::new();
         let mut chunk_f: Vec<usize> = Vec::new();
         let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); nf];
+        // Per f-block, the length of its neighbour list when it was last deduplicated.
+        let mut distinct = vec![0usize; nf];
         let mut row = 0;
         let num_rows = j.rows.len();
         // Chunks.
@@ -162,7 +178,7 @@ impl SchurStructure {
             let fs = &chunk_f[f_start..end];
             for (a, &fa) in fs.iter().enumerate() {
                 for &fb in &fs[..a] {
-                    neighbours[fb].push(fa);
+                    push_neighbour(&mut neighbours[fb], &mut distinct[fb], fa);
                 }
             }
             chunks.push(Chunk {
@@ -187,7 +203,7 @@ impl SchurStructure {
             for (a, &fa) in fs.iter().enumerate() {
                 for &fb in &fs[..a] {
                     if fb != fa {
-                        neighbours[fb].push(fa);
+                        push_neighbour(&mut neighbours[fb], &mut distinct[fb], fa);
                     }
                 }
             }
@@ -199,6 +215,7 @@ impl SchurStructure {
                 num_e_blocks
             )));
         }
+        chunk_f.shrink_to_fit();
         let pattern = SymmetricBlockPattern::new(&f_sizes, neighbours);
         let mut e_offsets = Vec::with_capacity(chunks.len() + 1);
         let mut acc = 0;
@@ -250,15 +267,15 @@ impl SchurStructure {
                         LinearSolverError::Fatal("chunk f-block list incomplete".into())
                     })?;
                     chunk_cells.push(ChunkCell {
-                        offset: cell.offset,
+                        offset: u32::try_from(cell.offset).map_err(|_| too_large())?,
                         position: u32::try_from(pattern.positions[f]).map_err(|_| too_large())?,
                         local: u32::try_from(local).map_err(|_| too_large())?,
                     });
                 }
                 let end = u32::try_from(chunk_cells.len()).map_err(|_| too_large())?;
                 chunk_rows.push(ChunkRow {
-                    e_offset,
-                    position: r.block.position,
+                    e_offset: u32::try_from(e_offset).map_err(|_| too_large())?,
+                    position: u32::try_from(r.block.position).map_err(|_| too_large())?,
                     size: u32::try_from(r.block.size).map_err(|_| too_large())?,
                     cells: (start, end),
                 });
