@@ -5,12 +5,19 @@ goodFeaturesToTrack + calcOpticalFlowPyrLK, same parameters, same evaluation.
     pip install opencv-python-headless numpy
     cargo build --release -p benchmarks --bin track
     python3 benchmarks/peers/opencv_klt.py [--data ../shared/data/vio] [--runs 5] [--json out.json]
-        [--only warps,euroc,tum,kitti,rendered] [--rendered FOLDER]
+        [--only warps,euroc,tum,kitti,rendered] [--rendered FOLDER] [--publish-rate 10]
 
 Both pipelines are VINS-Mono's feature tracker: Shi-Tomasi (quality 0.01, min distance 30,
 150 features), pyramidal LK (21x21, maxLevel 3, 30 iterations / eps 0.01), forward-backward
 check (0.5 px), border check, fundamental-matrix RANSAC (1 px at focal 460) and the
 longest-tracks-first mask. OpenCV runs single-threaded (cv2.setNumThreads(1)).
+
+Publish rate (VINS-Mono's `freq`, --publish-rate, 10 Hz as its EuRoC configuration): both
+trackers track every image (KLT, flow-back, border) but run the F-RANSAC, the mask and the new
+corners only on published images (VINS-Mono's PUB_THIS_FRAME, the rule of
+vins::frontend::PublishRate), and only published images are output. The timed evaluations
+(euroc, rendered) use it and report the time per image and per published frame; the
+accuracy-only evaluations (warps, tum, kitti) publish every image so that every step is scored.
 
 Our tracker runs in two variants (VARIANTS, or --variants): "ours", the default
 (frame-to-frame KLT refined against each track's first-appearance template from its 10th step
@@ -32,6 +39,7 @@ Evaluations (each applied identically to every tracker's output):
 import argparse
 import bisect
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -59,11 +67,40 @@ PARAMS = dict(max_cnt=150, min_dist=30, quality=0.01, win=21, max_level=3, iters
 
 
 # ---------------------------------------------------------------------------- OpenCV tracker
+class PublishRate:
+    """VINS-Mono's `freq` rule, as vins::frontend::PublishRate: publish while
+    round(n / (t - t0)) <= rate; restart the count when within 1 % of the rate; a gap > 1 s or
+    time going backwards restarts; rate <= 0 publishes everything."""
+
+    def __init__(self, rate):
+        self.rate = rate if rate and rate > 0 else 0.0
+        self.t0, self.last, self.n = None, float("-inf"), 0
+
+    def accept(self, t):
+        if self.rate == 0.0:
+            return True
+        if self.t0 is None or t < self.last or t - self.last > 1.0:
+            self.t0, self.last, self.n = t, t, 1
+            return True
+        self.last = t
+        span = t - self.t0
+        if span <= 0:
+            return False
+        achieved = self.n / span
+        if math.floor(achieved + 0.5) > self.rate:  # Rust's f64::round (half away from 0)
+            return False
+        if abs(achieved - self.rate) < 0.01 * self.rate:
+            self.t0, self.n = t, 0
+        self.n += 1
+        return True
+
+
 class OpenCvTracker:
     """VINS-Mono / VINS-Fusion FeatureTracker::readImage with OpenCV calls."""
 
-    def __init__(self, K, dist, size, p=PARAMS):
+    def __init__(self, K, dist, size, p=PARAMS, publish_rate=0.0):
         self.K, self.dist, self.size, self.p = K, dist, size, p
+        self.gate = PublishRate(publish_rate)
         self.prev_img = None
         self.pts = np.zeros((0, 2), np.float32)
         self.ids = []
@@ -80,9 +117,11 @@ class OpenCvTracker:
         w, h = self.size
         return und * self.p["focal"] + np.array([w / 2.0, h / 2.0])
 
-    def track(self, img):
+    def track(self, img, t=0.0):
+        """Tracks into `img` taken at `t` (s); the tracks [(id, u, v)] when published, else None."""
         p = self.p
         h, w = img.shape
+        publish = self.gate.accept(t)
         if self.prev_img is not None and len(self.pts) > 0:
             t0 = time.perf_counter()
             cur, st, _ = cv2.calcOpticalFlowPyrLK(self.prev_img, img, self.pts, None, **self.lk)
@@ -104,6 +143,9 @@ class OpenCvTracker:
         else:
             prev = self.pts
         self.cnt = [c + 1 for c in self.cnt]
+        if not publish:
+            self.prev_img = img
+            return None
         if p["f_threshold"] > 0 and len(self.pts) >= 8:
             a = self.undistort_virtual(prev)
             b = self.undistort_virtual(self.pts)
@@ -142,16 +184,22 @@ class OpenCvTracker:
         return list(zip(self.ids, self.pts[:, 0].tolist(), self.pts[:, 1].tolist()))
 
 
-def run_opencv(images, K, dist):
-    """Returns (tracks per frame [(id, u, v)], ms per frame list)."""
+def run_opencv(images, K, dist, times=None, publish_rate=0.0):
+    """Returns (tracks per published frame [(id, u, v)], ms per image list); the indices of
+    the published images in `run_opencv.last_published`. `times` (s) default to 20 Hz."""
     cv2.setNumThreads(1)
-    tr = OpenCvTracker(K, dist, (images[0].shape[1], images[0].shape[0]))
-    frames, ms = [], []
+    tr = OpenCvTracker(K, dist, (images[0].shape[1], images[0].shape[0]), publish_rate=publish_rate)
+    times = times if times is not None else [k * 0.05 for k in range(len(images))]
+    frames, ms, published = [], [], []
     cpu = time.thread_time()
-    for img in images:
+    for k, (img, ts) in enumerate(zip(images, times)):
         t = time.perf_counter()
-        frames.append(tr.track(img))
+        out = tr.track(img, ts)
         ms.append((time.perf_counter() - t) * 1e3)
+        if out is not None:
+            frames.append(out)
+            published.append(k)
+    run_opencv.last_published = published
     # CPU time of this thread per frame (OpenCV runs on it alone): comparable with the
     # `track` runner's cpu_ms_per_frame, and much less load-dependent than wall time.
     run_opencv.last_cpu_ms = (time.thread_time() - cpu) * 1e3 / max(len(images), 1)
@@ -160,8 +208,9 @@ def run_opencv(images, K, dist):
 
 
 # ---------------------------------------------------------------------------- our tracker
-def run_ours(image_dir, intrinsics, config=None, euroc=None, repeat=1):
-    """Runs the `track` binary; returns (tracks per frame [(id, u, v)], summary json)."""
+def run_ours(image_dir, intrinsics, config=None, euroc=None, repeat=1, publish_rate=0.0):
+    """Runs the `track` binary; returns (tracks per published frame [(id, u, v)], summary
+    json); the published stamps (ns) in `run_ours.last_stamps`."""
     with tempfile.TemporaryDirectory() as tmp:
         out, js = os.path.join(tmp, "f.csv"), os.path.join(tmp, "s.json")
         cmd = [TRACK_BIN]
@@ -169,7 +218,8 @@ def run_ours(image_dir, intrinsics, config=None, euroc=None, repeat=1):
             cmd += [euroc]
         else:
             cmd += ["--images", image_dir, "--intrinsics", ",".join(map(str, intrinsics))]
-        cmd += ["--out", out, "--json", js, "--repeat", str(repeat)]
+        cmd += ["--out", out, "--json", js, "--repeat", str(repeat),
+                "--publish-rate", str(publish_rate)]
         if config:
             cfg = os.path.join(tmp, "c.json")
             with open(cfg, "w") as f:
@@ -179,10 +229,12 @@ def run_ours(image_dir, intrinsics, config=None, euroc=None, repeat=1):
         with open(js) as f:
             summary = json.load(f)
         rows = np.loadtxt(out, delimiter=",", comments="#", ndmin=2)
-    frames = []
+    frames, stamps = [], []
     for t in sorted(set(rows[:, 0].tolist())) if len(rows) else []:
         sel = rows[rows[:, 0] == t]
         frames.append([(int(r[1]), float(r[2]), float(r[3])) for r in sel])
+        stamps.append(int(t))
+    run_ours.last_stamps = stamps
     return frames, summary
 
 
@@ -368,9 +420,21 @@ def drift_and_lengths(frames, K=None, D=None):
     return drift, float(np.mean(list(lengths.values()))), float(np.mean([len(f) for f in frames])), full
 
 
-def eval_euroc(data, runs):
+def stamp_times(files):
+    """Times (s) from the first image of `<ns>.png` files."""
+    ns = [int(os.path.splitext(os.path.basename(f))[0]) for f in files]
+    return [(n - ns[0]) * 1e-9 for n in ns]
+
+
+def per_published(ms_per_image, n_images, n_published):
+    """A time per image turned into the time per published frame (all images' time)."""
+    return ms_per_image * n_images / max(n_published, 1)
+
+
+def eval_euroc(data, runs, rate):
     root, _, files = euroc_paths(data)
     images = [cv2.imread(f, cv2.IMREAD_GRAYSCALE) for f in files]
+    times = stamp_times(files)
     ours_ms = {v: [] for v in VARIANTS}
     ours_cpu = {v: [] for v in VARIANTS}
     ours_frames = {}
@@ -378,14 +442,17 @@ def eval_euroc(data, runs):
     cv_frames = None
     for _ in range(runs):  # alternate
         for variant, vcfg in VARIANTS.items():
-            ours_frames[variant], s = run_ours(None, None, config=vcfg or None, euroc=root)
+            ours_frames[variant], s = run_ours(None, None, config=vcfg or None, euroc=root,
+                                               publish_rate=rate)
             ours_ms[variant].append(s["ms_per_frame"])
             ours_cpu[variant].append(s.get("cpu_ms_per_frame") or float("nan"))
-        cv_frames, ms = run_opencv(images, EUROC_K, EUROC_D)
+        cv_frames, ms = run_opencv(images, EUROC_K, EUROC_D, times, rate)
         cv_ms.append(float(np.mean(ms)))
         cv_core.append(run_opencv.last_core_ms)
         cv_cpu.append(run_opencv.last_cpu_ms)
-    out = dict(frames=len(images))
+    n, npub = len(images), len(cv_frames)
+    out = dict(frames=n, publish_rate_hz=rate, opencv_published_frames=npub,
+               ours_published_frames={v: len(f) for v, f in ours_frames.items()})
     for variant in VARIANTS:
         d, l, f, full = drift_and_lengths(ours_frames[variant])
         out[variant] = dict(ms_per_frame_median=statistics.median(ours_ms[variant]),
@@ -394,11 +461,16 @@ def eval_euroc(data, runs):
                             time_ratio_over_opencv=statistics.median(ours_ms[variant])
                             / statistics.median(cv_ms),
                             cpu_ms_per_frame_median=statistics.median(ours_cpu[variant]),
+                            cpu_ms_per_published_frame_median=per_published(
+                                statistics.median(ours_cpu[variant]), n,
+                                len(ours_frames[variant])),
                             cpu_time_ratio_over_opencv=statistics.median(
                                 [a / b for a, b in zip(ours_cpu[variant], cv_cpu)]))
     cd, cl, cf, cfull = drift_and_lengths(cv_frames)
     out["opencv"] = dict(ms_per_frame_median=statistics.median(cv_ms), runs=cv_ms,
                          cpu_ms_per_frame_median=statistics.median(cv_cpu),
+                         cpu_ms_per_published_frame_median=per_published(
+                             statistics.median(cv_cpu), n, npub),
                          cv2_calls_only_ms_per_frame_median=statistics.median(cv_core),
                          drift_px=cd, mean_track_length=cl, mean_features=cf, full_tracks=cfull)
     try:
@@ -535,39 +607,52 @@ def eval_kitti(data, runs):
 RENDER_BIN = os.path.join(ROOT, "target", "release", "render")
 
 
-def eval_rendered(folder, runs):
+def eval_rendered(folder, runs, rate):
     """A folder written by the `render` runner: both trackers on its cam0 images (EuRoC cam0
     calibration), timing alternated, and both track sets scored by `render --score` against
     the exact projections of the 3-D points hit at each track's first pixel."""
     cam = os.path.join(folder, "mav0", "cam0", "data")
     files = sorted(os.path.join(cam, f) for f in os.listdir(cam) if f.endswith(".png"))
     images = [cv2.imread(f, cv2.IMREAD_GRAYSCALE) for f in files]
+    times = stamp_times(files)
     ours_ms = {v: [] for v in VARIANTS}
     ours_cpu = {v: [] for v in VARIANTS}
-    ours = {}
+    ours, ours_index = {}, {}
+    stamp_index = {int(os.path.splitext(os.path.basename(f))[0]): k for k, f in enumerate(files)}
     cv_ms, cv_core, cv_cpu, cvf = [], [], [], None
     for _ in range(runs):
         for variant, vcfg in VARIANTS.items():
-            ours[variant], s = run_ours(None, None, config=vcfg or None, euroc=folder)
+            ours[variant], s = run_ours(None, None, config=vcfg or None, euroc=folder,
+                                        publish_rate=rate)
+            ours_index[variant] = [stamp_index[t] for t in run_ours.last_stamps]
             ours_ms[variant].append(s["ms_per_frame"])
             ours_cpu[variant].append(s.get("cpu_ms_per_frame") or float("nan"))
-        cvf, ms = run_opencv(images, EUROC_K, EUROC_D)
+        cvf, ms = run_opencv(images, EUROC_K, EUROC_D, times, rate)
+        cv_index = run_opencv.last_published
         cv_ms.append(float(np.mean(ms)))
         cv_core.append(run_opencv.last_core_ms)
         cv_cpu.append(run_opencv.last_cpu_ms)
-    out = dict(frames=len(images), opencv_ms_per_frame=statistics.median(cv_ms),
+    n = len(images)
+    out = dict(frames=n, publish_rate_hz=rate, opencv_published_frames=len(cvf),
+               opencv_ms_per_frame=statistics.median(cv_ms),
                opencv_cv2_calls_only_ms_per_frame=statistics.median(cv_core),
-               opencv_cpu_ms_per_frame=statistics.median(cv_cpu))
+               opencv_cpu_ms_per_frame=statistics.median(cv_cpu),
+               opencv_cpu_ms_per_published_frame=per_published(
+                   statistics.median(cv_cpu), n, len(cvf)))
     for variant in VARIANTS:
+        out[f"{variant}_published_frames"] = len(ours[variant])
         out[f"{variant}_ms_per_frame"] = statistics.median(ours_ms[variant])
         out[f"{variant}_cpu_ms_per_frame"] = statistics.median(ours_cpu[variant])
+        out[f"{variant}_cpu_ms_per_published_frame"] = per_published(
+            statistics.median(ours_cpu[variant]), n, len(ours[variant]))
         out[f"{variant}_cpu_time_ratio_over_opencv"] = statistics.median(
             [a / b for a, b in zip(ours_cpu[variant], cv_cpu)])
     with tempfile.TemporaryDirectory() as tmp:
-        for name, frames in [*ours.items(), ("opencv", cvf)]:
+        named = [(v, f, ours_index[v]) for v, f in ours.items()] + [("opencv", cvf, cv_index)]
+        for name, frames, index in named:
             path = os.path.join(tmp, f"tracks_{name}.csv")
             with open(path, "w") as f:
-                for i, fr in enumerate(frames):
+                for i, fr in zip(index, frames):
                     for k, u, v in fr:
                         f.write(f"{i},{k},{u:.6f},{v:.6f}\n")
             r = subprocess.run([RENDER_BIN, "--score", folder, "--tracks", path],
@@ -583,6 +668,8 @@ def main():
     ap.add_argument("--only", default="warps,euroc,tum,kitti")
     ap.add_argument("--rendered", default=None, help="rendered EuRoC folder for 'rendered'")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--publish-rate", type=float, default=10.0,
+                    help="publish rate (Hz) of the timed evaluations (euroc, rendered); 0: every image")
     ap.add_argument("--variants", default=None,
                     help='our variants as JSON {name: TrackerOptions overrides}, e.g. '
                          '\'{"ours": {}, "late": {"template": {"first_step": 10}}}\'')
@@ -598,13 +685,13 @@ def main():
         if name == "warps":
             out[name] = eval_warps(a.data)
         elif name == "euroc":
-            out[name] = eval_euroc(a.data, a.runs)
+            out[name] = eval_euroc(a.data, a.runs, a.publish_rate)
         elif name == "tum":
             out[name] = eval_tum(a.data, a.runs)
         elif name == "kitti":
             out[name] = eval_kitti(a.data, a.runs)
         elif name == "rendered" and a.rendered:
-            out[name] = eval_rendered(a.rendered, a.runs)
+            out[name] = eval_rendered(a.rendered, a.runs, a.publish_rate)
         print(f"== {name} ({time.time() - t:.1f} s)")
         print(json.dumps(out.get(name), indent=1))
     if a.json:

@@ -571,7 +571,13 @@ fn live_run(
         enabled: tight,
         ..Default::default()
     });
-    let mut tracker = FeatureTracker::new(camera.clone(), TrackerOptions::default());
+    let mut tracker = FeatureTracker::new(
+        camera.clone(),
+        TrackerOptions {
+            publish_rate_hz: 0.0,
+            ..TrackerOptions::default()
+        },
+    );
     let mut detector = LoopDetector::new(
         camera.clone(),
         t_bc,
@@ -615,7 +621,9 @@ fn live_run(
             &mut workspace,
             &mut image,
         );
-        let frame = tracker.track(t, &image);
+        let frame = tracker
+            .track(t, &image)
+            .expect("rate 0 publishes every image");
         for s in imu.by_ref() {
             let _ = estimator.push_imu(*s);
             if s.time.as_seconds() >= t {

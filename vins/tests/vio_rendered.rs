@@ -55,6 +55,7 @@ struct Outcome {
     frontend_ms: f64,
     estimator_ms: f64,
     duration: f64,
+    published: usize,
 }
 
 /// Renders `duration` s of `file` from `offset` s after its first pose, tracks and estimates.
@@ -122,6 +123,7 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
         frontend_ms: 0.0,
         estimator_ms: 0.0,
         duration,
+        published: 0,
     };
     let (mut segment, mut poses) = (0, Vec::new());
     for &t in &sequence.frame_times {
@@ -137,8 +139,13 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
         );
         render_s += clock.elapsed().as_secs_f64();
         let clock = Instant::now();
-        let frame = tracker.track(t, &image);
+        let published = tracker.track(t, &image);
         frontend_s += clock.elapsed().as_secs_f64();
+        // As VINS-Mono: every image is tracked, the estimator gets the published ones (10 Hz).
+        let Some(frame) = published else {
+            continue;
+        };
+        out.published += 1;
         let clock = Instant::now();
         for s in imu.by_ref() {
             let _ = estimator.push_imu(*s);
@@ -192,12 +199,14 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
     }
     println!(
         "{file} {duration:.0} s from {start:.1} s (truth init {truth_init}): initialised at {:?} s, \
-         resets {}, ATE SE(3) {:.3} m over {:.1} m; render {:.1} ms, front end {:.1} ms, \
-         estimator {:.1} ms per frame; front end + estimator {:.1}x real time",
+         resets {}, ATE SE(3) {:.3} m over {:.1} m; {} of {} images published; render {:.1} ms, \
+         front end {:.1} ms, estimator {:.1} ms per image; front end + estimator {:.1}x real time",
         out.initialized_at,
         out.resets,
         out.ate,
         out.path,
+        out.published,
+        sequence.frame_times.len(),
         out.render_ms,
         out.frontend_ms,
         out.estimator_ms,

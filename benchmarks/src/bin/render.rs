@@ -275,8 +275,9 @@ fn thread_cpu_seconds() -> Option<f64> {
 
 #[derive(Debug, Serialize)]
 struct ScoreSummary {
-    /// Frame-to-frame steps scored: the tracked pixel in frame k against the exact
-    /// projection of the point behind the same track's pixel in frame k − 1.
+    /// Steps scored: the tracked pixel at a track's observation against the exact projection
+    /// of the point behind its previous observation (the previous image, or the previous
+    /// published image when only those are listed).
     step_points: usize,
     step_median_px: f64,
     step_p90_px: f64,
@@ -288,12 +289,15 @@ struct ScoreSummary {
     fraction_within_1px: f64,
 }
 
-/// Tracks as `frame index → [(id, uv)]`: `frame,id,u,v` rows, or the `track` runner's csv
-/// (`timestamp_ns,id,u,v,...`, frames by distinct stamps).
-fn read_tracks(path: &Path) -> Result<Vec<(usize, u64, Vector2<f64>)>, String> {
+/// Tracks as `image index → [(id, uv)]`: `image index,id,u,v` rows, or `timestamp_ns,id,u,v,...`
+/// rows (the `track` runner's csv) whose stamps are those of the images in `stamps` (the
+/// folder's `cam0/data/<ns>.png`), so that only published images may be listed.
+fn read_tracks(
+    path: &Path,
+    image_stamps: &[i64],
+) -> Result<Vec<(usize, u64, Vector2<f64>)>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut rows = Vec::new();
-    let mut stamps: Vec<i64> = Vec::new();
     for line in text.lines() {
         if line.starts_with('#') || line.trim().is_empty() {
             continue;
@@ -306,23 +310,21 @@ fn read_tracks(path: &Path) -> Result<Vec<(usize, u64, Vector2<f64>)>, String> {
         let id: u64 = v[1].trim().parse::<f64>().map_err(err)? as u64;
         let u: f64 = v[2].trim().parse().map_err(err)?;
         let w: f64 = v[3].trim().parse().map_err(err)?;
-        if stamps.last() != Some(&key) {
-            stamps.push(key);
-        }
         rows.push((key, id, Vector2::new(u, w)));
     }
-    let ns = stamps.first().is_some_and(|&s| s > 1_000_000_000);
-    Ok(rows
-        .into_iter()
+    let ns = rows.first().is_some_and(|r| r.0 > 1_000_000_000);
+    rows.into_iter()
         .map(|(key, id, uv)| {
             let frame = if ns {
-                stamps.iter().position(|&s| s == key).unwrap_or(0)
+                image_stamps.binary_search(&key).map_err(|_| {
+                    format!("{}: stamp {key} is no image of the folder", path.display())
+                })?
             } else {
-                key as usize
+                usize::try_from(key).map_err(err)?
             };
-            (frame, id, uv)
+            Ok((frame, id, uv))
         })
-        .collect())
+        .collect()
 }
 
 fn score(dir: &Path, tracks: &Path) -> Result<ScoreSummary, String> {
@@ -330,14 +332,19 @@ fn score(dir: &Path, tracks: &Path) -> Result<ScoreSummary, String> {
     let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
     let c: RenderConfig = serde_json::from_str(&text).map_err(err)?;
     let s = setup(&c)?;
-    let rows = read_tracks(tracks)?;
+    let stamps: Vec<i64> = vins::frontend::euroc_image_files(dir, "cam0")
+        .map_err(err)?
+        .into_iter()
+        .map(|(ns, _)| ns)
+        .collect();
+    let rows = read_tracks(tracks, &stamps)?;
     let mut first: HashMap<u64, (usize, Vector2<f64>)> = HashMap::new();
     let mut last: HashMap<u64, (usize, Vector2<f64>)> = HashMap::new();
     let mut errors = Vec::new();
     let mut steps = Vec::new();
     for (frame, id, uv) in rows {
         if let Some((fp, uvp)) = last.insert(id, (frame, uv)) {
-            if fp + 1 == frame && frame < s.t_wc.len() {
+            if fp < frame && frame < s.t_wc.len() {
                 if let Some(t) = exact_track(&s.scene, &s.camera, &s.t_wc[fp], &uvp, &s.t_wc[frame])
                 {
                     steps.push((uv - t).norm());

@@ -3,13 +3,16 @@
 //! ```text
 //! cargo run --release -p benchmarks --bin track -- <EuRoC folder> [--camera cam0|cam1]
 //!     [--config FILE] [--out features.csv] [--debug-images DIR] [--json FILE] [--klt-only]
+//!     [--publish-rate HZ]
 //! cargo run --release -p benchmarks --bin track -- --images DIR --intrinsics fx,fy,cx,cy[,k1,k2,p1,p2[,k3]]
 //!     [--rate HZ] [--out features.csv] [--json FILE]
 //! ```
 //!
-//! Writes the tracks in EuRoC `features0/data.csv` layout (`timestamp [ns], id, u, v, x, y,
-//! vx, vy`: pixel, undistorted normalised point and its velocity) and reports features per
-//! frame, track lengths and the tracking time per frame (image decoding excluded).
+//! Every image is tracked; the published ones (VINS-Mono's `freq`,
+//! `TrackerOptions::publish_rate_hz`, 10 Hz by default) are written in EuRoC
+//! `features0/data.csv` layout (`timestamp [ns], id, u, v, x, y, vx, vy`: pixel, undistorted
+//! normalised point and its velocity). Reports features per published frame, track lengths
+//! and the tracking time per image and per published frame (image decoding excluded).
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -37,7 +40,7 @@ struct Args {
     #[arg(long, default_value = "cam0")]
     camera: String,
     /// Tracker options: a JSON `TrackerOptions` file, or a VINS-Mono YAML config (keys
-    /// max_cnt, min_dist, F_threshold, equalize, flow_back).
+    /// max_cnt, min_dist, freq, F_threshold, equalize, flow_back).
     #[arg(long)]
     config: Option<PathBuf>,
     /// Output tracks (features0/data.csv layout).
@@ -69,14 +72,26 @@ struct Args {
     /// of every track against its first-appearance template (`TrackerOptions::template`).
     #[arg(long)]
     klt_only: bool,
+    /// Publish rate (Hz), overriding the options' `publish_rate_hz` (VINS-Mono `freq`);
+    /// 0 publishes every image.
+    #[arg(long)]
+    publish_rate: Option<f64>,
 }
 
 #[derive(Debug, Serialize)]
 struct Summary {
+    /// Images tracked.
     frames: usize,
+    /// Images published (written to `--out`).
+    published_frames: usize,
+    /// Features per published frame.
     mean_features: f64,
+    /// Published observations per track.
     mean_track_length: f64,
+    /// Tracking time per image (ms), median over the repeats.
     ms_per_frame: f64,
+    /// Tracking time per published frame (ms): all images' time over the published ones.
+    ms_per_published_frame: f64,
     median_ms_per_frame: f64,
     decode_ms_per_frame: f64,
     tracks: usize,
@@ -85,6 +100,8 @@ struct Summary {
     /// CPU time of the tracking thread per frame (ms), median over the repeats; `None`
     /// without `/proc/thread-self/schedstat`. Less load-dependent than the wall times.
     cpu_ms_per_frame: Option<f64>,
+    /// CPU time per published frame (ms).
+    cpu_ms_per_published_frame: Option<f64>,
     options: TrackerOptions,
 }
 
@@ -130,6 +147,10 @@ fn read_options(path: &Path) -> Result<TrackerOptions, TrackError> {
     }
     if let Some(v) = num("flow_back") {
         o.flow_back = v != 0.0;
+    }
+    if let Some(v) = num("freq") {
+        // VINS-Mono: `freq: 0` publishes every image.
+        o.publish_rate_hz = v.max(0.0);
     }
     Ok(o)
 }
@@ -193,6 +214,9 @@ fn run(args: &Args) -> Result<Summary, TrackError> {
     if args.klt_only {
         options.template = None;
     }
+    if let Some(r) = args.publish_rate {
+        options.publish_rate_hz = r;
+    }
     let (mut images, camera): (Vec<(i64, PathBuf)>, Option<Camera>) =
         match (&args.folder, &args.images) {
             (Some(root), None) => {
@@ -249,7 +273,7 @@ fn run(args: &Args) -> Result<Summary, TrackError> {
         for ((t_ns, _), img) in images.iter().zip(&decoded) {
             let t = (t_ns - t0) as f64 * 1e-9;
             let start = Instant::now();
-            let frame = tracker.track(t, img);
+            let published = tracker.track(t, img);
             per_frame.push(start.elapsed().as_secs_f64() * 1e3);
             new_total += tracker.last_stats().new;
             if rep + 1 == args.repeat.max(1) {
@@ -259,7 +283,9 @@ fn run(args: &Args) -> Result<Summary, TrackError> {
                     }
                 }
             }
-            frames.push((*t_ns, frame));
+            if let Some(frame) = published {
+                frames.push((*t_ns, frame));
+            }
         }
         if let (Some(a), Some(b)) = (cpu_start, thread_cpu_seconds()) {
             cpu_ms.push((b - a) * 1e3 / per_frame.len().max(1) as f64);
@@ -295,9 +321,16 @@ fn run(args: &Args) -> Result<Summary, TrackError> {
         }
         std::fs::write(out, csv).map_err(|e| file_err(out, e))?;
     }
-    let n = frames.len();
+    let n = frames.len().max(1);
+    let published_share = frames.len() as f64 / decoded.len() as f64;
+    cpu_ms.sort_by(f64::total_cmp);
+    let cpu_ms_per_frame = cpu_ms.get(cpu_ms.len() / 2).copied();
     Ok(Summary {
-        frames: n,
+        frames: decoded.len(),
+        published_frames: frames.len(),
+        ms_per_published_frame: ms_per_frame / published_share.max(f64::MIN_POSITIVE),
+        cpu_ms_per_published_frame: cpu_ms_per_frame
+            .map(|c| c / published_share.max(f64::MIN_POSITIVE)),
         mean_features: total_features as f64 / n as f64,
         mean_track_length: lengths.values().sum::<usize>() as f64 / lengths.len().max(1) as f64,
         ms_per_frame,
@@ -306,10 +339,7 @@ fn run(args: &Args) -> Result<Summary, TrackError> {
         tracks: lengths.len(),
         mean_new_per_frame: new_total as f64 / n as f64,
         repeat_ms_per_frame: repeat_ms,
-        cpu_ms_per_frame: {
-            cpu_ms.sort_by(f64::total_cmp);
-            cpu_ms.get(cpu_ms.len() / 2).copied()
-        },
+        cpu_ms_per_frame,
         options,
     })
 }
@@ -327,14 +357,17 @@ fn main() -> ExitCode {
     match run(&args) {
         Ok(s) => {
             println!(
-                "{} frames, {:.1} features/frame, mean track length {:.1} frames, {} tracks, \
-                 {:.3} ms/frame tracking (median frame {:.3} ms), {:.2} ms/frame decoding",
+                "{} images, {} published, {:.1} features/published frame, mean track length \
+                 {:.1} published frames, {} tracks, {:.3} ms/image tracking (median image \
+                 {:.3} ms, {:.3} ms per published frame), {:.2} ms/image decoding",
                 s.frames,
+                s.published_frames,
                 s.mean_features,
                 s.mean_track_length,
                 s.tracks,
                 s.ms_per_frame,
                 s.median_ms_per_frame,
+                s.ms_per_published_frame,
                 s.decode_ms_per_frame
             );
             if let Some(path) = &args.json {

@@ -345,13 +345,17 @@ fn load(args: &Args) -> Result<(Sequence, bool), String> {
                     args.folder.display()
                 ));
             }
-            // No tracks on disk: run the image front end (VINS-Mono's feature tracker) on cam0.
+            // No tracks on disk: run the image front end (VINS-Mono's feature tracker) on cam0;
+            // it tracks every image and publishes at `--rate` (VINS-Mono's `freq`).
             let started = Instant::now();
             sequence.frames = track_euroc_camera(
                 &args.folder,
                 "cam0",
                 sequence.time_origin_ns,
-                TrackerOptions::default(),
+                TrackerOptions {
+                    publish_rate_hz: args.rate,
+                    ..TrackerOptions::default()
+                },
             )
             .map_err(|e| e.to_string())?;
             emit(

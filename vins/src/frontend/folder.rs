@@ -57,7 +57,9 @@ pub fn euroc_image_files(root: &Path, camera: &str) -> Result<Vec<(i64, PathBuf)
 /// Tracks every image of `<root>/mav0/<camera>/` (calibration from its `sensor.yaml`) and
 /// returns the frames with `t = (stamp − time_origin_ns)·10⁻⁹` s, i.e. on the time axis of a
 /// [`crate::dataset::Sequence`] read from the same folder (pass its `time_origin_ns`): the
-/// `frames` that `features0/data.csv` would hold. Images are decoded one at a time.
+/// `frames` that `features0/data.csv` would hold. Only the published images are returned
+/// ([`TrackerOptions::publish_rate_hz`]: 10 Hz of EuRoC's 20 Hz by default, as VINS-Mono);
+/// every image is tracked. Images are decoded one at a time.
 pub fn track_euroc_camera(
     root: &Path,
     camera: &str,
@@ -69,7 +71,9 @@ pub fn track_euroc_camera(
     let mut frames = Vec::new();
     for (ns, path) in euroc_image_files(root, camera)? {
         let img = GrayImage::load(&path)?;
-        frames.push(tracker.track((ns - time_origin_ns) as f64 * 1e-9, &img));
+        if let Some(frame) = tracker.track((ns - time_origin_ns) as f64 * 1e-9, &img) {
+            frames.push(frame);
+        }
     }
     Ok(frames)
 }

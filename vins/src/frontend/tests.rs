@@ -185,17 +185,18 @@ fn tracker_keeps_ids_and_spreads_features() {
         TrackerOptions {
             max_features: 60,
             min_distance: 15.0,
+            publish_rate_hz: 0.0,
             ..TrackerOptions::default()
         },
     );
-    let f0 = tracker.track(0.0, &img);
+    let f0 = tracker.track(0.0, &img).unwrap();
     assert!(f0.observations.len() >= 50, "{}", f0.observations.len());
     assert!(f0
         .observations
         .iter()
         .all(|o| o.velocity == nalgebra::Vector2::zeros()));
     let shifted = warp_affine(&img, [[1.0, 0.0], [0.0, 1.0]], [2.0, 1.0]).unwrap();
-    let f1 = tracker.track(0.05, &shifted);
+    let f1 = tracker.track(0.05, &shifted).unwrap();
     let common: Vec<_> = f1
         .observations
         .iter()
@@ -226,6 +227,66 @@ fn tracker_keeps_ids_and_spreads_features() {
         .windows(2)
         .all(|w| w[0].feature_id < w[1].feature_id));
     assert!(tracker.debug_image().is_some());
+}
+
+/// VINS-Mono's publish rate: at 10 Hz of a 20 Hz stream every second image is published;
+/// the images in between are tracked (the tracks move on with them) but get no RANSAC and no
+/// new corners, and their velocities are image to image.
+#[test]
+fn tracker_publishes_at_its_rate_and_tracks_every_image() {
+    let img = blob_texture(376, 240, 5);
+    let camera = Camera::PinholeRadtan(
+        PinholeRadtan::new(230.0, 230.0, 188.0, 120.0, [0.0; 5], (376, 240)).unwrap(),
+    );
+    let options = TrackerOptions {
+        max_features: 60,
+        min_distance: 15.0,
+        ..TrackerOptions::default()
+    };
+    assert_eq!(options.publish_rate_hz, 10.0);
+    let mut tracker = FeatureTracker::new(camera, options);
+    let mut published = Vec::new();
+    let mut last_ids = Vec::new();
+    for k in 0..8 {
+        let shift = [0.5 * k as f64, 0.25 * k as f64];
+        let image = warp_affine(&img, [[1.0, 0.0], [0.0, 1.0]], shift).unwrap();
+        let before: Vec<u64> = tracker.tracks().map(|t| t.0).collect();
+        let out = tracker.track(k as f64 * 0.05, &image);
+        assert_eq!(out.is_some(), tracker.last_published());
+        let stats = tracker.last_stats();
+        if let Some(frame) = out {
+            published.push(k);
+            let mut vx: Vec<f64> = frame
+                .observations
+                .iter()
+                .filter(|o| before.contains(&o.feature_id))
+                .map(|o| o.velocity.x)
+                .collect();
+            vx.sort_by(f64::total_cmp);
+            if k > 0 {
+                // 0.5 px per 0.05 s image step at f = 230, whatever the published spacing.
+                let median = vx[vx.len() / 2];
+                assert!((median - 0.5 / 230.0 / 0.05).abs() < 1e-3, "{median}");
+            }
+            last_ids = frame.observations.iter().map(|o| o.feature_id).collect();
+        } else {
+            assert_eq!(stats.new, 0);
+            assert_eq!(stats.lost_ransac + stats.lost_mask, 0);
+            // The tracks moved on: every surviving id was there before.
+            assert!(tracker.tracks().all(|t| before.contains(&t.0)));
+            assert!(tracker.tracks().count() + 3 >= last_ids.len());
+        }
+    }
+    assert_eq!(published, vec![0, 2, 4, 6]);
+    // Rate 0 publishes every image.
+    let mut every = FeatureTracker::new(
+        tracker.camera().clone(),
+        TrackerOptions {
+            publish_rate_hz: 0.0,
+            ..options
+        },
+    );
+    assert!((0..4).all(|k| every.track(k as f64 * 0.05, &img).is_some()));
 }
 
 /// Residuals (px) of `pairs` (pixel in the first image, pixel in a later one) after the
@@ -319,13 +380,20 @@ fn static_drift(options: TrackerOptions) -> Option<(Vec<f64>, Vec<f64>, usize, f
         .collect();
     files.sort();
     let cam = euroc_camera();
+    // Every image is published: the drift is measured on all 95 images.
+    let options = TrackerOptions {
+        publish_rate_hz: 0.0,
+        ..options
+    };
     let mut tracker = FeatureTracker::new(cam.clone(), options);
     let mut first: std::collections::HashMap<u64, Vector2<f64>> = Default::default();
     let (mut affine, mut rotation) = (Vec::new(), Vec::new());
     let mut total = 0usize;
     for (k, f) in files.iter().enumerate() {
         let img = GrayImage::load(f).unwrap();
-        let frame = tracker.track(k as f64 * 0.05, &img);
+        let frame = tracker
+            .track(k as f64 * 0.05, &img)
+            .expect("rate 0 publishes every image");
         total += frame.observations.len();
         if k == 0 {
             first = frame

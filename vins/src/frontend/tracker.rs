@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::corners::{good_features_to_track_in, CornerOptions, CornerWorkspace};
 use super::klt::{track_klt, KltOptions, KltWorkspace};
+use super::publish_rate::PublishRate;
 use super::template::{Template, TemplateOptions};
 use crate::camera::{Camera, CameraModel};
 use crate::dataset::{CameraFrame, FeatureObservation};
@@ -50,6 +51,12 @@ pub struct TrackerOptions {
     /// V1_01: median 0.33 px from the first detection against 0.11 px with the template;
     /// OpenCV 0.30). `None` gives OpenCV/VINS-Mono semantics (frame-to-frame KLT only).
     pub template: Option<TemplateOptions>,
+    /// Rate (Hz) at which tracked images are published (VINS-Mono `freq`, see
+    /// [`PublishRate`]); `≤ 0` publishes every image. Every image is tracked (KLT, the
+    /// forward–backward and border checks, the template refinement); the fundamental-matrix
+    /// RANSAC, the mask and the new corners run only on published images, as VINS-Mono's
+    /// `PUB_THIS_FRAME`. Default 10 (VINS-Mono's EuRoC configuration, a 20 Hz camera).
+    pub publish_rate_hz: f64,
 }
 
 impl Default for TrackerOptions {
@@ -66,6 +73,7 @@ impl Default for TrackerOptions {
             clahe: None,
             klt: KltOptions::default(),
             template: Some(TemplateOptions::default()),
+            publish_rate_hz: 10.0,
         }
     }
 }
@@ -152,6 +160,8 @@ pub struct FeatureTracker {
     /// The minimum-distance mask, reused per image.
     mask: GrayImage,
     stats: TrackStats,
+    gate: PublishRate,
+    published: bool,
 }
 
 impl FeatureTracker {
@@ -172,6 +182,8 @@ impl FeatureTracker {
             corner_workspace: CornerWorkspace::default(),
             mask: GrayImage::default(),
             stats: TrackStats::default(),
+            gate: PublishRate::new(options.publish_rate_hz),
+            published: false,
         }
     }
 
@@ -199,10 +211,19 @@ impl FeatureTracker {
             .map(|((&i, &p), &c)| (i, p, c))
     }
 
-    /// Tracks into `image` taken at time `t` (s) and returns its features, by increasing id.
-    pub fn track(&mut self, t: f64, image: &GrayImage) -> CameraFrame {
+    /// Whether the last [`FeatureTracker::track`] call published its image.
+    pub fn last_published(&self) -> bool {
+        self.published
+    }
+
+    /// Tracks into `image` taken at time `t` (s). Returns the image's features, by increasing
+    /// id, when it is published at [`TrackerOptions::publish_rate_hz`]; `None` when it was
+    /// only tracked (the tracks move on, no RANSAC and no new corners; see the option).
+    pub fn track(&mut self, t: f64, image: &GrayImage) -> Option<CameraFrame> {
         let opts = self.options;
         let mut stats = TrackStats::default();
+        let publish = self.gate.accept(t);
+        self.published = publish;
         // The image kept for the next call, in the buffer of the image two calls ago.
         let mut img = std::mem::take(&mut self.spare_image);
         match &opts.clahe {
@@ -278,64 +299,29 @@ impl FeatureTracker {
         for c in &mut self.counts {
             *c += 1;
         }
-        if opts.f_threshold > 0.0 && self.points.len() >= 8 {
-            let before = self.points.len();
-            self.reject_with_f(&prev_points, img.width(), img.height());
-            stats.lost_ransac = before - self.points.len();
+        if publish {
+            self.publish_steps(&pyramid, &prev_points, &mut stats);
         }
-        let before_mask = self.points.len();
-        let mut mask = std::mem::take(&mut self.mask);
-        self.set_mask(&mut mask, img.width(), img.height());
-        stats.lost_mask = before_mask - self.points.len();
-        stats.tracked = self.points.len();
-        let wanted = opts.max_features.saturating_sub(self.points.len());
-        if wanted > 0 {
-            let options = CornerOptions {
-                max_corners: wanted,
-                quality_level: opts.quality_level,
-                min_distance: opts.min_distance,
-                block_size: 3,
-            };
-            // Level 0 of the pyramid is the image as `f32` with a reflected border.
-            let corners = match pyramid.levels.first() {
-                Some(l) => good_features_to_track_in(
-                    &l.image,
-                    &options,
-                    Some(&mask),
-                    &mut self.corner_workspace,
-                ),
-                None => Vec::new(),
-            };
-            stats.new = corners.len();
-            let level = pyramid.levels.first();
-            for c in corners {
-                let template = match (&opts.template, level) {
-                    (Some(t), Some(l)) => Template::new(&l.image, &l.gx, &l.gy, [c.x, c.y], t),
-                    _ => None,
-                };
-                self.templates.push(template);
-                self.points.push([c.x, c.y]);
-                self.ids.push(self.next_id);
-                self.counts.push(1);
-                self.next_id += 1;
-            }
-        }
-        self.mask = mask;
-        // Observations.
+        stats.tracked = self.points.len() - stats.new;
+        // Normalised points of every image (the velocities are image to image, as VINS-Mono's
+        // `undistortedPoints`), observations of the published ones.
         let dt = self.previous.as_ref().map(|p| t - p.t).unwrap_or(0.0);
         let mut normalized = HashMap::with_capacity(self.points.len());
-        let mut observations = Vec::with_capacity(self.points.len());
+        let mut observations = Vec::with_capacity(if publish { self.points.len() } else { 0 });
         for k in 0..self.points.len() {
             let uv = Vector2::new(self.points[k][0] as f64, self.points[k][1] as f64);
             let Ok(n) = self.camera.pixel_to_normalized(&uv) else {
                 continue;
             };
             let id = self.ids[k];
+            normalized.insert(id, n);
+            if !publish {
+                continue;
+            }
             let velocity = match self.previous.as_ref().and_then(|p| p.normalized.get(&id)) {
                 Some(prev) if dt > 0.0 => (n - prev) / dt,
                 _ => Vector2::zeros(),
             };
-            normalized.insert(id, n);
             observations.push(FeatureObservation {
                 feature_id: id,
                 uv,
@@ -355,7 +341,61 @@ impl FeatureTracker {
             self.spare_image = p.image;
         }
         self.stats = stats;
-        CameraFrame { t, observations }
+        publish.then_some(CameraFrame { t, observations })
+    }
+
+    /// The steps of a published image (VINS-Mono `PUB_THIS_FRAME`): fundamental-matrix RANSAC
+    /// against `prev_points` (the survivors' pixels in the previous image), the
+    /// minimum-distance mask and new Shi–Tomasi corners on level 0 of `pyramid`.
+    fn publish_steps(
+        &mut self,
+        pyramid: &ImagePyramid,
+        prev_points: &[[f32; 2]],
+        stats: &mut TrackStats,
+    ) {
+        let opts = self.options;
+        let Some(level) = pyramid.levels.first() else {
+            return;
+        };
+        let (w, h) = (level.image.width(), level.image.height());
+        if opts.f_threshold > 0.0 && self.points.len() >= 8 {
+            let before = self.points.len();
+            self.reject_with_f(prev_points, w, h);
+            stats.lost_ransac = before - self.points.len();
+        }
+        let before_mask = self.points.len();
+        let mut mask = std::mem::take(&mut self.mask);
+        self.set_mask(&mut mask, w, h);
+        stats.lost_mask = before_mask - self.points.len();
+        let wanted = opts.max_features.saturating_sub(self.points.len());
+        if wanted > 0 {
+            let options = CornerOptions {
+                max_corners: wanted,
+                quality_level: opts.quality_level,
+                min_distance: opts.min_distance,
+                block_size: 3,
+            };
+            // Level 0 of the pyramid is the image as `f32` with a reflected border.
+            let corners = good_features_to_track_in(
+                &level.image,
+                &options,
+                Some(&mask),
+                &mut self.corner_workspace,
+            );
+            stats.new = corners.len();
+            for c in corners {
+                let template = opts
+                    .template
+                    .as_ref()
+                    .and_then(|t| Template::new(&level.image, &level.gx, &level.gy, [c.x, c.y], t));
+                self.templates.push(template);
+                self.points.push([c.x, c.y]);
+                self.ids.push(self.next_id);
+                self.counts.push(1);
+                self.next_id += 1;
+            }
+        }
+        self.mask = mask;
     }
 
     /// The pixel of `uv` undistorted onto a virtual pinhole camera of focal length

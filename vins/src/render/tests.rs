@@ -94,13 +94,15 @@ fn rendered_sequence_tracks_match_exact_projections() {
         TrackerOptions {
             max_features: 120,
             min_distance: 15.0,
+            // Every image published: the error is measured on every image.
+            publish_rate_hz: 0.0,
             ..TrackerOptions::default()
         },
     );
     let mut first: std::collections::HashMap<u64, (usize, Vector2<f64>)> = Default::default();
     let mut errors = Vec::new();
     for (k, img) in images.iter().enumerate() {
-        let f = tracker.track(k as f64 * 0.05, img);
+        let f = tracker.track(k as f64 * 0.05, img).unwrap();
         for o in &f.observations {
             let (k0, uv0) = *first.entry(o.feature_id).or_insert((k, o.uv));
             if k0 == k {
