@@ -23,7 +23,8 @@ fn static_start_on_real_images_is_reported_and_does_not_diverge() {
         TrackerOptions::default(),
     )
     .expect("front end");
-    assert_eq!(frames.len(), 95);
+    // 95 images at 20 Hz, published at VINS-Mono's 10 Hz (`TrackerOptions::publish_rate_hz`).
+    assert_eq!(frames.len(), 48);
     let sensor = read_euroc_sensor_yaml(root.join("mav0/cam0/sensor.yaml")).unwrap();
     let config = EstimatorConfig {
         t_bc: sensor.body_from_sensor,
@@ -64,8 +65,8 @@ fn static_start_on_real_images_is_reported_and_does_not_diverge() {
     }
     let first_frame = frames[0].t;
     let at = stationary_at.expect("the stationary start is reported");
-    // A full window (10 keyframes + the latest, 20 Hz) is needed before the decision.
-    assert!(at - first_frame < 1.0, "stationary reported at {at} s");
+    // A full window (10 keyframes + the latest, 1.0 s at 10 Hz) is needed before the decision.
+    assert!(at - first_frame < 1.5, "stationary reported at {at} s");
     // Without translation there is no parallax to initialise from.
     assert_eq!(tracking, 0, "tracking started without motion");
 }
