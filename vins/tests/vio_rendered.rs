@@ -24,6 +24,15 @@ use vins::render::{
     Scene, SynthesisOptions,
 };
 
+/// CPU time of the calling thread (s) (`/proc/thread-self/schedstat`, ns on the CPU); 0
+/// where that file does not exist. Less load-dependent than wall time.
+fn thread_cpu_seconds() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|t| t.split_whitespace().next()?.parse::<f64>().ok())
+        .map_or(0.0, |ns| ns * 1e-9)
+}
+
 /// Three frames of the static excerpt and their mirror images (as the `render` runner).
 fn textures() -> Vec<GrayImage> {
     let dir = shared_data("vio/euroc_V1_01_easy_micro/mav0/cam0/data");
@@ -54,6 +63,9 @@ struct Outcome {
     render_ms: f64,
     frontend_ms: f64,
     estimator_ms: f64,
+    render_cpu_ms: f64,
+    frontend_cpu_ms: f64,
+    estimator_cpu_ms: f64,
     duration: f64,
     published: usize,
 }
@@ -111,6 +123,7 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
     }
     .unwrap();
     let (mut render_s, mut frontend_s, mut estimator_s) = (0.0, 0.0, 0.0);
+    let mut cpu = [0.0f64; 3];
     let mut workspace = RenderWorkspace::default();
     let mut image = GrayImage::default();
     let mut imu = sequence.imu.iter();
@@ -122,12 +135,16 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
         render_ms: 0.0,
         frontend_ms: 0.0,
         estimator_ms: 0.0,
+        render_cpu_ms: 0.0,
+        frontend_cpu_ms: 0.0,
+        estimator_cpu_ms: 0.0,
         duration,
         published: 0,
     };
     let (mut segment, mut poses) = (0, Vec::new());
     for &t in &sequence.frame_times {
         let clock = Instant::now();
+        let c0 = thread_cpu_seconds();
         let t_wc = spline.pose(start + t).compose(&t_bc);
         render_image_into(
             &scene,
@@ -138,9 +155,13 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
             &mut image,
         );
         render_s += clock.elapsed().as_secs_f64();
+        let c1 = thread_cpu_seconds();
+        cpu[0] += c1 - c0;
         let clock = Instant::now();
         let published = tracker.track(t, &image);
         frontend_s += clock.elapsed().as_secs_f64();
+        let c2 = thread_cpu_seconds();
+        cpu[1] += c2 - c1;
         // As VINS-Mono: every image is tracked, the estimator gets the published ones (10 Hz).
         let Some(frame) = published else {
             continue;
@@ -155,6 +176,7 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
         }
         let r = estimator.push_frame(&frame);
         estimator_s += clock.elapsed().as_secs_f64();
+        cpu[2] += thread_cpu_seconds() - c2;
         if r.segment != segment {
             out.resets += r.segment - segment;
             segment = r.segment;
@@ -175,6 +197,9 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
     out.render_ms = render_s * 1e3 / n;
     out.frontend_ms = frontend_s * 1e3 / n;
     out.estimator_ms = estimator_s * 1e3 / n;
+    out.render_cpu_ms = cpu[0] * 1e3 / n;
+    out.frontend_cpu_ms = cpu[1] * 1e3 / n;
+    out.estimator_cpu_ms = cpu[2] * 1e3 / n;
     if poses.len() >= 3 {
         let (t, p): (Vec<f64>, Vec<Se3>) = sequence
             .ground_truth
@@ -200,7 +225,8 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
     println!(
         "{file} {duration:.0} s from {start:.1} s (truth init {truth_init}): initialised at {:?} s, \
          resets {}, ATE SE(3) {:.3} m over {:.1} m; {} of {} images published; render {:.1} ms, \
-         front end {:.1} ms, estimator {:.1} ms per image; front end + estimator {:.1}x real time",
+         front end {:.1} ms, estimator {:.1} ms per image (wall; CPU {:.1}, {:.1}, {:.1} ms); \
+         front end + estimator {:.1}x real time (wall), {:.1}x (CPU)",
         out.initialized_at,
         out.resets,
         out.ate,
@@ -210,7 +236,11 @@ fn run(file: &str, offset: f64, duration: f64, truth_init: bool) -> Outcome {
         out.render_ms,
         out.frontend_ms,
         out.estimator_ms,
+        out.render_cpu_ms,
+        out.frontend_cpu_ms,
+        out.estimator_cpu_ms,
         50.0 / (out.frontend_ms + out.estimator_ms),
+        50.0 / (out.frontend_cpu_ms + out.estimator_cpu_ms),
     );
     out
 }

@@ -71,16 +71,8 @@ const LANES: usize = 8;
 fn interpolate_row(a: &[f32], b: &[f32], w: &[f32; 4], out: &mut [f32]) {
     let n = out.len();
     let (a0, a1, b0, b1) = (&a[..n], &a[1..n + 1], &b[..n], &b[1..n + 1]);
-    for ((((o, p), q), r), s) in out
-        .chunks_exact_mut(LANES)
-        .zip(a0.chunks_exact(LANES))
-        .zip(a1.chunks_exact(LANES))
-        .zip(b0.chunks_exact(LANES))
-        .zip(b1.chunks_exact(LANES))
-    {
-        for k in 0..LANES {
-            o[k] = w[0] * p[k] + w[1] * q[k] + w[2] * r[k] + w[3] * s[k];
-        }
+    for ((((o, &p), &q), &r), &s) in out.iter_mut().zip(a0).zip(a1).zip(b0).zip(b1) {
+        *o = w[0] * p + w[1] * q + w[2] * r + w[3] * s;
     }
 }
 

@@ -336,6 +336,40 @@ fn bilinear_lanes(
     }
 }
 
+/// [`bilinear`] of level `level` of `texture` at `(u[i], v[i])` for the lanes where
+/// `active` (0 elsewhere), the level looked up once.
+#[inline(always)]
+fn bilinear_uniform(
+    texture: &Texture,
+    level: usize,
+    active: &[bool; LANES],
+    u: &[f32; LANES],
+    v: &[f32; LANES],
+    out: &mut [f32; LANES],
+) {
+    let Some(l) = texture.levels.get(level) else {
+        *out = [0.0; LANES];
+        return;
+    };
+    if level == 0 {
+        for i in 0..LANES {
+            out[i] = if active[i] {
+                bilinear(l, &texture.base, u[i], v[i])
+            } else {
+                0.0
+            };
+        }
+    } else {
+        for i in 0..LANES {
+            out[i] = if active[i] {
+                bilinear(l, &l.texels, u[i], v[i])
+            } else {
+                0.0
+            };
+        }
+    }
+}
+
 /// [`Texture::sample`] lane-wise: lane `i` samples `textures[i]` at `(u[i], v[i])` with
 /// level of detail `lod[i]` where `active[i]`, into `out` (the same values as
 /// [`Texture::sample`]).
@@ -375,11 +409,29 @@ fn sample_lanes(
         second[i] = live[i] && !(frac[i] <= 1e-3 || l + 1 >= levels[i]);
     }
     let mut first = [0f32; LANES];
-    bilinear_lanes(textures, &l0, &live, &u0, &v0, &mut first);
     let mut next = [0f32; LANES];
-    if second.iter().any(|&s| s) {
-        let l1 = l0.map(|l| l + 1);
-        bilinear_lanes(textures, &l1, &second, &u1, &v1, &mut next);
+    // The common case: every live lane on one texture and one level pair (one face, a slowly
+    // varying level of detail). The level is then looked up once and each lane takes the
+    // scalar `bilinear` (the same values as `bilinear_lanes`).
+    let lead = live.iter().position(|&l| l);
+    let uniform = lead.is_some_and(|k| {
+        (0..LANES).all(|i| !live[i] || (std::ptr::eq(textures[i], textures[k]) && l0[i] == l0[k]))
+    });
+    match lead.filter(|_| uniform) {
+        Some(k) => {
+            let (t, l) = (textures[k], l0[k] as usize);
+            bilinear_uniform(t, l, &live, &u0, &v0, &mut first);
+            if second.iter().any(|&s| s) {
+                bilinear_uniform(t, l + 1, &second, &u1, &v1, &mut next);
+            }
+        }
+        None => {
+            bilinear_lanes(textures, &l0, &live, &u0, &v0, &mut first);
+            if second.iter().any(|&s| s) {
+                let l1 = l0.map(|l| l + 1);
+                bilinear_lanes(textures, &l1, &second, &u1, &v1, &mut next);
+            }
+        }
     }
     for i in 0..LANES {
         let s = if second[i] {

@@ -206,6 +206,11 @@ fn lane_sampling_equals_the_scalar_trilinear_sample() {
                 v[i] = (2 * 192 * (i as i32 - 8)) as f32;
             }
             lod[i] = rng.random_range(-0.5..7.0);
+            if round % 3 == 1 {
+                // One texture and one level pair in every lane (the renderer's fast path).
+                refs[i] = &texs[round % texs.len()];
+                lod[i] = (round % 4) as f32 + rng.random_range(0.0..0.99);
+            }
         }
         let mut out = [0f32; LANES];
         sample_lanes(&refs, &active, &u, &v, &lod, &mut out);
