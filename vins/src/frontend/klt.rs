@@ -57,17 +57,11 @@ pub struct KltWorkspace {
     ix: Vec<f32>,
     iy: Vec<f32>,
     d: Vec<f32>,
-    spill: Vec<f32>,
 }
 
-/// Lanes of the window kernels: window rows are laid out `LANES`-aligned (a 21-pixel row
-/// takes 24 slots; the 3 extra columns carry zero gradients, so they add nothing to `G` or
-/// `b`) and every row is a whole number of 8-wide vectors.
-const LANES: usize = 8;
-
-/// `out[c] = w₀ a[c] + w₁ a[c+1] + w₂ b[c] + w₃ b[c+1]` (one bilinear row) for a row of whole
-/// `LANES`-chunks; `a`, `b` have at least `out.len() + 1` elements.
-#[inline(always)]
+/// `out[c] = w₀ a[c] + w₁ a[c+1] + w₂ b[c] + w₃ b[c+1]` (one bilinear row; `a`, `b` have
+/// `out.len() + 1` elements). Written as zipped slices so that it vectorises.
+#[inline]
 fn interpolate_row(a: &[f32], b: &[f32], w: &[f32; 4], out: &mut [f32]) {
     let n = out.len();
     let (a0, a1, b0, b1) = (&a[..n], &a[1..n + 1], &b[..n], &b[1..n + 1]);
@@ -76,52 +70,23 @@ fn interpolate_row(a: &[f32], b: &[f32], w: &[f32; 4], out: &mut [f32]) {
     }
 }
 
-/// The rows `base + r·stride` (`r < rows`, `cols + 1` elements each) of `data` interpolated
-/// with `w` into `out` (rows of `cols` slots). A row running past the end of `data` (the
-/// extra columns of the last rows of a level) is copied to `spill` and reads zeros there.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn interpolate_window(
-    data: &[f32],
-    base: usize,
-    stride: usize,
-    rows: usize,
-    cols: usize,
-    w: &[f32; 4],
-    out: &mut [f32],
-    spill: &mut Vec<f32>,
-) {
-    for r in 0..rows {
-        let b0 = base + r * stride;
-        let b1 = b0 + stride;
-        let o = &mut out[r * cols..(r + 1) * cols];
-        if b1 + cols < data.len() {
-            interpolate_row(&data[b0..b0 + cols + 1], &data[b1..b1 + cols + 1], w, o);
-        } else {
-            spill.clear();
-            spill.resize(2 * (cols + 1), 0.0);
-            let (top, bottom) = spill.split_at_mut(cols + 1);
-            for (t, v) in top.iter_mut().zip(data.iter().skip(b0)) {
-                *t = *v;
-            }
-            for (t, v) in bottom.iter_mut().zip(data.iter().skip(b1)) {
-                *t = *v;
-            }
-            interpolate_row(top, bottom, w, o);
+/// `Σ a·b` with eight independent partial sums (vectorisable; the summation order is fixed,
+/// so results are deterministic).
+#[inline]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
         }
     }
-}
-
-/// Lane-wise sums `Σ a·b` folded to one value in a fixed order (deterministic).
-#[inline(always)]
-fn fold(acc: &[f32; LANES]) -> f32 {
-    let h = [
-        acc[0] + acc[4],
-        acc[1] + acc[5],
-        acc[2] + acc[6],
-        acc[3] + acc[7],
-    ];
-    (h[0] + h[2]) + (h[1] + h[3])
+    let mut s: f32 = acc.iter().sum();
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
 }
 
 /// Bilinear weights and base index of the window whose top-left corner is at `(x, y)`;
@@ -171,14 +136,10 @@ pub fn track_klt(
 ) -> Vec<KltResult> {
     let win = options.window.max(3) | 1;
     let n = win * win;
-    // Window rows in whole vectors: `cols ≥ win` slots, the extra ones with zero gradients.
-    let cols = win.div_ceil(LANES) * LANES;
-    let slots = win * cols;
-    let ws = workspace;
-    for v in [&mut ws.i, &mut ws.ix, &mut ws.iy, &mut ws.d] {
-        v.clear();
-        v.resize(slots, 0.0);
-    }
+    workspace.i.resize(n, 0.0);
+    workspace.ix.resize(n, 0.0);
+    workspace.iy.resize(n, 0.0);
+    workspace.d.resize(n, 0.0);
     let levels = prev.levels.len().min(next.levels.len());
     let ok_pyr = levels > 0
         && prev.levels[0].gx.width() == prev.levels[0].image.width()
@@ -225,23 +186,32 @@ pub fn track_klt(
             };
             let stride = lp.image.stride();
             let (img, gx, gy) = (lp.image.raw(), lp.gx.raw(), lp.gy.raw());
-            interpolate_window(img, base, stride, win, cols, &w, &mut ws.i, &mut ws.spill);
-            interpolate_window(gx, base, stride, win, cols, &w, &mut ws.ix, &mut ws.spill);
-            interpolate_window(gy, base, stride, win, cols, &w, &mut ws.iy, &mut ws.spill);
-            // The extra slots of every row carry no gradient.
             for r in 0..win {
-                ws.ix[r * cols + win..(r + 1) * cols].fill(0.0);
-                ws.iy[r * cols + win..(r + 1) * cols].fill(0.0);
+                let b0 = base + r * stride;
+                let b1 = b0 + stride;
+                let o = r * win;
+                interpolate_row(
+                    &img[b0..b0 + win + 1],
+                    &img[b1..b1 + win + 1],
+                    &w,
+                    &mut workspace.i[o..o + win],
+                );
+                interpolate_row(
+                    &gx[b0..b0 + win + 1],
+                    &gx[b1..b1 + win + 1],
+                    &w,
+                    &mut workspace.ix[o..o + win],
+                );
+                interpolate_row(
+                    &gy[b0..b0 + win + 1],
+                    &gy[b1..b1 + win + 1],
+                    &w,
+                    &mut workspace.iy[o..o + win],
+                );
             }
-            let (mut s11, mut s12, mut s22) = ([0.0f32; LANES], [0.0f32; LANES], [0.0f32; LANES]);
-            for (x, y) in ws.ix.chunks_exact(LANES).zip(ws.iy.chunks_exact(LANES)) {
-                for l in 0..LANES {
-                    s11[l] += x[l] * x[l];
-                    s12[l] += x[l] * y[l];
-                    s22[l] += y[l] * y[l];
-                }
-            }
-            let (a11, a12, a22) = (fold(&s11), fold(&s12), fold(&s22));
+            let a11 = dot(&workspace.ix, &workspace.ix);
+            let a12 = dot(&workspace.ix, &workspace.iy);
+            let a22 = dot(&workspace.iy, &workspace.iy);
             let det = a11 * a22 - a12 * a12;
             let min_eig = (a22 + a11 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) * 0.5;
             if min_eig * eig_scale < options.min_eigen_threshold || det < det_min {
@@ -266,22 +236,22 @@ pub fn track_klt(
                     }
                     break;
                 };
-                interpolate_window(jimg, nb, nstride, win, cols, &wj, &mut ws.d, &mut ws.spill);
-                let (mut s1, mut s2) = ([0.0f32; LANES], [0.0f32; LANES]);
-                for (((d, i), x), y) in ws
-                    .d
-                    .chunks_exact(LANES)
-                    .zip(ws.i.chunks_exact(LANES))
-                    .zip(ws.ix.chunks_exact(LANES))
-                    .zip(ws.iy.chunks_exact(LANES))
-                {
-                    for l in 0..LANES {
-                        let e = d[l] - i[l];
-                        s1[l] += e * x[l];
-                        s2[l] += e * y[l];
-                    }
+                for r in 0..win {
+                    let r0 = nb + r * nstride;
+                    let r1 = r0 + nstride;
+                    let o = r * win;
+                    interpolate_row(
+                        &jimg[r0..r0 + win + 1],
+                        &jimg[r1..r1 + win + 1],
+                        &wj,
+                        &mut workspace.d[o..o + win],
+                    );
                 }
-                let (b1, b2) = (fold(&s1), fold(&s2));
+                for (d, i) in workspace.d.iter_mut().zip(&workspace.i) {
+                    *d -= i;
+                }
+                let b1 = dot(&workspace.d, &workspace.ix);
+                let b2 = dot(&workspace.d, &workspace.iy);
                 let dx = (a12 * b2 - a22 * b1) * inv_det;
                 let dy = (a12 * b1 - a11 * b2) * inv_det;
                 nx += dx;
@@ -300,21 +270,17 @@ pub fn track_klt(
             if level == 0 && status {
                 match window_at(ln, nx, ny, win) {
                     Some((nb, wj)) => {
-                        interpolate_window(
-                            jimg,
-                            nb,
-                            nstride,
-                            win,
-                            cols,
-                            &wj,
-                            &mut ws.d,
-                            &mut ws.spill,
-                        );
                         let mut e = 0.0f32;
                         for r in 0..win {
-                            let o = r * cols;
-                            for (jv, iv) in ws.d[o..o + win].iter().zip(&ws.i[o..o + win]) {
-                                e += (jv - iv).abs();
+                            let r0 = nb + r * nstride;
+                            let r1 = r0 + nstride;
+                            let o = r * win;
+                            for c in 0..win {
+                                let jv = wj[0] * jimg[r0 + c]
+                                    + wj[1] * jimg[r0 + c + 1]
+                                    + wj[2] * jimg[r1 + c]
+                                    + wj[3] * jimg[r1 + c + 1];
+                                e += (jv - workspace.i[o + c]).abs();
                             }
                         }
                         error = e / n as f32;
