@@ -94,13 +94,15 @@ fn rendered_sequence_tracks_match_exact_projections() {
         TrackerOptions {
             max_features: 120,
             min_distance: 15.0,
+            // Every image published: the error is measured on every image.
+            publish_rate_hz: 0.0,
             ..TrackerOptions::default()
         },
     );
     let mut first: std::collections::HashMap<u64, (usize, Vector2<f64>)> = Default::default();
     let mut errors = Vec::new();
     for (k, img) in images.iter().enumerate() {
-        let f = tracker.track(k as f64 * 0.05, img);
+        let f = tracker.track(k as f64 * 0.05, img).unwrap();
         for o in &f.observations {
             let (k0, uv0) = *first.entry(o.feature_id).or_insert((k, o.uv));
             if k0 == k {
@@ -204,6 +206,11 @@ fn lane_sampling_equals_the_scalar_trilinear_sample() {
                 v[i] = (2 * 192 * (i as i32 - 8)) as f32;
             }
             lod[i] = rng.random_range(-0.5..7.0);
+            if round % 3 == 1 {
+                // One texture and one level pair in every lane (the renderer's fast path).
+                refs[i] = &texs[round % texs.len()];
+                lod[i] = (round % 4) as f32 + rng.random_range(0.0..0.99);
+            }
         }
         let mut out = [0f32; LANES];
         sample_lanes(&refs, &active, &u, &v, &lod, &mut out);
