@@ -7,7 +7,8 @@
 //!     [--outlier-fraction F] [--pixel-noise PX] [--track-length MIN,MAX] [--features N]]
 //!     [--time-range A,B] [--max-solver-time S] [--threads N] [--truth-init] [--vins-mono-noise]
 //!     [--nees] [--gauge-reanchoring] [--refine-extrinsic] [--estimate-td] [--states FILE]
-//!     [--max-iterations N] [--imu-noise-scale K] [--imu-walk-scale K] [--rate HZ]
+//!     [--max-iterations N] [--imu-noise-scale K] [--imu-walk-scale K] [--gyro-walk-scale K]
+//!     [--pixel-sigma PX] [--rate HZ]
 //!     [--quiet] [--loop-closure [--vocabulary FILE] [--brief-pattern FILE] [--load-map FILE]
 //!     [--save-map FILE] [--no-window-relocalization]]
 //! ```
@@ -190,6 +191,14 @@ struct Args {
     /// factor.
     #[arg(long)]
     imu_walk_scale: Option<f64>,
+    /// Multiply the gyroscope bias random-walk density (σ_bg) alone by this factor (on top of
+    /// `--imu-walk-scale`).
+    #[arg(long)]
+    gyro_walk_scale: Option<f64>,
+    /// The estimator's feature noise (px, `EstimatorConfig::pixel_sigma`) instead of the
+    /// configuration's (VINS-Mono: 1.5; the simulated tracks have `--pixel-noise`, 1 px).
+    #[arg(long)]
+    pixel_sigma: Option<f64>,
 }
 
 /// The NEES of every pose of `poses` against the ground truth (see the module docs for the
@@ -449,21 +458,34 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
         config.extrinsic_mode = vins::estimator::ExtrinsicMode::Refine;
     }
     config.estimate_td |= args.estimate_td;
-    if args.imu_noise_scale.is_some() || args.imu_walk_scale.is_some() {
+    if let Some(px) = args.pixel_sigma {
+        if !(px.is_finite() && px > 0.0) {
+            return Err(format!("--pixel-sigma must be finite and positive, got {px}"));
+        }
+        config.pixel_sigma = px;
+    }
+    if args.imu_noise_scale.is_some()
+        || args.imu_walk_scale.is_some()
+        || args.gyro_walk_scale.is_some()
+    {
         let mut n = config.imu_noise_densities(IMU_PERIOD_S);
-        let (white, walk) = (
+        let (white, walk, gyro_walk) = (
             args.imu_noise_scale.unwrap_or(1.0),
             args.imu_walk_scale.unwrap_or(1.0),
+            args.gyro_walk_scale.unwrap_or(1.0),
         );
-        if !(white.is_finite() && white > 0.0 && walk.is_finite() && walk > 0.0) {
+        if ![white, walk, gyro_walk]
+            .iter()
+            .all(|k| k.is_finite() && *k > 0.0)
+        {
             return Err(format!(
-                "--imu-noise-scale and --imu-walk-scale must be finite and positive, got {white} and {walk}"
+                "--imu-noise-scale, --imu-walk-scale and --gyro-walk-scale must be finite and positive, got {white}, {walk} and {gyro_walk}"
             ));
         }
         n.accel_noise_density *= white;
         n.gyro_noise_density *= white;
         n.accel_random_walk *= walk;
-        n.gyro_random_walk *= walk;
+        n.gyro_random_walk *= walk * gyro_walk;
         config.imu_noise = Some(n);
     }
     Ok(config)

@@ -74,6 +74,11 @@ pub trait Odometry {
     fn drain_log(&mut self) -> Vec<String>;
     /// Per-stage timings so far.
     fn stage_timings(&self) -> Vec<StageTiming>;
+    /// The camera–IMU time offset `t_d` (s) in use: an image stamped `t` is at `t + t_d` on the
+    /// IMU clock, and the runner hands over the IMU up to there before the image.
+    fn imu_time_offset(&self) -> f64 {
+        0.0
+    }
 }
 
 /// One output pose of a run.
@@ -177,12 +182,13 @@ pub fn run_sequence(
     };
     for frame in &sequence.frames {
         let start = Instant::now();
+        let frame_imu_t = frame.t + odometry.imu_time_offset();
         while let Some(sample) = imu.get(next_imu) {
             let t = sample.time.as_seconds();
             odometry.push_imu(*sample);
             next_imu += 1;
             run.imu_samples += 1;
-            if t >= frame.t {
+            if t >= frame_imu_t {
                 break;
             }
         }

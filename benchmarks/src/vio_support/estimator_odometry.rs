@@ -111,6 +111,9 @@ pub fn odometry_state(status: EstimatorStatus) -> OdometryState {
 }
 
 impl Odometry for EstimatorOdometry {
+    fn imu_time_offset(&self) -> f64 {
+        self.estimator.td()
+    }
     fn push_imu(&mut self, sample: ImuSample) {
         // The IMU-rate propagated state is not needed by the runner.
         let _ = self.estimator.push_imu(sample);

@@ -1418,11 +1418,7 @@ mod tests {
 
     #[test]
     fn a_corrupted_window_triggers_a_reset_and_tracking_resumes() {
-        let sim = SimConfig {
-            duration: 8.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
+        let (sim, data) = simulated(8.0);
         // The window teleported by 21 m and 88°; its prior (first-estimate Jacobians) cannot
         // pull it back: a reset, then a new initialisation.
         let r = run(&data, &sim, Some((4.0, false)));
@@ -1462,6 +1458,29 @@ mod tests {
         (est, results, events)
     }
 
+    /// The simulator's default scene and trajectory over `duration` s.
+    fn simulated(duration: f64) -> (SimConfig, Arc<SimData>) {
+        let sim = SimConfig {
+            duration,
+            ..Default::default()
+        };
+        let data = Arc::new(simulate(&sim));
+        (sim, data)
+    }
+
+    /// [`run_frames`] on the whole simulated sequence, initialised from its truth.
+    fn run_from_truth(
+        data: &Arc<SimData>,
+        config: EstimatorConfig,
+    ) -> (Estimator, Vec<FrameResult>, Vec<EstimatorEvent>) {
+        run_frames(
+            &data.sequence.imu,
+            &data.sequence.frames,
+            config,
+            truth_initializer(data.clone()),
+        )
+    }
+
     fn resets(events: &[EstimatorEvent]) -> usize {
         let resets: Vec<_> = events
             .iter()
@@ -1493,23 +1512,14 @@ mod tests {
 
     #[test]
     fn extrinsic_refinement_recovers_a_perturbed_t_bc() {
-        let sim = SimConfig {
-            duration: 12.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
+        let (sim, data) = simulated(12.0);
         let config = EstimatorConfig {
             t_bc: perturbed(&sim.t_bc),
             extrinsic_mode: ExtrinsicMode::Refine,
             ..sim_config(&sim)
         };
         let (start_deg, start_m) = extrinsic_errors(&config.t_bc, &sim.t_bc);
-        let (est, _, events) = run_frames(
-            &data.sequence.imu,
-            &data.sequence.frames,
-            config,
-            truth_initializer(data.clone()),
-        );
+        let (est, _, events) = run_from_truth(&data, config);
         assert_eq!(resets(&events), 0);
         let (deg, m) = extrinsic_errors(&est.extrinsic(), &sim.t_bc);
         println!("T_bc error: {start_deg:.3}° / {start_m:.4} m → {deg:.3}° / {m:.4} m");
@@ -1518,23 +1528,14 @@ mod tests {
 
     #[test]
     fn extrinsic_calibration_finds_q_bc_before_initialising_then_refines_it() {
-        let sim = SimConfig {
-            duration: 12.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
+        let (sim, data) = simulated(12.0);
         // VINS-Mono's `estimate_extrinsic: 2`: no rotation known, a translation guess of zero.
         let config = EstimatorConfig {
             t_bc: Se3::identity(),
             extrinsic_mode: ExtrinsicMode::Calibrate,
             ..sim_config(&sim)
         };
-        let (est, _, events) = run_frames(
-            &data.sequence.imu,
-            &data.sequence.frames,
-            config,
-            truth_initializer(data.clone()),
-        );
+        let (est, _, events) = run_from_truth(&data, config);
         let calibrated = events
             .iter()
             .find(|e| matches!(e.kind, EventKind::ExtrinsicCalibrated { .. }))
@@ -1556,19 +1557,11 @@ mod tests {
         assert!(deg < 0.5 && m < 0.1, "{deg}° {m} m");
     }
 
-    #[test]
-    #[ignore = "fails: with a true t_d of 5 ms the first solves after initialisation reject \
-                40, then 77 of 107 established features (0.60 and 0.65 s, two resets, third \
-                segment tracks); the cause is not found (see the report of branch h-be)"]
-    fn time_offset_is_recovered() {
-        let sim = SimConfig {
-            duration: 10.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
-        // Image clock + t_d = IMU clock: the images are stamped t_d early. The window starts at
-        // the true states of the images (IMU clock), its t_d at 0.
-        let td_true = 0.005;
+    /// Runs the 10 s figure-eight with its images stamped `td_true` early (image clock + t_d =
+    /// IMU clock), estimating `t_d` from 0; the window starts at the true states of the images.
+    /// Returns the final `t_d` and the number of resets.
+    fn estimated_time_offset(td_true: f64) -> (f64, usize) {
+        let (sim, data) = simulated(10.0);
         let frames: Vec<CameraFrame> = data
             .sequence
             .frames
@@ -1592,91 +1585,31 @@ mod tests {
                 truth.ground_truth_at(t + td_true).map(|g| g.state)
             })),
         );
-        for e in events.iter().take(40) {
-            println!("{e}");
-        }
-        assert_eq!(resets(&events), 0);
         println!("t_d {:.5} s (truth {td_true} s)", est.td());
-        assert!((est.td() - td_true).abs() < 1e-3, "t_d {}", est.td());
+        (est.td(), resets(&events))
     }
 
-    /// Isolates the failure of `time_offset_is_recovered`: the image stamps shifted by
-    /// `td_true`, the configured `t_d` and whether it is estimated; prints the resets, the
-    /// outliers removed in the first second of tracking and the final `t_d`.
     #[test]
-    #[ignore = "measurement: which of time shift, t_d estimation and the initial t_d makes the \
-                t_d run fail (prints)"]
-    fn time_offset_failure_isolation() {
-        let sim = SimConfig {
-            duration: 4.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
-        // (true t_d, configured t_d, estimated, time of the truth states after the image stamp).
-        for (td_true, td_config, estimate, truth_shift) in [
-            (0.0, 0.0, true, 0.0),
-            (0.005, 0.0, false, 0.0),
-            (0.005, 0.0, true, 0.0),
-            (0.005, 0.0, true, 0.005),
-            (0.005, 0.005, true, 0.005),
-            (0.005, 0.005, false, 0.005),
-        ] {
-            let frames: Vec<CameraFrame> = data
-                .sequence
-                .frames
-                .iter()
-                .map(|f| CameraFrame {
-                    t: f.t - td_true,
-                    ..f.clone()
-                })
-                .collect();
-            let config = EstimatorConfig {
-                estimate_td: estimate,
-                td: td_config,
-                ..sim_config(&sim)
-            };
-            let truth = data.clone();
-            let (est, _, events) = run_frames(
-                &data.sequence.imu,
-                &frames,
-                config,
-                Box::new(TruthInitializer(move |t: f64| {
-                    truth.ground_truth_at(t + truth_shift).map(|g| g.state)
-                })),
-            );
-            let resets = events
-                .iter()
-                .filter(|e| matches!(e.kind, EventKind::Reset { .. }))
-                .count();
-            let first: Vec<String> = events
-                .iter()
-                .filter(|e| e.t < 1.3)
-                .map(|e| e.to_string())
-                .collect();
-            println!(
-                "t_d true {td_true}, configured {td_config}, estimated {estimate}, truth states at stamp + {truth_shift}: resets {resets}, final t_d {:.5} s; first events: {first:?}",
-                est.td()
-            );
+    fn time_offset_is_recovered() {
+        // With no offset and with 5 ms. Before the time-offset factor took its velocities from
+        // the track's other observations (`track_velocity`), the 1 px noise of the simulator's
+        // backward-difference velocities biased t_d upwards (to +18.5 ms on V1_01 with
+        // simulated tracks), and with a true 5 ms the first solves rejected most features.
+        for td_true in [0.0, 0.005] {
+            let (td, resets) = estimated_time_offset(td_true);
+            assert_eq!(resets, 0, "true t_d {td_true}");
+            assert!((td - td_true).abs() < 1e-3, "t_d {td} (true {td_true})");
         }
     }
 
     #[test]
     fn motion_only_ba_output_follows_the_truth_and_is_off_by_default() {
-        let sim = SimConfig {
-            duration: 6.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
+        let (sim, data) = simulated(6.0);
         let on = EstimatorConfig {
             motion_only_ba: true,
             ..sim_config(&sim)
         };
-        let (est, results, _) = run_frames(
-            &data.sequence.imu,
-            &data.sequence.frames,
-            on,
-            truth_initializer(data.clone()),
-        );
+        let (est, results, _) = run_from_truth(&data, on);
         let tracking: Vec<&FrameResult> = results.iter().filter(|r| r.state.is_some()).collect();
         let with = tracking
             .iter()
@@ -1760,11 +1693,7 @@ mod tests {
     #[test]
     #[ignore = "measurement: the NEES of the latest pose on the simulator by setting (prints)"]
     fn nees_of_the_latest_pose_by_setting() {
-        let sim = SimConfig {
-            duration: 8.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
+        let (sim, data) = simulated(8.0);
         let exact = EstimatorConfig {
             report_covariance: true,
             imu_noise: Some(sim.imu_noise),
@@ -1849,21 +1778,12 @@ mod tests {
 
     #[test]
     fn estimator_reports_the_nees_of_its_latest_pose() {
-        let sim = SimConfig {
-            duration: 4.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
+        let (sim, data) = simulated(4.0);
         let config = EstimatorConfig {
             report_covariance: true,
             ..sim_config(&sim)
         };
-        let (est, results, _) = run_frames(
-            &data.sequence.imu,
-            &data.sequence.frames,
-            config,
-            truth_initializer(data.clone()),
-        );
+        let (est, results, _) = run_from_truth(&data, config);
         let values: Vec<f64> = results
             .iter()
             .filter_map(|r| {

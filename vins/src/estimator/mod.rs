@@ -37,11 +37,13 @@ mod consistency;
 mod feature_manager;
 mod gauge;
 mod motion_only_ba;
+mod track_velocity;
 mod window;
 
 pub use consistency::{nees, pose_error, NeesSummary};
 pub use gauge::{gauge_correction, GIMBAL_LOCK_MARGIN_DEG};
 pub use motion_only_ba::MotionOnlyBaReport;
+pub use track_velocity::decorrelated_velocity;
 
 pub use feature_manager::{
     DepthStatus, Feature, FeatureManager, FeatureManagerOptions, TrackObservation,

@@ -40,6 +40,7 @@ use nalgebra::Vector3;
 use thiserror::Error;
 
 use super::feature_manager::FeatureManager;
+use super::track_velocity::decorrelated_velocity;
 use super::{EstimatorConfig, ExtrinsicMode, VisualLoss};
 
 /// IMU factors over a longer span (s) are not added (VINS-Mono: 10 s).
@@ -454,11 +455,16 @@ impl SlidingWindow {
                 let pose_j = self.frames[f.start_frame + k].pose;
                 let loss = self.settings.loss.clone();
                 if self.settings.estimate_td {
+                    // Velocities free of the observations' own noise (see `track_velocity`).
+                    let (v_i, v_j) = (
+                        decorrelated_velocity(&f.observations, 0),
+                        decorrelated_velocity(&f.observations, k),
+                    );
                     let factor = UnitSphereTdFactor::new(
                         anchor.point,
                         o.point,
-                        Vector3::new(anchor.velocity.x, anchor.velocity.y, 0.0),
-                        Vector3::new(o.velocity.x, o.velocity.y, 0.0),
+                        Vector3::new(v_i.x, v_i.y, 0.0),
+                        Vector3::new(v_j.x, v_j.y, 0.0),
                         anchor.td,
                         o.td,
                         s,
