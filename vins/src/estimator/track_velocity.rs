@@ -16,38 +16,45 @@
 //! frame) that is +11 ms: the drift of `t_d` to +18.5 ms on V1_01 with simulated tracks and no
 //! true offset.
 //!
-//! [`decorrelated_velocity`] uses the central difference of the two neighbours,
-//! `v_k = (m_{k+1} − m_{k−1}) / (t_{k+1} − t_{k−1})` (second order, at `t_k`, free of `n_k`);
-//! at the ends of a track the difference of the two nearest other observations; for a track
-//! of two observations (or repeated times) the front end's velocity, the only one there is.
+//! The factor also takes the anchor observation `m_0` as exact: its noise `n_0` enters every
+//! residual of the track (through the transfer), so a velocity computed from `m_0` biases `t_d`
+//! in the same way. [`decorrelated_velocity`] therefore differences two observations that are
+//! neither `m_k` nor the anchor: the neighbours `v_k = (m_{k+1} − m_{k−1}) / (t_{k+1} − t_{k−1})`
+//! (second order, at `t_k`), at the ends of the track the two nearest such observations, and
+//! for the anchor itself `m_1`, `m_2` (whose contributions to the two residuals they enter
+//! cancel). A track too short for that (or with repeated times) gives a zero velocity: that
+//! residual then carries no information on `t_d`, rather than a biased one.
 
 use nalgebra::Vector2;
 
 use super::feature_manager::TrackObservation;
 
-/// The velocity (1/s, normalised plane) of observation `k` of `observations` computed without
-/// `observations[k]` itself (see the module docs); `observations[k].velocity` when the track
-/// has fewer than three observations or the times do not increase. `k` out of range gives a
-/// zero velocity.
+/// The velocity (1/s, normalised plane) of observation `k` of a track (`observations[0]` its
+/// anchor) computed from two observations other than `observations[k]` and the anchor (see the
+/// module docs); zero when the track is too short for that, the times do not increase, or `k`
+/// is out of range.
 pub fn decorrelated_velocity(observations: &[TrackObservation], k: usize) -> Vector2<f64> {
-    let Some(own) = observations.get(k) else {
-        return Vector2::zeros();
-    };
     let n = observations.len();
-    if n < 3 {
-        return own.velocity;
-    }
-    let (a, b) = if k == 0 {
-        (1, 2)
-    } else if k + 1 == n {
-        (n - 3, n - 2)
+    // Candidates: 1..n, without k.
+    let pair = if k >= n {
+        None
+    } else if k == 0 {
+        (n >= 3).then_some((1, 2))
+    } else if k >= 2 && k + 1 < n {
+        Some((k - 1, k + 1))
+    } else if k == 1 {
+        (n >= 4).then_some((2, 3))
     } else {
-        (k - 1, k + 1)
+        // k = n − 1 ≥ 1: the two before it, not the anchor.
+        (n >= 4).then_some((n - 3, n - 2))
+    };
+    let Some((a, b)) = pair else {
+        return Vector2::zeros();
     };
     let (oa, ob) = (&observations[a], &observations[b]);
     let dt = ob.t - oa.t;
     if !(dt > 0.0 && dt.is_finite()) {
-        return own.velocity;
+        return Vector2::zeros();
     }
     (ob.point.xy() - oa.point.xy()) / dt
 }
@@ -69,34 +76,55 @@ mod tests {
     }
 
     #[test]
-    fn velocity_of_a_linear_track_is_exact_and_ignores_the_observation_itself() {
-        // x = 0.2 t, one observation displaced by a large error.
+    fn velocity_of_a_linear_track_is_exact_and_ignores_the_observation_and_the_anchor() {
+        // x = 0.2 t.
         let times = [0.0, 0.05, 0.15, 0.2, 0.3];
-        let mut obs: Vec<TrackObservation> = times
-            .iter()
-            .map(|&t| observation(t, 0.2 * t, 0.0))
-            .collect();
-        for k in 0..obs.len() {
-            let v = decorrelated_velocity(&obs, k);
-            assert!((v - Vector2::new(0.2, 0.0)).norm() < 1e-12, "{k}: {v}");
+        let track = |errors: &[(usize, f64)]| -> Vec<TrackObservation> {
+            times
+                .iter()
+                .enumerate()
+                .map(|(k, &t)| {
+                    let e = errors.iter().find(|(i, _)| *i == k).map_or(0.0, |(_, e)| *e);
+                    observation(t, 0.2 * t, e)
+                })
+                .collect()
+        };
+        let exact = Vector2::new(0.2, 0.0);
+        let clean = track(&[]);
+        for k in 0..clean.len() {
+            let v = decorrelated_velocity(&clean, k);
+            assert!((v - exact).norm() < 1e-12, "{k}: {v}");
         }
-        // The error of observation 2 changes the velocities of its neighbours only.
-        obs[2] = observation(0.15, 0.2 * 0.15, 0.01);
-        let v = decorrelated_velocity(&obs, 2);
-        assert!((v - Vector2::new(0.2, 0.0)).norm() < 1e-12, "{v}");
-        assert!((decorrelated_velocity(&obs, 1) - Vector2::new(0.2, 0.0)).norm() > 1e-3);
+        // An error on observation k or on the anchor leaves v_k unchanged.
+        for k in 1..times.len() {
+            let noisy = track(&[(0, 0.01), (k, 0.01)]);
+            let v = decorrelated_velocity(&noisy, k);
+            assert!((v - exact).norm() < 1e-12, "{k}: {v}");
+        }
+        let noisy = track(&[(0, 0.01)]);
+        assert!((decorrelated_velocity(&noisy, 0) - exact).norm() < 1e-12);
+        // It does change the neighbours'.
+        let noisy = track(&[(2, 0.01)]);
+        assert!((decorrelated_velocity(&noisy, 1) - exact).norm() > 1e-3);
     }
 
     #[test]
-    fn short_tracks_and_repeated_times_keep_the_front_end_velocity() {
-        let two = [observation(0.0, 0.0, 0.0), observation(0.05, 0.01, 0.0)];
-        assert_eq!(decorrelated_velocity(&two, 1), two[1].velocity);
+    fn short_tracks_and_repeated_times_give_no_velocity() {
+        let three = [
+            observation(0.0, 0.0, 0.0),
+            observation(0.05, 0.01, 0.0),
+            observation(0.1, 0.02, 0.0),
+        ];
+        assert!((decorrelated_velocity(&three, 0) - Vector2::new(0.2, 0.0)).norm() < 1e-12);
+        assert_eq!(decorrelated_velocity(&three, 1), Vector2::zeros());
+        assert_eq!(decorrelated_velocity(&three, 2), Vector2::zeros());
+        assert_eq!(decorrelated_velocity(&three[..2], 1), Vector2::zeros());
         let repeated = [
             observation(0.0, 0.0, 0.0),
             observation(0.05, 0.01, 0.0),
-            observation(0.0, 0.02, 0.0),
+            observation(0.05, 0.02, 0.0),
         ];
-        assert_eq!(decorrelated_velocity(&repeated, 1), repeated[1].velocity);
-        assert_eq!(decorrelated_velocity(&two, 5), Vector2::zeros());
+        assert_eq!(decorrelated_velocity(&repeated, 0), Vector2::zeros());
+        assert_eq!(decorrelated_velocity(&three, 5), Vector2::zeros());
     }
 }

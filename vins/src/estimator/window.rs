@@ -672,12 +672,44 @@ pub(crate) mod tests {
     /// pose is held constant at the truth) with their joint covariance from the window, and its
     /// degrees of freedom.
     fn window_nees(seed: u64) -> (f64, usize) {
+        window_nees_with(seed, false, 1.0)
+    }
+
+    /// [`window_nees`], optionally with every feature's anchor (first) observation in the window
+    /// replaced by its noise-free value (the same draws with `pixel_sigma = 0`), and with the
+    /// window's pixel sigma multiplied by `sigma_scale`.
+    fn window_nees_with(seed: u64, exact_anchors: bool, sigma_scale: f64) -> (f64, usize) {
         let sim = SimConfig {
             seed,
             duration: 2.0,
             ..Default::default()
         };
         let mut data = simulate(&sim);
+        if exact_anchors {
+            let exact = simulate(&SimConfig {
+                pixel_sigma: 0.0,
+                ..sim.clone()
+            });
+            let mut anchored = std::collections::HashSet::new();
+            for (frame, clean) in data.sequence.frames[..11]
+                .iter_mut()
+                .zip(&exact.sequence.frames)
+            {
+                for o in &mut frame.observations {
+                    if !anchored.insert(o.feature_id) {
+                        continue;
+                    }
+                    if let Some(c) = clean
+                        .observations
+                        .iter()
+                        .find(|c| c.feature_id == o.feature_id)
+                    {
+                        o.point = c.point;
+                        o.uv = c.uv;
+                    }
+                }
+            }
+        }
         // Corrupt in frames 5.. one feature seen in frames 0 and 10: an outlier track (23 px at
         // f = 460).
         let seen_in = |k: usize, id: u64| {
@@ -699,7 +731,10 @@ pub(crate) mod tests {
                 }
             }
         }
-        let config = consistent_config(&sim);
+        let config = EstimatorConfig {
+            pixel_sigma: sim.pixel_sigma * sigma_scale,
+            ..consistent_config(&sim)
+        };
         let (mut window, mut fm) = truth_window(&data, &config, 0..11);
         fm.triangulate(&window.camera_poses().unwrap());
         let report = window.solve(&mut fm).unwrap();
@@ -761,6 +796,27 @@ pub(crate) mod tests {
         assert!((0.25..=4.0).contains(&ratio), "NEES / dof = {ratio}");
     }
 
+    /// Measured: the anchored inverse-depth factor (VINS-Mono's) takes each feature's anchor
+    /// observation as exact, so its noise enters every residual of the track uncounted. With
+    /// the anchors made noise-free the same windows' NEES / dof falls (prints both, and the
+    /// noisy anchors with the pixel variance doubled, `σ²(I + T Tᵀ)` for a transfer `T ≈ I`).
+    #[test]
+    #[ignore = "measurement: window NEES with noisy and with noise-free anchor observations (prints)"]
+    fn window_nees_with_exact_anchor_observations() {
+        for (exact, sigma_scale) in [(false, 1.0), (true, 1.0), (false, std::f64::consts::SQRT_2)] {
+            let (mut total, mut dof) = (0.0, 0);
+            for seed in 1..=3 {
+                let (nees, k) = window_nees_with(seed, exact, sigma_scale);
+                total += nees;
+                dof += k;
+            }
+            println!(
+                "exact anchors {exact}, pixel sigma × {sigma_scale:.3}: summed NEES {total:.1} over {dof} dof = {:.2} × dof",
+                total / dof as f64
+            );
+        }
+    }
+
     #[test]
     #[ignore = "measurement: the principled χ² window is not met (NEES / dof ≈ 2.4 on seed 1)"]
     fn window_nees_lies_in_the_chi2_window() {
@@ -789,5 +845,70 @@ pub(crate) mod tests {
         let report = window.solve(&mut fm).unwrap();
         assert!(report.usable, "{report:?}");
         assert!(window.td().abs() < 5e-3, "td {}", window.td());
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod time_offset_tests {
+    use super::tests::{params, sim_config};
+    use super::*;
+    use crate::dataset::CameraFrame;
+    use crate::estimator::feature_manager::FeatureManagerOptions;
+    use crate::sim::{simulate, SimConfig};
+    use factors::imu::Timestamp;
+
+    /// One window of 11 frames whose images are stamped `td_true` early (image clock + t_d =
+    /// IMU clock), its states at the truth at the stamps' IMU times (t_d = 0), solved with
+    /// `t_d` free; returns the estimated `t_d`.
+    fn window_time_offset(td_true: f64, pixel_sigma: f64) -> f64 {
+        let sim = SimConfig {
+            duration: 1.0,
+            pixel_sigma,
+            ..Default::default()
+        };
+        let data = simulate(&sim);
+        let config = EstimatorConfig {
+            estimate_td: true,
+            max_num_iterations: 50,
+            ..sim_config(&sim)
+        };
+        let seq = &data.sequence;
+        let mut window = SlidingWindow::new(&config).unwrap();
+        let mut fm = FeatureManager::new(FeatureManagerOptions::default());
+        let p = params(&config, 0.005);
+        let mut prev_t: Option<f64> = None;
+        for (k, frame) in seq.frames[1..12].iter().enumerate() {
+            let t = frame.t - td_true;
+            let gt = data.ground_truth_at(t).unwrap().state;
+            let pre = prev_t.map(|t0| {
+                ImuPreintegration::between(
+                    &seq.imu,
+                    Timestamp::from_seconds(t0),
+                    Timestamp::from_seconds(t),
+                    gt.bias,
+                    p,
+                )
+                .unwrap()
+            });
+            window.push_frame(t, &gt, pre).unwrap();
+            fm.add_frame(k, &CameraFrame { t, ..frame.clone() }, 0.0);
+            prev_t = Some(t);
+        }
+        fm.triangulate(&window.camera_poses().unwrap());
+        let report = window.solve(&mut fm).unwrap();
+        assert!(report.usable, "{report:?}");
+        window.td()
+    }
+
+    /// Measured (estimated t_d): true 5 ms without noise 0.49 ms, with 1 px 3.26 ms; true 0 with
+    /// 1 px 3.25 ms (24.7 ms with the front end's velocities); true 10 ms without noise 0.71 ms.
+    #[test]
+    #[ignore = "measurement: t_d of one window with a true offset (prints)"]
+    fn one_window_time_offset() {
+        for (td_true, sigma) in [(0.005, 0.0), (0.005, 1.0), (0.0, 1.0), (0.010, 0.0)] {
+            let td = window_time_offset(td_true, sigma);
+            println!("one window: true t_d {td_true}, pixel noise {sigma} px: estimated {td:.5}");
+        }
     }
 }
