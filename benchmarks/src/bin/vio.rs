@@ -8,7 +8,7 @@
 //!     [--time-range A,B] [--max-solver-time S] [--threads N] [--truth-init] [--vins-mono-noise]
 //!     [--nees] [--gauge-reanchoring] [--refine-extrinsic] [--estimate-td] [--states FILE]
 //!     [--max-iterations N] [--imu-noise-scale K] [--imu-walk-scale K] [--gyro-walk-scale K]
-//!     [--pixel-sigma PX] [--rate HZ]
+//!     [--pixel-sigma PX] [--count-anchor-noise] [--rate HZ]
 //!     [--quiet] [--loop-closure [--vocabulary FILE] [--brief-pattern FILE] [--load-map FILE]
 //!     [--save-map FILE] [--no-window-relocalization]]
 //! ```
@@ -199,6 +199,10 @@ struct Args {
     /// configuration's (VINS-Mono: 1.5; the simulated tracks have `--pixel-noise`, 1 px).
     #[arg(long)]
     pixel_sigma: Option<f64>,
+    /// Weight the projection residuals for the anchor observation's noise as well
+    /// (`EstimatorConfig::count_anchor_noise`).
+    #[arg(long)]
+    count_anchor_noise: bool,
 }
 
 /// The NEES of every pose of `poses` against the ground truth (see the module docs for the
@@ -458,9 +462,12 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
         config.extrinsic_mode = vins::estimator::ExtrinsicMode::Refine;
     }
     config.estimate_td |= args.estimate_td;
+    config.count_anchor_noise |= args.count_anchor_noise;
     if let Some(px) = args.pixel_sigma {
         if !(px.is_finite() && px > 0.0) {
-            return Err(format!("--pixel-sigma must be finite and positive, got {px}"));
+            return Err(format!(
+                "--pixel-sigma must be finite and positive, got {px}"
+            ));
         }
         config.pixel_sigma = px;
     }

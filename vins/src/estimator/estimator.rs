@@ -1721,9 +1721,15 @@ mod tests {
     /// | exact noise, no loss, 30 iterations | 21.7 (34.0 / 9.6) | 6.9 | 14.8 |
     /// | exact noise, no loss, true `b_a` at init | 19.8 (identical) | 8.7 | 14.2 |
     ///
+    /// | `sim_config`, `count_anchor_noise` | 6.18 (7.45 / 4.92) | 2.83 | 5.45 |
+    /// | exact noise, no loss, `count_anchor_noise` | 10.7 (16.4 / 5.03) | 4.26 | 7.99 |
+    ///
     /// Not the iteration budget, not the IMU noise (inflating it ×2 leaves 13.8), no outliers in
     /// the simulator, and no growth over time (the second half is better): the over-confidence
-    /// is largest right after initialisation, mostly in rotation.
+    /// is largest right after initialisation, mostly in rotation. Its main cause is the
+    /// anchored factor's exact anchor observation (`window_nees_with_exact_anchor_observations`:
+    /// a window's NEES / dof 1.80 with noisy anchors, 0.88 with noise-free ones);
+    /// `count_anchor_noise` weights the residuals for it.
     #[test]
     #[ignore = "measurement: the NEES of the latest pose on the simulator by setting (prints)"]
     fn nees_of_the_latest_pose_by_setting() {
@@ -1762,10 +1768,10 @@ mod tests {
                 truth_initializer(data.clone()),
             ),
             (
-                "sim_config, pixel sigma x sqrt 2 (anchor noise)",
+                "sim_config, count_anchor_noise",
                 EstimatorConfig {
                     report_covariance: true,
-                    pixel_sigma: sim.pixel_sigma.max(0.5) * std::f64::consts::SQRT_2,
+                    count_anchor_noise: true,
                     ..sim_config(&sim)
                 },
                 truth_initializer(data.clone()),
@@ -1776,9 +1782,9 @@ mod tests {
                 truth_initializer(data.clone()),
             ),
             (
-                "exact noise, no loss, pixel sigma x sqrt 2",
+                "exact noise, no loss, count_anchor_noise",
                 EstimatorConfig {
-                    pixel_sigma: sim.pixel_sigma * std::f64::consts::SQRT_2,
+                    count_anchor_noise: true,
                     ..exact.clone()
                 },
                 truth_initializer(data.clone()),

@@ -84,7 +84,10 @@ mod tests {
                 .iter()
                 .enumerate()
                 .map(|(k, &t)| {
-                    let e = errors.iter().find(|(i, _)| *i == k).map_or(0.0, |(_, e)| *e);
+                    let e = errors
+                        .iter()
+                        .find(|(i, _)| *i == k)
+                        .map_or(0.0, |(_, e)| *e);
                     observation(t, 0.2 * t, e)
                 })
                 .collect()

@@ -148,7 +148,11 @@ impl WindowSettings {
             sqrt_information: sqrt_information_from_pixel_sigma(
                 config.focal_length,
                 config.pixel_sigma,
-            ),
+            ) / if config.count_anchor_noise {
+                std::f64::consts::SQRT_2
+            } else {
+                1.0
+            },
             loss,
             estimate_td: config.estimate_td,
             extrinsic_variable: config.extrinsic_mode != ExtrinsicMode::Fixed,
