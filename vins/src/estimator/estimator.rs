@@ -1418,11 +1418,7 @@ mod tests {
 
     #[test]
     fn a_corrupted_window_triggers_a_reset_and_tracking_resumes() {
-        let sim = SimConfig {
-            duration: 8.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
+        let (sim, data) = simulated(8.0);
         // The window teleported by 21 m and 88°; its prior (first-estimate Jacobians) cannot
         // pull it back: a reset, then a new initialisation.
         let r = run(&data, &sim, Some((4.0, false)));
@@ -1462,6 +1458,29 @@ mod tests {
         (est, results, events)
     }
 
+    /// The simulator's default scene and trajectory over `duration` s.
+    fn simulated(duration: f64) -> (SimConfig, Arc<SimData>) {
+        let sim = SimConfig {
+            duration,
+            ..Default::default()
+        };
+        let data = Arc::new(simulate(&sim));
+        (sim, data)
+    }
+
+    /// [`run_frames`] on the whole simulated sequence, initialised from its truth.
+    fn run_from_truth(
+        data: &Arc<SimData>,
+        config: EstimatorConfig,
+    ) -> (Estimator, Vec<FrameResult>, Vec<EstimatorEvent>) {
+        run_frames(
+            &data.sequence.imu,
+            &data.sequence.frames,
+            config,
+            truth_initializer(data.clone()),
+        )
+    }
+
     fn resets(events: &[EstimatorEvent]) -> usize {
         let resets: Vec<_> = events
             .iter()
@@ -1493,23 +1512,14 @@ mod tests {
 
     #[test]
     fn extrinsic_refinement_recovers_a_perturbed_t_bc() {
-        let sim = SimConfig {
-            duration: 12.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
+        let (sim, data) = simulated(12.0);
         let config = EstimatorConfig {
             t_bc: perturbed(&sim.t_bc),
             extrinsic_mode: ExtrinsicMode::Refine,
             ..sim_config(&sim)
         };
         let (start_deg, start_m) = extrinsic_errors(&config.t_bc, &sim.t_bc);
-        let (est, _, events) = run_frames(
-            &data.sequence.imu,
-            &data.sequence.frames,
-            config,
-            truth_initializer(data.clone()),
-        );
+        let (est, _, events) = run_from_truth(&data, config);
         assert_eq!(resets(&events), 0);
         let (deg, m) = extrinsic_errors(&est.extrinsic(), &sim.t_bc);
         println!("T_bc error: {start_deg:.3}° / {start_m:.4} m → {deg:.3}° / {m:.4} m");
@@ -1518,23 +1528,14 @@ mod tests {
 
     #[test]
     fn extrinsic_calibration_finds_q_bc_before_initialising_then_refines_it() {
-        let sim = SimConfig {
-            duration: 12.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
+        let (sim, data) = simulated(12.0);
         // VINS-Mono's `estimate_extrinsic: 2`: no rotation known, a translation guess of zero.
         let config = EstimatorConfig {
             t_bc: Se3::identity(),
             extrinsic_mode: ExtrinsicMode::Calibrate,
             ..sim_config(&sim)
         };
-        let (est, _, events) = run_frames(
-            &data.sequence.imu,
-            &data.sequence.frames,
-            config,
-            truth_initializer(data.clone()),
-        );
+        let (est, _, events) = run_from_truth(&data, config);
         let calibrated = events
             .iter()
             .find(|e| matches!(e.kind, EventKind::ExtrinsicCalibrated { .. }))
@@ -1556,19 +1557,22 @@ mod tests {
         assert!(deg < 0.5 && m < 0.1, "{deg}° {m} m");
     }
 
-    #[test]
-    #[ignore = "fails: with a true t_d of 5 ms the first solves after initialisation reject \
-                40, then 77 of 107 established features (0.60 and 0.65 s, two resets, third \
-                segment tracks); the cause is not found (see the report of branch h-be)"]
-    fn time_offset_is_recovered() {
+    /// Runs the 10 s figure-eight with its images stamped `td_true` early (image clock + t_d =
+    /// IMU clock), estimating `t_d` from 0; the window starts at the true states at its frames'
+    /// times on the IMU clock (image stamp + the configured `t_d` = 0).
+    /// Returns the final `t_d` and the number of resets.
+    fn estimated_time_offset(td_true: f64) -> (f64, usize) {
+        estimated_time_offset_with(td_true, SimConfig::default().pixel_sigma)
+    }
+
+    /// [`estimated_time_offset`] with the simulator's pixel noise `pixel_sigma` (px).
+    fn estimated_time_offset_with(td_true: f64, pixel_sigma: f64) -> (f64, usize) {
         let sim = SimConfig {
             duration: 10.0,
+            pixel_sigma,
             ..Default::default()
         };
         let data = Arc::new(simulate(&sim));
-        // Image clock + t_d = IMU clock: the images are stamped t_d early. The window starts at
-        // the true states of the images (IMU clock), its t_d at 0.
-        let td_true = 0.005;
         let frames: Vec<CameraFrame> = data
             .sequence
             .frames
@@ -1589,94 +1593,57 @@ mod tests {
             &frames,
             config,
             Box::new(TruthInitializer(move |t: f64| {
-                truth.ground_truth_at(t + td_true).map(|g| g.state)
+                truth.ground_truth_at(t).map(|g| g.state)
             })),
         );
-        for e in events.iter().take(40) {
-            println!("{e}");
-        }
-        assert_eq!(resets(&events), 0);
         println!("t_d {:.5} s (truth {td_true} s)", est.td());
-        assert!((est.td() - td_true).abs() < 1e-3, "t_d {}", est.td());
+        (est.td(), resets(&events))
     }
 
-    /// Isolates the failure of `time_offset_is_recovered`: the image stamps shifted by
-    /// `td_true`, the configured `t_d` and whether it is estimated; prints the resets, the
-    /// outliers removed in the first second of tracking and the final `t_d`.
     #[test]
-    #[ignore = "measurement: which of time shift, t_d estimation and the initial t_d makes the \
-                t_d run fail (prints)"]
-    fn time_offset_failure_isolation() {
-        let sim = SimConfig {
-            duration: 4.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
-        // (true t_d, configured t_d, estimated, time of the truth states after the image stamp).
-        for (td_true, td_config, estimate, truth_shift) in [
-            (0.0, 0.0, true, 0.0),
-            (0.005, 0.0, false, 0.0),
-            (0.005, 0.0, true, 0.0),
-            (0.005, 0.0, true, 0.005),
-            (0.005, 0.005, true, 0.005),
-            (0.005, 0.005, false, 0.005),
-        ] {
-            let frames: Vec<CameraFrame> = data
-                .sequence
-                .frames
-                .iter()
-                .map(|f| CameraFrame {
-                    t: f.t - td_true,
-                    ..f.clone()
-                })
-                .collect();
-            let config = EstimatorConfig {
-                estimate_td: estimate,
-                td: td_config,
-                ..sim_config(&sim)
-            };
-            let truth = data.clone();
-            let (est, _, events) = run_frames(
-                &data.sequence.imu,
-                &frames,
-                config,
-                Box::new(TruthInitializer(move |t: f64| {
-                    truth.ground_truth_at(t + truth_shift).map(|g| g.state)
-                })),
-            );
-            let resets = events
-                .iter()
-                .filter(|e| matches!(e.kind, EventKind::Reset { .. }))
-                .count();
-            let first: Vec<String> = events
-                .iter()
-                .filter(|e| e.t < 1.3)
-                .map(|e| e.to_string())
-                .collect();
-            println!(
-                "t_d true {td_true}, configured {td_config}, estimated {estimate}, truth states at stamp + {truth_shift}: resets {resets}, final t_d {:.5} s; first events: {first:?}",
-                est.td()
-            );
+    #[ignore = "measurement: t_d estimated without pixel noise, true 0 and 5 ms (prints)"]
+    fn time_offset_without_pixel_noise() {
+        for td_true in [0.0, 0.005] {
+            let (td, resets) = estimated_time_offset_with(td_true, 0.0);
+            println!("no pixel noise: true {td_true}, estimated {td:.5}, resets {resets}");
         }
+    }
+
+    /// Measured (10 s figure-eight, 1 px; before → after the time-offset factor took its
+    /// velocities from the track's other observations, `track_velocity`): no true offset,
+    /// t_d 31.4 ms → 1.39 ms; the images' own noise in the front end's backward-difference
+    /// velocities was the drift.
+    #[test]
+    fn time_offset_without_a_true_offset_stays_near_zero() {
+        let (td, resets) = estimated_time_offset(0.0);
+        assert_eq!(resets, 0);
+        assert!(td.abs() < 3e-3, "t_d {td}");
+    }
+
+    /// Measured: a true 5 ms ends at 1.48 ms (1 px) and at 1.77 ms without pixel noise
+    /// (`time_offset_without_pixel_noise`); with the front end's velocities 64.6 ms and
+    /// 0.24 ms. One window of 11 frames without noise recovers 0.49 of 5 ms
+    /// (`one_window_time_offset`): a time shift of the images is nearly absorbed by the poses
+    /// (the IMU sees it only through the change of the rates over it), so on this 10 s
+    /// trajectory t_d is too weakly observed to be recovered.
+    #[test]
+    #[ignore = "fails: a true 5 ms offset is estimated as 1.5 ms on the 10 s figure-eight (weakly \
+                observable, see the doc comment)"]
+    fn time_offset_is_recovered() {
+        let td_true = 0.005;
+        let (td, resets) = estimated_time_offset(td_true);
+        assert_eq!(resets, 0);
+        assert!((td - td_true).abs() < 1e-3, "t_d {td} (true {td_true})");
     }
 
     #[test]
     fn motion_only_ba_output_follows_the_truth_and_is_off_by_default() {
-        let sim = SimConfig {
-            duration: 6.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
+        let (sim, data) = simulated(6.0);
         let on = EstimatorConfig {
             motion_only_ba: true,
             ..sim_config(&sim)
         };
-        let (est, results, _) = run_frames(
-            &data.sequence.imu,
-            &data.sequence.frames,
-            on,
-            truth_initializer(data.clone()),
-        );
+        let (est, results, _) = run_from_truth(&data, on);
         let tracking: Vec<&FrameResult> = results.iter().filter(|r| r.state.is_some()).collect();
         let with = tracking
             .iter()
@@ -1754,17 +1721,19 @@ mod tests {
     /// | exact noise, no loss, 30 iterations | 21.7 (34.0 / 9.6) | 6.9 | 14.8 |
     /// | exact noise, no loss, true `b_a` at init | 19.8 (identical) | 8.7 | 14.2 |
     ///
+    /// | `sim_config`, `count_anchor_noise` | 6.18 (7.45 / 4.92) | 2.83 | 5.45 |
+    /// | exact noise, no loss, `count_anchor_noise` | 10.7 (16.4 / 5.03) | 4.26 | 7.99 |
+    ///
     /// Not the iteration budget, not the IMU noise (inflating it ×2 leaves 13.8), no outliers in
     /// the simulator, and no growth over time (the second half is better): the over-confidence
-    /// is largest right after initialisation, mostly in rotation.
+    /// is largest right after initialisation, mostly in rotation. Its main cause is the
+    /// anchored factor's exact anchor observation (`window_nees_with_exact_anchor_observations`:
+    /// a window's NEES / dof 1.80 with noisy anchors, 0.88 with noise-free ones);
+    /// `count_anchor_noise` weights the residuals for it.
     #[test]
     #[ignore = "measurement: the NEES of the latest pose on the simulator by setting (prints)"]
     fn nees_of_the_latest_pose_by_setting() {
-        let sim = SimConfig {
-            duration: 8.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
+        let (sim, data) = simulated(8.0);
         let exact = EstimatorConfig {
             report_covariance: true,
             imu_noise: Some(sim.imu_noise),
@@ -1799,8 +1768,25 @@ mod tests {
                 truth_initializer(data.clone()),
             ),
             (
+                "sim_config, count_anchor_noise",
+                EstimatorConfig {
+                    report_covariance: true,
+                    count_anchor_noise: true,
+                    ..sim_config(&sim)
+                },
+                truth_initializer(data.clone()),
+            ),
+            (
                 "exact noise, no loss",
                 exact.clone(),
+                truth_initializer(data.clone()),
+            ),
+            (
+                "exact noise, no loss, count_anchor_noise",
+                EstimatorConfig {
+                    count_anchor_noise: true,
+                    ..exact.clone()
+                },
                 truth_initializer(data.clone()),
             ),
             (
@@ -1849,21 +1835,12 @@ mod tests {
 
     #[test]
     fn estimator_reports_the_nees_of_its_latest_pose() {
-        let sim = SimConfig {
-            duration: 4.0,
-            ..Default::default()
-        };
-        let data = Arc::new(simulate(&sim));
+        let (sim, data) = simulated(4.0);
         let config = EstimatorConfig {
             report_covariance: true,
             ..sim_config(&sim)
         };
-        let (est, results, _) = run_frames(
-            &data.sequence.imu,
-            &data.sequence.frames,
-            config,
-            truth_initializer(data.clone()),
-        );
+        let (est, results, _) = run_from_truth(&data, config);
         let values: Vec<f64> = results
             .iter()
             .filter_map(|r| {
