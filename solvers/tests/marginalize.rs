@@ -181,6 +181,43 @@ fn linear_gaussian_marginalization_is_exact() {
     }
 }
 
+/// A residual block with many rows over many columns (a previous prior's shape) is linearised
+/// by one dense product; the marginalisation stays exact.
+#[test]
+fn dense_row_block_marginalization_is_exact() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let (mut problem, ids) = linear_chain(&mut rng, 8);
+    // 40 rows over 2 + 3 + 2 + 3 + 2 columns: 40 · 12² above the dense threshold.
+    let dense = Linear::random(&mut rng, 40, &[2, 3, 2, 3, 2]);
+    problem
+        .add_residual_block(dense, None, &[ids[0], ids[1], ids[4], ids[5], ids[6]])
+        .unwrap();
+    let mut reduced = problem.clone();
+    marginalize_in_place(&mut reduced, &ids[..2], &MarginalizationOptions::default()).unwrap();
+    let mut full = problem.clone();
+    solvers::solve(&mut full, &exact_linear()).unwrap();
+    solvers::solve(&mut reduced, &exact_linear()).unwrap();
+    for &id in &ids[2..] {
+        assert_close(
+            reduced.parameter_values(id).unwrap(),
+            full.parameter_values(id).unwrap(),
+            1e-9,
+            "estimate",
+        );
+    }
+    let pairs: Vec<_> = ids[2..].iter().map(|&a| (a, a)).collect();
+    let cov_full = Covariance::compute(&full, &pairs, &dense_cov()).unwrap();
+    let cov_reduced = Covariance::compute(&reduced, &pairs, &dense_cov()).unwrap();
+    for &(a, b) in &pairs {
+        assert_close(
+            cov_reduced.block(a, b).unwrap().as_slice(),
+            cov_full.block(a, b).unwrap().as_slice(),
+            1e-9,
+            "covariance",
+        );
+    }
+}
+
 #[test]
 fn linear_repeated_marginalization_composes_priors_exactly() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);

@@ -9,9 +9,13 @@ use std::collections::HashSet;
 
 use factorgraph::program::{self, EvaluationFailure, Evaluator, Program, ProgramOptions};
 use factorgraph::{ParameterBlockId, Problem};
-use faer::Mat;
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, Par};
 
 use super::MarginalizationError;
+
+/// Row blocks with `rows × width²` at least this go through one dense product (a prior).
+const DENSE_ROW_WORK: usize = 4096;
 
 /// `H`, `b` over the removed columns (first) and the kept ones.
 pub(super) struct LinearSystem {
@@ -97,8 +101,10 @@ pub(super) fn linearize(
             }
         })?;
 
-    // H = Σ JᵢᵀJᵢ and b = Σ Jᵢᵀrᵢ, cell pair by cell pair: the lower block triangle of each
-    // row's JᵢᵀJᵢ through a small row-major buffer, mirrored into H (column-major).
+    // H = Σ JᵢᵀJᵢ and b = Σ Jᵢᵀrᵢ. A small row block goes cell pair by cell pair (the lower
+    // block triangle of its JᵢᵀJᵢ through a small row-major buffer, mirrored into H); a large one
+    // (a previous prior: dense, rank × dimension) is gathered into one dense matrix whose AᵀA is
+    // one sequential SIMD product.
     let dim = program.num_tangent();
     let mut h_values = vec![0.0; dim * dim];
     let mut b = vec![0.0; dim];
@@ -116,6 +122,55 @@ pub(super) fn linearize(
                     *bv += jv * rk;
                 }
             }
+        }
+        let width: usize = row.cells.iter().map(|c| structure.cols[c.col].size).sum();
+        if m * width * width >= DENSE_ROW_WORK {
+            // A = [J_1 … J_k] (m × width), AᵀA, scattered cell by cell.
+            let mut a = Mat::<f64>::zeros(m, width);
+            let mut offset = 0;
+            for (p, cp) in row.cells.iter().enumerate() {
+                let sp = structure.cols[cp.col].size;
+                let jp = jacobian.cell(i, p);
+                for k in 0..m {
+                    for c in 0..sp {
+                        a[(k, offset + c)] = jp[k * sp + c];
+                    }
+                }
+                offset += sp;
+            }
+            let mut g = Mat::<f64>::zeros(width, width);
+            matmul(
+                g.as_mut(),
+                Accum::Replace,
+                a.transpose(),
+                a.as_ref(),
+                1.0,
+                Par::Seq,
+            );
+            let mut offset_q = 0;
+            for cq in &row.cells {
+                let col_q = &structure.cols[cq.col];
+                let (sq, pq) = (col_q.size, col_q.position);
+                let mut offset_p = 0;
+                for cp in &row.cells {
+                    let col_p = &structure.cols[cp.col];
+                    let (sp, pp) = (col_p.size, col_p.position);
+                    for c in 0..sq {
+                        let column = &mut h_values[(pq + c) * dim + pp..(pq + c) * dim + pp + sp];
+                        for (a, v) in column.iter_mut().enumerate() {
+                            *v += g[(offset_p + a, offset_q + c)];
+                        }
+                    }
+                    offset_p += sp;
+                }
+                offset_q += sq;
+            }
+            continue;
+        }
+        for (p, cp) in row.cells.iter().enumerate() {
+            let col_p = &structure.cols[cp.col];
+            let (sp, pp) = (col_p.size, col_p.position);
+            let jp = jacobian.cell(i, p);
             for (q, cq) in row.cells.iter().enumerate().take(p + 1) {
                 let col_q = &structure.cols[cq.col];
                 let (sq, pq) = (col_q.size, col_q.position);

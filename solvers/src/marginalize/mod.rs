@@ -10,7 +10,9 @@
 //!
 //! The columns are the removed blocks (`m`) and the *kept* blocks `n` those residuals also touch.
 //! Constant blocks are held fixed (no columns). The removed blocks are eliminated by the Schur
-//! complement (with a pseudo-inverse of `H_mm` that drops tiny eigenvalues):
+//! complement (with a pseudo-inverse of `H_mm` that drops tiny eigenvalues, computed block by
+//! block where the removed blocks do not couple, see the `eigen` module of this crate's
+//! marginalisation):
 //!
 //! ```text
 //! H* = H_nn − H_nm H_mm⁺ H_mn,      b* = b_n − H_nm H_mm⁺ b_m
@@ -169,7 +171,11 @@ pub fn marginalize(
     }
     let system = linearization::linearize(problem, &removed)?;
     let m = system.removed_dimension;
-    let (h_star, b_star) = eigen::schur_complement(&system.h, &system.b, m, options)?;
+    let removed_blocks: Vec<(usize, usize)> = system.program.blocks()[..system.num_removed_blocks]
+        .iter()
+        .map(|b| (b.tangent_offset(), b.tangent_size()))
+        .collect();
+    let (h_star, b_star) = eigen::schur_complement(&system.h, &system.b, &removed_blocks, options)?;
     let (jacobian, r0) = eigen::square_root(&h_star, &b_star, options)?;
 
     // The prior's blocks.

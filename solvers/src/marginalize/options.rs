@@ -26,6 +26,9 @@ pub enum PriorJacobian {
 pub struct MarginalizationOptions {
     /// Eigenvalues `λ ≤ relative_eigenvalue_tolerance · λ_max` are dropped, both when
     /// pseudo-inverting `H_mm` and when factoring the Schur complement. Default `1e-10`.
+    /// For `H_mm`, which is pseudo-inverted block by block where its blocks do not couple,
+    /// `λ_max` is its largest diagonal entry (a lower bound of its largest eigenvalue within a
+    /// factor of its dimension).
     pub relative_eigenvalue_tolerance: f64,
     /// Eigenvalues `λ ≤ min_eigenvalue` are dropped as well (VINS-Mono uses an absolute `1e-8`).
     /// Default `0`.
