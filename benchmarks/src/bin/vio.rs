@@ -17,6 +17,11 @@
 //! ground truth); `--imu-noise-scale` / `--imu-walk-scale` multiply the densities in use.
 //! `--states` writes every output frame's full state (p, q, v, b_a, b_g) for error analyses.
 //!
+//! `--rate HZ` hands the estimator frames at VINS-Mono's publishing rule for `freq` = HZ
+//! (`vins::frontend::PublishRate`; the frames in between are dropped, the IMU is kept). Without
+//! it the rate is the `freq` of `--config` (10 in VINS-Mono's EuRoC files), else every frame;
+//! the JSON reports it as `publish_rate_hz`.
+//!
 //! `--loop-closure` runs the global estimator (`vins::loop_closure`, see
 //! `benchmarks::vio_support::loop_closure`) on the keyframes the estimator marginalises, with
 //! the folder's cam0 images, and reports loops and the loop-corrected ATE
@@ -97,9 +102,10 @@ struct Args {
     simulate_tracks: bool,
     /// Hand frames to the estimator at this rate (Hz), as VINS-Mono's feature tracker
     /// publishes at `freq` (10 Hz in its EuRoC configuration); 0 hands over every frame.
-    /// The frames in between are dropped with their tracks; the IMU is kept.
-    #[arg(long, default_value_t = 0.0)]
-    rate: f64,
+    /// The frames in between are dropped with their tracks; the IMU is kept. Default: the
+    /// `freq` of `--config` when it has one, else every frame.
+    #[arg(long)]
+    rate: Option<f64>,
     /// Seed of the simulated tracks.
     #[arg(long, default_value_t = 13)]
     seed: u64,
@@ -367,27 +373,35 @@ fn load(args: &Args) -> Result<(Sequence, bool), String> {
             sequence = crop_sequence(&sequence, r);
         }
     }
-    if args.rate > 0.0 {
-        let before = sequence.frames.len();
-        let mut gate = PublishRate::new(args.rate);
-        sequence.frames.retain(|f| gate.accept(f.t));
-        emit(
-            args.quiet,
-            &format!(
-                "publish rate {} Hz: {} of {} frames go to the estimator",
-                args.rate,
-                sequence.frames.len(),
-                before
-            ),
-        );
-    }
     Ok((sequence, args.simulate_tracks))
 }
 
 /// The IMU sample period (s) VINS-Mono's per-sample noise values are converted at (EuRoC: 200 Hz).
 const IMU_PERIOD_S: f64 = 0.005;
 
-fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, String> {
+/// Keeps the frames VINS-Mono's publishing rule passes at `rate` Hz (every frame for 0).
+fn publish(mut sequence: Sequence, rate: f64, quiet: bool) -> Sequence {
+    if rate > 0.0 {
+        let before = sequence.frames.len();
+        let mut gate = PublishRate::new(rate);
+        sequence.frames.retain(|f| gate.accept(f.t));
+        emit(
+            quiet,
+            &format!(
+                "publish rate {rate} Hz: {} of {before} frames go to the estimator",
+                sequence.frames.len(),
+            ),
+        );
+    }
+    sequence
+}
+
+/// The estimator's configuration and the publishing rate (Hz) `--config` asks for (its `freq`).
+fn configuration(
+    args: &Args,
+    sequence: &Sequence,
+) -> Result<(EstimatorConfig, Option<f64>), String> {
+    let mut publish_rate = None;
     let mut config = match &args.config {
         Some(path) => {
             let full = read_vins_mono_config_full(path).map_err(|e| e.to_string())?;
@@ -412,6 +426,7 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
             for w in &full.warnings {
                 eprintln!("warning: {w}");
             }
+            publish_rate = full.publish_rate_hz;
             if !full.unknown.is_empty() {
                 let keys: Vec<String> = full
                     .unknown
@@ -466,12 +481,17 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
         n.gyro_random_walk *= walk;
         config.imu_noise = Some(n);
     }
-    Ok(config)
+    Ok((config, publish_rate))
 }
 
 fn run(args: &Args) -> Result<(), String> {
     let (sequence, simulated) = load(args)?;
-    let config = configuration(args, &sequence)?;
+    let (config, file_rate) = configuration(args, &sequence)?;
+    let rate = args.rate.or(file_rate).unwrap_or(0.0);
+    if !(rate.is_finite() && rate >= 0.0) {
+        return Err(format!("--rate must be finite and >= 0, got {rate}"));
+    }
+    let sequence = publish(sequence, rate, args.quiet);
     let t_bc = config.t_bc;
     let estimator = if args.truth_init {
         if sequence.ground_truth.is_empty() {
@@ -565,6 +585,9 @@ fn run(args: &Args) -> Result<(), String> {
             std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         }
         let mut value = serde_json::to_value(&report).map_err(|e| e.to_string())?;
+        if let Some(map) = value.as_object_mut() {
+            map.insert("publish_rate_hz".into(), rate.into());
+        }
         if let (Some(extra), Some(map)) = (loop_report, value.as_object_mut()) {
             map.extend(extra);
         }

@@ -7,7 +7,8 @@
 //!   `g_norm`, `estimate_extrinsic`, `extrinsicRotation`, `extrinsicTranslation`, `estimate_td`,
 //!   `td`, `max_solver_time`, `max_num_iterations`, `keyframe_parallax`, `focal_length`,
 //!   `image_width`, `image_height`, and this project's own field names such as `window_size` or
-//!   `pixel_sigma`);
+//!   `pixel_sigma`), or the rate frames are handed to the estimator at (`freq`, returned as
+//!   [`VinsMonoConfig::publish_rate_hz`] for [`PublishRate`](crate::frontend::PublishRate));
 //! - **not used by the estimator**: a key VINS-Mono reads for another part (ROS topics and
 //!   output paths, the camera model — parsed here with [`parse_camera_yaml`] and returned —, the
 //!   feature tracker, loop closure, visualisation, rolling shutter);
@@ -101,7 +102,12 @@ pub struct VinsMonoConfig {
     pub config: EstimatorConfig,
     /// The camera model (`model_type`, `projection_parameters`, …), if the file has one.
     pub camera: Option<Camera>,
-    /// Keys that set a field of the configuration.
+    /// VINS-Mono's `freq` (Hz), if the file has it: its feature tracker tracks every image but
+    /// hands frames to the estimator at this rate (10 in VINS-Mono's EuRoC files; 0: every
+    /// frame). The estimator does not gate frames itself; a runner applies it with
+    /// [`PublishRate`](crate::frontend::PublishRate).
+    pub publish_rate_hz: Option<f64>,
+    /// Keys that set a field of the configuration (or [`publish_rate_hz`](Self::publish_rate_hz)).
     pub used: Vec<ConfigKey>,
     /// Keys VINS-Mono reads for other parts, with the part.
     pub not_used: Vec<(ConfigKey, ConfigPart)>,
@@ -145,7 +151,6 @@ const NOT_USED: &[(&str, ConfigPart)] = &[
     ("mirror_parameters", ConfigPart::Camera),
     ("max_cnt", ConfigPart::FeatureTracker),
     ("min_dist", ConfigPart::FeatureTracker),
-    ("freq", ConfigPart::FeatureTracker),
     ("F_threshold", ConfigPart::FeatureTracker),
     ("show_track", ConfigPart::FeatureTracker),
     ("equalize", ConfigPart::FeatureTracker),
@@ -268,6 +273,7 @@ pub fn parse_vins_mono_config(text: &str, file: &str) -> Result<VinsMonoConfig, 
     let mut rotation: Option<(Matrix3<f64>, usize)> = None;
     let mut translation: Option<Vector3<f64>> = None;
     let mut extrinsic_line = None;
+    let mut publish_rate_hz = None;
     let c = &mut config;
     for (key, node) in doc.entries() {
         let f = file;
@@ -351,6 +357,10 @@ pub fn parse_vins_mono_config(text: &str, file: &str) -> Result<VinsMonoConfig, 
                 c.image_size[1] = count(f, k, node)? as u32;
                 true
             }
+            "freq" => {
+                publish_rate_hz = Some(non_negative(f, k, node)?);
+                true
+            }
             _ => project_key(c, f, k, node)?,
         };
         let entry = ConfigKey {
@@ -428,6 +438,7 @@ pub fn parse_vins_mono_config(text: &str, file: &str) -> Result<VinsMonoConfig, 
     Ok(VinsMonoConfig {
         config,
         camera,
+        publish_rate_hz,
         used,
         not_used,
         unknown,
@@ -495,6 +506,7 @@ mod tests {
         assert_eq!(r.config.extrinsic_mode, ExtrinsicMode::Fixed);
         assert!(!r.config.estimate_td);
         assert_eq!(r.config.image_size, [752, 480]);
+        assert_eq!(r.publish_rate_hz, Some(10.0));
         assert!((r.config.t_bc.translation - d.t_bc.translation).norm() < 1e-15);
         assert!(r.config.t_bc.rotation.angle_to(&d.t_bc.rotation) < 1e-9);
         assert!(r.unknown.is_empty(), "unknown: {:?}", r.unknown);
@@ -507,6 +519,7 @@ mod tests {
             "keyframe_parallax",
             "td",
             "image_width",
+            "freq",
         ] {
             assert!(used.contains(&k), "{k} not used");
         }
