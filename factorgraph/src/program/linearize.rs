@@ -81,20 +81,33 @@ pub(crate) fn linearize_residual_block<'a>(
     mut jacobian: Option<&mut [f64]>,
     scratch: &mut [f64],
 ) -> Result<f64, LinearizationFailure> {
+    // The columns once (the closure looks them up in the program).
+    let np = parameters.len();
+    let mut columns_stack: [Option<BlockColumn<'a>>; STACK_BLOCKS] = [None; STACK_BLOCKS];
+    let mut columns_vec: Vec<Option<BlockColumn<'a>>> = Vec::new();
+    let columns: &[Option<BlockColumn<'a>>] = if np <= STACK_BLOCKS {
+        for (k, slot) in columns_stack.iter_mut().take(np).enumerate() {
+            *slot = column(k);
+        }
+        &columns_stack[..np]
+    } else {
+        columns_vec.extend((0..np).map(&column));
+        &columns_vec
+    };
     let ok = match jacobian.as_deref_mut() {
         None => cost.evaluate(parameters, residuals, None),
         Some(cells) => {
-            evaluate_tangent_jacobians(cost, parameters, &column, residuals, cells, scratch)
+            evaluate_tangent_jacobians(cost, parameters, columns, residuals, cells, scratch)
         }
     };
     if !ok {
         return Err(LinearizationFailure::CostFunction);
     }
-    if !residuals.iter().all(|v| v.is_finite()) {
+    if !all_finite(residuals) {
         return Err(LinearizationFailure::NonFiniteResidual);
     }
     if let Some(cells) = jacobian.as_deref() {
-        if !cells.iter().all(|v| v.is_finite()) {
+        if !all_finite(cells) {
             return Err(LinearizationFailure::NonFiniteJacobian);
         }
     }
@@ -106,16 +119,23 @@ pub(crate) fn linearize_residual_block<'a>(
     if !rho.iter().all(|v| v.is_finite()) {
         return Err(LinearizationFailure::NonFiniteLoss);
     }
-    let widths = (0..parameters.len()).filter_map(|k| column(k).map(|c| c.tangent_size));
+    let widths = columns.iter().flatten().map(|c| c.tangent_size);
     correct_for_loss(sq_norm, rho, residuals, jacobian, widths);
     Ok(0.5 * rho[0])
 }
 
+/// Whether every value is finite, without an early exit (so that it vectorises: a residual
+/// block's values are nearly always all finite).
+#[inline]
+fn all_finite(values: &[f64]) -> bool {
+    values.iter().fold(true, |ok, v| ok & v.is_finite())
+}
+
 /// Calls the cost function with Jacobian buffers and maps ambient Jacobians to tangent space.
-fn evaluate_tangent_jacobians<'a>(
+fn evaluate_tangent_jacobians(
     cost: &dyn CostFunction,
     parameters: &[&[f64]],
-    column: &impl Fn(usize) -> Option<BlockColumn<'a>>,
+    columns: &[Option<BlockColumn<'_>>],
     residuals: &mut [f64],
     cells: &mut [f64],
     scratch: &mut [f64],
@@ -124,13 +144,7 @@ fn evaluate_tangent_jacobians<'a>(
     let np = parameters.len();
     let tangent_given = cost.tangent_sizes().is_some();
     // The plus-Jacobian of parameter `k` when its ambient Jacobian needs the product.
-    let product = |k: usize| -> Option<(usize, &'a [f64])> {
-        let c = column(k)?;
-        if tangent_given {
-            return None;
-        }
-        c.plus_jacobian.map(|p| (c.tangent_size, p))
-    };
+    let product = |c: &BlockColumn<'_>| !tangent_given && c.plus_jacobian.is_some();
     {
         let mut jac_stack: [Option<&mut [f64]>; STACK_BLOCKS] = Default::default();
         let mut jac_vec: Vec<Option<&mut [f64]>> = Vec::new();
@@ -143,10 +157,10 @@ fn evaluate_tangent_jacobians<'a>(
         let mut rest_cells: &mut [f64] = &mut *cells;
         let mut amb: &mut [f64] = &mut *scratch;
         for (k, slot) in jacs.iter_mut().enumerate() {
-            let Some(c) = column(k) else { continue };
+            let Some(c) = &columns[k] else { continue };
             let (cell, rest) = std::mem::take(&mut rest_cells).split_at_mut(m * c.tangent_size);
             rest_cells = rest;
-            if product(k).is_some() {
+            if product(c) {
                 let size = parameters[k].len();
                 let (a, rest) = std::mem::take(&mut amb).split_at_mut(m * size);
                 amb = rest;
@@ -159,13 +173,16 @@ fn evaluate_tangent_jacobians<'a>(
             return false;
         }
     }
+    if tangent_given {
+        return true;
+    }
     // Ambient Jacobians (in scratch, in parameter order) times plus-Jacobians into the cells.
     let mut cell_start = 0;
     let mut amb_start = 0;
     for k in 0..np {
-        let Some(c) = column(k) else { continue };
+        let Some(c) = &columns[k] else { continue };
         let width = c.tangent_size;
-        if let Some((_, pj)) = product(k) {
+        if let (true, Some(pj)) = (product(c), c.plus_jacobian) {
             let size = parameters[k].len();
             let a = &scratch[amb_start..amb_start + m * size];
             let cell = &mut cells[cell_start..cell_start + m * width];

@@ -125,9 +125,9 @@ impl Chain {
 
 /// Writes a 2×C matrix row-major.
 pub(crate) fn write<const C: usize>(m: &SMatrix<f64, 2, C>, out: &mut [f64]) {
-    for r in 0..2 {
-        for c in 0..C {
-            out[r * C + c] = m[(r, c)];
-        }
+    let (row0, row1) = out[..2 * C].split_at_mut(C);
+    for (c, column) in m.column_iter().enumerate() {
+        row0[c] = column[0];
+        row1[c] = column[1];
     }
 }

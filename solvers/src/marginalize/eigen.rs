@@ -39,7 +39,8 @@ use super::{MarginalizationError, MarginalizationOptions};
 /// Sequential dense algebra (see the module docs).
 const PAR: Par = Par::Seq;
 
-/// `(H*, b*)`: the removed columns of `h`, `b` eliminated by the Schur complement.
+/// `(H*, b*)`: the removed columns of `h`, `b` eliminated by the Schur complement (`H*` up to
+/// round-off symmetric).
 ///
 /// `removed_blocks` are the `(column offset, tangent size)` of the removed blocks, which occupy
 /// the first columns of `h` contiguously; `h` is dense and symmetric (both triangles).
@@ -72,35 +73,44 @@ pub(super) fn schur_complement(
     // The reduced system over F (first) and the kept columns.
     let kept: Vec<usize> = (0..m).filter(|&c| !in_e[c]).chain(m..dim).collect();
     let mf = kept.len() - n;
-    let mut hr = Mat::from_fn(kept.len(), kept.len(), |r, c| h[(kept[r], kept[c])]);
+    let mut hr = Mat::<f64>::zeros(kept.len(), kept.len());
+    for (c, &kc) in kept.iter().enumerate() {
+        let src = h.col_as_slice(kc);
+        for (dst, &kr) in hr.col_as_slice_mut(c).iter_mut().zip(&kept) {
+            *dst = src[kr];
+        }
+    }
     let mut br: Vec<f64> = kept.iter().map(|&k| b[k]).collect();
     let mut nz = Vec::new();
     for &(offset, size) in &e_blocks {
         let w = pseudo_inverse_sqrt(h.submatrix(offset, offset, size, size), threshold)?;
-        if w.ncols() == 0 {
+        let k = w.ncols();
+        if k == 0 {
             continue;
         }
         // Rows of the reduced system where this block's columns are non-zero.
+        let columns: Vec<&[f64]> = (offset..offset + size).map(|c| h.col_as_slice(c)).collect();
         nz.clear();
-        nz.extend((0..kept.len()).filter(|&r| (0..size).any(|c| h[(kept[r], offset + c)] != 0.0)));
-        // A = H_{nz, e} W,  Wᵀ b_e.
-        let a = Mat::from_fn(nz.len(), w.ncols(), |r, c| {
-            (0..size)
-                .map(|k| h[(kept[nz[r]], offset + k)] * w[(k, c)])
+        nz.extend((0..kept.len()).filter(|&r| columns.iter().any(|col| col[kept[r]] != 0.0)));
+        // A = H_{nz, e} W (|nz| × k), Wᵀ b_e, then H_{nz, nz} −= A Aᵀ, b_nz −= A Wᵀ b_e.
+        let a = Mat::from_fn(nz.len(), k, |r, c| {
+            columns
+                .iter()
+                .enumerate()
+                .map(|(j, col)| col[kept[nz[r]]] * w[(j, c)])
                 .sum::<f64>()
         });
-        let wt_be: Vec<f64> = (0..w.ncols())
-            .map(|c| (0..size).map(|k| w[(k, c)] * b[offset + k]).sum())
+        let wt_be: Vec<f64> = (0..k)
+            .map(|c| (0..size).map(|j| w[(j, c)] * b[offset + j]).sum())
             .collect();
+        let mut g = Mat::<f64>::zeros(nz.len(), nz.len());
+        matmul(g.as_mut(), Accum::Replace, a.as_ref(), a.transpose(), 1.0, PAR);
         for (j, &cj) in nz.iter().enumerate() {
-            for (i, &ri) in nz.iter().enumerate() {
-                let mut s = 0.0;
-                for k in 0..w.ncols() {
-                    s += a[(i, k)] * a[(j, k)];
-                }
-                hr[(ri, cj)] -= s;
+            let column = hr.col_as_slice_mut(cj);
+            for (&ri, &v) in nz.iter().zip(g.col_as_slice(j)) {
+                column[ri] -= v;
             }
-            br[cj] -= (0..w.ncols()).map(|k| a[(j, k)] * wt_be[k]).sum::<f64>();
+            br[cj] -= (0..k).map(|c| a[(j, c)] * wt_be[c]).sum::<f64>();
         }
     }
     // F from the reduced system.

@@ -131,9 +131,10 @@ pub(super) fn linearize(
             for (p, cp) in row.cells.iter().enumerate() {
                 let sp = structure.cols[cp.col].size;
                 let jp = jacobian.cell(i, p);
-                for k in 0..m {
-                    for c in 0..sp {
-                        a[(k, offset + c)] = jp[k * sp + c];
+                for c in 0..sp {
+                    let column = a.col_as_slice_mut(offset + c);
+                    for (k, v) in column.iter_mut().enumerate() {
+                        *v = jp[k * sp + c];
                     }
                 }
                 offset += sp;
@@ -157,8 +158,9 @@ pub(super) fn linearize(
                     let (sp, pp) = (col_p.size, col_p.position);
                     for c in 0..sq {
                         let column = &mut h_values[(pq + c) * dim + pp..(pq + c) * dim + pp + sp];
-                        for (a, v) in column.iter_mut().enumerate() {
-                            *v += g[(offset_p + a, offset_q + c)];
+                        let source = &g.col_as_slice(offset_q + c)[offset_p..offset_p + sp];
+                        for (v, s) in column.iter_mut().zip(source) {
+                            *v += s;
                         }
                     }
                     offset_p += sp;
@@ -200,11 +202,13 @@ pub(super) fn linearize(
             }
         }
     }
-    let h = Mat::<f64>::from_fn(dim, dim, |row, col| h_values[col * dim + row]);
-    if !(b.iter().all(|v| v.is_finite())
-        && (0..dim).all(|c| h.col(c).iter().all(|v| v.is_finite())))
-    {
+    let finite = |v: &[f64]| v.iter().fold(true, |ok, x| ok & x.is_finite());
+    if !(finite(&b) && finite(&h_values)) {
         return Err(MarginalizationError::NonFinite);
+    }
+    let mut h = Mat::<f64>::zeros(dim, dim);
+    for (c, column) in h_values.chunks_exact(dim.max(1)).enumerate().take(dim) {
+        h.col_as_slice_mut(c).copy_from_slice(column);
     }
     Ok(LinearSystem {
         program,
