@@ -297,7 +297,18 @@ fn emit(quiet: bool, text: &str) {
     }
 }
 
-fn load(args: &Args) -> Result<(Sequence, bool), String> {
+/// What [`load`] read: the sequence, whether its tracks are simulated, and whether the front
+/// end ran (its frames are then already the published ones).
+struct Loaded {
+    sequence: Sequence,
+    simulated: bool,
+    published: bool,
+}
+
+/// Reads the folder's data; without feature tracks on disk runs the front end, which publishes
+/// at `rate` Hz (0: every image).
+fn load(args: &Args, rate: f64) -> Result<Loaded, String> {
+    let mut published = false;
     let mut sequence = read_euroc(&args.folder).map_err(|e| e.to_string())?;
     let range = match args.time_range.as_slice() {
         [a, b] if a < b => Some([*a, *b]),
@@ -367,12 +378,13 @@ fn load(args: &Args) -> Result<(Sequence, bool), String> {
             // No tracks on disk: run the image front end (VINS-Mono's feature tracker) on cam0;
             // it tracks every image and publishes at `--rate` (VINS-Mono's `freq`).
             let started = Instant::now();
+            published = true;
             sequence.frames = track_euroc_camera(
                 &args.folder,
                 "cam0",
                 sequence.time_origin_ns,
                 TrackerOptions {
-                    publish_rate_hz: args.rate,
+                    publish_rate_hz: rate,
                     ..TrackerOptions::default()
                 },
             )
@@ -390,7 +402,11 @@ fn load(args: &Args) -> Result<(Sequence, bool), String> {
             sequence = crop_sequence(&sequence, r);
         }
     }
-    Ok((sequence, args.simulate_tracks))
+    Ok(Loaded {
+        sequence,
+        simulated: args.simulate_tracks,
+        published,
+    })
 }
 
 /// The IMU sample period (s) VINS-Mono's per-sample noise values are converted at (EuRoC: 200 Hz).
@@ -413,12 +429,25 @@ fn publish(mut sequence: Sequence, rate: f64, quiet: bool) -> Sequence {
     sequence
 }
 
-/// The estimator's configuration and the publishing rate (Hz) `--config` asks for (its `freq`).
-fn configuration(
-    args: &Args,
-    sequence: &Sequence,
-) -> Result<(EstimatorConfig, Option<f64>), String> {
-    let mut publish_rate = None;
+/// The publishing rate (Hz): `--rate`, else the `freq` of `--config`, else 0 (every frame).
+fn publish_rate(args: &Args) -> Result<f64, String> {
+    let file_rate = match (&args.rate, &args.config) {
+        (None, Some(path)) => {
+            read_vins_mono_config_full(path)
+                .map_err(|e| e.to_string())?
+                .publish_rate_hz
+        }
+        _ => None,
+    };
+    let rate = args.rate.or(file_rate).unwrap_or(0.0);
+    if !(rate.is_finite() && rate >= 0.0) {
+        return Err(format!("--rate must be finite and >= 0, got {rate}"));
+    }
+    Ok(rate)
+}
+
+/// The estimator's configuration.
+fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, String> {
     let mut config = match &args.config {
         Some(path) => {
             let full = read_vins_mono_config_full(path).map_err(|e| e.to_string())?;
@@ -443,7 +472,6 @@ fn configuration(
             for w in &full.warnings {
                 eprintln!("warning: {w}");
             }
-            publish_rate = full.publish_rate_hz;
             if !full.unknown.is_empty() {
                 let keys: Vec<String> = full
                     .unknown
@@ -514,17 +542,22 @@ fn configuration(
         n.gyro_random_walk *= walk * gyro_walk;
         config.imu_noise = Some(n);
     }
-    Ok((config, publish_rate))
+    Ok(config)
 }
 
 fn run(args: &Args) -> Result<(), String> {
-    let (sequence, simulated) = load(args)?;
-    let (config, file_rate) = configuration(args, &sequence)?;
-    let rate = args.rate.or(file_rate).unwrap_or(0.0);
-    if !(rate.is_finite() && rate >= 0.0) {
-        return Err(format!("--rate must be finite and >= 0, got {rate}"));
-    }
-    let sequence = publish(sequence, rate, args.quiet);
+    let rate = publish_rate(args)?;
+    let Loaded {
+        sequence,
+        simulated,
+        published,
+    } = load(args, rate)?;
+    let config = configuration(args, &sequence)?;
+    let sequence = if published {
+        sequence
+    } else {
+        publish(sequence, rate, args.quiet)
+    };
     let t_bc = config.t_bc;
     let estimator = if args.truth_init {
         if sequence.ground_truth.is_empty() {

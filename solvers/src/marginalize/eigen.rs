@@ -104,7 +104,14 @@ pub(super) fn schur_complement(
             .map(|c| (0..size).map(|j| w[(j, c)] * b[offset + j]).sum())
             .collect();
         let mut g = Mat::<f64>::zeros(nz.len(), nz.len());
-        matmul(g.as_mut(), Accum::Replace, a.as_ref(), a.transpose(), 1.0, PAR);
+        matmul(
+            g.as_mut(),
+            Accum::Replace,
+            a.as_ref(),
+            a.transpose(),
+            1.0,
+            PAR,
+        );
         for (j, &cj) in nz.iter().enumerate() {
             let column = hr.col_as_slice_mut(cj);
             for (&ri, &v) in nz.iter().zip(g.col_as_slice(j)) {
