@@ -166,16 +166,19 @@ fn run_ceres(
 
 fn run_single(args: &Args, cameras: usize) -> Result<Row, Box<dyn std::error::Error>> {
     let start = std::time::Instant::now();
-    let synthetic = generate(&SyntheticOptions {
+    // Only the noisy problem is solved: the ground truth is dropped first, so that the peak
+    // memory holds one copy of the observations, as the peer's (it reads the written file).
+    let problem = generate(&SyntheticOptions {
         num_cameras: cameras,
         num_points: cameras * args.points_per_camera,
         seed: args.seed,
         noise_px: args.noise_px,
         ..Default::default()
-    })?;
+    })?
+    .problem;
     let generate_time_s = start.elapsed().as_secs_f64();
     if let Some(path) = &args.write_problem {
-        write_bal(path, &synthetic.problem)?;
+        write_bal(path, &problem)?;
     }
     let options = Options {
         linear_solver: args.linear_solver.into(),
@@ -185,7 +188,7 @@ fn run_single(args: &Args, cameras: usize) -> Result<Row, Box<dyn std::error::Er
     };
     let run = solve_bal(
         "synthetic",
-        &synthetic.problem,
+        &problem,
         &options,
         None,
         BalCost::Analytic,

@@ -37,17 +37,7 @@ pub(crate) fn blob_texture(w: usize, h: usize, seed: u64) -> GrayImage {
 }
 
 pub(crate) fn euroc_camera() -> Camera {
-    Camera::PinholeRadtan(
-        PinholeRadtan::new(
-            458.654,
-            457.296,
-            367.215,
-            248.375,
-            [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0],
-            (752, 480),
-        )
-        .unwrap(),
-    )
+    crate::render::euroc_cam0().unwrap().0
 }
 
 /// Tracks the corners of `img` into its warps; returns (median error, tracked fraction) per

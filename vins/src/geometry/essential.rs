@@ -1042,7 +1042,7 @@ pub(crate) mod tests {
 
     #[test]
     fn eight_point_and_lm_errors_against_the_cramer_rao_bound() {
-        use super::super::test_util::{chi2_quantile, Z_999};
+        use factorgraph::stats::chi2_quantile;
         let trials = 100;
         for sigma in [0.002, 0.004] {
             let mut r = rng(42);
@@ -1073,7 +1073,7 @@ pub(crate) mod tests {
             // LM on the Sampson error is maximum likelihood to first order: its 5-dof pose
             // error, whitened by the Cramér–Rao bound, sums to χ² with 5·trials dof.
             // Two-sided 99.8 % window from the χ² quantiles.
-            let (lo, hi) = (chi2_quantile(k, -Z_999), chi2_quantile(k, Z_999));
+            let (lo, hi) = (chi2_quantile(k, 0.001), chi2_quantile(k, 0.999));
             assert!(
                 chi2_lm > lo && chi2_lm < hi,
                 "LM χ² {chi2_lm} not in [{lo}, {hi}]"

@@ -521,7 +521,8 @@ mod tests {
 
     #[test]
     fn five_point_error_against_the_cramer_rao_bound() {
-        use super::super::test_util::{chi2_quantile, Z_999};
+        use super::super::test_util::Z_999;
+        use factorgraph::stats::chi2_quantile;
         let mut medians = Vec::new();
         for sigma in [1e-5, 0.002, 0.004] {
             let mut r = rng(53);
@@ -575,7 +576,7 @@ mod tests {
             // goes below the χ²₃ₖ lower quantile; the 5-point solver on n = 50 points takes
             // the least-squares 4-D null space of the algebraic system, a consistent but
             // inefficient estimate, far above it.
-            let lo3 = chi2_quantile(3 * k, -Z_999);
+            let lo3 = chi2_quantile(3 * k, 0.001);
             assert!(
                 chi2 > lo3,
                 "5-point χ² {chi2} below the Cramér–Rao bound {lo3}"
@@ -589,7 +590,7 @@ mod tests {
             // linear regime (77 and 65 of 200 below the median; a few scenes whose root
             // changes branch dominate the sum), so there only the Cramér–Rao bound holds.
             if sigma < 1e-4 {
-                let (lo, hi) = (chi2_quantile(5 * k, -Z_999), chi2_quantile(5 * k, Z_999));
+                let (lo, hi) = (chi2_quantile(5 * k, 0.001), chi2_quantile(5 * k, 0.999));
                 assert!(
                     chi2_own > lo && chi2_own < hi,
                     "5-point χ² against its first-order covariance {chi2_own} not in [{lo}, {hi}] (k = {k})"
@@ -610,7 +611,7 @@ mod tests {
 
     #[test]
     fn five_point_minimal_error_matches_its_first_order_covariance() {
-        use super::super::test_util::{chi2_quantile, Z_999};
+        use factorgraph::stats::chi2_quantile;
         // Five correspondences: an exact minimal solver returns the root that satisfies the
         // five noisy constraints; to first order its error has the covariance
         // `PoseCrb::minimal_covariance` derives from the constraints alone. Small noise
@@ -649,7 +650,7 @@ mod tests {
             chi2 / k as f64
         );
         assert!(k >= 5 * 150, "only {} usable scenes", k / 5);
-        let (lo, hi) = (chi2_quantile(k, -Z_999), chi2_quantile(k, Z_999));
+        let (lo, hi) = (chi2_quantile(k, 0.001), chi2_quantile(k, 0.999));
         assert!(
             chi2 > lo && chi2 < hi,
             "minimal 5-point χ² {chi2} not in [{lo}, {hi}]"

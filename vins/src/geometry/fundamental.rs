@@ -245,7 +245,7 @@ pub(crate) mod tests {
 
     #[test]
     fn fundamental_error_against_the_cramer_rao_bound() {
-        use super::super::test_util::{chi2_quantile, Z_999};
+        use factorgraph::stats::chi2_quantile;
         let trials = 100;
         let mut rms = Vec::new();
         // 0.1 and 0.2 px: the first-order regime of the 8-point in pixels (measured χ²/k
@@ -285,7 +285,7 @@ pub(crate) mod tests {
             // The normalised 8-point F is consistent, so its 7-dof error whitened by the
             // Cramér–Rao bound cannot go below the χ²₇ₙ lower quantile (measured χ²/k ≈ 2.5:
             // the algebraic error and the Frobenius rank-2 projection are not the ML choices).
-            let (lo, hi) = (chi2_quantile(dof, -Z_999), chi2_quantile(dof, Z_999));
+            let (lo, hi) = (chi2_quantile(dof, 0.001), chi2_quantile(dof, 0.999));
             assert!(chi2 > lo, "F χ² {chi2} below the Cramér–Rao bound {lo}");
             // Against the algorithm's own first-order covariance (derived from its definition
             // in `eight_point_covariance`, not from running it): the two-sided χ² window.

@@ -74,21 +74,5 @@ pub fn observe(rng: &mut ChaCha8Rng, t_cw: &Se3, p_w: &Vector3<f64>, sigma: f64)
     Vector3::new(uv.x + sigma * gauss(rng), uv.y + sigma * gauss(rng), 1.0)
 }
 
-/// The χ²ₖ quantile at the standard-normal quantile `z` (Wilson–Hilferty 1931:
-/// `k (1 − 2/(9k) + z √(2/(9k)))³`, relative error below 1e-3 for the `k ≥ 90` used here).
-/// `z = ±3.09` gives the 0.1 % and 99.9 % quantiles.
-pub fn chi2_quantile(k: usize, z: f64) -> f64 {
-    let k = k as f64;
-    let a = 2.0 / (9.0 * k);
-    k * (1.0 - a + z * a.sqrt()).powi(3)
-}
-
-/// Standard-normal quantile of the 0.1 % / 99.9 % tails used by the χ² windows.
+/// Standard-normal quantile of the 0.1 % / 99.9 % tails (the spread windows of the tests).
 pub const Z_999: f64 = 3.0902;
-
-#[test]
-fn chi2_quantile_matches_tables() {
-    // NIST/SEMATECH tables: χ²₁₀₀ at 0.001 / 0.999 = 61.918 / 149.449.
-    assert!((chi2_quantile(100, -Z_999) - 61.918).abs() < 0.1);
-    assert!((chi2_quantile(100, Z_999) - 149.449).abs() < 0.1);
-}

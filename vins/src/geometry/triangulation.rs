@@ -358,7 +358,7 @@ mod tests {
 
     #[test]
     fn triangulation_error_matches_the_cramer_rao_bound() {
-        use super::super::test_util::{chi2_quantile, Z_999};
+        use factorgraph::stats::chi2_quantile;
         let trials = 300;
         let mut means = Vec::new();
         for sigma in [0.002, 0.004] {
@@ -409,7 +409,7 @@ mod tests {
             // error e has covariance I⁻¹, so Σ eᵀ I e over the trials is χ² with 3·trials
             // degrees of freedom. Two-sided 99.8 % window from the χ² quantiles (the
             // second-order bias at σ·depth/baseline ≤ 1.6 % is far inside it).
-            let (lo, hi) = (chi2_quantile(k, -Z_999), chi2_quantile(k, Z_999));
+            let (lo, hi) = (chi2_quantile(k, 0.001), chi2_quantile(k, 0.999));
             assert!(
                 chi2_gn > lo && chi2_gn < hi,
                 "GN χ² {chi2_gn} not in [{lo}, {hi}]"
