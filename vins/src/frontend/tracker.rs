@@ -53,9 +53,11 @@ pub struct TrackerOptions {
     pub template: Option<TemplateOptions>,
     /// Rate (Hz) at which tracked images are published (VINS-Mono `freq`, see
     /// [`PublishRate`]); `≤ 0` publishes every image. Every image is tracked (KLT, the
-    /// forward–backward and border checks, the template refinement); the fundamental-matrix
+    /// forward–backward and border checks); the template refinement, the fundamental-matrix
     /// RANSAC, the mask and the new corners run only on published images, as VINS-Mono's
-    /// `PUB_THIS_FRAME`. Default 10 (VINS-Mono's EuRoC configuration, a 20 Hz camera).
+    /// `PUB_THIS_FRAME` (the template removes whatever drift accumulated since the last
+    /// published image; in between it would only move the next image's predictor). Default 10
+    /// (VINS-Mono's EuRoC configuration, a 20 Hz camera).
     pub publish_rate_hz: f64,
 }
 
@@ -264,8 +266,11 @@ impl FeatureTracker {
                 }
                 let mut next: Vec<[f32; 2]> = fwd.iter().map(|r| r.point).collect();
                 stats.lost_flow = keep.iter().filter(|&&k| !k).count();
-                // Drift-free positions: each survivor aligned with its first-appearance patch.
-                if let (Some(topts), Some(level)) = (&opts.template, pyramid.levels.first()) {
+                // Drift-free positions on published images: each survivor aligned with its
+                // first-appearance patch (in between, the frame-to-frame KLT carries it).
+                if let (Some(topts), Some(level), true) =
+                    (&opts.template, pyramid.levels.first(), publish)
+                {
                     for (k, tpl) in self.templates.iter_mut().enumerate() {
                         let due = keep[k] && self.counts[k] >= topts.first_step;
                         let Some(tpl) = tpl.as_mut().filter(|_| due) else {
