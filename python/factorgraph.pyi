@@ -325,9 +325,12 @@ def calibrate_camera(corner_file: StrPath, model: str = "PinholeRadtan", **optio
 def run_vio(folder: StrPath, config: Optional[StrPath] = None,
             time_range: Optional[Tuple[float, float]] = None, simulate_tracks: bool = False,
             seed: int = 13, threads: Optional[int] = None,
-            vins_mono_noise: bool = False, **options: Any) -> Tuple[F64Array, Dict[str, Any]]:
+            vins_mono_noise: bool = False, rate: Optional[float] = None,
+            **options: Any) -> Tuple[F64Array, Dict[str, Any]]:
     """The `vio` runner on a EuRoC folder: (trajectory (N, 8) [t, p, q_xyzw], report dict with
     the runner's JSON keys: ate_se3_rmse_m, scale_error, resets, realtime_factor, ...).
+    `rate`: frames handed over at VINS-Mono's publishing rate (Hz, the runner's --rate; default
+    the config file's freq, else every frame).
     `options` override EstimatorConfig fields (max_solver_time=1e9 with threads=1: deterministic)."""
 def read_euroc_sequence(folder: StrPath) -> Dict[str, Any]:
     """imu (N, 7), ground_truth (M, 17) [t, state], frames [{t, ids, uv, points, velocity}], t_bc."""

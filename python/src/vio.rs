@@ -10,7 +10,7 @@
 use std::path::PathBuf;
 
 use benchmarks::vio_support::{
-    build_report, crop_sequence, default_config, run_sequence, EstimatorOdometry,
+    build_report, crop_sequence, default_config, publish_frames, run_sequence, EstimatorOdometry,
 };
 use factors::imu::{ImuSample, ImuState, Timestamp};
 use nalgebra::{Vector2, Vector3};
@@ -64,12 +64,14 @@ fn configuration(
 /// `time_range=(a, b)`: only data in `[a, b]` s; `simulate_tracks`: replace the feature tracks
 /// by tracks simulated along the ground truth (`seed`); `threads`: solver threads (1:
 /// deterministic together with `max_solver_time=1e9`: the default 0.04 s wall-time budget of
-/// a window solve makes results depend on the machine's load); `**options` override fields of
+/// a window solve makes results depend on the machine's load); `rate`: hand the estimator the
+/// frames VINS-Mono's publishing rule passes at this rate (Hz, as the runner's `--rate`; default:
+/// the `freq` of `config`, else every frame); `**options` override fields of
 /// `EstimatorConfig` by their serde names (`max_solver_time`, `window_size`, …). The folder
 /// needs feature tracks (`mav0/features0`) or `simulate_tracks`
 /// (the image front end is not run from Python).
 #[pyfunction]
-#[pyo3(signature = (folder, config = None, time_range = None, simulate_tracks = false, seed = 13, threads = None, vins_mono_noise = false, **options))]
+#[pyo3(signature = (folder, config = None, time_range = None, simulate_tracks = false, seed = 13, threads = None, vins_mono_noise = false, rate = None, **options))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn run_vio<'py>(
     py: Python<'py>,
@@ -80,8 +82,23 @@ pub(crate) fn run_vio<'py>(
     seed: u64,
     threads: Option<usize>,
     vins_mono_noise: bool,
+    rate: Option<f64>,
     options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyAny>)> {
+    let file_rate = match (&rate, &config) {
+        (None, Some(path)) => {
+            read_vins_mono_config_full(path)
+                .map_err(err)?
+                .publish_rate_hz
+        }
+        _ => None,
+    };
+    let rate = rate.or(file_rate).unwrap_or(0.0);
+    if !(rate.is_finite() && rate >= 0.0) {
+        return Err(FactorGraphError::new_err(format!(
+            "rate must be finite and >= 0, got {rate}"
+        )));
+    }
     let range = match time_range {
         Some((a, b)) if a < b => Some([a, b]),
         Some(_) => {
@@ -119,13 +136,16 @@ pub(crate) fn run_vio<'py>(
         .map_err(FactorGraphError::new_err)?;
     let config = configuration(config, Some(&sequence), vins_mono_noise, threads)?;
     let config = merge_kwargs(py, &config, options)?;
+    let mut sequence = sequence;
+    publish_frames(&mut sequence, rate);
     let (run, report) = py
         .detach(|| -> Result<_, String> {
             let estimator = Estimator::new(config).map_err(|e| e.to_string())?;
             let mut odometry = EstimatorOdometry::new(estimator);
             let run = run_sequence(&mut odometry, &sequence, 1.0, &mut |_| {}, &mut |_| {});
             let name = folder.display().to_string();
-            let (report, _) = build_report(&run, &sequence, &name, simulate_tracks);
+            let (mut report, _) = build_report(&run, &sequence, &name, simulate_tracks);
+            report.publish_rate_hz = rate;
             Ok((run, report))
         })
         .map_err(FactorGraphError::new_err)?;

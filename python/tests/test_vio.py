@@ -58,6 +58,18 @@ def test_run_vio_reports_the_vio_runner_keys(simulated, folder_run, tmp_path):
     assert report["simulated_tracks"] is False and ours["simulated_tracks"] is False
 
 
+def test_run_vio_publish_rate_matches_the_runner(simulated, tmp_path):
+    # VINS-Mono's freq rule at 10 Hz on the 20 Hz camera: about every other frame.
+    _, report = fg.run_vio(simulated, rate=10.0, vins_mono_noise=True, **DETERMINISTIC)
+    ours = run_json([runner("vio"), simulated, "--threads", "1", "--vins-mono-noise",
+                     "--rate", "10"], tmp_path)
+    assert report["publish_rate_hz"] == 10.0 == ours["publish_rate_hz"]
+    assert report["frames"] == ours["frames"]
+    assert 95 <= report["frames"] <= 105, report["frames"]
+    with pytest.raises(fg.FactorGraphError):
+        fg.run_vio(simulated, rate=-1.0)
+
+
 def test_streaming_estimator_gives_the_folder_run(simulated, folder_run):
     traj, _ = folder_run
     seq = fg.read_euroc_sequence(simulated)

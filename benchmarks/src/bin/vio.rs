@@ -56,8 +56,8 @@ use std::time::Instant;
 use benchmarks::vio_support::loop_closure::{LoopClosureRun, LoopClosureSettings};
 use benchmarks::vio_support::CovariancePose;
 use benchmarks::vio_support::{
-    build_report, crop_sequence, default_config, format_report, run_sequence, write_plots,
-    write_states, write_tum, EstimatorOdometry, VioRun,
+    build_report, crop_sequence, default_config, format_report, publish_frames, run_sequence,
+    write_plots, write_states, write_tum, EstimatorOdometry, VioRun,
 };
 use clap::Parser;
 use factorgraph::lie::Se3;
@@ -68,7 +68,7 @@ use vins::estimator::{
     gauge_correction, nees, pose_error, read_vins_mono_config_full, Estimator, EstimatorConfig,
     NeesSummary, TruthInitializer, WindowInitializer,
 };
-use vins::frontend::{track_euroc_camera, PublishRate, TrackerOptions};
+use vins::frontend::{track_euroc_camera, TrackerOptions};
 use vins::sim::{interpolate_ground_truth, replay_euroc, ReplayConfig};
 
 #[derive(Parser, Debug)]
@@ -414,10 +414,8 @@ const IMU_PERIOD_S: f64 = 0.005;
 
 /// Keeps the frames VINS-Mono's publishing rule passes at `rate` Hz (every frame for 0).
 fn publish(mut sequence: Sequence, rate: f64, quiet: bool) -> Sequence {
+    let before = publish_frames(&mut sequence, rate);
     if rate > 0.0 {
-        let before = sequence.frames.len();
-        let mut gate = PublishRate::new(rate);
-        sequence.frames.retain(|f| gate.accept(f.t));
         emit(
             quiet,
             &format!(
@@ -591,6 +589,7 @@ fn run(args: &Args) -> Result<(), String> {
     let name = args.folder.display().to_string();
     let (mut report, evaluation) = build_report(&run, &sequence, &name, simulated);
     report.truth_initialization = args.truth_init;
+    report.publish_rate_hz = rate;
     let _ = write!(std::io::stdout().lock(), "{}", format_report(&report));
     if args.refine_extrinsic || args.estimate_td {
         let (t_bc, guess) = (
@@ -651,9 +650,6 @@ fn run(args: &Args) -> Result<(), String> {
             std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         }
         let mut value = serde_json::to_value(&report).map_err(|e| e.to_string())?;
-        if let Some(map) = value.as_object_mut() {
-            map.insert("publish_rate_hz".into(), rate.into());
-        }
         if let (Some(extra), Some(map)) = (loop_report, value.as_object_mut()) {
             map.extend(extra);
         }

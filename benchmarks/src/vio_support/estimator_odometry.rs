@@ -236,6 +236,18 @@ pub fn default_config(
     (c, notes)
 }
 
+/// Keeps the frames VINS-Mono's publishing rule passes at `rate` Hz
+/// ([`vins::frontend::PublishRate`]; every frame for `rate ≤ 0`); the IMU is kept. Returns the
+/// number of frames before.
+pub fn publish_frames(sequence: &mut Sequence, rate: f64) -> usize {
+    let before = sequence.frames.len();
+    if rate > 0.0 {
+        let mut gate = vins::frontend::PublishRate::new(rate);
+        sequence.frames.retain(|f| gate.accept(f.t));
+    }
+    before
+}
+
 /// The part of `sequence` inside `[range[0], range[1]]` seconds (IMU, ground truth, image
 /// times, feature frames).
 pub fn crop_sequence(sequence: &Sequence, range: [f64; 2]) -> Sequence {

@@ -30,6 +30,10 @@ pub struct VioReport {
     /// Whether the window was initialised from the ground truth (`--truth-init`: the back end
     /// alone, not a VIO result).
     pub truth_initialization: bool,
+    /// Rate (Hz) the frames were handed to the estimator at (VINS-Mono's `freq`; 0: every
+    /// frame).
+    #[serde(default)]
+    pub publish_rate_hz: f64,
     /// Frames pushed.
     pub frames: usize,
     /// IMU samples pushed.
@@ -231,6 +235,7 @@ pub fn build_report(
         sequence: name.to_string(),
         simulated_tracks,
         truth_initialization: false,
+        publish_rate_hz: 0.0,
         frames: run.frames,
         imu_samples: run.imu_samples,
         frames_waiting: run.state_frames[0],
