@@ -140,6 +140,38 @@ fn assert_close(a: &[f64], b: &[f64], tol: f64, what: &str) {
     }
 }
 
+/// Solves `full` and `reduced` with `options` and checks that the estimates of `kept` and the
+/// covariance blocks `pairs` agree to 1e-9 (a marginalisation of a linear-Gaussian problem is
+/// exact).
+fn assert_reduced_matches_full(
+    full: &mut Problem,
+    reduced: &mut Problem,
+    kept: &[ParameterBlockId],
+    pairs: &[(ParameterBlockId, ParameterBlockId)],
+    options: &Options,
+) {
+    solvers::solve(full, options).unwrap();
+    solvers::solve(reduced, options).unwrap();
+    for &id in kept {
+        assert_close(
+            reduced.parameter_values(id).unwrap(),
+            full.parameter_values(id).unwrap(),
+            1e-9,
+            "estimate",
+        );
+    }
+    let cov_full = Covariance::compute(full, pairs, &dense_cov()).unwrap();
+    let cov_reduced = Covariance::compute(reduced, pairs, &dense_cov()).unwrap();
+    for &(a, b) in pairs {
+        assert_close(
+            cov_reduced.block(a, b).unwrap().as_slice(),
+            cov_full.block(a, b).unwrap().as_slice(),
+            1e-9,
+            "covariance",
+        );
+    }
+}
+
 #[test]
 fn linear_gaussian_marginalization_is_exact() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
@@ -154,31 +186,12 @@ fn linear_gaussian_marginalization_is_exact() {
     assert!(step.residual.is_some());
     assert_eq!(reduced.num_parameter_blocks(), 5);
 
-    let mut full = problem.clone();
-    solvers::solve(&mut full, &tight()).unwrap();
-    solvers::solve(&mut reduced, &tight()).unwrap();
-    for &id in &ids[2..] {
-        assert_close(
-            reduced.parameter_values(id).unwrap(),
-            full.parameter_values(id).unwrap(),
-            1e-9,
-            "estimate",
-        );
-    }
     let pairs: Vec<_> = ids[2..]
         .iter()
         .flat_map(|&a| ids[2..].iter().map(move |&b| (a, b)))
         .collect();
-    let cov_full = Covariance::compute(&full, &pairs, &dense_cov()).unwrap();
-    let cov_reduced = Covariance::compute(&reduced, &pairs, &dense_cov()).unwrap();
-    for &(a, b) in &pairs {
-        assert_close(
-            cov_reduced.block(a, b).unwrap().as_slice(),
-            cov_full.block(a, b).unwrap().as_slice(),
-            1e-9,
-            "covariance",
-        );
-    }
+    let mut full = problem.clone();
+    assert_reduced_matches_full(&mut full, &mut reduced, &ids[2..], &pairs, &tight());
 }
 
 /// A residual block with many rows over many columns (a previous prior's shape) is linearised
@@ -194,28 +207,9 @@ fn dense_row_block_marginalization_is_exact() {
         .unwrap();
     let mut reduced = problem.clone();
     marginalize_in_place(&mut reduced, &ids[..2], &MarginalizationOptions::default()).unwrap();
-    let mut full = problem.clone();
-    solvers::solve(&mut full, &exact_linear()).unwrap();
-    solvers::solve(&mut reduced, &exact_linear()).unwrap();
-    for &id in &ids[2..] {
-        assert_close(
-            reduced.parameter_values(id).unwrap(),
-            full.parameter_values(id).unwrap(),
-            1e-9,
-            "estimate",
-        );
-    }
     let pairs: Vec<_> = ids[2..].iter().map(|&a| (a, a)).collect();
-    let cov_full = Covariance::compute(&full, &pairs, &dense_cov()).unwrap();
-    let cov_reduced = Covariance::compute(&reduced, &pairs, &dense_cov()).unwrap();
-    for &(a, b) in &pairs {
-        assert_close(
-            cov_reduced.block(a, b).unwrap().as_slice(),
-            cov_full.block(a, b).unwrap().as_slice(),
-            1e-9,
-            "covariance",
-        );
-    }
+    let mut full = problem.clone();
+    assert_reduced_matches_full(&mut full, &mut reduced, &ids[2..], &pairs, &exact_linear());
 }
 
 #[test]
@@ -223,8 +217,6 @@ fn linear_repeated_marginalization_composes_priors_exactly() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let n = 12;
     let (problem, ids) = linear_chain(&mut rng, n);
-    let mut full = problem.clone();
-    solvers::solve(&mut full, &exact_linear()).unwrap();
     let mut window = problem.clone();
     for k in 0..n - 3 {
         let step = marginalize_in_place(&mut window, &[ids[k]], &MarginalizationOptions::default())
@@ -234,26 +226,15 @@ fn linear_repeated_marginalization_composes_priors_exactly() {
         // Only one prior is alive at a time: the previous one was marginalised into it.
         assert_eq!(window.num_parameter_blocks(), n - k - 1);
     }
-    solvers::solve(&mut window, &exact_linear()).unwrap();
-    for &id in &ids[n - 3..] {
-        assert_close(
-            window.parameter_values(id).unwrap(),
-            full.parameter_values(id).unwrap(),
-            1e-9,
-            "estimate",
-        );
-    }
     let pairs: Vec<_> = ids[n - 3..].iter().map(|&a| (a, a)).collect();
-    let cov_full = Covariance::compute(&full, &pairs, &dense_cov()).unwrap();
-    let cov_window = Covariance::compute(&window, &pairs, &dense_cov()).unwrap();
-    for &(a, b) in &pairs {
-        assert_close(
-            cov_window.block(a, b).unwrap().as_slice(),
-            cov_full.block(a, b).unwrap().as_slice(),
-            1e-9,
-            "covariance",
-        );
-    }
+    let mut full = problem.clone();
+    assert_reduced_matches_full(
+        &mut full,
+        &mut window,
+        &ids[n - 3..],
+        &pairs,
+        &exact_linear(),
+    );
 }
 
 // ------------------------------------------------------------------ SE(3) factors

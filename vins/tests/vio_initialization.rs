@@ -346,20 +346,6 @@ fn variants() -> Vec<MotionInitializer> {
     ]
 }
 
-/// The estimator's configuration for the simulator (its own noise densities inflated ×2, as the
-/// estimator's own tests do).
-fn sim_estimator_config(sim: &SimConfig) -> EstimatorConfig {
-    EstimatorConfig {
-        t_bc: sim.t_bc,
-        focal_length: sim.camera.focal_length(),
-        pixel_sigma: sim.pixel_sigma.max(0.5),
-        imu_noise: Some(sim.imu_noise.scaled(2.0)),
-        g_norm: -sim.gravity.z,
-        max_solver_time: 1.0,
-        ..Default::default()
-    }
-}
-
 /// The truth of a recorded sequence at `t`: pose interpolated as the replay does, velocity and
 /// biases linearly between the ground-truth states.
 fn sequence_truth(sequence: &Sequence, t: f64) -> Option<ImuState> {
@@ -386,7 +372,7 @@ fn initializer_stages_on_the_simulated_figure_eight() {
         ..SimConfig::default()
     };
     let data = simulate(&sim);
-    let config = sim_estimator_config(&sim);
+    let config = sim.estimator_config();
     let windows = recorded_windows(&data.sequence, &config, 6.0);
     let truth = |t: f64| data.ground_truth_at(t).map(|g| g.state);
     let mut motion = variants();
@@ -524,7 +510,7 @@ fn self_initialization_on_the_simulated_figure_eight() {
         ..SimConfig::default()
     };
     let data = simulate(&sim);
-    let config = sim_estimator_config(&sim);
+    let config = sim.estimator_config();
     let truth = |t: f64| data.ground_truth_at(t).map(|g| g.state);
     for (name, options) in option_variants() {
         let (init, scale, resets, events) =

@@ -14,18 +14,11 @@ use vins::eval::{evaluate, AlignmentMethod, EvaluationOptions, Trajectory};
 use vins::frontend::PublishRate;
 use vins::sim::{simulate, SimConfig, SimData};
 
-/// The estimator configuration matching the simulator (its noise densities inflated ×2, as the
-/// estimator's own simulator tests do).
+/// The estimator configuration matching the simulator, under a Cauchy loss.
 fn config_for(sim: &SimConfig) -> EstimatorConfig {
     EstimatorConfig {
-        t_bc: sim.t_bc,
-        focal_length: sim.camera.focal_length(),
-        pixel_sigma: sim.pixel_sigma.max(0.5),
-        imu_noise: Some(sim.imu_noise.scaled(2.0)),
-        g_norm: -sim.gravity.z,
-        max_solver_time: 1.0,
         visual_loss: VisualLoss::Cauchy(1.0),
-        ..Default::default()
+        ..sim.estimator_config()
     }
 }
 

@@ -345,16 +345,19 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             let _ = std::fs::remove_file(file);
             row.ceres = Some(peer?);
         }
+        let ours = format!(
+            "{:7} {:8} {:13} {:6} {:9.4} {:9.3} {:8.1}",
+            row.cameras,
+            row.points,
+            row.observations,
+            row.iterations,
+            row.time_per_iteration_s,
+            row.solve_time_s,
+            row.peak_memory_mb.unwrap_or(f64::NAN),
+        );
         match &row.ceres {
             Some(c) => println!(
-                "{:7} {:8} {:13} {:6} {:9.4} {:9.3} {:8.1} | {:12} {:9.4} {:9.3} {:8.1} | {:12.3} {:5.2}",
-                row.cameras,
-                row.points,
-                row.observations,
-                row.iterations,
-                row.time_per_iteration_s,
-                row.solve_time_s,
-                row.peak_memory_mb.unwrap_or(f64::NAN),
+                "{ours} | {:12} {:9.4} {:9.3} {:8.1} | {:12.3} {:5.2}",
                 c.iterations,
                 c.time_per_iteration_s,
                 c.solve_time_s,
@@ -362,17 +365,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
                 row.time_per_iteration_s / c.time_per_iteration_s,
                 row.peak_memory_mb.unwrap_or(f64::NAN) / c.peak_memory_mb,
             ),
-            None => println!(
-                "{:7} {:8} {:13} {:6} {:9.4} {:9.3} {:8.1}  {}",
-                row.cameras,
-                row.points,
-                row.observations,
-                row.iterations,
-                row.time_per_iteration_s,
-                row.solve_time_s,
-                row.peak_memory_mb.unwrap_or(f64::NAN),
-                row.termination
-            ),
+            None => println!("{ours}  {}", row.termination),
         }
         rows.push(row);
     }

@@ -608,16 +608,7 @@ pub(crate) mod tests {
 
     /// The estimator config matching the simulator.
     pub(crate) fn sim_config(sim: &SimConfig) -> EstimatorConfig {
-        EstimatorConfig {
-            t_bc: sim.t_bc,
-            focal_length: sim.camera.focal_length(),
-            pixel_sigma: sim.pixel_sigma.max(0.5),
-            // The simulator's own densities, inflated ×2 as usual.
-            imu_noise: Some(sim.imu_noise.scaled(2.0)),
-            g_norm: -sim.gravity.z,
-            max_solver_time: 1.0,
-            ..Default::default()
-        }
+        sim.estimator_config()
     }
 
     pub(crate) fn params(config: &EstimatorConfig, dt: f64) -> PreintegrationParams {

@@ -106,6 +106,22 @@ impl Default for SimConfig {
 }
 
 impl SimConfig {
+    /// The estimator configuration matching this simulation: its extrinsic, focal length and
+    /// gravity, its pixel noise (at least 0.5 px), its IMU noise densities inflated ×2 (the
+    /// margin the estimator's tests use) and a 1 s solver budget (results independent of the
+    /// machine's load).
+    pub fn estimator_config(&self) -> crate::estimator::EstimatorConfig {
+        crate::estimator::EstimatorConfig {
+            t_bc: self.t_bc,
+            focal_length: self.camera.focal_length(),
+            pixel_sigma: self.pixel_sigma.max(0.5),
+            imu_noise: Some(self.imu_noise.scaled(2.0)),
+            g_norm: -self.gravity.z,
+            max_solver_time: 1.0,
+            ..Default::default()
+        }
+    }
+
     /// The same configuration without IMU noise, bias random walk or pixel noise.
     pub fn noise_free(&self) -> Self {
         Self {
