@@ -10,7 +10,8 @@
 use std::path::PathBuf;
 
 use benchmarks::vio_support::{
-    build_report, crop_sequence, default_config, publish_frames, run_sequence, EstimatorOdometry,
+    build_report, crop_sequence, default_config, publish_frames, publish_rate, run_sequence,
+    EstimatorOdometry,
 };
 use factors::imu::{ImuSample, ImuState, Timestamp};
 use nalgebra::{Vector2, Vector3};
@@ -85,20 +86,7 @@ pub(crate) fn run_vio<'py>(
     rate: Option<f64>,
     options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyAny>)> {
-    let file_rate = match (&rate, &config) {
-        (None, Some(path)) => {
-            read_vins_mono_config_full(path)
-                .map_err(err)?
-                .publish_rate_hz
-        }
-        _ => None,
-    };
-    let rate = rate.or(file_rate).unwrap_or(0.0);
-    if !(rate.is_finite() && rate >= 0.0) {
-        return Err(FactorGraphError::new_err(format!(
-            "rate must be finite and >= 0, got {rate}"
-        )));
-    }
+    let rate = publish_rate(rate, config.as_deref()).map_err(err)?;
     let range = match time_range {
         Some((a, b)) if a < b => Some([a, b]),
         Some(_) => {

@@ -56,8 +56,8 @@ use std::time::Instant;
 use benchmarks::vio_support::loop_closure::{LoopClosureRun, LoopClosureSettings};
 use benchmarks::vio_support::CovariancePose;
 use benchmarks::vio_support::{
-    build_report, crop_sequence, default_config, format_report, publish_frames, run_sequence,
-    write_plots, write_states, write_tum, EstimatorOdometry, VioRun,
+    build_report, crop_sequence, default_config, format_report, publish_frames, publish_rate,
+    run_sequence, write_plots, write_states, write_tum, EstimatorOdometry, VioRun,
 };
 use clap::Parser;
 use factorgraph::lie::Se3;
@@ -297,17 +297,10 @@ fn emit(quiet: bool, text: &str) {
     }
 }
 
-/// What [`load`] read: the sequence, whether its tracks are simulated, and whether the front
-/// end ran (its frames are then already the published ones).
-struct Loaded {
-    sequence: Sequence,
-    simulated: bool,
-    published: bool,
-}
-
-/// Reads the folder's data; without feature tracks on disk runs the front end, which publishes
-/// at `rate` Hz (0: every image).
-fn load(args: &Args, rate: f64) -> Result<Loaded, String> {
+/// Reads the folder's data and hands back the frames published at `rate` Hz (0: every frame):
+/// without feature tracks on disk the front end runs and publishes at that rate itself, else
+/// the recorded or simulated frames are thinned by the same rule.
+fn load(args: &Args, rate: f64) -> Result<Sequence, String> {
     let mut published = false;
     let mut sequence = read_euroc(&args.folder).map_err(|e| e.to_string())?;
     let range = match args.time_range.as_slice() {
@@ -402,10 +395,10 @@ fn load(args: &Args, rate: f64) -> Result<Loaded, String> {
             sequence = crop_sequence(&sequence, r);
         }
     }
-    Ok(Loaded {
-        sequence,
-        simulated: args.simulate_tracks,
-        published,
+    Ok(if published {
+        sequence
+    } else {
+        publish(sequence, rate, args.quiet)
     })
 }
 
@@ -425,23 +418,6 @@ fn publish(mut sequence: Sequence, rate: f64, quiet: bool) -> Sequence {
         );
     }
     sequence
-}
-
-/// The publishing rate (Hz): `--rate`, else the `freq` of `--config`, else 0 (every frame).
-fn publish_rate(args: &Args) -> Result<f64, String> {
-    let file_rate = match (&args.rate, &args.config) {
-        (None, Some(path)) => {
-            read_vins_mono_config_full(path)
-                .map_err(|e| e.to_string())?
-                .publish_rate_hz
-        }
-        _ => None,
-    };
-    let rate = args.rate.or(file_rate).unwrap_or(0.0);
-    if !(rate.is_finite() && rate >= 0.0) {
-        return Err(format!("--rate must be finite and >= 0, got {rate}"));
-    }
-    Ok(rate)
 }
 
 /// The estimator's configuration.
@@ -544,18 +520,9 @@ fn configuration(args: &Args, sequence: &Sequence) -> Result<EstimatorConfig, St
 }
 
 fn run(args: &Args) -> Result<(), String> {
-    let rate = publish_rate(args)?;
-    let Loaded {
-        sequence,
-        simulated,
-        published,
-    } = load(args, rate)?;
+    let rate = publish_rate(args.rate, args.config.as_deref())?;
+    let sequence = load(args, rate)?;
     let config = configuration(args, &sequence)?;
-    let sequence = if published {
-        sequence
-    } else {
-        publish(sequence, rate, args.quiet)
-    };
     let t_bc = config.t_bc;
     let estimator = if args.truth_init {
         if sequence.ground_truth.is_empty() {
@@ -575,7 +542,7 @@ fn run(args: &Args) -> Result<(), String> {
     .map_err(|e| e.to_string())?;
     let mut odometry = EstimatorOdometry::with_loop_closure(
         estimator,
-        loop_closure(args, &sequence, simulated, t_bc)?,
+        loop_closure(args, &sequence, args.simulate_tracks, t_bc)?,
     );
     odometry.record_states = args.states.is_some();
     let quiet = args.quiet;
@@ -587,7 +554,7 @@ fn run(args: &Args) -> Result<(), String> {
         &mut |line| emit(quiet, &format!("  | {line}")),
     );
     let name = args.folder.display().to_string();
-    let (mut report, evaluation) = build_report(&run, &sequence, &name, simulated);
+    let (mut report, evaluation) = build_report(&run, &sequence, &name, args.simulate_tracks);
     report.truth_initialization = args.truth_init;
     report.publish_rate_hz = rate;
     let _ = write!(std::io::stdout().lock(), "{}", format_report(&report));

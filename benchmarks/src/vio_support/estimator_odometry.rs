@@ -3,10 +3,12 @@
 //! `vio` binary and the Python binding (`factorgraph.run_vio`), so that both run the same
 //! pipeline.
 
+use std::path::Path;
+
 use factorgraph::lie::Se3;
 use nalgebra::Matrix6;
 use vins::dataset::{CameraFrame, Sequence};
-use vins::estimator::{Estimator, EstimatorConfig, EstimatorStatus};
+use vins::estimator::{read_vins_mono_config_full, Estimator, EstimatorConfig, EstimatorStatus};
 
 use super::driver::{Odometry, OdometryOutput, OdometryState, StageTiming};
 use super::loop_closure::LoopClosureRun;
@@ -234,6 +236,26 @@ pub fn default_config(
         }
     }
     (c, notes)
+}
+
+/// The publishing rate (Hz) of a run: `rate` when given, else the `freq` of the VINS-Mono
+/// configuration file `config`, else 0 (every frame). Errors name the file or the bad rate.
+pub fn publish_rate(rate: Option<f64>, config: Option<&Path>) -> Result<f64, String> {
+    let file_rate = match (rate, config) {
+        (None, Some(path)) => {
+            read_vins_mono_config_full(path)
+                .map_err(|e| e.to_string())?
+                .publish_rate_hz
+        }
+        _ => None,
+    };
+    let rate = rate.or(file_rate).unwrap_or(0.0);
+    if !(rate.is_finite() && rate >= 0.0) {
+        return Err(format!(
+            "the publishing rate (--rate) must be finite and >= 0, got {rate}"
+        ));
+    }
+    Ok(rate)
 }
 
 /// Keeps the frames VINS-Mono's publishing rule passes at `rate` Hz

@@ -12,8 +12,8 @@ pub use driver::{
     run_sequence, Odometry, OdometryOutput, OdometryState, Progress, RunPose, StageTiming, VioRun,
 };
 pub use estimator_odometry::{
-    crop_sequence, default_config, odometry_state, publish_frames, write_states, CovariancePose,
-    EstimatorOdometry, StateRecord, DATASHEET_WHITE_NOISE_INFLATION,
+    crop_sequence, default_config, odometry_state, publish_frames, publish_rate, write_states,
+    CovariancePose, EstimatorOdometry, StateRecord, DATASHEET_WHITE_NOISE_INFLATION,
 };
 pub use report::{
     build_report, evaluate_estimate, format_report, ground_truth_trajectory, longest_segment,

@@ -242,7 +242,6 @@ fn tracker_publishes_at_its_rate_and_tracks_every_image() {
         let image = warp_affine(&img, [[1.0, 0.0], [0.0, 1.0]], shift).unwrap();
         let before: Vec<u64> = tracker.tracks().map(|t| t.0).collect();
         let out = tracker.track(k as f64 * 0.05, &image);
-        assert_eq!(out.is_some(), tracker.last_published());
         let stats = tracker.last_stats();
         if let Some(frame) = out {
             published.push(k);

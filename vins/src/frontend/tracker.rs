@@ -163,7 +163,6 @@ pub struct FeatureTracker {
     mask: GrayImage,
     stats: TrackStats,
     gate: PublishRate,
-    published: bool,
 }
 
 impl FeatureTracker {
@@ -185,7 +184,6 @@ impl FeatureTracker {
             mask: GrayImage::default(),
             stats: TrackStats::default(),
             gate: PublishRate::new(options.publish_rate_hz),
-            published: false,
         }
     }
 
@@ -213,11 +211,6 @@ impl FeatureTracker {
             .map(|((&i, &p), &c)| (i, p, c))
     }
 
-    /// Whether the last [`FeatureTracker::track`] call published its image.
-    pub fn last_published(&self) -> bool {
-        self.published
-    }
-
     /// Tracks into `image` taken at time `t` (s). Returns the image's features, by increasing
     /// id, when it is published at [`TrackerOptions::publish_rate_hz`]; `None` when it was
     /// only tracked (the tracks move on, no RANSAC and no new corners; see the option).
@@ -225,7 +218,6 @@ impl FeatureTracker {
         let opts = self.options;
         let mut stats = TrackStats::default();
         let publish = self.gate.accept(t);
-        self.published = publish;
         // The image kept for the next call, in the buffer of the image two calls ago.
         let mut img = std::mem::take(&mut self.spare_image);
         match &opts.clahe {
