@@ -150,6 +150,17 @@ impl Structure {
     }
 }
 
+/// The symbolic block factorisation for one ordering, before the numeric plan is built.
+#[derive(Debug, Clone)]
+pub(crate) struct BlockSymbolic(Structure);
+
+impl BlockSymbolic {
+    /// Multiply-adds of one numeric factorisation.
+    pub fn flops(&self) -> f64 {
+        self.0.flops
+    }
+}
+
 /// The block factorisation of a fixed pattern: symbolic structure, value storage and the
 /// scatter map from the pattern's CSC values into the panels.
 #[derive(Debug, Clone)]
@@ -158,16 +169,101 @@ pub(crate) struct BlockCholesky {
     values: Vec<f64>,
     /// Per CSC value of the pattern (lower triangle): its index in `values`.
     scatter: Vec<usize>,
+    /// The numeric phase's updates, grouped by target column:
+    /// `updates[update_start[j]..update_start[j + 1]]` update column `j`.
+    updates: Vec<Update>,
+    update_start: Vec<usize>,
+    /// The block size when all blocks share one of the fixed-kernel sizes (3, 4, 6).
+    uniform: Option<usize>,
     /// Scalar position of each eliminated block in the permuted right-hand side.
     positions: Vec<usize>,
     /// Scalar position of each eliminated block in the pattern's (unpermuted) layout.
     old_positions: Vec<usize>,
-    // Workspaces of the numeric phase.
-    rel: Vec<usize>,
-    head: Vec<usize>,
-    next: Vec<usize>,
-    cursor: Vec<usize>,
+    /// `1 / L_ii` for every scalar diagonal entry, in elimination order (the solve multiplies
+    /// instead of dividing: divisions are serial and slow).
+    inv_diag: Vec<f64>,
+    /// Workspace of the solve: the right-hand side in elimination order.
     permuted: Vec<f64>,
+}
+
+/// One step of the left-looking numeric phase, `L[dst..] −= L[a..] · L[b..]ᵀ`: `rows` scalar
+/// rows of column `k`'s panel (width `s_k`, from the row of block `i`) times the `s_j` rows of
+/// `L_jk`, subtracted from the matching rows of column `j`'s panel (width `s_j`). Rows of
+/// consecutive row blocks that are consecutive in both panels form one update.
+#[derive(Debug, Clone, Copy)]
+struct Update {
+    dst: usize,
+    a: usize,
+    b: usize,
+    rows: u32,
+    /// `s_k`, the width of the source panel.
+    width: u32,
+}
+
+/// The updates of the left-looking factorisation of `s`, grouped by target column (Liu's
+/// linked lists run once here, at symbolic time, instead of in every numeric factorisation).
+fn plan_updates(s: &Structure) -> (Vec<Update>, Vec<usize>) {
+    let nb = s.sizes.len();
+    let mut rel = vec![0usize; nb];
+    let mut head = vec![NONE; nb];
+    let mut next = vec![NONE; nb];
+    let mut cursor = vec![0usize; nb];
+    let mut updates = Vec::new();
+    let mut update_start = Vec::with_capacity(nb + 1);
+    update_start.push(0);
+    for j in 0..nb {
+        let sj = s.sizes[j];
+        for t in s.row_start[j]..s.row_start[j + 1] {
+            rel[s.rows[t]] = s.row_offset[t];
+        }
+        rel[j] = 0;
+        let pj = s.panel_start[j];
+        let mut k = head[j];
+        while k != NONE {
+            let next_k = next[k];
+            let sk = s.sizes[k];
+            let t0 = cursor[k];
+            let end = s.row_start[k + 1];
+            let pk = s.panel_start[k];
+            let b = pk + s.row_offset[t0] * sk;
+            let mut t = t0;
+            while t < end {
+                // Extend the run while the next row block follows in both panels.
+                let mut u = t + 1;
+                while u < end
+                    && s.row_offset[u] == s.row_offset[u - 1] + s.sizes[s.rows[u - 1]]
+                    && rel[s.rows[u]] == rel[s.rows[u - 1]] + s.sizes[s.rows[u - 1]]
+                {
+                    u += 1;
+                }
+                let rows = s.row_offset[u - 1] + s.sizes[s.rows[u - 1]] - s.row_offset[t];
+                updates.push(Update {
+                    dst: pj + rel[s.rows[t]] * sj,
+                    a: pk + s.row_offset[t] * sk,
+                    b,
+                    rows: rows as u32,
+                    width: sk as u32,
+                });
+                t = u;
+            }
+            if t0 + 1 < end {
+                cursor[k] = t0 + 1;
+                let r = s.rows[t0 + 1];
+                next[k] = head[r];
+                head[r] = k;
+            }
+            k = next_k;
+        }
+        update_start.push(updates.len());
+        let t0 = s.row_start[j];
+        if t0 < s.row_start[j + 1] {
+            cursor[j] = t0;
+            let r = s.rows[t0];
+            next[j] = head[r];
+            head[r] = j;
+        }
+    }
+    (updates, update_start)
 }
 
 impl BlockCholesky {
@@ -182,12 +278,16 @@ impl BlockCholesky {
         Self::from_structure(pattern, Structure::new(pattern, perm))
     }
 
-    /// Multiply-adds of one numeric factorisation under the block order `perm` (to compare
-    /// orderings before committing to one).
-    pub fn flops_of(pattern: &SymmetricBlockPattern, perm: Vec<usize>) -> (f64, Self) {
-        let s = Structure::new(pattern, perm);
-        let f = s.flops;
-        (f, Self::from_structure(pattern, s))
+    /// The symbolic factorisation under the block order `perm` and its multiply-adds (to compare
+    /// orderings before committing to one with [`BlockCholesky::from_symbolic`]).
+    pub fn symbolic(pattern: &SymmetricBlockPattern, perm: Vec<usize>) -> BlockSymbolic {
+        BlockSymbolic(Structure::new(pattern, perm))
+    }
+
+    /// The factorisation of `pattern` with the symbolic structure `symbolic` (from
+    /// [`BlockCholesky::symbolic`] on the same pattern).
+    pub fn from_symbolic(pattern: &SymmetricBlockPattern, symbolic: BlockSymbolic) -> Self {
+        Self::from_structure(pattern, symbolic.0)
     }
 
     fn from_structure(pattern: &SymmetricBlockPattern, s: Structure) -> Self {
@@ -240,15 +340,20 @@ impl BlockCholesky {
                 }
             }
         }
+        let (updates, update_start) = plan_updates(&s);
+        let uniform = match s.sizes.first() {
+            Some(&b) if [3, 4, 6].contains(&b) && s.sizes.iter().all(|&x| x == b) => Some(b),
+            _ => None,
+        };
         Self {
             values: vec![0.0; s.len],
             scatter,
+            updates,
+            update_start,
+            uniform,
             positions,
             old_positions,
-            rel: vec![0; nb],
-            head: vec![NONE; nb],
-            next: vec![NONE; nb],
-            cursor: vec![0; nb],
+            inv_diag: vec![0.0; p],
             permuted: vec![0.0; p],
             s,
         }
@@ -279,65 +384,59 @@ impl BlockCholesky {
     }
 
     fn factorize(&mut self, a: &[f64]) -> Result<(), LinearSolverError> {
-        let s = &self.s;
-        let nb = s.sizes.len();
         let l = &mut self.values;
         l.fill(0.0);
         for (&dst, &v) in self.scatter.iter().zip(a) {
             l[dst] = v;
         }
-        self.head.fill(NONE);
-        for j in 0..nb {
-            let sj = s.sizes[j];
-            // Panel rows of the blocks of column j.
-            self.rel[j] = 0;
-            for t in s.row_start[j]..s.row_start[j + 1] {
-                self.rel[s.rows[t]] = s.row_offset[t];
+        match self.uniform {
+            Some(3) => {
+                self.factorize_with::<3>(|dst, a, b, rows, _| sub_rows_abt::<3, 3>(dst, a, b, rows))
             }
+            Some(4) => {
+                self.factorize_with::<4>(|dst, a, b, rows, _| sub_rows_abt::<4, 4>(dst, a, b, rows))
+            }
+            Some(6) => {
+                self.factorize_with::<6>(|dst, a, b, rows, _| sub_rows_abt::<6, 6>(dst, a, b, rows))
+            }
+            _ => self.factorize_with::<0>(|dst, a, b, rows, (p, n)| sub_abt(dst, a, b, rows, p, n)),
+        }
+    }
+
+    /// The left-looking numeric phase over the planned updates, `kernel(dst, a, b, rows,
+    /// (s_k, s_j))` subtracting `a · bᵀ` from `dst`; `S` is the uniform block size (0: mixed).
+    #[inline(always)]
+    fn factorize_with<const S: usize>(
+        &mut self,
+        kernel: impl Fn(&mut [f64], &[f64], &[f64], usize, (usize, usize)),
+    ) -> Result<(), LinearSolverError> {
+        let s = &self.s;
+        let l = &mut self.values;
+        for j in 0..s.sizes.len() {
+            let sj = if S == 0 { s.sizes[j] } else { S };
             let pj = s.panel_start[j];
-            let mut k = self.head[j];
-            while k != NONE {
-                let next_k = self.next[k];
-                let sk = s.sizes[k];
-                let t0 = self.cursor[k];
-                let end = s.row_start[k + 1];
-                let pk = s.panel_start[k];
-                let ljk_start = pk + s.row_offset[t0] * sk;
-                for t in t0..end {
-                    let i = s.rows[t];
-                    let si = s.sizes[i];
-                    let lik_start = pk + s.row_offset[t] * sk;
-                    let dst_start = pj + self.rel[i] * sj;
-                    // Split borrows: column k's panel is before column j's (k < j).
-                    let (left, right) = l.split_at_mut(pj);
-                    let lik = &left[lik_start..lik_start + si * sk];
-                    let ljk = &left[ljk_start..ljk_start + sj * sk];
-                    let dst = &mut right[dst_start - pj..dst_start - pj + si * sj];
-                    sub_abt(dst, lik, ljk, si, sk, sj);
-                }
-                if t0 + 1 < end {
-                    self.cursor[k] = t0 + 1;
-                    let r = s.rows[t0 + 1];
-                    self.next[k] = self.head[r];
-                    self.head[r] = k;
-                }
-                k = next_k;
+            // Sources (columns k < j) lie before column j's panel.
+            let (left, right) = l.split_at_mut(pj);
+            for u in &self.updates[self.update_start[j]..self.update_start[j + 1]] {
+                let (rows, sk) = (u.rows as usize, u.width as usize);
+                kernel(
+                    &mut right[u.dst - pj..u.dst - pj + rows * sj],
+                    &left[u.a..u.a + rows * sk],
+                    &left[u.b..u.b + sj * sk],
+                    rows,
+                    (sk, sj),
+                );
             }
             let h = s.panel_height[j];
-            let panel = &mut l[pj..pj + h * sj];
+            let panel = &mut right[..h * sj];
             let (diag, below) = panel.split_at_mut(sj * sj);
-            dense_llt(diag, sj).map_err(|p| LinearSolverError::NotPositiveDefinite {
+            let p = self.positions[j];
+            let inv = &mut self.inv_diag[p..p + sj];
+            dense_llt(diag, inv, sj).map_err(|c| LinearSolverError::NotPositiveDefinite {
                 solver: "block sparse Cholesky",
-                pivot: Some(self.positions[j] + p),
+                pivot: Some(p + c),
             })?;
-            solve_lower_transposed_rows(diag, below, sj);
-            let t0 = s.row_start[j];
-            if t0 < s.row_start[j + 1] {
-                self.cursor[j] = t0;
-                let r = s.rows[t0];
-                self.next[j] = self.head[r];
-                self.head[r] = j;
-            }
+            solve_lower_transposed_rows(diag, inv, below, sj);
         }
         Ok(())
     }
@@ -351,6 +450,7 @@ impl BlockCholesky {
             y[p..p + sk].copy_from_slice(&rhs[q..q + sk]);
         }
         let l = &self.values;
+        let inv_diag = &self.inv_diag;
         // Forward: L y = b.
         for k in 0..nb {
             let sk = s.sizes[k];
@@ -362,7 +462,7 @@ impl BlockCholesky {
                 for c in 0..r {
                     v -= diag[r * sk + c] * y[p + c];
                 }
-                y[p + r] = v / diag[r * sk + r];
+                y[p + r] = v * inv_diag[p + r];
             }
             let (done, rest) = y.split_at_mut(p + sk);
             let yk = &done[p..p + sk];
@@ -401,7 +501,7 @@ impl BlockCholesky {
                 for c in r + 1..sk {
                     v -= diag[c * sk + r] * yk[c];
                 }
-                yk[r] = v / diag[r * sk + r];
+                yk[r] = v * inv_diag[p + r];
             }
         }
         for k in 0..nb {
@@ -414,49 +514,47 @@ impl BlockCholesky {
 /// Largest block size of the block factorisation.
 const MAX_BLOCK: usize = 6;
 
-/// `dst (m × n) −= a (m × p) · bᵀ (p × n)`, all row-major; fixed-size kernels for the
-/// homogeneous 3/4/6 cases.
+/// `dst (m × n) −= a (m × p) · bᵀ (p × n)`, all row-major.
 #[inline]
 fn sub_abt(dst: &mut [f64], a: &[f64], b: &[f64], m: usize, p: usize, n: usize) {
-    match (m, p, n) {
-        (3, 3, 3) => sub_abt_fixed::<3, 3, 3>(dst, a, b),
-        (4, 4, 4) => sub_abt_fixed::<4, 4, 4>(dst, a, b),
-        (6, 6, 6) => sub_abt_fixed::<6, 6, 6>(dst, a, b),
-        _ => {
-            for r in 0..m {
-                let ar = &a[r * p..(r + 1) * p];
-                for c in 0..n {
-                    let bc = &b[c * p..(c + 1) * p];
-                    dst[r * n + c] -= ar.iter().zip(bc).map(|(x, y)| x * y).sum::<f64>();
-                }
-            }
+    for r in 0..m {
+        let ar = &a[r * p..(r + 1) * p];
+        for c in 0..n {
+            let bc = &b[c * p..(c + 1) * p];
+            dst[r * n + c] -= ar.iter().zip(bc).map(|(x, y)| x * y).sum::<f64>();
         }
     }
 }
 
+/// [`sub_abt`] for fixed `p = P`, `n = N` and any number of rows: `b` stays in registers.
 #[inline(always)]
-fn sub_abt_fixed<const M: usize, const P: usize, const N: usize>(
+fn sub_rows_abt<const P: usize, const N: usize>(
     dst: &mut [f64],
     a: &[f64],
     b: &[f64],
+    rows: usize,
 ) {
-    let a = &a[..M * P];
     let b = &b[..N * P];
-    let dst = &mut dst[..M * N];
-    for r in 0..M {
+    for (d, ar) in dst[..rows * N]
+        .chunks_exact_mut(N)
+        .zip(a[..rows * P].chunks_exact(P))
+    {
         for c in 0..N {
             let mut sum = 0.0;
             for q in 0..P {
-                sum += a[r * P + q] * b[c * P + q];
+                sum += ar[q] * b[c * P + q];
             }
-            dst[r * N + c] -= sum;
+            d[c] -= sum;
         }
     }
 }
 
-/// In-place dense `LLᵀ` of the row-major `n × n` lower triangle of `a`; `Err(pivot)` on a
-/// non-positive (or non-finite) pivot.
-fn dense_llt(a: &mut [f64], n: usize) -> Result<(), usize> {
+/// In-place dense `LLᵀ` of the row-major `n × n` lower triangle of `a`, with `inv[j] = 1 / L_jj`;
+/// `Err(pivot)` on a non-positive (or non-finite) pivot. Inlined so that a constant `n` unrolls.
+#[inline(always)]
+fn dense_llt(a: &mut [f64], inv: &mut [f64], n: usize) -> Result<(), usize> {
+    let a = &mut a[..n * n];
+    let inv = &mut inv[..n];
     for j in 0..n {
         let mut d = a[j * n + j];
         for q in 0..j {
@@ -466,27 +564,33 @@ fn dense_llt(a: &mut [f64], n: usize) -> Result<(), usize> {
             return Err(j);
         }
         let d = d.sqrt();
+        let r = 1.0 / d;
         a[j * n + j] = d;
+        inv[j] = r;
         for i in j + 1..n {
             let mut v = a[i * n + j];
             for q in 0..j {
                 v -= a[i * n + q] * a[j * n + q];
             }
-            a[i * n + j] = v / d;
+            a[i * n + j] = v * r;
         }
     }
     Ok(())
 }
 
-/// `X ← X L⁻ᵀ` for the rows of `x` (row-major, `n` columns) and the lower `n × n` factor `l`.
-fn solve_lower_transposed_rows(l: &[f64], x: &mut [f64], n: usize) {
+/// `X ← X L⁻ᵀ` for the rows of `x` (row-major, `n` columns), the lower `n × n` factor `l` and
+/// its inverse diagonal `inv`.
+#[inline(always)]
+fn solve_lower_transposed_rows(l: &[f64], inv: &[f64], x: &mut [f64], n: usize) {
+    let l = &l[..n * n];
+    let inv = &inv[..n];
     for row in x.chunks_exact_mut(n) {
         for c in 0..n {
             let mut v = row[c];
             for q in 0..c {
                 v -= row[q] * l[c * n + q];
             }
-            row[c] = v / l[c * n + c];
+            row[c] = v * inv[c];
         }
     }
 }

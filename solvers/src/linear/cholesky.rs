@@ -89,12 +89,15 @@ impl SparseCholesky {
                 "AMD",
             ),
             FillReducingOrdering::Automatic => {
-                let (fa, a) = BlockCholesky::flops_of(pattern, block_amd(pattern)?);
-                let (fb, b) = BlockCholesky::flops_of(pattern, nd());
-                if fb < fa {
-                    (b, "nested dissection (automatic)")
+                let a = BlockCholesky::symbolic(pattern, block_amd(pattern)?);
+                let b = BlockCholesky::symbolic(pattern, nd());
+                if b.flops() < a.flops() {
+                    (
+                        BlockCholesky::from_symbolic(pattern, b),
+                        "nested dissection (automatic)",
+                    )
                 } else {
-                    (a, "AMD (automatic)")
+                    (BlockCholesky::from_symbolic(pattern, a), "AMD (automatic)")
                 }
             }
         };
