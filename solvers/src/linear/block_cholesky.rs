@@ -150,17 +150,6 @@ impl Structure {
     }
 }
 
-/// The symbolic block factorisation for one ordering, before the numeric plan is built.
-#[derive(Debug, Clone)]
-pub(crate) struct BlockSymbolic(Structure);
-
-impl BlockSymbolic {
-    /// Multiply-adds of one numeric factorisation.
-    pub fn flops(&self) -> f64 {
-        self.0.flops
-    }
-}
-
 /// The block factorisation of a fixed pattern: symbolic structure, value storage and the
 /// scatter map from the pattern's CSC values into the panels.
 #[derive(Debug, Clone)]
@@ -276,18 +265,6 @@ impl BlockCholesky {
     /// Symbolic analysis of `pattern` eliminated in the block order `perm`.
     pub fn with_order(pattern: &SymmetricBlockPattern, perm: Vec<usize>) -> Self {
         Self::from_structure(pattern, Structure::new(pattern, perm))
-    }
-
-    /// The symbolic factorisation under the block order `perm` and its multiply-adds (to compare
-    /// orderings before committing to one with [`BlockCholesky::from_symbolic`]).
-    pub fn symbolic(pattern: &SymmetricBlockPattern, perm: Vec<usize>) -> BlockSymbolic {
-        BlockSymbolic(Structure::new(pattern, perm))
-    }
-
-    /// The factorisation of `pattern` with the symbolic structure `symbolic` (from
-    /// [`BlockCholesky::symbolic`] on the same pattern).
-    pub fn from_symbolic(pattern: &SymmetricBlockPattern, symbolic: BlockSymbolic) -> Self {
-        Self::from_structure(pattern, symbolic.0)
     }
 
     fn from_structure(pattern: &SymmetricBlockPattern, s: Structure) -> Self {

@@ -68,38 +68,30 @@ impl SparseCholesky {
         })
     }
 
-    /// The block factorisation, ordered on the block graph (AMD, nested dissection, or under
-    /// `Automatic` on larger graphs whichever needs fewer flops).
+    /// The block factorisation, ordered on the block graph (AMD or nested dissection; AMD
+    /// under `Automatic`).
+    ///
+    /// `Automatic` does not try nested dissection here: on every graph of `../shared/data/g2o`
+    /// whose AMD factor is sparse enough for the block path, nested dissection's factor needed
+    /// more flops (1.1–5×), and the dense factors where it can win leave this path for faer's,
+    /// which compares both orderings. The comparison cost 14 M instructions (7 %) on intel.
     fn new_block(
         pattern: &SymmetricBlockPattern,
         ordering: FillReducingOrdering,
     ) -> Result<Self, LinearSolverError> {
-        let nd = || nested_dissection(&block_adjacency(pattern));
         let (chol, ordering_name) = match ordering {
             FillReducingOrdering::Amd => (
                 BlockCholesky::with_order(pattern, block_amd(pattern)?),
                 "AMD",
             ),
             FillReducingOrdering::NestedDissection => (
-                BlockCholesky::with_order(pattern, nd()),
+                BlockCholesky::with_order(pattern, nested_dissection(&block_adjacency(pattern))),
                 "nested dissection",
             ),
-            FillReducingOrdering::Automatic if pattern.sizes.len() < AUTOMATIC_MIN_BLOCKS => (
+            FillReducingOrdering::Automatic => (
                 BlockCholesky::with_order(pattern, block_amd(pattern)?),
-                "AMD",
+                "AMD (automatic)",
             ),
-            FillReducingOrdering::Automatic => {
-                let a = BlockCholesky::symbolic(pattern, block_amd(pattern)?);
-                let b = BlockCholesky::symbolic(pattern, nd());
-                if b.flops() < a.flops() {
-                    (
-                        BlockCholesky::from_symbolic(pattern, b),
-                        "nested dissection (automatic)",
-                    )
-                } else {
-                    (BlockCholesky::from_symbolic(pattern, a), "AMD (automatic)")
-                }
-            }
         };
         Ok(Self {
             engine: Engine::Block(Box::new(chol)),
