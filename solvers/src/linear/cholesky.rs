@@ -13,7 +13,7 @@ use faer::{Conj, MatMut, Par, Side};
 use super::block_cholesky::{block_amd, BlockCholesky};
 use super::block_csc::SymmetricBlockPattern;
 use super::nested_dissection::nested_dissection;
-use super::LinearSolverError;
+use super::{finite_solution, LinearSolverError};
 use crate::options::FillReducingOrdering;
 
 /// Systems smaller than this are factorised on one thread.
@@ -115,7 +115,7 @@ impl SparseCholesky {
             Engine::Faer(f) => f.factorize_and_solve(pattern, values, rhs),
             Engine::Block(b) => {
                 b.factorize_and_solve(values, rhs)?;
-                finite(rhs, "block sparse Cholesky")
+                finite_solution(rhs, "block sparse Cholesky")
             }
         }
     }
@@ -229,7 +229,7 @@ impl FaerCholesky {
             })?;
         let x = MatMut::from_column_major_slice_mut(rhs, n, 1);
         llt.solve_in_place_with_conj(Conj::No, x, self.par, MemStack::new(&mut self.buffer));
-        finite(rhs, "sparse Cholesky")
+        finite_solution(rhs, "sparse Cholesky")
     }
 }
 
@@ -243,14 +243,6 @@ fn block_adjacency(pattern: &SymmetricBlockPattern) -> Vec<Vec<usize>> {
         }
     }
     adj
-}
-
-fn finite(x: &[f64], solver: &'static str) -> Result<(), LinearSolverError> {
-    if x.iter().all(|v| v.is_finite()) {
-        Ok(())
-    } else {
-        Err(LinearSolverError::NonFiniteSolution { solver })
-    }
 }
 
 /// The failing pivot of a dense (or supernodal) LLᵀ factorisation.

@@ -7,7 +7,7 @@ use faer::prelude::*;
 use faer::{Mat, MatMut, Par, Side};
 
 use super::cholesky::dense_pivot;
-use super::{LinearSolver, LinearSolverError, LinearSolverSummary};
+use super::{finite_solution, LinearSolver, LinearSolverError, LinearSolverSummary};
 
 /// `(JᵀJ + D²) = LLᵀ`, dense.
 #[derive(Debug, Default)]
@@ -42,13 +42,8 @@ impl LinearSolver for DenseNormalCholeskySolver {
         for (j, xj) in x.iter_mut().enumerate() {
             *xj = rhs[(j, 0)];
         }
-        if x.iter().all(|v| v.is_finite()) {
-            Ok(LinearSolverSummary { iterations: 1 })
-        } else {
-            Err(LinearSolverError::NonFiniteSolution {
-                solver: "dense normal Cholesky",
-            })
-        }
+        finite_solution(x, "dense normal Cholesky")?;
+        Ok(LinearSolverSummary { iterations: 1 })
     }
 }
 
@@ -144,11 +139,7 @@ impl DenseLltInPlace {
         })?;
         let x = MatMut::from_column_major_slice_mut(rhs, n, 1);
         llt::solve::solve_in_place(l.as_ref(), x, par, MemStack::new(&mut []));
-        if rhs.iter().all(|v| v.is_finite()) {
-            Ok(())
-        } else {
-            Err(LinearSolverError::NonFiniteSolution { solver })
-        }
+        finite_solution(rhs, solver)
     }
 }
 

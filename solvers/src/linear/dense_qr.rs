@@ -4,7 +4,7 @@ use factorgraph::program::BlockSparseMatrix;
 use faer::prelude::*;
 use faer::Mat;
 
-use super::{LinearSolver, LinearSolverError, LinearSolverSummary};
+use super::{finite_solution, LinearSolver, LinearSolverError, LinearSolverSummary};
 
 /// Householder QR of the dense augmented Jacobian.
 #[derive(Debug, Default)]
@@ -36,10 +36,7 @@ impl LinearSolver for DenseQrSolver {
         for (j, xj) in x.iter_mut().enumerate() {
             *xj = rhs[(j, 0)];
         }
-        if x.iter().all(|v| v.is_finite()) {
-            Ok(LinearSolverSummary { iterations: 1 })
-        } else {
-            Err(LinearSolverError::NonFiniteSolution { solver: "dense QR" })
-        }
+        finite_solution(x, "dense QR")?;
+        Ok(LinearSolverSummary { iterations: 1 })
     }
 }

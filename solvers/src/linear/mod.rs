@@ -24,6 +24,23 @@ pub(crate) use sparse_cholesky::SparseNormalCholeskySolver;
 
 use crate::options::{LinearSolverKind, Options};
 
+/// Whether every value is finite, without an early exit (so that it vectorises: values are
+/// nearly always all finite).
+#[inline]
+pub(crate) fn all_finite(values: &[f64]) -> bool {
+    values.iter().fold(true, |ok, v| ok & v.is_finite())
+}
+
+/// `Ok` when the solution `x` of `solver` is finite, else
+/// [`LinearSolverError::NonFiniteSolution`].
+pub(crate) fn finite_solution(x: &[f64], solver: &'static str) -> Result<(), LinearSolverError> {
+    if all_finite(x) {
+        Ok(())
+    } else {
+        Err(LinearSolverError::NonFiniteSolution { solver })
+    }
+}
+
 /// Why a linear solve did not succeed.
 ///
 /// Every variant but [`LinearSolverError::Fatal`] is recoverable

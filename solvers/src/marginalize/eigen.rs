@@ -100,24 +100,13 @@ pub(super) fn schur_complement(
                 .map(|(j, col)| col[kept[nz[r]]] * w[(j, c)])
                 .sum::<f64>()
         });
-        let wt_be: Vec<f64> = (0..k)
-            .map(|c| (0..size).map(|j| w[(j, c)] * b[offset + j]).sum())
-            .collect();
-        let mut g = Mat::<f64>::zeros(nz.len(), nz.len());
-        matmul(
-            g.as_mut(),
-            Accum::Replace,
-            a.as_ref(),
-            a.transpose(),
-            1.0,
-            PAR,
-        );
+        let (g, ab) = elimination_update(a.as_ref(), w.as_ref(), &b[offset..offset + size]);
         for (j, &cj) in nz.iter().enumerate() {
             let column = hr.col_as_slice_mut(cj);
             for (&ri, &v) in nz.iter().zip(g.col_as_slice(j)) {
                 column[ri] -= v;
             }
-            br[cj] -= (0..k).map(|c| a[(j, c)] * wt_be[c]).sum::<f64>();
+            br[cj] -= ab[j];
         }
     }
     // F from the reduced system.
@@ -138,23 +127,33 @@ pub(super) fn schur_complement(
                 1.0,
                 PAR,
             );
-            matmul(
-                h_star.as_mut(),
-                Accum::Add,
-                a.as_ref(),
-                a.transpose(),
-                -1.0,
-                PAR,
-            );
-            let wt_bf: Vec<f64> = (0..w.ncols())
-                .map(|c| (0..mf).map(|r| w[(r, c)] * br[r]).sum())
-                .collect();
-            for (r, bs) in b_star.iter_mut().enumerate() {
-                *bs -= (0..w.ncols()).map(|c| a[(r, c)] * wt_bf[c]).sum::<f64>();
+            let (g, ab) = elimination_update(a.as_ref(), w.as_ref(), &br[..mf]);
+            for c in 0..n {
+                for (hs, v) in h_star.col_as_slice_mut(c).iter_mut().zip(g.col_as_slice(c)) {
+                    *hs -= v;
+                }
+            }
+            for (bs, v) in b_star.iter_mut().zip(&ab) {
+                *bs -= v;
             }
         }
     }
     Ok((h_star, b_star))
+}
+
+/// What eliminating a block `e` with `H_ee⁺ = W Wᵀ` subtracts from the rows it couples to,
+/// given `A = H_{·e} W`: `(A Aᵀ, A Wᵀ b_e)`, the one home of both eliminations above.
+fn elimination_update(a: MatRef<'_, f64>, w: MatRef<'_, f64>, b_e: &[f64]) -> (Mat<f64>, Vec<f64>) {
+    let k = w.ncols();
+    let wt_be: Vec<f64> = (0..k)
+        .map(|c| (0..w.nrows()).map(|j| w[(j, c)] * b_e[j]).sum())
+        .collect();
+    let mut g = Mat::<f64>::zeros(a.nrows(), a.nrows());
+    matmul(g.as_mut(), Accum::Replace, a, a.transpose(), 1.0, PAR);
+    let ab = (0..a.nrows())
+        .map(|r| (0..k).map(|c| a[(r, c)] * wt_be[c]).sum())
+        .collect();
+    (g, ab)
 }
 
 /// `W = V_k Λ_k^{-½}` of the symmetric `a` (lower triangle read) over its eigenvalues above

@@ -13,6 +13,7 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, Par};
 
 use super::MarginalizationError;
+use crate::linear::all_finite;
 
 /// Row blocks with `rows × width²` at least this go through one dense product (a prior).
 const DENSE_ROW_WORK: usize = 4096;
@@ -202,8 +203,7 @@ pub(super) fn linearize(
             }
         }
     }
-    let finite = |v: &[f64]| v.iter().fold(true, |ok, x| ok & x.is_finite());
-    if !(finite(&b) && finite(&h_values)) {
+    if !(all_finite(&b) && all_finite(&h_values)) {
         return Err(MarginalizationError::NonFinite);
     }
     let mut h = Mat::<f64>::zeros(dim, dim);

@@ -13,7 +13,7 @@ use super::kernels::{add_a_v, add_at_b, invert_spd};
 use super::product::schur_product;
 use super::sizes::{with_table_dim, KernelChoice};
 use super::structure::SchurStructure;
-use crate::linear::{LinearSolver, LinearSolverError, LinearSolverSummary};
+use crate::linear::{finite_solution, LinearSolver, LinearSolverError, LinearSolverSummary};
 use crate::options::Preconditioner;
 
 /// Conjugate gradients on the implicit Schur complement.
@@ -172,13 +172,8 @@ impl LinearSolver for IterativeSchurSolver {
         let iterations = conjugate_gradients(op, precondition, rhs, &mut xf, max_it, min_it, eta);
         x[structure.e_end..].copy_from_slice(&xf);
         eliminator.back_substitute(jacobian, x);
-        if x.iter().all(|v| v.is_finite()) {
-            Ok(LinearSolverSummary { iterations })
-        } else {
-            Err(LinearSolverError::NonFiniteSolution {
-                solver: "iterative Schur",
-            })
-        }
+        finite_solution(x, "iterative Schur")?;
+        Ok(LinearSolverSummary { iterations })
     }
 }
 

@@ -24,7 +24,9 @@ use structure::SchurStructure;
 
 use super::block_csc;
 use super::cholesky::SparseCholesky;
-use super::{DenseLltInPlace, LinearSolver, LinearSolverError, LinearSolverSummary};
+use super::{
+    finite_solution, DenseLltInPlace, LinearSolver, LinearSolverError, LinearSolverSummary,
+};
 use crate::options::FillReducingOrdering;
 
 /// How the reduced system is factorised.
@@ -215,13 +217,8 @@ impl LinearSolver for SchurSolver {
         state.factorize_and_solve(pattern)?;
         x[structure.e_end..].copy_from_slice(&state.rhs);
         state.eliminator.back_substitute(jacobian, x);
-        if x.iter().all(|v| v.is_finite()) {
-            Ok(LinearSolverSummary { iterations: 1 })
-        } else {
-            Err(LinearSolverError::NonFiniteSolution {
-                solver: "Schur complement",
-            })
-        }
+        finite_solution(x, "Schur complement")?;
+        Ok(LinearSolverSummary { iterations: 1 })
     }
 
     fn ordering(&self) -> &str {
