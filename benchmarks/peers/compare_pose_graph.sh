@@ -8,8 +8,11 @@
 # is ours (½Σ‖r‖² of the whitened residuals, edge convention of factors::pose_graph):
 # Ceres uses the same residual; GTSAM's final poses are re-evaluated with `pose-graph`.
 #
-# Ours and Ceres alternate REPEATS times (default 5) per dataset; times are medians, and the
-# ratio ours/Ceres is the median of the per-round ratios. BASELINE=path/to/pose-graph adds an
+# Ours, Ceres and GTSAM with the matched stopping rule (relative error tolerance 1e-6, no
+# absolute tolerance: Ceres' function tolerance) alternate REPEATS times (default 5) per
+# dataset; times are medians, and the ratios ours/Ceres and ours/GTSAM-matched are medians of
+# the per-round ratios. GTSAM with its legacy defaults (looser: 1e-5 relative and absolute)
+# runs once, for reference. BASELINE=path/to/pose-graph adds an
 # older build of ours as a third contestant (before/after tables).
 #
 # usage: benchmarks/peers/compare_pose_graph.sh [DATA_DIR] [DATASET ...]
@@ -34,6 +37,7 @@ for s in $sets; do
   while [ "$r" -le "$repeats" ]; do
     "$ours" "$out/$s.start.g2o" --quiet --threads "$threads" --json "$out/$s.ours.$r.json" > /dev/null
     "$root/target/peers/ceres_pose_graph" "$out/$s.start.g2o" --threads "$threads" > "$out/$s.ceres.$r.json" 2> "$out/$s.ceres.log" || echo '{}' > "$out/$s.ceres.$r.json"
+    python3 "$root/benchmarks/peers/gtsam_pose_graph.py" "$out/$s.start.g2o" --relative-tolerance 1e-6 --absolute-tolerance 0 --out "$out/$s.gtsam_matched.g2o" > "$out/$s.gtsam_matched.$r.json" 2> "$out/$s.gtsam_matched.log" || echo '{}' > "$out/$s.gtsam_matched.$r.json"
     if [ -n "${BASELINE:-}" ]; then
       "$BASELINE" "$out/$s.start.g2o" --quiet --threads "$threads" --json "$out/$s.baseline.$r.json" > /dev/null
     fi
@@ -43,6 +47,11 @@ for s in $sets; do
     "$ours" "$out/$s.gtsam.g2o" --quiet --max-iterations 0 --json "$out/$s.gtsam_eval.json" > /dev/null || echo "{}" > "$out/$s.gtsam_eval.json"
   else
     echo '{}' > "$out/$s.gtsam.json"; echo '{}' > "$out/$s.gtsam_eval.json"
+  fi
+  if [ -f "$out/$s.gtsam_matched.g2o" ]; then
+    "$ours" "$out/$s.gtsam_matched.g2o" --quiet --max-iterations 0 --json "$out/$s.gtsam_matched_eval.json" > /dev/null || echo "{}" > "$out/$s.gtsam_matched_eval.json"
+  else
+    echo '{}' > "$out/$s.gtsam_matched_eval.json"
   fi
   echo "done $s"
 done
@@ -64,10 +73,12 @@ def median_run(s, k):
     m = dict(runs[0])
     m["solve_time_s"] = statistics.median(times)
     return m, times
-print("| dataset | ours cost | it | time (s) | Ceres cost | it | time (s) | GTSAM cost | it | time (s) | cost ours/Ceres | ours/GTSAM | time ours/Ceres | ours/GTSAM | SE-Sync F (ours) |" + (" baseline (s) | ours/baseline |" if baseline else ""))
-print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if baseline else ""))
+print("| dataset | ours cost | it | time (s) | Ceres cost | it | time (s) | GTSAM cost | it | time (s) | GTSAM matched cost | it | time (s) | cost ours/Ceres | ours/GTSAM | ours/GTSAM matched | time ours/Ceres | ours/GTSAM | ours/GTSAM matched | SE-Sync F (ours) |" + (" baseline (s) | ours/baseline |" if baseline else ""))
+print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if baseline else ""))
 for s in sets:
     (o, ot), (c, ct) = median_run(s, "ours"), median_run(s, "ceres")
+    gm, gmt = median_run(s, "gtsam_matched")
+    gme = load(os.path.join(out, f"{s}.gtsam_matched_eval.json"))
     g, ge = (load(os.path.join(out, f"{s}.{k}.json")) for k in ("gtsam", "gtsam_eval"))
     if not o:
         continue
@@ -77,6 +88,7 @@ for s in sets:
         if bt:
             tail = f" {b['solve_time_s']:.3f} | {statistics.median(x / y for x, y in zip(ot, bt)):.3f} |"
     gc = ge.get("initial_cost")
+    gmc = gme.get("initial_cost")
     def r(a, b):
         return f"{a / b:.3f}" if a is not None and b else "–"
     def v(x, fmt):
@@ -84,6 +96,8 @@ for s in sets:
     print(f"| {s} | {o['final_cost']:.6g} | {o['iterations']} | {o['solve_time_s']:.3f} | "
           f"{v(c.get('final_cost'), '.6g')} | {v(c.get('iterations'), 'd')} | {v(c.get('solve_time_s'), '.3f')} | "
           f"{v(gc, '.6g')} | {v(g.get('iterations'), 'd')} | {v(g.get('solve_time_s'), '.3f')} | "
-          f"{r(o['final_cost'], c.get('final_cost'))} | {r(o['final_cost'], gc)} | "
-          f"{(f'{statistics.median(x / y for x, y in zip(ot, ct)):.3f}' if ct else '–')} | {r(o['solve_time_s'], g.get('solve_time_s'))} | {o['sesync_objective']:.6g} |" + tail)
+          f"{v(gmc, '.6g')} | {v(gm.get('iterations'), 'd')} | {v(gm.get('solve_time_s'), '.3f')} | "
+          f"{r(o['final_cost'], c.get('final_cost'))} | {r(o['final_cost'], gc)} | {r(o['final_cost'], gmc)} | "
+          f"{(f'{statistics.median(x / y for x, y in zip(ot, ct)):.3f}' if ct else '–')} | {r(o['solve_time_s'], g.get('solve_time_s'))} | "
+          f"{(f'{statistics.median(x / y for x, y in zip(ot, gmt)):.3f}' if len(gmt) == len(ot) else '–')} | {o['sesync_objective']:.6g} |" + tail)
 PY

@@ -2,12 +2,15 @@
 """GTSAM peer of the `pose-graph` runner.
 
 readG2o, a prior on the first (lowest-key) pose, Levenberg-Marquardt with GTSAM's legacy
-defaults, at most --max-iterations iterations. Prints one JSON object (GTSAM's own error, in
+defaults, at most --max-iterations iterations. --relative-tolerance / --absolute-tolerance
+replace GTSAM's stopping tolerances (legacy defaults 1e-5 / 1e-5); `--relative-tolerance 1e-6
+--absolute-tolerance 0` is Ceres' and ours (stop when |Δcost|/cost ≤ 1e-6). Prints one JSON object (GTSAM's own error, in
 its own convention: Pose2/Pose3 BetweenFactor, Logmap errors); --out writes the optimised
 vertices followed by the input's edge lines verbatim, so that the final poses can be
 evaluated in our convention (`pose-graph OUT --max-iterations 0`).
 
-usage: gtsam_pose_graph.py FILE.g2o [--max-iterations N] [--out OUT.g2o]
+usage: gtsam_pose_graph.py FILE.g2o [--max-iterations N] [--relative-tolerance T]
+                           [--absolute-tolerance T] [--out OUT.g2o]
 """
 import argparse
 import json
@@ -21,6 +24,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("file")
     ap.add_argument("--max-iterations", type=int, default=100)
+    ap.add_argument("--relative-tolerance", type=float)
+    ap.add_argument("--absolute-tolerance", type=float)
     ap.add_argument("--out")
     a = ap.parse_args()
     with open(a.file) as f:
@@ -40,6 +45,10 @@ def main():
         graph.add(gtsam.PriorFactorPose2(first, initial.atPose2(first), prior))
     params = gtsam.LevenbergMarquardtParams.LegacyDefaults()
     params.setMaxIterations(a.max_iterations)
+    if a.relative_tolerance is not None:
+        params.setRelativeErrorTol(a.relative_tolerance)
+    if a.absolute_tolerance is not None:
+        params.setAbsoluteErrorTol(a.absolute_tolerance)
     initial_error = graph.error(initial)
     t0 = time.perf_counter()
     optimizer = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)

@@ -82,8 +82,9 @@ impl LinearSolverKind {
 /// Fill-reducing ordering of the sparse Cholesky factorisations.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub enum FillReducingOrdering {
-    /// AMD for small systems; for larger ones, whichever of AMD and nested dissection gives the
-    /// sparser factor (both symbolic analyses are done once).
+    /// AMD for small systems and for the block factorisation of sparse pose-graph factors
+    /// (where nested dissection never won); for other large systems, whichever of AMD and
+    /// nested dissection gives the sparser factor (both symbolic analyses are done once).
     #[default]
     Automatic,
     /// Approximate minimum degree (faer).
