@@ -99,7 +99,8 @@ def test_pose_graph_from_python_matches_rust_runner(intel, tmp_path):
     g = fg.read_g2o(intel)
     assert g.dimension == 2 and g.num_edges > 1000
     built = g.build_problem()
-    s = fg.solve(built.problem, fg.SolverOptions(max_iterations=100))
+    # The runner's Levenberg-Marquardt schedule for pose graphs (--max-radius-increase 10).
+    s = fg.solve(built.problem, fg.SolverOptions(max_iterations=100, max_radius_increase=10.0))
     rust = run_json([runner("pose-graph"), intel], tmp_path)
     assert s.initial_cost == pytest.approx(rust["initial_cost"], rel=1e-12)
     assert s.final_cost == pytest.approx(rust["final_cost"], rel=1e-9)

@@ -50,6 +50,12 @@ struct Args {
     /// Maximum iterations.
     #[arg(long, default_value_t = 100)]
     max_iterations: usize,
+    /// Largest growth of Levenberg–Marquardt's trust region after one step. 10 (GTSAM's λ
+    /// factor) reaches the Gauss–Newton step sooner on pose graphs, to the same final cost:
+    /// 0–45 % fewer iterations on ../shared/data/g2o. The library default is Ceres' 3 (see
+    /// `solvers::Options::max_radius_increase`).
+    #[arg(long, default_value_t = 10.0)]
+    max_radius_increase: f64,
     /// Threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -84,6 +90,7 @@ fn config(args: &Args) -> Result<RunConfig, String> {
             linear_solver,
             fill_reducing_ordering,
             max_iterations: args.max_iterations,
+            max_radius_increase: args.max_radius_increase,
             num_threads: args.threads,
             progress_to_stdout: !args.quiet,
             ..Default::default()
