@@ -519,7 +519,7 @@ fn sub_rows_abt<const P: usize, const N: usize>(
         for c in 0..N {
             let mut sum = 0.0;
             for q in 0..P {
-                sum += ar[q] * b[c * P + q];
+                sum = ar[q].mul_add(b[c * P + q], sum);
             }
             d[c] -= sum;
         }
