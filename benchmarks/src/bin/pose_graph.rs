@@ -13,7 +13,9 @@ use benchmarks::cli::{
     parse_loss_spec, InitializationArg, LinearSolverArg, ObjectiveArg, OrderingArg, RetractionArg,
     TrustRegionArg,
 };
-use benchmarks::pose_graph_support::{run, trajectory_svg, write_solution, RunConfig};
+use benchmarks::pose_graph_support::{
+    run, trajectory_svg, write_solution, RunConfig, MAX_RADIUS_INCREASE,
+};
 use clap::Parser;
 use factorgraph::loss::LossSpec;
 
@@ -54,7 +56,7 @@ struct Args {
     /// factor) reaches the Gauss–Newton step sooner on pose graphs, to the same final cost:
     /// 0–45 % fewer iterations on ../shared/data/g2o. The library default is Ceres' 3 (see
     /// `solvers::Options::max_radius_increase`).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = MAX_RADIUS_INCREASE)]
     max_radius_increase: f64,
     /// Threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
