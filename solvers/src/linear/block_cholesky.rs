@@ -367,26 +367,17 @@ impl BlockCholesky {
             l[dst] = v;
         }
         match self.uniform {
-            Some(3) => {
-                self.factorize_with::<3>(|dst, a, b, rows, _| sub_rows_abt::<3, 3>(dst, a, b, rows))
-            }
-            Some(4) => {
-                self.factorize_with::<4>(|dst, a, b, rows, _| sub_rows_abt::<4, 4>(dst, a, b, rows))
-            }
-            Some(6) => {
-                self.factorize_with::<6>(|dst, a, b, rows, _| sub_rows_abt::<6, 6>(dst, a, b, rows))
-            }
-            _ => self.factorize_with::<0>(|dst, a, b, rows, (p, n)| sub_abt(dst, a, b, rows, p, n)),
+            Some(3) => self.factorize_with::<3>(),
+            Some(4) => self.factorize_with::<4>(),
+            Some(6) => self.factorize_with::<6>(),
+            _ => self.factorize_with::<0>(),
         }
     }
 
-    /// The left-looking numeric phase over the planned updates, `kernel(dst, a, b, rows,
-    /// (s_k, s_j))` subtracting `a · bᵀ` from `dst`; `S` is the uniform block size (0: mixed).
+    /// The left-looking numeric phase over the planned updates; `S` is the uniform block size
+    /// (fixed-size kernels), 0 for mixed sizes (generic kernels).
     #[inline(always)]
-    fn factorize_with<const S: usize>(
-        &mut self,
-        kernel: impl Fn(&mut [f64], &[f64], &[f64], usize, (usize, usize)),
-    ) -> Result<(), LinearSolverError> {
+    fn factorize_with<const S: usize>(&mut self) -> Result<(), LinearSolverError> {
         let s = &self.s;
         let l = &mut self.values;
         for j in 0..s.sizes.len() {
@@ -396,13 +387,13 @@ impl BlockCholesky {
             let (left, right) = l.split_at_mut(pj);
             for u in &self.updates[self.update_start[j]..self.update_start[j + 1]] {
                 let (rows, sk) = (u.rows as usize, u.width as usize);
-                kernel(
-                    &mut right[u.dst - pj..u.dst - pj + rows * sj],
-                    &left[u.a..u.a + rows * sk],
-                    &left[u.b..u.b + sj * sk],
-                    rows,
-                    (sk, sj),
-                );
+                let dst = &mut right[u.dst - pj..u.dst - pj + rows * sj];
+                let (a, b) = (&left[u.a..u.a + rows * sk], &left[u.b..u.b + sj * sk]);
+                if S == 0 {
+                    sub_abt(dst, a, b, rows, sk, sj);
+                } else {
+                    sub_rows_abt::<S, S>(dst, a, b, rows);
+                }
             }
             let h = s.panel_height[j];
             let panel = &mut right[..h * sj];

@@ -19,8 +19,9 @@ use crate::options::FillReducingOrdering;
 /// Systems smaller than this are factorised on one thread.
 const PARALLEL_MIN_DIMENSION: usize = 2000;
 
-/// Under [`FillReducingOrdering::Automatic`], graphs with at least this many blocks are ordered
-/// both by AMD and by nested dissection, and the ordering with the smaller factor is kept.
+/// Under [`FillReducingOrdering::Automatic`], graphs with at least this many blocks that go to
+/// faer's factorisation are ordered both by AMD and by nested dissection, and the ordering
+/// with the smaller factor is kept (the block path always takes AMD: [`SparseCholesky::new`]).
 const AUTOMATIC_MIN_BLOCKS: usize = 256;
 
 /// A sparse `LLᵀ` of a fixed pattern; numeric factorisations reuse the symbolic one.
