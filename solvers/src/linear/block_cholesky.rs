@@ -521,7 +521,13 @@ impl BlockCholesky {
                     sub_rows_abt_cols::<S>(dst, ld, a, b, rows, cols);
                 } else if rows >= PACKED_MIN_ROWS {
                     let shape = (rows, inner, cols);
-                    sub_abt_packed(dst, ld, a, inner, b, inner, shape, &mut self.pack);
+                    let src = Operands {
+                        a,
+                        lda: inner,
+                        b,
+                        ldb: inner,
+                    };
+                    sub_abt_packed(dst, ld, src, shape, &mut self.pack);
                 } else {
                     sub_abt(dst, ld, a, b, rows, inner, cols);
                 }
@@ -627,18 +633,14 @@ const MIN_SUPERNODE_BLOCKS: usize = 4;
 /// for [`sub_abt_packed`].
 const PACKED_MIN_ROWS: usize = 4;
 
-/// `dst (m × n, row stride ld) −= a (m × p) · bᵀ (p × n)` with `a`, `b` row-major (row strides
-/// `lda`, `ldb`), through packed tiles of `b`: up to eight columns of `b` transposed
+/// `dst (m × n, row stride ld) −= a (m × p) · bᵀ (p × n)` ([`Operands`]: `a`, `b` row-major,
+/// row strides `lda`, `ldb`), through packed tiles of `b`: up to eight columns of `b` transposed
 /// (`pack[q·TW + l] = b[c₀ + l, q]`, zero past `n`), so that four rows of `a` times one tile
 /// are `4·TW` independent multiply-add lanes per `q`.
-#[allow(clippy::too_many_arguments)]
 fn sub_abt_packed(
     dst: &mut [f64],
     ld: usize,
-    a: &[f64],
-    lda: usize,
-    b: &[f64],
-    ldb: usize,
+    src: Operands<'_>,
     (m, p, n): (usize, usize, usize),
     pack: &mut [f64],
 ) {
@@ -646,25 +648,30 @@ fn sub_abt_packed(
     while c0 < n {
         let left = n - c0;
         if left > 4 {
-            packed_tile::<8>(dst, ld, a, lda, b, ldb, (m, p, c0, left.min(8)), pack);
+            packed_tile::<8>(dst, ld, src, (m, p, c0, left.min(8)), pack);
             c0 += 8;
         } else {
-            packed_tile::<4>(dst, ld, a, lda, b, ldb, (m, p, c0, left), pack);
+            packed_tile::<4>(dst, ld, src, (m, p, c0, left), pack);
             c0 += 4;
         }
     }
 }
 
+/// The operands of [`sub_abt_packed`]: `a` and `b` row-major with row strides `lda`, `ldb`.
+#[derive(Clone, Copy)]
+struct Operands<'a> {
+    a: &'a [f64],
+    lda: usize,
+    b: &'a [f64],
+    ldb: usize,
+}
+
 /// One tile of [`sub_abt_packed`]: columns `c0..c0 + cols` (`cols ≤ TW`).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn packed_tile<const TW: usize>(
     dst: &mut [f64],
     ld: usize,
-    a: &[f64],
-    lda: usize,
-    b: &[f64],
-    ldb: usize,
+    Operands { a, lda, b, ldb }: Operands<'_>,
     (m, p, c0, cols): (usize, usize, usize, usize),
     pack: &mut [f64],
 ) {
@@ -756,7 +763,13 @@ fn factor_wide_panel(
         if c1 < w {
             // Rows c₁.. of the panel times its rows c₁..w (the trailing columns' rows).
             let (dst, b) = (&mut bottom[c1..], &work[..(w - c1) * bw]);
-            sub_abt_packed(dst, w, work, bw, b, bw, (below, bw, w - c1), pack);
+            let src = Operands {
+                a: work,
+                lda: bw,
+                b,
+                ldb: bw,
+            };
+            sub_abt_packed(dst, w, src, (below, bw, w - c1), pack);
         }
         c0 = c1;
     }
