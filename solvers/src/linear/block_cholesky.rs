@@ -389,39 +389,43 @@ impl BlockCholesky {
             p += size;
         }
         let old_positions: Vec<usize> = s.perm.iter().map(|&b| pattern.positions[b]).collect();
-        // Index in the values of entry (row block `row`, scalar row `ii`; column block `col`,
-        // scalar column `jj`), `row ≥ col` in elimination order.
-        let index = |row: usize, ii: usize, col: usize, jj: usize| -> usize {
+        // Index in the values of the top-left entry of block (`row`, `col`), `row ≥ col` in
+        // elimination order, and the row stride of its panel.
+        let block_at = |row: usize, col: usize| -> (usize, usize) {
             let j = sn.supernode_of[col];
             let r = &sn.rows[sn.row_start[j]..sn.row_start[j + 1]];
             // The block is in the factor's structure (A's pattern ⊆ L's).
             let t = r.binary_search(&row).unwrap_or(0);
             let w = sn.width[j];
-            sn.panel_start[j]
-                + (sn.row_offset[sn.row_start[j] + t] + ii) * w
-                + sn.column_offset[col]
-                + jj
+            let start = sn.row_offset[sn.row_start[j] + t] * w + sn.column_offset[col];
+            (sn.panel_start[j] + start, w)
         };
         // Walk the CSC layout of `pattern` (per block column J, per scalar column jj: the
         // diagonal block's rows jj.., then each neighbour block's rows).
         let mut scatter = Vec::with_capacity(pattern.nnz());
         for (jb, &sj) in pattern.sizes.iter().enumerate() {
             let b = s.inv[jb];
-            for jj in 0..sj {
-                for ii in jj..sj {
-                    scatter.push(index(b, ii, b, jj));
-                }
-                for &ib in &pattern.neighbours[jb] {
+            let (diag, wd) = block_at(b, b);
+            // Per neighbour block I: its size and where entry (I ii, J jj) of the lower
+            // triangle of A lives, `base + ii·row_step + jj·col_step` (transposed when I is
+            // eliminated before J).
+            let offsets: Vec<(usize, usize, usize, usize)> = pattern.neighbours[jb]
+                .iter()
+                .map(|&ib| {
                     let a = s.inv[ib];
-                    for ii in 0..pattern.sizes[ib] {
-                        // Entry (I ii, J jj) of the lower triangle of A; transposed when I is
-                        // eliminated before J.
-                        scatter.push(if a > b {
-                            index(a, ii, b, jj)
-                        } else {
-                            index(b, jj, a, ii)
-                        });
+                    if a > b {
+                        let (base, w) = block_at(a, b);
+                        (pattern.sizes[ib], base, w, 1)
+                    } else {
+                        let (base, w) = block_at(b, a);
+                        (pattern.sizes[ib], base, 1, w)
                     }
+                })
+                .collect();
+            for jj in 0..sj {
+                scatter.extend((jj..sj).map(|ii| diag + ii * wd + jj));
+                for &(si, base, row_step, col_step) in &offsets {
+                    scatter.extend((0..si).map(|ii| base + ii * row_step + jj * col_step));
                 }
             }
         }
